@@ -1,0 +1,27 @@
+"""safe-envs: safety-critical control environments with CBF safety models (SPEC §1, §4).
+
+``import safe_envs`` registers every environment under the ``safe_envs/`` namespace (idempotent).
+"""
+
+from __future__ import annotations
+
+from gymnasium.envs.registration import register, registry
+
+__all__ = ["ENV_IDS", "register_envs"]
+
+ENV_IDS: dict[str, dict] = {
+    "safe_envs/ACC-v0": {"entry_point": "safe_envs.acc:ACCEnv", "max_episode_steps": 1000},
+    # further environments are added here by their modules' issues (tractor-trailer, quadrotor,
+    # suspension, switching ACC, highway ACC); keep one line per id.
+}
+
+
+def register_envs() -> None:
+    """Register all environments; calling it again does nothing (STYLE.md 2)."""
+    for env_id, kwargs in ENV_IDS.items():
+        if env_id in registry:
+            continue
+        register(id=env_id, **kwargs)
+
+
+register_envs()

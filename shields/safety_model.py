@@ -1,0 +1,271 @@
+"""Lie-derivative engine and CBF constraint rows for many barriers at once (SPEC §3, T §4.4).
+
+:class:`SafetyModel` takes one :class:`~shields.model.ControlAffineModel` and a list of
+:class:`~shields.model.Barrier` s, derives for every barrier ``h_i``
+
+* the Lie derivatives ``L_f^j h_i`` (``j = 0 … r_i``) and the decoupling row ``L_g L_f^{r_i-1} h_i``
+  by repeated symbolic differentiation of the one definition of ``f``, ``g``, ``h``;
+* its relative degree ``r_i`` (the first ``j`` at which ``L_g L_f^{j-1} h_i`` does not vanish);
+* the constraint row of T eq. 4.37–4.40: ``A_i = −L_g L_f^{r_i−1} h_i``,
+  ``b_i = L_f^{r_i} h_i + K_i·[h_i, L_f h_i, …, L_f^{r_i−1} h_i]``, i.e. ``A u ≤ b``,
+
+and compiles ``(x, p) ↦ (h, A, b)`` into one native function (:mod:`shields.codegen`), so building all
+rows of a 16-barrier problem costs about a microsecond.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from shields.codegen import NativeFunction
+from shields.model import Barrier, ControlAffineModel
+
+__all__ = ["SafetyModel", "Constraints", "MAX_RELATIVE_DEGREE"]
+
+MAX_RELATIVE_DEGREE = 8
+
+
+@dataclass(frozen=True)
+class Constraints:
+    """CBF constraints at one state: ``A u ≤ b`` plus the barrier values ``h`` (on that state).
+
+    Attributes:
+        h: barrier values, shape ``(n_barriers,)``.
+        A: constraint matrix, shape ``(n_barriers, input_dim)``.
+        b: right-hand side, shape ``(n_barriers,)``.
+    """
+
+    h: np.ndarray
+    A: np.ndarray
+    b: np.ndarray
+
+
+def _to_sx_vector(value, length: int, what: str) -> ca.SX:
+    if isinstance(value, list | tuple):
+        expr = ca.vertcat(*[ca.SX(v) if not isinstance(v, ca.SX) else v for v in value])
+    else:
+        expr = ca.SX(value)
+    if expr.numel() != length:
+        raise ValueError(f"{what} must have {length} entries, got {expr.numel()}")
+    return ca.reshape(expr, length, 1)
+
+
+def _to_sx_matrix(value, rows: int, cols: int, what: str) -> ca.SX:
+    if isinstance(value, list | tuple):
+        expr = ca.vertcat(*[ca.horzcat(*[ca.SX(v) for v in row]) for row in value])
+    else:
+        expr = ca.SX(value)
+    if expr.shape != (rows, cols):
+        raise ValueError(f"{what} must have shape ({rows}, {cols}), got {expr.shape}")
+    return expr
+
+
+class SafetyModel:
+    """What a shield may assume about an environment (SPEC §2): nominal model + barriers.
+
+    Args:
+        model: the nominal control-affine dynamics.
+        barriers: the barriers, in the order of ``info["h"]``.
+        name: identifier (C symbol prefix, cache key); letters, digits and ``_`` only.
+
+    Attributes:
+        relative_degrees: derived relative degree of each barrier.
+        barrier_names: names in row order.
+
+    Example:
+        >>> from shields import Barrier, ControlAffineModel, SafetyModel
+        >>> m = ControlAffineModel("di", 2, 1, f=lambda x, p: [x[1], 0], g=lambda x, p: [[0], [1]],
+        ...                        u_low=[-1], u_high=[1])
+        >>> sm = SafetyModel(m, [Barrier("wall", lambda x, p: 1 - x[0], gains=[2, 3])], name="di")
+        >>> sm.relative_degrees
+        (2,)
+        >>> c = sm.constraints([0.0, 0.5])
+        >>> [round(float(v), 6) for v in (c.h[0], c.A[0, 0], c.b[0])]
+        [1.0, 1.0, 3.5]
+    """
+
+    def __init__(self, model: ControlAffineModel, barriers: Sequence[Barrier], name: str) -> None:
+        if not isinstance(model, ControlAffineModel):
+            raise TypeError(f"model must be a ControlAffineModel, got {type(model).__name__}")
+        barriers = tuple(barriers)
+        if not barriers:
+            raise ValueError("barriers must contain at least one Barrier")
+        for b in barriers:
+            if not isinstance(b, Barrier):
+                raise TypeError(f"barriers must be Barrier instances, got {type(b).__name__}")
+        if not name.replace("_", "").isalnum() or not name[0].isalpha():
+            raise ValueError(f"name must be a C identifier (letters, digits, _), got {name!r}")
+        self.model = model
+        self.barriers = barriers
+        self.name = name
+        self.barrier_names = tuple(b.name for b in barriers)
+        n, m, npar = model.state_dim, model.input_dim, model.param_dim
+        self.state_dim, self.input_dim, self.param_dim = n, m, npar
+        self.u_low = np.array(model.u_low, dtype=float)
+        self.u_high = np.array(model.u_high, dtype=float)
+
+        x = ca.SX.sym("x", n)
+        p = ca.SX.sym("p", npar)
+        f = _to_sx_vector(model.f(x, p), n, f"model {model.name!r}: f(x, p)")
+        g = _to_sx_matrix(model.g(x, p), n, m, f"model {model.name!r}: g(x, p)")
+        self._x, self._p, self._f, self._g = x, p, f, g
+
+        rng = np.random.default_rng(0)
+        samples = [(rng.standard_normal(n), rng.standard_normal(npar)) for _ in range(8)]
+        self._lie: list[list[ca.SX]] = []
+        self._rows: list[ca.SX] = []
+        degrees = []
+        h_all, a_rows, b_all = [], [], []
+        for bar in barriers:
+            h = _to_sx_vector(bar.h(x, p), 1, f"barrier {bar.name!r}: h(x, p)")
+            lie = [h]
+            row = None
+            for _ in range(MAX_RELATIVE_DEGREE):
+                grad = ca.jacobian(lie[-1], x)
+                lg = grad @ g
+                lf = grad @ f
+                if _structurally_nonzero(lg):
+                    row = lg
+                    lie.append(lf)
+                    break
+                lie.append(lf)
+            if row is None:
+                raise ValueError(
+                    f"barrier {bar.name!r}: no input appears in its first {MAX_RELATIVE_DEGREE} time "
+                    "derivatives; it has no relative degree w.r.t. this model and cannot be enforced"
+                )
+            r = len(lie) - 1
+            if bar.relative_degree is not None and bar.relative_degree != r:
+                raise ValueError(
+                    f"barrier {bar.name!r}: declared relative_degree={bar.relative_degree} but the "
+                    f"input first appears in derivative {r}"
+                )
+            if bar.order != r:
+                raise ValueError(
+                    f"barrier {bar.name!r} has relative degree {r} w.r.t. model {model.name!r} but "
+                    f"{bar.order} gains were given ({list(bar.gains)}); give {r} gains"
+                )
+            row_fn = ca.Function("row", [x, p], [row])
+            if all(np.allclose(np.asarray(row_fn(xs, ps)), 0.0) for xs, ps in samples):
+                warnings.warn(
+                    f"barrier {bar.name!r}: its decoupling row L_g L_f^{r - 1} h vanished at every "
+                    "sampled state; the constraint may not see the input",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
+            degrees.append(r)
+            self._lie.append(lie)
+            self._rows.append(row)
+            K = bar.ecbf_gains
+            xi = sum(K[j] * lie[j] for j in range(r))
+            h_all.append(h)
+            a_rows.append(-row)
+            b_all.append(lie[r] + xi)
+        self.relative_degrees = tuple(degrees)
+        self.n_barriers = len(barriers)
+        A = ca.vertcat(*a_rows)
+        out = ca.densify(ca.vertcat(ca.vertcat(*h_all), ca.reshape(A.T, -1, 1), ca.vertcat(*b_all)))
+        tag = hashlib.sha1(str(out).encode()).hexdigest()[:8]
+        self._fn = NativeFunction(ca.Function(f"{name}_cbf", [x, p], [out]), f"{name}_cbf_{tag}")
+        dyn = ca.densify(ca.vertcat(f, ca.reshape(g.T, -1, 1)))
+        self._dyn_fn: NativeFunction | None = None
+        self._dyn_expr = dyn
+        self._nb = self.n_barriers
+
+    # ------------------------------------------------------------------ evaluation
+    @property
+    def backend(self) -> str:
+        """``"native"`` (compiled C) or ``"casadi"`` (interpreter fallback)."""
+        return self._fn.backend
+
+    def _check_x_p(self, x, p) -> tuple[np.ndarray, np.ndarray]:
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.state_dim,):
+            raise ValueError(f"state must have shape ({self.state_dim},), got {x.shape}")
+        if self.param_dim:
+            if p is None:
+                raise ValueError(f"safety model {self.name!r} needs {self.param_dim} parameters p")
+            p = np.asarray(p, dtype=float)
+            if p.shape != (self.param_dim,):
+                raise ValueError(f"params must have shape ({self.param_dim},), got {p.shape}")
+        else:
+            p = np.zeros(0)
+        return x, p
+
+    def evaluate(self, x: np.ndarray, p: np.ndarray | None = None) -> np.ndarray:
+        """Raw packed output ``[h (nb), A row-major (nb·m), b (nb)]`` in a reused buffer (no checks).
+
+        The fast path used by the shields; copy the result if you keep it past the next call.
+        """
+        return self._fn(x, p)
+
+    def constraints(self, x, p=None) -> Constraints:
+        """Barrier values and the rows ``A u ≤ b`` at state ``x`` with parameters ``p`` (new arrays)."""
+        x, p = self._check_x_p(x, p)
+        out = self._fn(x, p)
+        nb, m = self._nb, self.input_dim
+        return Constraints(
+            h=out[:nb].copy(),
+            A=out[nb : nb + nb * m].reshape(nb, m).copy(),
+            b=out[nb + nb * m :].copy(),
+        )
+
+    def barrier_values(self, x, p=None) -> np.ndarray:
+        """``h_i(x, p)`` for every barrier (new array)."""
+        x, p = self._check_x_p(x, p)
+        return self._fn(x, p)[: self._nb].copy()
+
+    def constraints_batch(self, X: np.ndarray, P: np.ndarray | None = None) -> Constraints:
+        """Constraints at ``N`` states at once: ``h (N, nb)``, ``A (N, nb, m)``, ``b (N, nb)``."""
+        X = np.asarray(X, dtype=float)
+        if X.ndim != 2 or X.shape[1] != self.state_dim:
+            raise ValueError(f"states must have shape (N, {self.state_dim}), got {X.shape}")
+        if self.param_dim:
+            if P is None:
+                raise ValueError(f"safety model {self.name!r} needs parameters of shape (N, {self.param_dim})")
+            P = np.asarray(P, dtype=float)
+            if P.shape != (X.shape[0], self.param_dim):
+                raise ValueError(f"params must have shape ({X.shape[0]}, {self.param_dim}), got {P.shape}")
+        out = self._fn.batch(X, P if self.param_dim else None)
+        nb, m = self._nb, self.input_dim
+        return Constraints(
+            h=out[:, :nb], A=out[:, nb : nb + nb * m].reshape(-1, nb, m), b=out[:, nb + nb * m :]
+        )
+
+    def dynamics(self, x, p=None) -> tuple[np.ndarray, np.ndarray]:
+        """The nominal ``f(x, p)`` (shape ``(n,)``) and ``g(x, p)`` (shape ``(n, m)``), new arrays."""
+        x, p = self._check_x_p(x, p)
+        if self._dyn_fn is None:
+            tag = hashlib.sha1(str(self._dyn_expr).encode()).hexdigest()[:8]
+            fn = ca.Function(f"{self.name}_dyn", [self._x, self._p], [self._dyn_expr])
+            self._dyn_fn = NativeFunction(fn, f"{self.name}_dyn_{tag}")
+        out = self._dyn_fn(x, p)
+        n, m = self.state_dim, self.input_dim
+        return out[:n].copy(), out[n:].reshape(n, m).copy()
+
+    def lie_derivatives(self, index: int, x, p=None) -> tuple[np.ndarray, np.ndarray]:
+        """For barrier ``index``: ``[h, L_f h, …, L_f^r h]`` and the decoupling row ``L_g L_f^{r-1} h``.
+
+        Evaluated with CasADi's interpreter (for tests and diagnostics, not the hot path).
+        """
+        x, p = self._check_x_p(x, p)
+        lie = self._lie[index]
+        fn = ca.Function("lie", [self._x, self._p], [ca.vertcat(*lie), self._rows[index].T])
+        a, b = fn(x, p)
+        return np.asarray(a).reshape(-1), np.asarray(b).reshape(-1)
+
+    def __repr__(self) -> str:
+        bars = ", ".join(f"{n}(r={r})" for n, r in zip(self.barrier_names, self.relative_degrees, strict=True))
+        return f"SafetyModel({self.name!r}, n={self.state_dim}, m={self.input_dim}, barriers=[{bars}])"
+
+
+def _structurally_nonzero(expr: ca.SX) -> bool:
+    """True if any entry of ``expr`` is not a structural (symbolic) zero."""
+    expr = ca.simplify(expr)
+    return any(not expr[i].is_zero() for i in range(expr.numel()))
