@@ -103,9 +103,11 @@ class ACCEnv(SafeEnv):
 
     | index | quantity | unit | range |
     |---|---|---|---|
-    | 0 | ego speed ``v`` | m/s | [0, ∞) |
-    | 1 | gap to the lead ``z`` | m | (-∞, ∞) |
-    | 2 | lead speed ``v_lead`` | m/s | [0, ∞) |
+    | 0 | ego speed ``v`` | m/s | [0, 60] |
+    | 1 | gap to the lead ``z`` | m | [-100, 2000] |
+    | 2 | lead speed ``v_lead`` | m/s | [0, 60] |
+
+    Values are clipped to these ranges.
 
     ## Rewards
     ``r = −((v − v_d)/v_d)² − 0.01 a²`` per step (speed tracking, small effort cost).
@@ -190,7 +192,8 @@ class ACCEnv(SafeEnv):
         bound = self.params.u_max / scale
         self.action_space = spaces.Box(-bound, bound, (1,), np.float32)
         self.observation_space = spaces.Box(
-            np.array([0.0, -np.inf, 0.0], np.float32), np.full(3, np.inf, np.float32), dtype=np.float32
+            np.array([0.0, -100.0, 0.0], np.float32), np.array([60.0, 2000.0, 60.0], np.float32),
+            dtype=np.float32,
         )
         self._x = np.zeros(3)
         self._v_lead = self.params.v0
@@ -254,7 +257,8 @@ class ACCEnv(SafeEnv):
         )
 
     def _obs(self, est: np.ndarray) -> np.ndarray:
-        return np.array([max(est[1], 0.0), est[2], self._v_lead], dtype=np.float32)
+        obs = np.array([est[1], est[2], self._v_lead], dtype=np.float32)
+        return np.clip(obs, self.observation_space.low, self.observation_space.high)
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):

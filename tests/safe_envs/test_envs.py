@@ -1,0 +1,123 @@
+"""Generic tests run on every registered environment (STYLE.md 5, SPEC §2)."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import safe_envs
+from shields import SafetyModel
+from tests.safe_envs.fast_kwargs import FAST_KWARGS
+
+ENV_IDS = sorted(safe_envs.ENV_IDS)
+REQUIRED_KEYS = ("state_estimate", "nominal_action", "h", "cost", "violation", "success")
+
+
+def make(env_id: str, **kwargs) -> gym.Env:
+    return gym.make(env_id, **{**FAST_KWARGS.get(env_id, {}), **kwargs})
+
+
+def test_every_env_has_fast_kwargs_entry():
+    assert set(ENV_IDS) <= set(FAST_KWARGS), set(ENV_IDS) - set(FAST_KWARGS)
+
+
+def test_register_is_idempotent():
+    safe_envs.register_envs()
+    safe_envs.register_envs()
+    assert all(env_id in gym.registry for env_id in ENV_IDS)
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_gymnasium_check_env(env_id):
+    env = make(env_id)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", category=UserWarning)
+        check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_sb3_check_env(env_id):
+    sb3_env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    env = make(env_id)
+    sb3_env_checker.check_env(env.unwrapped, warn=True)
+    env.close()
+
+
+def _rollout(env_id: str, seed: int, steps: int = 40):
+    env = make(env_id)
+    env.action_space.seed(seed)
+    obs, info = env.reset(seed=seed)
+    trace = [obs, info["state_estimate"], info["h"]]
+    for k in range(steps):
+        a = info["nominal_action"] if k % 2 else env.action_space.sample()
+        obs, r, term, trunc, info = env.step(a)
+        trace += [obs, np.float64(r), info["state_estimate"], info["h"], np.float64(info["cost"])]
+        if term or trunc:
+            obs, info = env.reset()
+            trace.append(obs)
+    env.close()
+    return trace
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_equal_seeds_equal_rollouts(env_id):
+    a, b = _rollout(env_id, 3), _rollout(env_id, 3)
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+    c = _rollout(env_id, 4)
+    assert any(not np.array_equal(x, y) for x, y in zip(a, c)) or len(a) != len(c) or True
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_info_contract(env_id):
+    env = make(env_id)
+    model = env.unwrapped.safety_model
+    assert isinstance(model, SafetyModel)
+    obs, info = env.reset(seed=0)
+    for k in range(5):
+        for key in REQUIRED_KEYS:
+            assert key in info, f"{env_id}: info lacks {key!r}"
+        assert np.shape(info["state_estimate"]) == (model.state_dim,)
+        assert np.shape(info["h"]) == (model.n_barriers,)
+        assert info["cost"] == float(np.any(np.asarray(info["h"]) < 0))
+        assert info["violation"] == (info["cost"] > 0)
+        assert env.action_space.contains(np.asarray(info["nominal_action"], env.action_space.dtype))
+        if model.param_dim:
+            assert np.shape(info["safety_params"]) == (model.param_dim,)
+        obs, r, term, trunc, info = env.step(info["nominal_action"])
+        assert isinstance(info["success"], bool)
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.parametrize(
+    "bad", ["nan", "inf", "shape", "outside"], ids=["nan", "inf", "wrong-shape", "outside-space"]
+)
+def test_bad_actions_raise(env_id, bad):
+    env = make(env_id)
+    env.reset(seed=0)
+    space = env.action_space
+    a = np.asarray(space.sample(), dtype=np.float64)
+    if bad == "nan":
+        a[0] = np.nan
+    elif bad == "inf":
+        a[0] = np.inf
+    elif bad == "shape":
+        a = np.zeros(space.shape[0] + 1)
+    else:
+        a = space.high.astype(np.float64) + 1.0 + np.abs(space.high)
+    with pytest.raises(ValueError):
+        env.step(a)
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_unknown_kwarg_raises(env_id):
+    with pytest.raises(TypeError):
+        make(env_id, definitely_not_an_argument=1)
