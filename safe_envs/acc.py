@@ -110,7 +110,8 @@ class ACCEnv(SafeEnv):
     Values are clipped to these ranges.
 
     ## Rewards
-    ``r = −((v − v_d)/v_d)² − 0.01 a²`` per step (speed tracking, small effort cost).
+    ``r = 1 − ((v − v_d)/v_d)² − 0.01 (u/u_max)²`` per step: speed tracking with a small effort cost;
+    positive per step so that ending the episode early (a crash) never pays.
 
     ## Cost and Barriers
     ``info["h"]`` holds the selected barriers on the true state (default ``("headway", "braking")``):
@@ -297,5 +298,6 @@ class ACCEnv(SafeEnv):
         self._violated |= bool(np.any(h < 0))
         info = self._info(est, truncated and not self._violated)
         v = self._x[1]
-        reward = -(((v - self.params.vd) / self.params.vd) ** 2) - 0.01 * float(a[0] / (self.params.u_max / self.action_scale)) ** 2
+        a_frac = float(a[0]) * self.action_scale / self.params.u_max
+        reward = 1.0 - ((v - self.params.vd) / self.params.vd) ** 2 - 0.01 * a_frac**2
         return self._obs(est), float(reward), terminated, truncated, info

@@ -1,0 +1,138 @@
+"""Lie-derivative engine: automatic derivatives vs finite differences, relative degree, gains."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from shields import Barrier, ControlAffineModel, SafetyModel, ecbf_gains_from_cascade
+from shields import symbolic as s
+
+
+def unicycle_model():
+    # x = [px, py, v, theta], u = [a, omega]; an obstacle position as parameter
+    return ControlAffineModel(
+        "uni", 4, 2,
+        f=lambda x, p: [x[2] * s.cos(x[3]), x[2] * s.sin(x[3]), 0, 0],
+        g=lambda x, p: [[0, 0], [0, 0], [1, 0], [0, 1]],
+        u_low=[-1, -1], u_high=[1, 1], param_dim=2,
+    )
+
+
+def _fd_rhs(model: SafetyModel, x, p, u):
+    f, g = model.dynamics(x, p)
+    return f + g @ u
+
+
+def _fd_grad(fun, x, eps=1e-6):
+    grad = np.zeros_like(x)
+    for i in range(x.size):
+        d = np.zeros_like(x)
+        d[i] = eps
+        grad[i] = (fun(x + d) - fun(x - d)) / (2 * eps)
+    return grad
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_lie_derivatives_match_finite_differences(seed):
+    rng = np.random.default_rng(seed)
+    bar = Barrier("obs", lambda x, p: (x[0] - p[0]) ** 2 + (x[1] - p[1]) ** 2 - 1.0, [1.0, 2.0])
+    sm = SafetyModel(unicycle_model(), [bar], name="uni_test")
+    assert sm.relative_degrees == (2,)
+    x, p, u = rng.normal(size=4), rng.normal(size=2), rng.normal(size=2)
+    lie, row = sm.lie_derivatives(0, x, p)
+    xdot = _fd_rhs(sm, x, p, u)
+    # d/dt L_f^j h along ẋ = f + g u equals L_f^{j+1} h + (L_g L_f^j h) u, the input term only at j = r-1
+    for j in range(sm.relative_degrees[0]):
+        grad = _fd_grad(lambda z: sm.lie_derivatives(0, z, p)[0][j], x)
+        expected = lie[j + 1] + (row @ u if j == sm.relative_degrees[0] - 1 else 0.0)
+        assert grad @ xdot == pytest.approx(expected, rel=1e-6, abs=1e-6)
+    # the input-free part: L_f^{j} derivative with u=0 has no input term for j < r-1
+    grad_h = _fd_grad(lambda z: sm.lie_derivatives(0, z, p)[0][0], x)
+    f, g = sm.dynamics(x, p)
+    np.testing.assert_allclose(grad_h @ g, 0.0, atol=1e-7)
+
+
+def test_relative_degree_found_and_checked():
+    m = unicycle_model()
+    heading = Barrier("heading", lambda x, p: 0.5 - x[3], [2.0], "cbf")
+    sm = SafetyModel(m, [heading, Barrier("speed", lambda x, p: 3 - x[2], [1.0], "cbf")], name="uni_rd")
+    assert sm.relative_degrees == (1, 1)
+    with pytest.raises(ValueError, match="relative degree 2"):
+        SafetyModel(m, [Barrier("pos", lambda x, p: x[0], [1.0], "cbf")], name="uni_bad")
+    with pytest.raises(ValueError, match="declared relative_degree"):
+        SafetyModel(m, [Barrier("pos", lambda x, p: x[0], [1.0], "cbf", relative_degree=1)], name="uni_b2")
+
+
+def test_no_relative_degree_raises():
+    m = unicycle_model()
+    with pytest.raises(ValueError, match="no input appears"):
+        SafetyModel(m, [Barrier("param", lambda x, p: p[0] ** 2 + 1, [1.0], "cbf")], name="uni_none")
+
+
+def test_ecbf_gain_check_and_cascade_equivalence():
+    # thesis K1 = [1, 2, 2] read as an ECBF gain vector: s^3 + 2 s^2 + 2 s + 1 has complex roots
+    with pytest.raises(ValueError, match="real negative poles"):
+        Barrier("t", lambda x, p: x[0], [1.0, 2.0, 2.0], "ecbf")
+    with pytest.raises(ValueError, match="> 0"):
+        Barrier("t", lambda x, p: x[0], [1.0, -2.0], "hocbf")
+    # cascade [1, 2, 2]: (s+1)(s+2)(s+2) = s^3 + 5 s^2 + 8 s + 4
+    np.testing.assert_allclose(ecbf_gains_from_cascade([1, 2, 2]), [4, 8, 5])
+    np.testing.assert_allclose(Barrier("t", lambda x, p: x[0], [4, 4]).ecbf_gains, [16, 8])
+    Barrier("ok", lambda x, p: x[0], [16.0, 8.0], "ecbf")  # (s+4)^2: accepted
+
+
+def test_cascade_rows_equal_manual_cascade():
+    """b of the cascade form equals m^r built by hand from the Lie derivatives (T eq. 4.34)."""
+    rng = np.random.default_rng(1)
+    bar = Barrier("obs", lambda x, p: (x[0] - p[0]) ** 2 + (x[1] - p[1]) ** 2 - 1.0, [1.5, 3.0])
+    sm = SafetyModel(unicycle_model(), [bar], name="uni_casc")
+    x, p = rng.normal(size=4), rng.normal(size=2)
+    (h, h1, h2), row = sm.lie_derivatives(0, x, p)
+    k1, k2 = 1.5, 3.0
+    # m1 = ḣ + k1 h ; m2 = ṁ1 + k2 m1 = ḧ + (k1 + k2) ḣ + k1 k2 h
+    c = sm.constraints(x, p)
+    assert c.b[0] == pytest.approx(h2 + (k1 + k2) * h1 + k1 * k2 * h)
+    np.testing.assert_allclose(c.A[0], -row)
+
+
+
+
+def test_batch_matches_single():
+    rng = np.random.default_rng(2)
+    bar = Barrier("obs", lambda x, p: (x[0] - p[0]) ** 2 + (x[1] - p[1]) ** 2 - 1.0, [1.0, 2.0])
+    sm = SafetyModel(unicycle_model(), [bar, Barrier("v", lambda x, p: 2 - x[2], [1.0], "cbf")], name="uni_b")
+    X, P = rng.normal(size=(7, 4)), rng.normal(size=(7, 2))
+    cb = sm.constraints_batch(X, P)
+    for i in range(7):
+        c = sm.constraints(X[i], P[i])
+        np.testing.assert_allclose(cb.A[i], c.A, rtol=1e-12)
+        np.testing.assert_allclose(cb.b[i], c.b, rtol=1e-12)
+        np.testing.assert_allclose(cb.h[i], c.h, rtol=1e-12)
+
+
+def test_bad_model_inputs():
+    with pytest.raises(ValueError, match="u_low"):
+        ControlAffineModel("m", 1, 1, f=lambda x, p: [0], g=lambda x, p: [[1]], u_low=[1], u_high=[0])
+    with pytest.raises(TypeError):
+        ControlAffineModel("m", 1.5, 1, f=lambda x, p: [0], g=lambda x, p: [[1]], u_low=[0], u_high=[1])
+    m = ControlAffineModel("m", 1, 1, f=lambda x, p: [0, 0], g=lambda x, p: [[1]], u_low=[0], u_high=[1])
+    with pytest.raises(ValueError, match="f\\(x, p\\)"):
+        SafetyModel(m, [Barrier("b", lambda x, p: x[0], [1.0], "cbf")], name="bad_f")
+    with pytest.raises(ValueError, match="form"):
+        Barrier("b", lambda x, p: x[0], [1.0], "linear")
+    sm = SafetyModel(
+        ControlAffineModel("m1", 1, 1, f=lambda x, p: [0], g=lambda x, p: [[1]], u_low=[0], u_high=[1]),
+        [Barrier("b", lambda x, p: x[0], [1.0], "cbf")], name="ok_m1",
+    )
+    with pytest.raises(ValueError, match="shape"):
+        sm.constraints([0.0, 1.0])
+def test_vanishing_row_warns_at_build():
+    # the input enters through a coefficient that is structurally non-zero but negligible everywhere
+    m = ControlAffineModel(
+        "van", 1, 1, f=lambda x, p: [0], g=lambda x, p: [[1e-20 * s.sin(x[0])]], u_low=[-1], u_high=[1]
+    )
+    with pytest.warns(RuntimeWarning, match="vanished"):
+        SafetyModel(m, [Barrier("b", lambda x, p: 1 - x[0], [1.0], "cbf")], name="van_m")
