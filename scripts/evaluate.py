@@ -44,7 +44,7 @@ class EvalConfig:
     shield: list[str] = field(default_factory=lambda: ["off", "on"])
     seeds: int = 10
     seed0: int = 0
-    solver: str = "daqp"
+    solver: str = "auto"
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     out: str | None = None
     progress: bool = True
@@ -269,7 +269,7 @@ def parse_args(argv: list[str] | None = None) -> EvalConfig:
     ap.add_argument("--shield", nargs="+", default=["off", "on"], choices=["on", "off"])
     ap.add_argument("--seeds", type=int, default=10, help="episodes per combination (seeds seed0…)")
     ap.add_argument("--seed0", type=int, default=0)
-    ap.add_argument("--solver", default="daqp", help="QP backend (daqp, quadprog, proxsuite, qpsolvers:<name>)")
+    ap.add_argument("--solver", default="auto", help="QP backend: auto, native, daqp, quadprog, proxsuite, qpsolvers:<name>")
     ap.add_argument("--env-kwargs", default="{}", help="JSON dict of constructor arguments for every env")
     ap.add_argument("--out", default=None, help="directory for CSV/JSON and plots")
     ap.add_argument("--no-progress", action="store_true")

@@ -1,6 +1,7 @@
 """Batched CBF-QP filter for vector environments: one call filters ``N`` actions.
 
-Two exact closed forms cover the common cases without any per-environment Python work:
+With a C compiler, the whole batch goes to the dual active-set solver of :mod:`shields.native_qp` in one
+call (a C loop). Without one, two exact closed forms cover the common cases in numpy:
 
 * **one input** (``m = 1``): ``A u ≤ b`` and the box intersect to an interval ``[lo, hi]``; the QP
   solution is ``clip(u_req, lo, hi)`` for any weight;
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from shields.native_qp import native_qp
 from shields.qp import QPFilter
 
 __all__ = ["BatchResult", "solve_batch"]
@@ -87,10 +89,38 @@ def _one_barrier(u_req, a, b, lo_box, hi_box, w, tol):
     return u, ok
 
 
+def _relaxed_batch(solver, flt: QPFilter, u_req, An, bn):
+    """``min (u−u_req)ᵀW(u−u_req) + ρ‖s‖²  s.t.  A u − s ≤ b, s ≥ 0`` for a batch, via σ = s/c."""
+    N, k, m = An.shape
+    W = flt.W
+    wbar = float(np.max(np.abs(W)))
+    c = np.sqrt(1.0 / flt.slack_penalty)
+    H = np.zeros((m + k, m + k))
+    H[:m, :m] = W
+    H[m:, m:] = wbar * np.eye(k)
+    AA = np.concatenate([An, np.broadcast_to(-c * np.eye(k), (N, k, k))], axis=2)
+    lo = np.concatenate([flt.u_low, np.zeros(k)])
+    hi = np.concatenate([flt.u_high, np.full(k, np.inf)])
+    U = np.concatenate([u_req, np.zeros((N, k))], axis=1)
+    Z, flags = solver.batch(H, U, AA, bn, lo, hi)
+    slack = np.max(np.maximum(c * Z[:, m:], 0.0), axis=1) if k else np.zeros(N)
+    return Z[:, :m], flags == 0, slack
+
+
 def solve_batch(
-    flt: QPFilter, u_req: np.ndarray, A: np.ndarray, b: np.ndarray, tol: float = 1e-9
+    flt: QPFilter,
+    u_req: np.ndarray,
+    A: np.ndarray,
+    b: np.ndarray,
+    tol: float = 1e-9,
+    use_native: bool = True,
 ) -> BatchResult:
-    """Filter ``u_req (N, m)`` through ``A (N, k, m) u ≤ b (N, k)`` and ``flt``'s box and weights."""
+    """Filter ``u_req (N, m)`` through ``A (N, k, m) u ≤ b (N, k)`` and ``flt``'s box and weights.
+
+    With ``use_native`` (and a C compiler) every problem is solved by the C dual active-set solver of
+    :mod:`shields.native_qp` in one call; otherwise the numpy closed forms below are used where they
+    apply. Problems found infeasible are relaxed one by one by ``flt`` (as in the single-env shield).
+    """
     N, k, m = A.shape
     norms = np.sqrt(np.einsum("ijk,ijk->ij", A, A))
     vanished = norms < 1e-12
@@ -102,13 +132,26 @@ def solve_batch(
     slack = np.zeros(N)
     W = flt.W
     diag = np.allclose(W, np.diag(np.diag(W)))
-    if m == 1:
+    solver = native_qp() if use_native else None
+    if solver is not None:
+        # one C loop over the whole batch (rows are normalised there)
+        u, flags = solver.batch(W, u_req, A, b, lo, hi)
+        ok = flags == 0
+    elif m == 1:
         u, ok = _one_input(u_req, An, bn, lo, hi, tol)
     elif k == 1 and diag and np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)):
         u, ok = _one_barrier(u_req, An[:, 0, :], bn[:, 0], lo, hi, np.diag(W), tol)
     else:
         u, ok = np.empty((N, m)), np.zeros(N, dtype=bool)
-    for i in np.flatnonzero(~ok):
+    bad = np.flatnonzero(~ok)
+    if solver is not None and bad.size:
+        # relax all infeasible problems in one more C call (slacks scaled as in QPFilter)
+        ur, rel_ok, sl = _relaxed_batch(solver, flt, u_req[bad], An[bad], bn[bad])
+        u[bad[rel_ok]] = ur[rel_ok]
+        status[bad[rel_ok]] = 1
+        slack[bad[rel_ok]] = sl[rel_ok]
+        bad = bad[~rel_ok]
+    for i in bad:  # what is left (no compiler, or uncertified): one by one
         res = flt.solve(u_req[i], A[i], b[i])
         u[i] = res.u
         status[i] = 0 if res.status == "optimal" else (1 if res.status == "relaxed" else 2)

@@ -5,8 +5,13 @@
 Backends live behind a small registry (:data:`SOLVERS`, STYLE.md 6); each imports its package lazily and
 says how to install it when missing. Their tolerances are set on purpose:
 
-* ``"daqp"`` (default) — dual active-set, exact to machine precision on these tiny dense problems and
-  the fastest we measured (≈ 5 µs per solve through its Python API; see ``scripts/bench.py``).
+* ``"native"`` (what ``"auto"``, the default, picks when a C compiler exists) — our dense
+  Goldfarb–Idnani dual active-set solver in C (:mod:`shields.native_qp`), called through one ctypes
+  call on preallocated buffers; exact, and the fastest here because it has no wrapper overhead
+  (``scripts/bench.py`` prints the comparison). Rare ill-conditioned cases it cannot certify are
+  re-solved with daqp.
+* ``"daqp"`` (``"auto"`` without a compiler) — dual active-set, exact to machine precision on these
+  tiny dense problems; ≈ 5 µs per solve through its Python API.
 * ``"quadprog"`` — Goldfarb–Idnani dual active-set; exact; infinite bounds are dropped before the call.
 * ``"proxsuite"`` — ProxQP (dense). With default settings its stopping test ignores the duality gap and
   reports ``SOLVED`` far from the optimum on many CBF problems, so we set ``check_duality_gap=True``,
@@ -167,7 +172,23 @@ def _qpsolvers_backend(name: str) -> Backend:
     return run
 
 
+def _native_backend() -> Backend:
+    from shields.native_qp import native_qp
+
+    solver = native_qp()
+    if solver is None:
+        raise ImportError("the 'native' QP backend needs a C compiler (set CC or install gcc/clang)")
+    solve = solver.solve
+
+    def run(H, q, A, b, lb, ub):
+        z, flag, iters = solve(H, q, A, b, lb, ub)
+        return z, flag == 0, iters
+
+    return run
+
+
 SOLVERS: dict[str, Callable[[], Backend]] = {
+    "native": _native_backend,
     "daqp": _daqp_backend,
     "quadprog": _quadprog_backend,
     "proxsuite": _proxsuite_backend,
@@ -192,15 +213,26 @@ def available_solvers() -> list[str]:
     return names
 
 
-def make_solver(name: str) -> Backend:
-    """Return the backend called ``name`` (``"daqp"``, ``"quadprog"``, ``"proxsuite"``, ``"qpsolvers:…"``)."""
+def resolve_solver(name: str) -> str:
+    """``"auto"`` → ``"native"`` where a C compiler is available, else ``"daqp"``; others unchanged."""
     if not isinstance(name, str):
         raise TypeError(f"solver must be a string name, got {type(name).__name__}")
+    if name != "auto":
+        return name
+    from shields.native_qp import native_qp
+
+    return "native" if native_qp() is not None else "daqp"
+
+
+def make_solver(name: str) -> Backend:
+    """Return the backend called ``name`` (``"native"``, ``"daqp"``, ``"quadprog"``, ``"proxsuite"``,
+    ``"qpsolvers:…"``, or ``"auto"``)."""
+    name = resolve_solver(name)
     if name.startswith("qpsolvers:"):
         return _qpsolvers_backend(name.split(":", 1)[1])
     if name not in SOLVERS:
         raise ValueError(
-            f"unknown solver {name!r}; choose one of {sorted(SOLVERS)} or 'qpsolvers:<name>'"
+            f"unknown solver {name!r}; choose 'auto', one of {sorted(SOLVERS)} or 'qpsolvers:<name>'"
         )
     return SOLVERS[name]()
 
@@ -221,7 +253,7 @@ class QPFilter:
         u_low,
         u_high,
         weights=None,
-        solver: str = "daqp",
+        solver: str = "auto",
         slack_penalty: float = 1e6,
     ) -> None:
         self.u_low = np.asarray(u_low, dtype=float).reshape(-1)
@@ -245,36 +277,56 @@ class QPFilter:
             raise ValueError(f"slack_penalty must be a positive number, got {slack_penalty!r}")
         self.m = m
         self.W = W
-        self.solver_name = solver
-        self._solve = make_solver(solver)
+        self.solver_name = resolve_solver(solver)
+        self._solve = make_solver(self.solver_name)
+        self._backup = make_solver("daqp") if self.solver_name == "native" else None
+        self._prepared: dict[int, object] = {}
         self.slack_penalty = float(slack_penalty)
 
     def solve(self, u_req: np.ndarray, A: np.ndarray, b: np.ndarray) -> FilterResult:
         """Filter ``u_req`` through ``A u ≤ b`` and the box. ``A`` is ``(k, m)``, ``b`` is ``(k,)``."""
         t0 = time.perf_counter()
+        if self.solver_name == "native":
+            fast = self._prepared.get(A.shape[0])
+            if fast is None:
+                from shields.native_qp import native_qp
+
+                fast = self._prepared[A.shape[0]] = native_qp().prepare(self.W, self.u_low, self.u_high, A.shape[0])
+            z, flag = fast(u_req, A, b)
+            if flag == 0:
+                return FilterResult(z.copy(), "optimal", 0.0, time.perf_counter() - t0)
+            if flag != 1:  # iteration limit / ill-conditioned active set: ask daqp instead
+                return self._solve_with(self._backup, u_req, A, b, t0)
+        return self._solve_with(self._solve, u_req, A, b, t0)
+
+    def _solve_with(self, backend: Backend, u_req, A, b, t0: float) -> FilterResult:
         W, m = self.W, self.m
         norms = np.sqrt(np.einsum("ij,ij->i", A, A))
         scale = 1.0 / np.maximum(norms, 1e-12)
         An = A * scale[:, None]
         bn = b * scale
-        # a vanished row with b >= 0 is trivially satisfied; with b < 0 it can only be relaxed
         q = -(W @ u_req)
-        z, ok, iters = self._solve(W, q, An, bn, self.u_low, self.u_high)
+        z, ok, iters = backend(W, q, An, bn, self.u_low, self.u_high)
         if ok:
             return FilterResult(z, "optimal", 0.0, time.perf_counter() - t0, iters)
+        # Relaxed problem, slacks scaled so the Hessian stays well conditioned:
+        # ρ‖s‖² with s = c σ, c = sqrt(w̄/ρ), becomes w̄‖σ‖²;  A u − c σ ≤ b,  σ ≥ 0.
         k = An.shape[0]
-        rho = self.slack_penalty * float(np.max(np.abs(W)))
+        wbar = float(np.max(np.abs(W)))
+        c = np.sqrt(1.0 / self.slack_penalty)
         H = np.zeros((m + k, m + k))
         H[:m, :m] = W
-        H[m:, m:] = rho * np.eye(k)
+        H[m:, m:] = wbar * np.eye(k)
         qq = np.concatenate([q, np.zeros(k)])
-        AA = np.hstack([An, -np.eye(k)])
+        AA = np.hstack([An, -c * np.eye(k)])
         lb = np.concatenate([self.u_low, np.zeros(k)])
         ub = np.concatenate([self.u_high, np.full(k, np.inf)])
-        z, ok, it2 = self._solve(H, qq, AA, bn, lb, ub)
+        z, ok, it2 = backend(H, qq, AA, bn, lb, ub)
+        if not ok and self._backup is not None:
+            z, ok, it2 = self._backup(H, qq, AA, bn, lb, ub)
         dt = time.perf_counter() - t0
         if ok:
-            slacks = np.maximum(z[m:], 0.0)
+            slacks = np.maximum(c * z[m:], 0.0)
             return FilterResult(z[:m], "relaxed", float(slacks.max()), dt, iters + it2, slacks)
         u = np.clip(u_req, self.u_low, self.u_high)
         viol = np.maximum(An @ u - bn, 0.0)

@@ -71,8 +71,9 @@ class CBFShield(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
 
     Args:
         env: an environment providing ``env.unwrapped.safety_model`` and ``info["state_estimate"]``.
-        solver: QP backend name (``"daqp"`` default; ``"quadprog"``, ``"proxsuite"``,
-            ``"qpsolvers:<name>"``). See :mod:`shields.qp`.
+        solver: QP backend name: ``"auto"`` (default: ``"native"`` with a C compiler, else ``"daqp"``),
+            ``"native"``, ``"daqp"``, ``"quadprog"``, ``"proxsuite"``, ``"qpsolvers:<name>"``.
+            See :mod:`shields.qp`.
         weights: ``W`` of ``‖u − u_req‖²_W`` (vector or matrix, action units); default identity.
         slack_penalty: weight of the slack when the QP must be relaxed.
         margin: robustness margin subtracted from every (row-normalised) barrier row's ``b``, in
@@ -99,7 +100,7 @@ class CBFShield(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         self,
         env: gym.Env,
         *,
-        solver: str = "daqp",
+        solver: str = "auto",
         weights: Any = None,
         slack_penalty: float = 1e6,
         margin: float = 0.0,
@@ -246,7 +247,7 @@ class VectorCBFShield(gym.vector.VectorActionWrapper):
         env: gym.vector.VectorEnv,
         *,
         safety_model: SafetyModel | None = None,
-        solver: str = "daqp",
+        solver: str = "auto",
         weights: Any = None,
         slack_penalty: float = 1e6,
         margin: float = 0.0,

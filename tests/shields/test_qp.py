@@ -8,7 +8,7 @@ import pytest
 from shields import QPFilter, available_solvers
 from shields.batch import solve_batch
 
-SOLVERS = [s for s in ("daqp", "quadprog", "proxsuite") if s in available_solvers()]
+SOLVERS = [s for s in ("native", "daqp", "quadprog", "proxsuite") if s in available_solvers()]
 
 
 def random_feasible_qp(rng, n, m):
@@ -85,7 +85,8 @@ def test_bad_solver_and_weights():
         QPFilter([1], [-1])
 
 
-def test_batch_closed_forms_match_qp():
+@pytest.mark.parametrize("use_native", [True, False], ids=["native-batch", "closed-forms"])
+def test_batch_matches_single_qp(use_native):
     rng = np.random.default_rng(2)
     # one input, many rows (ACC-like), including infeasible ones
     flt = QPFilter([-1.0], [1.0])
@@ -93,7 +94,7 @@ def test_batch_closed_forms_match_qp():
     A = rng.standard_normal((N, 3, 1))
     b = rng.standard_normal((N, 3))
     U = rng.standard_normal((N, 1)) * 2
-    res = solve_batch(flt, U, A, b)
+    res = solve_batch(flt, U, A, b, use_native=use_native)
     for i in range(N):
         ref = flt.solve(U[i], A[i], b[i])
         assert res.status_names[i] == ref.status
@@ -103,7 +104,7 @@ def test_batch_closed_forms_match_qp():
     A = rng.standard_normal((N, 1, 3))
     b = rng.standard_normal((N, 1))
     U = rng.standard_normal((N, 3)) * 2
-    res = solve_batch(flt, U, A, b)
+    res = solve_batch(flt, U, A, b, use_native=use_native)
     n_closed = 0
     for i in range(N):
         ref = flt.solve(U[i], A[i], b[i])
@@ -116,6 +117,25 @@ def test_batch_closed_forms_match_qp():
     A = rng.standard_normal((20, 5, 3))
     b = rng.uniform(0.1, 1.0, (20, 5))
     U = rng.standard_normal((20, 3))
-    res = solve_batch(flt, U, A, b)
+    res = solve_batch(flt, U, A, b, use_native=use_native)
     for i in range(20):
         np.testing.assert_allclose(res.u[i], flt.solve(U[i], A[i], b[i]).u, atol=1e-9)
+
+
+def test_native_solver_matches_daqp_on_many_random_problems():
+    """Feasible and infeasible problems, non-diagonal weights, up to 5 inputs: same status, same u."""
+    if "native" not in available_solvers():
+        pytest.skip("no C compiler")
+    rng = np.random.default_rng(5)
+    for _ in range(400):
+        n, k = int(rng.integers(1, 6)), int(rng.integers(1, 20))
+        L = rng.standard_normal((n, n))
+        W = L @ L.T + 0.5 * np.eye(n)
+        A = rng.standard_normal((k, n))
+        b = rng.standard_normal(k) * rng.choice([0.1, 1.0, 3.0])
+        u_req = rng.standard_normal(n) * 2
+        lo = np.where(rng.random(n) < 0.2, -np.inf, -1.0)
+        a = QPFilter(lo, np.ones(n), weights=W, solver="native").solve(u_req, A, b)
+        d = QPFilter(lo, np.ones(n), weights=W, solver="daqp").solve(u_req, A, b)
+        assert a.status == d.status
+        np.testing.assert_allclose(a.u, d.u, atol=1e-6)
