@@ -11,6 +11,23 @@ __all__ = ["ENV_IDS", "register_envs"]
 
 ENV_IDS: dict[str, dict] = {
     "safe_envs/ACC-v0": {"entry_point": "safe_envs.acc:ACCEnv", "max_episode_steps": 1000},
+    "safe_envs/TractorTrailerTurn-v0": {
+        "entry_point": "safe_envs.tractor_trailer:TractorTrailerEnv",
+        "kwargs": {"scenario": "turn"},
+    },
+    "safe_envs/TractorTrailerClutter-v0": {
+        "entry_point": "safe_envs.tractor_trailer:TractorTrailerEnv",
+        "kwargs": {"scenario": "clutter"},
+    },
+    "safe_envs/TractorTrailerCourse-v0": {
+        "entry_point": "safe_envs.tractor_trailer:TractorTrailerEnv",
+        "kwargs": {"scenario": "course"},
+    },
+    "safe_envs/ActiveSuspension-v0": {"entry_point": "safe_envs.suspension:ActiveSuspensionEnv"},
+    "safe_envs/ACCSwitching-v0": {"entry_point": "safe_envs.acc_switching:ACCSwitchingEnv"},
+    "safe_envs/ACCHighway-v0": {"entry_point": "safe_envs.acc_highway:ACCHighwayEnv"},
+        "max_episode_steps": 2000,
+    },
     # further environments are added here by their modules' issues (tractor-trailer, quadrotor,
     # suspension, switching ACC, highway ACC); keep one line per id.
 }

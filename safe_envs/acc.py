@@ -12,7 +12,7 @@ from gymnasium import spaces
 from safe_envs.core import SafeEnv, check_action, rk4
 from shields import Barrier, ControlAffineModel, SafetyModel
 
-__all__ = ["ACCEnv", "ACCParams", "acc_safety_model", "ACC_BARRIERS"]
+__all__ = ["ACC_BARRIERS", "ACCEnv", "ACCParams", "acc_safety_model"]
 
 ACC_BARRIERS = ("headway", "braking", "gap")
 
@@ -69,15 +69,26 @@ def acc_safety_model(
         return [[0.0], [scale / P.mass], [0.0]]
 
     model = ControlAffineModel(
-        "acc", 3, 1, f=f, g=g, u_low=[-u_bound], u_high=[u_bound], param_dim=1,
-        state_names=("p", "v", "z"), input_names=("u",), param_names=("v_lead",),
+        "acc",
+        3,
+        1,
+        f=f,
+        g=g,
+        u_low=[-u_bound],
+        u_high=[u_bound],
+        param_dim=1,
+        state_names=("p", "v", "z"),
+        input_names=("u",),
+        param_names=("v_lead",),
     )
     defs = {
         "headway": Barrier("headway", lambda x, p: x[2] - P.T_h * x[1], [cbf_rate], "cbf", units="m"),
         "braking": Barrier(
             "braking",
             lambda x, p: x[2] - P.T_h * x[1] - (p[0] - x[1]) ** 2 / (2 * P.c_d * P.g),
-            [cbf_rate], "cbf", units="m",
+            [cbf_rate],
+            "cbf",
+            units="m",
         ),
         "gap": Barrier("gap", lambda x, p: x[2] - P.z_min, list(gap_gains), "hocbf", units="m"),
     }
@@ -167,8 +178,13 @@ class ACCEnv(SafeEnv):
     ) -> None:
         if lead_profile not in ("constant", "random"):
             raise ValueError(f"lead_profile must be 'constant' or 'random', got {lead_profile!r}")
-        for name, val in (("mass_scale", mass_scale), ("friction_scale", friction_scale),
-                          ("duration_s", duration_s), ("dt", dt), ("cbf_rate", cbf_rate)):
+        for name, val in (
+            ("mass_scale", mass_scale),
+            ("friction_scale", friction_scale),
+            ("duration_s", duration_s),
+            ("dt", dt),
+            ("cbf_rate", cbf_rate),
+        ):
             if not np.isfinite(val) or val <= 0:
                 raise ValueError(f"{name} must be a positive number, got {val!r}")
         if not np.isfinite(state_noise_std) or state_noise_std < 0:
@@ -181,19 +197,23 @@ class ACCEnv(SafeEnv):
         scale = self.params.u_max if self.normalize_action else 1.0
         self.action_scale = scale
         self.safety_model = acc_safety_model(
-            self.params, tuple(barriers), float(cbf_rate),
-            tuple(float(k) for k in gap_gains), scale,
+            self.params,
+            tuple(barriers),
+            float(cbf_rate),
+            tuple(float(k) for k in gap_gains),
+            scale,
         )
         self.mass_scale, self.friction_scale = float(mass_scale), float(friction_scale)
         self.randomize_start = bool(randomize_start)
         self.state_noise_std = float(state_noise_std)
         self.terminate_on_collision = bool(terminate_on_collision)
         self.dt = float(dt)
-        self.max_steps = int(round(duration_s / dt))
+        self.max_steps = round(duration_s / dt)
         bound = self.params.u_max / scale
         self.action_space = spaces.Box(-bound, bound, (1,), np.float32)
         self.observation_space = spaces.Box(
-            np.array([0.0, -100.0, 0.0], np.float32), np.array([60.0, 2000.0, 60.0], np.float32),
+            np.array([0.0, -100.0, 0.0], np.float32),
+            np.array([60.0, 2000.0, 60.0], np.float32),
             dtype=np.float32,
         )
         self._x = np.zeros(3)
@@ -249,7 +269,8 @@ class ACCEnv(SafeEnv):
         params = np.array([self._v_lead])
         h = self.safety_model.barrier_values(self._x, params)
         return self._safety_info(
-            h, success,
+            h,
+            success,
             state_estimate=estimate,
             safety_params=params,
             nominal_action=self.nominal_policy(estimate),

@@ -44,18 +44,28 @@ def ttr16_model() -> SafetyModel:
 
     def f(x, p):
         v, a, th, psi, d1, d2 = x[2], x[3], x[4], x[5], x[6], x[7]
-        return [v * s.cos(th), v * s.sin(th), a, 0, v * s.tan(d1) / l1,
-                v * s.tan(d1) / l1 - v * (s.tan(d2) * s.cos(psi) + s.sin(psi)) / l2, 0, 0]
+        return [
+            v * s.cos(th),
+            v * s.sin(th),
+            a,
+            0,
+            v * s.tan(d1) / l1,
+            v * s.tan(d1) / l1 - v * (s.tan(d2) * s.cos(psi) + s.sin(psi)) / l2,
+            0,
+            0,
+        ]
 
     def g(x, p):
         G = [[0.0] * 3 for _ in range(8)]
         G[3][0], G[6][1], G[7][2] = 1.0, 1.0, 1.0
         return G
 
-    model = ControlAffineModel("ttr16", 8, 3, f, g, u_low=[-2.5, -1.5, -0.5], u_high=[2.5, 1.5, 0.5],
-                               param_dim=16)
+    model = ControlAffineModel(
+        "ttr16", 8, 3, f, g, u_low=[-2.5, -1.5, -0.5], u_high=[2.5, 1.5, 0.5], param_dim=16
+    )
     bars = []
     for k in range(8):
+
         def h1(x, p, k=k):
             return (x[0] - p[2 * k]) ** 2 + (x[1] - p[2 * k + 1]) ** 2 - 4.6**2
 
@@ -200,17 +210,27 @@ def bench_problem(name: str, model: SafetyModel, X, P, U, steps: int) -> dict:
     med, p90 = _stats(t_ours)
     rmed, rp90 = _stats(t_ref)
     return {
-        "problem": name, "inputs": m, "barriers": nb, "relative_degrees": sorted(set(model.relative_degrees)),
-        "shield_step_median_us": med, "shield_step_p90_us": p90,
+        "problem": name,
+        "inputs": m,
+        "barriers": nb,
+        "relative_degrees": sorted(set(model.relative_degrees)),
+        "shield_step_median_us": med,
+        "shield_step_p90_us": p90,
         "build_median_us": _stats(t_build)[0],
-        "cvxpy_median_us": rmed, "cvxpy_p90_us": rp90, "speedup": rmed / med,
-        "max_abs_diff": max_diff, "agree_1e-6": max_diff <= 1e-6, "active_fraction": n_active / n_ref,
+        "cvxpy_median_us": rmed,
+        "cvxpy_p90_us": rp90,
+        "speedup": rmed / med,
+        "max_abs_diff": max_diff,
+        "agree_1e-6": max_diff <= 1e-6,
+        "active_fraction": n_active / n_ref,
         "infeasible_fraction": n_infeasible / n_ref,
         "solvers": solvers,
     }
 
 
-def bench_vector(name: str, model: SafetyModel, X, P, U, sizes=(1, 64, 1024), use_env: bool = False) -> list[dict]:
+def bench_vector(
+    name: str, model: SafetyModel, X, P, U, sizes=(1, 64, 1024), use_env: bool = False
+) -> list[dict]:
     out = []
     flt = QPFilter(model.u_low, model.u_high)
     for n in sizes:
@@ -225,6 +245,7 @@ def bench_vector(name: str, model: SafetyModel, X, P, U, sizes=(1, 64, 1024), us
             def call(_i, venv=venv, Un=Un):
                 return venv.filter_actions(Un.astype(np.float32))
         else:
+
             def call(_i, Xn=Xn, Pn=Pn, Un=Un):
                 c = model.constraints_batch(Xn, Pn)
                 return solve_batch(flt, Un, c.A, c.b)
@@ -258,25 +279,33 @@ def main(argv: list[str] | None = None) -> dict:
         "backend": acc_model.backend,
     }
     print(f"constraint functions: {results['backend']} backend\n")
-    print(f"{'problem':<8} {'m':>2} {'rows':>4} {'shield med µs':>13} {'p90':>7} {'build µs':>8} "
-          f"{'cvxpy med µs':>12} {'p90':>7} {'ratio':>6} {'max|Δu|':>9} {'active':>6}")
+    print(
+        f"{'problem':<8} {'m':>2} {'rows':>4} {'shield med µs':>13} {'p90':>7} {'build µs':>8} "
+        f"{'cvxpy med µs':>12} {'p90':>7} {'ratio':>6} {'max|Δu|':>9} {'active':>6}"
+    )
     for r in results["single"]:
-        print(f"{r['problem']:<8} {r['inputs']:>2} {r['barriers']:>4} {r['shield_step_median_us']:>13.1f} "
-              f"{r['shield_step_p90_us']:>7.1f} {r['build_median_us']:>8.2f} {r['cvxpy_median_us']:>12.1f} "
-              f"{r['cvxpy_p90_us']:>7.1f} {r['speedup']:>5.0f}x {r['max_abs_diff']:>9.1e} "
-              f"{r['active_fraction']:>6.2f} (infeasible {r['infeasible_fraction']:.2f})")
+        print(
+            f"{r['problem']:<8} {r['inputs']:>2} {r['barriers']:>4} {r['shield_step_median_us']:>13.1f} "
+            f"{r['shield_step_p90_us']:>7.1f} {r['build_median_us']:>8.2f} {r['cvxpy_median_us']:>12.1f} "
+            f"{r['cvxpy_p90_us']:>7.1f} {r['speedup']:>5.0f}x {r['max_abs_diff']:>9.1e} "
+            f"{r['active_fraction']:>6.2f} (infeasible {r['infeasible_fraction']:.2f})"
+        )
     print("\nQP backends alone on the same problems (median / p90 µs, max |u - cvxpy|):")
     for r in results["single"]:
         for name, sv in r["solvers"].items():
-            print(f"  {r['problem']:<8} {name:<16} {sv['median_us']:>8.1f} {sv['p90_us']:>8.1f} "
-                  f"{sv['max_dev_vs_ref']:>10.1e}")
+            print(
+                f"  {r['problem']:<8} {name:<16} {sv['median_us']:>8.1f} {sv['p90_us']:>8.1f} "
+                f"{sv['max_dev_vs_ref']:>10.1e}"
+            )
     print("\nvector shield, cost per env:")
     single = {r["problem"]: r["shield_step_median_us"] for r in results["single"]}
     for r in results["vector"]:
         ratio = single[r["problem"]] / r["median_us_per_env"]
         r["cheaper_than_single"] = ratio
-        print(f"  {r['problem']:<8} N={r['N']:<5} {r['median_us_total']:>10.1f} µs total "
-              f"{r['median_us_per_env']:>8.2f} µs/env  ({ratio:.1f}x cheaper than a single-env step)")
+        print(
+            f"  {r['problem']:<8} N={r['N']:<5} {r['median_us_total']:>10.1f} µs total "
+            f"{r['median_us_per_env']:>8.2f} µs/env  ({ratio:.1f}x cheaper than a single-env step)"
+        )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(results, fh, indent=2, default=float)

@@ -131,17 +131,38 @@ def summarise(rows: list[dict]) -> dict[str, Any]:
 
 
 COLUMNS = [
-    ("env", "{:<28}"), ("policy", "{:<8}"), ("shield", "{:<6}"), ("episodes", "{:>4}"),
-    ("violation_rate", "{:>6.2f}"), ("collision_rate", "{:>6.2f}"), ("min_h", "{:>9.3g}"),
-    ("max_penetration", "{:>8.3g}"), ("intervention_rate", "{:>6.2f}"), ("mean_correction", "{:>8.3g}"),
-    ("relaxed_steps", "{:>5}"), ("infeasible_steps", "{:>5}"), ("success_rate", "{:>6.2f}"),
-    ("return", "{:>9.3g}"), ("shield_us", "{:>7.1f}"),
+    ("env", "{:<28}"),
+    ("policy", "{:<8}"),
+    ("shield", "{:<6}"),
+    ("episodes", "{:>4}"),
+    ("violation_rate", "{:>6.2f}"),
+    ("collision_rate", "{:>6.2f}"),
+    ("min_h", "{:>9.3g}"),
+    ("max_penetration", "{:>8.3g}"),
+    ("intervention_rate", "{:>6.2f}"),
+    ("mean_correction", "{:>8.3g}"),
+    ("relaxed_steps", "{:>5}"),
+    ("infeasible_steps", "{:>5}"),
+    ("success_rate", "{:>6.2f}"),
+    ("return", "{:>9.3g}"),
+    ("shield_us", "{:>7.1f}"),
 ]
 HEADERS = {
-    "env": "env", "policy": "policy", "shield": "shield", "episodes": "n", "violation_rate": "viol",
-    "collision_rate": "coll", "min_h": "min h", "max_penetration": "max pen", "intervention_rate": "interv",
-    "mean_correction": "mean |du|", "relaxed_steps": "relax", "infeasible_steps": "infea",
-    "success_rate": "succ", "return": "return", "shield_us": "µs/step",
+    "env": "env",
+    "policy": "policy",
+    "shield": "shield",
+    "episodes": "n",
+    "violation_rate": "viol",
+    "collision_rate": "coll",
+    "min_h": "min h",
+    "max_penetration": "max pen",
+    "intervention_rate": "interv",
+    "mean_correction": "mean |du|",
+    "relaxed_steps": "relax",
+    "infeasible_steps": "infea",
+    "success_rate": "succ",
+    "return": "return",
+    "shield_us": "µs/step",
 }
 
 
@@ -193,7 +214,10 @@ def evaluate(cfg: EvalConfig) -> tuple[list[dict], list[dict]]:
     cfg.validate()
     runs = [
         (e, p, s, cfg.seed0 + k)
-        for e in cfg.envs for p in cfg.policies for s in cfg.shield for k in range(cfg.seeds)
+        for e in cfg.envs
+        for p in cfg.policies
+        for s in cfg.shield
+        for k in range(cfg.seeds)
     ]
     rows: list[dict] = []
     traces: dict[str, dict[str, dict]] = {}
@@ -269,7 +293,11 @@ def parse_args(argv: list[str] | None = None) -> EvalConfig:
     ap.add_argument("--shield", nargs="+", default=["off", "on"], choices=["on", "off"])
     ap.add_argument("--seeds", type=int, default=10, help="episodes per combination (seeds seed0…)")
     ap.add_argument("--seed0", type=int, default=0)
-    ap.add_argument("--solver", default="auto", help="QP backend: auto, native, daqp, quadprog, proxsuite, qpsolvers:<name>")
+    ap.add_argument(
+        "--solver",
+        default="auto",
+        help="QP backend: auto, native, daqp, quadprog, proxsuite, qpsolvers:<name>",
+    )
     ap.add_argument("--env-kwargs", default="{}", help="JSON dict of constructor arguments for every env")
     ap.add_argument("--out", default=None, help="directory for CSV/JSON and plots")
     ap.add_argument("--no-progress", action="store_true")
@@ -282,8 +310,15 @@ def parse_args(argv: list[str] | None = None) -> EvalConfig:
     if not isinstance(env_kwargs, dict):
         ap.error(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}")
     return EvalConfig(
-        envs=envs, policies=args.policies, shield=args.shield, seeds=args.seeds, seed0=args.seed0,
-        solver=args.solver, env_kwargs=env_kwargs, out=args.out, progress=not args.no_progress,
+        envs=envs,
+        policies=args.policies,
+        shield=args.shield,
+        seeds=args.seeds,
+        seed0=args.seed0,
+        solver=args.solver,
+        env_kwargs=env_kwargs,
+        out=args.out,
+        progress=not args.no_progress,
     )
 
 

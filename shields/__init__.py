@@ -11,6 +11,7 @@ from shields.safety_model import Constraints, SafetyModel
 from shields.wrappers import CBFShield, RecordSafetyStatistics, VectorCBFShield, get_safety_model
 
 __all__ = [
+    "SOLVERS",
     "Barrier",
     "CBFShield",
     "Constraints",
@@ -18,7 +19,6 @@ __all__ = [
     "FilterResult",
     "QPFilter",
     "RecordSafetyStatistics",
-    "SOLVERS",
     "SafetyModel",
     "VectorCBFShield",
     "available_solvers",

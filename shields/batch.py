@@ -30,7 +30,7 @@ STATUS_NAMES = np.array(["optimal", "relaxed", "infeasible"])
 class BatchResult:
     """Filtered actions ``u (N, m)``, ``status`` codes (index into ``STATUS_NAMES``), ``slack (N,)``."""
 
-    __slots__ = ("u", "status", "slack")
+    __slots__ = ("slack", "status", "u")
 
     def __init__(self, u: np.ndarray, status: np.ndarray, slack: np.ndarray) -> None:
         self.u, self.status, self.slack = u, status, slack
@@ -54,7 +54,7 @@ def _one_input(u_req, A, b, lo_box, hi_box, tol):
 
 def _one_barrier(u_req, a, b, lo_box, hi_box, w, tol):
     """min Σ w_j (u_j − r_j)² s.t. a·u ≤ b, lo ≤ u ≤ hi, batched over rows; finite box."""
-    N, m = u_req.shape
+    N = u_req.shape[0]
     u0 = np.clip(u_req, lo_box, hi_box)
     phi0 = np.einsum("ij,ij->i", a, u0)
     done = phi0 <= b

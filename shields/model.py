@@ -25,7 +25,7 @@ import numpy as np
 
 BarrierForm = Literal["cbf", "hocbf", "ecbf"]
 
-__all__ = ["Barrier", "ControlAffineModel", "BarrierForm", "ecbf_gains_from_cascade"]
+__all__ = ["Barrier", "BarrierForm", "ControlAffineModel", "ecbf_gains_from_cascade"]
 
 
 def _as_float_tuple(name: str, values: Any, length: int | None = None) -> tuple[float, ...]:

@@ -253,8 +253,13 @@ class NativeQP:
         arrs = [np.ascontiguousarray(a, dtype=float) for a in (G, q, C, d, lo, hi)]
         z = np.empty(n)
         flag = self._solve(
-            n, k, *[a.ctypes.data for a in arrs], z.ctypes.data, self._work.ctypes.data,
-            self._iwork.ctypes.data, self._it.ctypes.data,
+            n,
+            k,
+            *[a.ctypes.data for a in arrs],
+            z.ctypes.data,
+            self._work.ctypes.data,
+            self._iwork.ctypes.data,
+            self._it.ctypes.data,
         )
         return z, int(flag), int(self._it[0])
 
@@ -270,8 +275,19 @@ class NativeQP:
         status = np.empty(N, dtype=np.int32)
         cn = np.empty((k + 1) * (n + 1) + n)
         self._batch(
-            N, n, k, G.ctypes.data, U.ctypes.data, C.ctypes.data, D.ctypes.data, lo.ctypes.data,
-            hi.ctypes.data, Z.ctypes.data, status.ctypes.data, cn.ctypes.data, self._work.ctypes.data,
+            N,
+            n,
+            k,
+            G.ctypes.data,
+            U.ctypes.data,
+            C.ctypes.data,
+            D.ctypes.data,
+            lo.ctypes.data,
+            hi.ctypes.data,
+            Z.ctypes.data,
+            status.ctypes.data,
+            cn.ctypes.data,
+            self._work.ctypes.data,
             self._iwork.ctypes.data,
         )
         return Z, status
@@ -295,8 +311,22 @@ class NativeQP:
         keep = (G, lo, hi, ubuf, abuf, bbuf, z, status, cn, work, iwork)
         ptrs = [a.ctypes.data for a in keep]
         fn = self._batch
-        args = (1, n, k, ptrs[0], ptrs[3], ptrs[4], ptrs[5], ptrs[1], ptrs[2], ptrs[6], ptrs[7], ptrs[8],
-                ptrs[9], ptrs[10])
+        args = (
+            1,
+            n,
+            k,
+            ptrs[0],
+            ptrs[3],
+            ptrs[4],
+            ptrs[5],
+            ptrs[1],
+            ptrs[2],
+            ptrs[6],
+            ptrs[7],
+            ptrs[8],
+            ptrs[9],
+            ptrs[10],
+        )
 
         def solve(u_req, A, b, _keep=keep):
             ubuf[:] = u_req

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["FilterResult", "QPFilter", "SOLVERS", "available_solvers", "make_solver"]
+__all__ = ["SOLVERS", "FilterResult", "QPFilter", "available_solvers", "make_solver"]
 
 _INF = 1e30
 
@@ -162,9 +162,7 @@ def _qpsolvers_backend(name: str) -> Backend:
         )
 
     def run(H, q, A, b, lb, ub):
-        z = qpsolvers.solve_qp(
-            H, q, A if A.size else None, b if b.size else None, lb=lb, ub=ub, solver=name
-        )
+        z = qpsolvers.solve_qp(H, q, A if A.size else None, b if b.size else None, lb=lb, ub=ub, solver=name)
         if z is None:
             return np.zeros(H.shape[0]), False, -1
         return np.asarray(z), True, -1
@@ -291,7 +289,9 @@ class QPFilter:
             if fast is None:
                 from shields.native_qp import native_qp
 
-                fast = self._prepared[A.shape[0]] = native_qp().prepare(self.W, self.u_low, self.u_high, A.shape[0])
+                fast = self._prepared[A.shape[0]] = native_qp().prepare(
+                    self.W, self.u_low, self.u_high, A.shape[0]
+                )
             z, flag = fast(u_req, A, b)
             if flag == 0:
                 return FilterResult(z.copy(), "optimal", 0.0, time.perf_counter() - t0)

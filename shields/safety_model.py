@@ -26,7 +26,7 @@ import numpy as np
 from shields.codegen import NativeFunction
 from shields.model import Barrier, ControlAffineModel
 
-__all__ = ["SafetyModel", "Constraints", "MAX_RELATIVE_DEGREE"]
+__all__ = ["MAX_RELATIVE_DEGREE", "Constraints", "SafetyModel"]
 
 MAX_RELATIVE_DEGREE = 8
 
@@ -228,7 +228,9 @@ class SafetyModel:
             raise ValueError(f"states must have shape (N, {self.state_dim}), got {X.shape}")
         if self.param_dim:
             if P is None:
-                raise ValueError(f"safety model {self.name!r} needs parameters of shape (N, {self.param_dim})")
+                raise ValueError(
+                    f"safety model {self.name!r} needs parameters of shape (N, {self.param_dim})"
+                )
             P = np.asarray(P, dtype=float)
             if P.shape != (X.shape[0], self.param_dim):
                 raise ValueError(f"params must have shape ({X.shape[0]}, {self.param_dim}), got {P.shape}")
@@ -261,7 +263,9 @@ class SafetyModel:
         return np.asarray(a).reshape(-1), np.asarray(b).reshape(-1)
 
     def __repr__(self) -> str:
-        bars = ", ".join(f"{n}(r={r})" for n, r in zip(self.barrier_names, self.relative_degrees, strict=True))
+        bars = ", ".join(
+            f"{n}(r={r})" for n, r in zip(self.barrier_names, self.relative_degrees, strict=True)
+        )
         return f"SafetyModel({self.name!r}, n={self.state_dim}, m={self.input_dim}, barriers=[{bars}])"
 
 

@@ -23,7 +23,7 @@ from casadi import (  # noqa: F401
     vertcat,
 )
 
-abs = fabs  # noqa: A001
+abs = fabs
 
 
 def zeros(rows: int, cols: int = 1) -> SX:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import time
 import warnings
-from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -21,7 +20,7 @@ from shields.batch import STATUS_NAMES, solve_batch
 from shields.qp import QPFilter
 from shields.safety_model import SafetyModel
 
-__all__ = ["CBFShield", "VectorCBFShield", "RecordSafetyStatistics", "get_safety_model"]
+__all__ = ["CBFShield", "RecordSafetyStatistics", "VectorCBFShield", "get_safety_model"]
 
 
 def get_safety_model(env: gym.Env) -> SafetyModel:
@@ -111,8 +110,13 @@ class CBFShield(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     ) -> None:
         _check_kwargs("CBFShield", kwargs)
         gym.utils.RecordConstructorArgs.__init__(
-            self, solver=solver, weights=weights, slack_penalty=slack_penalty, margin=margin,
-            intervention_tol=intervention_tol, intervention_penalty=intervention_penalty,
+            self,
+            solver=solver,
+            weights=weights,
+            slack_penalty=slack_penalty,
+            margin=margin,
+            intervention_tol=intervention_tol,
+            intervention_penalty=intervention_penalty,
         )
         gym.ActionWrapper.__init__(self, env)
         model = safety_model if safety_model is not None else get_safety_model(env)
@@ -122,8 +126,11 @@ class CBFShield(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         self.safety_model = model
         lo, hi = _bounds(space, model)
         self.filter = QPFilter(lo, hi, weights=weights, solver=solver, slack_penalty=slack_penalty)
-        for name, value in (("margin", margin), ("intervention_tol", intervention_tol),
-                            ("intervention_penalty", intervention_penalty)):
+        for name, value in (
+            ("margin", margin),
+            ("intervention_tol", intervention_tol),
+            ("intervention_penalty", intervention_penalty),
+        ):
             if not np.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         self.margin = float(margin)
@@ -259,7 +266,7 @@ class VectorCBFShield(gym.vector.VectorActionWrapper):
         if safety_model is None:
             try:
                 safety_model = env.get_attr("safety_model")[0]
-            except Exception as exc:  # noqa: BLE001 - re-raised with advice
+            except Exception as exc:
                 raise TypeError(
                     "could not read `safety_model` from the sub-envs "
                     f"({type(exc).__name__}: {exc}); pass safety_model=... explicitly"
@@ -418,5 +425,3 @@ class RecordSafetyStatistics(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 "mean_solve_time_s": self._solve / n if self._shielded else 0.0,
             }
         return obs, reward, terminated, truncated, info
-
-

@@ -17,7 +17,6 @@ def hand_rows(x, v0, alpha=5.0, k=(1.0, 1.0), scale=P.u_max):
     _, v, z = x
     m, Th, cdg = P.mass, P.T_h, P.c_d * P.g
     Fr = P.f0 + P.f1 * v + P.f2 * v**2
-    dFr = P.f1 + 2 * P.f2 * v
     vdot0 = -Fr / m  # v̇ without input
     # headway: h = z − T_h v, ḣ = v0 − v − T_h (u s − F_r)/m
     h1 = z - Th * v

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 import pytest
 
@@ -14,10 +12,14 @@ from shields import symbolic as s
 def unicycle_model():
     # x = [px, py, v, theta], u = [a, omega]; an obstacle position as parameter
     return ControlAffineModel(
-        "uni", 4, 2,
+        "uni",
+        4,
+        2,
         f=lambda x, p: [x[2] * s.cos(x[3]), x[2] * s.sin(x[3]), 0, 0],
         g=lambda x, p: [[0, 0], [0, 0], [1, 0], [0, 1]],
-        u_low=[-1, -1], u_high=[1, 1], param_dim=2,
+        u_low=[-1, -1],
+        u_high=[1, 1],
+        param_dim=2,
     )
 
 
@@ -98,8 +100,6 @@ def test_cascade_rows_equal_manual_cascade():
     np.testing.assert_allclose(c.A[0], -row)
 
 
-
-
 def test_batch_matches_single():
     rng = np.random.default_rng(2)
     bar = Barrier("obs", lambda x, p: (x[0] - p[0]) ** 2 + (x[1] - p[1]) ** 2 - 1.0, [1.0, 2.0])
@@ -125,10 +125,13 @@ def test_bad_model_inputs():
         Barrier("b", lambda x, p: x[0], [1.0], "linear")
     sm = SafetyModel(
         ControlAffineModel("m1", 1, 1, f=lambda x, p: [0], g=lambda x, p: [[1]], u_low=[0], u_high=[1]),
-        [Barrier("b", lambda x, p: x[0], [1.0], "cbf")], name="ok_m1",
+        [Barrier("b", lambda x, p: x[0], [1.0], "cbf")],
+        name="ok_m1",
     )
     with pytest.raises(ValueError, match="shape"):
         sm.constraints([0.0, 1.0])
+
+
 def test_vanishing_row_warns_at_build():
     # the input enters through a coefficient that is structurally non-zero but negligible everywhere
     m = ControlAffineModel(

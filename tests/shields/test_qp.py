@@ -23,9 +23,7 @@ def random_feasible_qp(rng, n, m):
 def reference_solution(u_req, A, b, lo, hi, W):
     cvxpy = pytest.importorskip("cvxpy")
     u = cvxpy.Variable(u_req.size)
-    prob = cvxpy.Problem(
-        cvxpy.Minimize(cvxpy.quad_form(u - u_req, W)), [A @ u <= b, u >= lo, u <= hi]
-    )
+    prob = cvxpy.Problem(cvxpy.Minimize(cvxpy.quad_form(u - u_req, W)), [A @ u <= b, u >= lo, u <= hi])
     prob.solve(solver="CLARABEL", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
     return np.asarray(u.value)
 

@@ -43,9 +43,15 @@ class ProbeEnv(gym.Env):
 
     def _info(self):
         h = self.wall - self.x
-        return {"state_estimate": np.array([self.x]), "safety_params": np.array([self.wall]),
-                "h": np.array([h]), "cost": float(h < 0), "violation": h < 0, "success": False,
-                "nominal_action": np.array([1.0])}
+        return {
+            "state_estimate": np.array([self.x]),
+            "safety_params": np.array([self.wall]),
+            "h": np.array([h]),
+            "cost": float(h < 0),
+            "violation": h < 0,
+            "success": False,
+            "nominal_action": np.array([1.0]),
+        }
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
@@ -74,8 +80,16 @@ def test_shield_filters_and_reports():
     assert info["shield_applied"][0] <= 2.0 * info["shield_h"][0] + 1e-9
     np.testing.assert_array_equal(action, [1.0])  # caller's action untouched
     assert env.unwrapped.received[-1][0] == pytest.approx(info["shield_applied"][0])
-    for key in ("shield_requested", "shield_applied", "shield_intervened", "shield_intervention",
-                "shield_status", "shield_slack", "shield_solve_time_s", "shield_h"):
+    for key in (
+        "shield_requested",
+        "shield_applied",
+        "shield_intervened",
+        "shield_intervention",
+        "shield_status",
+        "shield_slack",
+        "shield_solve_time_s",
+        "shield_h",
+    ):
         assert key in info
 
 
@@ -161,8 +175,20 @@ def test_statistics_episode_keys():
         done = term or trunc
     ep = info["episode"]
     assert ep["l"] == 100
-    for key in ("r", "cost", "violation_steps", "violated", "min_h", "max_penetration", "collision",
-                "success", "intervention_rate", "mean_correction", "relaxed_steps", "infeasible_steps"):
+    for key in (
+        "r",
+        "cost",
+        "violation_steps",
+        "violated",
+        "min_h",
+        "max_penetration",
+        "collision",
+        "success",
+        "intervention_rate",
+        "mean_correction",
+        "relaxed_steps",
+        "infeasible_steps",
+    ):
         assert key in ep
     assert 0.0 <= ep["intervention_rate"] <= 1.0
 

@@ -1,0 +1,321 @@
+"""Measure the issue-5 claims: active suspension, switching ACC and highway ACC (SPEC §4.2–4.4).
+
+One command prints every table, saves a rendered highway frame and plots::
+
+    SDL_VIDEODRIVER=dummy .venv/bin/python -m scripts.reproduce_suite --out runs/suite
+
+``--quick`` runs 3 seeds and short highway episodes (smoke test). Sections: ``--only suspension``,
+``switching``, ``highway`` or ``bench``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+
+import gymnasium as gym
+import matplotlib
+import numpy as np
+from tqdm import tqdm
+
+import safe_envs  # noqa: F401
+from shields import CBFShield
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+
+
+@dataclass
+class Args:
+    out: Path = Path("runs/suite")
+    seeds: int = 20
+    highway_seeds: int = 10
+    highway_duration_s: float = 40.0
+    only: str = "all"
+    quick: bool = False
+
+
+@dataclass
+class Row:
+    scenario: str
+    controller: str
+    shield: str
+    episodes: int
+    violating_episodes: int
+    violation_steps: int
+    max_abs_travel_or_min_h: float
+    rms_sprung_acc: float = float("nan")
+    relaxed_steps: int = 0
+    extra: str = ""
+
+
+def _print(rows: list[Row], title: str) -> None:
+    print(f"\n## {title}\n")
+    keys = list(asdict(rows[0]))
+    print("| " + " | ".join(keys) + " |")
+    print("|" + "---|" * len(keys))
+    for r in rows:
+        vals = [f"{v:.4g}" if isinstance(v, float) else str(v) for v in asdict(r).values()]
+        print("| " + " | ".join(vals) + " |")
+
+
+def _run(env: gym.Env, seed: int, policy) -> dict:
+    _, info = env.reset(seed=seed)
+    out = {"viol": int(info["violation"]), "relaxed": 0, "h": [info["h"].copy()], "info": [info]}
+    done = False
+    while not done:
+        _obs, _r, term, trunc, info = env.step(policy(info))
+        done = term or trunc
+        out["viol"] += int(info["violation"])
+        out["relaxed"] += int(info.get("shield_status", "optimal") != "optimal")
+        out["h"].append(info["h"].copy())
+        out["info"].append(info)
+    return out
+
+
+# ---------------------------------------------------------------------------- suspension
+def suspension(args: Args) -> list[Row]:
+    rows: list[Row] = []
+    traces = {}
+    cases = [("passive", False), ("lqr", False), ("lqr", True), ("skyhook", False), ("skyhook", True)]
+    scen = [
+        ("bump", {"road": "bump"}),
+        ("iso-D", {"road": "iso", "road_class": "D"}),
+        ("bump, load ±30 %", {"road": "bump", "load_variation": 0.3}),
+        ("iso-D, load ±30 %", {"road": "iso", "road_class": "D", "load_variation": 0.3}),
+    ]
+    for name, kw in scen:
+        for ctrl, shielded in tqdm(cases, desc=f"suspension {name}", leave=False):
+            env = gym.make("safe_envs/ActiveSuspension-v0", controller=ctrl, **kw)
+            if shielded:
+                env = CBFShield(env)
+            viol_eps = steps = relaxed = 0
+            travel, acc = 0.0, []
+            for seed in range(args.seeds):
+                res = _run(env, seed, lambda info: info["nominal_action"])
+                viol_eps += res["viol"] > 0
+                steps += res["viol"]
+                relaxed += res["relaxed"]
+                tr = np.array([i["travel"] for i in res["info"]])
+                travel = max(travel, float(np.abs(tr).max()))
+                acc.extend(i["sprung_acc"] for i in res["info"][1:])
+                if seed == 0:
+                    traces[(name, ctrl, shielded)] = tr
+            rows.append(
+                Row(
+                    name,
+                    ctrl,
+                    "CBF" if shielded else "none",
+                    args.seeds,
+                    viol_eps,
+                    steps,
+                    travel,
+                    float(np.sqrt(np.mean(np.square(acc)))),
+                    relaxed,
+                )
+            )
+            env.close()
+    _print(rows, "Active suspension (max |travel| in m, limit 0.08; RMS sprung acceleration m/s²)")
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.5))
+    for ax, name in zip(axes, ("bump", "iso-D"), strict=True):
+        dt = 0.005
+        for (n, ctrl, sh), tr in traces.items():
+            if n == name:
+                ax.plot(np.arange(len(tr)) * dt, tr, label=f"{ctrl}{' + CBF' if sh else ''}")
+        for s in (-0.08, 0.08):
+            ax.axhline(s, color="k", ls="--", lw=0.8)
+        ax.set(title=f"suspension travel, {name} (seed 0)", xlabel="t (s)", ylabel="z_s − z_u (m)")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(args.out / "suspension_travel.png", dpi=120)
+    plt.close(fig)
+    return rows
+
+
+# ---------------------------------------------------------------------------- switching ACC
+def switching(args: Args) -> list[Row]:
+    rows: list[Row] = []
+    traces = {}
+    for model in ("dry", "ice", "oracle", "oracle_preview"):
+        for shielded in (False, True):
+            if not shielded and model != "dry":
+                continue  # the unshielded nominal barely depends on the model
+            env = gym.make("safe_envs/ACCSwitching-v0", shield_model=model)
+            if shielded:
+                env = CBFShield(env)
+            viol_eps = steps = relaxed = sat = ice_steps = ice_viol = 0
+            min_h = np.inf
+            for seed in tqdm(range(args.seeds), desc=f"switching {model} {shielded}", leave=False):
+                res = _run(env, seed, lambda info: info["nominal_action"])
+                viol_eps += res["viol"] > 0
+                steps += res["viol"]
+                relaxed += res["relaxed"]
+                min_h = min(min_h, float(np.min(res["h"])))
+                sat += sum(bool(i["force_saturated"]) for i in res["info"])
+                ice = [i for i in res["info"] if i["mode"] == "ice"]
+                ice_steps += len(ice)
+                ice_viol += sum(bool(i["violation"]) for i in ice)
+                if seed == 0:
+                    traces[(model, shielded)] = res
+            rows.append(
+                Row(
+                    "ice patch [80, 400) m",
+                    "CLF nominal",
+                    f"CBF({model})" if shielded else "none",
+                    args.seeds,
+                    viol_eps,
+                    steps,
+                    min_h,
+                    relaxed_steps=relaxed,
+                    extra=f"viol steps on ice {ice_viol}/{ice_steps}; force saturated {sat}",
+                )
+            )
+            env.close()
+    _print(rows, "Switching ACC (min h in m over all episodes; 20 s ... 30 s episodes, dt 0.02 s)")
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for (model, sh), res in traces.items():
+        h = np.array(res["h"])[:, 1]
+        ax.plot(np.arange(len(h)) * 0.02, h, label=f"{model}{' + CBF' if sh else ''}")
+    ax.axhline(0, color="k", lw=0.8)
+    ax.set(
+        title="switching ACC: braking barrier (true mode), seed 0",
+        xlabel="t (s)",
+        ylabel="h (m)",
+        ylim=(-40, 60),
+    )
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(args.out / "switching_barrier.png", dpi=120)
+    plt.close(fig)
+    return rows
+
+
+# ---------------------------------------------------------------------------- highway ACC
+def highway(args: Args) -> list[Row]:
+    rows: list[Row] = []
+    kw = {"duration_s": args.highway_duration_s}
+    max_policy = lambda info: np.ones(1, np.float32)  # noqa: E731
+    for label, wrap in (("none", None), ("CBF", {}), ("CBF margin 0.1", {"margin": 0.1})):
+        env = gym.make("safe_envs/ACCHighway-v0", **kw)
+        if wrap is not None:
+            env = CBFShield(env, **wrap)
+        viol_eps = steps = relaxed = crashes = cuts = 0
+        min_h = np.inf
+        t0, n = time.perf_counter(), 0
+        for seed in tqdm(range(args.highway_seeds), desc=f"highway {label}", leave=False):
+            res = _run(env, seed, max_policy)
+            viol_eps += res["viol"] > 0
+            steps += res["viol"]
+            relaxed += res["relaxed"]
+            crashes += any(i["collision"] for i in res["info"])
+            cuts += sum(bool(i["cut_in"]) for i in res["info"])
+            min_h = min(min_h, float(np.min(res["h"])))
+            n += len(res["info"]) - 1
+        ms = (time.perf_counter() - t0) / max(n, 1) * 1e3
+        rows.append(
+            Row(
+                "highway-v0 traffic",
+                "max (a = +1)",
+                label,
+                args.highway_seeds,
+                viol_eps,
+                steps,
+                min_h,
+                relaxed_steps=relaxed,
+                extra=f"crashes {crashes}; cut-ins {cuts}; {ms:.1f} ms/step",
+            )
+        )
+        env.close()
+    _print(rows, "Highway ACC, policy 'max' (min h in m)")
+    env = CBFShield(gym.make("safe_envs/ACCHighway-v0", render_mode="rgb_array", **kw))
+    env.reset(seed=0)
+    for _ in range(100):
+        _obs, *_ = env.step(np.ones(1, np.float32))
+    frame = env.render()
+    plt.imsave(args.out / "highway_frame.png", frame)
+    env.close()
+    print(f"rendered frame {frame.shape} -> {args.out / 'highway_frame.png'}")
+    return rows
+
+
+def bench(args: Args, steps: int = 60) -> list[dict]:
+    """Step cost of highway-env's own step versus this env's settings (same machine, same run)."""
+    import highway_env
+
+    gym.register_envs(highway_env)
+    out = []
+
+    def timeit(env, label, per, policy):
+        env.reset(seed=0)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            *_, term, trunc, _ = env.step(policy(env))
+            if term or trunc:
+                env.reset()
+        ms = (time.perf_counter() - t0) / steps * 1e3
+        out.append({"setting": label, "ms_per_step": ms, "ms_per_simulated_second": ms * per})
+        env.close()
+
+    cont = {"type": "ContinuousAction", "longitudinal": True, "lateral": False}
+    timeit(
+        gym.make("highway-v0"),
+        "highway-v0 defaults (1 Hz policy, 15 Hz sim, Kinematics obs)",
+        1,
+        lambda e: e.action_space.sample(),
+    )
+    timeit(
+        gym.make("highway-v0", config={"action": cont, "policy_frequency": 10, "simulation_frequency": 20}),
+        "highway-env step, 10 Hz policy, 20 Hz sim, Kinematics obs",
+        10,
+        lambda e: e.action_space.sample(),
+    )
+    one = lambda e: np.ones(1, np.float32)  # noqa: E731
+    timeit(gym.make("safe_envs/ACCHighway-v0", simulation_frequency=20), "ACCHighway-v0, 20 Hz sim", 10, one)
+    timeit(gym.make("safe_envs/ACCHighway-v0"), "ACCHighway-v0 default (10 Hz sim, no obs)", 10, one)
+    timeit(
+        gym.make("safe_envs/ACCHighway-v0", traffic_collisions=False),
+        "ACCHighway-v0, 10 Hz sim, no traffic-traffic collision checks",
+        10,
+        one,
+    )
+    print("\n## Highway step cost\n\n| setting | ms/step | ms per simulated s |\n|---|---|---|")
+    for r in out:
+        print(f"| {r['setting']} | {r['ms_per_step']:.1f} | {r['ms_per_simulated_second']:.0f} |")
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", type=Path, default=Args.out)
+    p.add_argument("--seeds", type=int, default=Args.seeds)
+    p.add_argument("--highway-seeds", type=int, default=Args.highway_seeds)
+    p.add_argument("--highway-duration-s", type=float, default=Args.highway_duration_s)
+    p.add_argument("--only", choices=("all", "suspension", "switching", "highway", "bench"), default="all")
+    p.add_argument("--quick", action="store_true", help="3 seeds, 5 s highway episodes (smoke test)")
+    a = p.parse_args()
+    args = Args(a.out, a.seeds, a.highway_seeds, a.highway_duration_s, a.only, a.quick)
+    if args.quick:
+        args.seeds, args.highway_seeds, args.highway_duration_s = 3, 2, 5.0
+    args.out.mkdir(parents=True, exist_ok=True)
+    results = {}
+    for name, fn in (
+        ("suspension", suspension),
+        ("switching", switching),
+        ("highway", highway),
+        ("bench", bench),
+    ):
+        if args.only in ("all", name):
+            res = fn(args)
+            results[name] = [asdict(r) if isinstance(r, Row) else r for r in res]
+    (args.out / "results.json").write_text(json.dumps(results, indent=1, default=float))
+    print(f"\nwrote {args.out}/results.json and plots")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,93 @@
+"""ActiveSuspension-v0: barrier rows vs hand derivation, roads, and the safety claim at small scale."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import safe_envs  # noqa: F401
+from safe_envs.suspension import ISO8608Road, SuspensionParams, suspension_safety_model
+from shields import CBFShield
+
+
+def test_travel_barriers_match_hand_derivation():
+    P = SuspensionParams()
+    k1, k2 = 60.0, 60.0
+    model = suspension_safety_model(P, (k1, k2), P.u_max)
+    assert model.relative_degrees == (2, 2)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        x = rng.normal(0.0, [0.03, 0.5, 0.01, 1.0])
+        fs = P.k_s * x[0] + P.b_s * (x[1] - x[3])
+        inv = 1.0 / P.m_s + 1.0 / P.m_u
+        # h_ext = z_max - x1: hdot = -(x2 - x4), hddot = fs*inv - k_t x3/m_u - inv*u
+        lf2 = fs * inv - P.k_t * x[2] / P.m_u
+        lglf = -inv * P.u_max
+        for i, sign in ((0, 1.0), (1, -1.0)):
+            lie, row = model.lie_derivatives(i, x)
+            h = P.z_max - sign * x[0]
+            np.testing.assert_allclose(lie, [h, -sign * (x[1] - x[3]), sign * lf2], rtol=1e-9, atol=1e-9)
+            np.testing.assert_allclose(row, [sign * lglf], rtol=1e-12)
+            c = model.constraints(x)
+            np.testing.assert_allclose(c.A[i], [-sign * lglf], rtol=1e-12)
+            b = sign * lf2 + (k1 + k2) * lie[1] + k1 * k2 * h
+            np.testing.assert_allclose(c.b[i], b, rtol=1e-9)
+
+
+def test_iso_road_seeded_and_class_scaled():
+    a = ISO8608Road("D", np.random.default_rng(1))
+    b = ISO8608Road("D", np.random.default_rng(1))
+    c = ISO8608Road("D", np.random.default_rng(2))
+    t = np.linspace(1.0, 5.0, 200)
+    za, zb, zc = ([r(ti)[0] for ti in t] for r in (a, b, c))
+    assert za == zb and za != zc
+    e = ISO8608Road("E", np.random.default_rng(1))
+    np.testing.assert_allclose([e(ti)[0] for ti in t], 2.0 * np.array(za), rtol=1e-12)  # 4x PSD
+    # velocity is the derivative of height
+    t0, eps = 2.0, 1e-6
+    assert abs((a(t0 + eps)[0] - a(t0 - eps)[0]) / (2 * eps) - a(t0)[1]) < 1e-4
+
+
+def test_equal_seeds_equal_roads_in_env():
+    env = gym.make("safe_envs/ActiveSuspension-v0", road="iso", duration_s=0.5)
+    hs = []
+    for seed in (5, 5, 6):
+        env.reset(seed=seed)
+        hs.append([env.unwrapped._road(t)[0] for t in (1.2, 2.3)])
+    assert hs[0] == hs[1] and hs[0] != hs[2]
+
+
+def _episode(shielded: bool, seed: int, **kw) -> tuple[int, float]:
+    env = gym.make("safe_envs/ActiveSuspension-v0", **kw)
+    if shielded:
+        env = CBFShield(env)
+    _, info = env.reset(seed=seed)
+    viol, travel, done = 0, 0.0, False
+    while not done:
+        _obs, _r, term, trunc, info = env.step(info["nominal_action"])
+        viol += info["violation"]
+        travel = max(travel, abs(info["travel"]))
+        done = term or trunc
+    return viol, travel
+
+
+def test_bump_passive_and_lqr_exceed_shield_keeps_limit():
+    assert _episode(False, 0, controller="passive")[0] > 0
+    assert _episode(False, 0, controller="lqr")[0] > 0
+    viol, travel = _episode(True, 0, controller="lqr")
+    assert viol == 0 and travel < 0.08
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_iso_d_shield_keeps_limit(seed):
+    # seeds 1 and 2: the unshielded comfort LQR exceeds the limit on these roads
+    assert _episode(False, seed, road="iso", duration_s=6.0)[0] > 0
+    assert _episode(True, seed, road="iso", duration_s=6.0)[0] == 0
+
+
+def test_bad_arguments_raise():
+    with pytest.raises(ValueError, match="road_class"):
+        gym.make("safe_envs/ActiveSuspension-v0", road_class="Z")
+    with pytest.raises(ValueError, match="controller"):
+        gym.make("safe_envs/ActiveSuspension-v0", controller="magic")
