@@ -37,13 +37,19 @@ class TrainConfig:
     shield: bool = True
     intervention_penalty: float = 0.0
     eval_episodes: int = 5
+    torch_threads: int = (
+        1  # tiny MLPs: 1 thread measured 0.66 ms vs 4.4 ms (2 threads) per 256x256 layer here
+    )
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     out: str | None = None
 
 
 def build_agent(cfg: TrainConfig, env):
     import stable_baselines3 as sb3
+    import torch
 
+    if cfg.torch_threads > 0:
+        torch.set_num_threads(cfg.torch_threads)
     if cfg.algo not in ALGOS:
         raise ValueError(f"algo must be one of {ALGOS}, got {cfg.algo!r}")
     cls = {"sac": sb3.SAC, "td3": sb3.TD3, "ppo": sb3.PPO}[cfg.algo]
@@ -124,6 +130,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--no-shield", action="store_true")
     ap.add_argument("--intervention-penalty", type=float, default=0.0)
     ap.add_argument("--eval-episodes", type=int, default=5)
+    ap.add_argument("--torch-threads", type=int, default=1, help="torch threads (0: torch's default)")
     ap.add_argument("--env-kwargs", default="{}", help="JSON dict of constructor arguments")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
