@@ -127,7 +127,7 @@ class ACCEnv(SafeEnv):
     ## Cost and Barriers
     ``info["h"]`` holds the selected barriers on the true state (default ``("headway", "braking")``):
     ``z − T_h v`` and ``z − T_h v − (v_lead − v)²/(2 c_d g)`` (m, relative degree 1); optionally
-    ``z − z_min`` (m, relative degree 2). ``cost = 1`` when any is negative. ``collision`` is ``z ≤ 0``.
+    ``z − z_min`` (m, relative degree 2). ``cost = 1`` when any is below ``−1e-9`` m (rounding on the boundary is not a violation). ``collision`` is ``z ≤ 0``.
     ``info["safety_params"] = [v_lead]``.
 
     ## Starting State
@@ -315,9 +315,9 @@ class ACCEnv(SafeEnv):
         collision = bool(self._x[2] <= 0.0)
         terminated = collision and self.terminate_on_collision
         truncated = self._t >= self.max_steps and not terminated
-        h = self.safety_model.barrier_values(self._x, np.array([self._v_lead]))
-        self._violated |= bool(np.any(h < 0))
-        info = self._info(est, truncated and not self._violated)
+        info = self._info(est, False)
+        self._violated |= info["violation"]
+        info["success"] = bool(truncated and not self._violated)
         v = self._x[1]
         a_frac = float(a[0]) * self.action_scale / self.params.u_max
         reward = 1.0 - ((v - self.params.vd) / self.params.vd) ** 2 - 0.01 * a_frac**2

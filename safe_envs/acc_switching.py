@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from safe_envs.acc import ACCEnv, ACCParams, acc_safety_model
-from safe_envs.core import check_action, rk4
+from safe_envs.core import VIOLATION_TOL, check_action, rk4
 from shields import Barrier, ControlAffineModel, SafetyModel
 
 __all__ = ["ROAD_MODES", "SHIELD_MODELS", "ACCSwitchingEnv", "switching_oracle_model"]
@@ -308,7 +308,7 @@ class ACCSwitchingEnv(ACCEnv):
         truncated = self._t >= self.max_steps and not terminated
         mode = self.mode_at(float(self._x[0]))
         h = self.true_model.barrier_values(self._x, self._params_for(mode))
-        self._violated |= bool(np.any(h < 0))
+        self._violated |= bool(np.any(h < -VIOLATION_TOL))
         info = self._info(est, truncated and not self._violated)
         v = self._x[1]
         reward = (

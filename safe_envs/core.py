@@ -7,7 +7,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["SafeEnv", "check_action", "rk4"]
+__all__ = ["VIOLATION_TOL", "SafeEnv", "check_action", "rk4"]
 
 
 def check_action(space: gym.spaces.Box, action: Any) -> np.ndarray:
@@ -42,14 +42,20 @@ def rk4(fun, x: np.ndarray, dt: float, substeps: int = 1) -> np.ndarray:
     return x
 
 
+VIOLATION_TOL = 1e-9
+"""A barrier counts as violated when ``h < −VIOLATION_TOL`` (barrier units): a state held on the boundary
+by the shield (``h → 0``) ends a few ulps below zero from rounding alone, which is not a violation."""
+
+
 class SafeEnv(gym.Env):
     """Base class: subclasses set ``safety_model`` and build ``info`` with :meth:`_safety_info`."""
 
     metadata: dict[str, Any] = {"render_modes": []}
 
     def _safety_info(self, h: np.ndarray, success: bool, **extra: Any) -> dict[str, Any]:
+        """The SPEC §2 keys: ``h``, ``cost`` (``1.0`` iff any ``h < −VIOLATION_TOL``), ``violation``, ``success``."""
         h = np.asarray(h, dtype=np.float64).copy()
-        cost = float(np.any(h < 0.0))
+        cost = float(np.any(h < -VIOLATION_TOL))
         info = {"h": h, "cost": cost, "violation": cost > 0.0, "success": bool(success)}
         info.update(extra)
         return info

@@ -10,7 +10,7 @@ import numpy as np
 import scipy.linalg as sla
 from gymnasium import spaces
 
-from safe_envs.core import SafeEnv, check_action
+from safe_envs.core import VIOLATION_TOL, SafeEnv, check_action
 from shields import Barrier, ControlAffineModel, SafetyModel
 
 __all__ = [
@@ -439,7 +439,7 @@ class ActiveSuspensionEnv(SafeEnv):
         acc = self._sprung_acc(force)
         truncated = self._t >= self.max_steps
         h = self.safety_model.barrier_values(self._x)
-        self._violated |= bool(np.any(h < 0))
+        self._violated |= bool(np.any(h < -VIOLATION_TOL))
         est = self._estimate()
         info = self._info(est, truncated and not self._violated, acc)
         P = self.params

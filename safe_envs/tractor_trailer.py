@@ -105,7 +105,8 @@ def ttr_safety_model(
     as cascade coefficients (T eq. 4.34, SPEC §4.1), ``"ecbf"`` as gain vectors on ``[h, ḣ, …]``.
 
     Parameters ``p = [xo_0, yo_0, …]`` (m). ``normalized=True``: the input is the env's normalised
-    action ``u / u_max`` in ``[-1, 1]`` (``g`` scaled by ``u_max``). Cached: one compiled function per
+    action ``u / u_max`` in ``[-1, 1]`` (``g`` scaled by ``u_max``), and the model suggests the QP
+    weights ``diag(u_max²)``, i.e. the thesis's identity weight in physical units. Cached: one compiled function per
     argument set.
     """
     spec = ttr_spec(steering)
@@ -141,6 +142,9 @@ def ttr_safety_model(
         state_names=spec.state_names,
         input_names=spec.input_names,
         param_names=tuple(f"{c}o_{k}" for k in range(n_obstacles) for c in "xy"),
+        # the thesis QP (T eq. 4.38) weighs inputs equally in physical units: with normalised actions
+        # u = s·a that is W = diag(s²) in action units
+        input_weights=[v * v for v in scale] if normalized else None,
     )
 
     def h_tractor(k):

@@ -131,7 +131,7 @@ def summarise(rows: list[dict]) -> dict[str, Any]:
 
 
 COLUMNS = [
-    ("env", "{:<28}"),
+    ("env", "{:<34}"),
     ("policy", "{:<8}"),
     ("shield", "{:<6}"),
     ("episodes", "{:>4}"),

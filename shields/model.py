@@ -51,6 +51,9 @@ class ControlAffineModel:
         u_high: upper input bounds, length ``m`` (may be ``+inf``).
         param_dim: length of the parameter vector ``p`` (0 if none).
         state_names, input_names, param_names: labels for plots, tables and error messages.
+        input_weights: suggested diagonal ``W`` of the shield's QP ``‖u − u_req‖²_W`` in these input
+            units (positive, length ``m``); a shield built with ``weights=None`` uses it. ``None``:
+            identity. Useful when inputs are normalised but the QP should weigh physical units.
     """
 
     name: str
@@ -64,6 +67,7 @@ class ControlAffineModel:
     state_names: tuple[str, ...] = ()
     input_names: tuple[str, ...] = ()
     param_names: tuple[str, ...] = ()
+    input_weights: Sequence[float] | None = None
 
     def __post_init__(self) -> None:
         for attr in ("state_dim", "input_dim", "param_dim"):
@@ -91,6 +95,11 @@ class ControlAffineModel:
             if len(names) != dim:
                 raise ValueError(f"{attr} must have {dim} names, got {len(names)}: {names!r}")
             object.__setattr__(self, attr, names)
+        if self.input_weights is not None:
+            w = _as_float_tuple("input_weights", self.input_weights, self.input_dim)
+            if not all(math.isfinite(v) and v > 0 for v in w):
+                raise ValueError(f"input_weights must be finite and > 0, got {w}")
+            object.__setattr__(self, "input_weights", w)
         if not callable(self.f) or not callable(self.g):
             raise TypeError("f and g must be callables (x, p) -> expressions")
 

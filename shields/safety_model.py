@@ -109,6 +109,7 @@ class SafetyModel:
         self.state_dim, self.input_dim, self.param_dim = n, m, npar
         self.u_low = np.array(model.u_low, dtype=float)
         self.u_high = np.array(model.u_high, dtype=float)
+        self.input_weights = None if model.input_weights is None else np.array(model.input_weights)
 
         x = ca.SX.sym("x", n)
         p = ca.SX.sym("p", npar)

@@ -73,7 +73,8 @@ class CBFShield(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         solver: QP backend name: ``"auto"`` (default: ``"native"`` with a C compiler, else ``"daqp"``),
             ``"native"``, ``"daqp"``, ``"quadprog"``, ``"proxsuite"``, ``"qpsolvers:<name>"``.
             See :mod:`shields.qp`.
-        weights: ``W`` of ``‖u − u_req‖²_W`` (vector or matrix, action units); default identity.
+        weights: ``W`` of ``‖u − u_req‖²_W`` (vector or matrix, action units); default: the safety
+            model's ``input_weights`` if it suggests some, else identity.
         slack_penalty: weight of the slack when the QP must be relaxed.
         margin: robustness margin subtracted from every (row-normalised) barrier row's ``b``, in
             action units: a worst-case robust CBF for a bounded residual of that size.
@@ -125,6 +126,8 @@ class CBFShield(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         space = _check_box(env.action_space, model, "the env's action space")
         self.safety_model = model
         lo, hi = _bounds(space, model)
+        if weights is None:
+            weights = model.input_weights
         self.filter = QPFilter(lo, hi, weights=weights, solver=solver, slack_penalty=slack_penalty)
         for name, value in (
             ("margin", margin),
@@ -276,6 +279,8 @@ class VectorCBFShield(gym.vector.VectorActionWrapper):
         space = _check_box(env.single_action_space, safety_model, "the single action space")
         self.safety_model = safety_model
         lo, hi = _bounds(space, safety_model)
+        if weights is None:
+            weights = safety_model.input_weights
         self.filter = QPFilter(lo, hi, weights=weights, solver=solver, slack_penalty=slack_penalty)
         if not np.isfinite(margin) or margin < 0:
             raise ValueError(f"margin must be a finite number >= 0, got {margin!r}")
@@ -343,7 +348,7 @@ class RecordSafetyStatistics(gym.Wrapper, gym.utils.RecordConstructorArgs):
     Put it *outside* the shield (``RecordSafetyStatistics(CBFShield(env))``) to see shield keys.
 
     ``info["episode"]`` holds: ``r`` (return), ``l`` (length), ``t`` (wall time, s), ``cost`` (sum of
-    ``info["cost"]``), ``violation_steps``, ``violated`` (any true ``h < 0``), ``min_h`` (minimum over
+    ``info["cost"]``), ``violation_steps``, ``violated`` (any step with ``info["cost"] > 0``), ``min_h`` (minimum over
     all barriers and steps, reset included, true state), ``max_penetration`` (``info["penetration"]``
     if the env reports it in metres, else ``max(0, −min_h)`` in barrier units), ``collision``,
     ``success``, ``intervention_rate``, ``mean_correction`` (mean ``‖applied − requested‖``),
@@ -413,7 +418,7 @@ class RecordSafetyStatistics(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 "t": time.perf_counter() - self._t0,
                 "cost": self._cost,
                 "violation_steps": self._viol,
-                "violated": self._viol > 0 or self._min_h < 0,
+                "violated": self._viol > 0,
                 "min_h": self._min_h,
                 "max_penetration": pen,
                 "collision": self._collision,

@@ -10,6 +10,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import safe_envs
+from safe_envs.core import VIOLATION_TOL
 from shields import SafetyModel
 from tests.safe_envs.fast_kwargs import FAST_KWARGS
 
@@ -85,7 +86,7 @@ def test_info_contract(env_id):
             assert key in info, f"{env_id}: info lacks {key!r}"
         assert np.shape(info["state_estimate"]) == (model.state_dim,)
         assert np.shape(info["h"]) == (model.n_barriers,)
-        assert info["cost"] == float(np.any(np.asarray(info["h"]) < 0))
+        assert info["cost"] == float(np.any(np.asarray(info["h"]) < -VIOLATION_TOL))
         assert info["violation"] == (info["cost"] > 0)
         assert env.action_space.contains(np.asarray(info["nominal_action"], env.action_space.dtype))
         if model.param_dim:
