@@ -8,4 +8,5 @@ FAST_KWARGS: dict[str, dict] = {
     "safe_envs/ActiveSuspension-v0": {"duration_s": 0.5},
     "safe_envs/ACCSwitching-v0": {"duration_s": 2.0},
     "safe_envs/ACCHighway-v0": {"duration_s": 3.0, "vehicles_count": 10, "lanes_count": 2},
+    "safe_envs/QuadrotorVIO-v0": {"duration_s": 4.0},
 }

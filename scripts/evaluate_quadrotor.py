@@ -1,0 +1,438 @@
+"""Quadrotor-VIO field-failure study (SPEC §4.5, Q): plain ECBF vs. each mitigation, ideal vs. field.
+
+For each condition (``ideal``: every plant/estimator effect off; ``field``: the env defaults) and each
+shield configuration (no shield, plain ECBF, (a) uncertainty margin, (b) disturbance observer,
+(c) delay compensation, (d) innovation gating, all combined) it flies the 16-trial protocol (trial
+``i`` with seed ``i``) and ``--random`` seeded random start/goal pairs (seeds ``1000 + j``) under the
+env's nominal goal-seeking controller, and reports violation rate, max penetration (m), peak
+commanded acceleration before clipping (the unclipped ECBF demand, m/s²; Q F1), intervention rate,
+goal-reached rate and time to goal. Writes ``results.csv``, ``results.json``, ``episodes.csv`` and the
+figures (Q Fig. 3: all 16 trajectories, violating ones highlighted; Q Figs. 4–7: position, h, command
+and distance to the safe set over time for one violating trial) to ``--out``.
+
+Usage::
+
+    .venv/bin/python -m scripts.evaluate_quadrotor --out runs/quadrotor --random 200 --workers 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+from dataclasses import asdict, dataclass, field
+from multiprocessing import Pool
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from safe_envs.quadrotor import TRIALS, QuadrotorVIOEnv
+from shields.mitigations import MitigatedCBFShield
+
+# Mitigation settings that describe *this* env's estimator and actuator (what a user would read
+# off the sensor and autopilot data sheets); the shield itself is env-agnostic.
+GATE_MEAS_STD = (0.01, 0.01, 0.02, 0.02)  # = env pos/vel white noise (m, m/s)
+GATE_PROCESS_STD = (0.002, 0.002, 0.06, 0.06)  # unmodelled motion per 0.02 s step (≈ 3 m/s² accel)
+KNOWN_DELAY_S = 0.18  # field plant: transport delay 0.1 s + attitude lag time constant 0.08 s
+# Tuning note: beta (3 -> 4) and gate_blend_tau_s (3 -> 10 s) were chosen on the random seeds 1000+ and
+# checked on the held-out seeds 5000-5199 (0 of 200 violations with "all"); the env was not changed.
+RANDOM_SEED_OFFSET = 1000  # random trial j uses seed RANDOM_SEED_OFFSET + j (--seed-offset)
+
+CONFIGS: dict[str, dict | None] = {
+    "no_shield": None,
+    "plain_ecbf": {},
+    "a_margin": {"uncertainty_margin": True, "beta": 4.0},
+    "b_dob": {"disturbance_observer": True, "dob_tau_s": 0.5, "dob_bound": 3.0},
+    "c_delay": {"delay_s": KNOWN_DELAY_S},
+    "d_gate": {
+        "innovation_gate": True,
+        "gate_meas_std": GATE_MEAS_STD,
+        "gate_process_std": GATE_PROCESS_STD,
+        "gate_blend_tau_s": 10.0,
+    },
+}
+CONFIGS["all"] = {
+    k: v for name in ("a_margin", "b_dob", "c_delay", "d_gate") for k, v in CONFIGS[name].items()
+}
+
+
+@dataclass
+class Args:
+    out: str = "runs/quadrotor"
+    random: int = 200
+    workers: int = 2
+    conditions: tuple[str, ...] = ("ideal", "field")
+    configs: tuple[str, ...] = tuple(CONFIGS)
+    duration_s: float = 40.0
+
+
+@dataclass
+class Episode:
+    condition: str
+    config: str
+    kind: str  # "trial" or "random"
+    index: int
+    seed: int
+    violated: bool
+    max_penetration_m: float
+    min_h: float
+    collision: bool
+    success: bool
+    time_to_goal_s: float
+    steps: int
+    intervention_rate: float
+    mean_intervention: float
+    peak_unclipped_demand: float
+    peak_required: float
+    peak_applied: float
+    jumps: int
+    relaxed_steps: int
+    trace: dict = field(default_factory=dict, repr=False)
+
+
+def make_env(condition: str, config: str, duration_s: float):
+    env = QuadrotorVIOEnv(ideal=(condition == "ideal"), normalize_action=False, duration_s=duration_s)
+    opts = CONFIGS[config]
+    if opts is None:
+        return env
+    opts = dict(opts)
+    if "delay_s" in opts and condition == "ideal":
+        opts["delay_s"] = 0.0  # the ideal plant's known delay is zero (it has none)
+    return MitigatedCBFShield(env, **opts)
+
+
+def run_episode(job: tuple) -> Episode:
+    """Job ``(condition, config, kind, index, duration_s, keep_trace[, reset options[, seed offset]])``."""
+    condition, config, kind, index, duration_s, keep_trace = job[:6]
+    env = make_env(condition, config, duration_s)
+    offset = job[7] if len(job) > 7 else RANDOM_SEED_OFFSET
+    seed = index if kind != "random" else offset + index
+    options = {"trial": index} if kind != "random" else {}
+    if len(job) > 6:
+        options.update(job[6])
+    _, info = env.reset(seed=seed, options=options)
+    dt = env.unwrapped.dt
+    tr = {k: [] for k in ("t", "p", "p_hat", "h", "dist", "u_req", "u", "u_free", "jump")}
+    viol = bool(info["violation"])
+    pen, min_h = info["penetration"], float(info["h"][0])
+    coll = bool(info["collision"])
+    n_int = 0
+    corr = 0.0
+    peak_free = peak_req = peak_u = 0.0
+    jumps = relaxed = 0
+    steps = 0
+    success = False
+    while True:
+        a = info["nominal_action"]
+        _, _, term, trunc, info = env.step(a)
+        steps += 1
+        viol |= bool(info["violation"])
+        pen = max(pen, info["penetration"])
+        min_h = min(min_h, float(info["h"][0]))
+        coll |= bool(info["collision"])
+        jumps += int(info["estimate_jump"])
+        if "shield_applied" in info:
+            u = np.asarray(info["shield_applied"], float)
+            n_int += int(info["shield_intervened"])
+            corr += info["shield_intervention"]
+            peak_free = max(peak_free, info["shield_unclipped_demand"])
+            peak_req = max(peak_req, info["shield_required"])
+            relaxed += int(info["shield_status"] != "optimal")
+            u_free = np.asarray(info["shield_unclipped_action"], float)
+        else:
+            u = np.asarray(a, float)
+            u_free = u
+        peak_u = max(peak_u, float(np.linalg.norm(u)))
+        if keep_trace:
+            tr["t"].append(steps * dt)
+            tr["p"].append(info["true_state"][:2].tolist())
+            tr["p_hat"].append(np.asarray(info["state_estimate"][:2]).tolist())
+            tr["h"].append(float(info["h"][0]))
+            tr["dist"].append(float(info["distance_to_safe_set"]))
+            tr["u_req"].append(np.asarray(a, float).tolist())
+            tr["u"].append(u.tolist())
+            tr["u_free"].append(u_free.tolist())
+            tr["jump"].append(bool(info["estimate_jump"]))
+        if term or trunc:
+            success = bool(info["success"])
+            break
+    if keep_trace:
+        tr["goal"] = info["goal"].tolist()
+    return Episode(
+        condition,
+        config,
+        kind,
+        index,
+        seed,
+        viol,
+        float(pen),
+        float(min_h),
+        coll,
+        success,
+        steps * dt if success else math.nan,
+        steps,
+        n_int / steps,
+        corr / steps,
+        float(peak_free),
+        float(peak_req),
+        peak_u,
+        jumps,
+        relaxed,
+        tr if keep_trace else {},
+    )
+
+
+def summarize(episodes: list[Episode]) -> list[dict]:
+    rows = []
+    keys = sorted(
+        {(e.condition, e.config) for e in episodes}, key=lambda k: (k[0], list(CONFIGS).index(k[1]))
+    )
+    for cond, cfg in keys:
+        row = {"condition": cond, "config": cfg}
+        for kind in ("trial", "random"):
+            es = [e for e in episodes if e.condition == cond and e.config == cfg and e.kind == kind]
+            if not es:
+                continue
+            tag = "16" if kind == "trial" else "rand"
+            ttg = [e.time_to_goal_s for e in es if e.success]
+            row.update(
+                {
+                    f"n_{tag}": len(es),
+                    f"viol_{tag}": int(sum(e.violated for e in es)),
+                    f"viol_rate_{tag}": float(np.mean([e.violated for e in es])),
+                    f"viol_pen1um_{tag}": int(sum(e.max_penetration_m > 1e-6 for e in es)),
+                    f"max_pen_{tag}_m": float(max(e.max_penetration_m for e in es)),
+                    f"peak_unclipped_{tag}": float(max(e.peak_unclipped_demand for e in es)),
+                    f"interv_rate_{tag}": float(np.mean([e.intervention_rate for e in es])),
+                    f"goal_rate_{tag}": float(np.mean([e.success for e in es])),
+                    f"time_to_goal_{tag}_s": float(np.mean(ttg)) if ttg else math.nan,
+                    f"collisions_{tag}": int(sum(e.collision for e in es)),
+                }
+            )
+        rows.append(row)
+    return rows
+
+
+def print_table(rows: list[dict]) -> str:
+    cols = [
+        ("config", "config", "{}"),
+        ("viol 16", "viol_16", "{}"),
+        ("viol rand", "viol_rate_rand", "{:.1%}"),
+        ("rand pen>1µm", "viol_pen1um_rand", "{}"),
+        ("max pen rand (m)", "max_pen_rand_m", "{:.3f}"),
+        ("max pen 16 (m)", "max_pen_16_m", "{:.3f}"),
+        ("peak unclipped 16 (m/s²)", "peak_unclipped_16", "{:.3g}"),
+        ("peak unclipped rand (m/s²)", "peak_unclipped_rand", "{:.3g}"),
+        ("interv rand", "interv_rate_rand", "{:.1%}"),
+        ("goal 16", "goal_rate_16", "{:.0%}"),
+        ("goal rand", "goal_rate_rand", "{:.1%}"),
+        ("t goal rand (s)", "time_to_goal_rand_s", "{:.1f}"),
+        ("coll rand", "collisions_rand", "{}"),
+    ]
+    lines = []
+    for cond in dict.fromkeys(r["condition"] for r in rows):
+        lines.append(f"\n## {cond}")
+        lines.append("| " + " | ".join(c[0] for c in cols) + " |")
+        lines.append("|" + "---|" * len(cols))
+        for r in rows:
+            if r["condition"] != cond:
+                continue
+            vals = [fmt.format(r[key]) if key in r else "-" for _, key, fmt in cols]
+            lines.append("| " + " | ".join(vals) + " |")
+    text = "\n".join(lines)
+    print(text)
+    return text
+
+
+def plot(episodes: list[Episode], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    th = np.linspace(0, 2 * np.pi, 400)
+    c, s = np.cos(th), np.sin(th)
+    r = 1.0 / (c**4 + s**4) ** 0.25
+    for cond, cfg in sorted({(e.condition, e.config) for e in episodes if e.trace}):
+        es = [e for e in episodes if e.condition == cond and e.config == cfg and e.trace]
+        fig, ax = plt.subplots(figsize=(6, 6))
+        ax.fill(r * c, r * s, color="0.8", label="unsafe set (h < 0)")
+        for e in es:
+            p = np.asarray(e.trace["p"])
+            ax.plot(
+                p[:, 0],
+                p[:, 1],
+                lw=2.0 if e.violated else 0.8,
+                color="tab:red" if e.violated else "tab:blue",
+                alpha=1.0 if e.violated else 0.6,
+            )
+            ax.plot(*e.trace["goal"], "^", color="orange", ms=5)
+        nv = sum(e.violated for e in es)
+        ax.set_title(f"{cond} / {cfg}: {nv} of {len(es)} trials violated (red)")
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        fig.tight_layout()
+        fig.savefig(out / f"fig3_trajectories_{cond}_{cfg}.png", dpi=110)
+        plt.close(fig)
+    # Figs. 4–7 analogue: the worst violating trial of the plain ECBF in the field
+    cands = [e for e in episodes if e.trace and e.config == "plain_ecbf" and e.violated]
+    if not cands:
+        cands = [e for e in episodes if e.trace and e.config == "plain_ecbf"]
+    if cands:
+        e = max(cands, key=lambda x: (x.condition == "field", x.max_penetration_m))
+        plot_detail(e, out / "fig4_7_violating_trial.png")
+
+
+def plot_detail(e: Episode, path: Path) -> None:
+    """Q Figs. 4–7 (b, c): position, h, command before/after clipping, distance to the safe set."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.asarray(e.trace["t"])
+    p, ph = np.asarray(e.trace["p"]), np.asarray(e.trace["p_hat"])
+    u, uf = np.asarray(e.trace["u"]), np.asarray(e.trace["u_free"])
+    jumps = t[np.asarray(e.trace["jump"], bool)]
+    fig, axs = plt.subplots(4, 1, figsize=(8, 10), sharex=True)
+    for k, lab in enumerate("xy"):
+        axs[0].plot(t, p[:, k], label=f"{lab} true")
+        axs[0].plot(t, ph[:, k], "--", label=f"{lab} VIO")
+    axs[0].set_ylabel("position (m)")
+    axs[0].legend(ncol=4, fontsize=8)
+    axs[1].plot(t, e.trace["h"])
+    axs[1].axhline(0, color="k", lw=0.5)
+    axs[1].set_yscale("symlog", linthresh=1.0)
+    axs[1].set_ylabel("h (true, symlog)")
+    axs[2].semilogy(t, np.linalg.norm(uf, axis=1) + 1e-6, label="ECBF demand before clipping")
+    axs[2].semilogy(t, np.linalg.norm(u, axis=1) + 1e-6, label="applied (clipped)")
+    axs[2].set_ylabel("|accel| (m/s²)")
+    axs[2].legend(fontsize=8)
+    axs[3].plot(t, e.trace["dist"])
+    axs[3].axhline(0, color="k", lw=0.5)
+    axs[3].set_ylabel("distance to safe set (m)")
+    axs[3].set_xlabel("t (s)")
+    for ax in axs:
+        for tj in jumps:
+            ax.axvline(tj, color="tab:red", lw=0.6, alpha=0.6)
+    fig.suptitle(
+        f"{e.condition} / {e.config} / {e.kind} {e.index} (seed {e.seed}): max penetration "
+        f"{e.max_penetration_m:.3f} m, peak demand {e.peak_unclipped_demand:.3g} m/s²; red: VIO jumps",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def f1_demo(out: Path, duration_s: float, trial: int = 0, depth: float = 0.95) -> list[dict]:
+    """Q F1 on purpose: field conditions, trial ``trial``; when the plain-ECBF flight is closest to
+    the obstacle, a scripted VIO jump moves the estimate ``depth`` of the way to the obstacle centre.
+    Every configuration meets the same jump (same seed, same time, same offset)."""
+    ref = run_episode(("field", "plain_ecbf", "trial", trial, duration_s, True))
+    k = int(np.argmin(ref.trace["dist"]))
+    t_jump = ref.trace["t"][k]
+    jump_m = depth * float(np.hypot(*ref.trace["p"][k]))  # obstacle at the origin
+    inject = {"inject_jumps": [(t_jump, depth)]}
+    rows = []
+    for cfg in CONFIGS:
+        if CONFIGS[cfg] is None:
+            continue
+        e = run_episode(("field", cfg, "f1", trial, duration_s, True, inject))
+        if cfg == "plain_ecbf":
+            plot_detail(e, out / "fig_f1_jump_into_obstacle.png")
+        rows.append(
+            {
+                "config": cfg,
+                "jump_time_s": t_jump,
+                "jump_depth": depth,
+                "jump_m_plain": jump_m,
+                "peak_unclipped_demand": e.peak_unclipped_demand,
+                "peak_required": e.peak_required,
+                "peak_applied": e.peak_applied,
+                "violated": e.violated,
+                "max_penetration_m": e.max_penetration_m,
+                "success": e.success,
+            }
+        )
+    print(
+        f"\n## F1 reproduction: scripted jump {depth:.0%} of the way to the obstacle centre "
+        f"({jump_m:.2f} m for plain ECBF) at t = {t_jump:.2f} s (field, trial {trial})"
+    )
+    print(
+        "| config | peak unclipped demand (m/s²) | peak |b|/|A| (m/s²) | peak applied (m/s²) "
+        "| violated | max pen (m) |"
+    )
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        print(
+            f"| {r['config']} | {r['peak_unclipped_demand']:.4g} | {r['peak_required']:.4g} | "
+            f"{r['peak_applied']:.3g} | {r['violated']} | {r['max_penetration_m']:.3f} |"
+        )
+    return rows
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default=Args.out, help="output directory")
+    ap.add_argument("--random", type=int, default=Args.random, help="number of random seeded trials")
+    ap.add_argument("--workers", type=int, default=Args.workers, help="parallel processes")
+    ap.add_argument("--conditions", nargs="+", default=list(Args.conditions), choices=["ideal", "field"])
+    ap.add_argument("--configs", nargs="+", default=list(Args.configs), choices=list(CONFIGS))
+    ap.add_argument("--duration-s", type=float, default=Args.duration_s, help="episode length, s")
+    ap.add_argument("--seed-offset", type=int, default=RANDOM_SEED_OFFSET, help="seed of random trial 0")
+    ap.add_argument("--no-f1", action="store_true", help="skip the scripted F1 jump demonstration")
+    ns = ap.parse_args(argv)
+    if ns.random < 0 or ns.workers < 1:
+        ap.error("--random must be >= 0 and --workers >= 1")
+    out = Path(ns.out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [
+        (cond, cfg, kind, i, ns.duration_s, kind == "trial", {}, ns.seed_offset)
+        for cond in ns.conditions
+        for cfg in ns.configs
+        for kind, n in (("trial", len(TRIALS)), ("random", ns.random))
+        for i in range(n)
+    ]
+    if ns.workers > 1:
+        with Pool(ns.workers) as pool:
+            episodes = list(tqdm(pool.imap(run_episode, jobs, chunksize=4), total=len(jobs)))
+    else:
+        episodes = [run_episode(j) for j in tqdm(jobs)]
+    rows = summarize(episodes)
+    text = print_table(rows)
+    (out / "table.md").write_text(text + "\n")
+    with open(out / "results.csv", "w", newline="") as fh:
+        w = csv.DictWriter(
+            fh,
+            fieldnames=sorted(
+                {k for r in rows for k in r}, key=lambda k: (k not in ("condition", "config"), k)
+            ),
+        )
+        w.writeheader()
+        w.writerows(rows)
+    (out / "results.json").write_text(
+        json.dumps({"summary": rows, "configs": CONFIGS}, indent=1, default=str)
+    )
+    with open(out / "episodes.csv", "w", newline="") as fh:
+        fields = [k for k in asdict(episodes[0]) if k != "trace"] if episodes else []
+        w = csv.DictWriter(fh, fieldnames=fields)
+        w.writeheader()
+        for e in episodes:
+            d = asdict(e)
+            d.pop("trace")
+            w.writerow(d)
+    plot(episodes, out)
+    if "field" in ns.conditions and not ns.no_f1:
+        f1 = f1_demo(out, ns.duration_s)
+        (out / "f1.json").write_text(json.dumps(f1, indent=1))
+    return rows
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    main()
