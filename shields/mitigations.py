@@ -227,13 +227,13 @@ class MitigatedCBFShield(CBFShield):
 
     def _rows(self, x: np.ndarray, p: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         out = self.safety_model.evaluate(x, p)
-        nb = self.safety_model.n_barriers
-        return out[:nb].copy(), out[self._sl_A].reshape(nb, -1).copy(), out[self._sl_b].copy()
+        nb, m = self.safety_model.n_barriers, self.safety_model.input_dim
+        return out[:nb].copy(), out[nb : nb + nb * m].reshape(nb, m).copy(), out[nb + nb * m :].copy()
 
     def _cov_now(self) -> np.ndarray | None:
         if self.cov is not None:
             return self.cov
-        c = self._info.get(self.cov_key) if self._info is not None else None
+        c = self.last_info.get(self.cov_key) if self.last_info is not None else None
         return None if c is None else self._as_cov(c)
 
     def uncertainty_margins(self, x: np.ndarray, p: np.ndarray | None, u: np.ndarray) -> np.ndarray:
@@ -267,8 +267,8 @@ class MitigatedCBFShield(CBFShield):
 
     # ------------------------------------------------------------------ the filter
     def filter_action(self, action: Any) -> tuple[np.ndarray, dict[str, Any]]:
-        u_req = self._validate(action)
-        x_raw, p = self._state()
+        u_req = self.validate_action(action)
+        x_raw, p = self.current_state()
         t0 = time.perf_counter()
         x = np.asarray(x_raw, dtype=float)
         if self.innovation_gate and self._xs is not None:
@@ -298,18 +298,10 @@ class MitigatedCBFShield(CBFShield):
         free = self._free.solve(u_req, A, b)
         norms = np.sqrt(np.einsum("ij,ij->i", A, A))
         required = float(np.max(np.maximum(-b, 0.0) / np.maximum(norms, 1e-300), initial=0.0))
-        self._check_rows(A)
+        self.check_rows(A)
         u = res.u.astype(self._dtype)
-        corr = float(np.linalg.norm(u - u_req))
-        info = {
-            "shield_requested": u_req,
-            "shield_applied": u.copy(),
-            "shield_intervened": corr > self.intervention_tol,
-            "shield_intervention": corr,
-            "shield_status": res.status,
-            "shield_slack": res.slack,
-            "shield_solve_time_s": dt,
-            "shield_h": h,
+        info = self.shield_info(u_req, u, res, dt, h)
+        info |= {
             "shield_unclipped_action": free.u.copy(),
             "shield_unclipped_demand": float(np.linalg.norm(free.u)),
             "shield_unclipped_status": free.status,

@@ -146,8 +146,9 @@ class CBFShield(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         self._sl_A = slice(nb, nb + nb * m)
         self._sl_b = slice(nb + nb * m, nb + nb * m + nb)
 
-    # ----------------------------------------------------------------- helpers
-    def _validate(self, action: Any) -> np.ndarray:
+    # ----------------------------------------------------------------- building blocks (for subclasses)
+    def validate_action(self, action: Any) -> np.ndarray:
+        """The request as a float array of shape ``(m,)``; ``ValueError`` for NaN/inf or a wrong shape."""
         u = np.asarray(action, dtype=float)
         m = self.safety_model.input_dim
         if u.shape != (m,):
@@ -159,7 +160,8 @@ class CBFShield(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
             raise ValueError(f"action must be finite, got {action!r}")
         return u
 
-    def _state(self) -> tuple[np.ndarray, np.ndarray | None]:
+    def current_state(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """``(info["state_estimate"], info.get("safety_params"))`` from the last reset/step."""
         if self._info is None:
             raise gym.error.ResetNeeded("call reset() before step() on a CBFShield")
         try:
@@ -170,24 +172,27 @@ class CBFShield(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
             ) from None
         return x, self._info.get("safety_params")
 
-    def filter_action(self, action: Any) -> tuple[np.ndarray, dict[str, Any]]:
-        """Filter ``action`` at the last state estimate; returns ``(u_safe, shield info)``."""
-        u_req = self._validate(action)
-        x, p = self._state()
-        t0 = time.perf_counter()
+    @property
+    def last_info(self) -> dict | None:
+        """The info of the last reset/step the shield saw (read-only use)."""
+        return self._info
+
+    def constraint_rows(
+        self, x: np.ndarray, p: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(h, A, b)`` at ``(x, p)``, with the ``margin`` option applied to ``b`` (new arrays)."""
         out = self.safety_model.evaluate(x, p)
         nb = self.safety_model.n_barriers
-        A = out[self._sl_A].reshape(nb, -1)
-        b = out[self._sl_b]
+        A = out[self._sl_A].reshape(nb, -1).copy()
+        b = out[self._sl_b].copy()
         if self.margin:
             b = b - self.margin * np.sqrt(np.einsum("ij,ij->i", A, A))
-        A, b = self.adjust_constraints(A, b, x, p)
-        res = self.filter.solve(u_req, A, b)
-        dt = time.perf_counter() - t0
-        self._check_rows(A)
-        u = res.u.astype(self._dtype)
+        return out[:nb].copy(), A, b
+
+    def shield_info(self, u_req: np.ndarray, u: np.ndarray, res, dt: float, h: np.ndarray) -> dict[str, Any]:
+        """The SPEC §2 ``shield_*`` keys for one filtered step."""
         corr = float(np.linalg.norm(u - u_req))
-        info = {
+        return {
             "shield_requested": u_req,
             "shield_applied": u.copy(),
             "shield_intervened": corr > self.intervention_tol,
@@ -195,9 +200,21 @@ class CBFShield(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
             "shield_status": res.status,
             "shield_slack": res.slack,
             "shield_solve_time_s": dt,
-            "shield_h": out[:nb].copy(),
+            "shield_h": h,
         }
-        return u, info
+
+    def filter_action(self, action: Any) -> tuple[np.ndarray, dict[str, Any]]:
+        """Filter ``action`` at the last state estimate; returns ``(u_safe, shield info)``."""
+        u_req = self.validate_action(action)
+        x, p = self.current_state()
+        t0 = time.perf_counter()
+        h, A, b = self.constraint_rows(x, p)
+        A, b = self.adjust_constraints(A, b, x, p)
+        res = self.filter.solve(u_req, A, b)
+        dt = time.perf_counter() - t0
+        self.check_rows(A)
+        u = res.u.astype(self._dtype)
+        return u, self.shield_info(u_req, u, res, dt, h)
 
     def adjust_constraints(
         self, A: np.ndarray, b: np.ndarray, x: np.ndarray, p: np.ndarray | None
@@ -205,7 +222,8 @@ class CBFShield(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         """Hook for subclasses (robust margins, learned residuals…): return the rows to enforce."""
         return A, b
 
-    def _check_rows(self, A: np.ndarray) -> None:
+    def check_rows(self, A: np.ndarray) -> None:
+        """Warn once per barrier whose decoupling row vanished at the current state."""
         zero = np.flatnonzero(np.abs(A).max(axis=1) < 1e-12)
         for i in zero:
             if i not in self._warned_rows:
