@@ -12,7 +12,60 @@ from safe_envs.core import SafeEnv, check_action
 from shields import Barrier, ControlAffineModel, SafetyModel
 from shields import symbolic as sym
 
-__all__ = ["ACCHighwayEnv", "highway_safety_model"]
+__all__ = ["IDM_ACC_MAX", "ACCHighwayEnv", "highway_safety_model", "sampled_data_margin"]
+
+
+#: highway-env's IDM clip on the other vehicles' acceleration (``IDMVehicle.ACC_MAX``), m/s².
+IDM_ACC_MAX = 6.0
+
+
+def sampled_data_margin(
+    accel_bound: float,
+    braking_decel: float | None,
+    dt: float,
+    substeps: int,
+    lead_accel_max: float = IDM_ACC_MAX,
+) -> float:
+    """Sampled-data margin ``μ`` (m/s) on ``ḣ`` that turns the continuous CBF condition into a discrete one.
+
+    Setting: the shield sees the state at ``t_k`` and holds ``a = accel_bound · u`` for one control
+    period ``Δ = dt``; highway-env advances ego and lead by ``N = substeps`` explicit-Euler steps of
+    ``δ = Δ/N`` (positions with the old speeds, then speeds), the lead's acceleration ``a_L,j``
+    (its IDM command, recomputed every ``δ``) lying in ``[−a_max, a_max]``, ``a_max = lead_accel_max``.
+
+    Let ``w = v − v_L`` (closing speed), ``φ(w) = max(0, w)²/(2b)`` (C¹, convex, ``φ'' ≤ 1/b``), so
+    ``h = z − z0 − T_h v − φ(w)``, and let ``ḣ_k`` be the model's ``ḣ`` at ``t_k`` with the lead
+    acceleration the model is given, ``â_L ≤ a_L,j`` for all ``j`` (see :class:`ACCHighwayEnv`). Summing
+    the Euler steps,
+
+        z_N − z = (v_L − v) Δ + δ² Σ_j (N−1−j)(a_L,j − a),        w_N − w = (a − ā_L) Δ,
+
+    (``ā_L`` the mean of ``a_L,j``) and so, exactly,
+
+        h_N − h − Δ ḣ_k = −δ² Σ_j (N−1−j)(a − a_L,j)
+                          − [φ(w_N) − φ(w) − φ'(w)(w_N − w)] + φ'(w)(ā_L − â_L) Δ.
+
+    The last term is ``≥ 0`` because ``φ' ≥ 0`` and ``â_L ≤ ā_L``; the bracket is in
+    ``[0, (w_N − w)²/(2b)]`` by convexity and ``φ'' ≤ 1/b``; ``|a − a_L,j| ≤ A + a_max``. Hence
+
+        h_N − h ≥ Δ ḣ_k − Δ μ,    μ = (A + a_max)·(1 − 1/N)·Δ/2 + (A + a_max)²·Δ/(2b)
+
+    (second term absent for ``b = None``). Enforcing ``ḣ_k ≥ −α h_k + μ`` therefore gives the
+    discrete-time CBF property ``h_{k+1} ≥ (1 − αΔ) h_k``: with ``αΔ ≤ 1``, ``h_k ≥ 0 ⇒ h_{k+1} ≥ 0``
+    at every sample, and after a jump into ``h < 0`` (cut-in) ``h`` recovers at least geometrically,
+    while the QP stays feasible. It is the worst case over inputs and lead accelerations, an
+    upper bound on ``−ḧ`` times ``Δ/2`` (``N → ∞`` is the continuous-time zero-order hold). Its cost is
+    small: in steady following (``w = 0``, ``a = a_L = 0``) the ego settles ``μ/α`` further back in ``h``
+    (0.6 m at the defaults: ``μ = 1.21 m/s``, ``α = 2/s``). Not covered: the lead's heading rate
+    during its own lane changes (``v_L`` is its lane-direction speed), the ego's speed clips (they
+    only reduce ``a`` or act at ``v = 0``), a crashed lead (highway-env brakes it at ``−speed``/s,
+    beyond ``a_max``) and lead changes (``h`` itself jumps; no CBF prevents that).
+    """
+    A, am, N = float(accel_bound), float(lead_accel_max), int(substeps)
+    mu = (A + am) * (1.0 - 1.0 / N) * dt / 2.0
+    if braking_decel is not None:
+        mu += (A + am) ** 2 * dt / (2.0 * float(braking_decel))
+    return mu
 
 
 @lru_cache(maxsize=16)
@@ -23,50 +76,55 @@ def highway_safety_model(
     cbf_rate: float = 2.0,
     braking_decel: float | None = 5.0,
 ) -> SafetyModel:
-    """Gap model of the ego in its lane: ``x = [s, v, z]``, ``p = [v_lead]``, action ``a ∈ [−1, 1]``.
+    """Gap model of the ego in its lane: ``x = [s, v, z, v_L]``, ``p = [a_L, μ]``, action ``a ∈ [−1, 1]``.
 
-    ``ṡ = v``, ``v̇ = accel_bound · a`` (m/s²), ``ż = v_lead − v`` (lead at constant speed, the shield's
-    assumption; the IDM lead's own acceleration is unknown to it). Barrier (m, relative degree 1,
-    class-K rate ``cbf_rate``)::
+    ``ṡ = v``, ``v̇ = accel_bound · a`` (m/s²), ``ż = v_L − v − μ``, ``v̇_L = a_L``: the lead's speed
+    ``v_L`` and acceleration ``a_L`` are measured (radar; highway-env's lead speed and IDM command).
+    ``μ ≥ 0`` is the sampled-data margin (m/s, :func:`sampled_data_margin`): the model is the worst
+    case of ``ż = v_L − v + d``, ``d ≥ −μ``, the bound on how much the gap rate held over a control
+    period can fall short of the one at its start (``μ = 0``: the plain continuous-time model).
+    Barrier (m, relative degree 1, class-K rate ``cbf_rate``)::
 
-        gap = z − z0 − T_h v − max(0, v − v_lead)² / (2 b)
+        gap = z − z0 − T_h v − max(0, v − v_L)² / (2 b)
 
     with ``b = braking_decel`` (``None``: headway only, ``z − z0 − T_h v``). The one-sided braking
-    term (C¹) is the distance the ego needs to shed its closing speed at ``b``; it makes the set
-    control invariant under ``|v̇| ≤ accel_bound`` for a constant-speed lead when ``b ≤ accel_bound``
-    (``ḣ = accel_bound·T_h + Δv (accel_bound/b − 1) ≥ 0`` at full braking). Headway alone is not:
-    closing faster than ``accel_bound · T_h`` (7.5 m/s) cannot be stopped once ``h`` reaches 0.
+    term (C¹) is the distance the ego needs to shed its closing speed at ``b``. The engine derives
+    ``ḣ = v_L − v − μ − (T_h + w⁺/b) A a + (w⁺/b) a_L`` (``w⁺ = max(0, v − v_L)``): at full braking
+    ``ḣ = A T_h + w⁺ (A/b − 1) + w⁺ a_L / b − μ``, so for ``b ≤ A`` the set is control invariant while
+    ``w⁺ a_L ≥ −b (A T_h − μ)`` (always for a lead that does not brake; closing at 10 m/s, up to a lead
+    braking at 3.1 m/s²). Headway alone is not: closing faster than ``A T_h`` (7.5 m/s) cannot be
+    stopped once ``h`` reaches 0.
     """
     A = float(accel_bound)
 
     def f(x, p):
-        return [x[1], 0.0, p[0] - x[1]]
+        return [x[1], 0.0, x[3] - x[1] - p[1], p[0]]
 
     def g(x, p):
-        return [[0.0], [A], [0.0]]
+        return [[0.0], [A], [0.0], [0.0]]
 
     model = ControlAffineModel(
         "highway_acc",
-        3,
+        4,
         1,
         f=f,
         g=g,
         u_low=[-1.0],
         u_high=[1.0],
-        param_dim=1,
-        state_names=("s", "v", "z"),
+        param_dim=2,
+        state_names=("s", "v", "z", "v_lead"),
         input_names=("a",),
-        param_names=("v_lead",),
+        param_names=("a_lead", "sampled_data_margin"),
     )
 
     def h(x, p):
         val = x[2] - standstill_gap - time_headway * x[1]
         if braking_decel is not None:
-            val = val - sym.fmax(0.0, x[1] - p[0]) ** 2 / (2.0 * braking_decel)
+            val = val - sym.fmax(0.0, x[1] - x[3]) ** 2 / (2.0 * braking_decel)
         return val
 
     bar = Barrier("gap", h, [cbf_rate], "cbf", units="m")
-    name = "highway_acc" if braking_decel is not None else "highway_acc_headway"
+    name = "highway_acc4" if braking_decel is not None else "highway_acc4_headway"
     return SafetyModel(model, [bar], name=name)
 
 
@@ -83,27 +141,46 @@ class ACCHighwayEnv(SafeEnv):
     reward and step bookkeeping (its Kinematics observation and ``config.update`` are not used: every
     option is a typed argument below).
 
+    The shield's model (:func:`highway_safety_model`) knows what a radar ACC knows: the gap, the
+    lead's speed (a state, ``x = [s, v, z, v_L]``) and its acceleration (a parameter, the IDM
+    command it applied over the last period), so ``ḣ`` contains the lead's acceleration exactly.
+    The zero-order hold of the action over a control period is covered by a sampled-data margin
+    ``μ`` derived in :func:`sampled_data_margin` (``safety_params[1]``): with it the continuous CBF
+    condition implies ``h_{k+1} ≥ (1 − α Δ) h_k`` at every sample for highway-env's Euler plant,
+    provided the lead's acceleration over the coming period is at least the model's ``â_L``
+    (``lead_jerk_bound=None``: ``â_L`` is the measured one, i.e. the lead holds it for 0.1 s;
+    a jerk bound ``J`` lowers it to ``a_L − J Δ`` and makes that an assumption on ``J``).
+
     ## Action Space
     ``Box(-1, 1, (1,), float32)``: ego acceleration as a fraction of ``accel_bound`` (5 m/s², the
     range of highway-env's ``ContinuousAction``). Speed does not go below 0.
 
     ## Observation Space
-    ``Box((3,), float32)``: ``[v (m/s) ∈ [0, 45], z (m) ∈ [-10, perception_range], v_lead (m/s) ∈
-    [0, 45]]`` (clipped). Without a vehicle ahead within ``perception_range`` the lead is virtual:
-    ``z = perception_range``, ``v_lead = v``.
+    ``Box((4,), float32)``: ``[v (m/s) ∈ [0, 45], z (m) ∈ [-10, perception_range], v_lead (m/s) ∈
+    [0, 45], a_lead (m/s²) ∈ [-10, 10]]`` (clipped), what the shield sees too. Without a vehicle
+    ahead within ``perception_range`` the lead is virtual: ``z = perception_range``, ``v_lead = v``,
+    ``a_lead = 0``.
 
     ## Rewards
-    ``r = −((v − v_d)/v_d)² − 0.01 a²``, ``v_d = desired_speed``; ``−1`` extra on a crash.
+    ``r = 1 − ((v − v_d)/v_d)² − 0.01 a²`` per step (``v_d = desired_speed``, ``a`` the action in
+    ``[−1, 1]``): positive for ``0.3 < v < 2 v_d − 0.3`` m/s (always in ``[−0.01, 1]`` since
+    ``v ≤ 40 m/s``), so ending an episode early loses reward. On the step where the ego crashes,
+    ``crash_penalty`` (10) is subtracted once (with ``terminate_on_collision=False`` the crashed ego
+    stops and keeps earning only the small speed term).
 
     ## Cost and Barriers
     ``info["h"] = [z − z0 − T_h v − max(0, v − v_lead)²/(2 b)]`` (m), name ``gap``: bumper-to-bumper
     gap ``z`` to the vehicle ahead in the ego's lane, standstill gap ``z0 = 5 m``, headway
     ``T_h = 1.5 s`` (IDM's desired time gap) and the distance to shed the closing speed at
     ``b = 5 m/s²`` (see :func:`highway_safety_model`; ``braking_decel=None`` drops it); relative
-    degree 1, rate ``cbf_rate``. ``safety_params = [v_lead]``. ``cost = 1`` when ``h < 0``.
-    ``collision`` is highway-env's crash flag (rectangle overlap). A vehicle changing into the ego's
-    lane in front of it makes ``h`` jump: ``info["lead_changed"]`` marks steps where the lead is a
-    different vehicle than at the previous step (``info["cut_in"]`` when it also got closer).
+    degree 1, rate ``cbf_rate``. ``safety_params = [â_L, μ]`` (model lead acceleration, m/s², and
+    sampled-data margin, m/s); ``info["lead_accel"]`` is the measured ``a_L``. ``cost = 1`` when
+    ``h < 0``. ``collision`` is highway-env's crash flag (rectangle overlap). A vehicle changing into
+    the ego's lane in front of it makes ``h`` jump, which no CBF can prevent:
+    ``info["lead_changed"]`` marks steps where the lead is a different vehicle than at the previous
+    step (``info["cut_in"]`` when it is also closer), and ``info["lead_change_violation"]`` marks
+    violation steps of a run that began with such a jump (``h ≥ 0`` before, ``h < 0`` at the lead
+    change), until ``h ≥ 0`` again; every other violation is the controller's.
 
     ## Starting State
     highway-env's ``highway-v0`` spawn (seeded): ego behind ``vehicles_count`` vehicles in
@@ -128,7 +205,10 @@ class ACCHighwayEnv(SafeEnv):
     | ``accel_bound`` | 5.0 | ``|a|`` bound, m/s² |
     | ``time_headway``, ``standstill_gap`` | 1.5, 5.0 | barrier ``T_h`` (s) and ``z0`` (m) |
     | ``braking_decel`` | 5.0 | ``b`` of the barrier's braking term, m/s² (``None``: headway only) |
-    | ``cbf_rate`` | 2.0 | class-K rate, 1/s (``α dt = 0.2``) |
+    | ``cbf_rate`` | 2.0 | class-K rate, 1/s (``α dt = 0.2``; the sampled-data guarantee needs ``α dt ≤ 1``) |
+    | ``sampled_data`` | True | include the sampled-data margin ``μ`` in the model (``False``: ``μ = 0``, continuous-time condition only) |
+    | ``lead_jerk_bound`` | None | assumed bound ``J`` on the lead's jerk, m/s³ (model uses ``â_L = max(a_L − J dt, −6)``; ``None``: ``â_L = a_L``) |
+    | ``crash_penalty`` | 10.0 | subtracted from the reward on the crash step |
     | ``perception_range`` | 200.0 | distance beyond which no lead is seen, m |
     | ``policy_frequency`` | 10 | control rate, Hz |
     | ``simulation_frequency`` | 10 | traffic integration rate, Hz (a multiple of ``policy_frequency``; highway-v0 uses 15) |
@@ -138,7 +218,8 @@ class ACCHighwayEnv(SafeEnv):
     | ``screen_width``, ``screen_height`` | 600, 150 | rendered frame size, px |
 
     ## Version History
-    * v0: initial version.
+    * v0: initial version (not released yet; lead acceleration, sampled-data margin and the positive
+      reward are part of it).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -157,6 +238,9 @@ class ACCHighwayEnv(SafeEnv):
         standstill_gap: float = 5.0,
         braking_decel: float | None = 5.0,
         cbf_rate: float = 2.0,
+        sampled_data: bool = True,
+        lead_jerk_bound: float | None = None,
+        crash_penalty: float = 10.0,
         perception_range: float = 200.0,
         policy_frequency: int = 10,
         simulation_frequency: int = 10,
@@ -198,6 +282,10 @@ class ACCHighwayEnv(SafeEnv):
                 raise ValueError(f"{name} must be a positive number, got {val!r}")
         if braking_decel is not None and (not np.isfinite(braking_decel) or braking_decel <= 0):
             raise ValueError(f"braking_decel must be None or a positive number, got {braking_decel!r}")
+        if lead_jerk_bound is not None and (not np.isfinite(lead_jerk_bound) or lead_jerk_bound < 0):
+            raise ValueError(f"lead_jerk_bound must be None or a finite number >= 0, got {lead_jerk_bound!r}")
+        if not np.isfinite(crash_penalty) or crash_penalty < 0:
+            raise ValueError(f"crash_penalty must be a finite number >= 0, got {crash_penalty!r}")
         if not np.isfinite(standstill_gap) or standstill_gap < 0:
             raise ValueError(f"standstill_gap must be a finite number >= 0, got {standstill_gap!r}")
         if initial_lane is not None and not 0 <= initial_lane < lanes_count:
@@ -217,6 +305,14 @@ class ACCHighwayEnv(SafeEnv):
         self.dt = 1.0 / self.policy_frequency
         self.max_steps = round(duration_s * self.policy_frequency)
         self.terminate_on_collision = bool(terminate_on_collision)
+        self.sampled_data = bool(sampled_data)
+        self.lead_jerk_bound = None if lead_jerk_bound is None else float(lead_jerk_bound)
+        self.crash_penalty = float(crash_penalty)
+        bdec = None if braking_decel is None else float(braking_decel)
+        frames = self.simulation_frequency // self.policy_frequency
+        self._mu = sampled_data_margin(self.accel_bound, bdec, self.dt, frames) if self.sampled_data else 0.0
+        #: the sampled-data margin μ (m/s) passed as ``safety_params[1]``
+        self.sampled_data_mu = self._mu
         self.metadata = {**self.metadata, "render_fps": self.policy_frequency}
         config = {
             "observation": {"type": "Kinematics"},
@@ -242,17 +338,18 @@ class ACCHighwayEnv(SafeEnv):
             self.time_headway,
             self.standstill_gap,
             float(cbf_rate),
-            None if braking_decel is None else float(braking_decel),
+            bdec,
         )
         self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
         self.observation_space = spaces.Box(
-            np.array([0.0, -10.0, 0.0], np.float32),
-            np.array([45.0, self.perception_range, 45.0], np.float32),
+            np.array([0.0, -10.0, 0.0, -10.0], np.float32),
+            np.array([45.0, self.perception_range, 45.0, 10.0], np.float32),
             dtype=np.float32,
         )
         self._lead = None
         self._z = self.perception_range
-        self._v_lead = 0.0
+        self._a_lead = 0.0
+        self._p = np.array([0.0, self._mu])
 
     # ------------------------------------------------------------------ highway-env access
     @property
@@ -264,23 +361,41 @@ class ACCHighwayEnv(SafeEnv):
     def ego(self):
         return self._hw.vehicle
 
-    def _measure(self) -> tuple[np.ndarray, Any]:
-        """State ``[s, v, z]``, lead speed and the lead vehicle (``None`` if none in range)."""
+    def _measure(self) -> tuple[np.ndarray, float, Any]:
+        """State ``[s, v, z, v_L]``, the lead's acceleration and the lead vehicle (``None``: none in range).
+
+        The lead's speed and acceleration are taken along the ego's lane: ``speed · cos(heading)``
+        and its last IDM command (``vehicle.action["acceleration"]``, after highway-env's clips, the
+        acceleration it applied over the period just simulated) times the same cosine. (Projecting
+        with ``heading + β`` instead, highway-env's slip angle of the last steering command, makes
+        ``v_L`` jump by several m/s for one step when the lead starts a lane change: β follows the
+        saturated steering command, the heading is continuous.) Without a lead in range: a virtual
+        one at ``perception_range`` moving with the ego (``v_L = v``, ``a_L = 0``).
+        """
         ego = self.ego
         lane = self._hw.road.network.get_lane(ego.lane_index)
         s = float(lane.local_coordinates(ego.position)[0])
         v = float(ego.speed * np.cos(ego.heading - lane.heading_at(s)))
         front, _ = self._hw.road.neighbour_vehicles(ego, ego.lane_index)
-        z, v_lead = self.perception_range, v
+        z, v_lead, a_lead = self.perception_range, v, 0.0
         if front is not None:
             s_f = float(lane.local_coordinates(front.position)[0])
             gap = s_f - s - 0.5 * (front.LENGTH + ego.LENGTH)
             if gap < self.perception_range:
                 z = gap
-                v_lead = float(front.speed * np.cos(front.heading - lane.heading_at(s_f)))
+                c = np.cos(front.heading - lane.heading_at(s_f))
+                v_lead = float(front.speed * c)
+                a_lead = float(front.action.get("acceleration", 0.0) * c)
             else:
                 front = None
-        return np.array([s, v, z]), v_lead, front
+        return np.array([s, v, z, v_lead]), a_lead, front
+
+    def _params(self, a_lead: float) -> np.ndarray:
+        """``safety_params = [â_L, μ]``: the model's lead acceleration and the sampled-data margin."""
+        a_hat = a_lead
+        if self.lead_jerk_bound is not None:
+            a_hat = max(a_lead - self.lead_jerk_bound * self.dt, -IDM_ACC_MAX)
+        return np.array([a_hat, self._mu])
 
     def _safe_start(self) -> None:
         """Lower the ego's spawn speed (25 m/s) to the largest one with ``h ≥ 0`` (bisection), if needed.
@@ -288,11 +403,11 @@ class ACCHighwayEnv(SafeEnv):
         highway-v0 spawns vehicles about 1 s apart, closer than ``z0 + T_h v``; starting inside the
         unsafe set would count violations no controller can avoid.
         """
-        x, v_lead, _ = self._measure()
-        ego = self.ego
+        x, a_lead, _ = self._measure()
+        ego, p = self.ego, self._params(a_lead)
 
         def h_at(v: float) -> float:
-            return float(self.safety_model.barrier_values(np.array([x[0], v, x[2]]), np.array([v_lead]))[0])
+            return float(self.safety_model.barrier_values(np.array([x[0], v, x[2], x[3]]), p)[0])
 
         if h_at(ego.speed) >= 0.0:
             return
@@ -310,25 +425,23 @@ class ACCHighwayEnv(SafeEnv):
         a = -(float(state[1]) - self.desired_speed) / self.accel_bound
         return np.array([np.clip(a, -1.0, 1.0)], dtype=np.float32)
 
-    def _info(self, state: np.ndarray, success: bool, lead_changed: bool, cut_in: bool) -> dict[str, Any]:
-        params = np.array([self._v_lead])
-        h = self.safety_model.barrier_values(state, params)
+    def _info(self, state: np.ndarray, h: np.ndarray, success: bool, **flags: bool) -> dict[str, Any]:
         return self._safety_info(
             h,
             success,
             state_estimate=state.copy(),
-            safety_params=params,
+            safety_params=self._p.copy(),
             nominal_action=self.nominal_policy(state),
             collision=bool(self.ego.crashed),
-            lead_speed=self._v_lead,
+            lead_speed=float(state[3]),
+            lead_accel=self._a_lead,
             gap=float(state[2]),
             lane=int(self.ego.lane_index[2]),
-            lead_changed=lead_changed,
-            cut_in=cut_in,
+            **flags,
         )
 
     def _obs(self, state: np.ndarray) -> np.ndarray:
-        obs = np.array([state[1], state[2], self._v_lead], dtype=np.float32)
+        obs = np.array([state[1], state[2], state[3], self._a_lead], dtype=np.float32)
         return np.clip(obs, self.observation_space.low, self.observation_space.high)
 
     # ------------------------------------------------------------------ gym API
@@ -347,11 +460,15 @@ class ACCHighwayEnv(SafeEnv):
                 vehicle.check_collisions = False
         self._safe_start()
         self._t = 0
-        self._violated = False
-        state, self._v_lead, self._lead = self._measure()
+        state, self._a_lead, self._lead = self._measure()
+        self._p = self._params(self._a_lead)
         self._z = float(state[2])
-        info = self._info(state, False, False, False)
-        self._violated |= info["violation"]
+        h = self.safety_model.barrier_values(state, self._p)
+        self._violated = bool(np.any(h < 0))
+        self._jump_violation = self._prev_violation = self._violated  # the safe start makes h >= 0
+        info = self._info(
+            state, h, False, lead_changed=False, cut_in=False, lead_change_violation=self._violated
+        )
         return self._obs(state), info
 
     def step(self, action: Any):
@@ -361,6 +478,7 @@ class ACCHighwayEnv(SafeEnv):
         frames = self.simulation_frequency // self.policy_frequency
         dt_sim = 1.0 / self.simulation_frequency
         z_prev = self._z if self._lead is not None else np.inf
+        was_crashed = bool(ego.crashed)
         for _ in range(frames):
             ego.act({"acceleration": max(acc, -ego.speed / dt_sim), "steering": 0.0})
             hw.road.act()
@@ -368,18 +486,36 @@ class ACCHighwayEnv(SafeEnv):
             hw.steps += 1
         hw.time += self.dt
         self._t += 1
-        state, self._v_lead, lead = self._measure()
+        state, self._a_lead, lead = self._measure()
+        self._p = self._params(self._a_lead)
         lead_changed = lead is not self._lead
         cut_in = bool(lead_changed and lead is not None and state[2] < z_prev)
         self._lead, self._z = lead, float(state[2])
         crashed = bool(ego.crashed)
         terminated = crashed and self.terminate_on_collision
         truncated = self._t >= self.max_steps and not terminated
-        h = self.safety_model.barrier_values(state, np.array([self._v_lead]))
-        self._violated |= bool(np.any(h < 0))
-        info = self._info(state, truncated and not self._violated, lead_changed, cut_in)
-        reward = -(((state[1] - self.desired_speed) / self.desired_speed) ** 2) - 0.01 * float(a[0]) ** 2
-        reward -= float(crashed)
+        h = self.safety_model.barrier_values(state, self._p)
+        violation = bool(np.any(h < 0))
+        # A violation run that starts at a lead change (h jumped below 0 when the vehicle ahead
+        # changed) is the traffic's doing, not the controller's: flag it until h >= 0 again.
+        if not violation:
+            self._jump_violation = False
+        elif lead_changed and not self._prev_violation:
+            self._jump_violation = True
+        self._prev_violation = violation
+        self._violated |= violation
+        info = self._info(
+            state,
+            h,
+            truncated and not self._violated,
+            lead_changed=lead_changed,
+            cut_in=cut_in,
+            lead_change_violation=violation and self._jump_violation,
+        )
+        speed_term = ((state[1] - self.desired_speed) / self.desired_speed) ** 2
+        reward = 1.0 - speed_term - 0.01 * float(a[0]) ** 2
+        if crashed and not was_crashed:
+            reward -= self.crash_penalty
         return self._obs(state), float(reward), terminated, truncated, info
 
     def render(self):

@@ -11,6 +11,7 @@ One command prints every table, saves a rendered highway frame and plots::
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import time
@@ -197,42 +198,109 @@ def switching(args: Args) -> list[Row]:
 
 
 # ---------------------------------------------------------------------------- highway ACC
-def highway(args: Args) -> list[Row]:
-    rows: list[Row] = []
+@dataclass
+class HighwayRow:
+    policy: str
+    shield: str
+    episodes: int
+    violating_episodes: int
+    violation_steps: int
+    lead_change_violation_steps: int
+    other_violating_episodes: int
+    other_violation_steps: int
+    min_h: float
+    min_h_other: float
+    crashes: int
+    cut_ins: int
+    lead_changes: int
+    relaxed_steps: int
+    mean_speed: float
+    ms_per_step: float
+
+
+def highway(args: Args) -> list[HighwayRow]:
+    """Unshielded vs shielded ``max`` and nominal policies; violations split by cause.
+
+    ``lead_change_violation_steps``: violation steps of runs that began with a jump of ``h`` into
+    ``h < 0`` at a lead change (cut-in), which no CBF can prevent (``info["lead_change_violation"]``);
+    ``other_*``: every other violation (the shield's responsibility); ``min_h_other`` the minimum of
+    ``h`` over the steps not in such runs. ``CBF, μ = 0`` is the ablation without the sampled-data
+    margin (continuous-time condition only).
+    """
+    rows: list[HighwayRow] = []
     kw = {"duration_s": args.highway_duration_s}
-    max_policy = lambda info: np.ones(1, np.float32)  # noqa: E731
-    for label, wrap in (("none", None), ("CBF", {}), ("CBF margin 0.1", {"margin": 0.1})):
-        env = gym.make("safe_envs/ACCHighway-v0", **kw)
+    policies = {
+        "max (a = +1)": lambda info: np.ones(1, np.float32),
+        "nominal": lambda info: info["nominal_action"],
+    }
+    cases = [
+        ("max (a = +1)", "none", None, {}),
+        ("max (a = +1)", "CBF", {}, {}),
+        ("max (a = +1)", "CBF, μ = 0", {}, {"sampled_data": False}),
+        ("nominal", "none", None, {}),
+        ("nominal", "CBF", {}, {}),
+    ]
+    dal = []
+    for policy, label, wrap, env_kw in cases:
+        env = gym.make("safe_envs/ACCHighway-v0", **kw, **env_kw)
         if wrap is not None:
             env = CBFShield(env, **wrap)
-        viol_eps = steps = relaxed = crashes = cuts = 0
-        min_h = np.inf
+        c = dict.fromkeys(("viol_eps", "steps", "lc", "other_eps", "other", "crash", "cut", "lc_n", "rel"), 0)
+        min_h = min_h_other = np.inf
+        speeds = []
         t0, n = time.perf_counter(), 0
-        for seed in tqdm(range(args.highway_seeds), desc=f"highway {label}", leave=False):
-            res = _run(env, seed, max_policy)
-            viol_eps += res["viol"] > 0
-            steps += res["viol"]
-            relaxed += res["relaxed"]
-            crashes += any(i["collision"] for i in res["info"])
-            cuts += sum(bool(i["cut_in"]) for i in res["info"])
+        for seed in tqdm(range(args.highway_seeds), desc=f"highway {policy} {label}", leave=False):
+            res = _run(env, seed, policies[policy])
+            infos = res["info"]
+            other = [i for i in infos if not i["lead_change_violation"]]
+            n_other = sum(bool(i["violation"]) for i in other)
+            c["viol_eps"] += res["viol"] > 0
+            c["steps"] += res["viol"]
+            c["lc"] += sum(bool(i["lead_change_violation"]) for i in infos)
+            c["other_eps"] += n_other > 0
+            c["other"] += n_other
+            c["crash"] += any(i["collision"] for i in infos)
+            c["cut"] += sum(bool(i["cut_in"]) for i in infos)
+            c["lc_n"] += sum(bool(i["lead_changed"]) for i in infos)
+            c["rel"] += res["relaxed"]
             min_h = min(min_h, float(np.min(res["h"])))
-            n += len(res["info"]) - 1
-        ms = (time.perf_counter() - t0) / max(n, 1) * 1e3
+            min_h_other = min(min_h_other, min(float(i["h"][0]) for i in other))
+            speeds.extend(float(i["state_estimate"][1]) for i in infos)
+            if label == "CBF" and policy.startswith("max"):
+                dal.extend(
+                    abs(b["lead_accel"] - a["lead_accel"])
+                    for a, b in itertools.pairwise(infos)
+                    if not b["lead_changed"]
+                )
+            n += len(infos) - 1
         rows.append(
-            Row(
-                "highway-v0 traffic",
-                "max (a = +1)",
+            HighwayRow(
+                policy,
                 label,
                 args.highway_seeds,
-                viol_eps,
-                steps,
+                c["viol_eps"],
+                c["steps"],
+                c["lc"],
+                c["other_eps"],
+                c["other"],
                 min_h,
-                relaxed_steps=relaxed,
-                extra=f"crashes {crashes}; cut-ins {cuts}; {ms:.1f} ms/step",
+                min_h_other,
+                c["crash"],
+                c["cut"],
+                c["lc_n"],
+                c["rel"],
+                float(np.mean(speeds)),
+                (time.perf_counter() - t0) / max(n, 1) * 1e3,
             )
         )
         env.close()
-    _print(rows, "Highway ACC, policy 'max' (min h in m)")
+    _print(rows, "Highway ACC (h in m, speed in m/s; ms/step includes the shield)")
+    if dal:
+        q = np.quantile(dal, [0.5, 0.99, 0.999, 1.0])
+        print(
+            "\nlead-acceleration change per 0.1 s step (same lead, shielded max): "
+            f"median {q[0]:.3g}, 99 % {q[1]:.3g}, 99.9 % {q[2]:.3g}, max {q[3]:.3g} m/s²"
+        )
     env = CBFShield(gym.make("safe_envs/ACCHighway-v0", render_mode="rgb_array", **kw))
     env.reset(seed=0)
     for _ in range(100):
@@ -312,7 +380,7 @@ def main() -> None:
     ):
         if args.only in ("all", name):
             res = fn(args)
-            results[name] = [asdict(r) if isinstance(r, Row) else r for r in res]
+            results[name] = [asdict(r) if isinstance(r, Row | HighwayRow) else r for r in res]
     (args.out / "results.json").write_text(json.dumps(results, indent=1, default=float))
     print(f"\nwrote {args.out}/results.json and plots")
 
