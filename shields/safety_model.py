@@ -173,11 +173,34 @@ class SafetyModel:
         A = ca.vertcat(*a_rows)
         out = ca.densify(ca.vertcat(ca.vertcat(*h_all), ca.reshape(A.T, -1, 1), ca.vertcat(*b_all)))
         tag = hashlib.sha1(str(out).encode()).hexdigest()[:8]
-        self._fn = NativeFunction(ca.Function(f"{name}_cbf", [x, p], [out]), f"{name}_cbf_{tag}")
+        self._cbf_casadi = ca.Function(f"{name}_cbf", [x, p], [out])
+        self._fn_name = f"{name}_cbf_{tag}"
+        self._fn = NativeFunction(self._cbf_casadi, self._fn_name)
         dyn = ca.densify(ca.vertcat(f, ca.reshape(g.T, -1, 1)))
+        self._dyn_casadi = ca.Function(f"{name}_dyn", [x, p], [dyn])
+        self._dyn_name = f"{name}_dyn_{hashlib.sha1(str(dyn).encode()).hexdigest()[:8]}"
         self._dyn_fn: NativeFunction | None = None
-        self._dyn_expr = dyn
+        self._lie_casadi = [
+            ca.Function("lie", [x, p], [ca.vertcat(*lie), row.T])
+            for lie, row in zip(self._lie, self._rows, strict=True)
+        ]
         self._nb = self.n_barriers
+
+    # ------------------------------------------------------------------ pickling
+    # CasADi functions serialise; ctypes handles and the user's Python callables (often lambdas) do
+    # not. An unpickled model (e.g. sent from an AsyncVectorEnv worker) evaluates, differentiates and
+    # compiles exactly like the original; only `model.f/g` and `barriers[i].h` are not carried.
+    _UNPICKLED = ("_fn", "_dyn_fn", "_x", "_p", "_f", "_g", "_lie", "_rows", "model", "barriers")
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k not in self._UNPICKLED}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.model = None
+        self.barriers = None
+        self._dyn_fn = None
+        self._fn = NativeFunction(self._cbf_casadi, self._fn_name)
 
     # ------------------------------------------------------------------ evaluation
     @property
@@ -245,9 +268,7 @@ class SafetyModel:
         """The nominal ``f(x, p)`` (shape ``(n,)``) and ``g(x, p)`` (shape ``(n, m)``), new arrays."""
         x, p = self._check_x_p(x, p)
         if self._dyn_fn is None:
-            tag = hashlib.sha1(str(self._dyn_expr).encode()).hexdigest()[:8]
-            fn = ca.Function(f"{self.name}_dyn", [self._x, self._p], [self._dyn_expr])
-            self._dyn_fn = NativeFunction(fn, f"{self.name}_dyn_{tag}")
+            self._dyn_fn = NativeFunction(self._dyn_casadi, self._dyn_name)
         out = self._dyn_fn(x, p)
         n, m = self.state_dim, self.input_dim
         return out[:n].copy(), out[n:].reshape(n, m).copy()
@@ -258,9 +279,7 @@ class SafetyModel:
         Evaluated with CasADi's interpreter (for tests and diagnostics, not the hot path).
         """
         x, p = self._check_x_p(x, p)
-        lie = self._lie[index]
-        fn = ca.Function("lie", [self._x, self._p], [ca.vertcat(*lie), self._rows[index].T])
-        a, b = fn(x, p)
+        a, b = self._lie_casadi[index](x, p)
         return np.asarray(a).reshape(-1), np.asarray(b).reshape(-1)
 
     def __repr__(self) -> str:

@@ -265,8 +265,8 @@ class VectorCBFShield(gym.vector.VectorActionWrapper):
 
     Args:
         env: a vector env whose sub-envs provide ``state_estimate`` in their info.
-        safety_model: the sub-envs' safety model; read from the first sub-env when omitted (works for
-            ``SyncVectorEnv``; pass it explicitly for ``AsyncVectorEnv``).
+        safety_model: the sub-envs' safety model; read from the first sub-env when omitted
+            (``SyncVectorEnv`` directly, ``AsyncVectorEnv`` through ``get_attr``: safety models pickle).
         solver, weights, slack_penalty, margin, intervention_tol: as in :class:`CBFShield`.
     """
 
@@ -286,7 +286,10 @@ class VectorCBFShield(gym.vector.VectorActionWrapper):
         super().__init__(env)
         if safety_model is None:
             try:
-                safety_model = env.get_attr("safety_model")[0]
+                if isinstance(env, gym.vector.SyncVectorEnv):
+                    safety_model = get_safety_model(env.envs[0])
+                else:  # AsyncVectorEnv: the model is pickled back from worker 0
+                    safety_model = env.get_attr("safety_model")[0]
             except Exception as exc:
                 raise TypeError(
                     "could not read `safety_model` from the sub-envs "

@@ -214,3 +214,26 @@ def test_vector_shield_matches_single_shield():
         venv.step(np.zeros((n + 1, 1)))
     with pytest.raises(ValueError, match="finite"):
         venv.step(np.full((n, 1), np.nan))
+
+
+def test_safety_model_pickles_and_async_vector_shield_works():
+    import pickle
+
+    sm = gym.make("safe_envs/ACC-v0").unwrapped.safety_model
+    sm2 = pickle.loads(pickle.dumps(sm))
+    x, p = np.array([0.0, 22.0, 40.0]), np.array([14.0])
+    c1, c2 = sm.constraints(x, p), sm2.constraints(x, p)
+    np.testing.assert_array_equal(c1.A, c2.A)
+    np.testing.assert_array_equal(c1.b, c2.b)
+    assert sm2.relative_degrees == sm.relative_degrees
+    np.testing.assert_array_equal(sm2.lie_derivatives(0, x, p)[0], sm.lie_derivatives(0, x, p)[0])
+
+    make = lambda: gym.make("safe_envs/ACC-v0", randomize_start=True)  # noqa: E731
+    venv = VectorCBFShield(gym.vector.AsyncVectorEnv([make, make]))
+    try:
+        venv.reset(seed=[0, 1])
+        for _ in range(200):
+            _, _, _, _, infos = venv.step(np.ones((2, 1), np.float32))
+            assert np.all(infos["h"] >= -1e-6)
+    finally:
+        venv.close()
