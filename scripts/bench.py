@@ -258,7 +258,8 @@ def bench_vector(
     return out
 
 
-def main(argv: list[str] | None = None) -> dict:
+def run(argv: list[str] | None = None) -> dict:
+    """Run the benchmark, print the tables and return the results."""
     ap = argparse.ArgumentParser(description="CBF shield speed benchmark (ours vs cvxpy reference)")
     ap.add_argument("--steps", type=int, default=3000, help="timed shield steps per problem")
     ap.add_argument("--quick", action="store_true", help="few steps (smoke test)")
@@ -310,6 +311,11 @@ def main(argv: list[str] | None = None) -> dict:
         with open(args.json, "w") as fh:
             json.dump(results, fh, indent=2, default=float)
     return results
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console entry point (``safe-envs-bench``)."""
+    run(argv)
 
 
 if __name__ == "__main__":

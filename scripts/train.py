@@ -121,7 +121,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
     return result
 
 
-def main(argv: list[str] | None = None) -> dict:
+def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description="Train an SB3 agent under the CBF shield")
     ap.add_argument("--env", default="safe_envs/ACC-v0")
     ap.add_argument("--algo", default="sac", choices=ALGOS)
@@ -147,7 +147,6 @@ def main(argv: list[str] | None = None) -> dict:
     )
     result = train(cfg)
     print(json.dumps({k: v for k, v in result.items() if k != "config"}, indent=2))
-    return result
 
 
 if __name__ == "__main__":
