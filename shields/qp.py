@@ -125,7 +125,6 @@ def _proxsuite_backend() -> Backend:
         from proxsuite import proxqp
     except ImportError as exc:
         raise _missing("proxsuite", "solvers") from exc
-    cache: dict[tuple[int, int], object] = {}
 
     def run(H, q, A, b, lb, ub):
         n, m = H.shape[0], A.shape[0]
@@ -147,7 +146,6 @@ def _proxsuite_backend() -> Backend:
         ok = qp.results.info.status == proxqp.QPSolverOutput.PROXQP_SOLVED
         return np.array(qp.results.x), ok, int(qp.results.info.iter)
 
-    del cache
     return run
 
 
