@@ -66,19 +66,33 @@ def _compiler() -> str | None:
     return shutil.which(cc)
 
 
+def _writable_cache() -> Path | None:
+    """The cache directory, or a per-user temp directory if that cannot be created."""
+    for directory in (cache_dir(), Path(tempfile.gettempdir()) / f"safe_envs_cache_{os.getuid()}"):
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(directory, os.W_OK):
+            return directory
+    return None
+
+
 def _compile(source: str, name: str) -> Path | None:
     cc = _compiler()
     if cc is None:
         return None
     digest = hashlib.sha256((source + sys.platform + ca.__version__).encode()).hexdigest()[:20]
-    directory = cache_dir()
+    directory = _writable_cache()
+    if directory is None:
+        warnings.warn("no writable cache directory for compiled code", RuntimeWarning, stacklevel=3)
+        return None
     lib = directory / f"{name}_{digest}.so"
     if lib.exists():
         return lib
     with _LOCK:
         if lib.exists():
             return lib
-        directory.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=directory) as tmp:
             src = Path(tmp) / f"{name}.c"
             src.write_text(source)

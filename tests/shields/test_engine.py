@@ -139,3 +139,37 @@ def test_vanishing_row_warns_at_build():
     )
     with pytest.warns(RuntimeWarning, match="vanished"):
         SafetyModel(m, [Barrier("b", lambda x, p: 1 - x[0], [1.0], "cbf")], name="van_m")
+
+
+def test_interpreter_fallback_matches_native(tmp_path):
+    """Without a compiler (SAFE_ENVS_CODEGEN=0) the CasADi interpreter gives the same rows and QP."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import json, numpy as np, gymnasium as gym, safe_envs\n"
+        "from shields import CBFShield\n"
+        "env = CBFShield(gym.make('safe_envs/ACC-v0'))\n"
+        "sm = env.safety_model\n"
+        "c = sm.constraints([0.0, 22.0, 40.0], [14.0])\n"
+        "env.reset(seed=0)\n"
+        "u, info = env.filter_action(np.ones(1))\n"
+        "print(json.dumps([sm.backend, env.filter.solver_name, c.A.tolist(), c.b.tolist(), u.tolist()]))\n"
+    )
+    env = {**os.environ, "SAFE_ENVS_CODEGEN": "0", "PYTHONWARNINGS": "ignore"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    backend, solver, A, b, u = json.loads(out.stdout.strip().splitlines()[-1])
+    assert backend == "casadi" and solver == "daqp"
+    import gymnasium as gym
+
+    import safe_envs  # noqa: F401
+    from shields import CBFShield
+
+    ref = CBFShield(gym.make("safe_envs/ACC-v0"))
+    c = ref.safety_model.constraints([0.0, 22.0, 40.0], [14.0])
+    np.testing.assert_allclose(A, c.A, rtol=1e-12)
+    np.testing.assert_allclose(b, c.b, rtol=1e-12)
+    ref.reset(seed=0)
+    np.testing.assert_allclose(u, ref.filter_action(np.ones(1))[0], atol=1e-6)
