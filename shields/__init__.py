@@ -8,7 +8,13 @@ Main entry points: :class:`ControlAffineModel`, :class:`Barrier`, :class:`Safety
 from shields.model import Barrier, ControlAffineModel, ecbf_gains_from_cascade
 from shields.qp import SOLVERS, FilterResult, QPFilter, available_solvers, make_solver
 from shields.safety_model import Constraints, SafetyModel
-from shields.wrappers import CBFShield, RecordSafetyStatistics, VectorCBFShield, get_safety_model
+from shields.wrappers import (
+    CBFShield,
+    RecordSafetyStatistics,
+    VectorCBFShield,
+    VectorRecordSafetyStatistics,
+    get_safety_model,
+)
 
 __all__ = [
     "SOLVERS",
@@ -21,6 +27,7 @@ __all__ = [
     "RecordSafetyStatistics",
     "SafetyModel",
     "VectorCBFShield",
+    "VectorRecordSafetyStatistics",
     "available_solvers",
     "ecbf_gains_from_cascade",
     "get_safety_model",

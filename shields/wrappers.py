@@ -451,3 +451,118 @@ class RecordSafetyStatistics(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 "mean_solve_time_s": self._solve / n if self._shielded else 0.0,
             }
         return obs, reward, terminated, truncated, info
+
+
+class VectorRecordSafetyStatistics(gym.vector.VectorWrapper):
+    """:class:`RecordSafetyStatistics` for a ``gymnasium.vector`` env (``NEXT_STEP`` autoreset).
+
+    Put it outside :class:`VectorCBFShield` to include the shield statistics. When sub-env ``i``
+    finishes, ``infos["episode"][key][i]`` holds the same aggregates as the single-env wrapper (arrays
+    over the batch, valid where the mask ``infos["_episode"]`` is ``True``). As in Gymnasium's vector
+    ``RecordEpisodeStatistics``, the reset step that follows an episode's end starts the next episode's
+    statistics (its barrier values count, its zero reward and length do not).
+    """
+
+    def __init__(self, env: gym.vector.VectorEnv, **kwargs: Any) -> None:
+        _check_kwargs("VectorRecordSafetyStatistics", kwargs)
+        super().__init__(env)
+        mode = env.metadata.get("autoreset_mode", gym.vector.AutoresetMode.NEXT_STEP)
+        if mode != gym.vector.AutoresetMode.NEXT_STEP:
+            raise ValueError(
+                f"VectorRecordSafetyStatistics supports autoreset_mode=NEXT_STEP (Gymnasium's default), got {mode}"
+            )
+        self._zero(np.ones(self.num_envs, dtype=bool))
+        self._prev_done = np.zeros(self.num_envs, dtype=bool)
+
+    def _zero(self, mask: np.ndarray) -> None:
+        n = self.num_envs
+        if not hasattr(self, "_acc"):
+            self._acc = {
+                "ret": np.zeros(n),
+                "len": np.zeros(n, dtype=int),
+                "cost": np.zeros(n),
+                "viol": np.zeros(n, dtype=int),
+                "min_h": np.full(n, np.inf),
+                "pen": np.zeros(n),
+                "has_pen": np.zeros(n, dtype=bool),
+                "collision": np.zeros(n, dtype=bool),
+                "success": np.zeros(n, dtype=bool),
+                "interv": np.zeros(n),
+                "corr": np.zeros(n),
+                "relaxed": np.zeros(n, dtype=int),
+                "infeasible": np.zeros(n, dtype=int),
+                "solve": np.zeros(n),
+                "shielded": np.zeros(n, dtype=int),
+                "t0": np.zeros(n),
+            }
+        for key, arr in self._acc.items():
+            arr[mask] = np.inf if key == "min_h" else (time.perf_counter() if key == "t0" else 0)
+
+    def _observe_state(self, infos: dict, mask: np.ndarray) -> None:
+        a = self._acc
+        if "h" in infos:
+            h = np.asarray(infos["h"], dtype=float).reshape(self.num_envs, -1)
+            a["min_h"] = np.where(mask, np.minimum(a["min_h"], h.min(axis=1, initial=np.inf)), a["min_h"])
+        if "penetration" in infos:
+            a["pen"] = np.where(mask, np.maximum(a["pen"], np.asarray(infos["penetration"], float)), a["pen"])
+            a["has_pen"] |= mask
+        for key in ("collision", "success"):
+            if key in infos:
+                a[key] |= mask & np.asarray(infos[key], dtype=bool)
+
+    def reset(self, *, seed=None, options=None):
+        obs, infos = self.env.reset(seed=seed, options=options)
+        self._zero(np.ones(self.num_envs, dtype=bool))
+        self._prev_done[:] = False
+        self._observe_state(infos, np.ones(self.num_envs, dtype=bool))
+        return obs, infos
+
+    def step(self, actions: Any):
+        obs, rewards, terminations, truncations, infos = self.env.step(actions)
+        a = self._acc
+        restarted = self._prev_done
+        if restarted.any():  # NEXT_STEP: this step was a reset of those sub-envs
+            self._zero(restarted)
+            self._observe_state(infos, restarted)
+        live = ~restarted
+        a["ret"][live] += np.asarray(rewards, dtype=float)[live]
+        a["len"][live] += 1
+        if "cost" in infos:
+            cost = np.asarray(infos["cost"], dtype=float)
+            a["cost"][live] += cost[live]
+            a["viol"][live] += (cost > 0)[live]
+        self._observe_state(infos, live)
+        if "shield_status" in infos:
+            status = np.asarray(infos["shield_status"])
+            a["shielded"][live] += 1
+            a["interv"][live] += np.asarray(infos["shield_intervened"], dtype=float)[live]
+            a["corr"][live] += np.asarray(infos["shield_intervention"], dtype=float)[live]
+            a["relaxed"][live] += (status == "relaxed")[live]
+            a["infeasible"][live] += (status == "infeasible")[live]
+            a["solve"][live] += np.asarray(infos["shield_solve_time_s"], dtype=float)[live]
+        done = np.logical_or(terminations, truncations) & live
+        self._prev_done = done
+        if done.any():
+            n = np.maximum(a["shielded"], 1)
+            shielded = a["shielded"] > 0
+            pen = np.where(a["has_pen"], a["pen"], np.maximum(0.0, -a["min_h"]))
+            infos = dict(infos)
+            infos["episode"] = {
+                "r": a["ret"].copy(),
+                "l": a["len"].copy(),
+                "t": time.perf_counter() - a["t0"],
+                "cost": a["cost"].copy(),
+                "violation_steps": a["viol"].copy(),
+                "violated": a["viol"] > 0,
+                "min_h": a["min_h"].copy(),
+                "max_penetration": pen,
+                "collision": a["collision"].copy(),
+                "success": a["success"].copy(),
+                "intervention_rate": np.where(shielded, a["interv"] / n, 0.0),
+                "mean_correction": np.where(shielded, a["corr"] / n, 0.0),
+                "relaxed_steps": a["relaxed"].copy(),
+                "infeasible_steps": a["infeasible"].copy(),
+                "mean_solve_time_s": np.where(shielded, a["solve"] / n, 0.0),
+            }
+            infos["_episode"] = done
+        return obs, rewards, terminations, truncations, infos

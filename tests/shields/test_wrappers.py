@@ -237,3 +237,51 @@ def test_safety_model_pickles_and_async_vector_shield_works():
             assert np.all(infos["h"] >= -1e-6)
     finally:
         venv.close()
+
+
+def test_vector_statistics_match_single_env_statistics():
+    from shields import VectorRecordSafetyStatistics
+
+    n, kwargs = 3, {"randomize_start": True, "duration_s": 1.0}
+    make = lambda: gym.make("safe_envs/ACC-v0", **kwargs)  # noqa: E731
+    venv = VectorRecordSafetyStatistics(VectorCBFShield(gym.vector.SyncVectorEnv([make] * n)))
+    singles = [RecordSafetyStatistics(CBFShield(make())) for _ in range(n)]
+    venv.reset(seed=list(range(n)))
+    for i, s in enumerate(singles):
+        s.reset(seed=i)
+    rng = np.random.default_rng(0)
+    finished = {i: [] for i in range(n)}
+    vec_eps = {i: [] for i in range(n)}
+    pending = [False] * n
+    for _ in range(130):  # two 50-step episodes each, plus the NEXT_STEP reset steps
+        actions = rng.uniform(-1, 1, (n, 1)).astype(np.float32)
+        _, _, _, _, infos = venv.step(actions)
+        for i, s in enumerate(singles):
+            if pending[i]:  # the vector env resets this sub-env now; the single one must too
+                s.reset()
+                pending[i] = False
+                continue
+            _, _, term, trunc, info = s.step(actions[i])
+            if term or trunc:
+                finished[i].append(info["episode"])
+                pending[i] = True
+        if "episode" in infos:
+            for i in np.flatnonzero(infos["_episode"]):
+                vec_eps[i].append({k: v[i] if np.ndim(v) else v for k, v in infos["episode"].items()})
+    for i in range(n):
+        assert len(vec_eps[i]) == len(finished[i]) == 2
+        for ve, se in zip(vec_eps[i], finished[i]):
+            for key in (
+                "r",
+                "l",
+                "cost",
+                "violation_steps",
+                "violated",
+                "min_h",
+                "success",
+                "intervention_rate",
+                "mean_correction",
+                "relaxed_steps",
+                "infeasible_steps",
+            ):
+                assert ve[key] == pytest.approx(se[key], rel=1e-5, abs=1e-6), (i, key)
