@@ -81,6 +81,8 @@ class CBFShield(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         intervention_tol: ``shield_intervened`` is ``‖applied − requested‖ > intervention_tol``.
         intervention_penalty: subtracted from the reward times ``‖applied − requested‖`` (SPEC §6).
         safety_model: override the env's safety model (e.g. a deliberately wrong nominal model).
+        record_time: put the wall time in ``shield_solve_time_s``; ``False`` writes 0.0, which makes
+            ``info`` deterministic (Gymnasium's ``check_env`` compares infos of equal-seed steps).
 
     Info keys added each step: ``shield_requested``, ``shield_applied``, ``shield_intervened``,
     ``shield_intervention``, ``shield_status``, ``shield_slack``, ``shield_solve_time_s`` (constraint
@@ -107,6 +109,7 @@ class CBFShield(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         intervention_tol: float = 1e-6,
         intervention_penalty: float = 0.0,
         safety_model: SafetyModel | None = None,
+        record_time: bool = True,
         **kwargs: Any,
     ) -> None:
         _check_kwargs("CBFShield", kwargs)
@@ -118,6 +121,7 @@ class CBFShield(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
             margin=margin,
             intervention_tol=intervention_tol,
             intervention_penalty=intervention_penalty,
+            record_time=record_time,
         )
         gym.ActionWrapper.__init__(self, env)
         model = safety_model if safety_model is not None else get_safety_model(env)
@@ -139,6 +143,7 @@ class CBFShield(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         self.margin = float(margin)
         self.intervention_tol = float(intervention_tol)
         self.intervention_penalty = float(intervention_penalty)
+        self.record_time = bool(record_time)
         self._dtype = space.dtype
         self._info: dict | None = None
         self._warned_rows: set[int] = set()
@@ -199,7 +204,7 @@ class CBFShield(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
             "shield_intervention": corr,
             "shield_status": res.status,
             "shield_slack": res.slack,
-            "shield_solve_time_s": dt,
+            "shield_solve_time_s": dt if self.record_time else 0.0,
             "shield_h": h,
         }
 

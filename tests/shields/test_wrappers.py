@@ -285,3 +285,15 @@ def test_vector_statistics_match_single_env_statistics():
                 "infeasible_steps",
             ):
                 assert ve[key] == pytest.approx(se[key], rel=1e-5, abs=1e-6), (i, key)
+
+
+@pytest.mark.parametrize("env_id", ["safe_envs/ACC-v0", "safe_envs/TractorTrailerTurn-v0"])
+def test_shielded_env_passes_env_checkers(env_id):
+    """A user may check the wrapped env; with record_time=False its info is deterministic."""
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "different from the unwrapped version" is expected here
+        check_env(CBFShield(gym.make(env_id), record_time=False), skip_render_check=True)
