@@ -301,9 +301,13 @@ class ACCEnv(SafeEnv):
         self._violated |= info["violation"]
         return self._obs(est), info
 
+    def _applied_force(self, force: float) -> float:
+        """The wheel force (N) the plant receives for a commanded ``force``; subclasses may saturate."""
+        return force
+
     def step(self, action: Any):
         a = check_action(self.action_space, action)
-        force = float(a[0]) * self.action_scale
+        force = self._applied_force(float(a[0]) * self.action_scale)
         a_lead = float(self._profile[self._t])
         s = np.concatenate([self._x, [self._v_lead]])
         s = rk4(lambda y: self._plant_rhs(y, force, a_lead), s, self.dt)

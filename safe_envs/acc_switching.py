@@ -8,7 +8,6 @@ from typing import Any
 import numpy as np
 
 from safe_envs.acc import ACCEnv, ACCParams, acc_safety_model
-from safe_envs.core import VIOLATION_TOL, check_action, rk4
 from shields import Barrier, ControlAffineModel, SafetyModel
 
 __all__ = ["ROAD_MODES", "SHIELD_MODELS", "ACCSwitchingEnv", "switching_oracle_model"]
@@ -117,7 +116,8 @@ class ACCSwitchingEnv(ACCEnv):
     ice (0/1)]``, the last entry the surface under the ego.
 
     ## Rewards
-    As ACC-v0: ``r = −((v − v_d)/v_d)² − 0.01 a²``.
+    As ACC-v0: ``r = 1 − ((v − v_d)/v_d)² − 0.01 (u/u_max)²`` (``u_max`` the dry bound), positive per
+    step so that a crash never pays.
 
     ## Cost and Barriers
     ``info["h"] = [z − T_h v, z − T_h v − (v − v_lead)²/(2 c_d g)]`` on the true state with the
@@ -282,37 +282,15 @@ class ACCSwitchingEnv(ACCEnv):
         obs = np.array([est[1], est[2], self._v_lead, ice], dtype=np.float32)
         return np.clip(obs, self.observation_space.low, self.observation_space.high)
 
+    def _applied_force(self, force: float) -> float:
+        """Clip to the friction limit of the surface under the ego; flag the saturation in ``info``."""
+        u_mode = ROAD_MODES[self.mode_at(float(self._x[0]))].u_max
+        self._saturated = abs(force) > u_mode * (1 + 1e-6)
+        return float(np.clip(force, -u_mode, u_mode))
+
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if options:
             raise ValueError(f"ACCSwitching-v0 reset takes no options, got {sorted(options)}")
         self._saturated = False
         return super().reset(seed=seed, options=None)
-
-    def step(self, action: Any):
-        a = check_action(self.action_space, action)
-        force = float(a[0]) * self.action_scale
-        u_mode = ROAD_MODES[self.mode_at(float(self._x[0]))].u_max
-        self._saturated = abs(force) > u_mode * (1 + 1e-6)
-        force = float(np.clip(force, -u_mode, u_mode))  # friction limit of the surface under the ego
-        a_lead = float(self._profile[self._t])
-        s = np.concatenate([self._x, [self._v_lead]])
-        s = rk4(lambda y: self._plant_rhs(y, force, a_lead), s, self.dt)
-        s[1] = max(s[1], 0.0)
-        s[3] = max(s[3], 0.0)
-        self._x, self._v_lead = s[:3], float(s[3])
-        self._t += 1
-        est = self._estimate()
-        collision = bool(self._x[2] <= 0.0)
-        terminated = collision and self.terminate_on_collision
-        truncated = self._t >= self.max_steps and not terminated
-        mode = self.mode_at(float(self._x[0]))
-        h = self.true_model.barrier_values(self._x, self._params_for(mode))
-        self._violated |= bool(np.any(h < -VIOLATION_TOL))
-        info = self._info(est, truncated and not self._violated)
-        v = self._x[1]
-        reward = (
-            -(((v - self.params.vd) / self.params.vd) ** 2)
-            - 0.01 * float(a[0] * self.action_scale / self.params.u_max) ** 2
-        )
-        return self._obs(est), float(reward), terminated, truncated, info
