@@ -1,6 +1,8 @@
 """Evaluation as library code: policies, seeded episodes, the evaluation grid, summaries, outputs.
 
-* :mod:`~safe_envs.evaluation.policies` — ``nominal``, ``random``, ``zero``, ``max``, ``min``;
+* :mod:`~safe_envs.evaluation.policies` — ``nominal``, ``random``, ``zero``, ``max``, ``min``,
+  ``bangbang``, ``adversary`` and the named sets :data:`POLICY_SETS` (``any``: the any-policy stress
+  tests) with :func:`expand_policies`;
 * :mod:`~safe_envs.evaluation.runner` — :func:`make_run_env`, :func:`run_episode`, :func:`run_grid`,
   :func:`episode_stats`;
 * :mod:`~safe_envs.evaluation.summary` — :func:`summarise`, :func:`summary_rows`, :func:`format_table`;
@@ -18,7 +20,14 @@ Example:
 """
 
 from safe_envs.evaluation.config import build_parser, config_from_dict, config_to_argv, option, parse_config
-from safe_envs.evaluation.policies import DEFAULT_POLICIES, POLICIES, Policy, make_policy
+from safe_envs.evaluation.policies import (
+    DEFAULT_POLICIES,
+    POLICIES,
+    POLICY_SETS,
+    Policy,
+    expand_policies,
+    make_policy,
+)
 from safe_envs.evaluation.runner import (
     STATS_KEY,
     EpisodeResult,
@@ -34,6 +43,7 @@ from safe_envs.evaluation.summary import Column, format_table, summarise, summar
 __all__ = [
     "DEFAULT_POLICIES",
     "POLICIES",
+    "POLICY_SETS",
     "STATS_KEY",
     "Column",
     "EpisodeResult",
@@ -44,6 +54,7 @@ __all__ = [
     "config_from_dict",
     "config_to_argv",
     "episode_stats",
+    "expand_policies",
     "format_table",
     "make_policy",
     "make_run_env",

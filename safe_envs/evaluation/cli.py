@@ -2,14 +2,19 @@
 
 ``safe-envs-evaluate`` runs env id × policy × shield (off/on) × seeds (:func:`evaluate`) and prints
 a table of violation rate (episodes with any true ``h < 0``), collision rate, min h, max
-penetration, intervention rate, mean correction, relaxed/infeasible steps, success rate, return and
-shield time. ``--out DIR`` writes ``episodes.csv``, ``summary.csv``, ``summary.json`` and, per env,
-a plot of ``h`` and ``u`` over one episode (``<env>_trace.png``) and, where the env renders
-``rgb_array``, a frame (``<env>_frame.png``). Policies: :mod:`safe_envs.evaluation.policies`.
+penetration, intervention rate, mean correction, relaxed steps and their fraction of all steps,
+infeasible steps, success rate, return and shield time (the summary files also hold violating and
+collision episode counts, violation steps and, where the episode rows carry a ``deadlock`` flag,
+deadlock episodes: :func:`~safe_envs.evaluation.summary.summarise`). ``--out DIR`` writes ``episodes.csv``,
+``summary.csv``, ``summary.json`` and, per env, a plot of ``h`` and ``u`` over one episode
+(``<env>_trace.png``) and, where the env renders ``rgb_array``, a frame (``<env>_frame.png``).
+Policies: :mod:`safe_envs.evaluation.policies`; ``--policies any`` runs the any-policy stress set
+(``random max min bangbang adversary``; ``docs/howto/evaluate_any_policy.md``).
 
 Example::
 
     safe-envs-evaluate --envs safe_envs/ACC-v0 --seeds 10 --out results/acc
+    safe-envs-evaluate --envs safe_envs/ActiveSuspension-v0 --policies any --shield on
 """
 
 from __future__ import annotations
@@ -26,7 +31,13 @@ from safe_envs.evaluation import bench
 from safe_envs.evaluation.config import option, parse_config
 from safe_envs.evaluation.io import write_csv, write_json
 from safe_envs.evaluation.plots import plot_trace, save_frame
-from safe_envs.evaluation.policies import DEFAULT_POLICIES, POLICIES, make_policy
+from safe_envs.evaluation.policies import (
+    DEFAULT_POLICIES,
+    POLICIES,
+    POLICY_SETS,
+    expand_policies,
+    make_policy,
+)
 from safe_envs.evaluation.runner import make_run_env, run_grid
 from safe_envs.evaluation.summary import EVALUATE_COLUMNS, format_table, summary_rows
 from shields import get_safety_model
@@ -43,7 +54,11 @@ class EvalConfig:
     every registered env)."""
 
     envs: tuple[str, ...] = option(("safe_envs/ACC-v0",), "env ids, or 'all'")
-    policies: tuple[str, ...] = option(DEFAULT_POLICIES, "policies", choices=tuple(POLICIES))
+    policies: tuple[str, ...] = option(
+        DEFAULT_POLICIES,
+        "policies, or the sets 'any' (random max min bangbang adversary) and 'all'",
+        choices=(*POLICIES, *POLICY_SETS),
+    )
     shield: tuple[str, ...] = option(("off", "on"), "shield settings", choices=("on", "off"))
     seeds: int = option(10, "episodes per combination (seeds seed0…)")
     seed0: int = option(0, "first seed")
@@ -62,9 +77,7 @@ class EvalConfig:
         unknown = [e for e in self.envs if e not in gym.registry]
         if unknown:
             raise ValueError(f"unknown env ids {unknown}; registered: {sorted(safe_envs.ENV_IDS)}")
-        bad = [p for p in self.policies if p not in POLICIES]
-        if bad:
-            raise ValueError(f"unknown policies {bad}; choose from {list(POLICIES)}")
+        object.__setattr__(self, "policies", expand_policies(self.policies))
         bad = [s for s in self.shield if s not in ("on", "off")]
         if bad:
             raise ValueError(f"shield must be 'on' and/or 'off', got {bad}")

@@ -3,24 +3,36 @@
 Each policy works on any env with a bounded :class:`gymnasium.spaces.Box` action space whose info
 carries ``info["nominal_action"]`` (every ``safe_envs`` env: see ``docs/design.md``). A policy is
 called as ``policy(observation, info)`` and returns an action of the space's dtype; ``reset(seed)``
-starts a new episode (only ``random`` draws numbers, from its own generator, so a seed fixes the
-episode's actions whatever else uses the env's RNGs).
+starts a new episode (``random`` and ``bangbang`` draw numbers, each from its own generator, so a seed
+fixes the episode's actions whatever else uses the env's RNGs).
 
-========== ===============================================================================
-``nominal`` the env's own controller, ``info["nominal_action"]``
-``random``  uniform samples of the action space (:meth:`gymnasium.spaces.Box.sample`, seeded)
-``zero``    the zero action, clipped into the space
-``max``     the upper bound in every input: a stress policy that drives the system to its limits
-``min``     the lower bound in every input (e.g. full braking or full reverse)
-``bangbang`` random vertices of the action box, each held for a random 1–50 steps (seeded)
+============= =================================================================================
+``nominal``   the env's own controller, ``info["nominal_action"]``
+``random``    uniform samples of the action box (:meth:`gymnasium.spaces.Box.sample`, seeded)
+``zero``      the zero action, clipped into the box
+``max``       the box's upper corner in every input: drives the system to its limits
+``min``       the box's lower corner in every input (e.g. full braking or full reverse)
+``bangbang``  random vertices of the action box, each held for a random 1–50 steps (seeded)
 ``adversary`` at each step the box vertex that most decreases the most critical barrier's
-            highest-order term: for the barrier ``i`` with the smallest ``h_i`` at the estimate, the
-            vertex maximising ``A_i u`` (``A = −L_g L_f^{r−1} h``), i.e. pushing straight at the
-            boundary; needs the env's safety model
-========== ===============================================================================
+              highest-order term: for the barrier ``i`` with the smallest ``h_i`` at the estimate,
+              the vertex maximising ``A_i u`` (``A = −L_g L_f^{r−1} h``, T eq. 4.40), i.e. pushing
+              straight at the boundary; needs the env's safety model (:data:`NEEDS_MODEL`)
+============= =================================================================================
 
-``adversary`` and ``bangbang`` are the any-policy stress tests: under an exact, feasible shield they must
-give no violation.
+What each stresses (``docs/howto/evaluate_any_policy.md``): ``random`` requests jump across the box
+every step, so the barrier rows switch between active and inactive; ``max`` and ``min`` hold one corner
+for the whole episode, so the state reaches the boundary and the shield must hold it there against a
+saturated request (where the input bounds cannot, the QP is relaxed); ``bangbang`` visits the other
+vertices of a multi-input box (e.g. steer left while accelerating) with abrupt switches; ``adversary``
+is the one-step worst request for the barrier nearest its boundary, so that barrier's row is active
+whenever it can be. Only ``adversary`` needs the env's safety model (``env.unwrapped.safety_model``);
+the others need only the action box.
+
+A shield whose model is exact (or whose model error is bounded and covered by a robust margin) and
+whose QP stays feasible keeps *any* policy safe (Ames et al. 2019, "Control barrier functions: theory
+and applications"; T Theorem 3.2, T Sec. 3.3.3 for model error, T Ch. 4 for several barriers of high
+relative degree): the set :data:`POLICY_SETS` ``["any"]`` is the test of that
+promise, and :func:`expand_policies` turns set names on a command line into policy names.
 
 Example:
     >>> import numpy as np
@@ -32,11 +44,13 @@ Example:
     >>> rand.reset(seed=0); a = rand(None, {}); rand.reset(seed=0)
     >>> bool(np.array_equal(a, rand(None, {})))
     True
+    >>> expand_policies(["nominal", "any"])
+    ('nominal', 'random', 'max', 'min', 'bangbang', 'adversary')
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 import numpy as np
@@ -46,12 +60,14 @@ __all__ = [
     "DEFAULT_POLICIES",
     "NEEDS_MODEL",
     "POLICIES",
+    "POLICY_SETS",
     "AdversaryPolicy",
     "BangBangPolicy",
     "ConstantPolicy",
     "NominalPolicy",
     "Policy",
     "RandomPolicy",
+    "expand_policies",
     "make_policy",
 ]
 
@@ -211,6 +227,34 @@ NEEDS_MODEL: frozenset[str] = frozenset({"adversary"})
 
 DEFAULT_POLICIES: tuple[str, ...] = ("nominal", "random", "zero", "max")
 """The policies ``safe-envs-evaluate`` runs unless told otherwise."""
+
+POLICY_SETS: dict[str, tuple[str, ...]] = {
+    "any": ("random", "max", "min", "bangbang", "adversary"),
+    "all": tuple(POLICIES),
+}
+"""Named sets of policies (``--policies any``): ``any`` — the any-policy stress tests (module
+table), ``all`` — every registered policy. No set shares a name with a policy."""
+
+
+def expand_policies(names: Sequence[str]) -> tuple[str, ...]:
+    """Policy names with every set name of :data:`POLICY_SETS` replaced by its members, in order,
+    each policy once (its first appearance).
+
+    Raises :class:`ValueError` naming the unknown entries and what is allowed.
+    """
+    if isinstance(names, str):
+        raise TypeError(f"names must be a sequence of policy or set names, got the string {names!r}")
+    unknown = [n for n in names if n not in POLICIES and n not in POLICY_SETS]
+    if unknown:
+        raise ValueError(
+            f"unknown policies {unknown}; choose from {list(POLICIES)} or the sets {list(POLICY_SETS)}"
+        )
+    out: list[str] = []
+    for name in names:
+        for policy in POLICY_SETS.get(name, (name,)):
+            if policy not in out:
+                out.append(policy)
+    return tuple(out)
 
 
 def make_policy(

@@ -28,7 +28,15 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["EVALUATE_COLUMNS", "Column", "format_table", "general", "summarise", "summary_rows"]
+__all__ = [
+    "ANY_POLICY_COLUMNS",
+    "EVALUATE_COLUMNS",
+    "Column",
+    "format_table",
+    "general",
+    "summarise",
+    "summary_rows",
+]
 
 STYLES = ("fixed", "markdown", "grid")
 
@@ -36,34 +44,54 @@ STYLES = ("fixed", "markdown", "grid")
 def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """Aggregate per-episode statistics into one summary row.
 
-    Means over episodes: ``violation_rate`` (episodes with any true ``h < 0``), ``collision_rate``,
-    ``intervention_rate``, ``mean_correction``, ``success_rate``, ``return``, ``length`` and
-    ``shield_us`` (mean QP solve time per shielded step, µs); ``min_h`` is the minimum and
-    ``max_penetration`` the maximum over episodes; ``relaxed_steps`` and ``infeasible_steps`` are
-    totals. Empty ``rows`` raise :class:`ValueError`.
+    Counts over episodes: ``episodes``, ``violating_episodes`` (episodes with any true ``h < 0``),
+    ``collision_episodes`` (episodes with ``info["collision"]``) and, where the rows carry the key
+    (``info["deadlock"]``, e.g. a vehicle stuck in front of an obstacle), ``deadlock_episodes``;
+    a summary of rows without the key has no ``deadlock_episodes`` (a blank cell, not a zero).
+
+    Totals: ``steps``, ``violation_steps``, ``relaxed_steps`` (shield steps whose QP needed a slack:
+    the barrier conditions could not all hold within the input bounds) and ``infeasible_steps``;
+    ``relaxed_fraction`` is ``relaxed_steps / steps`` (of all steps, shielded or not).
+
+    Means over episodes: ``violation_rate``, ``collision_rate``, ``intervention_rate``,
+    ``mean_correction``, ``success_rate``, ``return``, ``length`` and ``shield_us`` (mean QP solve
+    time per shielded step, µs); ``min_h`` is the minimum and ``max_penetration`` the maximum over
+    episodes. Empty ``rows`` raise :class:`ValueError`.
     """
     if not rows:
         raise ValueError("rows must hold at least one episode")
 
     def mean(key: str) -> float:
-        vals = [float(r[key]) for r in rows]
-        return float(np.mean(vals)) if vals else math.nan
+        return float(np.mean([float(r[key]) for r in rows]))
 
-    return {
+    def total(key: str) -> int:
+        return int(np.sum([r[key] for r in rows]))
+
+    steps = total("l")
+    out: dict[str, Any] = {
         "episodes": len(rows),
+        "violating_episodes": total("violated"),
+        "violation_steps": total("violation_steps"),
+        "collision_episodes": total("collision"),
         "violation_rate": mean("violated"),
         "collision_rate": mean("collision"),
         "min_h": float(np.min([r["min_h"] for r in rows])),
         "max_penetration": float(np.max([r["max_penetration"] for r in rows])),
         "intervention_rate": mean("intervention_rate"),
         "mean_correction": mean("mean_correction"),
-        "relaxed_steps": int(np.sum([r["relaxed_steps"] for r in rows])),
-        "infeasible_steps": int(np.sum([r["infeasible_steps"] for r in rows])),
+        "steps": steps,
+        "relaxed_steps": total("relaxed_steps"),
+        "relaxed_fraction": total("relaxed_steps") / steps if steps else math.nan,
+        "infeasible_steps": total("infeasible_steps"),
         "success_rate": mean("success"),
         "return": mean("r"),
         "length": mean("l"),
         "shield_us": 1e6 * mean("mean_solve_time_s"),
     }
+    flagged = [r["deadlock"] for r in rows if "deadlock" in r]
+    if flagged:
+        out["deadlock_episodes"] = int(np.sum(flagged))
+    return out
 
 
 def summary_rows(
@@ -163,9 +191,28 @@ EVALUATE_COLUMNS: tuple[Column, ...] = (
     Column("intervention_rate", "interv", "{:>6.2f}"),
     Column("mean_correction", "mean |du|", "{:>8.3g}"),
     Column("relaxed_steps", "relax", "{:>5}"),
+    Column("relaxed_fraction", "relax%", "{:>6.1%}"),
     Column("infeasible_steps", "infea", "{:>5}"),
     Column("success_rate", "succ", "{:>6.2f}"),
     Column("return", "return", "{:>9.3g}"),
     Column("shield_us", "µs/step", "{:>7.1f}"),
 )
 """The columns of the ``safe-envs-evaluate`` table (a :func:`summarise` row plus env/policy/shield)."""
+
+ANY_POLICY_COLUMNS: tuple[Column, ...] = (
+    Column("env", "env"),
+    Column("policy", "policy"),
+    Column("shield", "shield"),
+    Column("episodes", "episodes"),
+    Column("violating_episodes", "violating episodes"),
+    Column("violation_steps", "violation steps"),
+    Column("collision_episodes", "collisions"),
+    Column("max_penetration", "max penetration", general(3)),
+    Column("relaxed_fraction", "relaxed %", "{:.1%}"),
+    Column("intervention_rate", "intervention", "{:.2f}"),
+    Column("success_rate", "success", "{:.2f}"),
+    Column("deadlock_episodes", "deadlocks", missing=""),
+)
+"""The Markdown table of the any-policy evaluation (``scripts/reproduce_any_policy.py``): a
+:func:`summarise` row plus env/policy/shield; ``collisions`` and ``deadlocks`` count episodes, the
+deadlock cell is blank where the env reports no ``info["deadlock"]``."""

@@ -87,3 +87,12 @@ def test_eval_config_normalises_and_validates():
         with pytest.raises(ValueError, match=match):
             cli.EvalConfig(**kwargs)
     assert parse_config(cli.EvalConfig, config_to_argv(cfg)) == cfg
+
+
+def test_eval_config_expands_policy_sets_on_the_command_line():
+    cfg = parse_config(cli.EvalConfig, ["--policies", "nominal", "any", "--shield", "on"])
+    assert cfg.policies == ("nominal", "random", "max", "min", "bangbang", "adversary")
+    assert parse_config(cli.EvalConfig, config_to_argv(cfg)) == cfg  # written back expanded
+    assert parse_config(cli.EvalConfig, ["--policies", "all"]).policies == tuple(cli.POLICIES)
+    with pytest.raises(SystemExit):
+        parse_config(cli.EvalConfig, ["--policies", "anything"])

@@ -8,7 +8,14 @@ import pytest
 from gymnasium import spaces
 
 import safe_envs
-from safe_envs.evaluation.policies import DEFAULT_POLICIES, NEEDS_MODEL, POLICIES, make_policy
+from safe_envs.evaluation.policies import (
+    DEFAULT_POLICIES,
+    NEEDS_MODEL,
+    POLICIES,
+    POLICY_SETS,
+    expand_policies,
+    make_policy,
+)
 
 SPACES = [
     spaces.Box(-1.0, 1.0, (1,), np.float32),
@@ -123,3 +130,22 @@ def test_adversary_pushes_the_most_critical_barrier_at_its_boundary():
     assert float(rows.A[i] @ policy(None, info)) == pytest.approx(best)
     with pytest.raises(ValueError, match="safety model"):
         make_policy("adversary", env.action_space)
+
+
+def test_policy_sets_expand_in_order_without_repeats():
+    assert expand_policies(["any"]) == ("random", "max", "min", "bangbang", "adversary")
+    assert expand_policies(["max", "any", "nominal"]) == (
+        "max",
+        "random",
+        "min",
+        "bangbang",
+        "adversary",
+        "nominal",
+    )
+    assert expand_policies(["all"]) == tuple(POLICIES) and expand_policies([]) == ()
+    assert not set(POLICY_SETS) & set(POLICIES)  # a set name never shadows a policy
+    assert all(set(members) <= set(POLICIES) for members in POLICY_SETS.values())
+    with pytest.raises(ValueError, match=r"unknown policies \['anything'\].*sets \['any', 'all'\]"):
+        expand_policies(["any", "anything"])
+    with pytest.raises(TypeError, match="string 'any'"):
+        expand_policies("any")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from safe_envs.evaluation.summary import (
+    ANY_POLICY_COLUMNS,
     EVALUATE_COLUMNS,
     Column,
     format_table,
@@ -14,10 +15,11 @@ from safe_envs.evaluation.summary import (
 )
 
 
-def _ep(violated, min_h, pen, interv, relaxed, success, r, solve):
+def _ep(violated, min_h, pen, interv, relaxed, success, r, solve, collision=False, steps=100):
     return {
         "violated": violated,
-        "collision": False,
+        "violation_steps": 7 if violated else 0,
+        "collision": collision,
         "min_h": min_h,
         "max_penetration": pen,
         "intervention_rate": interv,
@@ -26,7 +28,7 @@ def _ep(violated, min_h, pen, interv, relaxed, success, r, solve):
         "infeasible_steps": 0,
         "success": success,
         "r": r,
-        "l": 100,
+        "l": steps,
         "mean_solve_time_s": solve,
     }
 
@@ -82,3 +84,33 @@ def test_markdown_and_grid_tables():
     assert format_table(rows[:1], cols, header=False, indent="  ", style="markdown") == "  | x | 0.123 |"
     with pytest.raises(ValueError, match="style must be one of"):
         format_table(rows, cols, style="html")
+
+
+def test_counts_relaxed_fraction_and_collision_episodes_on_a_constructed_run():
+    """Three episodes of 100, 50 and 250 steps with 10, 0 and 30 relaxed steps: 40 of 400 steps; two
+    of them collide (one without a barrier violation: a contact the barriers do not model)."""
+    rows = [
+        _ep(True, -0.5, 0.5, 0.2, 10, False, 1.0, 0.0, collision=True, steps=100),
+        _ep(False, 0.1, 0.0, 0.1, 0, True, 2.0, 0.0, collision=True, steps=50),
+        _ep(True, -0.1, 0.1, 0.3, 30, False, 3.0, 0.0, collision=False, steps=250),
+    ]
+    s = summarise(rows)
+    assert s["episodes"] == 3 and s["steps"] == 400
+    assert s["relaxed_steps"] == 40 and s["relaxed_fraction"] == pytest.approx(0.1)
+    assert s["relaxed_fraction"] != pytest.approx(s["relaxed_steps"] / (3 * 100))  # not per 100-step episode
+    assert s["violating_episodes"] == 2 and s["violation_steps"] == 14
+    assert s["collision_episodes"] == 2 and s["collision_rate"] == pytest.approx(2 / 3)
+    assert s["max_penetration"] == 0.5 and s["length"] == pytest.approx(400 / 3)
+    assert "deadlock_episodes" not in s  # no row carries the flag: a blank cell, not a zero
+    flagged = [{**rows[0], "deadlock": True}, {**rows[1], "deadlock": False}, {**rows[2], "deadlock": True}]
+    assert summarise(flagged)["deadlock_episodes"] == 2
+
+
+def test_any_policy_table_shows_counts_percentages_and_a_blank_deadlock_cell():
+    rows = [_ep(True, -0.5, 0.5, 0.25, 10, False, 1.0, 0.0, collision=True, steps=400)]
+    row = {"env": "acc", "policy": "max", "shield": "on", **summarise(rows)}
+    flagged = {**row, "env": "tt", **summarise([{**rows[0], "deadlock": True}])}
+    lines = format_table([row, flagged], ANY_POLICY_COLUMNS, style="markdown").split("\n")
+    assert lines[0].startswith("| env | policy | shield | episodes | violating episodes |")
+    assert lines[2] == "| acc | max | on | 1 | 1 | 7 | 1 | 0.5 | 2.5% | 0.25 | 0.00 |  |"
+    assert lines[3].endswith("| 0.25 | 0.00 | 1 |")
