@@ -4,6 +4,10 @@ Problems:
 
 * ``acc`` — ACC-v0's safety model (1 input, barriers headway + braking; ``docs/envs/acc.md``), states
   from a shielded ``max``-policy episode so that the constraints are active;
+* ``suspension`` — ActiveSuspension-v0's safety model (1 input, two travel barriers of relative degree
+  2; ``docs/envs/suspension.md``), states from shielded ``max``-policy episodes over the bump;
+* ``quadrotor`` — QuadrotorVIO-v0's safety model (2 inputs, the superellipse ECBF of relative degree 2, Q eq. 1;
+  ``docs/envs/quadrotor.md``), states from a shielded ``max``-policy flight;
 * ``ttr16`` — the multi-steering tractor-trailer's safety model
   (:func:`safe_envs.tractor_trailer.ttr_safety_model`, T eq. 4.41 and 4.44; ``docs/envs/tractor_trailer.md``)
   with 8 obstacles: 8 states, 3 inputs, 8 × (tractor barrier, relative degree 3 + trailer barrier,
@@ -40,7 +44,7 @@ from safe_envs.tractor_trailer import ttr_safety_model
 from shields import CBFShield, QPFilter, SafetyModel, VectorCBFShield, available_solvers, get_safety_model
 from shields.batch import solve_batch
 
-__all__ = ["BenchConfig", "bench_problem", "bench_vector", "run", "ttr16_model"]
+__all__ = ["BenchConfig", "bench_problem", "bench_vector", "env_states", "run", "ttr16_model"]
 
 
 def ttr16_model() -> SafetyModel:
@@ -80,10 +84,16 @@ def ttr16_states(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarr
     return X, P, U
 
 
-def acc_states(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, SafetyModel]:
-    """``n`` states and parameters of shielded ``max``-policy ACC-v0 episodes (seeds 0, 1, …), the
-    requested input ``u = 1`` and the env's safety model."""
-    env = CBFShield(gym.make("safe_envs/ACC-v0", randomize_start=True))
+def env_states(
+    env_id: str, n: int, env_kwargs: dict[str, Any] | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, SafetyModel]:
+    """``n`` states and parameters of shielded ``max``-policy episodes of ``env_id`` (seeds 0, 1, …),
+    the requested input (the model's upper input bound, the action the episodes requested: the envs
+    here act in the model's units) and the env's safety model. Parameters are ``(n, 0)`` for a model
+    without them."""
+    env = CBFShield(gym.make(env_id, **(env_kwargs or {})))
+    model = get_safety_model(env)
+    u_max = np.asarray(env.action_space.high, dtype=env.action_space.dtype)
     X: list[np.ndarray] = []
     P: list[np.ndarray] = []
     seed = 0
@@ -93,11 +103,18 @@ def acc_states(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, SafetyModel]
         done = False
         while not done and len(X) < n:
             X.append(info["state_estimate"])
-            P.append(info["safety_params"])
-            _, _, term, trunc, info = env.step(np.array([1.0], np.float32))
+            P.append(np.asarray(info["safety_params"]) if model.param_dim else np.zeros(0))
+            _, _, term, trunc, info = env.step(u_max)
             done = term or trunc
-    U = np.ones((n, 1))
-    return np.array(X), np.array(P), U, get_safety_model(env)
+    env.close()
+    U = np.repeat(np.asarray(model.u_high, dtype=float)[None, :], n, axis=0)
+    return np.array(X), np.array(P), U, model
+
+
+def acc_states(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, SafetyModel]:
+    """``n`` states and parameters of shielded ``max``-policy ACC-v0 episodes (seeds 0, 1, …), the
+    requested input ``u = 1`` and the env's safety model."""
+    return env_states("safe_envs/ACC-v0", n, {"randomize_start": True})
 
 
 def _stats(times: list[float]) -> tuple[float, float]:
@@ -276,7 +293,7 @@ class BenchConfig:
 
 
 SINGLE_COLUMNS = (
-    Column("problem", "problem", "{:<8}"),
+    Column("problem", "problem", "{:<10}"),
     Column("inputs", "m", "{:>2}"),
     Column("barriers", "rows", "{:>4}"),
     Column("shield_step_median_us", "shield med µs", "{:>13.1f}"),
@@ -289,7 +306,7 @@ SINGLE_COLUMNS = (
     Column("active_fraction", "active", "{:>6.2f} (infeasible {row[infeasible_fraction]:.2f})", width=6),
 )
 SOLVER_COLUMNS = (
-    Column("problem", fmt="{:<8}"),
+    Column("problem", fmt="{:<10}"),
     Column("solver", fmt="{:<16}"),
     Column("median_us", fmt="{:>8.1f}"),
     Column("p90_us", fmt="{:>8.1f}"),
@@ -311,9 +328,13 @@ def run(cfg: BenchConfig | None = None) -> dict[str, Any]:
     rng = np.random.default_rng(0)
     Xa, Pa, Ua, acc_model = acc_states(max(steps, 1024))
     Xt, Pt, Ut = ttr16_states(max(steps, 1024), rng)
+    Xs, Ps, Us, susp_model = env_states("safe_envs/ActiveSuspension-v0", max(steps, 1024))
+    Xq, Pq, Uq, quad_model = env_states("safe_envs/QuadrotorVIO-v0", max(steps, 1024))
     results: dict[str, Any] = {
         "single": [
             bench_problem("acc", acc_model, Xa, Pa, Ua, steps),
+            bench_problem("suspension", susp_model, Xs, Ps, Us, steps),
+            bench_problem("quadrotor", quad_model, Xq, Pq, Uq, steps),
             bench_problem("ttr16", ttr16_model(), Xt, Pt, Ut, steps),
         ],
         "vector": bench_vector("acc", acc_model, Xa, Pa, Ua, use_env=True)

@@ -40,7 +40,12 @@ def test_bench_quick_agrees_with_reference(tmp_path, capsys):
     res = json.loads(path.read_text())
     for row in res["single"]:
         assert row["agree_1e-6"], row
-    assert [r["barriers"] for r in res["single"]] == [2, 16]
+    assert [(r["problem"], r["barriers"]) for r in res["single"]] == [
+        ("acc", 2),
+        ("suspension", 2),
+        ("quadrotor", 1),
+        ("ttr16", 16),
+    ]
     assert "ttr16" in capsys.readouterr().out
     assert bench.BenchConfig(quick=True).steps == 3000
     with pytest.raises(SystemExit):
