@@ -93,7 +93,10 @@ def env_states(
     without them."""
     env = CBFShield(gym.make(env_id, **(env_kwargs or {})))
     model = get_safety_model(env)
-    u_max = np.asarray(env.action_space.high, dtype=env.action_space.dtype)
+    space = env.action_space
+    if not isinstance(space, gym.spaces.Box):
+        raise TypeError(f"env {env_id!r} needs a Box action space, got {space!r}")
+    u_max = np.asarray(space.high, dtype=space.dtype)
     X: list[np.ndarray] = []
     P: list[np.ndarray] = []
     seed = 0
