@@ -30,6 +30,7 @@ nav:
   - How-to:
       - Add an env / shield your own env: howto/add_env.md
       - Add a QP backend: howto/add_backend.md
+      - Evaluate a shield under any policy: howto/evaluate_any_policy.md
   - API reference:
       - Overview: api/index.md
       - shields: api/shields.md
