@@ -8,8 +8,8 @@ Runs, with the LTV-MPC as the nominal policy and ``shields.CBFShield`` on (actio
 ``normalize_action=False``, so the QP is T eq. 4.38 with identity weights):
 
 * the 90° turn: SSTTR + ECBF (``K1' = [1, 2]``, tractor barriers only) for both SSTTR readings
-  (``single`` = six-state model ``u = [a, ω1]``, T eq. 4.41 with ``δ2 ≡ 0``; ``single_tan`` = five-state
-  model ``u = [a, tan δ1]``),
+  (``single_rate`` = six-state model ``u = [a, ω1]``, T eq. 4.41 with ``δ2 ≡ 0``; ``single`` = five-state
+  model ``u = [a, tan δ1]``, T §4.6.1),
   and MSTTR + multiple CBFs (cascade ``K1 = [1, 2, 2]``, ``K2 = [4, 4]``);
 * the clutter: MSTTR + multiple CBFs;
 * every run again with QP weights ``W = diag(10, 1, 1)`` (``diag(10, 1)`` for SSTTR), which makes
@@ -299,11 +299,11 @@ def main(argv: list[str] | None = None) -> dict:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     runs = [
-        ("turn SSTTR+ECBF (6-state u=[a,w1])", "turn", "single"),
-        ("turn SSTTR+ECBF (5-state u=[a,tan d1])", "turn", "single_tan"),
+        ("turn SSTTR+ECBF (6-state u=[a,w1])", "turn", "single_rate"),
+        ("turn SSTTR+ECBF (5-state u=[a,tan d1])", "turn", "single"),
         ("turn MSTTR+multi-CBF", "turn", "multi"),
         ("clutter MSTTR+multi-CBF", "clutter", "multi"),
-        ("clutter SSTTR+ECBF (5-state)", "clutter", "single_tan"),
+        ("clutter SSTTR+ECBF (5-state)", "clutter", "single"),
     ]
     rows, figs = [], []
     jobs = [

@@ -28,16 +28,19 @@ from safe_envs.tractor_trailer.kinematics import (
     L1,
     L2,
     STEERING_MODES,
+    STEERING_RATE_MAX,
     STEERING_STOP,
     SUBSTEPS,
     TS,
     TTRSpec,
     plant_step,
+    rate_limit,
+    steering_angle,
     trailer_point,
     ttr_rhs,
     ttr_spec,
 )
-from safe_envs.tractor_trailer.mpc import LTVMPC, MPCResult, mpc_weights
+from safe_envs.tractor_trailer.mpc import LTVMPC, MPCResult, mpc_weights, to_model_input, to_mpc_input
 from safe_envs.tractor_trailer.params import MAX_OBSTACLES, TractorTrailerParams
 from safe_envs.tractor_trailer.safety_model import (
     D1,
@@ -62,6 +65,7 @@ __all__ = [
     "OBSTACLE_RADIUS",
     "SCENARIOS",
     "STEERING_MODES",
+    "STEERING_RATE_MAX",
     "STEERING_STOP",
     "SUBSTEPS",
     "TS",
@@ -77,6 +81,10 @@ __all__ = [
     "plant_step",
     "protected_radius",
     "random_course",
+    "rate_limit",
+    "steering_angle",
+    "to_model_input",
+    "to_mpc_input",
     "trailer_point",
     "ttr_rhs",
     "ttr_safety_model",

@@ -82,7 +82,7 @@ def _reference(delta1: np.ndarray, v_ref: float, steering: str) -> tuple[np.ndar
             raise ValueError(
                 f"reference steering rate {worst} rad/s exceeds the omega1 bound {spec.u_max[1]} rad/s"
             )
-    else:  # "single_tan": the angle itself is the input, held over each period
+    else:  # "single": the angle itself is the input (as tan δ1), held over each period
         U[:, 1] = np.tan(0.5 * (delta1[:-1] + delta1[1:]))
     X = np.zeros((T, n))
     X[0, i["v"]] = v_ref
@@ -137,7 +137,7 @@ def _turn_delta() -> float:
     from scipy.optimize import brentq
 
     def heading(delta: float) -> float:
-        X, _ = _reference(_delta_program([(8.0, 0.0), (4.0, delta), (12.0, 0.0)]), 3.0, "single")
+        X, _ = _reference(_delta_program([(8.0, 0.0), (4.0, delta), (12.0, 0.0)]), 3.0, "single_rate")
         return float(X[-1, 3] - math.pi / 2)
 
     return float(brentq(heading, 0.05, 0.5, xtol=1e-12))

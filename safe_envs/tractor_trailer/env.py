@@ -12,7 +12,14 @@ from gymnasium import spaces
 from safe_envs.core import RENDER_MODES, SafeEnv, check_choice
 from safe_envs.tractor_trailer.courses import SCENARIOS, Course, clutter_course, random_course, turn_course
 from safe_envs.tractor_trailer.geometry import obstacle_clearances
-from safe_envs.tractor_trailer.kinematics import TS, plant_step, trailer_point, ttr_spec
+from safe_envs.tractor_trailer.kinematics import (
+    TS,
+    plant_step,
+    rate_limit,
+    steering_angle,
+    trailer_point,
+    ttr_spec,
+)
 from safe_envs.tractor_trailer.mpc import LTVMPC, MPCResult
 from safe_envs.tractor_trailer.params import TractorTrailerParams
 from safe_envs.tractor_trailer.render import draw_tractor_trailer
@@ -33,7 +40,7 @@ class TractorTrailerEnv(SafeEnv):
     A tractor (wheelbase ``l1 = 2.5 m``) tows a trailer (``l2 = 5.5 m``, on-axle hitch) along a
     time-parametrised reference trajectory that runs *through* obstacles (T §4.5–4.6). With
     ``steering="multi"`` (MSTTR, T eq. 4.41) the trailer's wheels steer too (third input ``ω2``); with
-    ``"single"`` (SSTTR) ``δ2 ≡ 0``. Scenarios: ``"turn"`` (90° turn, two obstacles on the path,
+    ``"single"`` (SSTTR, T §4.6.1) ``δ2 ≡ 0``. Scenarios: ``"turn"`` (90° turn, two obstacles on the path,
     T §4.6.1), ``"clutter"`` (eight obstacles, narrow gaps, T §4.6.2) and ``"course"`` (seeded
     procedural courses with a guaranteed collision-free corridor); the layouts are ours
     (docs/envs/tractor_trailer.md). The env's nominal controller is the LTV-MPC of T eq. 4.47–4.50
@@ -43,17 +50,22 @@ class TractorTrailerEnv(SafeEnv):
     ## Action Space
     ``Box(-1, 1, (m,), float32)``: the inputs as fractions of their T Table 4.1 bounds (default
     ``normalize_action=True``; the shield's model is in the same units). MSTTR ``[J, ω1, ω2]`` with
-    bounds ``[2.5 m/s³, 1.5 rad/s, 0.5 rad/s]``; SSTTR ``[a, ω1]``, bounds ``[1 m/s², 1.5 rad/s]``;
-    ``"single_tan"`` ``[a, tan δ1]``, bounds ``[1 m/s², tan 0.784]``. With ``normalize_action=False``
-    the action is in physical units inside those bounds. The safety model suggests the QP weights
-    ``diag(u_max²)`` on normalised actions, i.e. T eq. 4.38's identity weight in physical units.
+    bounds ``[2.5 m/s³, 1.5 rad/s, 0.5 rad/s]``; SSTTR (``"single"``) ``[a, tan δ1]``, bounds
+    ``[1 m/s², tan 0.784]``: the steering angle ``δ1`` enters through its tangent, the exact coordinate
+    in which the model is control-affine (normalised, ``±1`` is ``δ1 = ±0.784 rad`` and ``0`` straight
+    ahead; ``δ1 = atan(action · tan 0.784)``), and its change between steps is rate-limited to
+    ``1.5 rad/s · Ts = 0.3 rad`` by the plant (T Table 4.1; :attr:`steering_angle` is the applied
+    angle); ``"single_rate"`` ``[a, ω1]``, bounds ``[1 m/s², 1.5 rad/s]``. With
+    ``normalize_action=False`` the action is in physical units inside those bounds. The safety model
+    suggests the QP weights ``diag(u_max²)`` on normalised actions, i.e. T eq. 4.38's identity weight
+    in physical units.
 
     ## Observation Space
     ``Box(float32)``, every entry clipped to its range:
 
     | entries | quantity | unit | range |
     |---|---|---|---|
-    | 5 (multi) / 3 (single) / 2 (single_tan) | ``v, a, ψ, δ1, δ2`` / ``v, ψ, δ1`` / ``v, ψ`` | m/s, m/s², rad | ±20, ±5, ±π |
+    | 5 (multi) / 3 (single, single_rate) | ``v, a, ψ, δ1, δ2`` / ``v, ψ, δ1`` (single: applied last) | m/s, m/s², rad | ±20, ±5, ±π |
     | 4 | error to the reference: along, across, heading, speed | m, m, rad, m/s | ±50, ±50, ±π, ±20 |
     | 10 | reference tractor positions 1, 2, 3, 4, 5 s ahead, tractor frame | m | ±100 |
     | 8 | the 4 nearest obstacles relative to the tractor, tractor frame | m | ±50 |
@@ -90,7 +102,7 @@ class TractorTrailerEnv(SafeEnv):
     | argument | default | meaning |
     |---|---|---|
     | ``scenario`` | set by the id | ``"turn"``, ``"clutter"`` or ``"course"`` |
-    | ``steering`` | ``"multi"`` | ``"multi"``, ``"single"`` (u = [a, ω1]), ``"single_tan"`` ([a, tan δ1]) |
+    | ``steering`` | ``"multi"`` | ``"multi"``, ``"single"`` (u = [a, tan δ1]), ``"single_rate"`` ([a, ω1]) |
     | ``shielded_bodies`` | ``None`` | ``"both"``/``"tractor"``; ``None``: both (multi), tractor (single) |
     | ``barrier_form`` | ``None`` | ``"hocbf"`` (cascade) or ``"ecbf"``; None: hocbf (multi), ecbf (single) |
     | ``tractor_gains`` | ``None`` | ``None``: ``[1, 2, 2]`` (multi) or ``K1' = [1, 2]`` (single) |
@@ -108,6 +120,9 @@ class TractorTrailerEnv(SafeEnv):
 
     ## Version History
     * v0: initial version.
+    * v0 (unreleased): ``steering="single"`` is the SSTTR of T §4.6.1 — five states, inputs the acceleration
+      and the steering angle (as ``tan δ1``), steering rate-limited to 1.5 rad/s; the earlier
+      ``[a, ω1]`` model is ``"single_rate"`` and ``"single_tan"`` is folded into ``"single"``.
     """
 
     metadata = {"render_modes": RENDER_MODES, "render_fps": round(1 / TS)}
@@ -190,10 +205,11 @@ class TractorTrailerEnv(SafeEnv):
         self.action_space = spaces.Box(-bound.astype(np.float32), bound.astype(np.float32), dtype=np.float32)
         kin_names = {
             "multi": ("v", "a", "psi", "delta1", "delta2"),
-            "single": ("v", "psi", "delta1"),
-            "single_tan": ("v", "psi"),
+            "single": ("v", "psi"),  # then the applied steering angle (_observation)
+            "single_rate": ("v", "psi", "delta1"),
         }[P.steering]
         kin = [{"v": 20.0, "a": 5.0}.get(k, math.pi) for k in kin_names]
+        kin += [math.pi] if P.steering == "single" else []  # applied steering angle, rad
         hi = np.array(kin + [50, 50, math.pi, 20] + [100] * 10 + [50] * 16, dtype=np.float32)
         self.observation_space = spaces.Box(-hi, hi, dtype=np.float32)
         self._kin_idx = [spec.idx[k] for k in kin_names]
@@ -208,6 +224,7 @@ class TractorTrailerEnv(SafeEnv):
         self._progress = 0.0
         self._v_ref = 1.0
         self._done_goal = False
+        self._delta = 0.0  # "single": the steering angle applied over the last period, rad
 
     # ------------------------------------------------------------------ reference access
     @property
@@ -238,10 +255,20 @@ class TractorTrailerEnv(SafeEnv):
         """The LTV-MPC action (action units) at ``estimate`` and reference time index ``t`` (default: now)."""
         t = self._t if t is None else int(t)
         xr, ur = self.reference_window(t, self.mpc.N)
-        res = self.mpc.solve(estimate, xr, ur)
+        res = self.mpc.solve(
+            estimate, xr, ur, steering_prev=self._delta if self.steering == "single" else None
+        )
         self._mpc_last = res  # public as ``last_mpc`` (the solve time is not put in info: determinism)
         u = np.clip(res.u / self.action_scale, self.action_space.low, self.action_space.high)
         return u.astype(np.float32)
+
+    @property
+    def steering_angle(self) -> float:
+        """The tractor steering angle ``δ1`` applied over the last period (rad; ``"single"``: after the
+        rate limit, at reset the reference's first angle; other modes: the state's ``δ1``)."""
+        if self.steering == "single":
+            return self._delta
+        return float(self._x[self.state_spec.idx["delta1"]])
 
     @property
     def last_mpc(self) -> MPCResult | None:
@@ -299,10 +326,13 @@ class TractorTrailerEnv(SafeEnv):
         self._progress = 0.0
         self._done_goal = False
         self._v_ref = max(float(c.ref_states[0, self.state_spec.idx["v"]]), 0.1)
+        self._delta = steering_angle(c.ref_inputs[0]) if self.steering == "single" else 0.0
         self.max_steps = self._time_limit(c)
 
     def _apply_action(self, action: np.ndarray) -> None:
         u = action * self.action_scale
+        if self.steering == "single":  # the steering-rate limit, T Table 4.1 (kinematics.rate_limit)
+            u, self._delta = rate_limit(u, self._delta)
         self._x = plant_step(self._x, u, self.steering, steering_stops=self.params.steering_stops)
         c = self._course()
         s_new = self._project(self._x[:2])
@@ -380,7 +410,10 @@ class TractorTrailerEnv(SafeEnv):
         R2 = np.array([[math.cos(phi), math.sin(phi)], [-math.sin(phi), math.cos(phi)]])
         rel1[: len(near)] = (obs_pts[near] - x[:2]) @ R1.T
         rel2[: len(near)] = (obs_pts[near] - p2) @ R2.T
-        return np.concatenate([x[self._kin_idx], err, preview, rel1.reshape(-1), rel2.reshape(-1)])
+        kin = x[self._kin_idx]
+        if self.steering == "single":
+            kin = np.append(kin, self._delta)
+        return np.concatenate([kin, err, preview, rel1.reshape(-1), rel2.reshape(-1)])
 
     def _render_frame(self) -> np.ndarray:
         """Top-down view (:func:`~safe_envs.tractor_trailer.render.draw_tractor_trailer`)."""

@@ -10,14 +10,22 @@ One definition of the vector field :func:`ttr_rhs` serves three users, each with
 Steering modes (T eq. 4.41, T §4.6.1, bounds T Table 4.1 and eq. 4.51–4.52):
 
 * ``"multi"`` (MSTTR, T eq. 4.41): ``x = [x1, y1, v, a, θ, ψ, δ1, δ2]``, ``u = [J, ω1, ω2]``;
-* ``"single"`` (SSTTR, T eq. 4.41 with ``δ2 ≡ 0``, as T §4.6.1 obtains it):
-  ``x = [x1, y1, v, θ, ψ, δ1]``, ``u = [a, ω1]``;
-* ``"single_tan"`` (SSTTR, the five-state reading of T §4.6.1, see
-  :func:`safe_envs.tractor_trailer.mpc.mpc_weights`): ``x = [x1, y1, v, θ, ψ]``,
-  ``u = [a, tan δ1]`` (``|tan δ1| ≤ tan 0.784``). The steering angle is an input, entered through
-  ``tan δ1`` so that the model stays control-affine. The tractor's position barrier then has relative
-  degree 2 in *both* inputs, which is what T's "relative degree two with respect to SSTTR" and its five
-  weights ``Q'`` imply; with ``"single"`` the ECBF row sees ``a`` only (docs/envs/tractor_trailer.md).
+* ``"single"`` (SSTTR, the default single-steering model; T §4.6.1 obtains it "by substituting
+  ``δ2 = 0`` in (4.41)", plots its inputs as the tractor acceleration and the tractor steering angle
+  (T Fig. 4.3) and weights five states): ``x = [x1, y1, v, θ, ψ]``, inputs the acceleration ``a`` and
+  the steering angle ``δ1`` (``|δ1| ≤ 0.784 rad``). ``δ1`` enters T eq. 4.41 only through
+  ``tan δ1``, so the model is written in the exact input coordinate ``u = [a, τ]`` with
+  ``τ = tan δ1`` (``|τ| ≤ tan 0.784``): ``ẋ = f(x) + g(x) u`` holds *exactly* (no small-angle
+  approximation), and ``δ1 = atan τ`` is a bijection of ``[−0.784, 0.784]`` onto ``[−tan 0.784,
+  tan 0.784]``, so the box ``|δ1| ≤ 0.784`` is the box ``|τ| ≤ tan 0.784``. The tractor's position
+  barrier has relative degree 2 in *both* inputs (T §4.6.1: "relative degree two with respect to
+  SSTTR"). T Table 4.1's ``|ω1| ≤ 1.5 rad/s`` is a rate limit on ``δ1`` between control periods,
+  ``|δ1,k − δ1,k−1| ≤ 1.5 Ts`` (:func:`rate_limit`, applied by the env's plant; the LTV-MPC keeps its
+  plan inside it, :mod:`safe_envs.tractor_trailer.mpc`). The shield's model does not see this limit
+  (the ECBF of T §4.6.1 treats ``δ1`` as free within its box);
+* ``"single_rate"`` (an earlier reading of SSTTR, kept as a named variant): ``x = [x1, y1, v, θ, ψ,
+  δ1]``, ``u = [a, ω1]`` — the steering angle is a state, the position barrier then sees only ``a``
+  at its relative degree 2 (it can only brake; docs/envs/tractor_trailer.md).
 
 Plant integration (:func:`plant_step`): classical RK4 over ``SUBSTEPS = 4`` sub-steps of 0.05 s per
 control period ``TS = 0.2 s`` (zero-order hold on the input). Why sub-steps: the fastest modes are the
@@ -44,11 +52,14 @@ __all__ = [
     "L1",
     "L2",
     "STEERING_MODES",
+    "STEERING_RATE_MAX",
     "STEERING_STOP",
     "SUBSTEPS",
     "TS",
     "TTRSpec",
     "plant_step",
+    "rate_limit",
+    "steering_angle",
     "trailer_point",
     "ttr_rhs",
     "ttr_spec",
@@ -59,7 +70,8 @@ L2 = 5.5  # trailer wheelbase (hitch to trailer axle), m (T §4.6)
 STEERING_STOP = 0.784  # |ψ|, |δ1|, |δ2| bound, rad (T Table 4.1)
 TS = 0.2  # control period, s (T §4.6)
 SUBSTEPS = 4  # RK4 sub-steps per control period (module docstring)
-STEERING_MODES = ("multi", "single", "single_tan")
+STEERING_RATE_MAX = 1.5  # |ω1|, the SSTTR steering-rate bound, rad/s (T Table 4.1)
+STEERING_MODES = ("multi", "single", "single_rate")
 
 NUMPY_MATH = SimpleNamespace(cos=np.cos, sin=np.sin, tan=np.tan)
 """``cos, sin, tan`` for numeric evaluation of :func:`ttr_rhs` (the default)."""
@@ -111,17 +123,17 @@ _SPECS = {
     ),
     "single": TTRSpec(
         "single",
-        ("x1", "y1", "v", "theta", "psi", "delta1"),
-        ("a", "omega1"),
-        (_INF, _INF, 20.0, _INF, STEERING_STOP, STEERING_STOP),
-        (1.0, 1.5),
-    ),
-    "single_tan": TTRSpec(
-        "single_tan",
         ("x1", "y1", "v", "theta", "psi"),
         ("a", "tan_delta1"),
         (_INF, _INF, 20.0, _INF, STEERING_STOP),
         (1.0, math.tan(STEERING_STOP)),
+    ),
+    "single_rate": TTRSpec(
+        "single_rate",
+        ("x1", "y1", "v", "theta", "psi", "delta1"),
+        ("a", "omega1"),
+        (_INF, _INF, 20.0, _INF, STEERING_STOP, STEERING_STOP),
+        (1.0, STEERING_RATE_MAX),
     ),
 }
 
@@ -144,7 +156,8 @@ def ttr_rhs(x: Any, u: Any, steering: str, lib: Any = NUMPY_MATH) -> list[Any]:
             :mod:`shields.symbolic` for symbolic use).
 
     The model is control-affine: ``u`` enters only ``ȧ = J, δ̇1 = ω1, δ̇2 = ω2`` (multi),
-    ``v̇ = a, δ̇1 = ω1`` (single) or ``v̇ = a`` and, linearly, ``θ̇, ψ̇`` (single_tan).
+    ``v̇ = a`` and, linearly through ``u[1] = tan δ1``, ``θ̇, ψ̇`` (single), or ``v̇ = a,
+    δ̇1 = ω1`` (single_rate).
     """
     cos, sin, tan = lib.cos, lib.sin, lib.tan
     if steering == "multi":
@@ -161,13 +174,13 @@ def ttr_rhs(x: Any, u: Any, steering: str, lib: Any = NUMPY_MATH) -> list[Any]:
             u[2],
         ]
     if steering == "single":
+        _, _, v, th, psi = (x[i] for i in range(5))
+        w_tr = v * u[1] / L1  # u[1] = tan δ1
+        return [v * cos(th), v * sin(th), u[0], w_tr, w_tr - v * sin(psi) / L2]
+    if steering == "single_rate":
         _, _, v, th, psi, d1 = (x[i] for i in range(6))
         w_tr = v * tan(d1) / L1
         return [v * cos(th), v * sin(th), u[0], w_tr, w_tr - v * sin(psi) / L2, u[1]]
-    if steering == "single_tan":
-        _, _, v, th, psi = (x[i] for i in range(5))
-        w_tr = v * u[1] / L1
-        return [v * cos(th), v * sin(th), u[0], w_tr, w_tr - v * sin(psi) / L2]
     raise ValueError(f"steering must be one of {STEERING_MODES}, got {steering!r}")
 
 
@@ -211,3 +224,39 @@ def plant_step(
 
     x = np.asarray(x, dtype=float)
     return rk4(rhs, x, dt, substeps, after_substep=stops if steering_stops else None)
+
+
+def steering_angle(u: np.ndarray) -> float:
+    """The tractor steering angle ``δ1 = atan u[1]`` (rad) commanded by a ``"single"`` input ``u = [a, tan δ1]``."""
+    return math.atan(float(u[1]))
+
+
+_RATE_TOL = 1e-12  # rad, round-off allowance of rate_limit
+
+
+def rate_limit(
+    u: np.ndarray, delta_prev: float, dt: float = TS, rate: float = STEERING_RATE_MAX
+) -> tuple[np.ndarray, float]:
+    """Apply the SSTTR steering-rate limit ``|δ1 − δ1_prev| ≤ rate · dt`` to a ``"single"`` input.
+
+    T Table 4.1 bounds the SSTTR steering rate by ``|ω1| ≤ 1.5 rad/s``; with ``δ1`` an input held over
+    each period that is a bound on its change between periods (a first-order actuator that reaches
+    any angle within ``1.5 · 0.2 = 0.3 rad`` of the last one inside one period).
+
+    Args:
+        u: ``[a, tan δ1]`` in physical units, shape ``(2,)``.
+        delta_prev: the steering angle applied over the previous period, rad.
+        dt: control period, s.
+        rate: steering-rate bound, rad/s.
+
+    Returns:
+        ``(u_applied, δ1_applied)``: ``u`` itself when the commanded angle is within the limit (bit for
+        bit; a tolerance of 1e-12 rad absorbs the ``tan``/``atan`` round trip of a plan that sits on
+        the limit), else ``[a, tan δ1_applied]`` with ``δ1_applied`` the nearest angle within it (rad).
+    """
+    delta = steering_angle(u)
+    step = rate * dt
+    if abs(delta - delta_prev) <= step + _RATE_TOL:
+        return np.asarray(u, dtype=float), delta
+    delta = delta_prev + math.copysign(step, delta - delta_prev)
+    return np.array([float(u[0]), math.tan(delta)]), delta

@@ -18,41 +18,76 @@ import daqp
 import numpy as np
 
 from safe_envs.core import check_bool, check_positive
-from safe_envs.tractor_trailer.kinematics import CASADI_MATH, STEERING_MODES, TS, ttr_rhs, ttr_spec
+from safe_envs.tractor_trailer.kinematics import (
+    CASADI_MATH,
+    STEERING_MODES,
+    STEERING_RATE_MAX,
+    STEERING_STOP,
+    TS,
+    ttr_rhs,
+    ttr_spec,
+)
 
-__all__ = ["LTVMPC", "MPCResult", "mpc_weights"]
+__all__ = ["LTVMPC", "MPCResult", "mpc_weights", "to_model_input", "to_mpc_input"]
 
 
 def mpc_weights(steering: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Diagonals of ``Q, P, R`` (T §4.6 for MSTTR, T §4.6.1 for SSTTR).
 
     MSTTR: ``Q = P = diag(1, 1, 0.5, 0, 0.05, 0.1, 0, 0)``, ``R = diag(0.01, 0.05, 0.05)``.
-    SSTTR: T lists five weights ``Q' = P' = diag(1, 1, 0.5, 0.5, 0.5)`` for a six-state model; we map
-    them to ``[x1, y1, v, θ, ψ]`` and give ``δ1`` weight 0 (``"single_tan"`` has exactly these five
-    states) — the same states MSTTR weights (it gives ``a``, ``δ1``, ``δ2`` weight 0 too).
-    ``R' = diag(0.01, 0.05)``.
+    SSTTR (``"single"``): T's five weights ``Q' = P' = diag(1, 1, 0.5, 0.5, 0.5)`` on
+    ``[x1, y1, v, θ, ψ]`` and ``R' = diag(0.01, 0.05)`` on the inputs T plots (T Fig. 4.3), the
+    acceleration and the steering angle ``δ1`` in radians (the MPC's decision variables, see
+    :class:`LTVMPC`). ``"single_rate"``: the same five weights, ``δ1`` (a state there) weight 0 — as
+    MSTTR gives ``a``, ``δ1``, ``δ2`` weight 0 — and ``R' = diag(0.01, 0.05)`` on ``[a, ω1]``.
     """
     if steering == "multi":
         q = np.array([1.0, 1.0, 0.5, 0.0, 0.05, 0.1, 0.0, 0.0])
         r = np.array([0.01, 0.05, 0.05])
     elif steering == "single":
-        q = np.array([1.0, 1.0, 0.5, 0.5, 0.5, 0.0])
-        r = np.array([0.01, 0.05])
-    elif steering == "single_tan":
         q = np.array([1.0, 1.0, 0.5, 0.5, 0.5])
+        r = np.array([0.01, 0.05])
+    elif steering == "single_rate":
+        q = np.array([1.0, 1.0, 0.5, 0.5, 0.5, 0.0])
         r = np.array([0.01, 0.05])
     else:
         raise ValueError(f"steering must be one of {STEERING_MODES}, got {steering!r}")
     return q, q.copy(), r
 
 
+def _angle_input(steering: str) -> bool:
+    """Whether the MPC decides the steering *angle* ``δ1`` where the model takes ``tan δ1`` (single)."""
+    return steering == "single"
+
+
+def to_mpc_input(u: np.ndarray, steering: str) -> np.ndarray:
+    """Model inputs ``(…, m)`` to the MPC's decision variables: ``tan δ1 → δ1`` for ``"single"``."""
+    out = np.array(u, dtype=float)
+    if _angle_input(steering):
+        out[..., 1] = np.arctan(out[..., 1])
+    return out
+
+
+def to_model_input(u: np.ndarray, steering: str) -> np.ndarray:
+    """The MPC's decision variables ``(…, m)`` to model inputs: ``δ1 → tan δ1`` for ``"single"``."""
+    out = np.array(u, dtype=float)
+    if _angle_input(steering):
+        out[..., 1] = np.tan(out[..., 1])
+    return out
+
+
 @lru_cache(maxsize=8)
 def _linearisation(steering: str, horizon: int) -> ca.Function:
-    """CasADi function ``(Xr (n×N), Ur (m×N)) -> (F (n×N), Fx (n×nN), Fu (n×mN))`` (one call per solve)."""
+    """CasADi function ``(Xr (n×N), Ur (m×N)) -> (F (n×N), Fx (n×nN), Fu (n×mN))`` (one call per solve).
+
+    ``u`` are the MPC's decision variables (:func:`to_mpc_input`): for ``"single"`` the Jacobian is
+    taken with respect to ``δ1`` through the model's ``tan δ1`` (exact chain rule, CasADi).
+    """
     spec = ttr_spec(steering)
     x = ca.SX.sym("x", spec.n)
     u = ca.SX.sym("u", spec.m)
-    F = ca.vertcat(*ttr_rhs(x, u, steering, CASADI_MATH))
+    u_model = ca.vertcat(u[0], ca.tan(u[1])) if _angle_input(steering) else u
+    F = ca.vertcat(*ttr_rhs(x, u_model, steering, CASADI_MATH))
     fn = ca.Function("ttr_lin", [x, u], [F, ca.jacobian(F, x), ca.jacobian(F, u)])
     return fn.map(horizon)
 
@@ -62,13 +97,14 @@ class MPCResult:
     """One LTV-MPC solve.
 
     Attributes:
-        u: first optimal input ``u_{t|t}``, shape ``(m,)``, inside the input bounds.
+        u: first optimal input ``u_{t|t}``, shape ``(m,)``, inside the input bounds, in the model's input
+            coordinates (``"single"``: ``[a, tan δ1]``; the angle is ``atan u[1]``).
         status: ``"optimal"``; ``"relaxed"`` when the state bounds made the QP infeasible and it was
             re-solved with input bounds only; ``"failed"`` when that failed too (``u`` = reference
             input clipped to the bounds).
         solve_time_s: wall time of linearisation + condensing + QP, seconds.
         predicted_states: ``(N+1, n)`` predicted states of the linear model.
-        inputs: ``(N, m)`` optimal input sequence.
+        inputs: ``(N, m)`` optimal input sequence (model coordinates, as ``u``).
     """
 
     u: np.ndarray
@@ -91,12 +127,19 @@ class LTVMPC:
 
     (the ``k = 0`` state term of T eq. 4.50 is a constant and dropped).
 
+    SSTTR (``"single"``): the decision variables are ``[a, δ1]`` with ``δ1`` the steering angle in
+    radians (T Fig. 4.3), so that ``R'`` weighs the angle, ``|δ1| ≤ 0.784`` and the steering-rate limit
+    of T Table 4.1, ``|δ1,k − δ1,k−1| ≤ 1.5 Ts`` (``k = 0`` against ``steering_prev``, the angle
+    applied over the last period), are linear constraints; the model's ``tan δ1`` is linearised with
+    the rest of ``F`` (exact Jacobian), and the solution is returned as ``tan δ1``.
+
     Args:
         steering: one of :data:`~safe_envs.tractor_trailer.kinematics.STEERING_MODES`.
         horizon: ``N`` (T: 5).
         dt: ``Ts`` in seconds (T: 0.2).
         Q, P, R: diagonal weights, vectors or diagonal matrices (default :func:`mpc_weights`).
         state_bounds: enforce the T Table 4.1 state bounds (T eq. 4.51; else inputs only).
+        steering_rate: the ``"single"`` steering-rate bound, rad/s (T Table 4.1: 1.5); ``None``: none.
     """
 
     def __init__(
@@ -108,6 +151,7 @@ class LTVMPC:
         P: Any = None,
         R: Any = None,
         state_bounds: bool = True,
+        steering_rate: float | None = STEERING_RATE_MAX,
     ) -> None:
         self.spec = ttr_spec(steering)
         if not isinstance(horizon, int | np.integer) or isinstance(horizon, bool) or horizon < 1:
@@ -125,7 +169,12 @@ class LTVMPC:
         self.dt = float(dt)
         self.state_bounds = check_bool("state_bounds", state_bounds)
         self._lin = _linearisation(steering, self.N)
-        self.u_max = np.array(self.spec.u_max)
+        self.u_max = np.array(self.spec.u_max)  # bounds of the decision variables
+        self._rate_step: float | None = None  # |Δδ1| per period (single)
+        if _angle_input(steering):
+            self.u_max[1] = STEERING_STOP
+            if steering_rate is not None:
+                self._rate_step = check_positive("steering_rate", steering_rate) * self.dt
         xm = np.array(self.spec.x_max)
         self._bounded = np.flatnonzero(np.isfinite(xm))
         self._x_max = xm[self._bounded]
@@ -144,8 +193,15 @@ class LTVMPC:
             raise ValueError(f"{name} must have {size} finite diagonal entries, got {w!r}")
         return arr.copy()
 
-    def solve(self, x0: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray) -> MPCResult:
-        """Solve at state ``x0`` with ``x_ref`` of shape ``(N+1, n)`` and ``u_ref`` of shape ``(N, m)``."""
+    def solve(
+        self, x0: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray, steering_prev: float | None = None
+    ) -> MPCResult:
+        """Solve at state ``x0`` with ``x_ref`` of shape ``(N+1, n)`` and ``u_ref`` of shape ``(N, m)``.
+
+        ``u_ref`` is in model coordinates; ``steering_prev`` (rad, ``"single"`` only) is the steering
+        angle applied over the last period, from which the first planned angle may differ by at most
+        the rate bound (``None``: no bound on the first change).
+        """
         t0 = time.perf_counter()
         n, m, N, dt = self.spec.n, self.spec.m, self.N, self.dt
         x0 = np.asarray(x0, dtype=float)
@@ -156,6 +212,9 @@ class LTVMPC:
                 f"expected x0 ({n},), x_ref ({N + 1}, {n}), u_ref ({N}, {m}); got "
                 f"{x0.shape}, {x_ref.shape}, {u_ref.shape}"
             )
+        angle = _angle_input(self.steering)
+        if angle:
+            u_ref = to_mpc_input(u_ref, self.steering)
         F, Fx, Fu = self._lin(x_ref[:N].T, u_ref.T)
         F = np.asarray(F)
         Fx = np.asarray(Fx).reshape(n, N, n).transpose(1, 0, 2)
@@ -182,6 +241,7 @@ class LTVMPC:
         H = 0.5 * (H + H.T)
         f = WSu.T @ err0 - self._Rbar * u_ref.reshape(N * m)
         ub_u = np.tile(self.u_max, N)
+        Gr, gr_hi, gr_lo = self._rate_rows(steering_prev)
         status = "optimal"
         U = None
         if self.state_bounds and self._bounded.size:
@@ -191,17 +251,40 @@ class LTVMPC:
             xm = np.tile(self._x_max, N)
             bu = np.concatenate([ub_u, xm - g0])
             bl = np.concatenate([-ub_u, -xm - g0])
+            if Gr.shape[0]:
+                G, bu, bl = np.vstack([G, Gr]), np.concatenate([bu, gr_hi]), np.concatenate([bl, gr_lo])
             U, ok = self._qp(H, f, G, bu, bl)
             if not ok:
                 U, status = None, "relaxed"
         if U is None:
-            U, ok = self._qp(H, f, np.zeros((0, N * m)), ub_u, -ub_u)
+            U, ok = self._qp(H, f, Gr, np.concatenate([ub_u, gr_hi]), np.concatenate([-ub_u, gr_lo]))
             if not ok:
                 U, status = np.clip(u_ref.reshape(-1), -ub_u, ub_u), "failed"
         U = np.clip(U, -ub_u, ub_u)
         X = np.vstack([x0, (Sx @ x0 + Sc + Su @ U)])
         Um = U.reshape(N, m)
+        if angle:
+            Um = to_model_input(Um, self.steering)
         return MPCResult(Um[0].copy(), status, time.perf_counter() - t0, X, Um)
+
+    def _rate_rows(self, steering_prev: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rows ``G`` and bounds of ``|δ1,k − δ1,k−1| ≤ rate·Ts`` in the stacked ``U`` (``"single"``)."""
+        N, m = self.N, self.spec.m
+        if self._rate_step is None:
+            return np.zeros((0, N * m)), np.zeros(0), np.zeros(0)
+        step = self._rate_step
+        G = np.zeros((N, N * m))
+        lo = np.full(N, -step)
+        hi = np.full(N, step)
+        for k in range(N):
+            G[k, k * m + 1] = 1.0
+            if k:
+                G[k, (k - 1) * m + 1] = -1.0
+        if steering_prev is None:
+            return G[1:], hi[1:], lo[1:]
+        lo[0] += float(steering_prev)
+        hi[0] += float(steering_prev)
+        return G, hi, lo
 
     @staticmethod
     def _qp(

@@ -30,8 +30,9 @@ class TractorTrailerParams:
     """Model, shield and episode parameters of :class:`TractorTrailerEnv` (validated on construction).
 
     Attributes:
-        steering: ``"multi"`` (MSTTR), ``"single"`` or ``"single_tan"`` (SSTTR readings; see
-            :mod:`safe_envs.tractor_trailer.kinematics`).
+        steering: ``"multi"`` (MSTTR), ``"single"`` (SSTTR of T §4.6.1, inputs ``[a, tan δ1]``, the
+            default single-steering model) or ``"single_rate"`` (SSTTR with ``δ1`` a state, inputs
+            ``[a, ω1]``); see :mod:`safe_envs.tractor_trailer.kinematics`.
         shielded_bodies: ``"both"`` or ``"tractor"``; ``None``: both (multi), tractor (single).
         barrier_form: ``"hocbf"`` (cascade, T eq. 4.34) or ``"ecbf"``; ``None``: hocbf (multi), ecbf
             (single).

@@ -100,10 +100,10 @@ def test_decoupling_matrix_structure_multi():
 def test_ssttr_structure_spec_model_vs_five_state_model():
     """SSTTR with δ1 a state (u = [a, ω1]): the tractor ECBF row sees a only; the five-state model sees both."""
     rng = np.random.default_rng(0)
-    sm = ttr_safety_model("single", 2, "tractor", "ecbf", (1.0, 2.0))
-    smt = ttr_safety_model("single_tan", 2, "tractor", "ecbf", (1.0, 2.0))
+    sm = ttr_safety_model("single_rate", 2, "tractor", "ecbf", (1.0, 2.0))
+    smt = ttr_safety_model("single", 2, "tractor", "ecbf", (1.0, 2.0))
     assert sm.relative_degrees == (2, 2) and smt.relative_degrees == (2, 2)
-    x, xt = _random_state(rng, "single"), _random_state(rng, "single_tan")
+    x, xt = _random_state(rng, "single_rate"), _random_state(rng, "single")
     p = np.array([5.0, 5.0, -5.0, 2.0])
     assert np.all(sm.constraints(x, p).A[:, 1] == 0.0)
     assert np.all(np.abs(smt.constraints(xt, p).A) > 0)

@@ -97,7 +97,7 @@ def test_reproduce_tractor_trailer_main(tmp_path, capsys):
 def test_tractor_trailer_figures(tmp_path):
     from scripts import reproduce_tractor_trailer as ttr
 
-    ep = ttr.run_episode("turn", "turn", "single_tan")
+    ep = ttr.run_episode("turn", "turn", "single")
     files = ttr.figures(ep, tmp_path)
     assert len(files) == 2 and all(Path(f).stat().st_size > 0 for f in files)
 
