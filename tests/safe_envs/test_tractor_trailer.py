@@ -247,8 +247,10 @@ def test_unknown_kwargs_raise():
 
 
 def test_params_dataclass_and_flat_keywords_build_the_same_env():
-    flat = TractorTrailerEnv("clutter", steering="single", shielded_bodies="both", tractor_gains=[1.0, 3.0])
-    params = TractorTrailerParams(steering="single", shielded_bodies="both", tractor_gains=(1.0, 3.0))
+    flat = TractorTrailerEnv(
+        "clutter", steering="single_rate", shielded_bodies="both", tractor_gains=[1.0, 3.0]
+    )
+    params = TractorTrailerParams(steering="single_rate", shielded_bodies="both", tractor_gains=(1.0, 3.0))
     env = TractorTrailerEnv("clutter", params=params)
     assert flat.params == env.params == params
     assert env.safety_model is flat.safety_model  # same cached model: same arguments
