@@ -37,7 +37,7 @@ class TractorTrailerMPC:
         env: the (possibly wrapped) tractor-trailer env; its ``unwrapped`` provides the reference.
         horizon: prediction horizon ``N`` (T §4.6: 5).
         Q, P, R: diagonal weights (default :func:`safe_envs.tractor_trailer.mpc_weights` of the env's
-            steering mode, T §4.6 and §4.6.1).
+            steering mode, T §4.6 and §4.6.1; SSTTR's ``R`` weighs ``[a, δ1]``, the angle in rad).
         state_bounds: enforce the T Table 4.1 state bounds in the QP.
 
     Attributes:
@@ -63,9 +63,15 @@ class TractorTrailerMPC:
         self.last: MPCResult | None = None
 
     def solve(self, state: np.ndarray, t: int) -> MPCResult:
-        """Solve at ``state`` for reference time index ``t``."""
+        """Solve at ``state`` for reference time index ``t``.
+
+        SSTTR (``"single"``): the plan starts from the steering angle the env applied last
+        (:attr:`~safe_envs.tractor_trailer.TractorTrailerEnv.steering_angle`), so its first angle keeps
+        T Table 4.1's rate limit of 1.5 rad/s.
+        """
         xr, ur = self.env.reference_window(int(t), self.mpc.N)
-        self.last = self.mpc.solve(state, xr, ur)
+        prev = self.env.steering_angle if self.env.steering == "single" else None
+        self.last = self.mpc.solve(state, xr, ur, steering_prev=prev)
         return self.last
 
     def __call__(self, obs: Any, info: dict[str, Any]) -> np.ndarray:

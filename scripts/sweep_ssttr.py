@@ -89,7 +89,7 @@ def _env(system: str) -> Any:
             "safe_envs/TractorTrailerTurn-v0", steering=SYSTEMS[system], terminate_on_collision=False
         )
         env = CBFShield(base, record_time=False)  # QP weight: T eq. 4.38's identity in physical units
-        _TURNS[system] = env.unwrapped.course
+        _TURNS[system] = env.get_wrapper_attr("course")
         _ENVS[system] = env
     return _ENVS[system]
 

@@ -160,3 +160,15 @@ def test_single_steering_rate_limit_binds_in_the_plan():
     assert np.all(np.abs(np.diff(planned)) <= STEERING_RATE_MAX * TS + 1e-9)
     unlimited = LTVMPC("single", steering_rate=None).solve(xr[0], xr, ur, steering_prev=-0.5)
     assert abs(to_mpc_input(unlimited.inputs, "single")[0, 1] - free[0]) < 1e-9
+
+
+def test_agent_matches_env_nominal_action_single_steering():
+    """The agent plans from the env's applied steering angle, as the env's own nominal MPC does."""
+    env = gym.make("safe_envs/TractorTrailerTurn-v0", steering="single")
+    policy = TractorTrailerMPC(env)
+    obs, info = env.reset(seed=0)
+    for k in range(8):
+        a = policy(obs, info)
+        np.testing.assert_allclose(a, info["nominal_action"], atol=1e-6)
+        swerve = np.array([0.0, 1.0 if k % 2 else -1.0], dtype=np.float32)  # exercise the rate limit
+        obs, _, _, _, info = env.step(swerve if k < 4 else a)
