@@ -40,6 +40,7 @@ import numpy as np
 from safe_envs.evaluation.config import option, parse_config
 from safe_envs.evaluation.io import write_csv, write_json
 from safe_envs.evaluation.plots import pyplot
+from safe_envs.tractor_trailer.geometry import OBSTACLE_RADIUS
 
 SYSTEMS = {"msttr_multi_cbf": "multi", "ssttr_ecbf": "single", "ssttr_rate_ecbf": "single_rate"}
 LABELS = {
@@ -48,6 +49,10 @@ LABELS = {
     "ssttr_rate_ecbf": "SSTTR[a,w1] + ECBF",
 }
 _BLAS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+# Obstacle disc radii (m) of the sensitivity table: the collision check is a post-hoc test on the closed
+# loop, which does not depend on the radius (no termination), so min clearances give every radius.
+# 1.0 is the env's default; 1.26 m is the trailer's protected radius with h1, h2 >= 0 (geometry.py).
+RADII = (0.5, 1.0, 1.25, 1.5, 2.0)
 
 
 @dataclass(frozen=True)
@@ -145,6 +150,9 @@ def run_layout(task: tuple[int, str, bool]) -> dict[str, Any]:
         "min_h_tractor_m2": h1,
         "min_h_trailer_m2": h2,
         "mean_tracking_error_m": float(np.mean(err)),
+        "final_goal_distance_m": float(
+            np.hypot(*(info["state_estimate"][:2] - base.course.ref_states[base.course.goal_index, :2]))
+        ),
         "interventions": intervened,
         "relaxed_steps": relaxed,
         "rate_limited_steps": limited,
@@ -181,6 +189,8 @@ def summarise(rows: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], dict[st
             out[f"{key}s"] = k
             out[f"{key}_rate"] = k / n
             out[f"{key}_ci95"] = [lo, hi]
+        dist = np.array([r["min_clearance_trailer_m"] for r in rs]) + OBSTACLE_RADIUS
+        out["trailer_collision_rate_by_radius_m"] = {str(rad): float(np.mean(dist < rad)) for rad in RADII}
         out["clean_goals"] = sum(
             r["goal"] and not (r["tractor_collision"] or r["trailer_collision"]) for r in rs
         )
@@ -212,6 +222,10 @@ def print_summary(table: list[dict[str, Any]], paired: dict[str, int], seeds: st
                 f"{t[f'{key}s']:>4}/{t['layouts']} {100 * t[f'{key}_rate']:5.1f}% [{100 * lo:4.1f},{100 * hi:5.1f}]"
             )
         lines.append(f"{LABELS[t['system']]:<26} " + " ".join(f"{c:>22}" for c in cells))
+    lines += ["", "trailer collision rate vs obstacle disc radius (m): " + ", ".join(map(str, RADII))]
+    for t in table:
+        rates = t["trailer_collision_rate_by_radius_m"].values()
+        lines.append(f"  {LABELS[t['system']]:<24} " + " ".join(f"{100 * v:5.1f}%" for v in rates))
     lines += ["", "paired trailer collisions (layouts): " + ", ".join(f"{k} {v}" for k, v in paired.items())]
     for t in table:
         lines.append(
