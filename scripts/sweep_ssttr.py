@@ -283,7 +283,11 @@ def _draw(ax: Any, row: dict[str, Any], title: str) -> None:
 
 
 def figure(rows: list[dict[str, Any]], out: Path) -> tuple[Path, int]:
-    """Plot a representative SSTTR trailer collision (median penetration), beside MSTTR on that layout."""
+    """Plot a representative SSTTR trailer collision (median penetration), beside MSTTR on that layout.
+
+    Without any SSTTR trailer collision in ``rows`` it plots the layout of the closest trailer approach
+    instead, and says so in the title.
+    """
     ss = [r for r in rows if r["system"] == "ssttr_ecbf"]
     hits = sorted(
         (r for r in ss if r["trailer_collision"]), key=lambda r: (r["max_penetration_m"], r["seed"])
@@ -301,11 +305,18 @@ def figure(rows: list[dict[str, Any]], out: Path) -> tuple[Path, int]:
             r,
             f"{LABELS[system]}, layout {seed}: {what}\nmin trailer clearance {r['min_clearance_trailer_m']:.2f} m",
         )
-    fig.suptitle(
-        "90° turn, two obstacles (T §4.6.1, Fig. 4.2 / 4.4); footprints every 0.6 s near the obstacles",
-        fontsize=10,
+    kind = (
+        f"a representative SSTTR trailer collision ({len(hits)} in {len(ss)} layouts; median penetration)"
+        if hits
+        else f"no SSTTR trailer collision in {len(ss)} layouts: the closest trailer approach"
     )
-    fig.tight_layout()
+    fig.suptitle(
+        f"90° turn, two obstacles (T §4.6.1, Fig. 4.2 / 4.4): {kind}\n"
+        "footprints every 0.6 s near the obstacles, bold at the first collision; "
+        "discs: obstacles (1 m), dashed d1 = 4.6 m, dotted d2 = 3 m",
+        fontsize=9,
+    )
+    fig.tight_layout(rect=(0, 0, 1, 0.92))
     path = out / "ssttr_collision.png"
     fig.savefig(path, dpi=130)
     plt.close(fig)
