@@ -19,11 +19,13 @@ from safe_envs.core import (
 from safe_envs.suspension.model import SuspensionParams, comfort_lqr_gain, suspension_safety_model
 from safe_envs.suspension.render import draw_quarter_car
 from safe_envs.suspension.road import ISO_CLASSES, CosineBump, ISO8608Road, Road
+from safe_envs.suspension.travel import BackupPredictor, row_margins, travel_safety_model
 
 __all__ = ["ActiveSuspensionEnv"]
 
 ROADS = ("bump", "iso")
 CONTROLLERS = ("lqr", "skyhook", "passive")
+TRAVEL_BARRIERS = ("backup", "hocbf")
 
 
 class ActiveSuspensionEnv(SafeEnv):
@@ -128,6 +130,9 @@ class ActiveSuspensionEnv(SafeEnv):
         controller: str = "lqr",
         skyhook_damping: float = 2500.0,
         hocbf_gains: tuple[float, float] | list[float] = (60.0, 60.0),
+        travel_barrier: str = "backup",
+        backup_horizon: float = 0.2,
+        cbf_rate: float = 50.0,
         z_max: float = 0.08,
         u_max: float = 2500.0,
         sprung_mass_scale: float = 1.0,
@@ -144,6 +149,9 @@ class ActiveSuspensionEnv(SafeEnv):
         self.road_kind = check_choice("road", road, ROADS)
         self.road_class = check_choice("road_class", road_class, sorted(ISO_CLASSES))
         self.controller = check_choice("controller", controller, CONTROLLERS)
+        self.travel_barrier = check_choice("travel_barrier", travel_barrier, TRAVEL_BARRIERS)
+        self.backup_horizon = check_positive("backup_horizon", backup_horizon)
+        self.cbf_rate = check_positive("cbf_rate", cbf_rate)
         self.speed = check_positive("speed", speed)
         self.bump_amplitude = check_nonnegative("bump_amplitude", bump_amplitude)
         self.bump_duration = check_positive("bump_duration", bump_duration)
@@ -168,7 +176,15 @@ class ActiveSuspensionEnv(SafeEnv):
 
         self.params = SuspensionParams(z_max=z_max, u_max=u_max)
         self.action_scale = self.params.u_max if self.normalize_action else 1.0
-        self.safety_model = suspension_safety_model(self.params, gains, self.action_scale)
+        if self.cbf_rate * self.dt > 1.0:
+            raise ValueError(f"cbf_rate must satisfy cbf_rate * dt <= 1, got {cbf_rate!r} with dt={dt!r}")
+        if self.travel_barrier == "hocbf":
+            self.safety_model = suspension_safety_model(self.params, gains, self.action_scale)
+        else:
+            self.safety_model = travel_safety_model(self.params, self.cbf_rate, self.action_scale)
+        steps = max(1, round(self.backup_horizon / self.dt))
+        self._backup = BackupPredictor(self.params, self.dt, self.substeps, steps)
+        self._backup_h = (self.params.z_max, self.params.z_max)
         self.lqr_gain = comfort_lqr_gain(self.params)
         bound = self.params.u_max / self.action_scale
         self.action_space = spaces.Box(-bound, bound, (1,), np.float32)
@@ -219,6 +235,8 @@ class ActiveSuspensionEnv(SafeEnv):
         self._m_s = self.params.m_s * scale
         self._x = np.zeros(4)
         self._sprung_acc = 0.0
+        if self.travel_barrier == "backup":
+            self._backup.preview(self._road, self.max_steps)
 
     def _apply_action(self, action: np.ndarray) -> None:
         force = float(action[0]) * self.action_scale
@@ -235,6 +253,22 @@ class ActiveSuspensionEnv(SafeEnv):
         if self.state_noise_std > 0:
             return self._x + self.np_random.normal(0.0, self.state_noise_std, 4)
         return self._x.copy()
+
+    def _barriers(self) -> np.ndarray:
+        """The stated safe set's margins ``[z_max − x1, z_max + x1]`` (m) on the true state."""
+        x1 = float(self._x[0])
+        return np.array([self.params.z_max - x1, self.params.z_max + x1])
+
+    def _shield_params(self, estimate: np.ndarray) -> np.ndarray | None:
+        """``safety_params = [ż_r, μ_ext, μ_cmp]``: previewed road velocity and the backup rows' margins."""
+        if self.travel_barrier == "hocbf":
+            return None
+        u_lo, u_hi, *h = self._backup.force_bounds(estimate, self._t, self.cbf_rate * self.dt)
+        self._backup_h = (h[0], h[1])
+        bound = float(self.action_space.high[0])
+        a_lo, a_hi = (float(np.clip(u / self.action_scale, -2.0 * bound, 2.0 * bound)) for u in (u_lo, u_hi))
+        mu = row_margins(estimate, (a_lo, a_hi), self.params, self.cbf_rate, self.action_scale)
+        return np.array([self._road(self._t * self.dt)[1], mu[0], mu[1]])
 
     def _tyre_load_ratio(self) -> float:
         P = self.params

@@ -25,6 +25,10 @@ class Road(Protocol):
 
     def __call__(self, t: float) -> tuple[float, float]: ...
 
+    def velocities(self, t: np.ndarray) -> np.ndarray:
+        """Road velocities ``ż_r`` (m/s) at the times ``t`` (s), vectorised (the preview sensor)."""
+        ...
+
 
 class CosineBump:
     """Single cosine bump ``z_r = A/2 (1 − cos(2π (t − t0)/T))`` on ``[t0, t0 + T]`` (peak ``A``), else 0.
@@ -47,6 +51,13 @@ class CosineBump:
             return 0.0, 0.0
         w = 2.0 * np.pi / self.duration
         return 0.5 * self.amplitude * (1.0 - np.cos(w * tau)), 0.5 * self.amplitude * w * np.sin(w * tau)
+
+    def velocities(self, t: np.ndarray) -> np.ndarray:
+        """Road velocities (m/s) at the times ``t`` (s), as :meth:`__call__` gives them."""
+        tau = np.asarray(t, dtype=float) - self.t0
+        w = 2.0 * np.pi / self.duration
+        inside = (tau >= 0.0) & (tau <= self.duration)
+        return np.where(inside, 0.5 * self.amplitude * w * np.sin(w * tau), 0.0)
 
 
 class ISO8608Road:
@@ -95,3 +106,15 @@ class ISO8608Road:
             w, wd = s * s * (3.0 - 2.0 * s), 6.0 * s * (1.0 - s) / self.fade_in
             return w * z, w * zd + wd * z
         return z, zd
+
+    def velocities(self, t: np.ndarray) -> np.ndarray:
+        """Road velocities (m/s) at the times ``t`` (s), faded in as in :meth:`__call__`."""
+        t = np.asarray(t, dtype=float)
+        arg = np.multiply.outer(t, self.omega) + self.phase
+        zd = np.sin(arg) @ -(self.amp * self.omega)
+        if self.fade_in > 0.0:
+            z = np.cos(arg) @ self.amp
+            s = np.clip(t / self.fade_in, 0.0, 1.0)
+            ramp = (t < self.fade_in) & (t >= 0.0)
+            zd = np.where(ramp, s * s * (3.0 - 2.0 * s) * zd + 6.0 * s * (1.0 - s) / self.fade_in * z, zd)
+        return np.asarray(zd)
