@@ -43,13 +43,28 @@ class ActiveSuspensionEnv(SafeEnv):
         ẋ3 = x4 − ż_r(t)
         ẋ4 = ( k_s x1 + b_s (x2 − x4) − k_t x3 − u) / m_u
 
-    The road ``z_r(t)`` is a cosine bump (peak 0.1 m, 0.5 s) or a seeded ISO 8608 random road. It is a
-    disturbance *unknown to the shield*: the safety model sets ``ż_r = 0``; since ``ż_r`` only enters
-    ``ẋ3``, the travel barriers' second derivative is exact and the road acts one derivative later.
-    The nominal controller is a comfort LQR (or skyhook) that minimises sprung acceleration and has no
+    The road ``z_r(t)`` is a cosine bump (peak 0.1 m, 0.5 s) or a seeded ISO 8608 random road. The
+    nominal controller is a comfort LQR (or skyhook) that minimises sprung acceleration and has no
     travel weight, so on large inputs it uses more travel than the suspension has: it needs a shield.
     The plant is integrated with :func:`safe_envs.core.rk4` (``substeps`` per control period, the road
     velocity evaluated at each stage's time) under a zero-order-hold force.
+
+    **What the shield guarantees** (default ``travel_barrier="backup"``, :mod:`safe_envs.suspension.travel`):
+    the stated set ``|x1| ≤ z_max`` is not control invariant under ``|u| ≤ u_max`` (the dynamic tyre
+    force can exceed what the actuator can oppose near the limit), so the shield defends a smaller
+    *backup set*: the states from which full counter-force, held, keeps the travel within the limit at
+    every sample of the next ``backup_horizon`` seconds (Gurriet et al. 2018; Chen et al. 2021). The
+    shield's row per direction is the discrete-time CBF condition (Agrawal & Sreenath 2017) on the next
+    sample, built from the plant's exact one-period map, so the 5 ms zero-order hold is covered without
+    a bound. Assumptions: (i) the shield's model is the plant (nominal masses and damper, exact state:
+    ``sprung_mass_scale = damper_scale = 1``, ``load_variation = state_noise_std = 0``); (ii) a road
+    preview sensor measures the road velocity under the wheel over the next ``backup_horizon`` + one
+    period (0.2 s, i.e. 4 m at 20 m/s; the env samples its own road at the integrator's stage times);
+    (iii) the backup's predicted travel peaks inside the horizon (terminal condition; a step where it
+    does not shows as ``relaxed``). Then, from any start in the backup set (``x = 0`` is), the travel
+    stays within ``±z_max`` at every control sample whatever action is requested; between samples it is
+    not checked. ``travel_barrier="hocbf"`` is the earlier relative-degree-2 HOCBF shield (T ch. 5
+    setting; Xiao & Belta 2019), which makes none of these guarantees.
 
     ## Action Space
     ``Box(-1, 1, (1,), float32)``: actuator force as a fraction of ``u_max = 2500 N`` (*proposed*);
@@ -70,14 +85,19 @@ class ActiveSuspensionEnv(SafeEnv):
     ``a_s = ẋ2`` relative to ``g``) and road holding (dynamic tyre load relative to the static load).
 
     ## Cost and Barriers
-    ``info["h"] = [z_max − x1, z_max + x1]`` (m, ``z_max = 0.08 m`` *proposed*), names ``extension`` and
-    ``compression``, relative degree 2 (T Def. 3.8; derived by the engine), HOCBF cascade gains
-    ``hocbf_gains`` (default ``(60, 60)``: poles at −60 1/s, i.e. the ECBF gain vector ``K = [3600,
-    120]`` on ``[h, ḣ]`` of T eq. 3.34; ``k dt = 0.3`` at the 200 Hz control rate. Chosen by a sweep on
-    the bump and class-D roads, seeds 0–3: ``(20, 20)`` keeps the travel below 0.064 m but doubles the
-    RMS sprung acceleration on class D and needs the slack in 3.5 % of steps (force bound);
-    ``(100, 100)`` reaches 0.0799 m, too close to the limit for a 5 ms zero-order hold). ``cost = 1``
-    when the travel exceeds ``z_max`` either way (beyond the template's ``1e-9`` m rounding tolerance).
+    ``info["h"] = [z_max − x1, z_max + x1]`` (m, ``z_max = 0.08 m`` *proposed*): the travel margins on
+    the true state, names ``extension`` and ``compression``; ``cost = 1`` when the travel exceeds
+    ``z_max`` either way (beyond the template's ``1e-9`` m rounding tolerance).
+    ``info["backup_h"] = [h_ext, h_cmp]`` (m, ``backup`` only): the defended set's barriers at the
+    estimate, the smallest travel margin over the backup prediction. The safety model
+    (:func:`~safe_envs.suspension.travel_safety_model`) has one relative-degree-1 row per direction
+    whose end point :func:`~safe_envs.suspension.row_margins` sets from
+    :meth:`~safe_envs.suspension.BackupPredictor.force_bounds`, with ``γ = cbf_rate · dt`` (0.25):
+    ``h(x_{k+1}) ≥ (1 − γ) h(x_k)``. ``safety_params = [ż_r, μ_ext, μ_cmp]``: the previewed road
+    velocity (m/s) and the two row margins (m/s). With ``travel_barrier="hocbf"`` the model's barriers
+    are ``z_max ∓ x1`` with the HOCBF cascade ``hocbf_gains`` (default ``(60, 60)``: poles at −60 1/s,
+    the ECBF gain vector ``K = [3600, 120]`` of T eq. 3.34) and no parameters; it ignores the force
+    bound, the road and the hold, and violates the limit under a full-force request.
     ``info["travel"]`` (m), ``info["sprung_acc"]`` (m/s²), ``info["tyre_load_ratio"]``,
     ``info["road_height"]`` (m) and ``info["sprung_mass"]`` (kg) are reported too. There are no bodies,
     so no ``collision`` key.
@@ -101,7 +121,10 @@ class ActiveSuspensionEnv(SafeEnv):
     | ``bump_duration`` | 0.5 | bump duration, s |
     | ``controller`` | ``"lqr"`` | nominal: ``"lqr"`` (comfort LQR), ``"skyhook"`` (``u = −c_sky ż_s``) or ``"passive"`` (``u = 0``) |
     | ``skyhook_damping`` | 2500.0 | ``c_sky``, N s/m |
-    | ``hocbf_gains`` | (60.0, 60.0) | cascade gains ``k¹, k²`` of both travel barriers, 1/s |
+    | ``hocbf_gains`` | (60.0, 60.0) | cascade gains ``k¹, k²`` of the ``hocbf`` travel barriers, 1/s |
+    | ``travel_barrier`` | ``"backup"`` | ``"backup"`` (backup-set shield with road preview, guarantees above) or ``"hocbf"`` (the earlier HOCBF, no guarantee) |
+    | ``backup_horizon`` | 0.2 | backup prediction horizon, s (a whole number of periods; also the preview length) |
+    | ``cbf_rate`` | 50.0 | ``α`` of the backup rows, 1/s (``γ = α dt ∈ (0, 1]``: the defended barrier may shrink by ``γ`` per period) |
     | ``z_max`` | 0.08 | travel limit, m |
     | ``u_max`` | 2500.0 | actuator force bound, N |
     | ``sprung_mass_scale`` | 1.0 | plant sprung mass (load) relative to the nominal model's 300 kg |
@@ -116,6 +139,9 @@ class ActiveSuspensionEnv(SafeEnv):
 
     ## Version History
     * v0: initial version.
+    * v0 (after 0.1.0): the default shield defends a backup set with a road preview (``travel_barrier="backup"``:
+      ``safety_params``, ``info["backup_h"]``); ``info["h"]`` is the travel margin itself; the earlier
+      HOCBF shield is ``travel_barrier="hocbf"``.
     """
 
     metadata = {"render_modes": RENDER_MODES, "render_fps": 200}
@@ -178,12 +204,16 @@ class ActiveSuspensionEnv(SafeEnv):
         self.action_scale = self.params.u_max if self.normalize_action else 1.0
         if self.cbf_rate * self.dt > 1.0:
             raise ValueError(f"cbf_rate must satisfy cbf_rate * dt <= 1, got {cbf_rate!r} with dt={dt!r}")
+        self._backup: BackupPredictor | None = None
         if self.travel_barrier == "hocbf":
             self.safety_model = suspension_safety_model(self.params, gains, self.action_scale)
         else:
             self.safety_model = travel_safety_model(self.params, self.cbf_rate, self.action_scale)
-        steps = max(1, round(self.backup_horizon / self.dt))
-        self._backup = BackupPredictor(self.params, self.dt, self.substeps, steps)
+            steps = max(1, round(self.backup_horizon / self.dt))
+            try:
+                self._backup = BackupPredictor(self.params, self.dt, self.substeps, steps)
+            except ValueError as err:
+                raise ValueError(f"backup_horizon={backup_horizon!r}: {err}") from None
         self._backup_h = (self.params.z_max, self.params.z_max)
         self.lqr_gain = comfort_lqr_gain(self.params)
         bound = self.params.u_max / self.action_scale
@@ -235,7 +265,7 @@ class ActiveSuspensionEnv(SafeEnv):
         self._m_s = self.params.m_s * scale
         self._x = np.zeros(4)
         self._sprung_acc = 0.0
-        if self.travel_barrier == "backup":
+        if self._backup is not None:
             self._backup.preview(self._road, self.max_steps)
 
     def _apply_action(self, action: np.ndarray) -> None:
@@ -261,7 +291,7 @@ class ActiveSuspensionEnv(SafeEnv):
 
     def _shield_params(self, estimate: np.ndarray) -> np.ndarray | None:
         """``safety_params = [ż_r, μ_ext, μ_cmp]``: previewed road velocity and the backup rows' margins."""
-        if self.travel_barrier == "hocbf":
+        if self._backup is None:
             return None
         u_lo, u_hi, *h = self._backup.force_bounds(estimate, self._t, self.cbf_rate * self.dt)
         self._backup_h = (h[0], h[1])
@@ -275,7 +305,8 @@ class ActiveSuspensionEnv(SafeEnv):
         return float(P.k_t * self._x[2] / ((P.m_s + P.m_u) * P.g))
 
     def _extra_info(self, estimate: np.ndarray, h: np.ndarray) -> dict[str, Any]:
-        return {
+        extra = {} if self._backup is None else {"backup_h": np.array(self._backup_h)}
+        return extra | {
             "travel": float(self._x[0]),
             "sprung_acc": self._sprung_acc,
             "tyre_load_ratio": self._tyre_load_ratio(),

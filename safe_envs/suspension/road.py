@@ -112,9 +112,9 @@ class ISO8608Road:
         t = np.asarray(t, dtype=float)
         arg = np.multiply.outer(t, self.omega) + self.phase
         zd = np.sin(arg) @ -(self.amp * self.omega)
-        if self.fade_in > 0.0:
-            z = np.cos(arg) @ self.amp
-            s = np.clip(t / self.fade_in, 0.0, 1.0)
-            ramp = (t < self.fade_in) & (t >= 0.0)
-            zd = np.where(ramp, s * s * (3.0 - 2.0 * s) * zd + 6.0 * s * (1.0 - s) / self.fade_in * z, zd)
+        ramp = (t < self.fade_in) & (t >= 0.0)
+        if ramp.any():
+            s = t[ramp] / self.fade_in
+            z = np.cos(arg[ramp]) @ self.amp
+            zd[ramp] = s * s * (3.0 - 2.0 * s) * zd[ramp] + 6.0 * s * (1.0 - s) / self.fade_in * z
         return np.asarray(zd)

@@ -163,8 +163,8 @@ class BackupPredictor:
         self._rho = np.zeros((0, 4))
         if not np.all(self._slope > 0.0):
             raise ValueError(
-                f"horizon_steps={horizon_steps!r}: a force pulse lowers the predicted travel somewhere in "
-                "the horizon, so the one-step condition is not a single force bound; shorten the horizon"
+                f"a force pulse lowers the predicted travel somewhere in the {horizon_steps}-period horizon, "
+                "so the one-step condition is not a single force bound; shorten the horizon"
             )
 
     def preview(self, road: Road, steps: int) -> None:

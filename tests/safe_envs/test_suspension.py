@@ -158,3 +158,132 @@ def test_time_limit_is_duration_s(road, duration_s, steps):
         _, _, term, trunc, _ = env.step(np.zeros(1, np.float32))
         n += 1
     assert n == steps and trunc and not term
+
+
+# ---------------------------------------------------------------- backup travel shield
+def _sample_state(rng: np.random.Generator) -> np.ndarray:
+    return rng.normal(0.0, [0.03, 0.5, 0.01, 1.0])
+
+
+@pytest.mark.parametrize("travel_barrier", ["backup", "hocbf"])
+def test_lie_derivatives_match_finite_differences_and_the_plant(travel_barrier):
+    """The one definition (model ``f``, ``g``, ``h``): its derived Lie derivatives agree with finite
+    differences of ``h`` along ``f`` and ``g``, and ``f + g a`` is the plant's right-hand side."""
+    env = ActiveSuspensionEnv(road="iso", travel_barrier=travel_barrier)
+    model = env.safety_model
+    rng = np.random.default_rng(3)
+    eps = 1e-6
+    for _ in range(4):
+        x = _sample_state(rng)
+        p = rng.normal(0.0, [0.5, 0.3, 0.3]) if model.param_dim else None
+        f, g = model.dynamics(x, p)
+        a = float(rng.uniform(-1.0, 1.0))
+        zr_dot = p[0] if p is not None else 0.0
+        np.testing.assert_allclose(f + g[:, 0] * a, env._rhs(x, a * env.action_scale, zr_dot), rtol=1e-12)
+        for i in range(model.n_barriers):
+            lie, row = model.lie_derivatives(i, x, p)
+            r = model.relative_degrees[i]
+
+            def top(y, i=i, r=r):  # L_f^{r-1} h at y
+                return model.lie_derivatives(i, y, p)[0][r - 1]
+
+            fd_f = (top(x + eps * f) - top(x - eps * f)) / (2 * eps)
+            fd_g = (top(x + eps * g[:, 0]) - top(x - eps * g[:, 0])) / (2 * eps)
+            np.testing.assert_allclose(lie[r], fd_f, rtol=1e-6, atol=1e-6)
+            np.testing.assert_allclose(row[0], fd_g, rtol=1e-6, atol=1e-8)
+
+
+def test_backup_one_step_map_is_the_plant():
+    """``x_{k+1} = M x_k + N u_k + ρ_k`` with the previewed road reproduces the plant's RK4 step."""
+    env = gym.make("safe_envs/ActiveSuspension-v0", road="iso", duration_s=1.5).unwrapped
+    env.reset(seed=4)
+    bp = env._backup
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        x, k = env._x.copy(), env._t
+        a = rng.uniform(-1.0, 1.0, 1).astype(np.float32)
+        env.step(a)
+        np.testing.assert_allclose(env._x, bp.M @ x + bp.N * float(a[0]) * env.action_scale + bp._rho[k], atol=1e-12)
+
+
+def test_rows_admit_exactly_the_backup_force_bounds():
+    """Each carrier row ``A a ≤ b`` ends where the one-step backup condition does."""
+    env = gym.make("safe_envs/ActiveSuspension-v0", road="iso", duration_s=2.0).unwrapped
+    env.reset(seed=8)
+    rng = np.random.default_rng(1)
+    gamma = env.cbf_rate * env.dt
+    for _ in range(150):
+        env.step(rng.uniform(-1.0, 1.0, 1).astype(np.float32))
+    x = env._estimate()
+    u_lo, u_hi, *_ = env._backup.force_bounds(x, env._t, gamma)
+    c = env.safety_model.constraints(x, env._shield_params(x))
+    np.testing.assert_allclose(c.b[0] / c.A[0, 0], np.clip(u_hi / env.action_scale, -2, 2), rtol=1e-9)
+    np.testing.assert_allclose(c.b[1] / c.A[1, 0], np.clip(u_lo / env.action_scale, -2, 2), rtol=1e-9)
+    assert c.A[0, 0] > 0 > c.A[1, 0]
+
+
+def _boundary_state(env, rate: float) -> np.ndarray:
+    """A state on the backup set's boundary (``h = 0`` on the side ``rate`` moves to) with deflection
+    rate ``rate`` (m/s), found by bisection on the travel."""
+    side = 0 if rate > 0 else 1
+    lo, hi = -0.3, 0.3
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        h = env._backup.barriers(np.array([mid, rate, 0.0, 0.0]), 0)[side]
+        if (h > 0) == (rate > 0):
+            lo = mid
+        else:
+            hi = mid
+    x = np.array([lo if rate > 0 else hi, rate, 0.0, 0.0])
+    assert 0.0 <= env._backup.barriers(x, 0)[side] < 1e-9
+    assert env._backup.barriers(x, 0)[1 - side] > 0.0
+    return x
+
+
+@pytest.mark.parametrize("rate", [2.1, -2.1])
+def test_worst_case_full_force_from_the_boundary_keeps_the_limit(rate):
+    """Fastest deflection at the defended set's boundary, full force into the limit requested every
+    step: the shield stays feasible, the backup barrier stays ≥ 0 and the travel within ``z_max``.
+
+    With the wheel at rest, ±2.1 m/s is about the largest rate whose boundary state (travel ∓0.078 m)
+    still lies in the other direction's set: faster, the full-force stop needs more than 2 z_max."""
+    from shields.core import ShieldCore
+
+    env = ActiveSuspensionEnv(road="bump")
+    env.reset(seed=0)
+    env._x = _boundary_state(env, rate)
+    core = ShieldCore(env.safety_model, env.action_space)
+    request = np.array([np.sign(rate)], np.float32)
+    x = env._estimate()
+    for _ in range(120):
+        u, sinfo = core.filter_action(request, x, env._shield_params(x))
+        assert sinfo["shield_status"] == "optimal"
+        _, _, _, _, info = env.step(u)
+        x = info["state_estimate"]
+        assert np.all(info["h"] >= -1e-9) and np.all(info["backup_h"] >= -1e-9)
+
+
+@pytest.mark.parametrize("road", ["bump", "iso"])
+def test_any_policy_under_the_shield_never_violates(road):
+    """A few short rides per stress policy (``safe-envs-evaluate`` policies): no violation, no relaxed step."""
+    from safe_envs.evaluation.runner import make_run_env, run_episode
+
+    kwargs = {"road": road, "duration_s": 1.2 if road == "bump" else 1.5}
+    for name in ("random", "max", "min", "bangbang", "adversary"):
+        env = make_run_env("safe_envs/ActiveSuspension-v0", True, env_kwargs=kwargs)
+        for seed in (0, 1):
+            stats = run_episode(env, name, seed).stats
+            assert stats is not None
+            assert not stats["violated"] and stats["relaxed_steps"] == 0, (name, seed, stats)
+        env.close()
+
+
+def test_hocbf_shield_violates_under_full_force():
+    """The earlier fixed-gain HOCBF ignores the force bound: a full-force request breaks through."""
+    from safe_envs.evaluation.runner import make_run_env, run_episode
+
+    env = make_run_env(
+        "safe_envs/ActiveSuspension-v0", True, env_kwargs={"travel_barrier": "hocbf", "duration_s": 1.2}
+    )
+    stats = run_episode(env, "max", 0).stats
+    assert stats is not None and stats["violated"]
