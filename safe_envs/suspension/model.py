@@ -1,10 +1,12 @@
-"""Quarter-car model: constants, the comfort LQR and the travel-barrier safety model.
+"""Quarter-car model: constants, the linear model, the comfort LQR and the HOCBF travel safety model.
 
 The thesis T validates its GP-based high-order CBFs on an active suspension (T ch. 5, named in the
 abstract and the contributions of T §1.2; the extraction has no model equations). The constants are
 the standard active-suspension example values; the force bound and the travel limit are *proposed*
 (docs/envs/suspension.md). The travel barriers have relative degree 2 (T Def. 3.8, eq. 3.33) and are
-enforced as high-order CBFs with linear class-K functions, i.e. ECBFs (T Def. 3.10, eq. 3.34).
+enforced as high-order CBFs with linear class-K functions, i.e. ECBFs (T Def. 3.10, eq. 3.34). That
+model ignores the force bound (``travel_barrier="hocbf"``); the env's default shield is the backup set
+of :mod:`safe_envs.suspension.travel`.
 """
 
 from __future__ import annotations
@@ -94,7 +96,7 @@ def suspension_safety_model(
     gains: tuple[float, float] = (60.0, 60.0),
     action_scale: float | None = None,
 ) -> SafetyModel:
-    """Nominal quarter-car safety model with two travel barriers (docs/envs/suspension.md).
+    """Nominal quarter-car HOCBF safety model with two travel barriers (``travel_barrier="hocbf"``).
 
     State ``x = [z_s − z_u, ż_s, z_u − z_r, ż_u]`` (m, m/s, m, m/s); input the env's action, force
     ``= action_scale · action`` N (``action_scale = u_max`` for normalised actions, 1 for newtons). The

@@ -228,4 +228,6 @@ def row_margins(
     d = -kappa * (P.k_s * x1 + P.b_s * v) + P.k_t / P.m_u * x3
     tau, alpha, gain = CARRIER_TIME, float(cbf_rate), CARRIER_TIME * kappa * float(action_scale)
     h_ext, h_cmp = P.z_max - x1 - tau * v, P.z_max + x1 + tau * v
-    return -v - tau * d + alpha * h_ext - gain * action_bounds[1], v + tau * d + alpha * h_cmp + gain * action_bounds[0]
+    mu_ext = -v - tau * d + alpha * h_ext - gain * action_bounds[1]
+    mu_cmp = v + tau * d + alpha * h_cmp + gain * action_bounds[0]
+    return mu_ext, mu_cmp

@@ -203,7 +203,9 @@ def test_backup_one_step_map_is_the_plant():
         x, k = env._x.copy(), env._t
         a = rng.uniform(-1.0, 1.0, 1).astype(np.float32)
         env.step(a)
-        np.testing.assert_allclose(env._x, bp.M @ x + bp.N * float(a[0]) * env.action_scale + bp._rho[k], atol=1e-12)
+        np.testing.assert_allclose(
+            env._x, bp.M @ x + bp.N * float(a[0]) * env.action_scale + bp._rho[k], atol=1e-12
+        )
 
 
 def test_rows_admit_exactly_the_backup_force_bounds():
