@@ -298,7 +298,7 @@ class ActiveSuspensionEnv(SafeEnv):
         bound = float(self.action_space.high[0])
         a_lo, a_hi = (float(np.clip(u / self.action_scale, -2.0 * bound, 2.0 * bound)) for u in (u_lo, u_hi))
         mu = row_margins(estimate, (a_lo, a_hi), self.params, self.cbf_rate, self.action_scale)
-        return np.array([self._road(self._t * self.dt)[1], mu[0], mu[1]])
+        return np.array([self._backup.road_velocity(self._t), mu[0], mu[1]])
 
     def _tyre_load_ratio(self) -> float:
         P = self.params

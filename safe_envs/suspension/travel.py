@@ -161,6 +161,7 @@ class BackupPredictor:
                 L[j, i] = self._C[j - 1 - i]
         self._L = L.reshape(self.n + 1, 4 * self.n)
         self._rho = np.zeros((0, 4))
+        self._zr_dot = np.zeros(0)
         if not np.all(self._slope > 0.0):
             raise ValueError(
                 f"a force pulse lowers the predicted travel somewhere in the {horizon_steps}-period horizon, "
@@ -183,6 +184,11 @@ class BackupPredictor:
             k4 = (X + d * k3) @ A.T + b1
             X = X + (d / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         self._rho = X
+        self._zr_dot = v0[:, 0]
+
+    def road_velocity(self, k: int) -> float:
+        """The previewed road velocity at ``t_k`` (m/s)."""
+        return float(self._zr_dot[k])
 
     def _road(self, k: int) -> np.ndarray:
         """Road contribution to ``x1(t_k + jΔ)`` from the zero state, ``j = 0 … N``."""
@@ -194,18 +200,19 @@ class BackupPredictor:
 
     def barriers(self, x: np.ndarray, k: int) -> tuple[float, float]:
         """``(h_ext, h_cmp)`` of the backup set at ``x`` at step ``k`` (m)."""
-        u = self.params.u_max
+        free = self._C @ x + self._road(k)
+        held = self._held * self.params.u_max
         z = self.params.z_max
-        return float(np.min(z - self.travel(x, k, -u))), float(np.min(z + self.travel(x, k, u)))
+        return float((z - free + held).min()), float((z + free + held).min())
 
     def force_bounds(self, x: np.ndarray, k: int, gamma: float) -> tuple[float, float, float, float]:
         """``(u_lo, u_hi, h_ext, h_cmp)``: the forces (N) whose next state keeps ``h ≥ (1 − γ) h(x)``."""
         h_ext, h_cmp = self.barriers(x, k)
-        u, z = self.params.u_max, self.params.z_max
+        z, held = self.params.z_max, self._held * self.params.u_max
         free = self._C @ (self.M @ x + self._rho[k]) + self._road(k + 1)  # x1 predictions with u_k = 0
-        hi = (z - (1.0 - gamma) * h_ext - (free - self._held * u)) / self._slope
-        lo = (-z + (1.0 - gamma) * h_cmp - (free + self._held * u)) / self._slope
-        return float(np.max(lo)), float(np.min(hi)), h_ext, h_cmp
+        hi = (z - (1.0 - gamma) * h_ext - (free - held)) / self._slope
+        lo = (-z + (1.0 - gamma) * h_cmp - (free + held)) / self._slope
+        return float(lo.max()), float(hi.min()), h_ext, h_cmp
 
 
 def row_margins(
