@@ -6,18 +6,37 @@ uncertainty; the filter enforces the chance constraint as a second-order cone (:
 * :class:`ConeConstraint`, :func:`solve_cone_filter`, :func:`feasibility`, :class:`ConicFilter`:
   the SOCP filter and its per-step feasibility test;
 * :class:`ResidualDataset`, :class:`ResidualPredictor`: the data a residual model is fitted on and the
-  protocol it follows (``predict(x, params) -> (mean, L)``, ``fit(dataset)``).
+  protocol it follows (``predict(x, params) -> (mean, L)``, ``fit(dataset)``);
+* :class:`ResidualRecorder`, :func:`residual_targets`: residual data from logged episodes;
+* :class:`AffineGP`: the GP with the affine dot-product kernel (Castañeda et al. 2021);
+* :class:`GPCBFShield`: the GP-HOCBF shield (an SOCP per step; ``β`` presets, feasibility margin);
+* :class:`RobustCBFShield`, :func:`vertex_models`: the worst-case robust CBF-QP over a parameter box.
 """
 
+from shields.learning.baselines import RobustCBFShield, box_vertices, vertex_models
 from shields.learning.cone import ConeConstraint, ConeSolution, ConicFilter, feasibility, solve_cone_filter
+from shields.learning.data import ResidualRecorder, residual_targets
 from shields.learning.dataset import ResidualDataset, ResidualPredictor
+from shields.learning.gp import AffineGP
+from shields.learning.shield import BETA_PRESETS, GPCBFShield, beta_cantelli, beta_gaussian, pin_blas_threads
 
 __all__ = [
+    "BETA_PRESETS",
+    "AffineGP",
     "ConeConstraint",
     "ConeSolution",
     "ConicFilter",
+    "GPCBFShield",
     "ResidualDataset",
     "ResidualPredictor",
+    "ResidualRecorder",
+    "RobustCBFShield",
+    "beta_cantelli",
+    "beta_gaussian",
+    "box_vertices",
     "feasibility",
+    "pin_blas_threads",
+    "residual_targets",
     "solve_cone_filter",
+    "vertex_models",
 ]

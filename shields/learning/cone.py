@@ -42,7 +42,8 @@ from shields.backends import Status
 __all__ = ["ConeConstraint", "ConeSolution", "ConicFilter", "feasibility", "solve_cone_filter"]
 
 _TOL = 1e-9  # relative feasibility tolerance of the closed form (in condition units, scaled by |a|)
-_GRID = 33  # points per refinement level of the one-input margin search (3 levels: box / 32³)
+_GRID = 65  # points per refinement level of the one-input margin search (2 levels: box / 64²)
+_UNIT = np.linspace(0.0, 1.0, _GRID)
 
 
 @dataclass(frozen=True)
@@ -114,35 +115,47 @@ class ConeSolution:
 
 
 # ----------------------------------------------------------------------------- one input
-def _g1(c: ConeConstraint, u: float) -> float:
-    a, L = c.a, c.L
-    s2 = 0.0
-    for j in range(L.shape[1]):
-        w = L[0, j] + L[1, j] * u
-        s2 += w * w
-    return float(a[0] + a[1] * u - c.beta * math.sqrt(s2))
+_Q = tuple[float, float, float, float, float, float]  # a0, a1, S00, S01, S11, beta (S = L Lᵀ)
 
 
-def _interval(c: ConeConstraint, lo: float, hi: float, shift: float = 0.0) -> tuple[float, float] | None:
-    """``{u ∈ [lo, hi] : g(u) ≥ shift}`` (an interval, ``g`` concave) or ``None`` if empty."""
-    a0, a1 = float(c.a[0]) - shift, float(c.a[1])
-    S = c.L @ c.L.T
-    b2 = c.beta * c.beta
-    c2, c1, c0 = a1 * a1 - b2 * S[1, 1], a0 * a1 - b2 * S[0, 1], a0 * a0 - b2 * S[0, 0]
+def _quad(c: ConeConstraint) -> _Q:
+    """The one-input cone as Python floats: ``g(u) = a0 + a1 u − β √(S00 + 2 S01 u + S11 u²)``."""
+    (l0, l1) = c.L.tolist()
+    s00 = sum(v * v for v in l0)
+    s01 = sum(v * w for v, w in zip(l0, l1, strict=True))
+    s11 = sum(w * w for w in l1)
+    a0, a1 = c.a.tolist()
+    return a0, a1, s00, s01, s11, c.beta
+
+
+def _g1(q: _Q, u: float) -> float:
+    a0, a1, s00, s01, s11, beta = q
+    return a0 + a1 * u - beta * math.sqrt(max(s00 + u * (2.0 * s01 + s11 * u), 0.0))
+
+
+def _interval(q: _Q, lo: float, hi: float, shift: float = 0.0) -> tuple[float, float] | None:
+    """``{u ∈ [lo, hi] : g(u) ≥ shift}`` (an interval, ``g`` concave) or ``None`` if empty.
+
+    Its ends are box ends or roots of ``(a0 − shift + a1 u)² − β² σ²(u)`` with ``a0 − shift + a1 u ≥ 0``:
+    between consecutive breakpoints ``g − shift`` keeps its sign, tested at the midpoint.
+    """
+    a0, a1, s00, s01, s11, beta = q
+    a0 -= shift
+    b2 = beta * beta
+    c2, c1, c0 = a1 * a1 - b2 * s11, a0 * a1 - b2 * s01, a0 * a0 - b2 * s00
     pts = []
     if a1 != 0.0:
         pts.append(-a0 / a1)
-    if abs(c2) > 1e-14 * (a1 * a1 + b2 * S[1, 1] + 1e-300):
+    if abs(c2) > 1e-14 * (a1 * a1 + b2 * s11 + 1e-300):
         disc = c1 * c1 - c2 * c0
         if disc >= 0.0:
-            q = -(c1 + math.copysign(math.sqrt(disc), c1))
-            pts.append(q / c2)
-            if q != 0.0:
-                pts.append(c0 / q)
+            r = -(c1 + math.copysign(math.sqrt(disc), c1))
+            pts.append(r / c2)
+            if r != 0.0:
+                pts.append(c0 / r)
     elif c1 != 0.0:
         pts.append(-c0 / (2.0 * c1))
-    inner = sorted(p for p in pts if lo < p < hi and math.isfinite(p))
-    edges = [lo, *inner, hi]
+    edges = [lo, *sorted(p for p in pts if lo < p < hi), hi]
     tol = _TOL * (abs(a0) + abs(a1) + 1.0)
     first = last = None
     for k in range(len(edges) - 1):
@@ -155,22 +168,21 @@ def _interval(c: ConeConstraint, lo: float, hi: float, shift: float = 0.0) -> tu
             mid = left + 1.0 + abs(left)
         else:
             mid = 0.5 * (left + right)
-        if _g1(c, mid) - shift >= -tol:
+        if _g1(q, mid) - shift >= -tol:
             first = left if first is None else first
             last = right
-    if first is None:  # maybe one touching point (a root where g = 0)
+    if first is None or last is None:  # maybe one touching point (a root where g = shift)
         for p in edges:
-            if math.isfinite(p) and _g1(c, p) - shift >= -tol:
+            if math.isfinite(p) and _g1(q, p) - shift >= -tol:
                 return p, p
         return None
-    assert last is not None
     return first, last
 
 
-def _intersect(cons: list[ConeConstraint], lo: float, hi: float, shift: float = 0.0):
+def _intersect(qs: list[_Q], lo: float, hi: float, shift: float = 0.0) -> tuple[float, float] | None:
     left, right = lo, hi
-    for c in cons:
-        iv = _interval(c, lo, hi, shift)
+    for q in qs:
+        iv = _interval(q, lo, hi, shift)
         if iv is None:
             return None
         left, right = max(left, iv[0]), min(right, iv[1])
@@ -179,56 +191,60 @@ def _intersect(cons: list[ConeConstraint], lo: float, hi: float, shift: float = 
     return left, right
 
 
-def _margin_1d(cons: list[ConeConstraint], lo: float, hi: float) -> tuple[float, float]:
-    """``(t*, u*)``: the largest worst-row value over the box and where (grid refinement: exact to
-    ``(hi − lo)/32³`` in ``u``; an infinite bound is replaced by a range covering every interval end)."""
-    if not cons:
+def _margin_1d(qs: list[_Q], lo: float, hi: float) -> tuple[float, float]:
+    """``(t*, u*)``: the largest worst-row value ``min_i g_i`` over the box and where.
+
+    Grid refinement (2 levels of 65 points, all rows in one numpy evaluation): ``u*`` to within
+    ``(hi − lo)/4096``, so ``t*`` is low by at most that times the largest slope of ``g``. An infinite
+    bound is replaced by one past every finite interval end (the margin is then over that range).
+    """
+    if not qs:
         return math.inf, min(max(0.0, lo), hi)
     if math.isinf(lo) or math.isinf(hi):
         ends = [0.0] + [v for v in (lo, hi) if math.isfinite(v)]
-        for c in cons:
-            iv = _interval(c, -math.inf, math.inf)
+        for q in qs:
+            iv = _interval(q, -math.inf, math.inf)
             if iv is not None:
                 ends += [v for v in iv if math.isfinite(v)]
         span = max(ends) - min(ends) + 1.0
         lo = lo if math.isfinite(lo) else min(ends) - span
         hi = hi if math.isfinite(hi) else max(ends) + span
-    A = np.array([c.a for c in cons])
-    Ls = [c.L for c in cons]
-    beta = np.array([c.beta for c in cons])
-    a_lo, a_hi = lo, hi
+    Q = np.array(qs)
+    a0, a1, s00, s01, s11, beta = (Q[:, k : k + 1] for k in range(6))
+    left, right = lo, hi
     best_t, best_u = -math.inf, lo
-    for _ in range(3):
-        u = np.linspace(a_lo, a_hi, _GRID)
-        lin = A[:, :1] + A[:, 1:2] * u
-        sig = np.array([np.sqrt(((L[0][:, None] + L[1][:, None] * u) ** 2).sum(axis=0)) for L in Ls])
-        g = (lin - beta[:, None] * sig).min(axis=0)
+    for _ in range(2):
+        u = left + (right - left) * _UNIT
+        g = (a0 + a1 * u - beta * np.sqrt(np.abs(s00 + u * (2.0 * s01 + s11 * u)))).min(axis=0)
         k = int(np.argmax(g))
         if g[k] > best_t:
             best_t, best_u = float(g[k]), float(u[k])
-        step = (a_hi - a_lo) / (_GRID - 1)
-        a_lo, a_hi = max(lo, best_u - step), min(hi, best_u + step)
+        step = (right - left) / (_GRID - 1)
+        left, right = max(lo, best_u - step), min(hi, best_u + step)
     return best_t, best_u
 
 
-def _solve_1d(u_req, cons, lo, hi, want_margin) -> ConeSolution:
+def _solve_1d(
+    u_req: np.ndarray, cons: list[ConeConstraint], lo: float, hi: float, want_margin: bool
+) -> ConeSolution:
     t0 = time.perf_counter()
     r = float(u_req[0])
-    iv = _intersect(cons, lo, hi)
+    qs = [_quad(c) for c in cons]
+    iv = _intersect(qs, lo, hi)
     margin = math.nan
     if iv is not None:
         u = min(max(r, iv[0]), iv[1])
         status = Status.OPTIMAL
         if want_margin:
-            margin = max(_margin_1d(cons, lo, hi)[0], 0.0)
+            margin = max(_margin_1d(qs, lo, hi)[0], 0.0)
     else:
-        margin, u = _margin_1d(cons, lo, hi)
+        margin, u = _margin_1d(qs, lo, hi)
         margin = min(margin, 0.0)
-        iv = _intersect(cons, lo, hi, shift=margin * (1.0 + 1e-9) - 1e-12)
+        iv = _intersect(qs, lo, hi, shift=margin * (1.0 + 1e-9) - 1e-12)
         if iv is not None:
             u = min(max(r, iv[0]), iv[1])
         status = Status.RELAXED
-    margins = np.array([_g1(c, u) for c in cons])
+    margins = np.array([_g1(q, u) for q in qs])
     slack = max(0.0, -float(margins.min())) if status is Status.RELAXED else 0.0
     return ConeSolution(
         np.array([u]), status, slack, margins, margin, np.zeros(len(cons)), time.perf_counter() - t0
@@ -413,7 +429,7 @@ def feasibility(constraints: list[ConeConstraint], u_low: Any, u_high: Any) -> t
     """Whether the hard cones intersect the box, and the feasibility margin ``t*``.
 
     ``t* = max_{u ∈ box} min_i g_i(u)`` over the hard rows (condition units); feasible iff ``t* ≥ 0``.
-    One input: the exact interval test (the margin by grid refinement, exact to ``box/32³`` in ``u``);
+    One input: the exact interval test (the margin by grid refinement, ``u*`` to ``box/4096``);
     several inputs: one Clarabel SOCP (``max t`` s.t. ``g_i(u) ≥ t``, box). Soft rows are ignored.
     """
     lo, hi = _check_box(u_low, u_high)
@@ -424,8 +440,9 @@ def feasibility(constraints: list[ConeConstraint], u_low: Any, u_high: Any) -> t
     if not hard:
         return True, math.inf
     if lo.size == 1:
-        ok = _intersect(hard, float(lo[0]), float(hi[0])) is not None
-        t = _margin_1d(hard, float(lo[0]), float(hi[0]))[0]
+        qs = [_quad(c) for c in hard]
+        ok = _intersect(qs, float(lo[0]), float(hi[0])) is not None
+        t = _margin_1d(qs, float(lo[0]), float(hi[0]))[0]
         return ok, (max(t, 0.0) if ok else min(t, 0.0))
     t, _ = ConicFilter().margin(hard, lo, hi)
     return bool(t >= 0), t
