@@ -209,8 +209,8 @@ class ResidualRecorder(gym.Wrapper):
             parts.append((X[:-1], Pp, U, z, valid, h, np.full(len(U), k)))
         if not parts:
             raise ValueError("no complete step has been logged yet: run at least one step")
-        cols = [np.concatenate(c) for c in zip(*parts, strict=True)]
-        return ResidualDataset(*cols[:7], output_names=sm.barrier_names, dt=self.dt)
+        c = [np.concatenate(col) for col in zip(*parts, strict=True)]
+        return ResidualDataset(c[0], c[1], c[2], c[3], c[4], c[5], c[6], sm.barrier_names, self.dt)
 
     def clear(self) -> None:
         """Forget the logged episodes."""

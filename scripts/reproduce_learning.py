@@ -1,0 +1,372 @@
+"""Learning shields under model mismatch (T ch. 5): nominal, robust, GP-SOCP and oracle shields.
+
+One command::
+
+    python -m scripts.reproduce_learning --out results/learning --first-seed 0 --episodes 100
+
+Per setting — ``ACC-v0`` with the plant's mass ×1.3 and friction ×3 against the nominal model
+(constant lead, seeded random start), and ``ActiveSuspension-v0`` with the sprung mass +30 % (seeded
+ISO 8608 road) — it
+
+1. collects ``--data-episodes`` episodes on data seeds (``first_seed + 10**6 + k``, disjoint from the
+   evaluation seeds ``first_seed … first_seed + episodes − 1``): the first under the nominal CBF-QP,
+   the next under the GP shield fitted on the data so far (collect → fit → shield → collect more),
+   cycling through the policies;
+2. evaluates every method of :data:`METHODS` with every policy (``nominal``: the env's controller,
+   ``max``: the largest action, ``random``: uniform, seeded) on the evaluation seeds, the GP frozen;
+3. writes ``summary.json`` (``{env: {method: {episodes, violating_episodes, violation_steps, min_h,
+   mean_intervention, relaxed_steps, mean_solve_time_s, by_policy: {...}}}}``), ``learning_curve.json``
+   and figures: ``<env>_h.png`` (h(t) of each method on one episode), ``<env>_curve.png`` (violating
+   episodes vs number of data episodes) and ``<env>_residual.png`` (the GP's mean ± βσ of the residual
+   against the true residual along a trajectory; the true residual uses the plant's parameters and
+   serves only this figure).
+
+Nothing is tuned on the evaluation seeds. Methods are a table name → factory; the block marked
+"other learned models" is where further methods (matrix-variate GP, switching multi-output GP) go.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import safe_envs  # noqa: F401
+from safe_envs.acc.model import acc_safety_model
+from safe_envs.acc.params import ACCParams
+from safe_envs.evaluation.config import option, parse_config
+from safe_envs.evaluation.io import write_json
+from safe_envs.evaluation.plots import pyplot
+from safe_envs.suspension.model import SuspensionParams, suspension_safety_model
+from shields import CBFShield, RecordSafetyStatistics, SafetyModel
+from shields.learning import AffineGP, GPCBFShield, ResidualRecorder, RobustCBFShield, vertex_models
+
+DATA_SEED_OFFSET = 10**6
+
+
+@dataclass(frozen=True)
+class Args:
+    out: str = option("results/learning", "output directory")
+    first_seed: int = option(0, "first evaluation seed")
+    episodes: int = option(100, "evaluation episodes per method and policy")
+    data_episodes: int = option(5, "data episodes per setting")
+    curve_episodes: int = option(10, "evaluation episodes per point of the learning curve (max policy)")
+    settings: str = option("acc,suspension", "comma-separated settings")
+    methods: str = option("nominal,robust,gp_socp,oracle", "comma-separated methods of METHODS")
+    policies: str = option("nominal,max,random", "comma-separated policies")
+    beta: float = option(2.326, "GP shield multiplier (Gaussian, delta = 0.01)")
+    max_points: int = option(200, "GP data cap per barrier")
+    figures: bool = option(True, "save the figures")
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1 or self.data_episodes < 1 or self.curve_episodes < 0:
+            raise ValueError("--episodes and --data-episodes must be >= 1, --curve-episodes >= 0")
+
+
+# ----------------------------------------------------------------------------- settings
+@dataclass(frozen=True)
+class Setting:
+    """One mismatch setting: the env (plant ≠ model), the oracle and vertex models, GP features."""
+
+    env_id: str
+    env_kwargs: dict[str, Any]
+    oracle: Callable[[gym.Env], SafetyModel]
+    vertices: Callable[[gym.Env], list[SafetyModel]]
+    features: Callable[[np.ndarray, Any], np.ndarray]
+    kernels: tuple[str, ...]
+    notes: str = ""
+
+
+def _acc_model(env: gym.Env, mass: float = 1.0, friction: float = 1.0) -> SafetyModel:
+    e = env.unwrapped
+    P = e.params
+    p = ACCParams(mass=P.mass * mass, f0=P.f0 * friction, f1=P.f1 * friction, f2=P.f2 * friction)
+    sm = e.safety_model
+    return acc_safety_model(p, sm.barrier_names, 5.0, (1.0, 1.0), e.action_scale)
+
+
+def _susp_model(env: gym.Env, mass: float = 1.0) -> SafetyModel:
+    e = env.unwrapped
+    P = e.params
+    p = SuspensionParams(m_s=P.m_s * mass, z_max=P.z_max, u_max=P.u_max)
+    gains = tuple(float(k) for k in e.safety_model.barriers[0].gains)
+    return suspension_safety_model(p, gains, e.action_scale)
+
+
+SETTINGS: dict[str, Setting] = {
+    "acc": Setting(
+        "safe_envs/ACC-v0",
+        {"mass_scale": 1.3, "friction_scale": 3.0, "randomize_start": True},
+        oracle=lambda env: _acc_model(env, 1.3, 3.0),
+        # declared box: mass x[1, 1.5], friction x[1, 4]; psi is multilinear in (1/m, friction)
+        vertices=lambda env: vertex_models(
+            lambda mass, friction: _acc_model(env, mass, friction),
+            {"mass": (1.0, 1.5), "friction": (1.0, 4.0)},
+        ),
+        features=lambda x, p: np.array([x[1], x[2], p[0]]),
+        kernels=("rbf", "rbf"),
+    ),
+    "suspension": Setting(
+        "safe_envs/ActiveSuspension-v0",
+        {"sprung_mass_scale": 1.3, "road": "iso", "duration_s": 5.0},
+        oracle=lambda env: _susp_model(env, 1.3),
+        # declared box: sprung mass ±30 %; psi is affine in 1/m_s
+        vertices=lambda env: vertex_models(lambda mass: _susp_model(env, mass), {"mass": (0.7, 1.3)}),
+        features=lambda x, p: np.array([x[0], x[1], x[3]]),
+        kernels=("rbf", "constant"),  # the mass error's phi is constant in x
+    ),
+}
+
+
+# ----------------------------------------------------------------------------- methods
+@dataclass
+class Learned:
+    """What a setting has learned so far (the fitted residual model of each learned method)."""
+
+    gp: AffineGP | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+Factory = Callable[[gym.Env, Setting, Learned, Args], gym.Env]
+
+METHODS: dict[str, Factory] = {
+    "nominal": lambda env, s, learned, args: CBFShield(env),
+    "robust": lambda env, s, learned, args: RobustCBFShield(env, s.vertices(env)),
+    "gp_socp": lambda env, s, learned, args: GPCBFShield(env, learned.gp, beta=args.beta),
+    "oracle": lambda env, s, learned, args: CBFShield(env, safety_model=s.oracle(env)),
+    # ---- other learned models (matrix-variate GP, switching multi-output GP): add one entry each here
+    # ---- end of other learned models
+}
+
+
+def make_gp(setting: Setting, env: gym.Env, args: Args) -> AffineGP:
+    """A fresh affine-kernel GP for ``setting`` (one output per barrier)."""
+    sm = env.unwrapped.safety_model
+    return AffineGP(
+        sm.n_barriers,
+        sm.input_dim,
+        features=setting.features,
+        kernels=setting.kernels,
+        max_points=args.max_points,
+    )
+
+
+# ----------------------------------------------------------------------------- episodes
+def policy_fn(name: str, env: gym.Env, seed: int) -> Callable[[dict], np.ndarray]:
+    """``nominal`` (the env's controller), ``max`` (the largest action), ``random`` (uniform, seeded)."""
+    space = env.action_space
+    if name == "nominal":
+        return lambda info: env.unwrapped.nominal_policy(info["state_estimate"])
+    if name == "max":
+        return lambda info: space.high.copy()
+    if name == "random":
+        rng = np.random.default_rng(seed)
+        return lambda info: rng.uniform(space.low, space.high).astype(space.dtype)
+    raise ValueError(f"unknown policy {name!r}; use nominal, max or random")
+
+
+def run_episode(env: gym.Env, policy: str, seed: int, trace: bool = False) -> dict[str, Any]:
+    """One episode of a (recorded) shielded env; returns its safety statistics (and traces)."""
+    obs, info = env.reset(seed=seed)
+    act = policy_fn(policy, env, seed)
+    hs, xs, us, ps = [np.min(info["h"])], [info["state_estimate"]], [], [info.get("safety_params")]
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(act(info))
+        done = terminated or truncated
+        if trace:
+            hs.append(float(np.min(info["h"])))
+            xs.append(info["state_estimate"])
+            us.append(info["shield_applied"])
+            ps.append(info.get("safety_params"))
+    out = dict(info["safety"])
+    if trace:
+        out["trace"] = {"h": np.array(hs), "x": np.array(xs), "u": np.array(us), "p": ps}
+    return out
+
+
+def aggregate(stats: list[dict[str, Any]]) -> dict[str, Any]:
+    """The summary fields over episodes."""
+    return {
+        "episodes": len(stats),
+        "violating_episodes": int(sum(bool(s["violated"]) for s in stats)),
+        "violation_steps": int(sum(int(s["violation_steps"]) for s in stats)),
+        "min_h": float(min(s["min_h"] for s in stats)),
+        "mean_intervention": float(np.mean([s["mean_correction"] for s in stats])),
+        "relaxed_steps": int(sum(int(s["relaxed_steps"]) for s in stats)),
+        "mean_solve_time_s": float(np.mean([s["mean_solve_time_s"] for s in stats])),
+    }
+
+
+def learn(setting: Setting, args: Args, policies: list[str], curve: dict[str, list]) -> Learned:
+    """Collect → fit → shield → collect more, over ``args.data_episodes`` data episodes."""
+    learned = Learned()
+    recorder: ResidualRecorder | None = None
+    for k in range(args.data_episodes):
+        env = gym.make(setting.env_id, **setting.env_kwargs)
+        shield = CBFShield(env) if learned.gp is None else GPCBFShield(env, learned.gp, beta=args.beta)
+        rec = ResidualRecorder(shield)
+        if recorder is not None:
+            rec.episodes = recorder.episodes
+        recorder = rec
+        seed = args.first_seed + DATA_SEED_OFFSET + k
+        run_episode(RecordSafetyStatistics(rec), policies[k % len(policies)], seed)
+        gp = make_gp(setting, env, args)
+        if learned.gp is not None:
+            gp.theta = list(learned.gp.theta)  # warm start
+        gp.fit(rec.dataset())
+        learned.gp = gp
+        if args.curve_episodes:
+            stats = [
+                run_episode(
+                    RecordSafetyStatistics(
+                        GPCBFShield(gym.make(setting.env_id, **setting.env_kwargs), gp, beta=args.beta)
+                    ),
+                    "max",
+                    args.first_seed + i,
+                )
+                for i in range(args.curve_episodes)
+            ]
+            curve["data_episodes"].append(k + 1)
+            curve["violating_episodes"].append(sum(bool(s["violated"]) for s in stats))
+    return learned
+
+
+# ----------------------------------------------------------------------------- figures
+def residual_figure(path: Path, setting: Setting, learned: Learned, trace: dict, args: Args) -> None:
+    """GP mean ± βσ of each barrier's residual against the true one along ``trace``."""
+    plt = pyplot()
+    env = gym.make(setting.env_id, **setting.env_kwargs)
+    sm, om = env.unwrapped.safety_model, setting.oracle(env)
+    X, U = trace["x"][:-1], trace["u"]
+    P = np.array([p for p in trace["p"][:-1]]) if sm.param_dim else None
+    cn, co = sm.constraints_batch(X, P), om.constraints_batch(X, P)
+    true = (co.b - np.einsum("tkm,tm->tk", co.A, U)) - (cn.b - np.einsum("tkm,tm->tk", cn.A, U))
+    assert learned.gp is not None
+    mu = np.zeros_like(true)
+    sd = np.zeros_like(true)
+    for j in range(len(U)):
+        mu[j], sd[j] = learned.gp.residual(X[j], None if P is None else P[j], U[j])
+    t = np.arange(len(U)) * env.unwrapped.dt
+    fig, axes = plt.subplots(sm.n_barriers, 1, figsize=(7, 2.4 * sm.n_barriers), sharex=True, squeeze=False)
+    for i, ax in enumerate(axes[:, 0]):
+        ax.fill_between(
+            t, mu[:, i] - args.beta * sd[:, i], mu[:, i] + args.beta * sd[:, i], alpha=0.3, label="mean ± βσ"
+        )
+        ax.plot(t, mu[:, i], label="GP mean")
+        ax.plot(t, true[:, i], "k--", label="true residual")
+        ax.set_ylabel(sm.barrier_names[i])
+    axes[0, 0].legend(fontsize=8)
+    axes[-1, 0].set_xlabel("t (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def h_figure(path: Path, traces: dict[str, dict], dt: float) -> None:
+    """min_i h_i(t) of each method on one episode."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7, 3))
+    for name, tr in traces.items():
+        ax.plot(np.arange(len(tr["h"])) * dt, tr["h"], label=name)
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("min h")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def curve_figure(path: Path, curve: dict[str, list], n: int) -> None:
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(5, 3))
+    ax.plot(curve["data_episodes"], curve["violating_episodes"], "o-")
+    ax.set_xlabel("data episodes")
+    ax.set_ylabel(f"violating episodes of {n} (max policy)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------- main
+def main(argv: list[str] | None = None) -> dict:
+    args = parse_config(Args, argv, description=(__doc__ or "").split("\n\n")[0])
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    policies = [p for p in args.policies.split(",") if p]
+    methods = [m for m in args.methods.split(",") if m]
+    for m in methods:
+        if m not in METHODS:
+            raise ValueError(f"unknown method {m!r}; known: {sorted(METHODS)}")
+    summary: dict[str, dict] = {}
+    curves: dict[str, dict] = {}
+    for sname in [s for s in args.settings.split(",") if s]:
+        setting = SETTINGS[sname]
+        env_name = setting.env_id.split("/")[-1]
+        curve: dict[str, list] = {"data_episodes": [], "violating_episodes": []}
+        t0 = time.perf_counter()
+        learned = learn(setting, args, policies, curve)
+        print(f"{env_name}: learned from {args.data_episodes} episodes in {time.perf_counter() - t0:.1f} s")
+        curves[env_name] = curve
+        summary[env_name] = {}
+        traces: dict[str, dict] = {}
+        for m in methods:
+            by_policy = {}
+            for pol in policies:
+                stats = []
+                for i in range(args.episodes):
+                    seed = args.first_seed + i
+                    env = RecordSafetyStatistics(
+                        METHODS[m](gym.make(setting.env_id, **setting.env_kwargs), setting, learned, args)
+                    )
+                    want = i == 0 and pol == "max"
+                    s = run_episode(env, pol, seed, trace=want)
+                    if want:
+                        traces[m] = s.pop("trace")
+                    stats.append(s)
+                by_policy[pol] = aggregate(stats)
+            row = _combine(by_policy)
+            row["by_policy"] = by_policy
+            summary[env_name][m] = row
+            print(
+                f"  {m:10s} "
+                + "  ".join(
+                    f"{p}: {v['violating_episodes']}/{v['episodes']} viol, interv {v['mean_intervention']:.4g}"
+                    for p, v in by_policy.items()
+                )
+            )
+        if args.figures:
+            dt = gym.make(setting.env_id, **setting.env_kwargs).unwrapped.dt
+            h_figure(out / f"{env_name}_h.png", traces, dt)
+            if curve["data_episodes"]:
+                curve_figure(out / f"{env_name}_curve.png", curve, args.curve_episodes)
+            if "gp_socp" in traces:
+                residual_figure(out / f"{env_name}_residual.png", setting, learned, traces["gp_socp"], args)
+    write_json(out / "summary.json", summary)
+    write_json(out / "learning_curve.json", curves)
+    return summary
+
+
+def _combine(by_policy: dict[str, dict]) -> dict[str, Any]:
+    """The summary fields over all policies (episode-weighted means)."""
+    rows = list(by_policy.values())
+    n = sum(r["episodes"] for r in rows)
+    return {
+        "episodes": n,
+        "violating_episodes": sum(r["violating_episodes"] for r in rows),
+        "violation_steps": sum(r["violation_steps"] for r in rows),
+        "min_h": min(r["min_h"] for r in rows),
+        "mean_intervention": sum(r["mean_intervention"] * r["episodes"] for r in rows) / n,
+        "relaxed_steps": sum(r["relaxed_steps"] for r in rows),
+        "mean_solve_time_s": sum(r["mean_solve_time_s"] * r["episodes"] for r in rows) / n,
+    }
+
+
+if __name__ == "__main__":
+    main()
