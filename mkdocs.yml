@@ -22,6 +22,7 @@ nav:
   - Gallery: gallery.md
   - Design: design.md
   - Shield guide: shields.md
+  - Learning shields: learning.md
   - Environments:
       - ACC: envs/acc.md
       - Tractor-trailer: envs/tractor_trailer.md

@@ -15,7 +15,9 @@ ISO 8608 road) — it
 2. evaluates every method of :data:`METHODS` with every policy (``nominal``: the env's controller,
    ``max``: the largest action, ``random``: uniform, seeded) on the evaluation seeds, the GP frozen;
 3. writes ``summary.json`` (``{env: {method: {episodes, violating_episodes, violation_steps, min_h,
-   mean_intervention, relaxed_steps, mean_solve_time_s, by_policy: {...}}}}``), ``learning_curve.json``
+   mean_intervention, relaxed_steps, mean_solve_time_s, mean_excess_intervention, by_policy: {...}}}}``;
+   ``mean_excess_intervention``: mean ``‖u − u_oracle‖`` against the oracle's action for the same request
+   at the same state), ``learning_curve.json``
    and figures: ``<env>_h.png`` (h(t) of each method on one episode), ``<env>_curve.png`` (violating
    episodes vs number of data episodes) and ``<env>_residual.png`` (the GP's mean ± βσ of the residual
    against the true residual along a trajectory; the true residual uses the plant's parameters and
@@ -29,7 +31,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -43,7 +45,7 @@ from safe_envs.evaluation.config import option, parse_config
 from safe_envs.evaluation.io import write_json
 from safe_envs.evaluation.plots import pyplot
 from safe_envs.suspension.model import SuspensionParams, suspension_safety_model
-from shields import CBFShield, RecordSafetyStatistics, SafetyModel
+from shields import CBFShield, RecordSafetyStatistics, SafetyModel, ShieldCore
 from shields.learning import AffineGP, GPCBFShield, ResidualRecorder, RobustCBFShield, vertex_models
 
 DATA_SEED_OFFSET = 10**6
@@ -62,6 +64,8 @@ class Args:
     beta: float = option(2.326, "GP shield multiplier (Gaussian, delta = 0.01)")
     max_points: int = option(200, "GP data cap per barrier")
     figures: bool = option(True, "save the figures")
+    bench: bool = option(False, "only time the shield step (GP prediction, cone build, solve) and exit")
+    duration_s: float = option(0.0, "episode length override, s (0: the setting's)")
 
     def __post_init__(self) -> None:
         if self.episodes < 1 or self.data_episodes < 1 or self.curve_episodes < 0:
@@ -170,21 +174,36 @@ def policy_fn(name: str, env: gym.Env, seed: int) -> Callable[[dict], np.ndarray
     raise ValueError(f"unknown policy {name!r}; use nominal, max or random")
 
 
-def run_episode(env: gym.Env, policy: str, seed: int, trace: bool = False) -> dict[str, Any]:
-    """One episode of a (recorded) shielded env; returns its safety statistics (and traces)."""
+def run_episode(
+    env: gym.Env, policy: str, seed: int, trace: bool = False, reference: ShieldCore | None = None
+) -> dict[str, Any]:
+    """One episode of a (recorded) shielded env; returns its safety statistics (and traces).
+
+    ``reference``: a shield core (the oracle's) whose action for the same request at the same state is
+    compared with the applied one: ``excess_intervention`` is the mean ``‖u − u_oracle‖``, the part of
+    the intervention that knowing the plant would have spared.
+    """
     obs, info = env.reset(seed=seed)
     act = policy_fn(policy, env, seed)
     hs, xs, us, ps = [np.min(info["h"])], [info["state_estimate"]], [], [info.get("safety_params")]
     done = False
+    excess = []
     while not done:
-        obs, _, terminated, truncated, info = env.step(act(info))
+        a = act(info)
+        if reference is not None:
+            x, p = info["state_estimate"], info.get("safety_params")
+            u_ref = reference.filter_action(reference.validate_action(a), x, p)[0]
+        obs, _, terminated, truncated, info = env.step(a)
         done = terminated or truncated
+        if reference is not None:
+            excess.append(float(np.linalg.norm(info["shield_applied"] - u_ref)))
         if trace:
             hs.append(float(np.min(info["h"])))
             xs.append(info["state_estimate"])
             us.append(info["shield_applied"])
             ps.append(info.get("safety_params"))
     out = dict(info["safety"])
+    out["excess_intervention"] = float(np.mean(excess)) if excess else 0.0
     if trace:
         out["trace"] = {"h": np.array(hs), "x": np.array(xs), "u": np.array(us), "p": ps}
     return out
@@ -200,6 +219,7 @@ def aggregate(stats: list[dict[str, Any]]) -> dict[str, Any]:
         "mean_intervention": float(np.mean([s["mean_correction"] for s in stats])),
         "relaxed_steps": int(sum(int(s["relaxed_steps"]) for s in stats)),
         "mean_solve_time_s": float(np.mean([s["mean_solve_time_s"] for s in stats])),
+        "mean_excess_intervention": float(np.mean([s["excess_intervention"] for s in stats])),
     }
 
 
@@ -294,11 +314,62 @@ def curve_figure(path: Path, curve: dict[str, list], n: int) -> None:
     plt.close(fig)
 
 
+# ----------------------------------------------------------------------------- timing
+def bench(out: Path, repeats: int = 2000) -> dict[str, dict[str, float]]:
+    """Median time (µs) of the GP prediction, the cone build and the solve (with the feasibility margin)
+    for ``m`` inputs, ``nb`` barriers and ``n`` data points per barrier, on synthetic data."""
+    from shields.learning import ConeConstraint, ConicFilter, ResidualDataset, solve_cone_filter
+
+    rng = np.random.default_rng(0)
+    res: dict[str, dict[str, float]] = {}
+    for m, nb, n in ((1, 1, 200), (1, 2, 200), (2, 2, 200), (3, 2, 200)):
+        X, U = rng.uniform(-1, 1, (n, 3)), rng.uniform(-1, 1, (n, m))
+        z = np.stack([np.sin(X[:, 0] + k) + U @ np.ones(m) for k in range(nb)], axis=1)
+        ds = ResidualDataset(
+            X,
+            np.zeros((n, 0)),
+            U,
+            z,
+            np.ones_like(z, bool),
+            z,
+            np.zeros(n, int),
+            tuple(f"b{k}" for k in range(nb)),
+            0.01,
+        )
+        gp = AffineGP(nb, m, max_points=n, fit_hyperparameters=False)
+        gp.fit(ds)
+        A, b = rng.normal(size=(nb, m)), rng.uniform(0.5, 1.0, nb)
+        lo, hi, W, conic = -np.ones(m), np.ones(m), np.eye(m), ConicFilter()
+        t = {"predict": [], "cones": [], "solve": []}
+        for k in range(repeats):
+            x, u_req = rng.uniform(-1, 1, 3), rng.uniform(-1, 1, m)
+            t0 = time.perf_counter()
+            mean, L = gp.predict(x, None)
+            t1 = time.perf_counter()
+            a = np.hstack([b[:, None], -A]) + mean
+            cones = [ConeConstraint.unchecked(a[i], L[i], 2.326, "") for i in range(nb)]
+            t2 = time.perf_counter()
+            solve_cone_filter(u_req, W, cones, lo, hi, solver=conic)
+            t3 = time.perf_counter()
+            if k >= 50:
+                t["predict"].append(t1 - t0)
+                t["cones"].append(t2 - t1)
+                t["solve"].append(t3 - t2)
+        row = {key: float(np.median(v) * 1e6) for key, v in t.items()}
+        row["total"] = float(np.median(np.sum([t[k] for k in t], axis=0)) * 1e6)
+        res[f"m={m},barriers={nb},n={n}"] = row
+        print(f"m={m} barriers={nb} n={n}: " + ", ".join(f"{k} {v:.1f} us" for k, v in row.items()))
+    write_json(out / "bench.json", res)
+    return res
+
+
 # ----------------------------------------------------------------------------- main
 def main(argv: list[str] | None = None) -> dict:
     args = parse_config(Args, argv, description=(__doc__ or "").split("\n\n")[0])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.bench:
+        return bench(out)
     policies = [p for p in args.policies.split(",") if p]
     methods = [m for m in args.methods.split(",") if m]
     for m in methods:
@@ -308,11 +379,16 @@ def main(argv: list[str] | None = None) -> dict:
     curves: dict[str, dict] = {}
     for sname in [s for s in args.settings.split(",") if s]:
         setting = SETTINGS[sname]
+        if args.duration_s > 0:
+            setting = replace(setting, env_kwargs={**setting.env_kwargs, "duration_s": args.duration_s})
         env_name = setting.env_id.split("/")[-1]
         curve: dict[str, list] = {"data_episodes": [], "violating_episodes": []}
         t0 = time.perf_counter()
         learned = learn(setting, args, policies, curve)
-        print(f"{env_name}: learned from {args.data_episodes} episodes in {time.perf_counter() - t0:.1f} s")
+        print(
+            f"{env_name}: learned from {args.data_episodes} episodes in {time.perf_counter() - t0:.1f} s",
+            flush=True,
+        )
         curves[env_name] = curve
         summary[env_name] = {}
         traces: dict[str, dict] = {}
@@ -322,11 +398,11 @@ def main(argv: list[str] | None = None) -> dict:
                 stats = []
                 for i in range(args.episodes):
                     seed = args.first_seed + i
-                    env = RecordSafetyStatistics(
-                        METHODS[m](gym.make(setting.env_id, **setting.env_kwargs), setting, learned, args)
-                    )
+                    base = gym.make(setting.env_id, **setting.env_kwargs)
+                    env = RecordSafetyStatistics(METHODS[m](base, setting, learned, args))
+                    ref = None if m == "oracle" else ShieldCore(setting.oracle(base), base.action_space)
                     want = i == 0 and pol == "max"
-                    s = run_episode(env, pol, seed, trace=want)
+                    s = run_episode(env, pol, seed, trace=want, reference=ref)
                     if want:
                         traces[m] = s.pop("trace")
                     stats.append(s)
@@ -338,8 +414,10 @@ def main(argv: list[str] | None = None) -> dict:
                 f"  {m:10s} "
                 + "  ".join(
                     f"{p}: {v['violating_episodes']}/{v['episodes']} viol, interv {v['mean_intervention']:.4g}"
+                    f", excess {v['mean_excess_intervention']:.3g}"
                     for p, v in by_policy.items()
-                )
+                ),
+                flush=True,
             )
         if args.figures:
             dt = gym.make(setting.env_id, **setting.env_kwargs).unwrapped.dt
@@ -365,6 +443,7 @@ def _combine(by_policy: dict[str, dict]) -> dict[str, Any]:
         "mean_intervention": sum(r["mean_intervention"] * r["episodes"] for r in rows) / n,
         "relaxed_steps": sum(r["relaxed_steps"] for r in rows),
         "mean_solve_time_s": sum(r["mean_solve_time_s"] * r["episodes"] for r in rows) / n,
+        "mean_excess_intervention": sum(r["mean_excess_intervention"] * r["episodes"] for r in rows) / n,
     }
 
 

@@ -4,7 +4,9 @@ Main entry points: :class:`ControlAffineModel`, :class:`Barrier`, :class:`Safety
 :class:`QPFilter` (the QP), :class:`ShieldCore` (one shield, no Gymnasium), the Gymnasium wrappers
 :class:`CBFShield` / :class:`VectorCBFShield` / :class:`MitigatedCBFShield`, and
 :class:`RecordSafetyStatistics` / :class:`VectorRecordSafetyStatistics` (per-episode aggregates in
-``info["safety"]``).
+``info["safety"]``). Learning shields under model mismatch live in :mod:`shields.learning`
+(:class:`~shields.learning.GPCBFShield`, :class:`~shields.learning.RobustCBFShield`,
+:class:`~shields.learning.AffineGP`; imported on first use).
 """
 
 from shields.core import ShieldCore
@@ -43,3 +45,13 @@ __all__ = [
     "get_safety_model",
     "make_solver",
 ]
+
+_LEARNING = ("AffineGP", "GPCBFShield", "RobustCBFShield")
+
+
+def __getattr__(name: str):  # the learning names load scipy.optimize: import them on first use only
+    if name in _LEARNING:
+        import shields.learning
+
+        return getattr(shields.learning, name)
+    raise AttributeError(f"module 'shields' has no attribute {name!r}")

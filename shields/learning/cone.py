@@ -82,6 +82,17 @@ class ConeConstraint:
         object.__setattr__(self, "L", L)
         object.__setattr__(self, "beta", float(self.beta))
 
+    @classmethod
+    def unchecked(
+        cls, a: np.ndarray, L: np.ndarray, beta: float, name: str = "", soft: bool = False
+    ) -> ConeConstraint:
+        """Build without validation (the shields' per-step path): ``a`` a float ``(m + 1,)`` array, ``L``
+        a float ``(m + 1, r)`` array, both finite, ``beta >= 0`` — the caller guarantees it."""
+        c = object.__new__(cls)
+        for key, val in (("a", a), ("L", L), ("beta", beta), ("name", name), ("soft", soft)):
+            object.__setattr__(c, key, val)
+        return c
+
     def value(self, u: np.ndarray) -> float:
         """``g(u) = aᵀū − β‖Lᵀū‖`` (``≥ 0``: satisfied), in the condition's units."""
         ub = np.concatenate([[1.0], np.asarray(u, dtype=float).reshape(-1)])

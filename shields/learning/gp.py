@@ -24,7 +24,8 @@ barrier value (nearest to the boundary); it covers the visited region evenly and
 boundary, where the constraint acts.
 
 **Per-step prediction** uses cached factors: ``L_K⁻¹`` (explicit inverse of the Cholesky factor of ``K``)
-and ``α = K⁻¹ z`` (the posterior covariance uses ``K⁻¹ = L_K⁻ᵀ L_K⁻¹``, formed once per fit), all barriers batched in one set of numpy calls (the training sets are padded to one
+and ``α = K⁻¹ z`` (the covariance is ``diag(s²) − VᵀV`` with ``V = L_K⁻¹ B``, positive semidefinite
+by construction; rounding is repaired by clipping), all barriers batched in one set of numpy calls (the training sets are padded to one
 length with zero-weight points, which changes nothing). BLAS is pinned to one thread around the
 prediction (:func:`threadpoolctl.threadpool_limits` when installed, else the caller's ``OMP_NUM_THREADS``):
 for these sizes a thread pool only adds wake-up latency.
@@ -72,7 +73,9 @@ class AffineGP:
             the coordinates the residual depends on (e.g. drop an ever-growing position).
         kernels: ``"rbf"`` or ``"constant"`` per component ``[φ0, φ_1 … φ_m]`` (one string: all).
         max_points: data cap per barrier (selection rule in the module docstring).
-        noise_bounds: bounds of the noise variance in units of the scaled targets' variance.
+        noise_bounds: bounds of the noise variance in units of the targets' variance. The floor (1e-4:
+            a noise std of 1 % of the targets') stands for the targets' own error (finite-difference
+            bias, estimate noise) and keeps ``K`` well conditioned.
         fit_hyperparameters: ``False`` keeps the current hyperparameters (the posterior is refitted).
         maxiter: L-BFGS-B iterations.
     """
@@ -85,7 +88,7 @@ class AffineGP:
         features: Callable[[np.ndarray, np.ndarray | None], np.ndarray] | None = None,
         kernels: str | Sequence[str] = "rbf",
         max_points: int = 200,
-        noise_bounds: tuple[float, float] = (1e-6, 1.0),
+        noise_bounds: tuple[float, float] = (1e-4, 1.0),
         fit_hyperparameters: bool = True,
         maxiter: int = 100,
     ) -> None:
@@ -215,7 +218,6 @@ class AffineGP:
         self._s2 = np.zeros((nb, c))
         self._inv_ell2 = np.zeros((nb, c, d))
         self._Xsq = np.zeros((nb, c, n_max))
-        self._Kinv = np.zeros((nb, n_max, n_max))
         self._yscale = np.ones(nb)
         self.n_points = [len(s) for s in sets]
         for i, sel in enumerate(sets):
@@ -251,7 +253,6 @@ class AffineGP:
             self._Ub[i, :, :n] = Ub.T
             self._s2[i] = s2
             self._yscale[i] = ys
-            self._Kinv[i] = self._Linv[i].T @ self._Linv[i]
         # per-step constants: s_c² ū_c folded into one weight; the prior diagonal; scaled alpha
         self._W = self._s2[:, :, None] * self._Ub
         self._alpha_s = self._alpha * self._yscale[:, None]
@@ -275,18 +276,20 @@ class AffineGP:
         sq = (self._inv_ell2 @ (f * f))[:, :, None] - 2.0 * (self._Xs @ f) + self._Xsq
         Bt = self._W * np.exp(-0.5 * sq)  # (nb, c, n): k_c(x_j, x) ū_jc
         mean = np.einsum("bcn,bn->bc", Bt, self._alpha_s)
-        cov = (self._prior - Bt @ self._Kinv @ Bt.transpose(0, 2, 1)) * self._y2
-        if c == 2:  # closed-form 2×2 Cholesky (one input)
-            l00 = np.sqrt(np.maximum(cov[:, 0, 0], 1e-300))
-            l10 = cov[:, 1, 0] / l00
-            l11 = np.sqrt(np.maximum(cov[:, 1, 1] - l10 * l10, 0.0))
+        V = self._Linv @ Bt.transpose(0, 2, 1)  # (nb, n, c): L_K⁻¹ B, so B K⁻¹ Bᵀ = VᵀV (PSD)
+        cov = (self._prior - V.transpose(0, 2, 1) @ V) * self._y2
+        if c == 2:  # one input: a closed-form factor of the covariance, repaired to be PSD
+            a, b, d = np.maximum(cov[:, 0, 0], 0.0), cov[:, 1, 0], np.maximum(cov[:, 1, 1], 0.0)
+            b = np.clip(b, -np.sqrt(a * d), np.sqrt(a * d))
+            l00 = np.sqrt(a)
+            l10 = np.divide(b, l00, out=np.zeros_like(b), where=l00 > 0)
             L = np.zeros_like(cov)
-            L[:, 0, 0], L[:, 1, 0], L[:, 1, 1] = l00, l10, l11
+            L[:, 0, 0], L[:, 1, 0], L[:, 1, 1] = l00, l10, np.sqrt(np.maximum(d - l10 * l10, 0.0))
             return mean, L
         try:
             L = np.linalg.cholesky(cov + self._eye)
         except np.linalg.LinAlgError:
-            w, Q = np.linalg.eigh(0.5 * (cov + cov.transpose(0, 2, 1)))
+            w, Q = np.linalg.eigh(0.5 * (cov + cov.transpose(0, 2, 1)))  # negative eigenvalues: rounding
             L = Q * np.sqrt(np.maximum(w, 0.0))[:, None, :]
         return mean, L
 

@@ -167,7 +167,12 @@ class GPCBFShield(CBFShield):
         else:
             mean, L = self.predictor.predict(x, p)
         t2 = time.perf_counter()
-        cones = [ConeConstraint(a[i] + mean[i], L[i], self.beta, self._names[i]) for i in range(nb)]
+        a = a + mean
+        if not (np.isfinite(a).all() and np.isfinite(L).all()):
+            raise ValueError(
+                f"the residual predictor returned non-finite values at x={x!r}: mean={mean!r}, L={L!r}"
+            )
+        cones = [ConeConstraint.unchecked(a[i], L[i], self.beta, self._names[i]) for i in range(nb)]
         t3 = time.perf_counter()
         res = solve_cone_filter(
             u_req, core.qp.W, cones, core.qp.u_low, core.qp.u_high, solver=self.conic, margin=self.want_margin

@@ -132,3 +132,18 @@ def test_scripts_run_as_modules_from_the_repo_root():
         check=True,
     )
     assert "--suspension-duration-s" in done.stdout
+
+
+def test_reproduce_learning_runs_every_method_on_a_short_budget(tmp_path):
+    from scripts import reproduce_learning
+
+    argv = ["--out", str(tmp_path), "--episodes", "1", "--data-episodes", "1", "--curve-episodes", "1"]
+    argv += ["--settings", "acc", "--policies", "max", "--duration-s", "4", "--first-seed", "100000"]
+    summary = reproduce_learning.main(argv)
+    rows = summary["ACC-v0"]
+    assert set(rows) == {"nominal", "robust", "gp_socp", "oracle"}
+    assert rows["oracle"]["violating_episodes"] == 0 and rows["robust"]["mean_excess_intervention"] > 0
+    assert rows["gp_socp"]["violating_episodes"] == 0 and rows["oracle"]["mean_excess_intervention"] == 0.0
+    saved = json.loads((tmp_path / "summary.json").read_text())
+    assert saved["ACC-v0"]["gp_socp"]["by_policy"]["max"]["episodes"] == 1
+    assert (tmp_path / "ACC-v0_h.png").stat().st_size > 0 and (tmp_path / "ACC-v0_residual.png").exists()

@@ -9,6 +9,7 @@ import pytest
 
 from shields.learning import ConeConstraint, ConicFilter, feasibility, solve_cone_filter
 
+pytest.importorskip("clarabel")
 cp = pytest.importorskip("cvxpy")
 
 
