@@ -36,6 +36,7 @@ nav:
       - shields: api/shields.md
       - shields.wrappers: api/wrappers.md
       - shields.backends: api/backends.md
+      - shields.learning: api/learning.md
       - safe_envs: api/safe_envs.md
       - safe_envs.core: api/core.md
       - Env families: api/envs.md

@@ -289,15 +289,20 @@ def residual_figure(path: Path, setting: Setting, learned: Learned, trace: dict,
 
 
 def h_figure(path: Path, traces: dict[str, dict], dt: float) -> None:
-    """min_i h_i(t) of each method on one episode."""
+    """min_i h_i(t) of each method on one episode: the whole episode and a zoom on the boundary."""
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(7, 3))
-    for name, tr in traces.items():
-        ax.plot(np.arange(len(tr["h"])) * dt, tr["h"], label=name)
-    ax.axhline(0.0, color="k", lw=0.8)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("min h")
-    ax.legend(fontsize=8)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3))
+    low = min(float(np.min(tr["h"])) for tr in traces.values()) if traces else 0.0
+    for ax in axes:
+        for name, tr in traces.items():
+            ax.plot(np.arange(len(tr["h"])) * dt, tr["h"], label=name)
+        ax.axhline(0.0, color="k", lw=0.8)
+        ax.set_xlabel("t (s)")
+    axes[0].set_ylabel("min h")
+    scale = max(abs(low), 1e-3)
+    axes[1].set_ylim(min(low, 0.0) - 0.2 * scale, 2.0 * scale)
+    axes[1].set_title("near the boundary", fontsize=9)
+    axes[0].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
