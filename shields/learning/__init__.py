@@ -9,7 +9,8 @@ uncertainty; the filter enforces the chance constraint as a second-order cone (:
   protocol it follows (``predict(x, params) -> (mean, L)``, ``fit(dataset)``);
 * :class:`ResidualRecorder`, :func:`residual_targets`: residual data from logged episodes;
 * :class:`AffineGP`: the GP with the affine dot-product kernel (Castañeda et al. 2021);
-* :class:`GPCBFShield`: the GP-HOCBF shield (an SOCP per step; ``β`` presets, feasibility margin);
+* :class:`GPCBFShield`: the GP-HOCBF shield (an SOCP per step; ``β`` presets, feasibility margin), and
+  :class:`VectorGPCBFShield` for a ``gymnasium.vector`` env;
 * :class:`RobustCBFShield`, :func:`vertex_models`: the worst-case robust CBF-QP over a parameter box.
 """
 
@@ -19,6 +20,7 @@ from shields.learning.data import ResidualRecorder, residual_targets
 from shields.learning.dataset import ResidualDataset, ResidualPredictor
 from shields.learning.gp import AffineGP
 from shields.learning.shield import BETA_PRESETS, GPCBFShield, beta_cantelli, beta_gaussian, pin_blas_threads
+from shields.learning.vector import VectorGPCBFShield
 
 __all__ = [
     "BETA_PRESETS",
@@ -31,6 +33,7 @@ __all__ = [
     "ResidualPredictor",
     "ResidualRecorder",
     "RobustCBFShield",
+    "VectorGPCBFShield",
     "beta_cantelli",
     "beta_gaussian",
     "box_vertices",

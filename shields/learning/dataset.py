@@ -40,6 +40,7 @@ class ResidualDataset:
         episode: episode index of each row, shape ``(N,)``.
         output_names: one name per output (the barrier names, in the safety model's order).
         dt: hold period of the inputs, s.
+        meta: free-form annotations (e.g. the target method); not compared, not concatenated.
     """
 
     states: np.ndarray

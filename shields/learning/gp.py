@@ -26,9 +26,10 @@ boundary, where the constraint acts.
 **Per-step prediction** uses cached factors: ``L_K⁻¹`` (explicit inverse of the Cholesky factor of ``K``)
 and ``α = K⁻¹ z`` (the covariance is ``diag(s²) − VᵀV`` with ``V = L_K⁻¹ B``, positive semidefinite
 by construction; rounding is repaired by clipping), all barriers batched in one set of numpy calls (the training sets are padded to one
-length with zero-weight points, which changes nothing). BLAS is pinned to one thread around the
-prediction (:func:`threadpoolctl.threadpool_limits` when installed, else the caller's ``OMP_NUM_THREADS``):
-for these sizes a thread pool only adds wake-up latency.
+length with zero-weight points, which changes nothing). BLAS should run on one thread in the per-step
+path: for these sizes a thread pool only adds wake-up latency. :class:`~shields.learning.GPCBFShield`
+pins it at construction (:func:`~shields.learning.pin_blas_threads`, threadpoolctl, process-wide);
+without threadpoolctl set ``OMP_NUM_THREADS=1`` before numpy starts.
 """
 
 from __future__ import annotations

@@ -100,3 +100,27 @@ def test_beta_presets_and_errors():
         GPCBFShield(acc(), object())
     with pytest.raises(TypeError, match="unknown"):
         GPCBFShield(acc(), None, betta=1.0)
+
+
+def test_vector_gp_shield_matches_the_single_env_shield():
+    from shields.learning import VectorGPCBFShield
+
+    rec = ResidualRecorder(CBFShield(acc(duration_s=6.0)))
+    drive(RecordSafetyStatistics(rec))
+    gp = AffineGP(2, 1, features=lambda x, p: np.array([x[1], x[2], p[0]]), max_points=60)
+    gp.fit(rec.dataset())
+    kw = {**MISMATCH, "duration_s": 6.0, "randomize_start": True}
+    venv = VectorGPCBFShield(
+        gym.make_vec("safe_envs/ACC-v0", 3, vectorization_mode="sync", **kw), gp, record_time=False
+    )
+    singles = [GPCBFShield(gym.make("safe_envs/ACC-v0", **kw), gp, record_time=False) for _ in range(3)]
+    venv.reset(seed=[0, 1, 2])
+    for i, env in enumerate(singles):
+        env.reset(seed=i)
+    for _ in range(120):
+        _, _, _, _, info = venv.step(np.ones((3, 1), np.float32))
+        for i, env in enumerate(singles):
+            _, _, _, _, si = env.step(np.ones(1, np.float32))
+            np.testing.assert_allclose(info["shield_applied"][i], si["shield_applied"], rtol=1e-6)
+            assert info["shield_status"][i] == si["shield_status"]
+        assert np.all(info["h"] >= -1e-9) and info["shield_feasibility_margin"].shape == (3,)
