@@ -117,7 +117,9 @@ SETTINGS: dict[str, Setting] = {
     ),
     "suspension": Setting(
         "safe_envs/ActiveSuspension-v0",
-        {"sprung_mass_scale": 1.3, "road": "iso", "duration_s": 5.0},
+        # the HOCBF travel shield (T ch. 5's setting): the default backup-set shield predicts with the
+        # exact linear model and has no residual of a relative-degree-r condition to learn
+        {"sprung_mass_scale": 1.3, "road": "iso", "duration_s": 5.0, "travel_barrier": "hocbf"},
         oracle=lambda env: _susp_model(env, 1.3),
         # declared box: sprung mass ±30 %; psi is affine in 1/m_s
         vertices=lambda env: vertex_models(lambda mass: _susp_model(env, mass), {"mass": (0.7, 1.3)}),
