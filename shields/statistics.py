@@ -18,7 +18,9 @@ contract every env puts in ``info`` (``h``, ``cost``, ``violation``, ``penetrati
   mean ``‖applied − requested‖``; ``relaxed_steps`` / ``infeasible_steps``: steps whose QP needed a
   slack / fell back; ``invalid_input_steps``: steps the shield saw an invalid state estimate or
   parameters and applied its declared fallback; ``solver_error_steps``: steps whose QP backend
-  failed or hit its limit; ``mean_solve_time_s``: mean ``shield_solve_time_s``.
+  failed or hit its limit; ``mean_solve_time_s``: mean ``shield_solve_time_s``;
+* ``deadlock_steps``: steps with ``info["deadlock"]`` true (an env that detects a stall, e.g. no progress
+  towards its goal for a set time, reports it there; 0 for envs that do not).
 
 They go to ``info[stats_key]``, by default :data:`DEFAULT_STATS_KEY` = ``"safety"``: ``"episode"``
 belongs to Gymnasium's ``RecordEpisodeStatistics`` and SB3's ``Monitor``, which may sit on the same env.
@@ -65,6 +67,7 @@ STATS_FIELDS = (
     "invalid_input_steps",
     "solver_error_steps",
     "mean_solve_time_s",
+    "deadlock_steps",
 )
 
 _OWNED = {"episode": "Gymnasium's RecordEpisodeStatistics and SB3's Monitor"}
@@ -96,9 +99,21 @@ def claim_stats_key(info: dict[str, Any], stats_key: str, owner: str) -> None:
 
 # Running sums (rows of SafetyStatistics.sums) and running maxima (rows of .maxima; the minimum barrier
 # value is kept as the maximum of −h, so one np.maximum updates all rows and propagates NaN).
-_R, _L, _COST, _VIOL, _INTERV, _CORR, _RELAXED, _INFEASIBLE, _INVALID, _SOLVER_ERROR, _SOLVE, _SHIELDED = (
-    range(12)
-)
+(
+    _R,
+    _L,
+    _COST,
+    _VIOL,
+    _INTERV,
+    _CORR,
+    _RELAXED,
+    _INFEASIBLE,
+    _INVALID,
+    _SOLVER_ERROR,
+    _SOLVE,
+    _SHIELDED,
+    _DEAD,
+) = range(13)
 _NEG_H, _PEN, _HAS_PEN, _COLLISION, _SUCCESS = range(5)
 _MAX_START = np.array([-np.inf, 0.0, 0.0, 0.0, 0.0])
 _NO_SHIELD = [0.0] * 8
@@ -128,7 +143,7 @@ class SafetyStatistics:
         if not isinstance(n, int | np.integer) or n < 1:
             raise ValueError(f"n must be a positive integer, got {n!r}")
         self.n = int(n)
-        self.sums = np.zeros((12, self.n))
+        self.sums = np.zeros((13, self.n))
         self.maxima = np.repeat(_MAX_START[:, None], self.n, axis=1)
         self.t0 = np.full(self.n, time.perf_counter())
 
@@ -184,7 +199,7 @@ class SafetyStatistics:
                 info["shield_solve_time_s"],
                 1.0,
             ]
-        new = _stack([reward, 1.0, cost, viol, *shield], self.n)
+        new = _stack([reward, 1.0, cost, viol, *shield, info.get("deadlock", False)], self.n)
         if mask is not None:
             new = np.where(mask, new, 0.0)
         self.sums += new
@@ -214,4 +229,5 @@ class SafetyStatistics:
             "invalid_input_steps": s[_INVALID].astype(int),
             "solver_error_steps": s[_SOLVER_ERROR].astype(int),
             "mean_solve_time_s": np.where(shielded, s[_SOLVE] / count, 0.0),
+            "deadlock_steps": s[_DEAD].astype(int),
         }

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 from typing import Any
@@ -9,7 +10,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from safe_envs.core import RENDER_MODES, SafeEnv, check_choice
+from safe_envs.core import RENDER_MODES, SafeEnv, check_choice, true_barriers
 from safe_envs.tractor_trailer.courses import SCENARIOS, Course, clutter_course, random_course, turn_course
 from safe_envs.tractor_trailer.geometry import obstacle_clearances
 from safe_envs.tractor_trailer.kinematics import TS, plant_step, trailer_point, ttr_spec
@@ -23,6 +24,8 @@ __all__ = ["TractorTrailerEnv"]
 OBS_NEAREST = 4  # obstacles in the observation
 PREVIEW = (5, 10, 15, 20, 25)  # reference preview, steps ahead
 GOAL_RADIUS = 3.0  # m
+DEADLOCK_WINDOW_S = 10.0  # s without progress that count as a deadlock
+DEADLOCK_PROGRESS_M = 1.0  # m of progress along the reference path within that window
 _DEFAULTS = TractorTrailerParams()
 
 
@@ -66,16 +69,34 @@ class TractorTrailerEnv(SafeEnv):
     on collision.
 
     ## Cost and Barriers
-    ``info["h"]``: the safety model's barriers on the true state (m², T eq. 4.44) —
-    ``‖p1 − po_k‖² − d1²`` for every obstacle ``k`` (``d1 = 4.6 m``), then (``shielded_bodies="both"``)
-    ``‖p2 − po_k‖² − d2²`` (``d2 = 3 m``). ``info["h_tractor"]`` and ``info["h_trailer"]`` always hold
-    both bodies' barrier values for every obstacle, also when only the tractor is shielded.
-    ``cost = 1`` when any ``h < −1e-9``. ``collision``: a body rectangle (2.5 m wide around each
-    wheelbase) overlaps an obstacle disc (radius ``obstacle_radius``); ``penetration`` (m) its depth,
-    ``clearance_tractor`` / ``clearance_trailer`` (m) the smallest body-to-disc distance.
-    ``safety_params`` are the obstacle centres ``[xo_0, yo_0, …]`` (m). Also in ``info``:
-    ``tracking_error`` (m), ``state_bound_violation`` (a T Table 4.1 state bound exceeded),
-    ``goal_reached``, ``time_index`` (reference index) and ``mpc_status``.
+    ``info["h"]``: the safety model's barriers on the true state, in the model's order — MSTTR:
+    ``‖p1 − po_k‖ − d1`` for every obstacle ``k`` (m, ``d1 = 4.6 m``), then ``‖p2 − po_k‖ − d2`` (m,
+    ``d2 = 3 m``), then the ten state-set barriers ``speed_lo, speed_hi, accel_lo, accel_hi,
+    steer1_lo, steer1_hi, steer2_lo, steer2_hi, hitch_lo, hitch_hi`` (``0 ≤ v ≤ 5 m/s``, ``|a| ≤ 1``,
+    ``|δ1|, |δ2|, |ψ| ≤ 0.784``; :mod:`~safe_envs.tractor_trailer.safety_model`). The env reports them
+    *without* the shield's sampled-data margins (``env.report_model``; the shield defends ``h ≥ c``).
+    SSTTR: ``‖p1 − po_k‖² − d1²`` (m², T eq. 4.44), then the trailer's with ``shielded_bodies="both"``.
+    ``info["h_tractor"]`` and ``info["h_trailer"]`` always hold both bodies' obstacle barriers (same
+    units), also when only the tractor is shielded. ``cost = 1`` when any ``h < −1e-9``.
+    ``collision``: a body rectangle (2.5 m wide around each wheelbase) overlaps an obstacle disc (radius
+    ``obstacle_radius``); ``penetration`` (m) its depth, ``clearance_tractor`` / ``clearance_trailer`` (m)
+    the smallest body-to-disc distance. ``safety_params`` are the obstacle centres ``[xo_0, yo_0, …]``
+    (m). Also in ``info``: ``tracking_error`` (m), ``state_bound_violation`` (a T Table 4.1 state bound
+    exceeded), ``goal_reached``, ``deadlock`` (the tractor's progress along the reference path over the
+    last 10 s is below 1 m and the goal is not reached: a stall, e.g. a shield holding the vehicle in
+    front of an obstacle; counted by ``shields.SafetyStatistics`` as ``deadlock_steps``),
+    ``time_index`` (reference index) and ``mpc_status``.
+
+    ## What the shield guarantees (MSTTR default)
+    With ``shields.CBFShield`` on this env's safety model: for the continuous-time model T eq. 4.41 the
+    set the shield defends — every body outside its safety circle and the state in
+    ``X_s = {0 ≤ v ≤ 5, |a| ≤ 1, |δ1|, |δ2|, |ψ| ≤ 0.784} ⊂ X`` (T eq. 4.51) — is forward invariant as
+    long as the QP is feasible (T Theorem 4.1; Xiao & Belta 2019), whatever the requested action.
+    Assumptions: exact state and obstacle positions; the shield's margins cover the 0.2 s zero-order
+    hold. The state rows alone are always jointly feasible; the obstacle and hitch rows are not proved
+    feasible everywhere in ``X_s`` under the input bounds (input-constrained CBFs, Ames et al. 2019),
+    so the shield can report ``shield_status = "relaxed"``; docs/envs/tractor_trailer.md gives the
+    measured rates per policy. Collisions are excluded while ``h ≥ 0`` (geometry, not the QP).
 
     ## Starting State
     Turn and clutter: 2 m behind and 1.5 m to the right of the reference start, heading +0.15 rad, at
@@ -93,8 +114,8 @@ class TractorTrailerEnv(SafeEnv):
     | ``steering`` | ``"multi"`` | ``"multi"``, ``"single"`` (u = [a, ω1]), ``"single_tan"`` ([a, tan δ1]) |
     | ``shielded_bodies`` | ``None`` | ``"both"``/``"tractor"``; ``None``: both (multi), tractor (single) |
     | ``barrier_form`` | ``None`` | ``"hocbf"`` (cascade) or ``"ecbf"``; None: hocbf (multi), ecbf (single) |
-    | ``tractor_gains`` | ``None`` | ``None``: ``[1, 2, 2]`` (multi) or ``K1' = [1, 2]`` (single) |
-    | ``trailer_gains`` | ``None`` | ``None``: ``[4, 4]`` |
+    | ``tractor_gains`` | ``None`` | ``None``: cascade ``[0.5, 1, 1]`` (multi, distance barrier) or ``K1' = [1, 2]`` (single) |
+    | ``trailer_gains`` | ``None`` | ``None``: ``[1, 2]`` (multi) or ``[4, 4]`` (single) |
     | ``n_obstacles`` | 8 | obstacles of ``"course"``, 1 … 16 (padded with far-away ones); turn 2, clutter 8 |
     | ``obstacle_radius`` | 1.0 | obstacle disc radius for collisions, m |
     | ``terminate_on_collision`` | True | end the episode on collision |
@@ -107,6 +128,9 @@ class TractorTrailerEnv(SafeEnv):
     | ``render_mode`` | ``None`` | ``"rgb_array"`` (600×400 top-down frame, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Version History
+    * v0 (0.3.0): MSTTR shield model: obstacle barriers in metres (``‖p − po‖ − d``) with their own
+      default gains, ten state-set barriers keeping ``X_s`` (``info["h"]`` has ``2K + 10`` entries),
+      sampled-data margins (``env.report_model`` without them); ``info["deadlock"]``.
     * v0: initial version.
     """
 
@@ -167,15 +191,18 @@ class TractorTrailerEnv(SafeEnv):
         self.shielded_bodies = P.bodies
         self.normalize_action = P.normalize_action
         self.n_obstacles = {"turn": 2, "clutter": 8, "course": P.n_obstacles}[scenario]
+        # gains None: the safety model's default for its barrier shape (the MSTTR distance barrier
+        # has its own, docs/envs/tractor_trailer.md); SSTTR keeps the thesis's (``P.gains``)
         tractor_gains, trailer_gains = P.gains
-        self.safety_model = ttr_safety_model(
-            P.steering,
-            self.n_obstacles,
-            P.bodies,
-            P.form,
-            tractor_gains,
-            trailer_gains,
-            normalized=P.normalize_action,
+        if P.steering == "multi":
+            tractor_gains, trailer_gains = P.tractor_gains, P.trailer_gains
+        model_args = (P.steering, self.n_obstacles, P.bodies, P.form, tractor_gains, trailer_gains)
+        self.safety_model = ttr_safety_model(*model_args, normalized=P.normalize_action)
+        # MSTTR: the barriers the env reports, the shield's without its sampled-data margins
+        self.report_model = (
+            ttr_safety_model(*model_args, normalized=P.normalize_action, margins=False)
+            if P.steering == "multi"
+            else self.safety_model
         )
         u_max = np.array(spec.u_max)
         self.action_scale = u_max if P.normalize_action else np.ones_like(u_max)
@@ -208,6 +235,9 @@ class TractorTrailerEnv(SafeEnv):
         self._progress = 0.0
         self._v_ref = 1.0
         self._done_goal = False
+        self._s_history: collections.deque[float] = collections.deque(
+            maxlen=round(DEADLOCK_WINDOW_S / TS) + 1
+        )
 
     # ------------------------------------------------------------------ reference access
     @property
@@ -256,12 +286,22 @@ class TractorTrailerEnv(SafeEnv):
         return course.goal_index + round(self.params.extra_time_s / TS)
 
     def _body_h(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Both bodies' obstacle barriers, in the safety model's shape (distance m, or squared m²)."""
         obs = self._course().obstacles
         p1 = x[:2]
         p2 = np.array(trailer_point(x, self.steering))
+        if self.steering == "multi":
+            return np.hypot(*(p1 - obs).T) - D1, np.hypot(*(p2 - obs).T) - D2
         h1 = np.sum((p1 - obs) ** 2, axis=1) - D1**2
         h2 = np.sum((p2 - obs) ** 2, axis=1) - D2**2
         return h1, h2
+
+    def _deadlock(self) -> bool:
+        """No progress along the reference path for ``DEADLOCK_WINDOW_S``: less than ``DEADLOCK_PROGRESS_M``
+        metres gained over the window (the goal not reached)."""
+        hist = self._s_history
+        full = len(hist) == hist.maxlen
+        return bool(full and not self._done_goal and hist[-1] - hist[0] < DEADLOCK_PROGRESS_M)
 
     def _clearances(self) -> np.ndarray:
         return obstacle_clearances(
@@ -298,6 +338,8 @@ class TractorTrailerEnv(SafeEnv):
         self._s = self._project(self._x[:2])
         self._progress = 0.0
         self._done_goal = False
+        self._s_history.clear()
+        self._s_history.append(self._s)
         self._v_ref = max(float(c.ref_states[0, self.state_spec.idx["v"]]), 0.1)
         self.max_steps = self._time_limit(c)
 
@@ -308,6 +350,7 @@ class TractorTrailerEnv(SafeEnv):
         s_new = self._project(self._x[:2])
         self._progress = (s_new - self._s) / (self._v_ref * TS)
         self._s = s_new
+        self._s_history.append(s_new)
         self._done_goal |= bool(np.hypot(*(self._x[:2] - c.ref_states[c.goal_index, :2])) <= self.goal_radius)
 
     def _true_state(self) -> np.ndarray:
@@ -315,6 +358,9 @@ class TractorTrailerEnv(SafeEnv):
 
     def _true_params(self) -> np.ndarray:
         return self._course().obstacles.reshape(-1).copy()
+
+    def _barriers(self) -> np.ndarray:
+        return true_barriers(self.report_model, self._x, self._true_params())
 
     def _collision(self) -> bool:
         return bool(np.any(self._clearances() < 0.0))
@@ -337,6 +383,7 @@ class TractorTrailerEnv(SafeEnv):
             "tracking_error": float(np.hypot(*(x[:2] - c.ref_states[t, :2]))),
             "state_bound_violation": bool(np.any(np.abs(x[bounded]) > xm[bounded] + 1e-6)),
             "goal_reached": self._done_goal,
+            "deadlock": self._deadlock(),
             "time_index": self._t,
             "mpc_status": mpc.status if mpc is not None else "none",
         }

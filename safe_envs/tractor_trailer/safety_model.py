@@ -1,11 +1,67 @@
-"""The shield's model of the tractor-trailer: kinematics plus one position barrier per body and obstacle.
+"""The shield's model of the tractor-trailer: kinematics, obstacle barriers and the state set it defends.
 
 The control-affine model is :func:`~safe_envs.tractor_trailer.kinematics.ttr_rhs` (T eq. 4.41) read as
-``ẋ = f(x) + g(x) u``; the barriers are T eq. 4.44, ``h_ik = ‖p_i − po_k‖² − d_i²`` for the tractor's
-rear axle ``p1`` and the trailer point ``p2`` (T eq. 4.42). Their relative degrees and all Lie
-derivatives (the tractor's third, the trailer's second) are derived by the :mod:`shields` engine, not
-declared: MSTTR tractor 3 (inputs ``J, ω1``), trailer 2 (input ``ω2``), the decoupled structure of
-T §4.5.2 (Remark 4.4); the constraint rows are T eq. 4.45–4.46, stacked into the QP of T eq. 4.38–4.40.
+``ẋ = f(x) + g(x) u``. Every Lie derivative and relative degree is derived by the :mod:`shields`
+engine from the one definition of ``f``, ``g`` and each ``h``, never declared.
+
+**Obstacle barriers** (one per body and obstacle ``k``; tractor rear axle ``p1``, trailer point ``p2``
+of T eq. 4.42). ``shape="squared"`` is T eq. 4.44, ``h = ‖p_i − po_k‖² − d_i²`` (m²);
+``shape="distance"`` (the MSTTR default) is ``h = ‖p_i − po_k‖ − d_i`` (m), the same safe set. Why the
+default differs from the thesis: the cascade (T eq. 4.34) of the squared form carries terms such as
+``2 (p − po)·p⃛`` that grow with the distance, so 40 m from an obstacle the constraint of a turning,
+accelerating vehicle can demand inputs far outside the box although the obstacle is harmless; the
+distance form has derivatives bounded by speed and curvature alone (``|ḣ| ≤ |v|``) while ``c₀ h`` grows
+with the distance, so far from every obstacle its row is slack. Relative degrees: MSTTR tractor 3
+(inputs ``J, ω1``), trailer 2 (input ``ω2``), the decoupled structure of T §4.5.2 (Remark 4.4); the
+rows are T eq. 4.45–4.46, stacked into the QP of T eq. 4.38–4.40. The distance form has its own
+default cascade coefficients, ``K1_DISTANCE = (0.5, 1, 1)`` (the thesis's ``(1, 2, 2)`` reacts too late
+for the distance form: at 4 m/s straight at an obstacle its QP became infeasible 7 m out) and
+``K2_DISTANCE = (1, 2)`` (the trailer row sees only ``ω2``; with T's ``(4, 4)`` it was infeasible on its
+own 0.8 m from the safety circle under the adversarial policy in the clutter).
+
+**The state set** (MSTTR, ``state_set=True``, the default). T assumes the state stays in the compact
+set ``X`` of T eq. 4.51 (Table 4.1); a shield that must keep *any* policy safe has to keep it there, so
+the shield also defends the smaller set
+
+    X_s = {0 ≤ v ≤ V_MAX, |a| ≤ 1, |δ1|, |δ2| ≤ 0.784, |ψ| ≤ 0.784} ⊂ X,   V_MAX = 5 m/s
+
+with ten barriers (:func:`state_set_barriers`), each keeping one bound with the inputs of the box
+``|J| ≤ 2.5, |ω1| ≤ 1.5, |ω2| ≤ 0.5`` (T eq. 4.52):
+
+* ``accel_lo/hi = 1 ± a``, ``steer{1,2}_lo/hi = 0.784 ± δ`` — relative degree 1, linear in the state
+  with a constant input row (``ȧ = J``, ``δ̇ = ω``), coefficient ``α = 4 /s``: with ``α Ts ≤ 1`` the
+  condition holds exactly under the 0.2 s zero-order hold, and ``J = 0`` (``ω = 0``) always satisfies it;
+* ``speed_lo = v``, ``speed_hi = V_MAX − v`` — relative degree 2 in ``J`` (``v̈ = J``), cascade
+  ``(1, 2)``: the set ``{a ≤ V_MAX − v}`` / ``{a ≥ −v}`` of T eq. 4.35 is reachable with ``|J| ≤ 2.5``
+  (the worst case, ``a = ±1`` on its boundary, needs ``|J| ≤ k¹ = 1``), and the ``J`` rows of the four
+  speed and acceleration barriers are intervals that always intersect (``speed_lo``'s lower bound
+  ``−3a − 2v`` and ``speed_hi``'s upper bound ``−3a + 2(V_MAX − v)`` differ by ``2 V_MAX``);
+* ``hitch_lo/hi = 0.784 ± ψ`` — relative degree 2 in ``ω1, ω2`` (``ψ̇ = v w(ψ, δ1, δ2)`` of
+  T eq. 4.41), cascade ``(2, 4)``. Its rows are feasible with the steering box except near standstill
+  with the tractor accelerating hard in a tight turn (the ``a w`` term of ``ψ̈``); not proved.
+
+Reverse driving is excluded (``v ≥ 0`` is part of ``X_s``): the scenarios and the LTV-MPC drive
+forwards, and the hitch dynamics ``ψ̇ = … − v sin ψ / l2`` are stable only for ``v ≥ 0`` (reversing a
+trailer jackknifes). ``V_MAX = 5 m/s`` (not T's 20 m/s) because with ``|a| ≤ 1`` and rate-limited
+steering the obstacle rows are not feasible at speed: at 6–12 m/s the adversarial and max-input
+policies drove the tractor into states 20–35 m from an obstacle whose rows no input could satisfy.
+The courses' reference speeds are 2.5–4 m/s.
+
+**Sampled data.** The rows are continuous-time conditions applied with a 0.2 s zero-order hold. The
+shield therefore defends ``h ≥ c`` (``MARGIN_*``, barrier units) while the env reports ``h``
+(``margins=False``), so the inter-sample motion stays inside the reported set (the sampled-data
+argument of Breeden, Garg & Panagou 2021). ``speed_lo`` is the exception: the shield allows
+``CREEP = 1 mm/s`` of reverse creep (a vehicle brought to rest converges to ``v = 0`` asymptotically;
+at ``v → 0`` the hitch rows lose their input and a row of zeros with ``b = −1e-13`` would be
+infeasible), the env reports ``v + 0.02 ≥ 0``.
+
+**What is guaranteed.** For the continuous-time model: ``X_s`` is forward invariant whenever the QP is
+feasible (T Theorem 4.1, Xiao & Belta 2019 for HOCBFs; Nguyen & Sreenath 2016 for the ECBF form), and
+the state rows alone are always jointly feasible. What is **not** proved: that the obstacle and hitch
+rows are feasible together with them everywhere in ``X_s`` — an input-constrained HOCBF is feasible
+only where the cascade's sets ``M^j`` (T eq. 4.35) can be kept with bounded inputs (Ames et al. 2019,
+§ on input constraints). When the QP is infeasible the shield relaxes the rows and says so
+(``shield_status = "relaxed"``); docs/envs/tractor_trailer.md reports how often, per policy.
 """
 
 from __future__ import annotations
@@ -16,17 +72,78 @@ from typing import Any, Literal
 
 import casadi as ca
 
-from safe_envs.tractor_trailer.kinematics import trailer_point, ttr_rhs, ttr_spec
+from safe_envs.tractor_trailer.kinematics import STEERING_STOP, trailer_point, ttr_rhs, ttr_spec
 from shields import Barrier, ControlAffineModel, SafetyModel
 from shields import symbolic as s
 
-__all__ = ["D1", "D2", "K1_CASCADE", "K1_SSTTR_ECBF", "K2_CASCADE", "ttr_safety_model"]
+__all__ = [
+    "ALPHA_BOX",
+    "CREEP",
+    "D1",
+    "D2",
+    "HITCH_GAINS",
+    "K1_CASCADE",
+    "K1_DISTANCE",
+    "K1_SSTTR_ECBF",
+    "K2_CASCADE",
+    "K2_DISTANCE",
+    "MARGIN_HITCH",
+    "MARGIN_OBSTACLE",
+    "MARGIN_SPEED",
+    "SHAPES",
+    "SPEED_GAINS",
+    "V_MAX",
+    "state_set_barriers",
+    "ttr_safety_model",
+]
 
 D1 = 4.6  # tractor safety distance, m (T §4.6)
 D2 = 3.0  # trailer safety distance, m (T §4.6)
 K1_CASCADE = (1.0, 2.0, 2.0)  # tractor K1 (T §4.6), read as the coefficients of the cascade T eq. 4.34
 K2_CASCADE = (4.0, 4.0)  # trailer K2 (T §4.6), same reading
 K1_SSTTR_ECBF = (1.0, 2.0)  # SSTTR tractor ECBF gain vector K1' (T §4.6.1)
+K1_DISTANCE = (0.5, 1.0, 1.0)  # MSTTR tractor cascade on the distance barrier (ours, module docstring)
+K2_DISTANCE = (1.0, 2.0)  # MSTTR trailer cascade on the distance barrier (ours, module docstring)
+SHAPES = ("squared", "distance")
+
+V_MAX = 5.0  # speed bound the shield defends, m/s (< 20 of T Table 4.1; module docstring)
+ALPHA_BOX = 4.0  # class-K coefficient of the box barriers on a, δ1, δ2, 1/s (α·Ts ≤ 1: exact under ZOH)
+SPEED_GAINS = (1.0, 2.0)  # cascade coefficients of the speed barriers (T eq. 4.34), 1/s
+HITCH_GAINS = (2.0, 4.0)  # cascade coefficients of the hitch-angle barriers, 1/s
+MARGIN_OBSTACLE = 0.05  # sampled-data margin of the distance barriers, m
+MARGIN_SPEED = 0.02  # sampled-data margin of speed_hi and the report tolerance of speed_lo, m/s
+MARGIN_HITCH = 0.02  # sampled-data margin of the hitch barriers, rad
+CREEP = 1e-3  # reverse creep the shield's speed_lo allows, m/s (module docstring)
+
+
+def state_set_barriers(v_max: float = V_MAX, margins: bool = True) -> list[Barrier]:
+    """The ten barriers that keep the MSTTR state in ``X_s`` (module docstring).
+
+    Order: ``speed_lo, speed_hi`` (m/s, relative degree 2 in ``J``), ``accel_lo, accel_hi`` (m/s²,
+    relative degree 1), ``steer1_lo, steer1_hi, steer2_lo, steer2_hi`` (rad, relative degree 1),
+    ``hitch_lo, hitch_hi`` (rad, relative degree 2 in ``ω1, ω2``). State ``[x1, y1, v, a, θ, ψ, δ1, δ2]``.
+
+    Args:
+        v_max: the speed bound, m/s.
+        margins: the shield's barriers (sampled-data margins subtracted) or, ``False``, the ones the
+            env reports.
+    """
+    stop = STEERING_STOP
+    cv, cpsi, lo = (MARGIN_SPEED, MARGIN_HITCH, CREEP) if margins else (0.0, 0.0, MARGIN_SPEED)
+    speed, box, hitch = list(SPEED_GAINS), [ALPHA_BOX], list(HITCH_GAINS)
+    defs: list[tuple[str, Callable[[Any, Any], Any], list[float], str]] = [
+        ("speed_lo", lambda x, p: x[2] + lo, speed, "m/s"),
+        ("speed_hi", lambda x, p: v_max - cv - x[2], speed, "m/s"),
+        ("accel_lo", lambda x, p: 1.0 + x[3], box, "m/s^2"),
+        ("accel_hi", lambda x, p: 1.0 - x[3], box, "m/s^2"),
+        ("steer1_lo", lambda x, p: stop + x[6], box, "rad"),
+        ("steer1_hi", lambda x, p: stop - x[6], box, "rad"),
+        ("steer2_lo", lambda x, p: stop + x[7], box, "rad"),
+        ("steer2_hi", lambda x, p: stop - x[7], box, "rad"),
+        ("hitch_lo", lambda x, p: stop - cpsi + x[5], hitch, "rad"),
+        ("hitch_hi", lambda x, p: stop - cpsi - x[5], hitch, "rad"),
+    ]
+    return [Barrier(name, h, k, "hocbf", relative_degree=len(k), units=u) for name, h, k, u in defs]
 
 
 @lru_cache(maxsize=32)
@@ -35,32 +152,42 @@ def ttr_safety_model(
     n_obstacles: int = 2,
     bodies: str = "both",
     form: str = "hocbf",
-    tractor_gains: tuple[float, ...] = K1_CASCADE,
-    trailer_gains: tuple[float, ...] = K2_CASCADE,
+    tractor_gains: tuple[float, ...] | None = None,
+    trailer_gains: tuple[float, ...] | None = None,
     d1: float = D1,
     d2: float = D2,
     normalized: bool = False,
+    shape: str | None = None,
+    state_set: bool | None = None,
+    margins: bool = True,
 ) -> SafetyModel:
     """The shield's :class:`~shields.SafetyModel` for the tractor-trailer (T eq. 4.41, 4.44–4.46).
 
-    Barriers, in this order: ``tractor_o{k}`` for ``k = 0 … K−1`` (``h = ‖p1 − po_k‖² − d1²``) and,
-    if ``bodies == "both"``, ``trailer_o{k}`` (``h = ‖p2 − po_k‖² − d2²``), all in m². Relative degree
-    (derived, not declared): MSTTR tractor 3 (inputs ``J, ω1``), trailer 2 (input ``ω2``); SSTTR
-    tractor 2 and trailer 2 (input ``a``). ``form`` applies to both bodies: ``"hocbf"`` reads the gains
-    as cascade coefficients (T eq. 4.34; T's ``K1 = [1, 2, 2]`` read as an ECBF gain vector would give
-    complex poles, see docs/envs/tractor_trailer.md), ``"ecbf"`` as gain vectors on ``[h, ḣ, …]``
-    (T eq. 4.45–4.46 as written).
+    Barriers, in this order: ``tractor_o{k}`` for ``k = 0 … K−1`` and, if ``bodies == "both"``,
+    ``trailer_o{k}``; then, with ``state_set``, the ten barriers of :func:`state_set_barriers`.
+    Relative degree (derived, not declared): MSTTR tractor 3 (inputs ``J, ω1``), trailer 2 (input
+    ``ω2``); SSTTR tractor 2 and trailer 2 (input ``a``). ``form`` applies to both bodies:
+    ``"hocbf"`` reads the gains as cascade coefficients (T eq. 4.34; T's ``K1 = [1, 2, 2]`` read as an
+    ECBF gain vector would give complex poles, see docs/envs/tractor_trailer.md), ``"ecbf"`` as gain
+    vectors on ``[h, ḣ, …]`` (T eq. 4.45–4.46 as written).
 
     Args:
         steering: one of :data:`~safe_envs.tractor_trailer.kinematics.STEERING_MODES`.
         n_obstacles: number of obstacles ``K`` (≥ 1); parameters ``p = [xo_0, yo_0, …]`` (m).
         bodies: ``"both"`` (tractor and trailer barriers) or ``"tractor"``.
         form: ``"hocbf"`` or ``"ecbf"``.
-        tractor_gains, trailer_gains: class-K gains (1/s), one per derivative order.
+        tractor_gains, trailer_gains: class-K gains (1/s), one per derivative order; ``None``: the
+            default of the shape (distance: ``K1_DISTANCE``, ``K2_DISTANCE``; squared: ``K1_CASCADE``
+            (multi) or ``K1_SSTTR_ECBF`` (single), ``K2_CASCADE``).
         d1, d2: safety distances of tractor and trailer, m.
         normalized: the input is the env's normalised action ``u / u_max`` in ``[-1, 1]`` (``g`` scaled
             by ``u_max``), and the model suggests the QP weights ``diag(u_max²)``, i.e. the thesis's
             identity weight in physical units (T eq. 4.38).
+        shape: obstacle barrier ``"distance"`` (``‖p − po‖ − d``, m) or ``"squared"`` (T eq. 4.44,
+            m²); ``None``: distance (multi), squared (single).
+        state_set: add the state-set barriers (multi only); ``None``: on for multi, off for single.
+        margins: the shield's barriers, with the sampled-data margins ``MARGIN_*`` (distance shape
+            and state set only); ``False``: the same barriers without them, which the env reports.
 
     Cached: one compiled function per argument set.
     """
@@ -71,6 +198,17 @@ def ttr_safety_model(
         raise ValueError(f"bodies must be 'both' or 'tractor', got {bodies!r}")
     if form not in ("hocbf", "ecbf"):
         raise ValueError(f"form must be 'hocbf' or 'ecbf', got {form!r}")
+    multi = steering == "multi"
+    shape = shape if shape is not None else ("distance" if multi else "squared")
+    if shape not in SHAPES:
+        raise ValueError(f"shape must be one of {SHAPES} or None, got {shape!r}")
+    state_set = multi if state_set is None else state_set
+    if tractor_gains is None:
+        tractor_gains = K1_DISTANCE if shape == "distance" else (K1_CASCADE if multi else K1_SSTTR_ECBF)
+    if trailer_gains is None:
+        trailer_gains = K2_DISTANCE if shape == "distance" else K2_CASCADE
+    if not isinstance(state_set, bool) or (state_set and not multi):
+        raise ValueError(f"state_set must be a bool (True only with steering='multi'), got {state_set!r}")
     kind: Literal["hocbf", "ecbf"] = "hocbf" if form == "hocbf" else "ecbf"
     n, m = spec.n, spec.m
     scale = list(spec.u_max)
@@ -102,24 +240,37 @@ def ttr_safety_model(
         input_weights=[v * v for v in scale] if normalized else None,
     )
 
-    def h_tractor(k: int) -> Callable[[Any, Any], Any]:
-        return lambda x, p: (x[0] - p[2 * k]) ** 2 + (x[1] - p[2 * k + 1]) ** 2 - d1**2
+    c_obs = MARGIN_OBSTACLE if margins else 0.0
 
-    def h_trailer(k: int) -> Callable[[Any, Any], Any]:
+    def position_barrier(
+        point: Callable[[Any], tuple[Any, Any]], k: int, d: float
+    ) -> Callable[[Any, Any], Any]:
         def h(x: Any, p: Any) -> Any:
-            x2, y2 = trailer_point(x, steering, s)
-            return (x2 - p[2 * k]) ** 2 + (y2 - p[2 * k + 1]) ** 2 - d2**2
+            px, py = point(x)
+            sq = (px - p[2 * k]) ** 2 + (py - p[2 * k + 1]) ** 2
+            return sq - d**2 if shape == "squared" else s.sqrt(sq) - (d + c_obs)
 
         return h
 
+    def tractor(x: Any) -> tuple[Any, Any]:
+        return x[0], x[1]
+
+    def trailer(x: Any) -> tuple[Any, Any]:
+        return trailer_point(x, steering, s)
+
+    units = "m^2" if shape == "squared" else "m"
     bars = [
-        Barrier(f"tractor_o{k}", h_tractor(k), list(tractor_gains), kind, units="m^2")
+        Barrier(f"tractor_o{k}", position_barrier(tractor, k, d1), list(tractor_gains), kind, units=units)
         for k in range(n_obstacles)
     ]
     if bodies == "both":
         bars += [
-            Barrier(f"trailer_o{k}", h_trailer(k), list(trailer_gains), kind, units="m^2")
+            Barrier(f"trailer_o{k}", position_barrier(trailer, k, d2), list(trailer_gains), kind, units=units)
             for k in range(n_obstacles)
         ]
+    if state_set:
+        bars += state_set_barriers(margins=margins)
     tag = f"ttr_{steering}_{bodies}_{form}_n{n_obstacles}" + ("_norm" if normalized else "")
+    if multi:
+        tag += f"_{shape[:4]}" + ("_x" if state_set else "") + ("" if margins else "_true")
     return SafetyModel(model, bars, name=tag)

@@ -16,6 +16,8 @@ from safe_envs.tractor_trailer import (
     BODY_WIDTH,
     D1,
     D2,
+    K1_CASCADE,
+    K2_CASCADE,
     L1,
     L2,
     OBSTACLE_RADIUS,
@@ -30,7 +32,8 @@ from safe_envs.tractor_trailer import (
     ttr_spec,
     turn_course,
 )
-from shields import CBFShield
+from safe_envs.tractor_trailer.safety_model import state_set_barriers
+from shields import CBFShield, RecordSafetyStatistics
 
 
 def _random_state(rng, steering="multi"):
@@ -83,7 +86,8 @@ def test_lie_derivatives_match_finite_differences_along_plant_trajectories(seed)
 def test_decoupling_matrix_structure_multi():
     """T §4.5: tractor rows see J and ω1 only, trailer rows see ω2 only (rank 2)."""
     sm = ttr_safety_model("multi", 8)
-    assert sm.relative_degrees == (3,) * 8 + (2,) * 8
+    assert sm.relative_degrees == (3,) * 8 + (2,) * 8 + (2, 2) + (1,) * 6 + (2, 2)
+    assert sm.barrier_names[16:] == tuple(b.name for b in state_set_barriers())
     rng = np.random.default_rng(5)
     for _ in range(20):
         x = _random_state(rng)
@@ -92,8 +96,11 @@ def test_decoupling_matrix_structure_multi():
         E = -c.A
         assert np.all(E[:8, 2] == 0.0)  # tractor rows: no ω2
         assert np.all(np.abs(E[:8, :2]).max(axis=1) > 0)
-        assert np.all(E[8:, :2] == 0.0)  # trailer rows: only ω2
-        assert np.all(np.abs(E[8:, 2]) > 0)
+        assert np.all(E[8:16, :2] == 0.0)  # trailer rows: only ω2
+        assert np.all(np.abs(E[8:16, 2]) > 0)
+        assert np.all(E[16:20, 1:] == 0.0)  # speed and acceleration rows: J only
+        assert np.all(E[20:22] * [1, 0, 1] == 0.0) and np.all(E[22:24] * [1, 1, 0] == 0.0)
+        assert np.all(np.abs(E[24:, 1:]).min(axis=1) > 0)  # hitch rows: both steering rates (and J)
         assert np.linalg.matrix_rank(E[[0, 8]]) == 2
 
 
@@ -110,7 +117,7 @@ def test_ssttr_structure_spec_model_vs_five_state_model():
 
 
 def test_cascade_gains_and_ecbf_option():
-    sm = ttr_safety_model("multi", 2)
+    sm = ttr_safety_model("multi", 2, tractor_gains=K1_CASCADE, trailer_gains=K2_CASCADE)
     assert sm.barriers[0].ecbf_gains == pytest.approx((4.0, 8.0, 5.0))  # (s+1)(s+2)^2
     assert sm.barriers[2].ecbf_gains == pytest.approx((16.0, 8.0))  # (s+4)^2
     with pytest.raises(ValueError, match="poles"):
@@ -213,7 +220,9 @@ def test_info_has_both_bodies_and_every_obstacle():
     assert info["penetration"] == 0.0 and info["collision"] is False
     env = gym.make("safe_envs/TractorTrailerClutter-v0")
     _, info = env.reset(seed=0)
-    np.testing.assert_allclose(info["h"], np.concatenate([info["h_tractor"], info["h_trailer"]]), rtol=1e-9)
+    bodies = np.concatenate([info["h_tractor"], info["h_trailer"]])
+    np.testing.assert_allclose(info["h"][:16], bodies, rtol=1e-9)  # then the ten state-set barriers
+    assert info["h"].shape == (26,) and info["deadlock"] is False
 
 
 def test_bad_arguments_raise():
@@ -339,4 +348,58 @@ def test_short_shielded_run_in_the_turn_has_no_collision():
         if term or trunc:
             break
     assert min_h > -1e-3
-    assert np.min(info["h_trailer"]) < 200  # it did pass near the obstacles
+    assert np.min(info["h_trailer"]) < 5.0  # m: it did pass near the obstacles
+
+
+def test_state_set_barrier_derivatives_match_finite_differences():
+    """The ten state-set barriers: derived relative degree and h^(r) against finite differences."""
+    rng = np.random.default_rng(7)
+    sm = ttr_safety_model("multi", 1)
+    p = np.array([30.0, 30.0])
+    d = 2e-3
+    for _ in range(3):
+        x0 = _random_state(rng)
+        u = rng.uniform(-1, 1, 3) * np.array([2.5, 1.5, 0.5])
+        for index in range(2, 12):
+            order = sm.relative_degrees[index]
+            h, xs = _trajectory_h(sm, index, x0, u, p, d, 4)
+            lie, row = sm.lie_derivatives(index, xs[2], p)
+            fd = (h[3] - h[1]) / (2 * d) if order == 1 else (h[3] - 2 * h[2] + h[1]) / d**2
+            assert lie[order] + row @ u == pytest.approx(fd, rel=1e-3, abs=1e-3), sm.barrier_names[index]
+            assert np.abs(row).max() > 0  # every state row sees an input at its relative degree
+
+
+def _shielded(env_id, **kwargs):
+    return RecordSafetyStatistics(CBFShield(gym.make(env_id, **kwargs)))
+
+
+@pytest.mark.parametrize("policy", ["random", "bangbang", "adversary"])
+def test_shield_keeps_any_policy_clear_of_obstacles_and_in_the_state_set(policy):
+    """An aggressive policy on a procedural course: no collision, no barrier violation, state in X."""
+    from safe_envs.evaluation.runner import run_episode
+
+    env = _shielded("safe_envs/TractorTrailerCourse-v0", n_obstacles=4, duration_s=40.0)
+    r = run_episode(env, policy, seed=100, record=True)
+    assert r.steps == 200
+    assert not r.stats["collision"] and not r.stats["violated"]
+    assert not any(i["state_bound_violation"] for i in r.infos)
+    assert r.stats["relaxed_steps"] == 0
+
+
+def test_deadlock_fires_on_a_stall_and_not_on_a_normal_run():
+    env = _shielded("safe_envs/TractorTrailerTurn-v0", duration_s=20.0)
+    _, info = env.reset(seed=0)
+    brake = env.action_space.low.copy()  # full braking: the shield brings the tractor to rest
+    flags = []
+    for _ in range(100):
+        _, _, term, trunc, info = env.step(brake)
+        flags.append(info["deadlock"])
+    assert trunc and not any(flags[:50]) and all(flags[-10:])  # 10 s window: never before step 50
+    assert info["safety"]["deadlock_steps"] == sum(flags) > 0
+    _, info = env.reset(seed=0)
+    while True:
+        _, _, term, trunc, info = env.step(info["nominal_action"])
+        assert not info["deadlock"]
+        if term or trunc:
+            break
+    assert info["safety"]["deadlock_steps"] == 0
