@@ -47,6 +47,12 @@ steering the obstacle rows are not feasible at speed: at 6–12 m/s the adversar
 policies drove the tractor into states 20–35 m from an obstacle whose rows no input could satisfy.
 The courses' reference speeds are 2.5–4 m/s.
 
+**QP weights.** With the thesis's weighting (identity in physical units, T eq. 4.38) the shield met an
+obstacle by braking — the cheapest input for the tractor row ``n·e J`` — until the speed, and with it
+the steering authority (``∝ v²``), was gone: the rig stopped in front of the obstacle (6 of 10
+development courses reached the goal, the rest deadlocked). The MSTTR default ``qp_weights="steer"``
+weighs the jerk 16 times more, so the shield steers around (10 of 10); ``"thesis"`` stays available.
+
 **Sampled data.** The rows are continuous-time conditions applied with a 0.2 s zero-order hold. The
 shield therefore defends ``h ≥ c`` (``MARGIN_*``, barrier units) while the env reports ``h``
 (``margins=False``), so the inter-sample motion stays inside the reported set (the sampled-data
@@ -82,6 +88,7 @@ __all__ = [
     "D1",
     "D2",
     "HITCH_GAINS",
+    "JERK_WEIGHT",
     "K1_CASCADE",
     "K1_DISTANCE",
     "K1_SSTTR_ECBF",
@@ -90,6 +97,7 @@ __all__ = [
     "MARGIN_HITCH",
     "MARGIN_OBSTACLE",
     "MARGIN_SPEED",
+    "QP_WEIGHTS",
     "SHAPES",
     "SPEED_GAINS",
     "V_MAX",
@@ -114,6 +122,8 @@ MARGIN_OBSTACLE = 0.05  # sampled-data margin of the distance barriers, m
 MARGIN_SPEED = 0.02  # sampled-data margin of speed_hi and the report tolerance of speed_lo, m/s
 MARGIN_HITCH = 0.02  # sampled-data margin of the hitch barriers, rad
 CREEP = 1e-3  # reverse creep the shield's speed_lo allows, m/s (module docstring)
+QP_WEIGHTS = ("thesis", "steer")
+JERK_WEIGHT = 16.0  # "steer" QP weights: the jerk counts 16 times more than in T eq. 4.38 (physical units)
 
 
 def state_set_barriers(v_max: float = V_MAX, margins: bool = True) -> list[Barrier]:
@@ -146,6 +156,14 @@ def state_set_barriers(v_max: float = V_MAX, margins: bool = True) -> list[Barri
     return [Barrier(name, h, k, "hocbf", relative_degree=len(k), units=u) for name, h, k, u in defs]
 
 
+def _weights(qp_weights: str, scale: list[float], normalized: bool) -> list[float] | None:
+    """Diagonal QP weights in the model's input units (``None``: identity), module docstring."""
+    physical = [JERK_WEIGHT, 1.0, 1.0] if qp_weights == "steer" else [1.0] * len(scale)
+    if normalized:
+        return [w * v * v for w, v in zip(physical, scale, strict=True)]
+    return None if qp_weights == "thesis" else physical
+
+
 @lru_cache(maxsize=32)
 def ttr_safety_model(
     steering: str = "multi",
@@ -160,6 +178,7 @@ def ttr_safety_model(
     shape: str | None = None,
     state_set: bool | None = None,
     margins: bool = True,
+    qp_weights: str | None = None,
 ) -> SafetyModel:
     """The shield's :class:`~shields.SafetyModel` for the tractor-trailer (T eq. 4.41, 4.44–4.46).
 
@@ -188,6 +207,10 @@ def ttr_safety_model(
         state_set: add the state-set barriers (multi only); ``None``: on for multi, off for single.
         margins: the shield's barriers, with the sampled-data margins ``MARGIN_*`` (distance shape
             and state set only); ``False``: the same barriers without them, which the env reports.
+        qp_weights: the QP weights the model suggests (``CBFShield(weights=None)`` uses them):
+            ``"thesis"`` — identity in physical units (T eq. 4.38); ``"steer"`` — the jerk weighted
+            ``JERK_WEIGHT = 16`` times more (MSTTR only), so the shield steers around an obstacle
+            rather than braking in front of it; ``None``: steer (multi), thesis (single).
 
     Cached: one compiled function per argument set.
     """
@@ -203,6 +226,11 @@ def ttr_safety_model(
     if shape not in SHAPES:
         raise ValueError(f"shape must be one of {SHAPES} or None, got {shape!r}")
     state_set = multi if state_set is None else state_set
+    qp_weights = qp_weights if qp_weights is not None else ("steer" if multi else "thesis")
+    if qp_weights not in QP_WEIGHTS or (qp_weights == "steer" and not multi):
+        raise ValueError(
+            f"qp_weights must be one of {QP_WEIGHTS} ('steer' only for multi) or None, got {qp_weights!r}"
+        )
     if tractor_gains is None:
         tractor_gains = K1_DISTANCE if shape == "distance" else (K1_CASCADE if multi else K1_SSTTR_ECBF)
     if trailer_gains is None:
@@ -236,8 +264,8 @@ def ttr_safety_model(
         input_names=spec.input_names,
         param_names=tuple(f"{c}o_{k}" for k in range(n_obstacles) for c in "xy"),
         # the thesis QP (T eq. 4.38) weighs inputs equally in physical units: with normalised actions
-        # u = s·a that is W = diag(s²) in action units
-        input_weights=[v * v for v in scale] if normalized else None,
+        # u = s·a that is W = diag(s²) in action units; "steer" weighs the jerk JERK_WEIGHT times more
+        input_weights=_weights(qp_weights, scale, normalized),
     )
 
     c_obs = MARGIN_OBSTACLE if margins else 0.0

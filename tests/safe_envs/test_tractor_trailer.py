@@ -403,3 +403,13 @@ def test_deadlock_fires_on_a_stall_and_not_on_a_normal_run():
         if term or trunc:
             break
     assert info["safety"]["deadlock_steps"] == 0
+
+
+def test_qp_weights_steer_by_default_and_the_thesis_weighting_on_request():
+    steer = ttr_safety_model("multi", 1, normalized=True)
+    thesis = ttr_safety_model("multi", 1, normalized=True, qp_weights="thesis")
+    np.testing.assert_allclose(thesis.input_weights, [6.25, 2.25, 0.25])  # identity in physical units
+    np.testing.assert_allclose(steer.input_weights, [16 * 6.25, 2.25, 0.25])
+    assert ttr_safety_model("single", 1, normalized=True).input_weights is not None
+    with pytest.raises(ValueError, match="qp_weights"):
+        ttr_safety_model("single", 1, qp_weights="steer")
