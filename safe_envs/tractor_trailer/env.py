@@ -17,7 +17,7 @@ from safe_envs.tractor_trailer.kinematics import TS, plant_step, trailer_point, 
 from safe_envs.tractor_trailer.mpc import LTVMPC, MPCResult
 from safe_envs.tractor_trailer.params import TractorTrailerParams
 from safe_envs.tractor_trailer.render import draw_tractor_trailer
-from safe_envs.tractor_trailer.safety_model import D1, D2, ttr_safety_model
+from safe_envs.tractor_trailer.safety_model import ANY_POLICY, D1, D2, ttr_safety_model
 
 __all__ = ["TractorTrailerEnv"]
 
@@ -197,10 +197,11 @@ class TractorTrailerEnv(SafeEnv):
         if P.steering == "multi":
             tractor_gains, trailer_gains = P.tractor_gains, P.trailer_gains
         model_args = (P.steering, self.n_obstacles, P.bodies, P.form, tractor_gains, trailer_gains)
-        self.safety_model = ttr_safety_model(*model_args, normalized=P.normalize_action)
+        options = ANY_POLICY if P.steering == "multi" else {}
+        self.safety_model = ttr_safety_model(*model_args, normalized=P.normalize_action, **options)
         # MSTTR: the barriers the env reports, the shield's without its sampled-data margins
         self.report_model = (
-            ttr_safety_model(*model_args, normalized=P.normalize_action, margins=False)
+            ttr_safety_model(*model_args, normalized=P.normalize_action, margins=False, **options)
             if P.steering == "multi"
             else self.safety_model
         )

@@ -6,7 +6,7 @@ engine from the one definition of ``f``, ``g`` and each ``h``, never declared.
 
 **Obstacle barriers** (one per body and obstacle ``k``; tractor rear axle ``p1``, trailer point ``p2``
 of T eq. 4.42). ``shape="squared"`` is T eq. 4.44, ``h = ‖p_i − po_k‖² − d_i²`` (m²);
-``shape="distance"`` (the MSTTR default) is ``h = ‖p_i − po_k‖ − d_i`` (m), the same safe set. Why the
+``shape="distance"`` (the MSTTR env's default) is ``h = ‖p_i − po_k‖ − d_i`` (m), the same safe set. Why the
 default differs from the thesis: the cascade (T eq. 4.34) of the squared form carries terms such as
 ``2 (p − po)·p⃛`` that grow with the distance, so 40 m from an obstacle the constraint of a turning,
 accelerating vehicle can demand inputs far outside the box although the obstacle is harmless; the
@@ -19,7 +19,7 @@ for the distance form: at 4 m/s straight at an obstacle its QP became infeasible
 ``K2_DISTANCE = (1, 2)`` (the trailer row sees only ``ω2``; with T's ``(4, 4)`` it was infeasible on its
 own 0.8 m from the safety circle under the adversarial policy in the clutter).
 
-**The state set** (MSTTR, ``state_set=True``, the default). T assumes the state stays in the compact
+**The state set** (MSTTR, ``state_set=True``; the env's default, :data:`ANY_POLICY`). T assumes the state stays in the compact
 set ``X`` of T eq. 4.51 (Table 4.1); a shield that must keep *any* policy safe has to keep it there, so
 the shield also defends the smaller set
 
@@ -50,7 +50,7 @@ The courses' reference speeds are 2.5–4 m/s.
 **QP weights.** With the thesis's weighting (identity in physical units, T eq. 4.38) the shield met an
 obstacle by braking — the cheapest input for the tractor row ``n·e J`` — until the speed, and with it
 the steering authority (``∝ v²``), was gone: the rig stopped in front of the obstacle (6 of 10
-development courses reached the goal, the rest deadlocked). The MSTTR default ``qp_weights="steer"``
+development courses reached the goal, the rest deadlocked). The MSTTR env uses ``qp_weights="steer"``
 weighs the jerk 16 times more, so the shield steers around (10 of 10); ``"thesis"`` stays available.
 
 **Sampled data.** The rows are continuous-time conditions applied with a 0.2 s zero-order hold. The
@@ -84,6 +84,7 @@ from shields import symbolic as s
 
 __all__ = [
     "ALPHA_BOX",
+    "ANY_POLICY",
     "CREEP",
     "D1",
     "D2",
@@ -123,6 +124,8 @@ MARGIN_SPEED = 0.02  # sampled-data margin of speed_hi and the report tolerance 
 MARGIN_HITCH = 0.02  # sampled-data margin of the hitch barriers, rad
 CREEP = 1e-3  # reverse creep the shield's speed_lo allows, m/s (module docstring)
 QP_WEIGHTS = ("thesis", "steer")
+#: The options of the MSTTR env's default shield model (the any-policy shield of the module docstring).
+ANY_POLICY: dict[str, Any] = {"shape": "distance", "state_set": True, "qp_weights": "steer"}
 JERK_WEIGHT = 16.0  # "steer" QP weights: the jerk counts 16 times more than in T eq. 4.38 (physical units)
 
 
@@ -203,14 +206,17 @@ def ttr_safety_model(
             by ``u_max``), and the model suggests the QP weights ``diag(u_max²)``, i.e. the thesis's
             identity weight in physical units (T eq. 4.38).
         shape: obstacle barrier ``"distance"`` (``‖p − po‖ − d``, m) or ``"squared"`` (T eq. 4.44,
-            m²); ``None``: distance (multi), squared (single).
-        state_set: add the state-set barriers (multi only); ``None``: on for multi, off for single.
+            m²); ``None``: squared.
+        state_set: add the state-set barriers (multi only); ``None``: off.
         margins: the shield's barriers, with the sampled-data margins ``MARGIN_*`` (distance shape
             and state set only); ``False``: the same barriers without them, which the env reports.
         qp_weights: the QP weights the model suggests (``CBFShield(weights=None)`` uses them):
             ``"thesis"`` — identity in physical units (T eq. 4.38); ``"steer"`` — the jerk weighted
             ``JERK_WEIGHT = 16`` times more (MSTTR only), so the shield steers around an obstacle
-            rather than braking in front of it; ``None``: steer (multi), thesis (single).
+            rather than braking in front of it; ``None``: thesis.
+
+    The defaults are the thesis's model (T eq. 4.44–4.46 and 4.38); the MSTTR env's shield is
+    ``ttr_safety_model("multi", K, normalized=True, **ANY_POLICY)``.
 
     Cached: one compiled function per argument set.
     """
@@ -222,11 +228,11 @@ def ttr_safety_model(
     if form not in ("hocbf", "ecbf"):
         raise ValueError(f"form must be 'hocbf' or 'ecbf', got {form!r}")
     multi = steering == "multi"
-    shape = shape if shape is not None else ("distance" if multi else "squared")
+    shape = shape if shape is not None else "squared"
     if shape not in SHAPES:
         raise ValueError(f"shape must be one of {SHAPES} or None, got {shape!r}")
-    state_set = multi if state_set is None else state_set
-    qp_weights = qp_weights if qp_weights is not None else ("steer" if multi else "thesis")
+    state_set = False if state_set is None else state_set
+    qp_weights = qp_weights if qp_weights is not None else "thesis"
     if qp_weights not in QP_WEIGHTS or (qp_weights == "steer" and not multi):
         raise ValueError(
             f"qp_weights must be one of {QP_WEIGHTS} ('steer' only for multi) or None, got {qp_weights!r}"

@@ -16,8 +16,6 @@ from safe_envs.tractor_trailer import (
     BODY_WIDTH,
     D1,
     D2,
-    K1_CASCADE,
-    K2_CASCADE,
     L1,
     L2,
     OBSTACLE_RADIUS,
@@ -32,7 +30,7 @@ from safe_envs.tractor_trailer import (
     ttr_spec,
     turn_course,
 )
-from safe_envs.tractor_trailer.safety_model import state_set_barriers
+from safe_envs.tractor_trailer.safety_model import ANY_POLICY, state_set_barriers
 from shields import CBFShield, RecordSafetyStatistics
 
 
@@ -85,7 +83,8 @@ def test_lie_derivatives_match_finite_differences_along_plant_trajectories(seed)
 
 def test_decoupling_matrix_structure_multi():
     """T §4.5: tractor rows see J and ω1 only, trailer rows see ω2 only (rank 2)."""
-    sm = ttr_safety_model("multi", 8)
+    assert ttr_safety_model("multi", 8).relative_degrees == (3,) * 8 + (2,) * 8  # the thesis's model
+    sm = ttr_safety_model("multi", 8, **ANY_POLICY)  # the env's
     assert sm.relative_degrees == (3,) * 8 + (2,) * 8 + (2, 2) + (1,) * 6 + (2, 2)
     assert sm.barrier_names[16:] == tuple(b.name for b in state_set_barriers())
     rng = np.random.default_rng(5)
@@ -117,7 +116,7 @@ def test_ssttr_structure_spec_model_vs_five_state_model():
 
 
 def test_cascade_gains_and_ecbf_option():
-    sm = ttr_safety_model("multi", 2, tractor_gains=K1_CASCADE, trailer_gains=K2_CASCADE)
+    sm = ttr_safety_model("multi", 2)
     assert sm.barriers[0].ecbf_gains == pytest.approx((4.0, 8.0, 5.0))  # (s+1)(s+2)^2
     assert sm.barriers[2].ecbf_gains == pytest.approx((16.0, 8.0))  # (s+4)^2
     with pytest.raises(ValueError, match="poles"):
@@ -354,7 +353,7 @@ def test_short_shielded_run_in_the_turn_has_no_collision():
 def test_state_set_barrier_derivatives_match_finite_differences():
     """The ten state-set barriers: derived relative degree and h^(r) against finite differences."""
     rng = np.random.default_rng(7)
-    sm = ttr_safety_model("multi", 1)
+    sm = ttr_safety_model("multi", 1, **ANY_POLICY)
     p = np.array([30.0, 30.0])
     d = 2e-3
     for _ in range(3):
@@ -406,8 +405,8 @@ def test_deadlock_fires_on_a_stall_and_not_on_a_normal_run():
 
 
 def test_qp_weights_steer_by_default_and_the_thesis_weighting_on_request():
-    steer = ttr_safety_model("multi", 1, normalized=True)
-    thesis = ttr_safety_model("multi", 1, normalized=True, qp_weights="thesis")
+    steer = ttr_safety_model("multi", 1, normalized=True, **ANY_POLICY)
+    thesis = ttr_safety_model("multi", 1, normalized=True)
     np.testing.assert_allclose(thesis.input_weights, [6.25, 2.25, 0.25])  # identity in physical units
     np.testing.assert_allclose(steer.input_weights, [16 * 6.25, 2.25, 0.25])
     assert ttr_safety_model("single", 1, normalized=True).input_weights is not None
