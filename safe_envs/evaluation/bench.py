@@ -8,8 +8,10 @@ Problems:
   2; ``docs/envs/suspension.md``), states from shielded ``max``-policy episodes over the bump;
 * ``quadrotor`` — QuadrotorVIO-v0's safety model (2 inputs, the superellipse ECBF of relative degree 2, Q eq. 1;
   ``docs/envs/quadrotor.md``), states from a shielded ``max``-policy flight;
-* ``ttr16`` — the multi-steering tractor-trailer's safety model
+* ``ttr16`` — the multi-steering tractor-trailer's safety model of the thesis, 8 obstacles
   (:func:`safe_envs.tractor_trailer.ttr_safety_model`, T eq. 4.41 and 4.44; ``docs/envs/tractor_trailer.md``)
+* ``ttr26`` — the env's any-policy MSTTR model on the same states: the 16 obstacle rows in metres plus
+  the ten state-set rows, normalised actions and the env's QP weights (the cost of the extra barriers)
   with 8 obstacles: 8 states, 3 inputs, 8 × (tractor barrier, relative degree 3 + trailer barrier,
   relative degree 2) = 16 rows, random states near the obstacles.
 
@@ -41,15 +43,30 @@ from safe_envs.evaluation.config import option
 from safe_envs.evaluation.io import write_json
 from safe_envs.evaluation.summary import Column, format_table
 from safe_envs.tractor_trailer import ttr_safety_model
+from safe_envs.tractor_trailer.safety_model import ANY_POLICY
 from shields import CBFShield, QPFilter, SafetyModel, VectorCBFShield, available_solvers, get_safety_model
 from shields.batch import solve_batch
 
-__all__ = ["BenchConfig", "bench_problem", "bench_vector", "env_states", "run", "ttr16_model"]
+__all__ = [
+    "BenchConfig",
+    "bench_problem",
+    "bench_vector",
+    "env_states",
+    "run",
+    "ttr16_model",
+    "ttr26_model",
+]
 
 
 def ttr16_model() -> SafetyModel:
     """The MSTTR safety model with 8 obstacles (16 barriers; cached by ``ttr_safety_model``)."""
     return ttr_safety_model("multi", n_obstacles=8)
+
+
+def ttr26_model() -> SafetyModel:
+    """The env's any-policy MSTTR safety model with 8 obstacles (16 obstacle and 10 state-set barriers,
+    normalised actions; :data:`~safe_envs.tractor_trailer.safety_model.ANY_POLICY`)."""
+    return ttr_safety_model("multi", n_obstacles=8, normalized=True, **ANY_POLICY)
 
 
 class _StateEnv(gym.Env):
@@ -138,17 +155,19 @@ def time_calls(fn: Callable[[int], object], n: int, repeats: int = 1) -> list[fl
 
 
 def cvxpy_reference(
-    m: int, k: int, lo: np.ndarray, hi: np.ndarray
+    m: int, k: int, lo: np.ndarray, hi: np.ndarray, weights: np.ndarray | None = None
 ) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray | None]:
-    """The reference ``(A, b, u_req) ↦ argmin ‖u − u_req‖² s.t. A u ≤ b, lo ≤ u ≤ hi`` (``None`` if
-    infeasible): one cvxpy problem with ``Parameter`` s, re-solved by OSQP with polishing."""
+    """The reference ``(A, b, u_req) ↦ argmin ‖u − u_req‖²_W s.t. A u ≤ b, lo ≤ u ≤ hi`` (``None`` if
+    infeasible; ``W = diag(weights)``, identity by default): one cvxpy problem with ``Parameter`` s,
+    re-solved by OSQP with polishing."""
     import cvxpy as cp
 
     u = cp.Variable(m)
     A = cp.Parameter((k, m))
     b = cp.Parameter(k)
     ur = cp.Parameter(m)
-    prob = cp.Problem(cp.Minimize(cp.sum_squares(u - ur)), [A @ u <= b, u >= lo, u <= hi])
+    sw = np.ones(m) if weights is None else np.sqrt(np.asarray(weights, dtype=float))
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(cp.multiply(sw, u - ur))), [A @ u <= b, u >= lo, u <= hi])
     # OSQP with solution polishing: exact on the active set (Clarabel's interior point stops ~5e-6
     # short of a bound here even at tight tolerances)
 
@@ -169,7 +188,7 @@ def bench_problem(
     env = CBFShield(_StateEnv(model))
     nb, m = model.n_barriers, model.input_dim
     lo, hi = env.filter.u_low, env.filter.u_high
-    ref = cvxpy_reference(m, nb, lo, hi)
+    ref = cvxpy_reference(m, nb, lo, hi, model.input_weights)
 
     def ours(i: int) -> tuple[np.ndarray, dict[str, Any]]:
         env._info = {"state_estimate": X[i], "safety_params": P[i]}
@@ -339,6 +358,7 @@ def run(cfg: BenchConfig | None = None) -> dict[str, Any]:
             bench_problem("suspension", susp_model, Xs, Ps, Us, steps),
             bench_problem("quadrotor", quad_model, Xq, Pq, Uq, steps),
             bench_problem("ttr16", ttr16_model(), Xt, Pt, Ut, steps),
+            bench_problem("ttr26", ttr26_model(), Xt, Pt, Ut / ttr16_model().u_high, steps),
         ],
         "vector": bench_vector("acc", acc_model, Xa, Pa, Ua, use_env=True)
         + bench_vector("ttr16", ttr16_model(), Xt, Pt, Ut, sizes=(1, 64) if cfg.quick else (1, 64, 1024)),

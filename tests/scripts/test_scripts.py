@@ -45,6 +45,7 @@ def test_bench_quick_agrees_with_reference(tmp_path, capsys):
         ("suspension", 2),
         ("quadrotor", 1),
         ("ttr16", 16),
+        ("ttr26", 26),
     ]
     assert "ttr16" in capsys.readouterr().out
     assert bench.BenchConfig(quick=True).steps == 3000
