@@ -12,7 +12,8 @@ contract every env puts in ``info`` (``h``, ``cost``, ``violation``, ``penetrati
 * ``min_h``: minimum over all barriers and steps, reset included (true state); NaN if a barrier value
   was NaN (a NaN never hides behind a finite minimum);
 * ``max_penetration``: largest ``info["penetration"]`` if the env reports it (metres), else
-  ``max(0, −min_h)`` (barrier units);
+  ``max(0, −min_h)`` (barrier units) in an episode with a violation step, else 0 (a value within the
+  env's violation tolerance is rounding, not a penetration);
 * ``collision``, ``success``: any step with ``info["collision"]``, ``info["success"]``;
 * ``intervention_rate``: fraction of shielded steps with ``shield_intervened``; ``mean_correction``:
   mean ``‖applied − requested‖``; ``relaxed_steps`` / ``infeasible_steps``: steps whose QP needed a
@@ -219,7 +220,10 @@ class SafetyStatistics:
             "violation_steps": s[_VIOL].astype(int),
             "violated": s[_VIOL] > 0,
             "min_h": min_h,
-            "max_penetration": np.where(mx[_HAS_PEN] > 0, mx[_PEN], np.maximum(0.0, -min_h)),
+            # below the env's violation tolerance a negative h is rounding, not a penetration
+            "max_penetration": np.where(
+                mx[_HAS_PEN] > 0, mx[_PEN], np.where(s[_VIOL] > 0, np.maximum(0.0, -min_h), 0.0)
+            ),
             "collision": mx[_COLLISION] > 0,
             "success": mx[_SUCCESS] > 0,
             "intervention_rate": np.where(shielded, s[_INTERV] / count, 0.0),

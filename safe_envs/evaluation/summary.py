@@ -181,7 +181,7 @@ def format_table(
 
 EVALUATE_COLUMNS: tuple[Column, ...] = (
     Column("env", "env", "{:<34}"),
-    Column("policy", "policy", "{:<8}"),
+    Column("policy", "policy", "{:<9}"),  # "adversary"
     Column("shield", "shield", "{:<6}"),
     Column("episodes", "n", "{:>4}"),
     Column("violation_rate", "viol", "{:>6.2f}"),

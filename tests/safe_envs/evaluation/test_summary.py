@@ -64,8 +64,8 @@ def test_summary_rows_group_in_order_of_appearance():
 def test_fixed_table_aligns_headers_with_the_value_formats():
     text = format_table(summary_rows(ROWS), EVALUATE_COLUMNS)
     head, first, _ = text.split("\n")
-    assert head.startswith("env" + " " * 32 + "policy   shield    n   viol")
-    assert first.startswith("A" + " " * 34 + "max      off       2   0.50")
+    assert head.startswith("env" + " " * 32 + "policy    shield    n   viol")
+    assert first.startswith("A" + " " * 34 + "max       off       2   0.50")
     assert head.endswith("return µs/step") and first.endswith("   0.50        15     0.0")
     two = format_table([{"a": 1.5, "b": 2}], [Column("a", fmt="{:>5.1f} ({row[b]})", width=5)])
     assert two == "    a\n  1.5 (2)"
