@@ -10,6 +10,7 @@ a plot of ``h`` and ``u`` over one episode (``<env>_trace.png``) and, where the 
 Example::
 
     safe-envs-evaluate --envs safe_envs/ACC-v0 --seeds 10 --out results/acc
+    safe-envs-evaluate --seeds 100 --backend ray          # Ray tasks (docs/howto/ray.md)
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from safe_envs.evaluation.config import option, parse_config
 from safe_envs.evaluation.io import write_csv, write_json
 from safe_envs.evaluation.plots import plot_trace, save_frame
 from safe_envs.evaluation.policies import DEFAULT_POLICIES, POLICIES, make_policy
-from safe_envs.evaluation.runner import make_run_env, run_grid
+from safe_envs.evaluation.runner import BACKENDS, make_run_env, run_grid
 from safe_envs.evaluation.summary import EVALUATE_COLUMNS, format_table, summary_rows
 from shields import get_safety_model
 
@@ -53,6 +54,11 @@ class EvalConfig:
     )
     out: str | None = option(None, "directory for CSV/JSON and plots")
     progress: bool = option(True, "show a progress bar")
+    # distributed evaluation (docs/howto/ray.md): one block, read by evaluate()'s run_grid call
+    backend: str = option("serial", "where episodes run: this process, or Ray tasks", choices=BACKENDS)
+    ray_address: str | None = option(
+        None, "Ray cluster to connect to (default: RAY_ADDRESS, else a local instance); needs --backend ray"
+    )
 
     def __post_init__(self) -> None:
         for name in ("envs", "policies", "shield"):
@@ -72,6 +78,10 @@ class EvalConfig:
             raise ValueError(f"seeds must be >= 1, got {self.seeds}")
         if not isinstance(self.env_kwargs, dict):
             raise TypeError(f"env_kwargs must be a dict, got {self.env_kwargs!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.ray_address is not None and self.backend != "ray":
+            raise ValueError(f"ray_address={self.ray_address!r} needs backend 'ray', got {self.backend!r}")
 
 
 def evaluate(cfg: EvalConfig) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
@@ -80,7 +90,16 @@ def evaluate(cfg: EvalConfig) -> tuple[list[dict[str, Any]], list[dict[str, Any]
     plot_policy = "max" if "max" in cfg.policies else cfg.policies[0]
     record = [(e, plot_policy, s, cfg.seed0) for e in cfg.envs for s in cfg.shield] if cfg.out else []
     grid = run_grid(
-        cfg.envs, cfg.policies, cfg.shield, seeds, cfg.solver, cfg.env_kwargs, record, cfg.progress
+        cfg.envs,
+        cfg.policies,
+        cfg.shield,
+        seeds,
+        cfg.solver,
+        cfg.env_kwargs,
+        record,
+        cfg.progress,
+        backend=cfg.backend,
+        ray_address=cfg.ray_address,
     )
     summary = summary_rows(grid.rows, ("env", "policy", "shield"))
     if cfg.out is not None:

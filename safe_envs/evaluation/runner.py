@@ -5,7 +5,8 @@
 * :func:`run_episode` — one seeded episode of a policy; returns an :class:`EpisodeResult` with the
   episode statistics and, on request, every step's info and requested action.
 * :func:`run_grid` — every combination of env ids, policies, shield off/on and seeds, with a tqdm
-  progress bar; one row per episode.
+  progress bar; one row per episode; in this process (:func:`run_episodes`) or, with ``backend="ray"``,
+  as Ray tasks (:mod:`safe_envs.evaluation.distributed`, ``docs/howto/ray.md``).
 * :func:`episode_stats` — the one place that knows under which ``info`` key the safety statistics
   wrapper writes its per-episode aggregates (:data:`STATS_KEY`; ``docs/shields.md``).
 """
@@ -24,13 +25,17 @@ from safe_envs.evaluation.policies import Policy, make_policy
 from shields import DEFAULT_STATS_KEY, CBFShield, RecordSafetyStatistics
 
 __all__ = [
+    "BACKENDS",
     "STATS_KEY",
     "EpisodeResult",
     "GridResult",
+    "Run",
     "Trace",
     "episode_stats",
+    "grid_runs",
     "make_run_env",
     "run_episode",
+    "run_episodes",
     "run_grid",
 ]
 
@@ -187,29 +192,41 @@ class GridResult:
     recorded: dict[tuple[str, str, str, int], EpisodeResult]
 
 
-def run_grid(
-    envs: Sequence[str],
-    policies: Sequence[str],
-    shields: Sequence[str] = ("off", "on"),
-    seeds: Sequence[int] = tuple(range(10)),
-    solver: str = "auto",
-    env_kwargs: dict[str, Any] | None = None,
-    record: Sequence[tuple[str, str, str, int]] = (),
-    progress: bool = True,
-) -> GridResult:
-    """Every combination env × policy × shield × seed, in that nesting order, one episode each.
+Run = tuple[str, str, str, int]
+"""One episode of the grid: ``(env id, policy, shield "off"/"on", seed)``."""
 
-    One env (stack of :func:`make_run_env`) per ``(env, shield)`` is reused across policies and seeds;
-    each episode is reset with its seed. ``record`` lists the ``(env, policy, shield, seed)`` episodes
-    to keep whole (``record=True``).
-    """
+BACKENDS = ("serial", "ray")
+"""Where :func:`run_grid` runs its episodes: in this process, or as Ray tasks
+(:mod:`safe_envs.evaluation.distributed`)."""
+
+
+def grid_runs(
+    envs: Sequence[str], policies: Sequence[str], shields: Sequence[str], seeds: Sequence[int]
+) -> list[Run]:
+    """Every ``(env, policy, shield, seed)`` in the grid's nesting order (env outermost, seed innermost)."""
     bad = [s for s in shields if s not in ("on", "off")]
     if bad:
         raise ValueError(f"shields must be 'on' and/or 'off', got {bad}")
-    runs = [(e, p, s, k) for e in envs for p in policies for s in shields for k in seeds]
+    return [(e, p, s, int(k)) for e in envs for p in policies for s in shields for k in seeds]
+
+
+def run_episodes(
+    runs: Sequence[Run],
+    solver: str = "auto",
+    env_kwargs: dict[str, Any] | None = None,
+    record: Sequence[Run] = (),
+    progress: bool = False,
+) -> list[tuple[dict[str, Any], EpisodeResult | None]]:
+    """Run ``runs`` in order in this process: one ``(row, result)`` per run.
+
+    ``row`` is the :class:`GridResult` row (``env``, ``policy``, ``shield``, ``seed`` and the
+    :func:`episode_stats` keys); ``result`` is the whole :class:`EpisodeResult` for the runs in ``record``
+    (else ``None``). One env stack (:func:`make_run_env`) per ``(env, shield)`` is reused across policies and
+    seeds: each episode is reset with its seed, so a chunk of runs gives the rows the whole grid gives
+    for them (the serial and the Ray backend of :func:`run_grid` both call this).
+    """
     keep = set(record)
-    rows: list[dict[str, Any]] = []
-    recorded: dict[tuple[str, str, str, int], EpisodeResult] = {}
+    out: list[tuple[dict[str, Any], EpisodeResult | None]] = []
     stacks: dict[tuple[str, str], gym.Env] = {}
     try:
         for run in tqdm(runs, desc="episodes", disable=not progress):
@@ -219,10 +236,55 @@ def run_grid(
             result = run_episode(stacks[env_id, shield], policy, seed, record=run in keep)
             if result.stats is None:  # pragma: no cover - make_run_env always records
                 raise RuntimeError(f"no episode statistics in info[{STATS_KEY!r}] for {run}")
-            if run in keep:
-                recorded[run] = result
-            rows.append({"env": env_id, "policy": policy, "shield": shield, "seed": seed, **result.stats})
+            row = {"env": env_id, "policy": policy, "shield": shield, "seed": seed, **result.stats}
+            out.append((row, result if run in keep else None))
     finally:
         for env in stacks.values():
             env.close()
-    return GridResult(rows, recorded)
+    return out
+
+
+def run_grid(
+    envs: Sequence[str],
+    policies: Sequence[str],
+    shields: Sequence[str] = ("off", "on"),
+    seeds: Sequence[int] = tuple(range(10)),
+    solver: str = "auto",
+    env_kwargs: dict[str, Any] | None = None,
+    record: Sequence[Run] = (),
+    progress: bool = True,
+    backend: str = "serial",
+    ray_address: str | None = None,
+    chunk_size: int | None = None,
+) -> GridResult:
+    """Every combination env × policy × shield × seed, in that nesting order, one episode each.
+
+    Each episode is reset with its seed (env and policy), so the rows depend on the grid only, not on
+    where or in which order the episodes run. ``record`` lists the ``(env, policy, shield, seed)``
+    episodes to keep whole (``record=True``).
+
+    Args:
+        backend: ``"serial"`` (this process; one env stack per ``(env, shield)``, reused) or ``"ray"``
+            (chunks of ``chunk_size`` episodes of one cell as Ray tasks, needs the ``ray`` extra;
+            :func:`safe_envs.evaluation.distributed.run_grid_ray`). Both give the same rows in the same
+            order (except the wall-clock entries ``t`` and ``mean_solve_time_s``).
+        ray_address: with ``backend="ray"``: the cluster to connect to (``ray.init(address=...)``); ``None``
+            uses ``RAY_ADDRESS`` or starts a local instance.
+        chunk_size: with ``backend="ray"``: episodes per task (``None``: about four tasks per CPU).
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if backend == "serial" and (ray_address is not None or chunk_size is not None):
+        raise ValueError(
+            f"ray_address and chunk_size need backend='ray', got ray_address={ray_address!r}, "
+            f"chunk_size={chunk_size!r} with backend='serial'"
+        )
+    runs = grid_runs(envs, policies, shields, seeds)
+    if backend == "ray":
+        from safe_envs.evaluation.distributed import run_grid_ray
+
+        pairs = run_grid_ray(runs, solver, env_kwargs, record, progress, ray_address, chunk_size)
+    else:
+        pairs = run_episodes(runs, solver, env_kwargs, record, progress)
+    recorded = {run: res for run, (_, res) in zip(runs, pairs, strict=True) if res is not None}
+    return GridResult([row for row, _ in pairs], recorded)
