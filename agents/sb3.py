@@ -1,0 +1,276 @@
+"""A Gymnasium ``VectorEnv`` (shielded or not) as a stable-baselines3 ``VecEnv``: :class:`SB3VecEnv`.
+
+SB3 trains on its own ``VecEnv`` API (``reset() -> obs``, ``step_async``/``step_wait`` returning
+``(obs, rewards, dones, infos)`` with one info dict per sub-env); Gymnasium's vector envs return batched
+arrays and one info dict of arrays with ``_key`` masks. :class:`SB3VecEnv` converts one into the other, so
+PPO, SAC, … train on a batched, shielded env, e.g. ``VectorCBFShield(gym.make_vec(...))`` or a natively
+batched env (:mod:`safe_envs.core.vector`), with one batched shield solve per step (docs/howto/sb3_vector.md).
+
+Episode ends follow SB3's convention (that of ``DummyVecEnv`` over ``Monitor``-wrapped envs): a finished
+sub-env is reset **in the same step**, ``obs[i]`` is the new episode's first observation, and
+``infos[i]["terminal_observation"]`` the last one of the old; ``infos[i]["TimeLimit.truncated"]`` is
+``truncated and not terminated``. From the vector env's autoreset mode:
+
+* ``SAME_STEP`` (Gymnasium 1.x) and Gymnasium 0.29's vector envs already reset in the step: the finished
+  episode's observation and info are read from ``final_obs``/``final_info`` (0.29:
+  ``final_observation``/``final_info``), and the reset info goes to ``reset_infos[i]``;
+* ``NEXT_STEP`` (Gymnasium 1.x's default) resets a finished sub-env on the *next* ``step`` call: the
+  adapter resets it at once instead, with ``reset(options={"reset_mask": done})``, which needs a vector
+  env that resets a subset without touching the others (:class:`gymnasium.vector.SyncVectorEnv`, the
+  natively batched envs): a :class:`gymnasium.vector.VectorWrapper` between the adapter and such an env
+  raises ``ValueError`` at construction unless it declares ``supports_reset_mask = True``, because a
+  wrapper that keeps per-step state (the shield's last estimates, the statistics' running episode)
+  would see a partial reset as a whole one. Shielded stacks therefore use ``SAME_STEP``.
+
+``info`` keys per sub-env: every key whose mask is set for that sub-env (nested dicts, such as
+``final_info`` or the safety statistics, converted recursively), the ``shield_*`` keys of
+:class:`shields.VectorCBFShield` included. For a finished sub-env, ``infos[i]`` is the finished
+step's info (keys a wrapper added outside the sub-envs, like ``shield_*``, are taken from the step).
+
+Seeding as SB3's: ``seed(s)`` makes the next ``reset`` use ``s, s + 1, …``; ``set_options`` likewise
+(Gymnasium's vector ``reset`` takes one options dict, so per-sub-env options must all be equal).
+``get_attr``/``set_attr``/``env_method`` reach the sub-envs of a ``SyncVectorEnv`` (any ``indices``);
+on any other vector env they act on the vector env itself (``get_attr`` returns its attribute once per
+index; ``env_method`` calls it once, on all sub-envs). ``render()`` tiles the frames of
+``VectorEnv.render()``.
+
+Requires the ``rl`` extra (``pip install 'safe-envs[rl]'``).
+
+Example:
+    >>> import gymnasium as gym
+    >>> import safe_envs
+    >>> from shields import VectorCBFShield
+    >>> venv = gym.make_vec("safe_envs/ACC-v0", num_envs=2, vectorization_mode="sync",
+    ...                     vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP})
+    >>> env = SB3VecEnv(VectorCBFShield(venv))
+    >>> env.seed(0)
+    [0, 1]
+    >>> env.reset().shape
+    (2, 3)
+    >>> obs, rewards, dones, infos = env.step(np.ones((2, 1), np.float32))
+    >>> infos[0]["shield_applied"].shape, bool(dones[0])
+    ((1,), False)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+try:
+    from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+except ImportError as exc:  # pragma: no cover - depends on the extra
+    raise ImportError("agents.sb3 needs stable-baselines3: pip install 'safe-envs[rl]'") from exc
+
+from shields._compat import GYMNASIUM_1
+
+__all__ = ["SB3VecEnv", "split_infos"]
+
+NEXT_STEP, SAME_STEP = "next_step", "same_step"
+
+
+def split_infos(infos: dict[str, Any], num_envs: int) -> list[dict[str, Any]]:
+    """Gymnasium's batched ``infos`` (arrays with ``_key`` masks) → one dict per sub-env.
+
+    A key without a mask counts as present in every sub-env; nested dicts are split recursively.
+
+    Example:
+        >>> split_infos({"h": np.array([1.0, 2.0]), "_h": np.array([True, False])}, 2)
+        [{'h': np.float64(1.0)}, {}]
+    """
+    out: list[dict[str, Any]] = [{} for _ in range(num_envs)]
+    for key, value in infos.items():
+        if key.startswith("_") and key[1:] in infos:
+            continue
+        mask = infos.get(f"_{key}")
+        parts = split_infos(value, num_envs) if isinstance(value, dict) else None
+        for i in range(num_envs):
+            if mask is not None and not mask[i]:
+                continue
+            out[i][key] = parts[i] if parts is not None else value[i]
+    return out
+
+
+def _autoreset_mode(env: gym.vector.VectorEnv) -> str:
+    if not GYMNASIUM_1:
+        return SAME_STEP  # 0.29: reset in the step, final_observation / final_info
+    mode = env.metadata.get("autoreset_mode", gym.vector.AutoresetMode.NEXT_STEP)
+    if mode == gym.vector.AutoresetMode.SAME_STEP:
+        return SAME_STEP
+    if mode == gym.vector.AutoresetMode.NEXT_STEP:
+        return NEXT_STEP
+    raise ValueError(
+        f"SB3VecEnv supports autoreset_mode NEXT_STEP or SAME_STEP, got {mode}; make the vector env with "
+        "vector_kwargs={'autoreset_mode': gym.vector.AutoresetMode.SAME_STEP}"
+    )
+
+
+def _check_partial_reset(env: gym.vector.VectorEnv) -> None:
+    layer: Any = env
+    while layer is not env.unwrapped:
+        if not getattr(layer, "supports_reset_mask", False):
+            raise ValueError(
+                f"SB3VecEnv: the vector env autoresets on the next step, so finished sub-envs are reset with "
+                f"reset(options={{'reset_mask': ...}}), but {type(layer).__name__} does not declare "
+                "supports_reset_mask = True (a wrapper with per-step state would take a partial reset for a "
+                "whole one); make the vector env with vector_kwargs={'autoreset_mode': "
+                "gym.vector.AutoresetMode.SAME_STEP}"
+            )
+        layer = layer.env
+
+
+class SB3VecEnv(VecEnv):
+    """SB3's ``VecEnv`` over a Gymnasium vector env (module docstring: autoreset, infos, seeding).
+
+    Args:
+        env: a ``gymnasium.vector.VectorEnv`` (possibly wrapped, e.g. in
+            :class:`shields.VectorCBFShield`); autoreset ``SAME_STEP`` or ``NEXT_STEP``.
+    """
+
+    def __init__(self, env: gym.vector.VectorEnv, **kwargs: Any) -> None:
+        if kwargs:
+            raise TypeError(f"SB3VecEnv got unexpected keyword arguments {sorted(kwargs)}")
+        if not isinstance(env, gym.vector.VectorEnv):
+            raise TypeError(f"env must be a gymnasium.vector.VectorEnv, got {type(env).__name__}")
+        self.venv = env
+        self.mode = _autoreset_mode(env)
+        if self.mode == NEXT_STEP:
+            _check_partial_reset(env)
+        self._subenvs: list[gym.Env] | None = getattr(env.unwrapped, "envs", None)
+        super().__init__(env.num_envs, env.single_observation_space, env.single_action_space)
+        self._actions: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ reset / step
+    def _reset_kwargs(self) -> dict[str, Any]:
+        kwargs: dict[str, Any] = {}
+        if any(s is not None for s in self._seeds):
+            kwargs["seed"] = list(self._seeds)
+        if any(self._options):
+            first = self._options[0]
+            if any(o != first for o in self._options):
+                raise ValueError(
+                    "SB3VecEnv: a Gymnasium vector reset takes one options dict for all sub-envs, got "
+                    f"different ones {self._options}"
+                )
+            kwargs["options"] = dict(first)
+        return kwargs
+
+    def reset(self) -> np.ndarray:
+        obs, infos = self.venv.reset(**self._reset_kwargs())
+        self.reset_infos = split_infos(infos, self.num_envs)
+        self._reset_seeds()
+        self._reset_options()
+        return np.asarray(obs).copy()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self) -> VecEnvStepReturn:
+        if self._actions is None:
+            raise RuntimeError("SB3VecEnv.step_wait() called without step_async()")
+        actions, self._actions = self._actions, None
+        obs, rewards, terminated, truncated, infos = self.venv.step(actions)
+        obs = np.array(obs, copy=True)
+        terminated, truncated = np.asarray(terminated, bool), np.asarray(truncated, bool)
+        dones = terminated | truncated
+        per_env = split_infos(infos, self.num_envs)
+        if dones.any():
+            if self.mode == SAME_STEP:
+                per_env = self._same_step(per_env, dones)
+            else:
+                per_env = self._reset_now(obs, per_env, dones)
+        for i in range(self.num_envs):
+            per_env[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+        return obs, np.asarray(rewards, dtype=np.float32), dones, per_env
+
+    def _same_step(self, per_env: list[dict[str, Any]], dones: np.ndarray) -> list[dict[str, Any]]:
+        obs_key = "final_obs" if GYMNASIUM_1 else "final_observation"
+        for i in np.flatnonzero(dones):
+            top = per_env[i]
+            final = dict(top.pop("final_info", {}))
+            terminal = top.pop(obs_key)
+            for key in (obs_key, "final_info"):
+                top.pop(f"_{key}", None)
+            self.reset_infos[i] = {k: v for k, v in top.items() if k in final}
+            final.update({k: v for k, v in top.items() if k not in final})  # keys added outside the sub-envs
+            final["terminal_observation"] = np.asarray(terminal)
+            per_env[i] = final
+        return per_env
+
+    def _reset_now(
+        self, obs: np.ndarray, per_env: list[dict[str, Any]], dones: np.ndarray
+    ) -> list[dict[str, Any]]:
+        reset_obs, reset_infos = self.venv.reset(options={"reset_mask": dones.copy()})
+        split = split_infos(reset_infos, self.num_envs)
+        for i in np.flatnonzero(dones):
+            per_env[i]["terminal_observation"] = obs[i].copy()
+            obs[i] = reset_obs[i]
+            self.reset_infos[i] = split[i]
+        return per_env
+
+    def close(self) -> None:
+        self.venv.close()
+
+    # ------------------------------------------------------------------ attributes and methods
+    def _targets(self, indices: VecEnvIndices) -> list[int]:
+        return list(self._get_indices(indices))
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        targets = self._targets(indices)
+        if self._subenvs is not None:
+            return [self._subenvs[i].get_wrapper_attr(attr_name) for i in targets]
+        value = getattr(self.venv, attr_name)
+        return [value for _ in targets]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        targets = self._targets(indices)
+        if self._subenvs is not None:
+            for i in targets:
+                self._subenvs[i].set_wrapper_attr(attr_name, value)
+            return
+        if len(targets) != self.num_envs:
+            raise ValueError(
+                f"set_attr on a {type(self.venv.unwrapped).__name__} sets the batched env's attribute; "
+                f"indices must be all sub-envs, got {targets}"
+            )
+        setattr(self.venv, attr_name, value)
+
+    def env_method(
+        self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
+    ) -> list[Any]:
+        targets = self._targets(indices)
+        if self._subenvs is not None:
+            return [
+                self._subenvs[i].get_wrapper_attr(method_name)(*method_args, **method_kwargs) for i in targets
+            ]
+        if len(targets) != self.num_envs:
+            raise ValueError(
+                f"env_method on a {type(self.venv.unwrapped).__name__} calls the batched env once; indices "
+                f"must be all sub-envs, got {targets}"
+            )
+        result = getattr(self.venv, method_name)(*method_args, **method_kwargs)
+        return [result for _ in targets]
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        targets = self._targets(indices)
+        if self._subenvs is None:
+            return [False for _ in targets]
+        from stable_baselines3.common.env_util import is_wrapped
+
+        return [is_wrapped(self._subenvs[i], wrapper_class) for i in targets]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        frames = self.venv.render()
+        if frames is None:
+            return [None for _ in range(self.num_envs)]
+        return list(_as_frames(frames))
+
+
+def _as_frames(frames: Any) -> Iterable[np.ndarray]:
+    array = np.asarray(frames) if not isinstance(frames, list | tuple) else None
+    if array is not None and array.ndim == 4:  # a batched env's (N, H, W, 3)
+        return list(array)
+    return [np.asarray(f) for f in frames]

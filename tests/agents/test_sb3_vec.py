@@ -1,0 +1,128 @@
+"""SB3VecEnv: episode ends and terminal observations as DummyVecEnv over Monitor; PPO trains on it."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+if not hasattr(gym.vector, "AutoresetMode"):  # pragma: no cover - gymnasium 0.29
+    pytest.skip("SB3 >= 2.3 needs gymnasium 1.x; the 0.29 path is the SAME_STEP one", allow_module_level=True)
+
+from stable_baselines3 import PPO
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+import safe_envs  # noqa: F401
+from agents.sb3 import SB3VecEnv, split_infos
+from shields import CBFShield, VectorCBFShield, VectorRecordSafetyStatistics
+
+ACC = "safe_envs/ACC-v0"
+KW = {"dt": 0.2, "duration_s": 3.0, "randomize_start": True}  # 15-step episodes: several ends per run
+N = 3
+SAME, NEXT = gym.vector.AutoresetMode.SAME_STEP, gym.vector.AutoresetMode.NEXT_STEP
+
+
+def _vec(mode, n=N):
+    return gym.make_vec(
+        ACC, num_envs=n, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode}, **KW
+    )
+
+
+def _dummy(shield: bool):
+    def make():
+        env = gym.make(ACC, **KW)
+        return Monitor(CBFShield(env) if shield else env)
+
+    return DummyVecEnv([make] * N)
+
+
+def _compare(adapter, reference, steps=40, atol=0.0):
+    adapter.seed(7)
+    reference.seed(7)
+    np.testing.assert_allclose(adapter.reset(), reference.reset(), atol=atol, rtol=0)
+    rng = np.random.default_rng(0)
+    ends = 0
+    for _ in range(steps):
+        actions = rng.uniform(-1, 1, (N, 1)).astype(np.float32)
+        actions[0] = 1.0  # full throttle: the shield must act
+        obs_a, rew_a, done_a, infos_a = adapter.step(actions)
+        obs_r, rew_r, done_r, infos_r = reference.step(actions)
+        np.testing.assert_array_equal(done_a, done_r)
+        np.testing.assert_allclose(obs_a, obs_r, atol=atol, rtol=0)
+        np.testing.assert_allclose(rew_a, rew_r, atol=max(atol, 1e-6), rtol=0)
+        for ia, ir in zip(infos_a, infos_r, strict=True):
+            assert ia["TimeLimit.truncated"] == ir["TimeLimit.truncated"]
+            assert ("terminal_observation" in ia) == ("terminal_observation" in ir)
+            if "terminal_observation" in ir:
+                ends += 1
+                np.testing.assert_allclose(ia["terminal_observation"], ir["terminal_observation"], atol=atol)
+            np.testing.assert_allclose(ia["h"], ir["h"], atol=max(atol, 1e-9))
+            if "shield_applied" in ir:
+                np.testing.assert_allclose(ia["shield_applied"], ir["shield_applied"], atol=atol)
+        for ra, rr in zip(adapter.reset_infos, reference.reset_infos, strict=True):
+            assert ra.keys() >= {"h", "state_estimate"}
+            np.testing.assert_allclose(ra["state_estimate"], rr["state_estimate"], atol=atol)
+    assert ends >= 2 * N  # episodes really ended (15 steps each)
+    return ends
+
+
+def test_next_step_vector_env_matches_dummy_vec_env_of_monitors_exactly():
+    _compare(SB3VecEnv(_vec(NEXT)), _dummy(shield=False))
+
+
+def test_shielded_same_step_vector_env_matches_shielded_monitors():
+    adapter = SB3VecEnv(VectorCBFShield(_vec(SAME)))
+    _compare(adapter, _dummy(shield=True), atol=1e-5)  # batched vs single QP solves (tests/shields)
+
+
+def test_stateful_wrapper_over_next_step_env_is_refused():
+    with pytest.raises(ValueError, match="supports_reset_mask"):
+        SB3VecEnv(VectorRecordSafetyStatistics(VectorCBFShield(_vec(NEXT))))
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        SB3VecEnv(_vec(gym.vector.AutoresetMode.DISABLED))
+    with pytest.raises(TypeError, match="VectorEnv"):
+        SB3VecEnv(gym.make(ACC))
+
+
+def test_attributes_methods_and_options():
+    env = SB3VecEnv(VectorCBFShield(_vec(SAME)))
+    assert env.get_attr("dt") == [0.2] * N
+    env.set_attr("goal_speed_test", 1.5, indices=[1])
+    assert env.get_attr("goal_speed_test", indices=1) == [1.5]
+    assert len(env.env_method("nominal_policy", np.zeros(3), indices=[0, 2])) == 2
+    assert env.env_is_wrapped(gym.wrappers.PassiveEnvChecker) == [True] * N
+    env.set_options([{}, {}, {"x": 1}])
+    with pytest.raises(ValueError, match="one options dict"):
+        env.reset()
+
+
+def test_split_infos_keeps_masks_and_nesting():
+    infos = {
+        "h": np.array([1.0, 2.0]),
+        "_h": np.array([True, True]),
+        "final_info": {"r": np.array([0.0, 3.0]), "_r": np.array([False, True])},
+        "_final_info": np.array([False, True]),
+    }
+    assert split_infos(infos, 2) == [{"h": 1.0}, {"h": 2.0, "final_info": {"r": 3.0}}]
+
+
+def test_ppo_trains_on_a_shielded_vector_env():
+    env = SB3VecEnv(VectorCBFShield(_vec(SAME, n=4)))
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    seen = {"ends": 0}
+
+    class Count(BaseCallback):
+        def _on_step(self):
+            for info in self.locals["infos"]:
+                seen["ends"] += "terminal_observation" in info
+                assert "shield_applied" in info
+            return True
+
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=256, callback=Count())
+    assert model.num_timesteps == 256
+    assert seen["ends"] == 4 * (64 // 15)  # every sub-env's 15-step episodes, reset in the step
+    assert np.all(np.isfinite(model.rollout_buffer.returns))
