@@ -26,7 +26,10 @@ ENV_IDS: dict[str, dict] = {
     "safe_envs/ActiveSuspension-v0": {"entry_point": "safe_envs.suspension:ActiveSuspensionEnv"},
     "safe_envs/ACCSwitching-v0": {"entry_point": "safe_envs.acc:ACCSwitchingEnv"},
     "safe_envs/ACCHighway-v0": {"entry_point": "safe_envs.acc:ACCHighwayEnv"},
-    "safe_envs/QuadrotorVIO-v0": {"entry_point": "safe_envs.quadrotor:QuadrotorVIOEnv"},
+    "safe_envs/QuadrotorVIO-v0": {
+        "entry_point": "safe_envs.quadrotor:QuadrotorVIOEnv",
+        "vector_entry_point": "safe_envs.quadrotor.vector:QuadrotorVIOVectorEnv",  # natively batched
+    },
     # one entry per id, no max_episode_steps: the env's duration_s is the one time limit
     # (docs/howto/add_env.md)
 }

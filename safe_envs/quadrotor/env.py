@@ -18,6 +18,7 @@ from safe_envs.quadrotor.model import (
     U_MAX,
     advance_plant,
     quad_safety_model,
+    random_pair,
     signed_distance_superellipse,
 )
 from safe_envs.quadrotor.params import FLAT_PARAMS, QuadrotorVIOParams
@@ -258,14 +259,7 @@ class QuadrotorVIOEnv(SafeEnv):
         self._goal_dist = self._prev_goal_dist = float(np.linalg.norm(self._p - self._goal))
 
     def _random_pair(self) -> tuple[np.ndarray, np.ndarray]:
-        rng = self.np_random
-        th = rng.uniform(0.0, 2 * math.pi)
-        d = np.array([math.cos(th), math.sin(th)])
-        n = np.array([-d[1], d[0]])
-        start = self.obstacle + rng.uniform(4.0, 6.0) * d
-        lateral = rng.uniform(0.3, 0.9) * (1.0 if rng.random() < 0.5 else -1.0)
-        goal = self.obstacle - rng.uniform(4.0, 6.0) * d + lateral * n
-        return start, goal
+        return random_pair(self.np_random, self.obstacle)
 
     def _injected_jumps(self, inject: Any) -> list[tuple[int, np.ndarray]]:
         injected = []

@@ -23,6 +23,7 @@ __all__ = [
     "U_MAX",
     "advance_plant",
     "quad_safety_model",
+    "random_pair",
     "signed_distance_superellipse",
 ]
 
@@ -108,6 +109,22 @@ def quad_safety_model(
 
     bar = Barrier("superellipsoid", h, list(gains), form="ecbf", relative_degree=2, units="1")
     return SafetyModel(model, [bar], name="quad_vio")
+
+
+def random_pair(rng: np.random.Generator, obstacle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A seeded start/goal pair whose straight path crosses the obstacle (m; four draws from ``rng``).
+
+    Start at 4–6 m from the obstacle centre in a uniform direction, goal opposite at 4–6 m with a lateral
+    offset of 0.3–0.9 m to either side (keeps most pairs out of the flat-face deadlock of :data:`TRIALS`).
+    Shared by the single env and the batched one (:mod:`safe_envs.quadrotor.vector`).
+    """
+    th = rng.uniform(0.0, 2 * math.pi)
+    d = np.array([math.cos(th), math.sin(th)])
+    n = np.array([-d[1], d[0]])
+    start = obstacle + rng.uniform(4.0, 6.0) * d
+    lateral = rng.uniform(0.3, 0.9) * (1.0 if rng.random() < 0.5 else -1.0)
+    goal = obstacle - rng.uniform(4.0, 6.0) * d + lateral * n
+    return start, goal
 
 
 def signed_distance_superellipse(

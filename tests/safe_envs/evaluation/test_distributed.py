@@ -60,7 +60,9 @@ def test_missing_ray_names_the_extra(monkeypatch):
     with pytest.raises(ImportError, match=r"safe-envs\[ray\]"):
         import_ray()
     with pytest.raises(ImportError, match=r"safe-envs\[ray\]"):
-        run_grid([ACC], ["zero"], ("off",), [0], env_kwargs={"duration_s": 0.1}, backend="ray", progress=False)
+        run_grid(
+            [ACC], ["zero"], ("off",), [0], env_kwargs={"duration_s": 0.1}, backend="ray", progress=False
+        )
 
 
 def test_backend_arguments_are_checked():

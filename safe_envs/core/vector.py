@@ -1,0 +1,358 @@
+"""The template of a natively batched env: :class:`BatchedSafeEnv`, numpy over the batch.
+
+A ``gymnasium.vector.VectorEnv`` that holds the state of all ``N`` sub-envs in arrays and advances them
+in one vectorised call per step, instead of ``N`` Python envs in a ``SyncVectorEnv``. It is the batched
+twin of :class:`~safe_envs.core.env.SafeEnv` and keeps its contract sub-env by sub-env: a
+``BatchedSafeEnv`` reset with ``seed=[s_0, …, s_{N-1}]`` gives, step by step, what ``N`` single envs reset
+with those seeds give in a ``SyncVectorEnv`` (observations, rewards, terminations, truncations, the
+``info`` arrays and their ``_key`` masks), up to rounding in the last bits where a vectorised numpy
+function replaces a scalar one (``tests/safe_envs/test_vector_native.py`` checks 1e-12).
+
+What the template owns, per step:
+
+1. action validation for the whole batch (shape ``(N, m)``, real, finite, within the box; as
+   :func:`~safe_envs.core.validation.check_action` row by row);
+2. autoreset as Gymnasium 1.x's vector envs (``metadata["autoreset_mode"]``): ``NEXT_STEP`` (default) —
+   a sub-env that finished in the last step is reset by this one, its action ignored, reward 0 and
+   ``terminated = truncated = False``; ``SAME_STEP`` — a finished sub-env is reset in the step that
+   ends it, its last observation and info in ``info["final_obs"]`` / ``info["final_info"]``;
+   ``reset(options={"reset_mask": mask})`` resets only the masked sub-envs (any mode);
+3. the hooks below on the index array ``idx`` of the sub-envs concerned, then the info contract of
+   :class:`~safe_envs.core.env.SafeEnv` as arrays (``h``, ``cost``, ``violation``, ``success``,
+   ``state_estimate``, ``nominal_action``, ``safety_params``, ``collision``, then the extra keys), each
+   with its ``_key`` mask, in the dtype ``SyncVectorEnv`` gives the single env's values (a Python
+   ``float`` becomes ``float64``, a ``bool`` ``bool``, an array keeps its dtype).
+
+Random numbers: sub-env ``i`` draws from its own generator ``self.np_randoms[i]`` (seeded as
+``gym.Env.reset(seed=...)`` seeds ``np_random``), in the same order as the single env, so the batched env
+and the single envs meet the same noise. The order *across* sub-envs does not matter.
+
+Hooks (``idx``: int array of sub-env indices; arrays returned are stacked over ``idx``):
+``_reset_state(idx, options)``, ``_apply_action(idx, a)``, ``_true_state(idx)``, ``_true_params(idx)``,
+``_estimate(idx)``, ``_shield_params(idx, estimate)``, ``_collision(idx)``,
+``_extra_info(idx, estimate, h)``, ``_is_terminated(idx, info)``, ``_is_success(idx, info, terminated,
+truncated)``, ``_reward(idx, a, info)``, ``_observation(idx, estimate)``, ``nominal_policy(idx,
+estimate)``. ``info`` given to the hooks holds the arrays of ``idx`` only.
+
+Register with Gymnasium's ``vector_entry_point`` (``gym.make_vec(id, num_envs=N,
+vectorization_mode="vector_entry_point")``; docs/howto/add_env.md). Needs gymnasium >= 1.0.
+"""
+
+from __future__ import annotations
+
+from typing import Any, cast
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector.utils import batch_space
+
+from safe_envs.core.env import VIOLATION_TOL, true_barriers
+from safe_envs.core.validation import check_positive
+from shields import SafetyModel
+
+__all__ = ["BatchedSafeEnv", "batched_barriers"]
+
+Info = dict[str, np.ndarray]
+
+
+def batched_barriers(model: SafetyModel, X: np.ndarray, P: np.ndarray | None) -> np.ndarray:
+    """``h_i(x, p)`` at ``N`` states, shape ``(N, n_barriers)``: one native call
+    (:meth:`shields.SafetyModel.constraints_batch`); rows with a non-finite state or parameter give NaN
+    through :func:`~safe_envs.core.env.true_barriers`, as the single env (a violation, never hidden)."""
+    finite = np.all(np.isfinite(X), axis=1)
+    if P is not None:
+        finite &= np.all(np.isfinite(P), axis=1)
+    h = np.empty((X.shape[0], model.n_barriers))
+    if finite.any():
+        rows = np.flatnonzero(finite)
+        h[rows] = model.constraints_batch(X[rows], None if P is None else P[rows]).h
+    for i in np.flatnonzero(~finite):
+        h[i] = true_barriers(model, X[i], None if P is None else P[i])
+    return h
+
+
+class BatchedSafeEnv(gym.vector.VectorEnv):
+    """Template batched env; subclasses fill the hooks (module docstring).
+
+    A subclass's ``__init__`` calls :meth:`_setup` with the batch size, the single spaces, the safety
+    model, the time base and the autoreset mode.
+    """
+
+    metadata: dict[str, Any] = {"render_modes": [], "autoreset_mode": None}
+    has_bodies: bool = False
+    """Whether ``info`` carries ``collision`` (from :meth:`_collision`)."""
+
+    single_action_space: spaces.Box
+    single_observation_space: spaces.Box
+    safety_model: SafetyModel
+
+    # ------------------------------------------------------------------ set-up
+    def _setup(
+        self,
+        num_envs: int,
+        observation_space: spaces.Box,
+        action_space: spaces.Box,
+        safety_model: SafetyModel,
+        duration_s: float,
+        dt: float,
+        autoreset_mode: Any,
+    ) -> None:
+        if not hasattr(gym.vector, "AutoresetMode"):  # pragma: no cover - gymnasium 0.29
+            raise TypeError(f"{type(self).__name__} needs gymnasium >= 1.0 (gymnasium.vector.AutoresetMode)")
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
+            raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        modes = (gym.vector.AutoresetMode.NEXT_STEP, gym.vector.AutoresetMode.SAME_STEP)
+        try:
+            mode = gym.vector.AutoresetMode(autoreset_mode)
+        except ValueError:
+            mode = None
+        if mode not in modes:
+            raise ValueError(
+                f"autoreset_mode must be one of {[m.value for m in modes]}, got {autoreset_mode!r}"
+            )
+        self.num_envs = int(num_envs)
+        self.single_observation_space = observation_space
+        self.single_action_space = action_space
+        self.observation_space = batch_space(observation_space, self.num_envs)
+        self.action_space = batch_space(action_space, self.num_envs)
+        self.safety_model = safety_model
+        self.dt = check_positive("dt", dt)
+        self.duration_s = check_positive("duration_s", duration_s)
+        self.max_steps = round(self.duration_s / self.dt)
+        fps = 1.0 / self.dt
+        self.metadata = {
+            **self.metadata,
+            "autoreset_mode": mode,
+            "render_fps": round(fps) if abs(fps - round(fps)) < 1e-9 else fps,
+        }
+        self.autoreset_mode = mode
+        self.render_mode = None
+        self.np_randoms: list[np.random.Generator | None] = [None] * self.num_envs
+        self._t = np.zeros(self.num_envs, dtype=np.int64)
+        self._violated = np.zeros(self.num_envs, dtype=bool)
+        self._started = np.zeros(self.num_envs, dtype=bool)
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._obs = np.zeros((self.num_envs, *observation_space.shape), dtype=np.float32)
+        self._closed = False
+
+    def rng(self, i: int) -> np.random.Generator:
+        """Sub-env ``i``'s generator (its ``np_random``), seeded from entropy if it never was."""
+        gen = self.np_randoms[i]
+        if gen is None:
+            gen, _ = seeding.np_random()
+            self.np_randoms[i] = gen
+        return gen
+
+    # ------------------------------------------------------------------ hooks
+    def _reset_state(self, idx: np.ndarray, options: dict[str, Any]) -> None:
+        """Sample the start states of ``idx`` (each from :meth:`rng`); reject unknown ``options``."""
+        if options:
+            raise ValueError(f"{type(self).__name__}.reset takes no options, got {sorted(options)}")
+
+    def _apply_action(self, idx: np.ndarray, actions: np.ndarray) -> None:
+        """Advance sub-envs ``idx`` by one control period (``actions``: validated, ``(len(idx), m)``)."""
+        raise NotImplementedError
+
+    def _true_state(self, idx: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def _true_params(self, idx: np.ndarray) -> np.ndarray | None:
+        return None
+
+    def _estimate(self, idx: np.ndarray) -> np.ndarray:
+        return self._true_state(idx).copy()
+
+    def _shield_params(self, idx: np.ndarray, estimate: np.ndarray) -> np.ndarray | None:
+        return self._true_params(idx)
+
+    def _barriers(self, idx: np.ndarray) -> np.ndarray:
+        return batched_barriers(self.safety_model, self._true_state(idx), self._true_params(idx))
+
+    def _collision(self, idx: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def _extra_info(self, idx: np.ndarray, estimate: np.ndarray, h: np.ndarray) -> Info:
+        return {}
+
+    def _is_terminated(self, idx: np.ndarray, info: Info) -> np.ndarray:
+        return np.zeros(len(idx), dtype=bool)
+
+    def _is_success(
+        self, idx: np.ndarray, info: Info, terminated: np.ndarray, truncated: np.ndarray
+    ) -> np.ndarray:
+        return truncated & ~self._violated[idx]
+
+    def _reward(self, idx: np.ndarray, actions: np.ndarray, info: Info) -> np.ndarray:
+        raise NotImplementedError
+
+    def _observation(self, idx: np.ndarray, estimate: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def nominal_policy(self, idx: np.ndarray, estimate: np.ndarray) -> np.ndarray:
+        """The nominal actions of sub-envs ``idx`` at ``estimate`` ``(len(idx), n)``, action units."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ bookkeeping
+    def _check_actions(self, actions: Any) -> np.ndarray:
+        raw = np.asarray(actions)
+        if raw.dtype.kind not in "iuf":
+            raise TypeError(f"actions must be a real numeric array, got dtype {raw.dtype}")
+        a = raw.astype(np.float64, copy=False)
+        space = self.single_action_space
+        if a.shape != (self.num_envs, *space.shape):
+            raise ValueError(f"actions must have shape {(self.num_envs, *space.shape)}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"actions must be finite, got {a!r}")
+        tol = 1e-6 * np.maximum(1.0, np.abs(space.high - space.low))
+        bad = np.any((a < space.low - tol) | (a > space.high + tol), axis=tuple(range(1, a.ndim)))
+        if bad.any():
+            raise ValueError(
+                f"actions of sub-envs {np.flatnonzero(bad).tolist()} are outside the action space "
+                f"[{space.low.tolist()}, {space.high.tolist()}]; clip them or shield them"
+            )
+        return np.clip(a, space.low, space.high)
+
+    def _observe(self, idx: np.ndarray) -> tuple[np.ndarray, Info, np.ndarray]:
+        """Estimate, barriers, info and observation of ``idx`` after their state changed."""
+        estimate = self._estimate(idx)
+        h = self._barriers(idx)
+        violation = ~np.all(h >= -VIOLATION_TOL, axis=1)
+        self._violated[idx] |= violation
+        info: Info = {
+            "h": np.array(h, dtype=np.float64),
+            "cost": violation.astype(np.float64),
+            "violation": violation,
+            "success": np.zeros(len(idx), dtype=bool),
+            "state_estimate": estimate,
+            "nominal_action": self.nominal_policy(idx, estimate),
+        }
+        if self.safety_model.param_dim:
+            params = self._shield_params(idx, estimate)
+            if params is None:
+                raise TypeError(
+                    f"{type(self).__name__}._shield_params returned None for a model with parameters"
+                )
+            info["safety_params"] = params
+        if self.has_bodies:
+            info["collision"] = np.asarray(self._collision(idx), dtype=bool)
+        info.update(self._extra_info(idx, estimate, h))
+        space = self.single_observation_space
+        obs = np.clip(np.asarray(self._observation(idx, estimate), np.float32), space.low, space.high)
+        return obs, info, violation
+
+    def _begin(self, idx: np.ndarray, options: dict[str, Any]) -> tuple[np.ndarray, Info]:
+        self._t[idx] = 0
+        self._violated[idx] = False
+        self._reset_state(idx, dict(options))
+        obs, info, _ = self._observe(idx)
+        self._started[idx] = True
+        self._autoreset[idx] = False
+        return obs, info
+
+    def _scatter(
+        self, parts: list[tuple[np.ndarray, Info]], infos: dict[str, Any] | None = None
+    ) -> dict[str, Any]:
+        """Batch the per-subset infos into arrays of length ``N`` with ``_key`` masks (SyncVectorEnv's layout)."""
+        out: dict[str, Any] = {} if infos is None else infos
+        for idx, info in parts:
+            for key, value in info.items():
+                if key not in out:
+                    out[key] = np.zeros((self.num_envs, *value.shape[1:]), dtype=value.dtype)
+                    out[f"_{key}"] = np.zeros(self.num_envs, dtype=bool)
+                out[key][idx] = value
+                out[f"_{key}"][idx] = True
+        return out
+
+    # ------------------------------------------------------------------ VectorEnv API
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        if mask is None:
+            mask = np.ones(self.num_envs, dtype=bool)
+        elif not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_ and mask.shape == (self.num_envs,)):
+            raise ValueError(
+                f"options['reset_mask'] must be a bool array of shape ({self.num_envs},), got {mask!r}"
+            )
+        if seed is None:
+            seeds: list[int | None] = [None] * self.num_envs
+        elif isinstance(seed, int | np.integer) and not isinstance(seed, bool):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = list(cast(list, seed))
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed must be None, an int or {self.num_envs} seeds, got {seed!r}")
+        for i in np.flatnonzero(mask):
+            if seeds[i] is not None:
+                self.np_randoms[i], _ = seeding.np_random(seeds[i])
+        self._closed = False
+        idx = np.flatnonzero(mask)
+        obs, info = self._begin(idx, options)
+        self._obs[idx] = obs
+        return self._obs.copy(), self._scatter([(idx, info)])
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if self._closed:
+            raise gym.error.ClosedEnvironmentError(f"{type(self).__name__} was closed; make a new env")
+        if not self._started.all():
+            raise gym.error.ResetNeeded(f"{type(self).__name__}: call reset() before step()")
+        a = self._check_actions(actions)
+        n = self.num_envs
+        rewards = np.zeros(n, dtype=np.float64)
+        terminated = np.zeros(n, dtype=bool)
+        truncated = np.zeros(n, dtype=bool)
+        restart = np.flatnonzero(self._autoreset)
+        live = np.flatnonzero(~self._autoreset)
+        parts = []
+        if len(restart):
+            obs_r, info_r = self._begin(restart, {})
+            self._obs[restart] = obs_r
+            parts.append((restart, info_r))
+        if len(live):
+            self._apply_action(live, a[live])
+            self._t[live] += 1
+            obs_l, info_l, _ = self._observe(live)
+            term = np.asarray(self._is_terminated(live, info_l), dtype=bool)
+            trunc = (self._t[live] >= self.max_steps) & ~term
+            info_l["success"] = np.asarray(self._is_success(live, info_l, term, trunc), dtype=bool)
+            rewards[live] = self._reward(live, a[live], info_l)
+            terminated[live], truncated[live] = term, trunc
+            self._obs[live] = obs_l
+            parts.append((live, info_l))
+        infos = self._scatter(parts)
+        done = np.flatnonzero(terminated | truncated)
+        if self.autoreset_mode == gym.vector.AutoresetMode.SAME_STEP and len(done):
+            ended = np.zeros(n, dtype=bool)
+            ended[done] = True
+            final_info: dict[str, Any] = {}
+            for key, value in infos.items():  # as SyncVectorEnv: entries (and masks) of the ended only
+                final_info[key] = np.zeros_like(value)
+                final_info[key][done] = value[done]
+            final_obs = np.full(n, None, dtype=object)
+            for i in done:
+                final_obs[i] = self._obs[i].copy()
+            obs_d, info_d = self._begin(done, {})
+            self._obs[done] = obs_d
+            final = {
+                "final_obs": final_obs,
+                "_final_obs": ended,
+                "final_info": final_info,
+                "_final_info": ended.copy(),
+            }
+            merged = self._scatter([(done, info_d)], {k: v.copy() for k, v in infos.items()})
+            infos = {**final, **merged} if ended[0] else {**merged, **final}  # SyncVectorEnv's key order
+        else:
+            self._autoreset = terminated | truncated
+        return self._obs.copy(), rewards, terminated, truncated, infos
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        """The batched env's attribute ``name`` once per sub-env (``SyncVectorEnv.get_attr``'s shape: the
+        sub-envs share their settings, e.g. ``safety_model``)."""
+        value = getattr(self, name)
+        return tuple(value for _ in range(self.num_envs))
+
+    def close(self, **kwargs: Any) -> None:
+        self._closed = True

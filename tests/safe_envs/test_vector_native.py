@@ -1,0 +1,147 @@
+"""The natively batched QuadrotorVIO env equals N single envs in a SyncVectorEnv, step by step."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+if not hasattr(gym.vector, "AutoresetMode"):  # pragma: no cover - gymnasium 0.29
+    pytest.skip("natively batched envs need gymnasium >= 1.0", allow_module_level=True)
+
+import safe_envs  # noqa: F401
+import shields.core
+from safe_envs.quadrotor.vector import QuadrotorVIOVectorEnv
+from shields import VectorCBFShield, VectorRecordSafetyStatistics
+
+QUAD = "safe_envs/QuadrotorVIO-v0"
+NEXT, SAME = gym.vector.AutoresetMode.NEXT_STEP, gym.vector.AutoresetMode.SAME_STEP
+N = 5
+# 1 s episodes; frequent jumps (the rare branch) and a large goal radius (terminations mid-episode)
+BUSY = {"duration_s": 1.0, "jump_rate_hz": 3.0, "jump_rate_near_hz": 10.0, "goal_radius": 8.5}
+IDEAL = {"duration_s": 0.6, "ideal": True, "delay_s": 0.0, "normalize_action": False}
+SEEDS = [3, 11, 100001, 7, 42]
+TOL = 1e-12  # vectorised numpy functions may round the last bit differently from the scalar ones
+
+
+def _pair(kwargs, mode=NEXT):
+    native = gym.make_vec(
+        QUAD, num_envs=N, vectorization_mode="vector_entry_point", autoreset_mode=mode, **kwargs
+    )
+    sync = gym.make_vec(
+        QUAD, num_envs=N, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode}, **kwargs
+    )
+    return native, sync
+
+
+def _same_infos(a, b, where):
+    assert list(a) == list(b), where  # same keys, same order
+    for key, y in b.items():
+        x = a[key]
+        if isinstance(y, dict):
+            _same_infos(x, y, f"{where}/{key}")
+        elif key == "final_obs":
+            for u, v in zip(x, y, strict=True):
+                assert (u is None) == (v is None), where
+                if v is not None:
+                    np.testing.assert_allclose(u, v, atol=1e-6, rtol=0, err_msg=where)
+        else:
+            assert x.dtype == y.dtype and x.shape == y.shape, (where, key, x.dtype, y.dtype)
+            if y.dtype == bool:
+                np.testing.assert_array_equal(x, y, err_msg=f"{where}/{key}")
+            else:
+                np.testing.assert_allclose(x, y, atol=TOL, rtol=0, err_msg=f"{where}/{key}")
+
+
+def _run_both(native, sync, steps, rng, scale):
+    (o1, i1), (o2, i2) = native.reset(seed=SEEDS), sync.reset(seed=SEEDS)
+    np.testing.assert_allclose(o1, o2, atol=1e-6, rtol=0)
+    _same_infos(i1, i2, "reset")
+    ends = jumps = 0
+    for t in range(steps):
+        actions = (rng.uniform(-1, 1, (N, 2)) * scale).astype(np.float32)
+        out1, out2 = native.step(actions), sync.step(actions)
+        assert out1[0].dtype == out2[0].dtype == np.float32
+        np.testing.assert_allclose(out1[0], out2[0], atol=1e-6, rtol=0)  # float32 observations
+        for k in (1, 2, 3):
+            assert out1[k].dtype == out2[k].dtype
+            np.testing.assert_allclose(out1[k], out2[k], atol=TOL, rtol=0, err_msg=f"step {t} output {k}")
+        _same_infos(out1[4], out2[4], f"step {t}")
+        ends += int(np.sum(out2[2] | out2[3]))
+        jumps += int(np.sum(out2[4]["estimate_jump"]))
+    return ends, jumps
+
+
+def test_next_step_batch_equals_single_envs_with_jumps_and_terminations():
+    native, sync = _pair(BUSY)
+    assert isinstance(native, QuadrotorVIOVectorEnv)
+    ends, jumps = _run_both(native, sync, 130, np.random.default_rng(0), 1.0)
+    assert ends >= N + 2 and jumps >= 5  # autoresets and the jump branch were exercised
+
+
+def test_ideal_plant_in_physical_units_equals_single_envs():
+    native, sync = _pair(IDEAL)
+    ends, _ = _run_both(native, sync, 70, np.random.default_rng(1), native.single.u_max)
+    assert ends >= 2 * N
+
+
+def test_same_step_autoreset_and_reset_mask_equal_sync_vector_env():
+    native, sync = _pair(BUSY, SAME)
+    ends, _ = _run_both(native, sync, 60, np.random.default_rng(2), 1.0)
+    assert ends >= N
+    mask = np.array([False, True, False, False, True])
+    (o1, i1), (o2, i2) = native.reset(options={"reset_mask": mask}), sync.reset(options={"reset_mask": mask})
+    np.testing.assert_allclose(o1, o2, atol=1e-6, rtol=0)
+    _same_infos(i1, i2, "masked reset")
+    assert i1["_h"].tolist() == mask.tolist()
+
+
+def test_composes_with_the_vector_shield_and_statistics_one_batched_solve_per_step(monkeypatch):
+    kw = {"duration_s": 0.8}
+    native = VectorRecordSafetyStatistics(VectorCBFShield(gym.make_vec(QUAD, num_envs=N, **kw)))
+    sync = VectorRecordSafetyStatistics(
+        VectorCBFShield(gym.make_vec(QUAD, num_envs=N, vectorization_mode="sync", **kw))
+    )
+    assert isinstance(native.unwrapped, QuadrotorVIOVectorEnv)
+    calls = []
+    solve = shields.core.solve_batch
+    monkeypatch.setattr(shields.core, "solve_batch", lambda *a, **k: calls.append(1) or solve(*a, **k))
+    native.reset(seed=SEEDS)
+    sync.reset(seed=SEEDS)
+    toward = np.array([[-1.0, 0.0]], np.float32)  # full acceleration along -x, through some obstacles
+    for _ in range(40):  # 0.8 s: the episodes end at the 40th step
+        n_before = len(calls)
+        out1 = native.step(np.repeat(toward, N, axis=0))
+        assert len(calls) == n_before + 1
+        out2 = sync.step(np.repeat(toward, N, axis=0))
+        np.testing.assert_allclose(out1[4]["shield_applied"], out2[4]["shield_applied"], atol=1e-9)
+        np.testing.assert_allclose(out1[1], out2[1], atol=1e-9, rtol=0)
+    s1, s2 = out1[4]["safety"], out2[4]["safety"]
+    assert out1[4]["_safety"].all()
+    for key in ("l", "violated", "min_h", "intervention_rate", "mean_correction"):
+        np.testing.assert_allclose(s1[key], s2[key], atol=1e-9, err_msg=key)
+    assert np.any(s1["intervention_rate"] > 0)
+
+
+def test_arguments_and_misuse_are_checked():
+    with pytest.raises(ValueError, match="num_envs"):
+        QuadrotorVIOVectorEnv(0)
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        QuadrotorVIOVectorEnv(2, autoreset_mode="Disabled")
+    with pytest.raises(ValueError, match="render"):
+        QuadrotorVIOVectorEnv(2, render_mode="rgb_array")
+    with pytest.raises(ValueError, match="drag"):
+        QuadrotorVIOVectorEnv(2, drag=-1.0)  # the single env's checks
+    env = QuadrotorVIOVectorEnv(2)
+    with pytest.raises(gym.error.ResetNeeded):
+        env.step(np.zeros((2, 2)))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros((3, 2)))
+    with pytest.raises(ValueError, match=r"sub-envs \[1\]"):
+        env.step(np.array([[0.0, 0.0], [2.0, 0.0]]))
+    with pytest.raises(ValueError, match="unknown reset options"):
+        env.reset(options={"trail": 1})
+    obs, info = env.reset(seed=[5, 6], options={"trial": 2})
+    single = gym.make(QUAD, trial=2)
+    np.testing.assert_allclose(obs[1], single.reset(seed=6)[0], atol=1e-6)
