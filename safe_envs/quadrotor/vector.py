@@ -98,6 +98,7 @@ class QuadrotorVIOVectorEnv(BatchedSafeEnv):
         self._z = np.zeros((n, 8))
         self._u = np.zeros((n, 4))
         self._pending = np.zeros(n, dtype=bool)
+        self._dist = np.zeros(n)
 
     # ------------------------------------------------------------------ reset
     def _reset_state(self, idx: np.ndarray, options: dict[str, Any]) -> None:
@@ -137,11 +138,12 @@ class QuadrotorVIOVectorEnv(BatchedSafeEnv):
     # ------------------------------------------------------------------ step
     def _draw(self, idx: np.ndarray) -> None:
         """Each vehicle's draws of one period: 8 normals (wind 2, VIO 6) then 4 uniforms."""
-        for i in idx:
-            rng = self.np_randoms[i]
+        z, u, rngs = self._z, self._u, self.np_randoms
+        for i in idx.tolist():
+            rng = rngs[i]
             assert rng is not None
-            self._z[i] = rng.standard_normal(8)
-            self._u[i] = rng.random(4)
+            rng.standard_normal(out=z[i])
+            rng.random(out=u[i])
         self._pending[idx] = True
 
     def _apply_action(self, idx: np.ndarray, actions: np.ndarray) -> None:
@@ -187,8 +189,9 @@ class QuadrotorVIOVectorEnv(BatchedSafeEnv):
         self._wind_v[idx] = w
 
     def _distance(self, idx: np.ndarray) -> np.ndarray:
-        S = self.params.safe_set
-        return signed_distance_superellipse_batch(self._p[idx], self.obstacle, S.a1, S.a2, S.d_s)
+        """Signed distance to the safe set at the current positions, computed in :meth:`_estimate` (which
+        runs first after every change of state) and reused by the collision and info hooks."""
+        return self._dist[idx]
 
     def _estimate(self, idx: np.ndarray) -> np.ndarray:
         """:meth:`~safe_envs.quadrotor.disturbances.VIOErrors.estimate` over the batch."""
@@ -199,9 +202,10 @@ class QuadrotorVIOVectorEnv(BatchedSafeEnv):
                 self._z[i, 2:8] = rng.standard_normal(6)
                 self._u[i] = rng.random(4)
         self._pending[idx] = False
-        P = self.params.vio
+        P, S = self.params.vio, self.params.safe_set
         z, (u_evt, u_size, u_large, u_dir) = self._z[idx], self._u[idx].T
-        near = self._distance(idx) < P.jump_near_m
+        self._dist[idx] = signed_distance_superellipse_batch(self._p[idx], self.obstacle, S.a1, S.a2, S.d_s)
+        near = self._dist[idx] < P.jump_near_m
         self._drift[idx] = self._drift[idx] + self._drift_step * z[:, 2:4]
         self._jump[idx] = self._jump[idx] * self._jump_decay
         thr = np.where(near, self._jump_thr_near, self._jump_thr_far)
