@@ -30,6 +30,8 @@ nav:
   - How-to:
       - Add an env / shield your own env: howto/add_env.md
       - Add a QP backend: howto/add_backend.md
+      - Evaluate on Ray, sweep with Tune: howto/ray.md
+      - SB3 on batched, shielded envs: howto/sb3_vector.md
   - API reference:
       - Overview: api/index.md
       - shields: api/shields.md

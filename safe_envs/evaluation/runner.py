@@ -60,17 +60,21 @@ def make_run_env(
     solver: str = "auto",
     env_kwargs: dict[str, Any] | None = None,
     render: bool = False,
+    shield_kwargs: dict[str, Any] | None = None,
 ) -> gym.Env:
     """The wrapper stack of one evaluation run: statistics outside the (optional) shield.
 
-    ``render=True`` asks the env for ``render_mode="rgb_array"``.
+    ``render=True`` asks the env for ``render_mode="rgb_array"``; ``shield_kwargs`` are further
+    :class:`shields.CBFShield` arguments (``margin``, ``weights``, …; a sweep: docs/howto/ray.md).
     """
     kwargs = dict(env_kwargs or {})
     if render:
         kwargs["render_mode"] = "rgb_array"
+    if shield_kwargs and not shield:
+        raise ValueError(f"shield_kwargs={shield_kwargs!r} need shield=True")
     env = gym.make(env_id, **kwargs)
     if shield:
-        env = CBFShield(env, solver=solver)
+        env = CBFShield(env, solver=solver, **(shield_kwargs or {}))
     return RecordSafetyStatistics(env)
 
 

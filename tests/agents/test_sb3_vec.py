@@ -126,3 +126,30 @@ def test_ppo_trains_on_a_shielded_vector_env():
     assert model.num_timesteps == 256
     assert seen["ends"] == 4 * (64 // 15)  # every sub-env's 15-step episodes, reset in the step
     assert np.all(np.isfinite(model.rollout_buffer.returns))
+
+
+def test_natively_batched_env_through_reset_mask_matches_monitors():
+    quad = "safe_envs/QuadrotorVIO-v0"
+    kw = {"duration_s": 0.3}  # 15 steps
+    native = gym.make_vec(quad, num_envs=N, vectorization_mode="vector_entry_point", **kw)
+    adapter = SB3VecEnv(native)
+    reference = DummyVecEnv([lambda: Monitor(gym.make(quad, **kw))] * N)
+    adapter.seed(3)
+    reference.seed(3)
+    np.testing.assert_allclose(adapter.reset(), reference.reset(), atol=1e-6, rtol=0)
+    rng = np.random.default_rng(1)
+    ends = 0
+    for _ in range(35):
+        actions = rng.uniform(-1, 1, (N, 2)).astype(np.float32)
+        obs_a, rew_a, done_a, infos_a = adapter.step(actions)
+        obs_r, rew_r, done_r, infos_r = reference.step(actions)
+        np.testing.assert_array_equal(done_a, done_r)
+        np.testing.assert_allclose(obs_a, obs_r, atol=1e-6, rtol=0)
+        np.testing.assert_allclose(rew_a, rew_r, atol=1e-6, rtol=0)
+        for ia, ir in zip(infos_a, infos_r, strict=True):
+            assert ("terminal_observation" in ia) == ("terminal_observation" in ir)
+            if "terminal_observation" in ir:
+                ends += 1
+                np.testing.assert_allclose(ia["terminal_observation"], ir["terminal_observation"], atol=1e-6)
+            np.testing.assert_allclose(ia["state_estimate"], ir["state_estimate"], atol=1e-12)
+    assert ends == 2 * N
