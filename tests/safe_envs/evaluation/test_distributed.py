@@ -73,3 +73,15 @@ def test_backend_arguments_are_checked():
     with pytest.raises(ValueError, match="needs backend 'ray'"):
         EvalConfig(ray_address="auto")
     assert EvalConfig(backend="ray", ray_address="auto").ray_address == "auto"
+
+
+def test_command_line_options():
+    from safe_envs.evaluation.config import parse_config
+
+    cfg = parse_config(EvalConfig, ["--backend", "ray", "--ray-address", "ray://head:10001"])
+    assert (cfg.backend, cfg.ray_address) == ("ray", "ray://head:10001")
+    assert parse_config(EvalConfig, []).backend == "serial"
+    with pytest.raises(SystemExit):
+        parse_config(EvalConfig, ["--ray-address", "auto"])  # needs --backend ray: a usage error
+    with pytest.raises(SystemExit):
+        parse_config(EvalConfig, ["--backend", "dask"])
