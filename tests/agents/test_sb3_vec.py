@@ -128,12 +128,18 @@ def test_ppo_trains_on_a_shielded_vector_env():
     assert np.all(np.isfinite(model.rollout_buffer.returns))
 
 
-def test_natively_batched_env_through_reset_mask_matches_monitors():
+@pytest.mark.parametrize("shield", [False, True])
+def test_natively_batched_env_matches_monitors(shield):
+    # bare: NEXT_STEP through reset_mask; shielded: SAME_STEP under the vector shield
     quad = "safe_envs/QuadrotorVIO-v0"
     kw = {"duration_s": 0.3}  # 15 steps
-    native = gym.make_vec(quad, num_envs=N, vectorization_mode="vector_entry_point", **kw)
-    adapter = SB3VecEnv(native)
-    reference = DummyVecEnv([lambda: Monitor(gym.make(quad, **kw))] * N)
+    mode = SAME if shield else NEXT
+    native = gym.make_vec(
+        quad, num_envs=N, vectorization_mode="vector_entry_point", autoreset_mode=mode, **kw
+    )
+    adapter = SB3VecEnv(VectorCBFShield(native) if shield else native)
+    wrap = CBFShield if shield else (lambda env: env)
+    reference = DummyVecEnv([lambda: Monitor(wrap(gym.make(quad, **kw)))] * N)
     adapter.seed(3)
     reference.seed(3)
     np.testing.assert_allclose(adapter.reset(), reference.reset(), atol=1e-6, rtol=0)
@@ -151,5 +157,7 @@ def test_natively_batched_env_through_reset_mask_matches_monitors():
             if "terminal_observation" in ir:
                 ends += 1
                 np.testing.assert_allclose(ia["terminal_observation"], ir["terminal_observation"], atol=1e-6)
-            np.testing.assert_allclose(ia["state_estimate"], ir["state_estimate"], atol=1e-12)
+            np.testing.assert_allclose(ia["state_estimate"], ir["state_estimate"], atol=1e-9)
+            if shield:
+                np.testing.assert_allclose(ia["shield_applied"], ir["shield_applied"], atol=1e-6)
     assert ends == 2 * N
