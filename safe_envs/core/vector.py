@@ -277,6 +277,8 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             raise ValueError(
                 f"options['reset_mask'] must be a bool array of shape ({self.num_envs},), got {mask!r}"
             )
+        if not mask.any():
+            raise ValueError(f"options['reset_mask'] must select at least one sub-env, got {mask!r}")
         if seed is None:
             seeds: list[int | None] = [None] * self.num_envs
         elif isinstance(seed, int | np.integer) and not isinstance(seed, bool):

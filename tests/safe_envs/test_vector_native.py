@@ -11,6 +11,7 @@ if not hasattr(gym.vector, "AutoresetMode"):  # pragma: no cover - gymnasium 0.2
 
 import safe_envs  # noqa: F401
 import shields.core
+from safe_envs.acc.vector import ACCVectorEnv
 from safe_envs.quadrotor.vector import QuadrotorVIOVectorEnv
 from shields import VectorCBFShield, VectorRecordSafetyStatistics
 
@@ -145,3 +146,32 @@ def test_arguments_and_misuse_are_checked():
     obs, info = env.reset(seed=[5, 6], options={"trial": 2})
     single = gym.make(QUAD, trial=2)
     np.testing.assert_allclose(obs[1], single.reset(seed=6)[0], atol=1e-6)
+
+
+def test_acc_batch_equals_single_envs():
+    # seeded starts and lead profile, estimate noise, crashes under full throttle (terminations)
+    kw = {
+        "randomize_start": True,
+        "lead_profile": "random",
+        "state_noise_std": 0.3,
+        "duration_s": 2.0,
+        "dt": 0.1,
+    }
+    native = ACCVectorEnv(N, **kw)
+    sync = gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v0", **kw)] * N)
+    (o1, i1), (o2, i2) = native.reset(seed=SEEDS), sync.reset(seed=SEEDS)
+    np.testing.assert_array_equal(o1, o2)
+    _same_infos(i1, i2, "reset")
+    rng = np.random.default_rng(3)
+    ends = 0
+    for t in range(45):
+        actions = rng.uniform(0.5, 1.0, (N, 1)).astype(np.float32)
+        out1, out2 = native.step(actions), sync.step(actions)
+        np.testing.assert_array_equal(out1[0], out2[0])
+        for k in (1, 2, 3):
+            np.testing.assert_allclose(out1[k], out2[k], atol=TOL, rtol=0, err_msg=f"step {t} output {k}")
+        _same_infos(out1[4], out2[4], f"step {t}")
+        ends += int(np.sum(out2[2] | out2[3]))
+    assert ends >= 2 * N
+    with pytest.raises(ValueError, match="at least one"):
+        native.reset(options={"reset_mask": np.zeros(N, dtype=bool)})
