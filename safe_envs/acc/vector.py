@@ -132,6 +132,6 @@ class ACCVectorEnv(BatchedSafeEnv):
             [clf_action(float(e[1]), self.params, self.action_scale, high, CLF_RATE) for e in estimate]
         ).reshape(len(idx), 1)
 
-    def close(self, **kwargs: Any) -> None:
+    def close_extras(self, **kwargs: Any) -> None:
         self.single.close()
-        super().close(**kwargs)
+        super().close_extras(**kwargs)

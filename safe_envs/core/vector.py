@@ -290,7 +290,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         for i in np.flatnonzero(mask):
             if seeds[i] is not None:
                 self.np_randoms[i], _ = seeding.np_random(seeds[i])
-        self._closed = False
+        self._closed = self.closed = False
         idx = np.flatnonzero(mask)
         obs, info = self._begin(idx, options)
         self._obs[idx] = obs
@@ -356,5 +356,6 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         value = getattr(self, name)
         return tuple(value for _ in range(self.num_envs))
 
-    def close(self, **kwargs: Any) -> None:
+    def close_extras(self, **kwargs: Any) -> None:
+        """Called once by ``VectorEnv.close()``; a later :meth:`reset` starts the batch again."""
         self._closed = True

@@ -307,6 +307,6 @@ class QuadrotorVIOVectorEnv(BatchedSafeEnv):
             axis=1,
         )
 
-    def close(self, **kwargs: Any) -> None:
+    def close_extras(self, **kwargs: Any) -> None:
         self.single.close()
-        super().close(**kwargs)
+        super().close_extras(**kwargs)

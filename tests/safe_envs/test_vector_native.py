@@ -146,6 +146,11 @@ def test_arguments_and_misuse_are_checked():
     obs, info = env.reset(seed=[5, 6], options={"trial": 2})
     single = gym.make(QUAD, trial=2)
     np.testing.assert_allclose(obs[1], single.reset(seed=6)[0], atol=1e-6)
+    env.close()
+    with pytest.raises(gym.error.ClosedEnvironmentError):
+        env.step(np.zeros((2, 2)))
+    env.reset(seed=0)  # as a single env: reset after close starts again
+    assert env.step(np.zeros((2, 2)))[0].shape == (2, 8)
 
 
 def test_acc_batch_equals_single_envs():
