@@ -67,7 +67,7 @@ except ImportError as exc:  # pragma: no cover - depends on the extra
 
 from shields._compat import GYMNASIUM_1
 
-__all__ = ["SB3VecEnv", "split_infos"]
+__all__ = ["SB3VecEnv", "make_sb3_vec_env", "split_infos"]
 
 NEXT_STEP, SAME_STEP = "next_step", "same_step"
 
@@ -92,6 +92,44 @@ def split_infos(infos: dict[str, Any], num_envs: int) -> list[dict[str, Any]]:
                 continue
             out[i][key] = parts[i] if parts is not None else value[i]
     return out
+
+
+def make_sb3_vec_env(
+    env_id: str,
+    num_envs: int,
+    *,
+    shield: bool = True,
+    shield_kwargs: dict[str, Any] | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    seed: int | None = None,
+) -> SB3VecEnv:
+    """``SB3VecEnv(VectorCBFShield(gym.make_vec(env_id, num_envs)))`` with the right autoreset mode.
+
+    The natively batched env when ``env_id`` registers a ``vector_entry_point`` (else a
+    ``SyncVectorEnv``), with ``autoreset_mode=SAME_STEP`` (the shield keeps per-step state, module
+    docstring); ``shield=False`` drops the shield. ``shield_kwargs`` go to
+    :class:`shields.VectorCBFShield`, ``env_kwargs`` to the env; ``seed`` seeds the first reset.
+    """
+    from shields import VectorCBFShield
+
+    if not GYMNASIUM_1:  # pragma: no cover - SB3 needs gymnasium 1.x
+        raise TypeError("make_sb3_vec_env needs gymnasium >= 1.0")
+    mode = gym.vector.AutoresetMode.SAME_STEP
+    kwargs = dict(env_kwargs or {})
+    if shield_kwargs and not shield:
+        raise ValueError(f"shield_kwargs={shield_kwargs!r} need shield=True")
+    if gym.spec(env_id).vector_entry_point is not None:
+        venv = gym.make_vec(
+            env_id, num_envs, vectorization_mode="vector_entry_point", autoreset_mode=mode, **kwargs
+        )
+    else:
+        venv = gym.make_vec(
+            env_id, num_envs, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode}, **kwargs
+        )
+    env = SB3VecEnv(VectorCBFShield(venv, **(shield_kwargs or {})) if shield else venv)
+    if seed is not None:
+        env.seed(seed)
+    return env
 
 
 def _autoreset_mode(env: gym.vector.VectorEnv) -> str:

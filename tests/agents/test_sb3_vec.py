@@ -15,7 +15,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import safe_envs  # noqa: F401
-from agents.sb3 import SB3VecEnv, split_infos
+from agents.sb3 import SB3VecEnv, make_sb3_vec_env, split_infos
 from shields import CBFShield, VectorCBFShield, VectorRecordSafetyStatistics
 
 ACC = "safe_envs/ACC-v0"
@@ -161,3 +161,14 @@ def test_natively_batched_env_matches_monitors(shield):
             if shield:
                 np.testing.assert_allclose(ia["shield_applied"], ir["shield_applied"], atol=1e-6)
     assert ends == 2 * N
+
+
+def test_make_sb3_vec_env_picks_the_batched_env_and_same_step():
+    env = make_sb3_vec_env("safe_envs/QuadrotorVIO-v0", 4, shield_kwargs={"margin": 0.1}, seed=5)
+    assert type(env.venv.unwrapped).__name__ == "QuadrotorVIOVectorEnv"
+    assert env.mode == "same_step" and env.venv.margin == 0.1
+    assert env.reset().shape == (4, 8)
+    plain = make_sb3_vec_env(ACC, 2, shield=False, env_kwargs={"duration_s": 1.0})
+    assert isinstance(plain.venv, gym.vector.SyncVectorEnv) and plain.get_attr("duration_s") == [1.0, 1.0]
+    with pytest.raises(ValueError, match="need shield=True"):
+        make_sb3_vec_env(ACC, 2, shield=False, shield_kwargs={"margin": 0.1})
