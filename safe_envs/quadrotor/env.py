@@ -169,6 +169,10 @@ class QuadrotorVIOEnv(SafeEnv):
 
     ## Version History
     * v0: initial version.
+    * v0 (0.1.0): registered with a ``vector_entry_point``: ``gym.make_vec(id, num_envs=N)`` without a
+      ``vectorization_mode`` now returns the natively batched
+      :class:`~safe_envs.quadrotor.vector.QuadrotorVIOVectorEnv` (same trajectories per seed; pass
+      ``vectorization_mode="sync"`` for a ``SyncVectorEnv`` of single envs).
     """
 
     metadata = {"render_modes": RENDER_MODES, "render_fps": 50}
