@@ -35,8 +35,8 @@ class BenchRayConfig:
     chunk_size: int | None = option(None, "episodes per Ray task (default: about 4 tasks per CPU)")
 
 
-def main() -> None:
-    cfg = parse_config(BenchRayConfig, description=__doc__)
+def main(argv: list[str] | None = None) -> None:
+    cfg = parse_config(BenchRayConfig, argv, description=__doc__)
     seeds = range(cfg.seed0, cfg.seed0 + cfg.seeds)
     grid = dict(envs=cfg.envs, policies=cfg.policies, shields=("off", "on"), seeds=seeds, progress=False)
     t0 = time.perf_counter()

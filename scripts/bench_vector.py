@@ -61,8 +61,8 @@ def steps_per_second(env: gym.vector.VectorEnv, steps: int, warmup: int, seed: i
     return n * steps / (time.perf_counter() - t0)
 
 
-def main() -> None:
-    cfg = parse_config(BenchVectorConfig, description=__doc__)
+def main(argv: list[str] | None = None) -> None:
+    cfg = parse_config(BenchVectorConfig, argv, description=__doc__)
     print(f"{'env':>9} {'N':>6} {'shield':>6} {'batched steps/s':>16} {'sync steps/s':>13} {'ratio':>7}")
     for name in cfg.envs:
         for n in cfg.num_envs:

@@ -92,8 +92,8 @@ def sweep(cfg: TuneConfig) -> list[dict[str, Any]]:
     return sorted(rows, key=lambda row: list(cfg.margins).index(row["margin"]))
 
 
-def main() -> None:
-    cfg = parse_config(TuneConfig, description=__doc__)
+def main(argv: list[str] | None = None) -> None:
+    cfg = parse_config(TuneConfig, argv, description=__doc__)
     rows = sweep(cfg)
     print(format_table(rows, COLUMNS))
     if cfg.out is not None:

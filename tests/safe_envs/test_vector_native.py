@@ -180,3 +180,25 @@ def test_acc_batch_equals_single_envs():
     assert ends >= 2 * N
     with pytest.raises(ValueError, match="at least one"):
         native.reset(options={"reset_mask": np.zeros(N, dtype=bool)})
+
+
+def test_bench_vector_script_runs(capsys):
+    from scripts.bench_vector import main
+
+    main(
+        [
+            "--envs",
+            "quadrotor",
+            "acc",
+            "--num-envs",
+            "3",
+            "--steps",
+            "2",
+            "--sync-steps",
+            "1",
+            "--warmup",
+            "1",
+        ]
+    )
+    out = capsys.readouterr().out
+    assert out.count("x\n") == 4 and "quadrotor" in out and "acc" in out  # 2 envs × shield off/on

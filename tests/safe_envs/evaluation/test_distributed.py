@@ -85,3 +85,12 @@ def test_command_line_options():
         parse_config(EvalConfig, ["--ray-address", "auto"])  # needs --backend ray: a usage error
     with pytest.raises(SystemExit):
         parse_config(EvalConfig, ["--backend", "dask"])
+
+
+def test_tune_trial_reports_the_aggregates_of_its_margin():
+    from scripts.tune_shield import trial
+
+    base = {"env": ACC, "policies": ["max"], "seeds": 2, "seed0": 100000, "env_kwargs": SHORT}
+    loose, tight = trial({**base, "margin": 0.0}), trial({**base, "margin": 0.5})
+    assert loose.keys() == {"violation_rate", "intervention_rate", "min_h", "return"}
+    assert tight["min_h"] > loose["min_h"]  # a margin keeps the state further inside the safe set
