@@ -32,6 +32,8 @@ nav:
       - Add an env / shield your own env: howto/add_env.md
       - Add a QP backend: howto/add_backend.md
       - Evaluate a shield under any policy: howto/evaluate_any_policy.md
+      - Evaluate on Ray, sweep with Tune: howto/ray.md
+      - SB3 on batched, shielded envs: howto/sb3_vector.md
   - API reference:
       - Overview: api/index.md
       - shields: api/shields.md
