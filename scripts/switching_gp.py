@@ -1,0 +1,182 @@
+"""The batch multi-output GP shield (T ch. 6) on ``safe_envs/ACCSwitching-v0``: setup, learning, evaluation.
+
+The shield's nominal model is the *dry* road everywhere (``ROAD_MODES["dry"]``); what it knows of the
+road is the layout (the env's ice segments, the surface's braking coefficient ``c_d`` and force bound),
+as a map-aware ACC would: the active region (surface under the ego) selects the residual GPs and the
+input box, and the ice braking barrier is enforced from ``preview_s · v`` before an ice patch (the
+same preview as the env's ``oracle_preview`` model). The dynamics on ice are *not* known: the GP
+learns the CLF and CBF residuals per region from logged episodes.
+
+Rows of the union model (all relative degree 1, ``x = [p, v, z]``, ``p = [v_lead]``, action ``a``,
+force ``4855.95 N · a``):
+
+* ``clf``: ``−V``, ``V = (v − v_d)²`` with rate 5 (Ames et al. 2014): ``−V̇ − 5 V ≥ 0``, soft;
+* ``headway``: ``z − T_h v``; ``braking_dry`` / ``braking_ice``: ``z − T_h v − (v_lead − v)²/(2 c_d g)``
+  with ``c_d = 0.3`` / ``0.1`` (rate ``cbf_rate``).
+
+Run as a module for a quick look: ``python -m scripts.switching_gp --data 5 --seeds 20 --seed0 100000``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import safe_envs  # noqa: F401  (registers the envs)
+from safe_envs.acc import ROAD_MODES
+from shields import Barrier, ControlAffineModel, SafetyModel
+from shields.learning.switching import SwitchingResidualGP
+from shields.learning.switching_shield import SwitchingGPShield
+
+__all__ = ["EpisodeResult", "make_mogp_shield", "run_episode", "switching_union_model"]
+
+CLF_RATE = 5.0
+REGIONS = ("dry", "ice")
+
+
+def switching_union_model(action_scale: float, cbf_rate: float = 5.0) -> SafetyModel:
+    """The dry nominal ACC model with rows ``[clf, headway, braking_dry, braking_ice]`` (see module)."""
+    P = ROAD_MODES["dry"]
+
+    def f(x: Any, p: Any) -> list[Any]:
+        v = x[1]
+        return [v, -(P.f0 + P.f1 * v + P.f2 * v * v) / P.mass, p[0] - v]
+
+    def g(x: Any, p: Any) -> list[list[float]]:
+        return [[0.0], [action_scale / P.mass], [0.0]]
+
+    def braking(c_d: float) -> Any:
+        return lambda x, p: x[2] - P.T_h * x[1] - (p[0] - x[1]) ** 2 / (2 * c_d * P.g)
+
+    model = ControlAffineModel(
+        "acc_switch_gp", 3, 1, f=f, g=g, u_low=[-P.u_max / action_scale], u_high=[P.u_max / action_scale],
+        param_dim=1, state_names=("p", "v", "z"), input_names=("a",), param_names=("v_lead",),
+    )
+    rows = [
+        Barrier("clf", lambda x, p: -((x[1] - P.vd) ** 2), [CLF_RATE], "cbf", units="m^2/s^2"),
+        Barrier("headway", lambda x, p: x[2] - P.T_h * x[1], [cbf_rate], "cbf", units="m"),
+        Barrier("braking_dry", braking(ROAD_MODES["dry"].c_d), [cbf_rate], "cbf", units="m"),
+        Barrier("braking_ice", braking(ROAD_MODES["ice"].c_d), [cbf_rate], "cbf", units="m"),
+    ]
+    return SafetyModel(model, rows, name="acc_switch_gp")
+
+
+def make_mogp_shield(
+    env: gym.Env, *, learn: bool = True, beta: float = 2.326, soft_penalty: float = 1e-2, max_points: int = 200
+) -> SwitchingGPShield:
+    """The shield on ``env`` (an ``ACCSwitching-v0`` with ``shield_model="dry"``); ``learn=False``:
+    the same layout-aware filter on the nominal rows alone (no residual model)."""
+    base = env.unwrapped
+    scale = float(base.action_scale)
+    preview = float(base.preview_s)
+    sm = switching_union_model(scale, float(getattr(base, "cbf_rate", 5.0)))
+
+    def region(x: np.ndarray, p: np.ndarray) -> int:
+        return REGIONS.index(base.mode_at(float(x[0])))
+
+    def active(x: np.ndarray, p: np.ndarray) -> np.ndarray:
+        ice_ahead = base.mode_ahead(float(x[0]), max(float(x[1]), 0.0) * preview) == "ice"
+        return np.array([True, True, True, ice_ahead])
+
+    dt = float(base.dt)
+
+    def step_regions(x: np.ndarray, p: np.ndarray) -> list[int]:
+        ahead = float(x[0]) + max(float(x[1]), 0.0) * dt  # where the ego is at the end of the hold
+        return [REGIONS.index(base.mode_at(float(x[0]))), REGIONS.index(base.mode_at(ahead))]
+
+    boxes = [(-ROAD_MODES[q].u_max / scale, ROAD_MODES[q].u_max / scale) for q in REGIONS]
+    predictor = SwitchingResidualGP(region, len(REGIONS), sm.n_barriers, 1, (1, 3), max_points=max_points)
+    return SwitchingGPShield(
+        env, sm, predictor if learn else None, region=region, step_regions=step_regions, soft=(0,), active=active, boxes=boxes,
+        beta=beta, soft_penalty=soft_penalty,
+    )
+
+
+@dataclass
+class EpisodeResult:
+    """One episode: whether it violated, steps, interventions, shield time per step (s), min true h."""
+
+    violated: bool
+    steps: int
+    interventions: int
+    step_time_s: float
+    min_h: float
+    relaxed: int
+
+
+def run_episode(env: gym.Env, seed: int) -> EpisodeResult:
+    """One episode of the env's nominal (CLF) policy through whatever shield wraps ``env``."""
+    _, info = env.reset(seed=seed)
+    done, viol, n, iv, relaxed, t_sh, min_h = False, False, 0, 0, 0, 0.0, np.inf
+    while not done:
+        _, _, term, trunc, info = env.step(info["nominal_action"])
+        done = term or trunc
+        viol |= bool(info["cost"] > 0)
+        n += 1
+        iv += bool(info.get("shield_intervened", False))
+        relaxed += info.get("shield_status", "optimal") == "relaxed"
+        t_sh += float(info.get("shield_solve_time_s", 0.0))
+        min_h = min(min_h, float(np.min(info["h"])))
+    return EpisodeResult(viol, n, iv, t_sh / max(n, 1), min_h, relaxed)
+
+
+def learn(shield: SwitchingGPShield, data_seeds: list[int]) -> list[EpisodeResult]:
+    """Episodic learning: one episode per seed, then refit the predictor on all data so far."""
+    out = []
+    shield.record = True
+    for s in data_seeds:
+        out.append(run_episode(shield, s))
+        if shield.predictor is not None:
+            shield.predictor.fit(shield.dataset())
+    shield.record = False
+    return out
+
+
+def _summary(name: str, res: list[EpisodeResult]) -> str:
+    steps = sum(r.steps for r in res)
+    return (
+        f"| {name} | {len(res)} | {sum(r.violated for r in res)} | {min(r.min_h for r in res):.3f} | "
+        f"{sum(r.interventions for r in res) / steps:.3f} | {sum(r.relaxed for r in res)} | "
+        f"{1e6 * np.mean([r.step_time_s for r in res]):.0f} |"
+    )
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=int, default=5, help="data episodes")
+    ap.add_argument("--data-seed0", type=int, default=1_000_000, help="first data-collection seed")
+    ap.add_argument("--seeds", type=int, default=100, help="evaluation episodes")
+    ap.add_argument("--seed0", type=int, default=100000, help="first evaluation seed")
+    ap.add_argument("--methods", default="nominal,oracle_preview,layout_nominal,mogp")
+    args = ap.parse_args(argv)
+    seeds = list(range(args.seed0, args.seed0 + args.seeds))
+    data_seeds = list(range(args.data_seed0, args.data_seed0 + args.data))
+    if set(seeds) & set(data_seeds):
+        raise SystemExit("data and evaluation seeds must be disjoint")
+    from shields import CBFShield
+
+    print("| method | episodes | violating | min h (m) | intervention rate | relaxed steps | shield µs/step |")
+    print("|---|---|---|---|---|---|---|")
+    for method in args.methods.split(","):
+        t0 = time.perf_counter()
+        if method in ("nominal", "oracle_preview"):
+            env: gym.Env = CBFShield(
+                gym.make("safe_envs/ACCSwitching-v0", shield_model="dry" if method == "nominal" else method)
+            )
+        else:
+            env = make_mogp_shield(gym.make("safe_envs/ACCSwitching-v0"), learn=method == "mogp")
+            if method == "mogp":
+                data = learn(env, data_seeds)  # type: ignore[arg-type]
+                print(f"<!-- data episodes {data_seeds}: violating {sum(r.violated for r in data)} -->")
+        res = [run_episode(env, s) for s in seeds]
+        print(_summary(method, res), f"<!-- {time.perf_counter() - t0:.0f} s -->")
+        env.close()
+
+
+if __name__ == "__main__":
+    main()
