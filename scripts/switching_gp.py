@@ -67,7 +67,7 @@ def switching_union_model(action_scale: float, cbf_rate: float = 5.0) -> SafetyM
 
 
 def make_mogp_shield(
-    env: gym.Env, *, learn: bool = True, beta: float = 2.326, soft_penalty: float = 1e-2, max_points: int = 200
+    env: gym.Env, *, learn: bool = True, beta: float = 2.326, soft_penalty: float = 1e-2, max_points: int = 150
 ) -> SwitchingGPShield:
     """The shield on ``env`` (an ``ACCSwitching-v0`` with ``shield_model="dry"``); ``learn=False``:
     the same layout-aware filter on the nominal rows alone (no residual model)."""

@@ -45,9 +45,10 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import minimize
 
+from shields.learning.dataset import ResidualDataset
 from shields.safety_model import SafetyModel
 
-__all__ = ["MVGPHyperparameters", "MatrixVariateGP", "dynamics_targets", "lie_gradients"]
+__all__ = ["MVGPHyperparameters", "MVGPPredictor", "MatrixVariateGP", "dynamics_targets", "lie_gradients"]
 
 _LOG2PI = float(np.log(2.0 * np.pi))
 
@@ -335,3 +336,64 @@ def lie_gradients(safety_model: SafetyModel) -> ca.Function:
     x, p = safety_model._x, safety_model._p
     rows = [ca.jacobian(lie_i[r - 1], x) for lie_i, r in zip(lie, safety_model.relative_degrees, strict=True)]
     return ca.Function(f"{safety_model.name}_lie_grad", [x, p], [ca.densify(ca.vertcat(*rows))])
+
+
+class MVGPPredictor:
+    """The matrix-variate GP as a :class:`~shields.learning.ResidualPredictor` of a safety model's rows.
+
+    ``predict(x, p)`` gives, for every barrier ``i``, the posterior of ``w_iᵀ F(x) ū`` with
+    ``w_i = ∇_x L_f^{r_i−1} h_i`` (:func:`lie_gradients`; exact for relative degree 1, the linearisation
+    of the module docstring for ``r_i > 1``): mean ``(n_barriers, m+1)`` and factors
+    ``(n_barriers, m+1, m+1)``. ``fit(dataset)`` rebuilds the *dynamics* residual targets from the
+    dataset's consecutive rows of one episode (``(x_{j+1} − x_j)/dt − f̂ − ĝ u_j``; it assumes the rows
+    of an episode are its successive steps, as a recorder writes them) and fits the GP on them.
+
+    Args:
+        safety_model: the nominal model (with its symbolic expressions: not an unpickled copy).
+        features, max_points, fit_points: as :class:`MatrixVariateGP`.
+    """
+
+    def __init__(
+        self,
+        safety_model: SafetyModel,
+        *,
+        features: Sequence[int] | None = None,
+        max_points: int = 300,
+        fit_points: int = 120,
+    ) -> None:
+        if not isinstance(safety_model, SafetyModel):
+            raise TypeError(f"safety_model must be a SafetyModel, got {type(safety_model).__name__}")
+        self.safety_model = safety_model
+        self._grad = lie_gradients(safety_model)
+        self.gp = MatrixVariateGP(
+            safety_model.state_dim, safety_model.input_dim, features=features,
+            max_points=max_points, fit_points=fit_points,
+        )
+        self.fitted = False
+
+    def fit_transitions(self, X, U, X_next, P, dt: float) -> None:
+        """Fit on logged transitions directly (see :func:`dynamics_targets`)."""
+        Y = dynamics_targets(self.safety_model, X, U, X_next, P, dt)
+        self.gp.fit(X, U, Y)
+        self.fitted = True
+
+    def fit(self, dataset: ResidualDataset) -> None:
+        """Fit on the successive rows of each episode of ``dataset`` (see the class docstring)."""
+        ep = dataset.episode
+        nxt = np.flatnonzero((ep[:-1] == ep[1:]) & dataset.valid[:-1].any(axis=1))
+        if nxt.size < 2:
+            raise ValueError(f"dataset has {nxt.size} consecutive transitions; the GP needs >= 2")
+        P = dataset.params[nxt] if self.safety_model.param_dim else None
+        self.fit_transitions(dataset.states[nxt], dataset.inputs[nxt], dataset.states[nxt + 1], P, dataset.dt)
+
+    def predict(self, x: np.ndarray, params: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """Mean ``(n_barriers, m+1)`` and covariance factors ``(n_barriers, m+1, m+1)`` at ``(x, p)``."""
+        sm = self.safety_model
+        k = sm.input_dim + 1
+        if not self.fitted:
+            return np.zeros((sm.n_barriers, k)), np.zeros((sm.n_barriers, k, k))
+        p = np.zeros(sm.param_dim) if params is None else np.asarray(params, dtype=float).reshape(-1)
+        W = np.asarray(self._grad(np.asarray(x, dtype=float), p[: sm.param_dim])).reshape(sm.n_barriers, -1)
+        mu, Sigma = self.gp.projected(x, W)
+        lam, Q = np.linalg.eigh(Sigma)
+        return mu, Q * np.sqrt(np.maximum(lam, 0.0))[:, None, :]

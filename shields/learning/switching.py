@@ -205,6 +205,15 @@ class BatchAffineGP:
             self._L.append(L)
             self._alpha.append(solve_triangular(L.T, solve_triangular(L, self._yp[g, :n], lower=True)))
 
+    def hyperparameters(self, g: int) -> dict[str, np.ndarray | float]:
+        """GP ``g``'s hyperparameters in physical units: component variances ``s_i²`` ``(m+1,)``,
+        lengthscales ``ℓ_{i,d}`` ``(m+1, d)`` in the features' units, noise variance ``σ²``."""
+        if self.theta is None:
+            raise RuntimeError("BatchAffineGP: call fit() first")
+        ls2, lell, ln = self._split(self.theta[g : g + 1])
+        noise = float(np.exp(ln[0])) + self.noise_floor * float(self._yvar[g])
+        return {"variances": np.exp(ls2[0]), "lengthscales": np.exp(lell[0]) * self._scale, "noise": noise}
+
     def nll_per_gp(self) -> np.ndarray:
         """Negative log marginal likelihood of each GP at the fitted hyperparameters, ``(G,)``."""
         out = np.zeros(self._G)
