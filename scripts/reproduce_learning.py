@@ -45,6 +45,7 @@ from safe_envs.evaluation.plots import pyplot
 from safe_envs.suspension.model import SuspensionParams, suspension_safety_model
 from shields import CBFShield, RecordSafetyStatistics, SafetyModel
 from shields.learning import AffineGP, GPCBFShield, ResidualRecorder, RobustCBFShield, vertex_models
+from shields.learning.mvgp import MVGPPredictor
 
 DATA_SEED_OFFSET = 10**6
 
@@ -140,8 +141,99 @@ METHODS: dict[str, Factory] = {
     "gp_socp": lambda env, s, learned, args: GPCBFShield(env, learned.gp, beta=args.beta),
     "oracle": lambda env, s, learned, args: CBFShield(env, safety_model=s.oracle(env)),
     # ---- other learned models (matrix-variate GP, switching multi-output GP): add one entry each here
+    "mvgp": lambda env, s, learned, args: GPCBFShield(env, _mvgp(s, learned, args), beta=args.beta),
+    "mogp": lambda env, s, learned, args: _mogp(env, s, learned, args, learn=True),
+    "layout_nominal": lambda env, s, learned, args: _mogp(env, s, learned, args, learn=False),
+    "oracle_preview": lambda env, s, learned, args: CBFShield(
+        gym.make(s.env_id, **{**s.env_kwargs, "shield_model": "oracle_preview"})
+    ),
     # ---- end of other learned models
 }
+
+
+# ---- helpers of the other learned models ------------------------------------------------------------
+def _no_model(what: str) -> Callable[[gym.Env], Any]:
+    def fail(env: gym.Env) -> Any:
+        raise ValueError(f"the switching setting has no {what}: compare with method oracle_preview")
+
+    return fail
+
+
+#: ACCSwitching-v0 with the dry model as the shield's nominal (the mismatch is the ice patch):
+#: methods ``nominal``, ``oracle_preview`` (the map-aware true model), ``layout_nominal`` and ``mogp``.
+SETTINGS["switching"] = Setting(
+    "safe_envs/ACCSwitching-v0",
+    {"shield_model": "dry"},
+    oracle=_no_model("parameter oracle"),
+    vertices=_no_model("parameter box"),
+    features=lambda x, p: np.array([x[1], x[2], p[0]]),
+    kernels=("rbf", "rbf"),
+)
+
+#: State features of the matrix-variate GP's kernel per env (None: the whole state).
+MVGP_FEATURES: dict[str, tuple[int, ...] | None] = {"safe_envs/ACC-v0": (1,)}
+
+
+def _policies(args: Args) -> list[str]:
+    return [p for p in args.policies.split(",") if p]
+
+
+def _mvgp(setting: Setting, learned: Learned, args: Args) -> MVGPPredictor:
+    """The matrix-variate GP (Dhiman et al. 2021) of ``setting``, learned once by the protocol of
+    :func:`learn` (same data seeds and policies; first episode under the nominal CBF-QP, then under
+    the MVGP shield fitted on the data so far)."""
+    pred = learned.extra.get("mvgp")
+    if pred is not None:
+        return pred
+    episodes: list = []
+    policies = _policies(args)
+    for k in range(args.data_episodes):
+        env = gym.make(setting.env_id, **setting.env_kwargs)
+        shield = CBFShield(env) if pred is None else GPCBFShield(env, pred, beta=args.beta)
+        rec = ResidualRecorder(shield)
+        rec.episodes = episodes
+        run_episode(
+            RecordSafetyStatistics(rec), policies[k % len(policies)], args.first_seed + DATA_SEED_OFFSET + k
+        )
+        new = MVGPPredictor(
+            env.unwrapped.safety_model, features=MVGP_FEATURES.get(setting.env_id), max_points=args.max_points
+        )
+        if pred is not None:
+            new.gp.hyperparameters = pred.gp.hyperparameters  # warm start
+        new.fit(rec.dataset())
+        pred = new
+    learned.extra["mvgp"] = pred
+    return pred
+
+
+def _mogp(env: gym.Env, setting: Setting, learned: Learned, args: Args, learn: bool) -> gym.Env:
+    """The batch multi-output GP shield of T ch. 6 (:mod:`scripts.switching_gp`) on the switching
+    setting, learned once (data seeds and policies as :func:`learn`, every episode under this shield
+    fitted on the data so far); ``learn=False``: the same layout-aware filter without residuals."""
+    from scripts.switching_gp import make_mogp_shield
+
+    if setting.env_id != "safe_envs/ACCSwitching-v0":
+        raise ValueError(f"mogp and layout_nominal run on the switching setting, not {setting.env_id}")
+    cap = min(args.max_points, 150)
+    if not learn:
+        return make_mogp_shield(env, learn=False, beta=args.beta)
+    if "mogp" not in learned.extra:
+        shield = make_mogp_shield(
+            gym.make(setting.env_id, **setting.env_kwargs), beta=args.beta, max_points=cap
+        )
+        policies = _policies(args)
+        for k in range(args.data_episodes):
+            seed = args.first_seed + DATA_SEED_OFFSET + k
+            run_episode(RecordSafetyStatistics(shield), policies[k % len(policies)], seed)
+            assert shield.predictor is not None
+            shield.predictor.fit(shield.dataset())
+        learned.extra["mogp"] = shield.predictor
+    out = make_mogp_shield(env, beta=args.beta, predictor=learned.extra["mogp"])
+    out.record = False
+    return out
+
+
+# ---- end of helpers of the other learned models ----------------------------------------------------
 
 
 def make_gp(setting: Setting, env: gym.Env, args: Args) -> AffineGP:

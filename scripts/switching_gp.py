@@ -54,8 +54,17 @@ def switching_union_model(action_scale: float, cbf_rate: float = 5.0) -> SafetyM
         return lambda x, p: x[2] - P.T_h * x[1] - (p[0] - x[1]) ** 2 / (2 * c_d * P.g)
 
     model = ControlAffineModel(
-        "acc_switch_gp", 3, 1, f=f, g=g, u_low=[-P.u_max / action_scale], u_high=[P.u_max / action_scale],
-        param_dim=1, state_names=("p", "v", "z"), input_names=("a",), param_names=("v_lead",),
+        "acc_switch_gp",
+        3,
+        1,
+        f=f,
+        g=g,
+        u_low=[-P.u_max / action_scale],
+        u_high=[P.u_max / action_scale],
+        param_dim=1,
+        state_names=("p", "v", "z"),
+        input_names=("a",),
+        param_names=("v_lead",),
     )
     rows = [
         Barrier("clf", lambda x, p: -((x[1] - P.vd) ** 2), [CLF_RATE], "cbf", units="m^2/s^2"),
@@ -67,10 +76,17 @@ def switching_union_model(action_scale: float, cbf_rate: float = 5.0) -> SafetyM
 
 
 def make_mogp_shield(
-    env: gym.Env, *, learn: bool = True, beta: float = 2.326, soft_penalty: float = 1e-2, max_points: int = 150
+    env: gym.Env,
+    *,
+    learn: bool = True,
+    beta: float = 2.326,
+    soft_penalty: float = 1e-2,
+    max_points: int = 150,
+    predictor: SwitchingResidualGP | None = None,
 ) -> SwitchingGPShield:
     """The shield on ``env`` (an ``ACCSwitching-v0`` with ``shield_model="dry"``); ``learn=False``:
-    the same layout-aware filter on the nominal rows alone (no residual model)."""
+    the same layout-aware filter on the nominal rows alone (no residual model); ``predictor``: reuse
+    a fitted one (same layout) instead of a fresh one."""
     base = env.unwrapped
     scale = float(base.action_scale)
     preview = float(base.preview_s)
@@ -90,10 +106,19 @@ def make_mogp_shield(
         return [REGIONS.index(base.mode_at(float(x[0]))), REGIONS.index(base.mode_at(ahead))]
 
     boxes = [(-ROAD_MODES[q].u_max / scale, ROAD_MODES[q].u_max / scale) for q in REGIONS]
-    predictor = SwitchingResidualGP(region, len(REGIONS), sm.n_barriers, 1, (1, 3), max_points=max_points)
+    if predictor is None:
+        predictor = SwitchingResidualGP(region, len(REGIONS), sm.n_barriers, 1, (1, 3), max_points=max_points)
     return SwitchingGPShield(
-        env, sm, predictor if learn else None, region=region, step_regions=step_regions, soft=(0,), active=active, boxes=boxes,
-        beta=beta, soft_penalty=soft_penalty,
+        env,
+        sm,
+        predictor if learn else None,
+        region=region,
+        step_regions=step_regions,
+        soft=(0,),
+        active=active,
+        boxes=boxes,
+        beta=beta,
+        soft_penalty=soft_penalty,
     )
 
 
@@ -160,7 +185,9 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit("data and evaluation seeds must be disjoint")
     from shields import CBFShield
 
-    print("| method | episodes | violating | min h (m) | intervention rate | relaxed steps | shield µs/step |")
+    print(
+        "| method | episodes | violating | min h (m) | intervention rate | relaxed steps | shield µs/step |"
+    )
     print("|---|---|---|---|---|---|---|")
     for method in args.methods.split(","):
         t0 = time.perf_counter()

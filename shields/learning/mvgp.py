@@ -301,7 +301,12 @@ def _stride(N: int, k: int) -> np.ndarray:
 
 
 def dynamics_targets(
-    safety_model: SafetyModel, X: np.ndarray, U: np.ndarray, X_next: np.ndarray, P: np.ndarray | None, dt: float
+    safety_model: SafetyModel,
+    X: np.ndarray,
+    U: np.ndarray,
+    X_next: np.ndarray,
+    P: np.ndarray | None,
+    dt: float,
 ) -> np.ndarray:
     """Residual targets ``(x_{k+1} − x_k)/dt − f̂(x_k) − ĝ(x_k) u_k`` of logged transitions, ``(N, n)``.
 
@@ -366,8 +371,11 @@ class MVGPPredictor:
         self.safety_model = safety_model
         self._grad = lie_gradients(safety_model)
         self.gp = MatrixVariateGP(
-            safety_model.state_dim, safety_model.input_dim, features=features,
-            max_points=max_points, fit_points=fit_points,
+            safety_model.state_dim,
+            safety_model.input_dim,
+            features=features,
+            max_points=max_points,
+            fit_points=fit_points,
         )
         self.fitted = False
 

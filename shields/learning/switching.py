@@ -27,6 +27,7 @@ difference absorbs, or the union over rows and steps.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+
 import numpy as np
 from scipy.linalg import solve_triangular
 from scipy.linalg.lapack import dpotri
@@ -65,7 +66,11 @@ class BatchAffineGP:
     """
 
     def __init__(self, n_inputs: int, n_features: int, *, max_points: int = 200, noise_floor: float = 1e-6):
-        for name, v, lo in (("n_inputs", n_inputs, 1), ("n_features", n_features, 1), ("max_points", max_points, 2)):
+        for name, v, lo in (
+            ("n_inputs", n_inputs, 1),
+            ("n_features", n_features, 1),
+            ("max_points", max_points, 2),
+        ):
             if not isinstance(v, int) or isinstance(v, bool) or v < lo:
                 raise ValueError(f"{name} must be an int >= {lo}, got {v!r}")
         if not noise_floor > 0:
@@ -140,7 +145,9 @@ class BatchAffineGP:
         and zero variance (:meth:`predict` then reports it as unfitted).
         """
         if not (len(Z) == len(U) == len(y)) or not Z:
-            raise ValueError(f"Z, U, y must be equal-length non-empty lists, got {len(Z)}, {len(U)}, {len(y)}")
+            raise ValueError(
+                f"Z, U, y must be equal-length non-empty lists, got {len(Z)}, {len(U)}, {len(y)}"
+            )
         data = []
         for g, (z, u, t) in enumerate(zip(Z, U, y, strict=True)):
             z = np.asarray(z, dtype=float).reshape(-1, self.d)
@@ -152,7 +159,11 @@ class BatchAffineGP:
             data.append((z[keep], np.c_[np.ones(len(keep)), u[keep]], t[keep]))
         G, N = len(data), max(2, max(len(t) for _, _, t in data))
         self._G = G
-        allz = np.concatenate([z for z, _, _ in data]) if any(len(z) for z, _, _ in data) else np.zeros((1, self.d))
+        allz = (
+            np.concatenate([z for z, _, _ in data])
+            if any(len(z) for z, _, _ in data)
+            else np.zeros((1, self.d))
+        )
         self._scale = np.maximum(allz.std(axis=0), 1e-6) if len(allz) > 1 else np.ones(self.d)
         self._Zp, self._Up = np.zeros((G, N, self.d)), np.zeros((G, N, self.m + 1))
         self._yp, self._mask = np.zeros((G, N)), np.zeros((G, N), bool)
@@ -174,11 +185,17 @@ class BatchAffineGP:
             th0[:, :k] = np.log(self._yvar[:, None] / (k * np.maximum(u2, 1e-6)))
             th0[:, -1] = np.log(0.01 * self._yvar)
             self.theta = th0
-        lo = np.tile(np.r_[np.full(self.m + 1, -40.0), np.full((self.m + 1) * self.d, np.log(0.02)), -40.0], G)
+        lo = np.tile(
+            np.r_[np.full(self.m + 1, -40.0), np.full((self.m + 1) * self.d, np.log(0.02)), -40.0], G
+        )
         hi = np.tile(np.r_[np.full(self.m + 1, 20.0), np.full((self.m + 1) * self.d, np.log(50.0)), 20.0], G)
         x0 = np.clip(self.theta.reshape(-1), lo, hi)
         res = minimize(
-            self._objective, x0, jac=True, method="L-BFGS-B", bounds=list(zip(lo, hi, strict=True)),
+            self._objective,
+            x0,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=list(zip(lo, hi, strict=True)),
             options={"maxiter": maxiter, "ftol": 1e-11, "gtol": 1e-6},
         )
         self.theta = res.x.reshape(G, self.n_params)
@@ -204,6 +221,14 @@ class BatchAffineGP:
             L = np.linalg.cholesky(K)
             self._L.append(L)
             self._alpha.append(solve_triangular(L.T, solve_triangular(L, self._yp[g, :n], lower=True)))
+        N = self._Zp.shape[1]
+        self._Linv_p = np.zeros((self._G, N, N))  # padded L⁻¹ and α for the batched prediction
+        self._alpha_p = np.zeros((self._G, N))
+        for g in range(self._G):
+            n = self._n[g]
+            if self._fitted[g]:
+                self._Linv_p[g, :n, :n] = solve_triangular(self._L[g], np.eye(n), lower=True)
+                self._alpha_p[g, :n] = self._alpha[g]
 
     def hyperparameters(self, g: int) -> dict[str, np.ndarray | float]:
         """GP ``g``'s hyperparameters in physical units: component variances ``s_i²`` ``(m+1,)``,
@@ -227,19 +252,27 @@ class BatchAffineGP:
     def predict(self, g: int, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """GP ``g`` at features ``z (d,)``: posterior mean of ``[φ0, φ]`` ``(m+1,)`` and a factor
         ``L (m+1, m+1)`` of its covariance (``σ(ū) = ‖Lᵀ ū‖``). Unfitted GP: zeros."""
-        k = self.m + 1
-        if self.theta is None or not self._fitted[g]:
-            return np.zeros(k), np.zeros((k, k))
-        n = self._n[g]
-        th = self.theta[g : g + 1]
-        Zs = np.asarray(z, dtype=float).reshape(1, 1, self.d)
-        Kc = self._comps(th, Zs, self._Zp[g : g + 1, :n], np.ones((1, 1, k)), self._Up[g : g + 1, :n], self._scale)[0]
-        C = Kc[0, :, 0, :]  # (k, n): cov(φ_i(z), y_j) = k_i(z, z_j) ū_{j,i}
-        mean = C @ self._alpha[g]
-        V = solve_triangular(self._L[g], C.T, lower=True)  # (n, k)
-        S = np.diag(np.exp(th[0, :k])) - V.T @ V
-        lam, Q = np.linalg.eigh(0.5 * (S + S.T))
-        return mean, Q * np.sqrt(np.maximum(lam, 0.0))
+        mean, L = self.predict_many([g], z)
+        return mean[0], L[0]
+
+    def predict_many(self, gs: Sequence[int], z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`predict` for the GPs ``gs`` at one feature vector, batched: ``(len(gs), m+1)`` means
+        and ``(len(gs), m+1, m+1)`` factors (cached ``L⁻¹`` and ``α``; zeros for unfitted GPs)."""
+        k, idx = self.m + 1, np.asarray(gs, dtype=int)
+        if self.theta is None:
+            return np.zeros((idx.size, k)), np.zeros((idx.size, k, k))
+        th = self.theta[idx]
+        Zs = np.broadcast_to(np.asarray(z, dtype=float).reshape(1, 1, self.d), (idx.size, 1, self.d))
+        Kc = self._comps(th, Zs, self._Zp[idx], np.ones((idx.size, 1, k)), self._Up[idx], self._scale)[0]
+        C = Kc[:, :, 0, :]  # (G', k, N): cov(φ_i(z), y_j) = k_i(z, z_j) ū_{j,i}; 0 on padding
+        mean = (C @ self._alpha_p[idx][:, :, None])[:, :, 0]
+        V = self._Linv_p[idx] @ np.swapaxes(C, 1, 2)  # (G', N, k)
+        S = np.exp(th[:, :k])[:, :, None] * np.eye(k) - np.swapaxes(V, 1, 2) @ V
+        lam, Q = np.linalg.eigh(0.5 * (S + np.swapaxes(S, 1, 2)))
+        L = Q * np.sqrt(np.maximum(lam, 0.0))[:, None, :]
+        off = ~np.array([self._fitted[g] for g in idx], dtype=bool)
+        mean[off], L[off] = 0.0, 0.0
+        return mean, L
 
 
 def _stride(N: int, k: int) -> np.ndarray:
@@ -316,7 +349,9 @@ class SwitchingResidualGP:
         p = np.zeros(0) if params is None else np.asarray(params, dtype=float).reshape(-1)
         return self.predict_region(x, p, int(self.region(x, p)))
 
-    def predict_region(self, x: np.ndarray, params: np.ndarray | None, r: int) -> tuple[np.ndarray, np.ndarray]:
+    def predict_region(
+        self, x: np.ndarray, params: np.ndarray | None, r: int
+    ) -> tuple[np.ndarray, np.ndarray]:
         """As :meth:`predict`, for the residual models of region ``r`` (whatever ``region(x, p)`` says)."""
         k = self.gp.m + 1
         if not self.fitted:
@@ -325,5 +360,4 @@ class SwitchingResidualGP:
             raise ValueError(f"region must be in range({self.R}), got {r}")
         p = np.zeros(0) if params is None else np.asarray(params, dtype=float).reshape(-1)
         z = np.r_[np.asarray(x, dtype=float).reshape(-1), p][list(self.features)]
-        out = [self.gp.predict(r * self.O + o, z) for o in range(self.O)]
-        return np.array([m for m, _ in out]), np.array([L for _, L in out])
+        return self.gp.predict_many(range(r * self.O, (r + 1) * self.O), z)

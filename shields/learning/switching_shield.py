@@ -30,7 +30,6 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from shields.backends import Status
 from shields.learning.cone import ConeConstraint, ConicFilter, solve_cone_filter
@@ -102,11 +101,14 @@ class SwitchingGPShield(gym.Wrapper):
             )
         space = env.action_space
         if not isinstance(space, gym.spaces.Box) or space.shape != (safety_model.input_dim,):
-            raise TypeError(f"the action space must be a Box of shape ({safety_model.input_dim},), got {space}")
+            raise TypeError(
+                f"the action space must be a Box of shape ({safety_model.input_dim},), got {space}"
+            )
         self.safety_model, self.predictor = safety_model, predictor
-        self.region = region if region is not None else getattr(predictor, "region", None)
-        if self.region is None:
+        region = region if region is not None else getattr(predictor, "region", None)
+        if region is None:
             raise ValueError("give region=(x, p) -> int (or a predictor with a `region` attribute)")
+        self.region: Callable[[np.ndarray, np.ndarray], int] = region
         nb = safety_model.n_barriers
         self.soft = tuple(sorted({int(i) for i in soft}))
         if any(not 0 <= i < nb for i in self.soft):
@@ -114,9 +116,14 @@ class SwitchingGPShield(gym.Wrapper):
         self.active, self.step_regions = active, step_regions
         lo = np.maximum(space.low.astype(float), safety_model.u_low)
         hi = np.minimum(space.high.astype(float), safety_model.u_high)
-        self._boxes = [(lo, hi)] if boxes is None else [
-            (np.maximum(lo, np.asarray(b[0], float)), np.minimum(hi, np.asarray(b[1], float))) for b in boxes
-        ]
+        self._boxes = (
+            [(lo, hi)]
+            if boxes is None
+            else [
+                (np.maximum(lo, np.asarray(b[0], float)), np.minimum(hi, np.asarray(b[1], float)))
+                for b in boxes
+            ]
+        )
         if not (math.isfinite(beta) and beta >= 0):
             raise ValueError(f"beta must be a finite number >= 0, got {beta!r}")
         self.beta, self.weights, self.tol = float(beta), weights, float(intervention_tol)
@@ -155,7 +162,9 @@ class SwitchingGPShield(gym.Wrapper):
             mean, L = self._predict(x, p, q, len(visit) > 1)
             sig_L = L if q == r else sig_L
             cons += [
-                ConeConstraint(np.r_[c.b[i], -c.A[i]] + mean[i], L[i], self.beta, sm.barrier_names[i], i in self.soft)
+                ConeConstraint(
+                    np.r_[c.b[i], -c.A[i]] + mean[i], L[i], self.beta, sm.barrier_names[i], i in self.soft
+                )
                 for i in rows
                 if q == r or i not in self.soft  # the CLF rows of the present region only
             ]
@@ -166,7 +175,9 @@ class SwitchingGPShield(gym.Wrapper):
         else:
             sol = solve_cone_filter(u_req, self.weights, cons, lo, hi, solver=self._solver, margin=False)
             if sol.status == Status.SOLVER_ERROR:  # the conic solver failed: enforce the hard rows alone
-                sol = solve_cone_filter(u_req, self.weights, [c for c in cons if not c.soft], lo, hi, margin=False)
+                sol = solve_cone_filter(
+                    u_req, self.weights, [c for c in cons if not c.soft], lo, hi, margin=False
+                )
             u, status, slack, row_slack = sol.u, sol.status, sol.slack, sol.soft_slack
         soft_slack = np.zeros(sm.n_barriers)
         soft_slack[rows] = row_slack[: len(rows)] if row_slack.size >= len(rows) else 0.0
@@ -219,15 +230,21 @@ class SwitchingGPShield(gym.Wrapper):
         w = 1.0 if self.weights is None else float(np.asarray(self.weights, dtype=float).reshape(-1)[0])
         rho = self._solver.soft_penalty
         if soft and r > l:
-
-            def cost(u: float) -> float:
-                pen = sum(max(0.0, -c.value(np.array([u]))) ** 2 for c in soft)
-                return w * (u - float(u_req[0])) ** 2 + rho * pen
-
-            res = minimize_scalar(cost, bounds=(l, r), method="bounded", options={"xatol": 1e-9 * (r - l)})
-            u = float(res.x)
-        else:
-            u = min(max(float(u_req[0]), l), r)
+            A = np.array([c.a for c in soft])  # (s, 2)
+            Ls = np.array([c.L for c in soft])  # (s, 2, q)
+            B = np.array([c.beta for c in soft])
+            ur = float(u_req[0])
+            lo_, hi_ = l, r
+            best = min(max(ur, l), r)
+            for _ in range(4):  # convex in u: grid refinement, exact to (r − l)/64⁴
+                grid = np.r_[np.linspace(lo_, hi_, 65), best]
+                sig = np.linalg.norm(Ls[:, 0, :, None] + Ls[:, 1, :, None] * grid, axis=1)
+                short = np.maximum(0.0, B[:, None] * sig - A[:, :1] - A[:, 1:] * grid)
+                cost = w * (grid - ur) ** 2 + rho * (short**2).sum(axis=0)
+                best = float(grid[int(np.argmin(cost))])
+                step = (hi_ - lo_) / 64
+                lo_, hi_ = max(l, best - step), min(r, best + step)
+            u = best
         g = np.array([c.value(np.array([u])) for c in cons])
         hard_g = [v for v, c in zip(g, cons, strict=True) if not c.soft]
         slack = max(0.0, -min(hard_g)) if hard_g and status is not Status.OPTIMAL else 0.0

@@ -16,7 +16,9 @@ def _fixed_gp(seed: int = 0, N: int = 12, n: int = 2, m: int = 1):
     X, U = rng.uniform(-1, 1, (N, n)), rng.uniform(-1, 1, (N, m))
     Y = rng.normal(size=(N, n))
     Ra, Rb = rng.normal(size=(n, n)), rng.normal(size=(m + 1, m + 1))
-    hp = MVGPHyperparameters(np.array([0.7, 1.3])[:n], Ra @ Ra.T + 0.1 * np.eye(n), Rb @ Rb.T + 0.1 * np.eye(m + 1), 0.05)
+    hp = MVGPHyperparameters(
+        np.array([0.7, 1.3])[:n], Ra @ Ra.T + 0.1 * np.eye(n), Rb @ Rb.T + 0.1 * np.eye(m + 1), 0.05
+    )
     gp = MatrixVariateGP(n, m)
     gp.hyperparameters = hp
     gp.fit(X, U, Y, optimize=False)
@@ -50,7 +52,11 @@ def _dense(hp: MVGPHyperparameters, X, U, Y, xs):
     )
     mean = C @ np.linalg.solve(K, Y.reshape(-1))
     cov = prior - C @ np.linalg.solve(K, C.T)
-    nll = 0.5 * (Y.reshape(-1) @ np.linalg.solve(K, Y.reshape(-1)) + np.linalg.slogdet(K)[1] + N * n * np.log(2 * np.pi))
+    nll = 0.5 * (
+        Y.reshape(-1) @ np.linalg.solve(K, Y.reshape(-1))
+        + np.linalg.slogdet(K)[1]
+        + N * n * np.log(2 * np.pi)
+    )
     return mean.reshape(k, n).T, cov, nll
 
 
@@ -67,7 +73,9 @@ def test_kronecker_posterior_equals_dense_gp():
     for r, w in enumerate(W):
         np.testing.assert_allclose(mu[r], w @ M, rtol=1e-9, atol=1e-11)
         # Var[wᵀ F ū] = (ū ⊗ w)ᵀ cov (ū ⊗ w): the (c, d) block contracted with w
-        S = np.array([[w @ cov[c * 2 : c * 2 + 2, d * 2 : d * 2 + 2] @ w for d in range(k)] for c in range(k)])
+        S = np.array(
+            [[w @ cov[c * 2 : c * 2 + 2, d * 2 : d * 2 + 2] @ w for d in range(k)] for c in range(k)]
+        )
         np.testing.assert_allclose(Sigma[r], S, rtol=1e-8, atol=1e-11)
 
 
@@ -76,7 +84,9 @@ def test_induced_cone_matches_monte_carlo():
     xs, w, ub = np.array([-0.1, 0.5]), np.array([0.5, 1.0]), np.array([1.0, -0.6])
     cov = gp.covariance(xs)
     rng = np.random.default_rng(1)
-    F = gp.mean(xs).T.reshape(-1) + rng.multivariate_normal(np.zeros(len(cov)), cov, size=40000, method="eigh")
+    F = gp.mean(xs).T.reshape(-1) + rng.multivariate_normal(
+        np.zeros(len(cov)), cov, size=40000, method="eigh"
+    )
     samples = F.reshape(-1, 2, 2).transpose(0, 2, 1) @ ub @ w  # wᵀ F ū per sample, F (n, 1+m)
     mu, Sigma = gp.projected(xs, w[None])
     mean, sd = float(mu[0] @ ub), float(np.sqrt(ub @ Sigma[0] @ ub))
@@ -87,7 +97,9 @@ def test_induced_cone_matches_monte_carlo():
 
 
 def _double_integrator(name: str) -> SafetyModel:
-    m = ControlAffineModel(name, 2, 1, f=lambda x, p: [x[1], 0], g=lambda x, p: [[0], [1]], u_low=[-5], u_high=[5])
+    m = ControlAffineModel(
+        name, 2, 1, f=lambda x, p: [x[1], 0], g=lambda x, p: [[0], [1]], u_low=[-5], u_high=[5]
+    )
     return SafetyModel(m, [Barrier("wall", lambda x, p: 1 - x[0], gains=[2.0, 3.0])], name=name)
 
 
@@ -133,7 +145,17 @@ def test_predictor_fits_from_a_residual_dataset_and_checks_inputs():
         x = x + dt * np.array([x[1], 0.5 * u[0]])  # plant gain 0.5
     X, U = np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
     N = len(X)
-    ds = ResidualDataset(X, np.zeros((N, 0)), U, np.zeros((N, 1)), np.ones((N, 1), bool), np.zeros((N, 1)), np.zeros(N, int), ("wall",), dt)
+    ds = ResidualDataset(
+        X,
+        np.zeros((N, 0)),
+        U,
+        np.zeros((N, 1)),
+        np.ones((N, 1), bool),
+        np.zeros((N, 1)),
+        np.zeros(N, int),
+        ("wall",),
+        dt,
+    )
     pred = MVGPPredictor(sm)
     pred.fit(ds)
     Y = dynamics_targets(sm, X[:-1], U[:-1], X[1:], None, dt)

@@ -42,7 +42,10 @@ def test_batch_gradient_matches_finite_differences():
     theta = np.random.default_rng(0).normal(0, 0.4, gp.theta.size)
     _, grad = gp._objective(theta)
     num = np.array(
-        [(gp._objective(theta + e)[0] - gp._objective(theta - e)[0]) / 2e-6 for e in 1e-6 * np.eye(theta.size)]
+        [
+            (gp._objective(theta + e)[0] - gp._objective(theta - e)[0]) / 2e-6
+            for e in 1e-6 * np.eye(theta.size)
+        ]
     )
     np.testing.assert_allclose(grad, num, rtol=1e-4, atol=1e-5)
 
