@@ -80,13 +80,21 @@ def make_mogp_shield(
     *,
     learn: bool = True,
     beta: float = 2.326,
-    soft_penalty: float = 1e-2,
+    soft_penalty: float = 1e-6,
+    margin: float = 0.01,
     max_points: int = 150,
     predictor: SwitchingResidualGP | None = None,
 ) -> SwitchingGPShield:
     """The shield on ``env`` (an ``ACCSwitching-v0`` with ``shield_model="dry"``); ``learn=False``:
     the same layout-aware filter on the nominal rows alone (no residual model); ``predictor``: reuse
-    a fitted one (same layout) instead of a fresh one."""
+    a fitted one (same layout) instead of a fresh one.
+
+    ``soft_penalty`` ``ρ`` (per (m/s)⁴/s², in squared action units): the default ``1e-6`` lets the
+    request dominate the CLF (a CLF shortfall of 100 m²/s³ costs as much as 0.1 of the action range),
+    as a shield of a given policy should; ``1e-2`` with a zero request is the min-norm CLF–CBF
+    controller of T ch. 6. ``margin`` (m/s, on the CBF rows): 0.01, so that the steady state at the
+    boundary sits ``margin/α = 2 mm`` inside the safe set instead of at the GP's interpolation error.
+    """
     base = env.unwrapped
     scale = float(base.action_scale)
     preview = float(base.preview_s)
@@ -119,6 +127,7 @@ def make_mogp_shield(
         boxes=boxes,
         beta=beta,
         soft_penalty=soft_penalty,
+        margin=margin,
     )
 
 

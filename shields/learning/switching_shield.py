@@ -61,7 +61,11 @@ class SwitchingGPShield(gym.Wrapper):
         boxes: per region ``(u_low, u_high)`` (intersected with the action space); default the
             model's box in every region.
         beta: cone multiplier ``β`` (``Φ⁻¹(0.99) = 2.326``: one-sided Gaussian, δ = 1 %).
-        soft_penalty: ``ρ``, weight of the squared CLF slack.
+        soft_penalty: ``ρ``, weight of the squared CLF slack (per squared condition unit, in units of
+            the squared action): small, the request dominates; large, the CLF does.
+        margin: subtracted from every hard row's condition, in its units (e.g. m/s): a bound on what the
+            posterior does not describe — the interpolation error of the mean between data points and
+            the finite-difference and sampled-data error of the targets.
         weights: ``W`` of ``‖u − u_req‖²_W`` (``None``: identity).
         intervention_tol: ``shield_intervened`` is ``‖applied − requested‖ > intervention_tol``.
         record: log transitions for :meth:`dataset`.
@@ -85,6 +89,7 @@ class SwitchingGPShield(gym.Wrapper):
         boxes: Sequence[tuple[Any, Any]] | None = None,
         beta: float = 2.326,
         soft_penalty: float = 1e-2,
+        margin: float = 0.0,
         weights: Any = None,
         intervention_tol: float = 1e-6,
         record: bool = True,
@@ -126,7 +131,10 @@ class SwitchingGPShield(gym.Wrapper):
         )
         if not (math.isfinite(beta) and beta >= 0):
             raise ValueError(f"beta must be a finite number >= 0, got {beta!r}")
+        if not (math.isfinite(margin) and margin >= 0):
+            raise ValueError(f"margin must be a finite number >= 0, got {margin!r}")
         self.beta, self.weights, self.tol = float(beta), weights, float(intervention_tol)
+        self.margin = float(margin)
         self._solver = ConicFilter(soft_penalty=float(soft_penalty))
         gains = [b.ecbf_gains[0] for b in safety_model.barriers] if safety_model.barriers else None
         if gains is None:
@@ -163,7 +171,11 @@ class SwitchingGPShield(gym.Wrapper):
             sig_L = L if q == r else sig_L
             cons += [
                 ConeConstraint(
-                    np.r_[c.b[i], -c.A[i]] + mean[i], L[i], self.beta, sm.barrier_names[i], i in self.soft
+                    np.r_[c.b[i] - (0.0 if i in self.soft else self.margin), -c.A[i]] + mean[i],
+                    L[i],
+                    self.beta,
+                    sm.barrier_names[i],
+                    i in self.soft,
                 )
                 for i in rows
                 if q == r or i not in self.soft  # the CLF rows of the present region only
