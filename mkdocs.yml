@@ -22,6 +22,7 @@ nav:
   - Gallery: gallery.md
   - Design: design.md
   - Shield guide: shields.md
+  - Learning shields: learning.md
   - Environments:
       - ACC: envs/acc.md
       - Tractor-trailer: envs/tractor_trailer.md
@@ -35,6 +36,7 @@ nav:
       - shields: api/shields.md
       - shields.wrappers: api/wrappers.md
       - shields.backends: api/backends.md
+      - shields.learning: api/learning.md
       - safe_envs: api/safe_envs.md
       - safe_envs.core: api/core.md
       - Env families: api/envs.md
