@@ -23,6 +23,7 @@ nav:
   - Design: design.md
   - Shield guide: shields.md
   - Learning shields: learning.md
+  - Dynamics GP and switching systems: learning_switching.md
   - Environments:
       - ACC: envs/acc.md
       - Tractor-trailer: envs/tractor_trailer.md
