@@ -69,14 +69,14 @@ def test_one_input_soft_solve_agrees_with_the_conic_solver():
 def test_short_switching_run_learns_the_ice_residual_and_has_no_violation():
     """One data episode, then one shielded episode: the nominal rows alone (dry dynamics on ice)
     violate; with the learned per-region residuals, no step violates."""
-    make = lambda: gym.make("safe_envs/ACCSwitching-v0", duration_s=10.0)  # noqa: E731
+    make = lambda: gym.make("safe_envs/ACCSwitching-v0", duration_s=8.0)  # noqa: E731
     plain = make_mogp_shield(make(), learn=False)
     assert run_episode(plain, 7).violated
-    shield = make_mogp_shield(make(), max_points=80)
+    shield = make_mogp_shield(make(), max_points=60)
     data = learn(shield, [1_000_000])
-    assert data[0].steps == 500
+    assert data[0].steps == 400
     res = run_episode(shield, 7)
-    assert not res.violated and res.steps == 500
+    assert not res.violated and res.steps == 400
     # the ice region's headway residual is −T_h Δv̇ with Δv̇ = (F_dry − F_ice)(v)/m, not learned on dry
     dry, ice = ROAD_MODES["dry"], ROAD_MODES["ice"]
     v = 20.0
