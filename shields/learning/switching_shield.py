@@ -165,21 +165,16 @@ class SwitchingGPShield(gym.Wrapper):
             lo, hi = np.maximum(lo, self._box(q)[0]), np.minimum(hi, self._box(q)[1])
         on = np.ones(sm.n_barriers, bool) if self.active is None else np.asarray(self.active(x, p), bool)
         rows = [i for i in range(sm.n_barriers) if on[i] or i in self.soft]
-        cons, sig_L = [], None
+        cons, of_row, sig_L = [], [], None
         for q in visit:
             mean, L = self._predict(x, p, q, len(visit) > 1)
             sig_L = L if q == r else sig_L
-            cons += [
-                ConeConstraint(
-                    np.r_[c.b[i] - (0.0 if i in self.soft else self.margin), -c.A[i]] + mean[i],
-                    L[i],
-                    self.beta,
-                    sm.barrier_names[i],
-                    i in self.soft,
-                )
-                for i in rows
-                if q == r or i not in self.soft  # the CLF rows of the present region only
-            ]
+            for i in rows:
+                if q != r and i in self.soft:  # the CLF rows of the present region only
+                    continue
+                a = np.r_[c.b[i] - (0.0 if i in self.soft else self.margin), -c.A[i]] + mean[i]
+                cons.append(ConeConstraint(a, L[i], self.beta, sm.barrier_names[i], i in self.soft))
+                of_row.append(i)
         assert sig_L is not None
         L = sig_L
         if m == 1 and np.isfinite(lo).all() and np.isfinite(hi).all():
@@ -192,7 +187,9 @@ class SwitchingGPShield(gym.Wrapper):
                 )
             u, status, slack, row_slack = sol.u, sol.status, sol.slack, sol.soft_slack
         soft_slack = np.zeros(sm.n_barriers)
-        soft_slack[rows] = row_slack[: len(rows)] if row_slack.size >= len(rows) else 0.0
+        for j, i in enumerate(of_row):
+            if cons[j].soft and j < row_slack.size:
+                soft_slack[i] = row_slack[j]
         ub = np.r_[1.0, u]
         sigma = np.linalg.norm(np.einsum("bkr,k->br", L, ub), axis=1)
         dev = float(np.linalg.norm(u - u_req))
@@ -211,7 +208,11 @@ class SwitchingGPShield(gym.Wrapper):
         }
 
     def _box(self, q: int) -> tuple[np.ndarray, np.ndarray]:
-        return self._boxes[q] if len(self._boxes) > 1 else self._boxes[0]
+        if len(self._boxes) == 1:
+            return self._boxes[0]
+        if not 0 <= q < len(self._boxes):
+            raise ValueError(f"region {q} has no box: boxes were given for {len(self._boxes)} regions")
+        return self._boxes[q]
 
     def _predict(self, x: np.ndarray, p: np.ndarray, q: int, several: bool) -> tuple[np.ndarray, np.ndarray]:
         """Residual mean and factors of region ``q`` (zeros without a predictor)."""
