@@ -133,60 +133,88 @@ def make_mogp_shield(
 
 @dataclass
 class EpisodeResult:
-    """One episode: whether it violated, steps, interventions, shield time per step (s), min true h."""
+    """One episode: whether it violated, steps, interventions, mean correction ``‖u − u_req‖``, shield
+    time per step (s), min true h (m), relaxed steps."""
 
     violated: bool
     steps: int
     interventions: int
+    correction: float
     step_time_s: float
     min_h: float
     relaxed: int
 
 
-def run_episode(env: gym.Env, seed: int) -> EpisodeResult:
-    """One episode of the env's nominal (CLF) policy through whatever shield wraps ``env``."""
+POLICIES = ("nominal", "max", "random")
+
+
+def run_episode(env: gym.Env, seed: int, policy: str = "nominal") -> EpisodeResult:
+    """One episode through whatever shield wraps ``env``: ``nominal`` (the env's CLF controller,
+    ``info["nominal_action"]``), ``max`` (the largest action) or ``random`` (uniform, seeded)."""
+    if policy not in POLICIES:
+        raise ValueError(f"policy must be one of {POLICIES}, got {policy!r}")
+    space = env.action_space
+    rng = np.random.default_rng(seed)
     _, info = env.reset(seed=seed)
-    done, viol, n, iv, relaxed, t_sh, min_h = False, False, 0, 0, 0, 0.0, np.inf
+    done, viol, n, iv, relaxed, t_sh, corr, min_h = False, False, 0, 0, 0, 0.0, 0.0, np.inf
     while not done:
-        _, _, term, trunc, info = env.step(info["nominal_action"])
+        if policy == "nominal":
+            act = info["nominal_action"]
+        elif policy == "max":
+            act = space.high.copy()
+        else:
+            act = rng.uniform(space.low, space.high).astype(space.dtype)
+        _, _, term, trunc, info = env.step(act)
         done = term or trunc
         viol |= bool(info["cost"] > 0)
         n += 1
         iv += bool(info.get("shield_intervened", False))
+        corr += float(info.get("shield_intervention", 0.0))
         relaxed += info.get("shield_status", "optimal") == "relaxed"
         t_sh += float(info.get("shield_solve_time_s", 0.0))
         min_h = min(min_h, float(np.min(info["h"])))
-    return EpisodeResult(viol, n, iv, t_sh / max(n, 1), min_h, relaxed)
+    return EpisodeResult(viol, n, iv, corr / max(n, 1), t_sh / max(n, 1), min_h, relaxed)
 
 
-def learn(shield: SwitchingGPShield, data_seeds: list[int]) -> list[EpisodeResult]:
-    """Episodic learning: one episode per seed, then refit the predictor on all data so far."""
+def learn(
+    shield: SwitchingGPShield, data_seeds: list[int], policies: tuple[str, ...] = ("nominal",)
+) -> list[EpisodeResult]:
+    """Episodic learning: one episode per seed (policies cycled), each under the shield fitted on the
+    data so far (the first on the nominal rows alone), then refit the predictor on all data."""
     out = []
     shield.record = True
-    for s in data_seeds:
-        out.append(run_episode(shield, s))
+    for k, s in enumerate(data_seeds):
+        out.append(run_episode(shield, s, policies[k % len(policies)]))
         if shield.predictor is not None:
             shield.predictor.fit(shield.dataset())
     shield.record = False
     return out
 
 
-def _summary(name: str, res: list[EpisodeResult]) -> str:
+def summarize(res: list[EpisodeResult]) -> dict[str, float]:
+    """Violating episodes, min h, intervention rate, mean correction, relaxed steps, µs per step."""
     steps = sum(r.steps for r in res)
-    return (
-        f"| {name} | {len(res)} | {sum(r.violated for r in res)} | {min(r.min_h for r in res):.3f} | "
-        f"{sum(r.interventions for r in res) / steps:.3f} | {sum(r.relaxed for r in res)} | "
-        f"{1e6 * np.mean([r.step_time_s for r in res]):.0f} |"
-    )
+    return {
+        "episodes": len(res),
+        "violating": int(sum(r.violated for r in res)),
+        "min_h": float(min(r.min_h for r in res)),
+        "intervention_rate": sum(r.interventions for r in res) / steps,
+        "mean_correction": float(np.mean([r.correction for r in res])),
+        "relaxed_steps": int(sum(r.relaxed for r in res)),
+        "shield_us_per_step": 1e6 * float(np.mean([r.step_time_s for r in res])),
+    }
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--data", type=int, default=5, help="data episodes")
     ap.add_argument("--data-seed0", type=int, default=1_000_000, help="first data-collection seed")
-    ap.add_argument("--seeds", type=int, default=100, help="evaluation episodes")
+    ap.add_argument("--data-policies", default="nominal,max,random", help="policies of the data episodes")
+    ap.add_argument("--seeds", type=int, default=100, help="evaluation episodes per policy")
     ap.add_argument("--seed0", type=int, default=100000, help="first evaluation seed")
+    ap.add_argument("--policies", default="nominal,max", help="evaluation policies")
     ap.add_argument("--methods", default="nominal,oracle_preview,layout_nominal,mogp")
+    ap.add_argument("--json", default="", help="write the table as JSON here")
     args = ap.parse_args(argv)
     seeds = list(range(args.seed0, args.seed0 + args.seeds))
     data_seeds = list(range(args.data_seed0, args.data_seed0 + args.data))
@@ -194,24 +222,39 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit("data and evaluation seeds must be disjoint")
     from shields import CBFShield
 
-    print(
-        "| method | episodes | violating | min h (m) | intervention rate | relaxed steps | shield µs/step |"
-    )
-    print("|---|---|---|---|---|---|---|")
+    table: dict[str, dict] = {}
+    cols = "violating | min h (m) | intervention rate | mean correction | relaxed steps | shield µs/step"
+    print(f"| method | policy | episodes | {cols} |\n|---|---|---|---|---|---|---|---|---|", flush=True)
     for method in args.methods.split(","):
         t0 = time.perf_counter()
         if method in ("nominal", "oracle_preview"):
-            env: gym.Env = CBFShield(
-                gym.make("safe_envs/ACCSwitching-v0", shield_model="dry" if method == "nominal" else method)
-            )
-        else:
+            model = "dry" if method == "nominal" else method
+            env: gym.Env = CBFShield(gym.make("safe_envs/ACCSwitching-v0", shield_model=model))
+        elif method in ("layout_nominal", "mogp"):
             env = make_mogp_shield(gym.make("safe_envs/ACCSwitching-v0"), learn=method == "mogp")
             if method == "mogp":
-                data = learn(env, data_seeds)  # type: ignore[arg-type]
-                print(f"<!-- data episodes {data_seeds}: violating {sum(r.violated for r in data)} -->")
-        res = [run_episode(env, s) for s in seeds]
-        print(_summary(method, res), f"<!-- {time.perf_counter() - t0:.0f} s -->")
+                pols = tuple(args.data_policies.split(","))
+                data = learn(env, data_seeds, pols)  # type: ignore[arg-type]
+                table["mogp_data"] = {"seeds": data_seeds, "policies": pols, **summarize(data)}
+                print(f"<!-- data episodes {data_seeds} ({pols}): {summarize(data)} -->", flush=True)
+        else:
+            raise SystemExit(f"unknown method {method!r}")
+        for pol in args.policies.split(","):
+            row = summarize([run_episode(env, s, pol) for s in seeds])
+            table[f"{method}/{pol}"] = row
+            print(
+                f"| {method} | {pol} | {row['episodes']} | {row['violating']} | {row['min_h']:.4f} | "
+                f"{row['intervention_rate']:.3f} | {row['mean_correction']:.3f} | {row['relaxed_steps']} | "
+                f"{row['shield_us_per_step']:.0f} |",
+                f"<!-- {time.perf_counter() - t0:.0f} s -->",
+                flush=True,
+            )
         env.close()
+    if args.json:
+        import json
+
+        with open(args.json, "w") as fh:
+            json.dump(table, fh, indent=1)
 
 
 if __name__ == "__main__":
