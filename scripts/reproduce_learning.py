@@ -146,6 +146,9 @@ METHODS: dict[str, Factory] = {
     "oracle": lambda env, s, learned, args: CBFShield(env, safety_model=s.oracle(env)),
     # ---- other learned models (matrix-variate GP, switching multi-output GP): add one entry each here
     "mvgp": lambda env, s, learned, args: GPCBFShield(env, _mvgp(s, learned, args), beta=args.beta),
+    "mvgp_margin": lambda env, s, learned, args: GPCBFShield(
+        env, _mvgp(s, learned, args), beta=args.beta, margin=MVGP_MARGIN
+    ),
     "mogp": lambda env, s, learned, args: _mogp(env, s, learned, args, learn=True),
     "layout_nominal": lambda env, s, learned, args: _mogp(env, s, learned, args, learn=False),
     "oracle_preview": lambda env, s, learned, args: CBFShield(
@@ -173,6 +176,11 @@ SETTINGS["switching"] = Setting(
     features=lambda x, p: np.array([x[1], x[2], p[0]]),
     kernels=("rbf", "rbf"),
 )
+
+#: Robustness margin of ``mvgp_margin`` (action units, times ‖A_i‖ on each row, as ``CBFShield``'s
+#: ``margin``): on ACC-v0 about 0.01–0.02 m/s on the condition, which keeps the steady state at the
+#: boundary off the GP mean's interpolation error (the violation tolerance is 1e-9 m).
+MVGP_MARGIN = 0.002
 
 #: State features of the matrix-variate GP's kernel per env (None: the whole state).
 MVGP_FEATURES: dict[str, tuple[int, ...] | None] = {"safe_envs/ACC-v0": (1,)}
