@@ -14,7 +14,16 @@ force ``4855.95 N · a``):
 * ``headway``: ``z − T_h v``; ``braking_dry`` / ``braking_ice``: ``z − T_h v − (v_lead − v)²/(2 c_d g)``
   with ``c_d = 0.3`` / ``0.1`` (rate ``cbf_rate``).
 
-Run as a module for a quick look: ``python -m scripts.switching_gp --data 5 --seeds 20 --seed0 100000``.
+At a step whose hold period crosses a surface boundary the hard cones of both surfaces are enforced;
+the CBF rows carry a margin of 0.01 m/s (see :func:`make_mogp_shield`).
+
+The report (data seeds ``1_000_000 …``, policies cycled; evaluation seeds from 0)::
+
+    python -m scripts.switching_gp --methods mogp --seed0 0 --seeds 100 --policies nominal,max
+    python -m scripts.switching_gp --methods nominal,oracle_preview,layout_nominal --seed0 0 --seeds 100
+
+``layout_nominal`` is this shield without residuals (the layout alone). The same methods run in
+``scripts/reproduce_learning.py --settings switching``.
 """
 
 from __future__ import annotations
