@@ -106,8 +106,9 @@ class ConeSolution:
     Attributes:
         u: the filtered input ``(m,)``.
         status: ``optimal``, ``relaxed`` (hard cones ∩ box empty: least worst-row violation, then the
-            closest action) or ``solver_error`` (the conic solver failed: ``u`` is the box-clipped
-            request, not certified).
+            closest action) or ``solver_error`` (the conic solver failed, also with the hard rows alone:
+            ``u`` is the hard rows' max-min point if that solve succeeded, else the box-clipped
+            request; not certified). A failure with soft rows is retried on the hard rows alone.
         slack: largest hard-row violation ``max(0, −g_i(u))`` of ``u``; 0 when optimal.
         margins: ``g_i(u)`` of every constraint, in input order.
         feasibility_margin: ``max_{u∈box} min_hard g_i(u)`` (NaN when not computed; ``inf`` when
@@ -290,8 +291,33 @@ class ConicFilter:
                 st = Status.SOLVER_ERROR
         elif want_margin:
             margin = self.margin(cons, lo, hi)[0]
+        if st is Status.SOLVER_ERROR and soft_idx and len(soft_idx) < len(cons):
+            # the solver failed with the soft rows (e.g. Clarabel's false "PrimalInfeasible" on badly
+            # scaled soft cones): the hard rows alone decide; soft rows then report their violation
+            hard_cons = [c for c in cons if not c.soft]
+            sub = (
+                _solve_1d(u_req, hard_cons, float(lo[0]), float(hi[0]), want_margin)
+                if m == 1
+                else self.solve(u_req, hard_cons, lo, hi, W, want_margin)
+            )
+            if sub.status is not Status.SOLVER_ERROR:
+                margins = np.array([c.value(sub.u) for c in cons])
+                soft_slack = np.zeros(len(cons))
+                soft_slack[soft_idx] = np.maximum(-margins[soft_idx], 0.0)
+                return ConeSolution(
+                    sub.u,
+                    sub.status,
+                    sub.slack,
+                    margins,
+                    sub.feasibility_margin,
+                    soft_slack,
+                    time.perf_counter() - t0,
+                )
         if st is Status.SOLVER_ERROR:
-            x = np.clip(u_req, lo, hi)
+            # not certified: the max-min point of the hard rows where the solver found it, never the
+            # raw request if anything better is known
+            ustar = self.margin(cons, lo, hi)[1]
+            x = np.clip(u_req, lo, hi) if ustar is None else ustar
         u = np.clip(x[:m], lo, hi)
         margins = np.array([c.value(u) for c in cons])
         soft_slack = np.zeros(len(cons))

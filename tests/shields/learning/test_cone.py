@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from shields.backends import Status
 from shields.learning import ConeConstraint, ConicFilter, feasibility, solve_cone_filter
 
 pytest.importorskip("clarabel")
@@ -129,3 +130,25 @@ def test_cone_constraint_validates_its_data():
         ConeConstraint(np.array([math.nan, 1.0]), np.zeros((2, 1)), 1.0)
     with pytest.raises(ValueError, match="u_req"):
         solve_cone_filter([math.inf], None, [], [-1], [1])
+
+
+def test_a_solver_failure_with_soft_rows_falls_back_to_the_hard_rows():
+    """Clarabel calls this soft-CLF + three-hard-cone problem "PrimalInfeasible" at small soft
+    penalties although the hard cones are feasible (margin +20.8); the filter must then solve the hard
+    rows alone, never pass the clipped request (u = 1 accelerates into the ice braking barrier)."""
+    A = np.array
+    cons = [
+        ConeConstraint(
+            A([-34.99, 15.19]), A([[-2.87e-3, -7.92e-4], [-1.28e-4, 1.77e-2]]), 2.326, "clf", soft=True
+        ),
+        ConeConstraint(A([131.0, -5.325]), A([[-2.65e-6, -1.04e-6], [-4.30e-7, 6.42e-6]]), 2.326, "headway"),
+        ConeConstraint(A([85.10, -12.74]), A([[-2.71e-4, -9.77e-5], [-5.16e-6, 5.14e-3]]), 2.326, "dry"),
+        ConeConstraint(A([-6.727, -27.57]), A([[-1.46e-3, -4.01e-4], [-5.51e-5, 1.06e-2]]), 2.326, "ice"),
+    ]
+    hard_only = solve_cone_filter([1.0], None, cons[1:], [-1.0], [1.0])
+    for penalty in (1e-6, 1.0, 1e4):
+        sol = solve_cone_filter([1.0], None, cons, [-1.0], [1.0], solver=ConicFilter(soft_penalty=penalty))
+        assert sol.status is Status.OPTIMAL, (penalty, sol.status)
+        assert np.all(sol.margins[1:] >= -1e-9), (penalty, sol.margins)
+        assert sol.u[0] == pytest.approx(hard_only.u[0], abs=1e-6)
+        assert sol.soft_slack[0] == pytest.approx(max(0.0, -sol.margins[0]))
