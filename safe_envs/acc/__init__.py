@@ -1,7 +1,7 @@
 """The adaptive-cruise-control family: ``ACC-v0``, ``ACCSwitching-v0`` and ``ACCHighway-v0``.
 
-One vehicle model (Ames et al. 2014), one safety-model builder for a fixed or a switching road,
-one plant right-hand side, one CLF nominal controller; the switching road is that of the thesis T
+One vehicle model (Ames et al. 2014), safety-model builders for a constant-speed lead (fixed or
+switching road) and for a lead that brakes (shared with the highway model), one plant right-hand side, one CLF nominal controller; the switching road is that of the thesis T
 (ch. 6), the highway traffic is highway-env's (Leurent 2018). See ``docs/envs/acc.md``.
 
 Modules: :mod:`~safe_envs.acc.params` (constants, parameter sets), :mod:`~safe_envs.acc.model`
@@ -16,29 +16,37 @@ from safe_envs.acc.env import ACCEnv
 from safe_envs.acc.highway import ACCHighwayEnv
 from safe_envs.acc.model import (
     IDM_ACC_MAX,
+    V_MAX,
+    acc_lead_model,
     acc_safety_model,
+    ego_accel_bound,
     highway_safety_model,
     sampled_data_margin,
     switching_oracle_model,
 )
-from safe_envs.acc.params import ACC_BARRIERS, ROAD_MODES, ACCHighwayParams, ACCParams
-from safe_envs.acc.plant import lead_acceleration_profile, plant_rhs
+from safe_envs.acc.params import ACC_BARRIERS, LEAD_BARRIERS, ROAD_MODES, ACCHighwayParams, ACCParams
+from safe_envs.acc.plant import LEAD_ACCEL_RANGE, lead_acceleration_profile, plant_rhs
 from safe_envs.acc.switching import SHIELD_MODELS, ACCSwitchingEnv
 
 __all__ = [
     "ACC_BARRIERS",
     "CLF_RATE",
     "IDM_ACC_MAX",
+    "LEAD_ACCEL_RANGE",
+    "LEAD_BARRIERS",
     "ROAD_MODES",
     "SHIELD_MODELS",
+    "V_MAX",
     "ACCEnv",
     "ACCHighwayEnv",
     "ACCHighwayParams",
     "ACCParams",
     "ACCSwitchingEnv",
+    "acc_lead_model",
     "acc_safety_model",
     "clf_action",
     "clf_force",
+    "ego_accel_bound",
     "highway_safety_model",
     "lead_acceleration_profile",
     "plant_rhs",

@@ -8,9 +8,9 @@ import numpy as np
 from gymnasium import spaces
 
 from safe_envs.acc.control import CLF_RATE, clf_action
-from safe_envs.acc.model import acc_safety_model
+from safe_envs.acc.model import acc_lead_model, acc_safety_model, ego_accel_bound, sampled_data_margin
 from safe_envs.acc.params import ACCParams
-from safe_envs.acc.plant import lead_acceleration_profile, plant_rhs
+from safe_envs.acc.plant import LEAD_ACCEL_RANGE, lead_acceleration_profile, plant_rhs
 from safe_envs.acc.render import draw_acc
 from safe_envs.core import (
     RENDER_MODES,
@@ -20,6 +20,7 @@ from safe_envs.core import (
     check_nonnegative,
     check_positive,
     rk4,
+    true_barriers,
 )
 
 __all__ = ["ACCEnv"]
@@ -60,15 +61,57 @@ class ACCEnv(SafeEnv):
 
     ## Cost and Barriers
     ``info["h"]`` holds the selected barriers on the true state (default ``("headway", "braking")``,
-    :func:`~safe_envs.acc.acc_safety_model`): ``z − T_h v`` and ``z − T_h v − (v_lead − v)²/(2 c_d g)``
-    (m, relative degree 1); optionally ``z − z_min`` (m, relative degree 2). ``cost = 1`` when any is
-    below ``−1e-9`` m (the template's tolerance: rounding on the boundary is not a violation).
-    ``collision`` is ``z ≤ 0``. ``info["safety_params"] = [v_lead]``, ``info["lead_speed"]``.
+    m): ``headway`` ``z − T_h v``; ``braking`` ``z − T_h v − (v_lead − v)²/(2 c_d g)`` with the
+    constant lead (the symmetric form of Ames et al. 2014, :func:`~safe_envs.acc.acc_safety_model`)
+    and the one-sided ``z − T_h v − max(0, v − v_lead)²/(2 c_d g)`` with the random lead
+    (:func:`~safe_envs.acc.acc_lead_model`); optionally ``gap`` ``z − z_min`` (relative degree 2).
+    ``cost = 1`` when any is below ``−1e-9`` m (the template's tolerance: rounding on the boundary is
+    not a violation). ``collision`` is ``z ≤ 0``. ``info["lead_speed"]``, ``info["lead_accel"]`` (the
+    lead's acceleration over the last period, m/s²).
+
+    ## Shield Model and Guarantee
+    *Constant lead*: ``x = [p, v, z]``, ``safety_params = [v_lead]``, ``ż = v_lead − v − μ``
+    (:func:`~safe_envs.acc.acc_safety_model`), the barriers as reported. With ``v̇_L = 0`` the model
+    is exact, so Ames et al.'s form is kept; its set is control invariant (full braking gives
+    ``ḣ ≥ T_h c_d g − μ > 0`` while closing).
+
+    *Random lead*: the lead brakes at up to ``b_L = 3`` m/s², harder than the ego's ``c_d g = 2.94``
+    m/s², and its acceleration jumps without warning. The model (:func:`~safe_envs.acc.acc_lead_model`)
+    has the measured lead speed as a state, ``x = [p, v, z, v_lead]`` (``state_estimate``), and
+    ``safety_params = [â_L, μ]``: ``â_L = −b_L``, the lower bound on the lead's acceleration over the
+    coming period (``lead_jerk_bound=J``: ``max(a_L − J dt, −b_L)`` from the measured ``a_L``, an
+    assumption on ``J`` the random profile breaks). The braking set is not control invariant
+    against a lead braking at ``b_L`` (closing faster than 5.2 m/s, full braking no longer keeps
+    ``h``); the shield therefore defends the smaller set ``stopping = z − T_h v − v²/(2 c_d g) +
+    v_lead²/(2 b_L) ≥ 0`` (room to stop behind a lead that brakes to a stop at ``b_L``) together
+    with ``headway``, which lies inside ``braking ≥ 0``: the shield's barriers (``shield_h``) are
+    ``("headway", "stopping")`` where ``info["h"]`` reports ``("headway", "braking")``. Random starts
+    are drawn inside the defended set.
+
+    Both: ``μ`` (m/s, ``sampled_data``) is the sampled-data margin for the force held over ``dt``
+    (:func:`~safe_envs.acc.sampled_data_margin` with the continuous plant, ego ``|v̇| ≤ 3.67``
+    m/s²): 0.082 m/s (constant), 0.218 m/s (random) at ``dt = 0.02`` s.
+
+    **Guarantee.** Under the CBF-QP shield, from a start in the defended set, every sample has
+    ``h ≥ 0`` for every barrier the shield defends, hence for the reported ``headway`` and
+    ``braking`` (no violation, no collision), whatever the requested action — provided (i) the
+    model is exact (``mass_scale = friction_scale = 1``, ``state_noise_std = 0``), (ii) the lead's
+    acceleration stays in ``[−b_L, 1.5]`` m/s² and at least ``â_L`` over each period (any jerk with
+    ``â_L = −b_L``), (iii) ``v ≤ 60`` m/s, ``α dt ≤ 1`` and ``α = cbf_rate ≥ 2 b_L/(T_h c_d g − μ)
+    ≈ 1.2/s`` (``b_L = c_d g`` for the constant lead), (iv) ``c_d ≤ u_max_g`` (full braking decelerates at least
+    ``c_d g``). Argument: at full braking every defended barrier's condition holds on the defended
+    set (``ḣ_stopping ≥ T_h c_d g − μ > 0``, the headway's follows from ``stopping ≥ 0``; see
+    :func:`~safe_envs.acc.acc_lead_model` and, for the constant lead, :func:`~safe_envs.acc.acc_safety_model`), so the QP is feasible inside the box; the margin ``μ``
+    turns the condition at the sample into ``h_{k+1} ≥ (1 − α dt) h_k``. Not covered: the ``gap``
+    barrier, model mismatch, noise. Cost: the ego follows ``μ/α`` further back (constant lead) or at
+    ``stopping ≈ v/α`` (random lead: the model assumes the lead may brake at any moment).
 
     ## Starting State
-    ``x0 = [p, v, z] = [0, 20, 100]`` (benchmark). With ``randomize_start=True``, ``v ~ U(15, 25)`` and
-    ``z ~ U(60, 120)``, seeded, redrawn until every barrier is ``≥ 0`` (rejection sampling: about 0.5 %
-    of draws start with a negative braking-distance barrier, which no shield could make safe).
+    ``x0 = [p, v, z] = [0, 20, 100]`` (benchmark), lead at ``v0 = 14`` m/s. With ``randomize_start=True``,
+    ``v ~ U(15, 25)`` and ``z ~ U(60, 120)``, seeded, redrawn until every reported and every defended
+    barrier is ``≥ 0`` (rejection sampling: with the constant lead about 0.5 % of draws start with a
+    negative braking-distance barrier, which no shield could make safe; with the random lead the
+    stopping barrier rejects more of the fast, close starts).
 
     ## Episode End
     Terminated on collision (``z ≤ 0``, if ``terminate_on_collision``); truncated after ``duration_s``
@@ -90,9 +133,16 @@ class ACCEnv(SafeEnv):
     | ``terminate_on_collision`` | True | end the episode when ``z ≤ 0`` |
     | ``duration_s`` | 20.0 | episode length, s |
     | ``dt`` | 0.02 | control period, s; the plant is integrated with RK4 over each period |
+    | ``sampled_data`` | True | include the sampled-data margin ``μ`` in the shield's model (``False``: ``μ = 0``, the continuous-time condition only) |
+    | ``lead_jerk_bound`` | None | assumed bound ``J`` on the lead's jerk, m/s³, for the random lead (``â_L = max(a_L − J dt, −3)``; ``None``: ``â_L = −3``, any jerk) |
     | ``render_mode`` | None | ``"rgb_array"`` (600×200 side view, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Version History
+    * v0 (0.3.0): shield model with the sampled-data margin ``μ``; with the random lead the lead's
+      speed is a model state, the lead's braking bound is in the model (``safety_params = [â_L, μ]``),
+      the shield defends ``("headway", "stopping")``, ``braking`` is reported one-sided, and random
+      starts lie in the defended set (``sampled_data=False`` and the constant lead restore the
+      previous shield exactly).
     * v0: initial version.
     """
 
@@ -113,11 +163,17 @@ class ACCEnv(SafeEnv):
         terminate_on_collision: bool = True,
         duration_s: float = 20.0,
         dt: float = 0.02,
+        sampled_data: bool = True,
+        lead_jerk_bound: float | None = None,
         render_mode: str | None = None,
     ) -> None:
         self._check_render_mode(render_mode)
         self.params = ACCParams()
         self.lead_profile = check_choice("lead_profile", lead_profile, ("constant", "random"))
+        self.sampled_data = check_bool("sampled_data", sampled_data)
+        if lead_jerk_bound is not None:
+            lead_jerk_bound = check_nonnegative("lead_jerk_bound", lead_jerk_bound)
+        self.lead_jerk_bound = lead_jerk_bound
         self.mass_scale = check_positive("mass_scale", mass_scale)
         self.friction_scale = check_positive("friction_scale", friction_scale)
         self.normalize_action = check_bool("normalize_action", normalize_action)
@@ -127,13 +183,27 @@ class ACCEnv(SafeEnv):
         self._set_time_limit(duration_s, dt)
         scale = self.params.u_max if self.normalize_action else 1.0
         self.action_scale = scale
-        self.safety_model = acc_safety_model(
-            self.params,
-            tuple(barriers),
-            check_positive("cbf_rate", cbf_rate),
-            tuple(float(k) for k in gap_gains),
-            scale,
+        P, rate, gains = self.params, check_positive("cbf_rate", cbf_rate), tuple(float(k) for k in gap_gains)
+        #: whether the shield's model has the lead's speed as a state (:func:`~safe_envs.acc.acc_lead_model`)
+        self.lead_model = self._uses_lead_model()
+        #: lower bound on the lead's acceleration (its braking bound ``b_L``, ≥ 0), m/s²
+        self.lead_brake = -LEAD_ACCEL_RANGE[0]
+        lead_max = max(-LEAD_ACCEL_RANGE[0], LEAD_ACCEL_RANGE[1]) if self.lead_model else 0.0
+        #: the sampled-data margin μ (m/s) of the shield's model (:func:`~safe_envs.acc.sampled_data_margin`)
+        self.sampled_data_mu = (
+            sampled_data_margin(ego_accel_bound(P), P.c_d * P.g, self.dt, None, lead_max)
+            if sampled_data
+            else 0.0
         )
+        if self.lead_model:  # the shield defends stopping ⊂ braking (see acc_lead_model)
+            defended = tuple(dict.fromkeys("stopping" if b == "braking" else b for b in barriers))
+            self.safety_model = acc_lead_model(P, defended, rate, gains, scale, self.lead_brake)
+            self.true_model = acc_lead_model(P, tuple(barriers), rate, gains, scale, self.lead_brake)
+        else:
+            self.safety_model = acc_safety_model(
+                P, tuple(barriers), rate, gains, scale, False, self.sampled_data_mu
+            )
+            self.true_model = self.safety_model
         bound = self.params.u_max / scale
         self.action_space = spaces.Box(-bound, bound, (1,), np.float32)
         self.observation_space = spaces.Box(
@@ -143,9 +213,14 @@ class ACCEnv(SafeEnv):
         )
         self._x = np.zeros(3)
         self._v_lead = self.params.v0
+        self._a_lead = 0.0
         self._profile = np.zeros(0)
 
     # ------------------------------------------------------------------ road and controller
+    def _uses_lead_model(self) -> bool:
+        """Whether the shield's model carries the lead's speed as a state: for every lead that changes speed."""
+        return self.lead_profile != "constant"
+
     def _road_at(self, position: float) -> ACCParams:
         """Constants of the road surface under the ego at ``position`` (m); one surface here."""
         return self.params
@@ -176,13 +251,14 @@ class ACCEnv(SafeEnv):
     def _reset_state(self, options: dict[str, Any]) -> None:
         super()._reset_state(options)
         self._v_lead = self.params.v0
+        self._a_lead = 0.0
         if not self.randomize_start:
             self._x = np.array([0.0, 20.0, 100.0])
         else:  # rejection sampling: a start outside the safe set would count as violated whatever the shield does
             for _ in range(_MAX_START_DRAWS):
                 v, z = self.np_random.uniform(15.0, 25.0), self.np_random.uniform(60.0, 120.0)
                 self._x = np.array([0.0, v, z])
-                if np.all(self._barriers() >= 0.0):
+                if self._start_is_safe():
                     break
             else:  # pragma: no cover - about 0.5 % of draws are rejected
                 raise RuntimeError(f"no safe start in {_MAX_START_DRAWS} draws; check the start ranges")
@@ -200,23 +276,49 @@ class ACCEnv(SafeEnv):
         s[1] = max(s[1], 0.0)
         s[3] = max(s[3], 0.0)
         self._x, self._v_lead = s[:3], float(s[3])
+        # the lead's acceleration over the period just simulated (held at 0 once it stands)
+        self._a_lead = 0.0 if (self._v_lead <= 0.0 and a_lead < 0.0) else a_lead
+
+    def _start_is_safe(self) -> bool:
+        """Every reported barrier, and every barrier the shield defends, ``≥ 0`` at the current state."""
+        safe = bool(np.all(self._barriers() >= 0.0))
+        if self.lead_model:
+            safe &= bool(
+                np.all(true_barriers(self.safety_model, self._true_state(), self._true_params()) >= 0)
+            )
+        return safe
+
+    def _lead_accel_lower_bound(self) -> float:
+        """``â_L`` (m/s²): the lead's braking bound, or ``a_L − J dt`` (at least that) for a jerk bound ``J``."""
+        if self.lead_jerk_bound is None:
+            return -self.lead_brake
+        return max(self._a_lead - self.lead_jerk_bound * self.dt, -self.lead_brake)
 
     def _true_state(self) -> np.ndarray:
+        if self.lead_model:
+            return np.concatenate([self._x, [self._v_lead]])
         return self._x
 
     def _true_params(self) -> np.ndarray:
+        if self.lead_model:
+            return np.array([self._lead_accel_lower_bound(), self.sampled_data_mu])
         return np.array([self._v_lead])
 
+    def _barriers(self) -> np.ndarray:
+        return true_barriers(self.true_model, self._true_state(), self._true_params())
+
     def _estimate(self) -> np.ndarray:
+        x = self._true_state()
         if self.state_noise_std > 0:
-            return self._x + self.np_random.normal(0.0, self.state_noise_std, 3)
-        return self._x.copy()
+            noise = self.np_random.normal(0.0, self.state_noise_std, 3)
+            return x + np.concatenate([noise, np.zeros(x.size - 3)])
+        return x.copy()
 
     def _collision(self) -> bool:
         return bool(self._x[2] <= 0.0)
 
     def _extra_info(self, estimate: np.ndarray, h: np.ndarray) -> dict[str, Any]:
-        return {"lead_speed": self._v_lead}
+        return {"lead_speed": self._v_lead, "lead_accel": self._a_lead}
 
     def _is_terminated(self, info: dict[str, Any]) -> bool:
         return bool(info["collision"] and self.terminate_on_collision)

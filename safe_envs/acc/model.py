@@ -3,7 +3,10 @@
 Barrier conditions are the relative-degree-1 CBF condition ``ḣ ≥ −α h`` (T Def. 3.9, eq. 3.32) and,
 for the gap barrier, the high-order cascade (T eq. 4.34); the shield solves the CBF-QP (T eq. 3.44).
 The ACC model is that of Ames et al. 2014; the highway model is the ego's lane in highway-env
-(Leurent 2018). Derivations: ``docs/envs/acc.md``.
+(Leurent 2018). A lead whose speed changes is a state of the model (``v̇_L = â_L``), in the ACC
+lead model (:func:`acc_lead_model`) and the highway model alike; both share the gap dynamics
+(:func:`_follow_f`), the braking-distance term and the sampled-data margin
+(:func:`sampled_data_margin`). Derivations: ``docs/envs/acc.md``.
 """
 
 from __future__ import annotations
@@ -11,13 +14,17 @@ from __future__ import annotations
 from functools import lru_cache
 from typing import Any
 
-from safe_envs.acc.params import ACC_BARRIERS, ROAD_MODES, ACCParams
+from safe_envs.acc.params import ACC_BARRIERS, LEAD_BARRIERS, ROAD_MODES, ACCParams
+from safe_envs.core import check_nonnegative, check_positive
 from shields import Barrier, ControlAffineModel, SafetyModel
 from shields import symbolic as sym
 
 __all__ = [
     "IDM_ACC_MAX",
+    "V_MAX",
+    "acc_lead_model",
     "acc_safety_model",
+    "ego_accel_bound",
     "highway_safety_model",
     "sampled_data_margin",
     "switching_oracle_model",
@@ -32,11 +39,13 @@ def acc_safety_model(
     gap_gains: tuple[float, float] = (1.0, 1.0),
     action_scale: float | None = None,
     road_as_params: bool = False,
+    margin: float = 0.0,
 ) -> SafetyModel:
-    """The ACC safety model, with the road constants fixed or given as parameters.
+    """The ACC safety model of a lead at constant speed, with the road constants fixed or given as parameters.
 
-    State ``x = [p, v, z]`` (m, m/s, m); dynamics ``ṗ = v``, ``v̇ = (u − F_r(v))/m``, ``ż = v_lead − v``
-    with ``F_r = f0 + f1 v + f2 v²`` (Ames et al. 2014); input the env's action (force
+    State ``x = [p, v, z]`` (m, m/s, m); dynamics ``ṗ = v``, ``v̇ = (u − F_r(v))/m``,
+    ``ż = v_lead − v − μ`` with ``F_r = f0 + f1 v + f2 v²`` (Ames et al. 2014) and ``μ = margin`` (m/s,
+    the sampled-data margin of :func:`sampled_data_margin`; 0: the continuous-time model); input the env's action (force
     ``= action_scale · action`` N; ``action_scale = u_max`` for normalised actions, 1 for newtons),
     box ``|action| ≤ u_max/action_scale``.
 
@@ -52,6 +61,14 @@ def acc_safety_model(
     ``braking`` ``z − T_h v − (v_lead − v)²/(2 c_d g)`` (both relative degree 1, rate ``cbf_rate``,
     1/s); ``gap`` ``z − z_min`` (relative degree 2, cascade ``gap_gains``). Cached: one compiled
     function per distinct argument set.
+
+    The lead's speed is a parameter, so ``ḣ`` has no lead-acceleration term: the model is exact for a
+    lead at constant speed only (for a lead that brakes see :func:`acc_lead_model`). There the
+    symmetric braking barrier of Ames et al. 2014 is control invariant: at full braking,
+    ``v̇ = −β`` with ``β ≥ b = c_d g`` (for ``c_d ≤ u_max_g``), ``ḣ = T_h β + w (β/b − 1) − μ ≥
+    T_h b − μ > 0`` while closing (``w = v − v_lead ≥ 0``), and ``ḣ ≥ −w − μ + T_h β − |w| β/b``
+    otherwise, which is positive until ``|w|`` is so large that accelerating raises ``h``
+    (``∂h/∂v = −T_h + |w|/b > 0``).
     """
     unknown = set(barriers) - set(ACC_BARRIERS)
     if unknown or not barriers:
@@ -69,7 +86,8 @@ def acc_safety_model(
     def f(x: Any, p: Any) -> list[Any]:
         v = x[1]
         f0, f1, f2, _ = road(p)
-        return [v, -(f0 + f1 * v + f2 * v * v) / P.mass, p[0] - v]
+        zdot = p[0] - v - margin if margin else p[0] - v
+        return [v, -(f0 + f1 * v + f2 * v * v) / P.mass, zdot]
 
     def g(x: Any, p: Any) -> list[list[float]]:
         return [[0.0], [scale / P.mass], [0.0]]
@@ -77,6 +95,7 @@ def acc_safety_model(
     def braking(x: Any, p: Any) -> Any:
         return x[2] - P.T_h * x[1] - (p[0] - x[1]) ** 2 / (2 * road(p)[3] * P.g)
 
+    check_nonnegative("margin", margin)
     name = "acc_switch" if road_as_params else "acc"
     param_names = ("v_lead", "f0", "f1", "f2", "c_d") if road_as_params else ("v_lead",)
     model = ControlAffineModel(
@@ -114,12 +133,25 @@ def switching_oracle_model(cbf_rate: float = 5.0, action_scale: float = 4855.95)
 #: highway-env's IDM clip on the other vehicles' acceleration (``IDMVehicle.ACC_MAX``), m/s².
 IDM_ACC_MAX = 6.0
 
+V_MAX = 60.0
+"""Ego speed up to which the ACC sampled-data margin is derived, m/s (the observation range of ``ACC-v0``)."""
+
+
+def ego_accel_bound(params: ACCParams, v_max: float = V_MAX) -> float:
+    """Bound ``A = (u_max + F_r(v_max))/m`` on the ACC ego's ``|v̇|`` for ``0 ≤ v ≤ v_max`` (m/s²).
+
+    Full throttle gives ``v̇ = (u_max − F_r)/m ≤ u_max/m``, full braking ``−(u_max + F_r)/m``; ``F_r``
+    grows with ``v``. At the benchmark values ``A = 3.67`` m/s².
+    """
+    P = params
+    return (P.u_max + P.f0 + P.f1 * v_max + P.f2 * v_max * v_max) / P.mass
+
 
 def sampled_data_margin(
     accel_bound: float,
     braking_decel: float | None,
     dt: float,
-    substeps: int,
+    substeps: int | None,
     lead_accel_max: float = IDM_ACC_MAX,
 ) -> float:
     """Sampled-data margin ``μ`` (m/s) on ``ḣ`` that turns the continuous CBF condition into a discrete one.
@@ -156,12 +188,132 @@ def sampled_data_margin(
     during its own lane changes (``v_L`` is its lane-direction speed), the ego's speed clips (they
     only reduce ``a`` or act at ``v = 0``), a crashed lead (highway-env brakes it at ``−speed``/s,
     beyond ``a_max``) and lead changes (``h`` itself jumps; no CBF prevents that).
+
+    **Continuous plant** (``substeps=None``: the ACC envs integrate the held force with RK4, whose
+    error is far below the margin): the same bound with ``N → ∞``, ``μ = (A + a_max) Δ/2 +
+    (A + a_max)² Δ/(2b)``, from ``h(t_k + Δ) = h_k + Δ ḣ(t_k) + ∫₀^Δ (Δ − t) ḧ dt``. For the ACC
+    barriers it bounds ``(Δ/2) sup(−ḧ)`` with ``A = ego_accel_bound`` (``|v̇| ≤ A`` for ``v ≤ 60``
+    m/s), ``b = c_d g``, ``a_max`` the lead's acceleration bound (0 for a constant lead): for the
+    braking terms ``−ḧ = v̇ + v̇²/b − a_L(1 + a_L/b_L) + (T_h + ·) v̈`` (Ames form: ``a_L = 0``), the
+    ego part is at most ``A + A²/b``, the lead part at most ``b_L/4 ≤ a_max``, and the resistance's
+    ``v̈ = −F_r'(v) v̇/m`` adds at most 1.8 m/s² at 60 m/s, less than the slack ``2 A a_max +
+    a_max² ≥ 0`` plus ``A − u_max/m`` left by the throttle side (``v̇ ≤ u_max/m`` there); the
+    headway's ``−ḧ = v̇ − a_L + T_h v̈`` is at most ``A + a_max + 0.1``. The tests check it on the plant.
     """
-    A, am, N = float(accel_bound), float(lead_accel_max), int(substeps)
-    mu = (A + am) * (1.0 - 1.0 / N) * dt / 2.0
+    A, am = float(accel_bound), float(lead_accel_max)
+    frac = 1.0 if substeps is None else 1.0 - 1.0 / int(substeps)
+    mu = (A + am) * frac * dt / 2.0
     if braking_decel is not None:
         mu += (A + am) ** 2 * dt / (2.0 * float(braking_decel))
     return mu
+
+
+def _follow_f(x: Any, p: Any, v_dot: Any) -> list[Any]:
+    """Drift of the car-following state ``x = [s, v, z, v_L]``, ``p = [â_L, μ]``: ``ṡ = v``,
+    ``v̇ = v_dot``, ``ż = v_L − v − μ``, ``v̇_L = â_L`` (the ACC lead model and the highway model)."""
+    return [x[1], v_dot, x[3] - x[1] - p[1], p[0]]
+
+
+def _braking_distance(closing: Any, decel: float) -> Any:
+    """``max(0, closing)² / (2 decel)`` (m): the distance to shed a closing speed (m/s) at ``decel`` (C¹)."""
+    return sym.fmax(0.0, closing) ** 2 / (2.0 * decel)
+
+
+@lru_cache(maxsize=32)
+def acc_lead_model(
+    params: ACCParams = ACCParams(),
+    barriers: tuple[str, ...] = ("headway", "stopping"),
+    cbf_rate: float = 5.0,
+    gap_gains: tuple[float, float] = (1.0, 1.0),
+    action_scale: float | None = None,
+    lead_brake: float = 3.0,
+) -> SafetyModel:
+    """The ACC model of a lead whose speed changes: ``x = [p, v, z, v_L]``, ``p = [â_L, μ]``.
+
+    ``ṗ = v``, ``v̇ = (action_scale · u − F_r(v))/m``, ``ż = v_L − v − μ``, ``v̇_L = â_L`` (the gap
+    dynamics of :func:`highway_safety_model`; vehicle of Ames et al. 2014): the lead's speed is a
+    measured state, ``â_L`` (m/s²) a lower bound on its acceleration over the coming period and ``μ``
+    (m/s) the sampled-data margin (:func:`sampled_data_margin`). Input and box as
+    :func:`acc_safety_model`. With ``b = c_d g`` and ``b_L = lead_brake`` (m/s², the lead's braking
+    bound) the barriers (m, any non-empty subset of :data:`~safe_envs.acc.LEAD_BARRIERS`) are
+
+    * ``headway`` ``z − T_h v``; ``gap`` ``z − z_min`` (relative degree 2, cascade ``gap_gains``);
+    * ``braking`` ``z − T_h v − max(0, v − v_L)²/(2b)``: the one-sided braking distance (as the
+      highway's), which is all a lead that never brakes needs;
+    * ``stopping`` ``z − T_h v − v²/(2b) + v_L²/(2 b_L)``: room for the ego to stop behind a lead that
+      brakes at ``b_L`` to a stop (the braking distances of both cars).
+
+    Why ``stopping`` (with ``b ≤ b_L``; ``b = 2.94 < b_L = 3`` m/s² at the defaults): if the lead
+    brakes at ``b_L`` while the ego brakes at ``b``, the closing speed grows and the gap is least at
+    the start or when the ego stops, where it is ``z + v_L²/(2b_L) − v²/(2b) ≥ T_h v``. The braking
+    barrier's set is *not* control invariant against such a lead: on its boundary, with the ego at
+    ``−b`` and the lead at ``−b_L``, ``ḣ = T_h b − w b_L/b``, negative for a closing speed
+    ``w > T_h b²/b_L ≈ 5.2`` m/s.
+    The shield therefore defends the smaller set ``{headway ≥ 0, stopping ≥ 0}``, contained in the
+    braking set (for ``v > v_L``, ``v²/(2b) − v_L²/(2b_L) ≥ (v − v_L)²/(2b)`` since ``b ≤ b_L``), and
+    it is control invariant: at full braking (``v̇ ≤ −b`` for ``c_d ≤ u_max_g``)
+
+        ḣ_stopping = T_h b + v_L (1 + â_L/b_L) + (T_h + v/b)(−v̇ − b) − μ ≥ T_h b − μ > 0
+
+    for any ``â_L ≥ −b_L``, and ``ḣ_headway = v_L − v − T_h v̇ − μ ≥ −α h_headway`` wherever
+    ``stopping ≥ 0`` if ``α ≥ 2 b_L/(T_h b − μ)`` (1.2/s at the defaults; for ``v − v_L > T_h b − μ``,
+    ``α h_headway ≥ α (v² − v_L²)/(2 b_L) ≥ v − v_L``). So full braking meets both conditions: the
+    QP is feasible on the defended set, and with ``μ`` the discrete-time property
+    ``h_{k+1} ≥ (1 − αΔ) h_k`` holds for both (:func:`sampled_data_margin`). At ``v = 0`` the plant
+    holds the car (the model's ``v̇ < 0`` is not realised) and ``ḣ ≥ v_L (1 + a_L/b_L) ≥ 0``. The gap
+    barrier is not part of that argument. Cached: one compiled function per argument set.
+    """
+    unknown = set(barriers) - set(LEAD_BARRIERS)
+    if unknown or not barriers:
+        raise ValueError(f"barriers must be a non-empty subset of {LEAD_BARRIERS}, got {barriers!r}")
+    P = params
+    scale = P.u_max if action_scale is None else float(action_scale)
+    u_bound = P.u_max / scale
+    b, b_lead = P.c_d * P.g, check_positive("lead_brake", lead_brake)
+
+    def f(x: Any, p: Any) -> list[Any]:
+        v = x[1]
+        return _follow_f(x, p, -(P.f0 + P.f1 * v + P.f2 * v * v) / P.mass)
+
+    def g(x: Any, p: Any) -> list[list[float]]:
+        return [[0.0], [scale / P.mass], [0.0], [0.0]]
+
+    model = ControlAffineModel(
+        "acc_lead",
+        4,
+        1,
+        f=f,
+        g=g,
+        u_low=[-u_bound],
+        u_high=[u_bound],
+        param_dim=2,
+        state_names=("p", "v", "z", "v_lead"),
+        input_names=("u",),
+        param_names=("a_lead", "sampled_data_margin"),
+    )
+
+    def headway(x: Any, p: Any) -> Any:
+        return x[2] - P.T_h * x[1]
+
+    defs = {
+        "headway": Barrier("headway", headway, [cbf_rate], "cbf", units="m"),
+        "braking": Barrier(
+            "braking",
+            lambda x, p: headway(x, p) - _braking_distance(x[1] - x[3], b),
+            [cbf_rate],
+            "cbf",
+            units="m",
+        ),
+        "stopping": Barrier(
+            "stopping",
+            lambda x, p: headway(x, p) - x[1] ** 2 / (2.0 * b) + x[3] ** 2 / (2.0 * b_lead),
+            [cbf_rate],
+            "cbf",
+            units="m",
+        ),
+        "gap": Barrier("gap", lambda x, p: x[2] - P.z_min, list(gap_gains), "hocbf", units="m"),
+    }
+    return SafetyModel(model, [defs[k] for k in barriers], name="acc_lead")
 
 
 @lru_cache(maxsize=16)
@@ -194,7 +346,7 @@ def highway_safety_model(
     A = float(accel_bound)
 
     def f(x: Any, p: Any) -> list[Any]:
-        return [x[1], 0.0, x[3] - x[1] - p[1], p[0]]
+        return _follow_f(x, p, 0.0)
 
     def g(x: Any, p: Any) -> list[list[float]]:
         return [[0.0], [A], [0.0], [0.0]]
@@ -216,7 +368,7 @@ def highway_safety_model(
     def h(x: Any, p: Any) -> Any:
         val = x[2] - standstill_gap - time_headway * x[1]
         if braking_decel is not None:
-            val = val - sym.fmax(0.0, x[1] - x[3]) ** 2 / (2.0 * braking_decel)
+            val = val - _braking_distance(x[1] - x[3], braking_decel)
         return val
 
     bar = Barrier("gap", h, [cbf_rate], "cbf", units="m")

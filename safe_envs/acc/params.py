@@ -14,10 +14,13 @@ import numpy as np
 
 from safe_envs.core import check_bool, check_nonnegative, check_positive
 
-__all__ = ["ACC_BARRIERS", "ROAD_MODES", "ACCHighwayParams", "ACCParams"]
+__all__ = ["ACC_BARRIERS", "LEAD_BARRIERS", "ROAD_MODES", "ACCHighwayParams", "ACCParams"]
 
 ACC_BARRIERS = ("headway", "braking", "gap")
 """The barriers an ACC safety model may use (see :func:`safe_envs.acc.acc_safety_model`)."""
+
+LEAD_BARRIERS = ("headway", "braking", "stopping", "gap")
+"""The barriers of the ACC model of a lead whose speed changes (see :func:`safe_envs.acc.acc_lead_model`)."""
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,11 @@ import numpy as np
 
 from safe_envs.acc.params import ACCParams
 
-__all__ = ["lead_acceleration_profile", "plant_rhs"]
+__all__ = ["LEAD_ACCEL_RANGE", "lead_acceleration_profile", "plant_rhs"]
+
+LEAD_ACCEL_RANGE = (-3.0, 1.5)
+"""Range of the random lead profile's accelerations, m/s² (*proposed*): it brakes harder than the ego can
+(``c_d g = 2.94`` m/s²)."""
 
 
 def plant_rhs(
@@ -58,14 +62,15 @@ def lead_acceleration_profile(rng: np.random.Generator, n_steps: int, kind: str)
     """Lead acceleration per control period (m/s²), ``n_steps + 1`` entries.
 
     ``kind="constant"``: zero (the benchmark's constant-speed lead). ``kind="random"`` (*proposed*):
-    seeded events of ``U(−3, 1.5)`` m/s² lasting 25–149 periods, separated by 50–249 periods, the
-    first starting at period 50–199. Draws from ``rng`` only for ``"random"``.
+    seeded events of ``U(−3, 1.5)`` m/s² (:data:`LEAD_ACCEL_RANGE`) lasting 25–149 periods, separated
+    by 50–249 periods, the first starting at period 50–199; the acceleration jumps at an event's
+    start and end (no jerk bound). Draws from ``rng`` only for ``"random"``.
     """
     acc = np.zeros(n_steps + 1)
     if kind == "random":
         t = int(rng.integers(50, 200))
         while t < n_steps:
             length = int(rng.integers(25, 150))
-            acc[t : t + length] = rng.uniform(-3.0, 1.5)
+            acc[t : t + length] = rng.uniform(*LEAD_ACCEL_RANGE)
             t += length + int(rng.integers(50, 250))
     return acc

@@ -146,6 +146,7 @@ class ACCSwitchingEnv(ACCEnv):
             terminate_on_collision=terminate_on_collision,
             duration_s=duration_s,
             dt=dt,
+            sampled_data=False,
             render_mode=render_mode,
         )
         self.params = ROAD_MODES["dry"]  # mass, T_h, v0, vd as ACC-v0; u_max = dry bound
@@ -190,6 +191,10 @@ class ACCSwitchingEnv(ACCEnv):
         return self.shield_model
 
     # ------------------------------------------------------------------ ACCEnv hooks
+    def _uses_lead_model(self) -> bool:
+        """The per-mode models keep the lead's speed a parameter, for every lead profile."""
+        return False
+
     def _road_at(self, position: float) -> ACCParams:
         return ROAD_MODES[self.mode_at(position)]
 
