@@ -1,4 +1,5 @@
-"""ACC-v0: constraint rows against a hand derivation (Ames et al. 2014 model), the CLF, options, docstrings."""
+"""ACC-v0: constraint rows against hand derivations and finite differences, the CLF, options, docstrings,
+the lead model, its sampled-data margin and the any-policy guarantee (worst case, policies)."""
 
 from __future__ import annotations
 
@@ -11,16 +12,23 @@ import pytest
 
 import safe_envs  # noqa: F401
 from safe_envs.acc import (
+    LEAD_ACCEL_RANGE,
     ROAD_MODES,
     ACCEnv,
     ACCHighwayEnv,
     ACCParams,
     ACCSwitchingEnv,
+    acc_lead_model,
     acc_safety_model,
     clf_action,
     clf_force,
+    ego_accel_bound,
+    plant_rhs,
+    sampled_data_margin,
 )
+from safe_envs.core import rk4
 from shields import CBFShield
+from shields.core import ShieldCore
 
 P = ACCParams()
 
@@ -224,3 +232,159 @@ def test_random_starts_are_inside_the_safe_set():
     # the raw box of starts reaches h_braking = 60 − 1.8·25 − 11²/(2·0.3·9.81) ≈ −5.6 m
     P = env.params
     assert 60.0 - P.T_h * 25.0 - (P.v0 - 25.0) ** 2 / (2 * P.c_d * P.g) < -5.0
+
+
+# ---------------------------------------------------------------------- lead model, guarantee
+B = P.c_d * P.g  # the ego's guaranteed deceleration
+B_LEAD = -LEAD_ACCEL_RANGE[0]
+LEAD_ALL = ("headway", "braking", "stopping", "gap")
+
+
+def _grad(fun, x, eps=1e-6):
+    return np.array([(fun(x + eps * e) - fun(x - eps * e)) / (2 * eps) for e in np.eye(x.size)])
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_lead_model_rows_are_the_lie_derivatives_of_one_definition(seed):
+    """A = −L_g h, b = L_f h + α h of every lead-model barrier vs finite differences of h along f and g,
+    and the stopping row against the hand derivation of its ḣ."""
+    rng = np.random.default_rng(seed)
+    sm = acc_lead_model(P, LEAD_ALL, 5.0, (1.0, 1.0), P.u_max, B_LEAD)
+    assert sm.relative_degrees == (1, 1, 1, 2)
+    v, v_l = rng.uniform(1, 30), rng.uniform(1, 30)
+    if seed % 2:
+        v_l = v - rng.uniform(0.5, 5)  # closing: the one-sided braking term is active
+    x = np.array([rng.uniform(0, 100), v, rng.uniform(5, 150), v_l])
+    p = np.array([rng.uniform(-3, 1.5), rng.uniform(0, 0.3)])
+    c = sm.constraints(x, p)
+    f, g = sm.dynamics(x, p)
+    for i in range(3):  # the relative-degree-1 barriers
+        grad = _grad(lambda z, i=i: sm.barrier_values(z, p)[i], x)
+        assert c.A[i, 0] == pytest.approx(-grad @ g[:, 0], rel=1e-6, abs=1e-6)
+        assert c.b[i] == pytest.approx(grad @ f + 5.0 * c.h[i], rel=1e-6, abs=1e-6)
+    fr = P.f0 + P.f1 * v + P.f2 * v * v
+    h_stop = x[2] - P.T_h * v - v**2 / (2 * B) + v_l**2 / (2 * B_LEAD)
+    lf = v_l - v - p[1] + (P.T_h + v / B) * fr / P.mass + v_l * p[0] / B_LEAD
+    assert c.h[2] == pytest.approx(h_stop, rel=1e-12)
+    assert c.A[2, 0] == pytest.approx((P.T_h + v / B) * P.u_max / P.mass, rel=1e-12)
+    assert c.b[2] == pytest.approx(lf + 5.0 * h_stop, rel=1e-10)
+
+
+def test_random_lead_env_defends_stopping_and_reports_braking():
+    env = gym.make("safe_envs/ACC-v0", lead_profile="random").unwrapped
+    _, info = env.reset(seed=0)
+    assert env.safety_model.barrier_names == ("headway", "stopping")
+    assert env.true_model.barrier_names == ("headway", "braking")
+    np.testing.assert_array_equal(info["state_estimate"], [0.0, 20.0, 100.0, 14.0])
+    mu = sampled_data_margin(ego_accel_bound(P), B, 0.02, None, B_LEAD)
+    np.testing.assert_allclose(info["safety_params"], [-B_LEAD, mu])
+    assert info["h"][1] == pytest.approx(100 - P.T_h * 20 - 6.0**2 / (2 * B))  # one-sided, closing
+    jerk = gym.make("safe_envs/ACC-v0", lead_profile="random", lead_jerk_bound=10.0).unwrapped
+    _, info = jerk.reset(seed=0)
+    assert info["safety_params"][0] == pytest.approx(-0.2)  # a_L = 0 measured, −J dt
+    const = gym.make("safe_envs/ACC-v0").unwrapped
+    assert const.safety_model.state_dim == 3 and const.safety_model.param_dim == 1
+    assert const.sampled_data_mu == pytest.approx(sampled_data_margin(ego_accel_bound(P), B, 0.02, None, 0.0))
+    with pytest.raises(ValueError, match="lead_jerk_bound"):
+        ACCEnv(lead_jerk_bound=-1.0)
+
+
+def test_defended_set_lies_in_the_reported_one_and_full_braking_is_feasible_on_it():
+    """stopping ≥ 0 and headway ≥ 0 ⇒ braking ≥ 0; full braking meets both defended rows (QP feasible)."""
+    rng = np.random.default_rng(1)
+    env = ACCEnv(lead_profile="random")
+    sm, true = env.safety_model, env.true_model
+    p = np.array([-B_LEAD, env.sampled_data_mu])
+    inside = 0
+    for _ in range(3000):
+        v, v_l = rng.uniform(0, 40, 2)
+        stop_gap = P.T_h * v + max(v**2 / (2 * B) - v_l**2 / (2 * B_LEAD), 0.0)
+        x = np.array([0.0, v, stop_gap + rng.exponential(3.0) * (rng.random() < 0.8), v_l])
+        c = sm.constraints(x, p)
+        if np.min(c.h) < 0:
+            continue
+        inside += 1
+        assert np.min(true.barrier_values(x, p)) >= -1e-9
+        assert np.all(c.A @ sm.u_low <= c.b + 1e-9), (x, c)
+    assert inside > 2000
+
+
+def _worst_case_episode(barriers, steps=1000):
+    """Lead braking at its bound from t = 0, ego on the defended set's boundary requesting full throttle."""
+    env = ACCEnv(lead_profile="random")
+    env.reset(seed=0)
+    v, v_l = 22.0, 14.0
+    env._x = np.array([0.0, v, P.T_h * v + v**2 / (2 * B) - v_l**2 / (2 * B_LEAD)])
+    env._v_lead = v_l
+    env._profile[:] = -B_LEAD
+    sm = acc_lead_model(P, barriers, 5.0, (1.0, 1.0), P.u_max, B_LEAD)
+    core = ShieldCore(sm, env.action_space)
+    x, params = env._true_state(), env._true_params()
+    hs, statuses = [], []
+    for _ in range(steps):
+        u, sinfo = core.filter_action(np.ones(1, np.float32), x, params)
+        _, _, term, _, info = env.step(u)
+        hs.append(np.concatenate([info["h"], sm.barrier_values(info["state_estimate"], params)]))
+        statuses.append(sinfo["shield_status"])
+        x, params = info["state_estimate"], info["safety_params"]
+        if term:
+            break
+    return np.array(hs), statuses, env
+
+
+def test_worst_case_lead_braking_from_the_boundary_keeps_h_nonnegative():
+    hs, statuses, env = _worst_case_episode(("headway", "stopping"))
+    assert hs.min() >= 0.0 and set(statuses) == {"optimal"}
+    assert env._v_lead == 0.0 and env._x[1] < 0.5 and env._x[2] > 0.0  # both stopped (or crawling)
+    # defending the one-sided braking barrier instead lets it go negative: the lead out-brakes the ego
+    hs_braking, _, _ = _worst_case_episode(("headway", "braking"))
+    assert hs_braking[:, 1].min() < -1.0
+
+
+def test_sampled_data_margin_bounds_the_held_force_step():
+    """h after one RK4 period of the plant ≥ h + dt·ḣ_model (μ inside ḣ; near ``v = 0`` the smaller of
+    ``ḣ_model`` and its value with the car held, ``v̇ = 0``) for every defended barrier, inputs at the box vertices, lead
+    accelerations at their bounds; and μ is not far from attained."""
+    rng = np.random.default_rng(0)
+    dt, worst = 0.02, np.inf
+    for lead in ("constant", "random"):
+        env = ACCEnv(lead_profile=lead, barriers=("headway", "braking"))
+        sm, mu = env.safety_model, env.sampled_data_mu
+        for k in range(1500):
+            v = rng.uniform(0.0, 40.0) if k % 4 else 0.05
+            v_l = 14.0 if lead == "constant" else rng.uniform(0.0, 30.0)
+            s0 = np.array([0.0, v, rng.uniform(5.0, 120.0), v_l])
+            u = rng.choice([-1.0, 1.0]) if k % 3 else rng.uniform(-1, 1)
+            a_l = 0.0 if lead == "constant" else rng.choice([*LEAD_ACCEL_RANGE, -B_LEAD / 2])
+            x0 = s0 if env.lead_model else s0[:3]
+            p = np.array([-B_LEAD, mu]) if env.lead_model else np.array([v_l])
+            c = sm.constraints(x0, p)
+            hdot = c.b - 5.0 * c.h - c.A[:, 0] * u
+
+            def rhs(t, y, u=u, a_l=a_l):
+                return plant_rhs(y, u * P.u_max, a_l, P)
+
+            s1 = rk4(rhs, s0, dt)
+            s1[1], s1[3] = max(s1[1], 0.0), max(s1[3], 0.0)
+            x1 = s1 if env.lead_model else s1[:3]
+            if v < dt * ego_accel_bound(P):  # it may stop within the period: the plant then holds it
+                hold = (P.f0 + P.f1 * v + P.f2 * v * v) / P.u_max  # the input with v̇ = 0
+                hdot = np.minimum(hdot, c.b - 5.0 * c.h - c.A[:, 0] * hold)
+            slack = sm.barrier_values(x1, p) - c.h - dt * hdot
+            assert np.all(slack >= -1e-9), (lead, s0, u, a_l, slack)
+            worst = min(worst, float(slack.min()))
+    assert worst < 0.5 * dt * mu
+
+
+SHORT = {"duration_s": 8.0}
+
+
+@pytest.mark.parametrize("lead", ["constant", "random"])
+@pytest.mark.parametrize("policy", ["random", "max", "bangbang", "adversary"])
+def test_shielded_acc_never_violates_under_any_policy(lead, policy):
+    from safe_envs.evaluation import make_run_env, run_episode
+
+    env = make_run_env("safe_envs/ACC-v0", shield=True, env_kwargs={"lead_profile": lead, **SHORT})
+    for seed in range(3):
+        result = run_episode(env, policy, seed=100 + seed)
+        assert not result.stats["violated"], (lead, policy, seed, result.stats)
