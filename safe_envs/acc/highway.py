@@ -44,6 +44,21 @@ class ACCHighwayEnv(SafeEnv):
     ``â_L`` (``lead_jerk_bound=None``: ``â_L`` is the measured one, i.e. the lead holds it for 0.1 s;
     a jerk bound ``J`` lowers it to ``a_L − J Δ`` and makes that an assumption on ``J``).
 
+    **Guarantee.** Under the CBF-QP shield, every sample after one with ``h_k ≥ 0`` has
+    ``h_{k+1} ≥ (1 − α Δ) h_k ≥ 0`` (no violation, no crash with that lead) whatever action is
+    requested, provided (i) the model is highway-env's plant: the ego's acceleration is the held
+    action (``|a| ≤ A``), ego and lead are advanced by highway-env's Euler steps, the ego keeps its
+    lane; (ii) the lead's acceleration over the coming period stays in ``[−6, 6]`` m/s² (IDM's clip)
+    and at least ``â_L`` (it holds its last command for the period, or changes it by at most
+    ``J Δ`` with ``lead_jerk_bound=J``); (iii) ``α Δ ≤ 1``; (iv) the QP is feasible, which full
+    braking ensures while ``w⁺ â_L ≥ −b (A T_h − μ)`` (always for a lead that does not brake; see
+    :func:`~safe_envs.acc.highway_safety_model`) — otherwise the shield brakes fully and reports
+    ``relaxed``. Argument: :func:`~safe_envs.acc.sampled_data_margin` bounds how far ``h`` can fall
+    below ``h_k + Δ ḣ_k`` over one held period, and ``μ`` enforces the condition that far inside.
+    Not covered: lead changes and cut-ins (``h`` jumps; flagged in ``info``), a crashed lead (it
+    brakes beyond 6 m/s²), the lead's own lane changes (heading rate). The same margin and gap
+    dynamics serve ``ACC-v0``'s lead model (:func:`~safe_envs.acc.acc_lead_model`).
+
     ## Action Space
     ``Box(-1, 1, (1,), float32)``: ego acceleration as a fraction of ``accel_bound`` (5 m/s², the
     range of highway-env's ``ContinuousAction``). Speed does not go below 0.

@@ -58,6 +58,16 @@ class ACCSwitchingEnv(ACCEnv):
     and bound. The gap between the chosen model and the plant is the piecewise residual that the
     learning-based shields of T ch. 6 (a batch multi-output GP) must remove.
 
+    **What the shield guarantees here: nothing of ACC-v0's kind, on purpose.** The guarantee of
+    :class:`~safe_envs.acc.ACCEnv` needs an exact model; here the model's road is wrong on the other
+    surface (``"dry"`` on ice assumes 3× the braking the tyres transmit, so its braking set is not
+    invariant there), ``"oracle"`` meets the jump of the per-mode braking barrier at a dry→ice switch
+    unprepared, and only ``"oracle_preview"`` plans for the ice (a heuristic, not a proof: it
+    assumes the ice barrier is met before the switch). The lead's speed stays a parameter for every
+    lead profile, so with ``lead_profile="random"`` the lead's acceleration is a further residual,
+    and the shield model carries no sampled-data margin (``μ = 0``): these models are the
+    unswitched models of T ch. 6 whose residuals the learning shields must remove.
+
     **Input bound.** The action space is fixed at the dry bound, ``a ∈ [−1, 1]``, ``u = 4855.95 N · a``.
     The plant saturates the force at the current mode's friction limit: on ice ``|u| ≤ 1618.65 N``
     (``|a| ≤ 1/3``); ``info["force_saturated"]`` tells when. With one input this is the same as giving
@@ -109,6 +119,7 @@ class ACCSwitchingEnv(ACCEnv):
     | ``render_mode`` | None | ``"rgb_array"`` (600×200 side view with the ice segments, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Version History
+    * v0 (0.3.0): unchanged behaviour; the docstring states what the shield does not guarantee.
     * v0: initial version.
     """
 
