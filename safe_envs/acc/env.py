@@ -195,6 +195,7 @@ class ACCEnv(SafeEnv):
             if sampled_data
             else 0.0
         )
+        # safety_model: what the shield defends; true_model: the barriers info["h"] reports
         if self.lead_model:  # the shield defends stopping ⊂ braking (see acc_lead_model)
             defended = tuple(dict.fromkeys("stopping" if b == "braking" else b for b in barriers))
             self.safety_model = acc_lead_model(P, defended, rate, gains, scale, self.lead_brake)
@@ -276,7 +277,10 @@ class ACCEnv(SafeEnv):
         s[1] = max(s[1], 0.0)
         s[3] = max(s[3], 0.0)
         self._x, self._v_lead = s[:3], float(s[3])
-        # the lead's acceleration over the period just simulated (held at 0 once it stands)
+        # the lead's acceleration over the period just simulated (clipped as the plant does; 0 once it stands)
+        lead_max = self._lead_accel_max(s)
+        if lead_max is not None:
+            a_lead = float(np.clip(a_lead, -lead_max, lead_max))
         self._a_lead = 0.0 if (self._v_lead <= 0.0 and a_lead < 0.0) else a_lead
 
     def _start_is_safe(self) -> bool:

@@ -92,7 +92,8 @@ class ACCSwitchingEnv(ACCEnv):
     braking barrier by ``(v − v_lead)² (1/0.1 − 1/0.3)/(2g)``. ``cost = 1`` if either is below
     ``−1e-9`` m (the template's tolerance), ``collision`` is ``z ≤ 0``. ``info["mode"]``
     (``"dry"``/``"ice"``, under the ego), ``info["model_mode"]`` (the one the shield model and the
-    nominal use), ``info["force_saturated"]``, ``info["lead_speed"]``.
+    nominal use), ``info["force_saturated"]``, ``info["lead_speed"]``, ``info["lead_accel"]`` (the lead's
+    acceleration over the last period, m/s²).
 
     ## Starting State
     With ``randomize_start=True`` (default here, so that seeds differ with the constant lead)
@@ -240,6 +241,7 @@ class ACCSwitchingEnv(ACCEnv):
     def _extra_info(self, estimate: np.ndarray, h: np.ndarray) -> dict[str, Any]:
         return {
             "lead_speed": self._v_lead,
+            "lead_accel": self._a_lead,
             "mode": self.mode_at(float(self._x[0])),
             "model_mode": self._model_mode(estimate),
             "force_saturated": self._saturated,

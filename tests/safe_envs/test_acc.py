@@ -287,6 +287,10 @@ def test_random_lead_env_defends_stopping_and_reports_braking():
     assert const.sampled_data_mu == pytest.approx(sampled_data_margin(ego_accel_bound(P), B, 0.02, None, 0.0))
     with pytest.raises(ValueError, match="lead_jerk_bound"):
         ACCEnv(lead_jerk_bound=-1.0)
+    starts = ACCEnv(lead_profile="random", randomize_start=True)  # drawn inside the defended set
+    for seed in range(200):
+        _, info = starts.reset(seed=seed)
+        assert starts.safety_model.barrier_values(info["state_estimate"], info["safety_params"]).min() >= 0
 
 
 def test_defended_set_lies_in_the_reported_one_and_full_braking_is_feasible_on_it():
