@@ -191,14 +191,15 @@ def sampled_data_margin(
 
     **Continuous plant** (``substeps=None``: the ACC envs integrate the held force with RK4, whose
     error is far below the margin): the same bound with ``N → ∞``, ``μ = (A + a_max) Δ/2 +
-    (A + a_max)² Δ/(2b)``, from ``h(t_k + Δ) = h_k + Δ ḣ(t_k) + ∫₀^Δ (Δ − t) ḧ dt``. For the ACC
-    barriers it bounds ``(Δ/2) sup(−ḧ)`` with ``A = ego_accel_bound`` (``|v̇| ≤ A`` for ``v ≤ 60``
-    m/s), ``b = c_d g``, ``a_max`` the lead's acceleration bound (0 for a constant lead): for the
-    braking terms ``−ḧ = v̇ + v̇²/b − a_L(1 + a_L/b_L) + (T_h + ·) v̈`` (Ames form: ``a_L = 0``), the
-    ego part is at most ``A + A²/b``, the lead part at most ``b_L/4 ≤ a_max``, and the resistance's
-    ``v̈ = −F_r'(v) v̇/m`` adds at most 1.8 m/s² at 60 m/s, less than the slack ``2 A a_max +
-    a_max² ≥ 0`` plus ``A − u_max/m`` left by the throttle side (``v̇ ≤ u_max/m`` there); the
-    headway's ``−ḧ = v̇ − a_L + T_h v̈`` is at most ``A + a_max + 0.1``. The tests check it on the plant.
+    (A + a_max)² Δ/(2b)``, from ``h(t_k + Δ) = h_k + Δ ḣ(t_k) + ∫₀^Δ (Δ − t) ḧ dt``. It bounds
+    ``(Δ/2) sup(−ḧ)`` for the ACC barriers with ``A = ego_accel_bound`` (3.67 m/s²), ``b = c_d g``
+    and ``a_max`` the lead's acceleration bound (0 for a constant lead), for ``v ≤ 60`` m/s. There
+    ``−ḧ = v̇ + v̇²/b − a_L (1 + a_L/b_L) + c v̈`` for ``stopping`` (``c = T_h + v/b``) and the Ames
+    form (``a_L = 0``, ``c = T_h + (v − v_L)/b``), with ``v̈ = −F_r'(v) v̇/m``: on throttle
+    (``0 < v̇ ≤ u_max/m = 2.94``) at most ``5.89 + b_L/4 + 0.07``, on braking (``−A ≤ v̇ < 0``) at most
+    ``max(0, A²/b − A) + b_L/4 + 1.8`` (resistance at 60 m/s), both below ``2μ/Δ ≥ A + A²/b + a_max``
+    (8.25 m/s² for the constant lead); the headway's ``−ḧ = v̇ − a_L + T_h v̈ ≤ A + a_max + 0.1``.
+    The tests check the bound on the plant.
     """
     A, am = float(accel_bound), float(lead_accel_max)
     frac = 1.0 if substeps is None else 1.0 - 1.0 / int(substeps)
