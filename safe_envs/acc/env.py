@@ -102,7 +102,9 @@ class ACCEnv(SafeEnv):
     ``c_d g``). Argument: at full braking every defended barrier's condition holds on the defended
     set (``ḣ_stopping ≥ T_h c_d g − μ > 0``, the headway's follows from ``stopping ≥ 0``; see
     :func:`~safe_envs.acc.acc_lead_model` and, for the constant lead, :func:`~safe_envs.acc.acc_safety_model`), so the QP is feasible inside the box; the margin ``μ``
-    turns the condition at the sample into ``h_{k+1} ≥ (1 − α dt) h_k``. Not covered: the ``gap``
+    turns the condition at the sample into ``h_{k+1} ≥ (1 − α dt) h_k`` (forward invariance of each set,
+    T Thm. 3.2, and of their intersection, T Thm. 4.1; ``μ`` bounds the held input's residual on ``ḣ``
+    as in T eq. 3.40). Not covered: the ``gap``
     barrier, model mismatch, noise. Cost: the ego follows ``μ/α`` further back (constant lead) or at
     ``stopping ≈ v/α`` (random lead: the model assumes the lead may brake at any moment).
 

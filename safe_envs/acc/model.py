@@ -182,7 +182,9 @@ def sampled_data_margin(
     discrete-time CBF property ``h_{k+1} ≥ (1 − αΔ) h_k``: with ``αΔ ≤ 1``, ``h_k ≥ 0 ⇒ h_{k+1} ≥ 0``
     at every sample, and after a jump into ``h < 0`` (cut-in) ``h`` recovers at least geometrically,
     while the QP stays feasible. It is the worst case over inputs and lead accelerations, an
-    upper bound on ``−ḧ`` times ``Δ/2`` (``N → ∞`` is the continuous-time zero-order hold). Its cost is
+    upper bound on ``−ḧ`` times ``Δ/2`` (``N → ∞`` is the continuous-time zero-order hold). It is a
+    bound on the residual of ``ḣ`` as in T eq. 3.40, compensated in the constraint rather than left to
+    shrink the kept set by ``α⁻¹(μ)`` (T eq. 3.41–3.43). Its cost is
     small: in steady following (``w = 0``, ``a = a_L = 0``) the ego settles ``μ/α`` further back in ``h``
     (0.6 m at the defaults: ``μ = 1.21 m/s``, ``α = 2/s``). Not covered: the lead's heading rate
     during its own lane changes (``v_L`` is its lane-direction speed), the ego's speed clips (they
@@ -252,7 +254,8 @@ def acc_lead_model(
     ``w > T_h b²/b_L ≈ 5.2`` m/s.
     The shield therefore defends the smaller set ``{headway ≥ 0, stopping ≥ 0}``, contained in the
     braking set (for ``v > v_L``, ``v²/(2b) − v_L²/(2b_L) ≥ (v − v_L)²/(2b)`` since ``b ≤ b_L``), and
-    it is control invariant: at full braking (``v̇ ≤ −b`` for ``c_d ≤ u_max_g``)
+    it is control invariant (the intersection of the two sets, T Thm. 4.1 and eq. 4.25; each set by
+    T Thm. 3.2): at full braking (``v̇ ≤ −b`` for ``c_d ≤ u_max_g``)
 
         ḣ_stopping = T_h b + v_L (1 + â_L/b_L) + (T_h + v/b)(−v̇ − b) − μ ≥ T_h b − μ > 0
 
