@@ -35,7 +35,8 @@ class ACCEnv(SafeEnv):
     ## Description
     The ego car (point mass, rolling and aerodynamic resistance ``F_r = f0 + f1 v + f2 v²``) drives
     behind a lead car on a straight road (Ames et al. 2014; values of CBF-CLF-Helper,
-    :class:`~safe_envs.acc.ACCParams`). It wants to cruise at ``v_d = 24 m/s``, but the lead drives at
+    :class:`~safe_envs.acc.ACCParams`; the ACC application of T ch. 5, whose GP-based high-order CBFs
+    learn the model mismatch that ``mass_scale``/``friction_scale`` create). It wants to cruise at ``v_d = 24 m/s``, but the lead drives at
     ``v0 = 14 m/s`` (or follows a seeded speed profile), so tracking the desired speed alone ends in a
     crash: the nominal controller, the closed-form min-norm CLF-QP for ``V = (v − v_d)²`` with rate 5
     (:func:`~safe_envs.acc.clf_force`), needs a shield.
