@@ -99,15 +99,16 @@ class ACCEnv(SafeEnv):
     model is exact (``mass_scale = friction_scale = 1``, ``state_noise_std = 0``), (ii) the lead's
     acceleration stays in ``[−b_L, 1.5]`` m/s² and at least ``â_L`` over each period (any jerk with
     ``â_L = −b_L``), (iii) ``v ≤ 60`` m/s, ``α dt ≤ 1`` and ``α = cbf_rate ≥ 2 b_L/(T_h c_d g − μ)
-    ≈ 1.2/s`` (``b_L = c_d g`` for the constant lead), (iv) ``c_d ≤ u_max_g`` (full braking decelerates at least
-    ``c_d g``). Argument: at full braking every defended barrier's condition holds on the defended
-    set (``ḣ_stopping ≥ T_h c_d g − μ > 0``, the headway's follows from ``stopping ≥ 0``; see
-    :func:`~safe_envs.acc.acc_lead_model` and, for the constant lead, :func:`~safe_envs.acc.acc_safety_model`), so the QP is feasible inside the box; the margin ``μ``
-    turns the condition at the sample into ``h_{k+1} ≥ (1 − α dt) h_k`` (forward invariance of each set,
-    T Thm. 3.2, and of their intersection, T Thm. 4.1; ``μ`` bounds the held input's residual on ``ḣ``
-    as in T eq. 3.40). Not covered: the ``gap``
-    barrier, model mismatch, noise. Cost: the ego follows ``μ/α`` further back (constant lead) or at
-    ``stopping ≈ v/α`` (random lead: the model assumes the lead may brake at any moment).
+    ≈ 1.2/s`` (``b_L = c_d g`` for the constant lead), (iv) ``c_d ≤ u_max_g`` (full braking
+    decelerates at least ``c_d g``). Argument: at full braking every defended barrier's condition
+    holds on the defended set (``ḣ_stopping ≥ T_h c_d g − μ > 0``, the headway's follows from
+    ``stopping ≥ 0``; :func:`~safe_envs.acc.acc_lead_model`, and for the constant lead
+    :func:`~safe_envs.acc.acc_safety_model`), so the QP is feasible inside the box; the margin
+    ``μ`` turns the condition at the sample into ``h_{k+1} ≥ (1 − α dt) h_k`` (forward invariance
+    of each set, T Thm. 3.2, and of their intersection, T Thm. 4.1; ``μ`` bounds the held input's
+    residual on ``ḣ`` as in T eq. 3.40). Not covered: the ``gap`` barrier, model mismatch, noise.
+    Cost: the ego follows ``μ/α`` further back (constant lead) or at ``stopping ≈ v/α`` (random
+    lead: the model assumes the lead may brake at any moment).
 
     ## Starting State
     ``x0 = [p, v, z] = [0, 20, 100]`` (benchmark), lead at ``v0 = 14`` m/s. With ``randomize_start=True``,
