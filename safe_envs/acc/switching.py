@@ -58,6 +58,16 @@ class ACCSwitchingEnv(ACCEnv):
     and bound. The gap between the chosen model and the plant is the piecewise residual that the
     learning-based shields of T ch. 6 (a batch multi-output GP) must remove.
 
+    **What the shield guarantees here: nothing of ACC-v0's kind, on purpose.** The guarantee of
+    :class:`~safe_envs.acc.ACCEnv` needs an exact model; here the model's road is wrong on the other
+    surface (``"dry"`` on ice assumes 3× the braking the tyres transmit, so its braking set is not
+    invariant there), ``"oracle"`` meets the jump of the per-mode braking barrier at a dry→ice switch
+    unprepared, and only ``"oracle_preview"`` plans for the ice (a heuristic, not a proof: it
+    assumes the ice barrier is met before the switch). The lead's speed stays a parameter for every
+    lead profile, so with ``lead_profile="random"`` the lead's acceleration is a further residual,
+    and the shield model carries no sampled-data margin (``μ = 0``): these models are the
+    unswitched models of T ch. 6 whose residuals the learning shields must remove.
+
     **Input bound.** The action space is fixed at the dry bound, ``a ∈ [−1, 1]``, ``u = 4855.95 N · a``.
     The plant saturates the force at the current mode's friction limit: on ice ``|u| ≤ 1618.65 N``
     (``|a| ≤ 1/3``); ``info["force_saturated"]`` tells when. With one input this is the same as giving
@@ -82,7 +92,8 @@ class ACCSwitchingEnv(ACCEnv):
     braking barrier by ``(v − v_lead)² (1/0.1 − 1/0.3)/(2g)``. ``cost = 1`` if either is below
     ``−1e-9`` m (the template's tolerance), ``collision`` is ``z ≤ 0``. ``info["mode"]``
     (``"dry"``/``"ice"``, under the ego), ``info["model_mode"]`` (the one the shield model and the
-    nominal use), ``info["force_saturated"]``, ``info["lead_speed"]``.
+    nominal use), ``info["force_saturated"]``, ``info["lead_speed"]``, ``info["lead_accel"]`` (the lead's
+    acceleration over the last period, m/s²).
 
     ## Starting State
     With ``randomize_start=True`` (default here, so that seeds differ with the constant lead)
@@ -109,6 +120,7 @@ class ACCSwitchingEnv(ACCEnv):
     | ``render_mode`` | None | ``"rgb_array"`` (600×200 side view with the ice segments, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Version History
+    * v0 (0.3.0): unchanged behaviour; the docstring states what the shield does not guarantee.
     * v0: initial version.
     """
 
@@ -146,6 +158,7 @@ class ACCSwitchingEnv(ACCEnv):
             terminate_on_collision=terminate_on_collision,
             duration_s=duration_s,
             dt=dt,
+            sampled_data=False,
             render_mode=render_mode,
         )
         self.params = ROAD_MODES["dry"]  # mass, T_h, v0, vd as ACC-v0; u_max = dry bound
@@ -190,6 +203,10 @@ class ACCSwitchingEnv(ACCEnv):
         return self.shield_model
 
     # ------------------------------------------------------------------ ACCEnv hooks
+    def _uses_lead_model(self) -> bool:
+        """The per-mode models keep the lead's speed a parameter, for every lead profile."""
+        return False
+
     def _road_at(self, position: float) -> ACCParams:
         return ROAD_MODES[self.mode_at(position)]
 
@@ -224,6 +241,7 @@ class ACCSwitchingEnv(ACCEnv):
     def _extra_info(self, estimate: np.ndarray, h: np.ndarray) -> dict[str, Any]:
         return {
             "lead_speed": self._v_lead,
+            "lead_accel": self._a_lead,
             "mode": self.mode_at(float(self._x[0])),
             "model_mode": self._model_mode(estimate),
             "force_saturated": self._saturated,
