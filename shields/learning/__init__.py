@@ -11,7 +11,11 @@ uncertainty; the filter enforces the chance constraint as a second-order cone (:
 * :class:`AffineGP`: the GP with the affine dot-product kernel (Castañeda et al. 2021);
 * :class:`GPCBFShield`: the GP-HOCBF shield (an SOCP per step; ``β`` presets, feasibility margin), and
   :class:`VectorGPCBFShield` for a ``gymnasium.vector`` env;
-* :class:`RobustCBFShield`, :func:`vertex_models`: the worst-case robust CBF-QP over a parameter box.
+* :class:`RobustCBFShield`, :func:`vertex_models`: the worst-case robust CBF-QP over a parameter box;
+* :class:`MatrixVariateGP`, :class:`MVGPPredictor`: the matrix-variate GP on the dynamics
+  (Dhiman et al. 2021) and the barrier cones it induces;
+* :class:`BatchAffineGP`, :class:`SwitchingResidualGP`, :class:`SwitchingGPShield`: the batch
+  multi-output GP of switching systems (T ch. 6) and its soft-CLF / hard-CBF cone shield.
 """
 
 from shields.learning.baselines import RobustCBFShield, box_vertices, vertex_models
@@ -19,20 +23,28 @@ from shields.learning.cone import ConeConstraint, ConeSolution, ConicFilter, fea
 from shields.learning.data import ResidualRecorder, residual_targets
 from shields.learning.dataset import ResidualDataset, ResidualPredictor
 from shields.learning.gp import AffineGP
+from shields.learning.mvgp import MatrixVariateGP, MVGPPredictor
 from shields.learning.shield import BETA_PRESETS, GPCBFShield, beta_cantelli, beta_gaussian, pin_blas_threads
+from shields.learning.switching import BatchAffineGP, SwitchingResidualGP
+from shields.learning.switching_shield import SwitchingGPShield
 from shields.learning.vector import VectorGPCBFShield
 
 __all__ = [
     "BETA_PRESETS",
     "AffineGP",
+    "BatchAffineGP",
     "ConeConstraint",
     "ConeSolution",
     "ConicFilter",
     "GPCBFShield",
+    "MVGPPredictor",
+    "MatrixVariateGP",
     "ResidualDataset",
     "ResidualPredictor",
     "ResidualRecorder",
     "RobustCBFShield",
+    "SwitchingGPShield",
+    "SwitchingResidualGP",
     "VectorGPCBFShield",
     "beta_cantelli",
     "beta_gaussian",
