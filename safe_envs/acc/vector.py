@@ -1,15 +1,17 @@
 """ACC-v0, batched: :class:`ACCVectorEnv` (``N`` ego/lead pairs in arrays; :mod:`safe_envs.core.vector`).
 
-The plant, the lead profile and the nominal controller are the single env's functions
-(:func:`~safe_envs.acc.plant.plant_rhs` under :func:`~safe_envs.core.rk4`,
-:func:`~safe_envs.acc.plant.lead_acceleration_profile`, :func:`~safe_envs.acc.control.clf_action`), called
-once per sub-env: they are written for one state (scalar branches), so the results are those of
-:class:`~safe_envs.acc.env.ACCEnv` exactly. Validation, barriers (one native call for the batch), the
-info contract, rewards and observations run over the batch. Reset with ``seed=[s_0, …]`` it equals ``N``
-``ACCEnv`` with those seeds in a ``SyncVectorEnv`` (``tests/safe_envs/test_vector_native.py``).
-Arguments: those of :class:`~safe_envs.acc.env.ACCEnv` (checked by it), plus ``num_envs`` and
-``autoreset_mode``; no rendering. The safety model is the single env's (``ACCEnv.safety_model``), so a
-change of the shield model carries over.
+One source of truth: the batch holds the state (``[p, v, z]``, the lead's speed and acceleration, the
+lead profile) and runs the single env's hooks on it: :class:`~safe_envs.acc.env.ACCEnv`'s
+``_reset_state`` (start sampling, lead profile), ``_apply_action`` (the plant), ``_estimate`` (the noise),
+``_lead_accel_lower_bound`` (``â_L``) and ``nominal_policy`` are called per sub-env on one ``ACCEnv`` that
+is given sub-env ``i``'s state and generator; the layouts of ``state_estimate`` / ``safety_params``
+(``[p, v, z]`` / ``[v_lead]`` with the constant lead, ``[p, v, z, v_lead]`` / ``[â_L, μ]`` with the
+random lead; ``docs/envs/acc.md``) follow ``ACCEnv.lead_model``, ``μ`` is ``ACCEnv.sampled_data_mu``.
+Barriers (one native call for the batch, on ``ACCEnv.true_model`` as reported; the shield defends
+``safety_model``, the single env's), the info contract, rewards and observations run over the batch.
+Reset with ``seed=[s_0, …]`` it equals ``N`` ``ACCEnv`` with those seeds in a ``SyncVectorEnv``
+(``tests/safe_envs/test_vector_native.py``). Arguments: those of :class:`~safe_envs.acc.env.ACCEnv`
+(checked by it), plus ``num_envs`` and ``autoreset_mode``; no rendering.
 """
 
 from __future__ import annotations
@@ -18,11 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from safe_envs.acc.control import CLF_RATE, clf_action
-from safe_envs.acc.env import _MAX_START_DRAWS, ACCEnv
-from safe_envs.acc.plant import lead_acceleration_profile, plant_rhs
-from safe_envs.core import rk4, true_barriers
-from safe_envs.core.vector import BatchedSafeEnv, Info
+from safe_envs.acc.env import ACCEnv
+from safe_envs.core.vector import BatchedSafeEnv, Info, batched_barriers
 
 __all__ = ["ACCVectorEnv"]
 
@@ -56,63 +55,69 @@ class ACCVectorEnv(BatchedSafeEnv):
             autoreset_mode,
         )
         self.params, self.action_scale = one.params, one.action_scale
+        #: the barriers ``info["h"]`` reports (``ACCEnv.true_model``); ``safety_model`` is the defended one
+        self.true_model = one.true_model
         n = self.num_envs
         self._x = np.zeros((n, 3))
         self._v_lead = np.zeros(n)
+        self._a_lead = np.zeros(n)
         self._profile = np.zeros((n, self.max_steps + 1))
 
-    def _reset_state(self, idx: np.ndarray, options: dict[str, Any]) -> None:
-        if options:
-            raise ValueError(f"ACCEnv.reset takes no options, got {sorted(options)}")
+    def _load(self, i: int) -> ACCEnv:
+        """The single env holding sub-env ``i``'s state and generator (to call its hooks on it)."""
         one = self.single
-        self._v_lead[idx] = self.params.v0
-        for i in idx.tolist():
-            rng = self.rng(i)
-            if not one.randomize_start:
-                self._x[i] = [0.0, 20.0, 100.0]
-            else:  # ACCEnv._reset_state's rejection sampling
-                for _ in range(_MAX_START_DRAWS):
-                    v, z = rng.uniform(15.0, 25.0), rng.uniform(60.0, 120.0)
-                    self._x[i] = [0.0, v, z]
-                    if np.all(true_barriers(self.safety_model, self._x[i], self._v_lead[i : i + 1]) >= 0.0):
-                        break
-                else:  # pragma: no cover - about 0.5 % of draws are rejected
-                    raise RuntimeError(f"no safe start in {_MAX_START_DRAWS} draws; check the start ranges")
-            self._profile[i] = lead_acceleration_profile(rng, self.max_steps, one.lead_profile)
+        one._x = self._x[i].copy()
+        one._v_lead, one._a_lead = float(self._v_lead[i]), float(self._a_lead[i])
+        one._profile, one._t = self._profile[i], int(self._t[i])
+        one.np_random = self.rng(i)
+        return one
+
+    def _store(self, i: int) -> None:
+        """Sub-env ``i``'s state back from the single env (after one of its hooks changed it)."""
+        one = self.single
+        self._x[i], self._v_lead[i], self._a_lead[i] = one._x, one._v_lead, one._a_lead
+
+    def _reset_state(self, idx: np.ndarray, options: dict[str, Any]) -> None:
+        for i in idx.tolist():  # ACCEnv._reset_state on sub-env i's generator (start sampling, lead profile)
+            one = self._load(i)
+            one._reset_state(options)
+            self._store(i)
+            self._profile[i] = one._profile
 
     def _apply_action(self, idx: np.ndarray, actions: np.ndarray) -> None:
-        one, road = self.single, self.params
         for k, i in enumerate(idx.tolist()):
-            force = float(actions[k, 0]) * self.action_scale
-            a_lead = float(self._profile[i, self._t[i]])
-
-            def rhs(t: float, y: np.ndarray, force: float = force, a_lead: float = a_lead) -> np.ndarray:
-                return plant_rhs(y, force, a_lead, road, None, one.mass_scale, one.friction_scale)
-
-            s = rk4(rhs, np.concatenate([self._x[i], [self._v_lead[i]]]), self.dt)
-            s[1] = max(s[1], 0.0)
-            s[3] = max(s[3], 0.0)
-            self._x[i], self._v_lead[i] = s[:3], float(s[3])
+            self._load(i)._apply_action(actions[k])
+            self._store(i)
 
     def _true_state(self, idx: np.ndarray) -> np.ndarray:
+        if self.single.lead_model:  # ACCEnv._true_state: [p, v, z, v_lead]
+            return np.column_stack([self._x[idx], self._v_lead[idx]])
         return self._x[idx].copy()
 
     def _true_params(self, idx: np.ndarray) -> np.ndarray:
-        return self._v_lead[idx][:, None].copy()
+        one = self.single
+        if not one.lead_model:  # ACCEnv._true_params: [v_lead]
+            return self._v_lead[idx][:, None].copy()
+        if one.lead_jerk_bound is None:  # â_L = −b_L whatever the lead did
+            lower = np.full(len(idx), one._lead_accel_lower_bound())
+        else:
+            lower = np.array([self._load(i)._lead_accel_lower_bound() for i in idx.tolist()])
+        return np.column_stack([lower, np.full(len(idx), one.sampled_data_mu)])
+
+    def _barriers(self, idx: np.ndarray) -> np.ndarray:
+        """The reported barriers (``ACCEnv.true_model``) on the true state, one native call."""
+        return batched_barriers(self.true_model, self._true_state(idx), self._true_params(idx))
 
     def _estimate(self, idx: np.ndarray) -> np.ndarray:
-        std = self.single.state_noise_std
-        est = self._x[idx].copy()
-        if std > 0:
-            for k, i in enumerate(idx.tolist()):
-                est[k] = self._x[i] + self.rng(i).normal(0.0, std, 3)
-        return est
+        if self.single.state_noise_std > 0:  # ACCEnv._estimate on sub-env i's generator
+            return np.stack([self._load(i)._estimate() for i in idx.tolist()])
+        return self._true_state(idx)
 
     def _collision(self, idx: np.ndarray) -> np.ndarray:
         return self._x[idx, 2] <= 0.0
 
     def _extra_info(self, idx: np.ndarray, estimate: np.ndarray, h: np.ndarray) -> Info:
-        return {"lead_speed": self._v_lead[idx].copy()}
+        return {"lead_speed": self._v_lead[idx].copy(), "lead_accel": self._a_lead[idx].copy()}
 
     def _is_terminated(self, idx: np.ndarray, info: Info) -> np.ndarray:
         return info["collision"] & self.single.terminate_on_collision
@@ -127,10 +132,7 @@ class ACCVectorEnv(BatchedSafeEnv):
 
     def nominal_policy(self, idx: np.ndarray, estimate: np.ndarray) -> np.ndarray:
         """:meth:`ACCEnv.nominal_policy` per sub-env (the CLF controller at the estimated speed)."""
-        high = float(self.single_action_space.high[0])
-        return np.stack(
-            [clf_action(float(e[1]), self.params, self.action_scale, high, CLF_RATE) for e in estimate]
-        ).reshape(len(idx), 1)
+        return np.stack([self.single.nominal_policy(e) for e in estimate]).reshape(len(idx), 1)
 
     def close_extras(self, **kwargs: Any) -> None:
         self.single.close()

@@ -1,4 +1,4 @@
-"""The natively batched QuadrotorVIO env equals N single envs in a SyncVectorEnv, step by step."""
+"""The natively batched QuadrotorVIO and ACC envs equal N single envs in a SyncVectorEnv, step by step."""
 
 from __future__ import annotations
 
@@ -153,23 +153,33 @@ def test_arguments_and_misuse_are_checked():
     assert env.step(np.zeros((2, 2)))[0].shape == (2, 8)
 
 
-def test_acc_batch_equals_single_envs():
+ACC_CASES = {
     # seeded starts and lead profile, estimate noise, crashes under full throttle (terminations)
-    kw = {
-        "randomize_start": True,
-        "lead_profile": "random",
-        "state_noise_std": 0.3,
-        "duration_s": 2.0,
-        "dt": 0.1,
-    }
+    "random_lead": {"randomize_start": True, "lead_profile": "random", "state_noise_std": 0.3},
+    "random_lead_jerk": {"lead_profile": "random", "lead_jerk_bound": 30.0},
+    "constant_lead": {"randomize_start": True, "state_noise_std": 0.3},
+    "constant_lead_fixed_start": {"sampled_data": False},
+}
+
+
+def _acc_lead_brakes(kwargs):
+    """The random lead's first event starts at period 50-199: short periods bring it into 2 s."""
+    return kwargs.get("lead_profile") == "random"
+
+
+@pytest.mark.parametrize("case", sorted(ACC_CASES))
+def test_acc_batch_equals_single_envs(case):
+    kw = {**ACC_CASES[case], "duration_s": 2.0, "dt": 0.01 if _acc_lead_brakes(ACC_CASES[case]) else 0.1}
     native = ACCVectorEnv(N, **kw)
     sync = gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v0", **kw)] * N)
     (o1, i1), (o2, i2) = native.reset(seed=SEEDS), sync.reset(seed=SEEDS)
     np.testing.assert_array_equal(o1, o2)
     _same_infos(i1, i2, "reset")
+    width = 4 if kw.get("lead_profile") == "random" else 3
+    assert i1["state_estimate"].shape == (N, width) and i1["safety_params"].shape[0] == N
     rng = np.random.default_rng(3)
-    ends = 0
-    for t in range(45):
+    ends = braking = 0
+    for t in range(450 if _acc_lead_brakes(kw) else 45):
         actions = rng.uniform(0.5, 1.0, (N, 1)).astype(np.float32)
         out1, out2 = native.step(actions), sync.step(actions)
         np.testing.assert_array_equal(out1[0], out2[0])
@@ -177,9 +187,34 @@ def test_acc_batch_equals_single_envs():
             np.testing.assert_allclose(out1[k], out2[k], atol=TOL, rtol=0, err_msg=f"step {t} output {k}")
         _same_infos(out1[4], out2[4], f"step {t}")
         ends += int(np.sum(out2[2] | out2[3]))
-    assert ends >= 2 * N
+        braking += int(np.sum(out2[4]["lead_accel"] < 0))
+    assert ends >= 2 * N  # autoresets were exercised
+    if _acc_lead_brakes(kw):
+        assert braking > 0  # the lead's events (and the jerk-bounded â_L) were exercised
     with pytest.raises(ValueError, match="at least one"):
         native.reset(options={"reset_mask": np.zeros(N, dtype=bool)})
+
+
+@pytest.mark.parametrize("lead", ["constant", "random"])
+def test_acc_composes_with_the_vector_shield_and_statistics(lead):
+    kw = {"lead_profile": lead, "randomize_start": True, "duration_s": 6.0, "dt": 0.1}
+    native = VectorRecordSafetyStatistics(VectorCBFShield(ACCVectorEnv(N, **kw)))
+    sync = VectorRecordSafetyStatistics(
+        VectorCBFShield(gym.make_vec("safe_envs/ACC-v0", num_envs=N, vectorization_mode="sync", **kw))
+    )
+    native.reset(seed=SEEDS)
+    sync.reset(seed=SEEDS)
+    full = np.ones((N, 1), np.float32)  # full throttle: the shield must brake
+    for _ in range(60):  # the episodes end at the 60th step
+        out1, out2 = native.step(full), sync.step(full)
+        np.testing.assert_allclose(out1[4]["shield_applied"], out2[4]["shield_applied"], atol=1e-9)
+        np.testing.assert_allclose(out1[1], out2[1], atol=1e-9, rtol=0)
+        np.testing.assert_allclose(out1[4]["h"], out2[4]["h"], atol=1e-9, rtol=0)
+    s1, s2 = out1[4]["safety"], out2[4]["safety"]
+    assert out1[4]["_safety"].all()
+    for key in ("l", "violated", "min_h", "intervention_rate", "mean_correction"):
+        np.testing.assert_allclose(s1[key], s2[key], atol=1e-9, err_msg=key)
+    assert np.any(s1["intervention_rate"] > 0) and not np.any(s1["violated"])
 
 
 def test_bench_vector_script_runs(capsys):
