@@ -13,17 +13,28 @@ import numpy as np
 
 from safe_envs.acc.params import ACCParams
 
-__all__ = ["LEAD_ACCEL_RANGE", "lead_acceleration_profile", "plant_rhs"]
+__all__ = ["LEAD_ACCEL_RANGE", "lead_acceleration", "lead_acceleration_profile", "plant_rhs"]
 
 LEAD_ACCEL_RANGE = (-3.0, 1.5)
 """Range of the random lead profile's accelerations, m/s² (*proposed*): it brakes harder than the ego can
 (``c_d g = 2.94`` m/s²)."""
 
 
+def lead_acceleration(
+    v_lead: float | np.ndarray, a_lead: float | np.ndarray, lead_accel_max: float | None = None
+) -> np.ndarray:
+    """The lead's acceleration (m/s²) the plant applies at lead speed ``v_lead`` (m/s) for a commanded
+    ``a_lead``: clipped to ``±lead_accel_max`` if given, and 0 where the lead stands (``v_lead ≤ 0``) and
+    would brake. Scalars or arrays (broadcast); element by element the scalar rules."""
+    if lead_accel_max is not None:
+        a_lead = np.clip(a_lead, -lead_accel_max, lead_accel_max)
+    return np.where((np.asarray(v_lead) <= 0.0) & (np.asarray(a_lead) < 0.0), 0.0, a_lead)
+
+
 def plant_rhs(
     s: np.ndarray,
-    force: float,
-    a_lead: float,
+    force: float | np.ndarray,
+    a_lead: float | np.ndarray,
     road: ACCParams,
     lead_accel_max: float | None = None,
     mass_scale: float = 1.0,
@@ -32,30 +43,30 @@ def plant_rhs(
     """``ṡ`` of the ACC plant at ``s = [p, v, z, v_lead]`` under a wheel force held over the period.
 
     ``v̇ = (force − friction_scale · F_r(v)) / (mass_scale · m)``, ``F_r = f0 + f1 v + f2 v²`` with the
-    constants of ``road``; ``ż = v_lead − v``; ``v̇_lead = a_lead``.
+    constants of ``road``; ``ż = v_lead − v``; ``v̇_lead = a_lead`` (:func:`lead_acceleration`).
 
     Args:
-        s: plant state (m, m/s, m, m/s).
-        force: wheel force, N (already saturated to what the road transmits).
-        a_lead: commanded lead acceleration, m/s².
+        s: plant state (m, m/s, m, m/s), shape ``(4,)``, or ``(N, 4)`` for ``N`` cars on the same road.
+        force: wheel force, N (already saturated to what the road transmits); a scalar or ``(N,)``.
+        a_lead: commanded lead acceleration, m/s²; a scalar or ``(N,)``.
         road: constants of the surface under the ego at ``s[0]`` (mass, resistance).
         lead_accel_max: if given, ``a_lead`` is clipped to ``±lead_accel_max`` (m/s²; the friction
             limit of the lead's surface), else used as it is.
         mass_scale, friction_scale: plant mass and resistance relative to ``road`` (model mismatch).
 
+    Returns:
+        ``ṡ`` in the shape of ``s``; a batch row equals the single-state call on that row exactly.
+
     Brakes and drag hold a stopped car, they do not reverse it: at ``v ≤ 0`` a negative ego
     acceleration and at ``v_lead ≤ 0`` a negative lead acceleration are set to 0.
     """
-    _, v, _, v_lead = s
+    v, v_lead = s[..., 1], s[..., 3]
     m = road.mass * mass_scale
     fr = friction_scale * (road.f0 + road.f1 * v + road.f2 * v * v)
     acc = (force - fr) / m
-    if v <= 0.0 and acc < 0.0:
-        acc = 0.0
-    if lead_accel_max is not None:
-        a_lead = float(np.clip(a_lead, -lead_accel_max, lead_accel_max))
-    lead_acc = 0.0 if (v_lead <= 0.0 and a_lead < 0.0) else a_lead
-    return np.array([v, acc, v_lead - v, lead_acc])
+    acc = np.where((v <= 0.0) & (acc < 0.0), 0.0, acc)
+    lead_acc = lead_acceleration(v_lead, a_lead, lead_accel_max)
+    return np.stack(np.broadcast_arrays(v, acc, v_lead - v, lead_acc), axis=-1)
 
 
 def lead_acceleration_profile(rng: np.random.Generator, n_steps: int, kind: str) -> np.ndarray:

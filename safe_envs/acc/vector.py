@@ -1,17 +1,21 @@
 """ACC-v0, batched: :class:`ACCVectorEnv` (``N`` ego/lead pairs in arrays; :mod:`safe_envs.core.vector`).
 
-One source of truth: the batch holds the state (``[p, v, z]``, the lead's speed and acceleration, the
-lead profile) and runs the single env's hooks on it: :class:`~safe_envs.acc.env.ACCEnv`'s
-``_reset_state`` (start sampling, lead profile), ``_apply_action`` (the plant), ``_estimate`` (the noise),
-``_lead_accel_lower_bound`` (``â_L``) and ``nominal_policy`` are called per sub-env on one ``ACCEnv`` that
-is given sub-env ``i``'s state and generator; the layouts of ``state_estimate`` / ``safety_params``
-(``[p, v, z]`` / ``[v_lead]`` with the constant lead, ``[p, v, z, v_lead]`` / ``[â_L, μ]`` with the
-random lead; ``docs/envs/acc.md``) follow ``ACCEnv.lead_model``, ``μ`` is ``ACCEnv.sampled_data_mu``.
-Barriers (one native call for the batch, on ``ACCEnv.true_model`` as reported; the shield defends
-``safety_model``, the single env's), the info contract, rewards and observations run over the batch.
-Reset with ``seed=[s_0, …]`` it equals ``N`` ``ACCEnv`` with those seeds in a ``SyncVectorEnv``
-(``tests/safe_envs/test_vector_native.py``). Arguments: those of :class:`~safe_envs.acc.env.ACCEnv`
-(checked by it), plus ``num_envs`` and ``autoreset_mode``; no rendering.
+One source of truth, the single env :class:`~safe_envs.acc.env.ACCEnv`. The plant step and the nominal
+controller run over the batch through the single env's array-capable functions
+(:func:`~safe_envs.acc.plant.plant_rhs` under :func:`~safe_envs.core.rk4`,
+:func:`~safe_envs.acc.plant.lead_acceleration`, :func:`~safe_envs.acc.control.clf_action`; a row equals
+the single-state call). What draws from a sub-env's generator or depends on its history runs ACCEnv's
+own hooks per sub-env, on one ``ACCEnv`` given sub-env ``i``'s state and generator: ``_reset_state``
+(start sampling, lead profile), ``_estimate`` (only with ``state_noise_std > 0``) and
+``_lead_accel_lower_bound`` (``â_L``; only with a ``lead_jerk_bound``). The layouts of ``state_estimate``
+/ ``safety_params`` (``[p, v, z]`` / ``[v_lead]`` with the constant lead, ``[p, v, z, v_lead]`` /
+``[â_L, μ]`` with the random lead; ``docs/envs/acc.md``) follow ``ACCEnv.lead_model``, ``μ`` is
+``ACCEnv.sampled_data_mu``. Barriers (one native call for the batch, on ``ACCEnv.true_model`` as
+reported; the shield defends ``safety_model``, the single env's), the info contract, rewards and
+observations run over the batch. Reset with ``seed=[s_0, …]`` it equals ``N`` ``ACCEnv`` with those
+seeds in a ``SyncVectorEnv`` (``tests/safe_envs/test_vector_native.py``). Arguments: those of
+:class:`~safe_envs.acc.env.ACCEnv` (checked by it), plus ``num_envs`` and ``autoreset_mode``; no
+rendering.
 """
 
 from __future__ import annotations
@@ -20,7 +24,10 @@ from typing import Any
 
 import numpy as np
 
+from safe_envs.acc.control import CLF_RATE, clf_action
 from safe_envs.acc.env import ACCEnv
+from safe_envs.acc.plant import lead_acceleration, plant_rhs
+from safe_envs.core import rk4
 from safe_envs.core.vector import BatchedSafeEnv, Info, batched_barriers
 
 __all__ = ["ACCVectorEnv"]
@@ -42,8 +49,8 @@ class ACCVectorEnv(BatchedSafeEnv):
         if kwargs.get("render_mode") is not None:
             raise ValueError(f"ACCVectorEnv does not render, got render_mode={kwargs['render_mode']!r}")
         one = ACCEnv(**kwargs)  # checks every argument; its settings are the batch's
-        if type(one)._apply_action is not ACCEnv._apply_action:  # pragma: no cover - a guard for subclasses
-            raise TypeError("ACCVectorEnv batches ACCEnv itself")
+        if type(one) is not ACCEnv:  # pragma: no cover - the batched plant and controller are ACCEnv's
+            raise TypeError(f"ACCVectorEnv batches ACCEnv itself, got {type(one).__name__}")
         self.single = one
         self._setup(
             num_envs,
@@ -85,9 +92,20 @@ class ACCVectorEnv(BatchedSafeEnv):
             self._profile[i] = one._profile
 
     def _apply_action(self, idx: np.ndarray, actions: np.ndarray) -> None:
-        for k, i in enumerate(idx.tolist()):
-            self._load(i)._apply_action(actions[k])
-            self._store(i)
+        """``ACCEnv._apply_action`` over the batch: one RK4 step of :func:`~safe_envs.acc.plant.plant_rhs` for
+        all rows (ACCEnv's plant: one road ``params``, an unbounded lead, the force as commanded)."""
+        one = self.single
+        force = actions[:, 0] * self.action_scale
+        a_lead = self._profile[idx, self._t[idx]]
+
+        def rhs(t: float, y: np.ndarray) -> np.ndarray:
+            return plant_rhs(y, force, a_lead, one.params, None, one.mass_scale, one.friction_scale)
+
+        s = rk4(rhs, np.column_stack([self._x[idx], self._v_lead[idx]]), self.dt)
+        s[:, 1] = np.maximum(s[:, 1], 0.0)
+        s[:, 3] = np.maximum(s[:, 3], 0.0)
+        self._x[idx], self._v_lead[idx] = s[:, :3], s[:, 3]
+        self._a_lead[idx] = lead_acceleration(s[:, 3], a_lead)  # over the period just simulated
 
     def _true_state(self, idx: np.ndarray) -> np.ndarray:
         if self.single.lead_model:  # ACCEnv._true_state: [p, v, z, v_lead]
@@ -131,8 +149,10 @@ class ACCVectorEnv(BatchedSafeEnv):
         return np.stack([estimate[:, 1], estimate[:, 2], self._v_lead[idx]], axis=1)
 
     def nominal_policy(self, idx: np.ndarray, estimate: np.ndarray) -> np.ndarray:
-        """:meth:`ACCEnv.nominal_policy` per sub-env (the CLF controller at the estimated speed)."""
-        return np.stack([self.single.nominal_policy(e) for e in estimate]).reshape(len(idx), 1)
+        """:meth:`ACCEnv.nominal_policy` over the batch (:func:`~safe_envs.acc.control.clf_action` at the
+        estimated speeds, ACCEnv's road ``params``)."""
+        high = float(self.single_action_space.high[0])
+        return clf_action(estimate[:, 1], self.params, self.action_scale, high, CLF_RATE)
 
     def close_extras(self, **kwargs: Any) -> None:
         self.single.close()

@@ -11,6 +11,7 @@ if not hasattr(gym.vector, "AutoresetMode"):  # pragma: no cover - gymnasium 0.2
 
 import safe_envs  # noqa: F401
 import shields.core
+from safe_envs.acc import ACCParams, clf_action, clf_force, plant_rhs
 from safe_envs.acc.vector import ACCVectorEnv
 from safe_envs.quadrotor.vector import QuadrotorVIOVectorEnv
 from shields import VectorCBFShield, VectorRecordSafetyStatistics
@@ -215,6 +216,33 @@ def test_acc_composes_with_the_vector_shield_and_statistics(lead):
     for key in ("l", "violated", "min_h", "intervention_rate", "mean_correction"):
         np.testing.assert_allclose(s1[key], s2[key], atol=1e-9, err_msg=key)
     assert np.any(s1["intervention_rate"] > 0) and not np.any(s1["violated"])
+
+
+def test_acc_plant_and_controller_rows_equal_the_single_state_calls():
+    # the batched env's plant and CLF: each row bit-identical to the scalar call, branches included
+    P = ACCParams()
+    rng = np.random.default_rng(4)
+    S = np.column_stack(
+        [rng.uniform(0, 50, 64), rng.uniform(0, 30, 64), rng.uniform(0, 100, 64), rng.uniform(0, 20, 64)]
+    )
+    S[:8, 1] = 0.0  # stopped ego (braking is held)
+    S[4:12, 3] = 0.0  # stopped lead
+    S[12, 1] = P.vd  # e = 0
+    force, a_lead = rng.uniform(-5000, 5000, 64), rng.uniform(-3, 1.5, 64)
+    batch = plant_rhs(S, force, a_lead, P, None, 1.3, 0.7)
+    clipped = plant_rhs(S, force, a_lead, P, 1.0)
+    for i in range(64):
+        np.testing.assert_array_equal(batch[i], plant_rhs(S[i], force[i], a_lead[i], P, None, 1.3, 0.7))
+        np.testing.assert_array_equal(clipped[i], plant_rhs(S[i], force[i], a_lead[i], P, 1.0))
+    assert (
+        np.any(batch[:8, 1] == 0.0) and np.any(batch[4:12, 3] == 0.0) and np.all(np.abs(clipped[:, 3]) <= 1.0)
+    )
+    v = np.concatenate([S[:, 1], [np.nan, P.vd]])
+    u, a = clf_force(v, P), clf_action(v, P, P.u_max, 1.0)
+    assert a.shape == (66, 1) and a.dtype == np.float32
+    for i in range(66):
+        assert (u[i] == clf_force(float(v[i]), P)) and a[i, 0] == clf_action(float(v[i]), P, P.u_max, 1.0)[0]
+    assert u[-2] == 0.0 and np.any(u > 0) and np.any(u < 0)
 
 
 def test_bench_vector_script_runs(capsys):
