@@ -13,6 +13,7 @@ from typing import overload
 import numpy as np
 
 from safe_envs.acc.params import ACCParams
+from safe_envs.acc.plant import _select
 
 __all__ = ["CLF_RATE", "clf_action", "clf_force"]
 
@@ -43,8 +44,7 @@ def clf_force(v: float | np.ndarray, road: ACCParams, rate: float = CLF_RATE) ->
     k = 0.5 * rate
     u = fr - k * road.mass * e
     # e < 0: max(0, u); e > 0: min(0, u); e = 0: 0 (the comparisons as Python's max/min make them)
-    out = np.where(e < 0, np.where(u > 0.0, u, 0.0), np.where((e > 0) & (u < 0.0), u, 0.0))
-    return float(out) if out.ndim == 0 else out
+    return _select(e < 0, _select(u > 0.0, u, 0.0), _select((e > 0) & (u < 0.0), u, 0.0))
 
 
 def clf_action(

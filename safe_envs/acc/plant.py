@@ -9,6 +9,8 @@ state-dependent ``road`` (see ``docs/envs/acc.md``).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from safe_envs.acc.params import ACCParams
@@ -20,15 +22,22 @@ LEAD_ACCEL_RANGE = (-3.0, 1.5)
 (``c_d g = 2.94`` m/s²)."""
 
 
-def lead_acceleration(
-    v_lead: float | np.ndarray, a_lead: float | np.ndarray, lead_accel_max: float | None = None
-) -> np.ndarray:
+def _select(cond: Any, a: Any, b: Any) -> Any:
+    """``a`` where ``cond`` else ``b``: :func:`numpy.where` for arrays, the scalar branch for scalars (the
+    same values; the branch keeps the single env's step fast, ``np.where`` on scalars costs ~10x)."""
+    if isinstance(cond, np.ndarray) or isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return np.where(cond, a, b)
+    return a if cond else b
+
+
+def lead_acceleration(v_lead: Any, a_lead: Any, lead_accel_max: float | None = None) -> Any:
     """The lead's acceleration (m/s²) the plant applies at lead speed ``v_lead`` (m/s) for a commanded
     ``a_lead``: clipped to ``±lead_accel_max`` if given, and 0 where the lead stands (``v_lead ≤ 0``) and
-    would brake. Scalars or arrays (broadcast); element by element the scalar rules."""
+    would brake. Floats give a float, arrays (broadcast) an array, element by element the same."""
     if lead_accel_max is not None:
         a_lead = np.clip(a_lead, -lead_accel_max, lead_accel_max)
-    return np.where((np.asarray(v_lead) <= 0.0) & (np.asarray(a_lead) < 0.0), 0.0, a_lead)
+        a_lead = a_lead if isinstance(a_lead, np.ndarray) and a_lead.ndim else float(a_lead)
+    return _select((v_lead <= 0.0) & (a_lead < 0.0), 0.0, a_lead)
 
 
 def plant_rhs(
@@ -46,27 +55,28 @@ def plant_rhs(
     constants of ``road``; ``ż = v_lead − v``; ``v̇_lead = a_lead`` (:func:`lead_acceleration`).
 
     Args:
-        s: plant state (m, m/s, m, m/s), shape ``(4,)``, or ``(N, 4)`` for ``N`` cars on the same road.
-        force: wheel force, N (already saturated to what the road transmits); a scalar or ``(N,)``.
-        a_lead: commanded lead acceleration, m/s²; a scalar or ``(N,)``.
+        s: plant state (m, m/s, m, m/s), shape ``(4,)``, or ``(4, N)`` for ``N`` cars on the same road
+            (one column each).
+        force: wheel force, N (already saturated to what the road transmits); a float or ``(N,)``.
+        a_lead: commanded lead acceleration, m/s²; a float or ``(N,)``.
         road: constants of the surface under the ego at ``s[0]`` (mass, resistance).
         lead_accel_max: if given, ``a_lead`` is clipped to ``±lead_accel_max`` (m/s²; the friction
             limit of the lead's surface), else used as it is.
         mass_scale, friction_scale: plant mass and resistance relative to ``road`` (model mismatch).
 
     Returns:
-        ``ṡ`` in the shape of ``s``; a batch row equals the single-state call on that row exactly.
+        ``ṡ`` in the shape of ``s``; a column equals the single-state call on that column exactly.
 
     Brakes and drag hold a stopped car, they do not reverse it: at ``v ≤ 0`` a negative ego
     acceleration and at ``v_lead ≤ 0`` a negative lead acceleration are set to 0.
     """
-    v, v_lead = s[..., 1], s[..., 3]
+    _, v, _, v_lead = s
     m = road.mass * mass_scale
     fr = friction_scale * (road.f0 + road.f1 * v + road.f2 * v * v)
     acc = (force - fr) / m
-    acc = np.where((v <= 0.0) & (acc < 0.0), 0.0, acc)
+    acc = _select((v <= 0.0) & (acc < 0.0), 0.0, acc)
     lead_acc = lead_acceleration(v_lead, a_lead, lead_accel_max)
-    return np.stack(np.broadcast_arrays(v, acc, v_lead - v, lead_acc), axis=-1)
+    return np.array([v, acc, v_lead - v, lead_acc])
 
 
 def lead_acceleration_profile(rng: np.random.Generator, n_steps: int, kind: str) -> np.ndarray:

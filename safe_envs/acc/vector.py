@@ -101,11 +101,11 @@ class ACCVectorEnv(BatchedSafeEnv):
         def rhs(t: float, y: np.ndarray) -> np.ndarray:
             return plant_rhs(y, force, a_lead, one.params, None, one.mass_scale, one.friction_scale)
 
-        s = rk4(rhs, np.column_stack([self._x[idx], self._v_lead[idx]]), self.dt)
-        s[:, 1] = np.maximum(s[:, 1], 0.0)
-        s[:, 3] = np.maximum(s[:, 3], 0.0)
-        self._x[idx], self._v_lead[idx] = s[:, :3], s[:, 3]
-        self._a_lead[idx] = lead_acceleration(s[:, 3], a_lead)  # over the period just simulated
+        s = rk4(rhs, np.vstack([self._x[idx].T, self._v_lead[idx]]), self.dt)  # (4, len(idx))
+        s[1] = np.maximum(s[1], 0.0)
+        s[3] = np.maximum(s[3], 0.0)
+        self._x[idx], self._v_lead[idx] = s[:3].T, s[3]
+        self._a_lead[idx] = lead_acceleration(s[3], a_lead)  # over the period just simulated
 
     def _true_state(self, idx: np.ndarray) -> np.ndarray:
         if self.single.lead_model:  # ACCEnv._true_state: [p, v, z, v_lead]

@@ -229,8 +229,8 @@ def test_acc_plant_and_controller_rows_equal_the_single_state_calls():
     S[4:12, 3] = 0.0  # stopped lead
     S[12, 1] = P.vd  # e = 0
     force, a_lead = rng.uniform(-5000, 5000, 64), rng.uniform(-3, 1.5, 64)
-    batch = plant_rhs(S, force, a_lead, P, None, 1.3, 0.7)
-    clipped = plant_rhs(S, force, a_lead, P, 1.0)
+    batch = plant_rhs(S.T, force, a_lead, P, None, 1.3, 0.7).T  # one column per car
+    clipped = plant_rhs(S.T, force, a_lead, P, 1.0).T
     for i in range(64):
         np.testing.assert_array_equal(batch[i], plant_rhs(S[i], force[i], a_lead[i], P, None, 1.3, 0.7))
         np.testing.assert_array_equal(clipped[i], plant_rhs(S[i], force[i], a_lead[i], P, 1.0))
