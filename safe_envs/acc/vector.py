@@ -3,19 +3,20 @@
 One source of truth, the single env :class:`~safe_envs.acc.env.ACCEnv`. The plant step and the nominal
 controller run over the batch through the single env's array-capable functions
 (:func:`~safe_envs.acc.plant.plant_rhs` under :func:`~safe_envs.core.rk4`,
-:func:`~safe_envs.acc.plant.lead_acceleration`, :func:`~safe_envs.acc.control.clf_action`; a row equals
-the single-state call). What draws from a sub-env's generator or depends on its history runs ACCEnv's
-own hooks per sub-env, on one ``ACCEnv`` given sub-env ``i``'s state and generator: ``_reset_state``
-(start sampling, lead profile), ``_estimate`` (only with ``state_noise_std > 0``) and
-``_lead_accel_lower_bound`` (``â_L``; only with a ``lead_jerk_bound``). The layouts of ``state_estimate``
-/ ``safety_params`` (``[p, v, z]`` / ``[v_lead]`` with the constant lead, ``[p, v, z, v_lead]`` /
-``[â_L, μ]`` with the random lead; ``docs/envs/acc.md``) follow ``ACCEnv.lead_model``, ``μ`` is
-``ACCEnv.sampled_data_mu``. Barriers (one native call for the batch, on ``ACCEnv.true_model`` as
-reported; the shield defends ``safety_model``, the single env's), the info contract, rewards and
-observations run over the batch. Reset with ``seed=[s_0, …]`` it equals ``N`` ``ACCEnv`` with those
-seeds in a ``SyncVectorEnv`` (``tests/safe_envs/test_vector_native.py``). Arguments: those of
-:class:`~safe_envs.acc.env.ACCEnv` (checked by it), plus ``num_envs`` and ``autoreset_mode``; no
-rendering.
+:func:`~safe_envs.acc.plant.lead_acceleration`, :func:`~safe_envs.acc.control.clf_action`; a batch
+column equals the single-state call). What draws from a sub-env's generator or depends on its history
+runs ACCEnv's own hooks per sub-env, on one ``ACCEnv`` given sub-env ``i``'s state and generator:
+``_reset_state`` (start sampling, lead profile), ``_estimate`` (only with ``state_noise_std > 0``) and
+``_lead_accel_lower_bound`` (``â_L``, after each step; per sub-env only with a ``lead_jerk_bound``).
+The layouts of ``state_estimate`` / ``safety_params`` (``[p, v, z]`` / ``[v_lead]`` with the constant
+lead, ``[p, v, z, v_lead]`` / ``[â_L, μ]`` with the random lead; ``docs/envs/acc.md``) follow
+``ACCEnv.lead_model``, ``μ`` is ``ACCEnv.sampled_data_mu``. Barriers (one native call for the batch,
+on ``ACCEnv.true_model`` as reported; the shield defends ``safety_model``, the single env's), the info
+contract, rewards and observations run over the batch. Reset with ``seed=[s_0, …]`` it equals ``N``
+``ACCEnv`` with those seeds in a ``SyncVectorEnv`` (``tests/safe_envs/test_vector_native.py``).
+Arguments: those of :class:`~safe_envs.acc.env.ACCEnv` (checked by it), plus ``num_envs`` and
+``autoreset_mode``; no rendering. Per-sub-env Python loops remain only in reset, in the state noise
+and in ``â_L`` under a jerk bound.
 """
 
 from __future__ import annotations
@@ -68,6 +69,7 @@ class ACCVectorEnv(BatchedSafeEnv):
         self._x = np.zeros((n, 3))
         self._v_lead = np.zeros(n)
         self._a_lead = np.zeros(n)
+        self._a_lower = np.zeros(n)  # â_L of the random lead's model, from _a_lead (ACCEnv._true_params)
         self._profile = np.zeros((n, self.max_steps + 1))
 
     def _load(self, i: int) -> ACCEnv:
@@ -90,6 +92,7 @@ class ACCVectorEnv(BatchedSafeEnv):
             one._reset_state(options)
             self._store(i)
             self._profile[i] = one._profile
+        self._update_lower(idx)
 
     def _apply_action(self, idx: np.ndarray, actions: np.ndarray) -> None:
         """``ACCEnv._apply_action`` over the batch: one RK4 step of :func:`~safe_envs.acc.plant.plant_rhs` for
@@ -106,6 +109,19 @@ class ACCVectorEnv(BatchedSafeEnv):
         s[3] = np.maximum(s[3], 0.0)
         self._x[idx], self._v_lead[idx] = s[:3].T, s[3]
         self._a_lead[idx] = lead_acceleration(s[3], a_lead)  # over the period just simulated
+        self._update_lower(idx)
+
+    def _update_lower(self, idx: np.ndarray) -> None:
+        """``â_L`` of ``idx`` after their lead's acceleration changed: ``ACCEnv._lead_accel_lower_bound``."""
+        one = self.single
+        if not one.lead_model:
+            return
+        if one.lead_jerk_bound is None:  # â_L = −b_L whatever the lead did
+            self._a_lower[idx] = one._lead_accel_lower_bound()
+            return
+        for i in idx.tolist():  # the bound reads the lead's last acceleration only
+            one._a_lead = float(self._a_lead[i])
+            self._a_lower[i] = one._lead_accel_lower_bound()
 
     def _true_state(self, idx: np.ndarray) -> np.ndarray:
         if self.single.lead_model:  # ACCEnv._true_state: [p, v, z, v_lead]
@@ -116,20 +132,21 @@ class ACCVectorEnv(BatchedSafeEnv):
         one = self.single
         if not one.lead_model:  # ACCEnv._true_params: [v_lead]
             return self._v_lead[idx][:, None].copy()
-        if one.lead_jerk_bound is None:  # â_L = −b_L whatever the lead did
-            lower = np.full(len(idx), one._lead_accel_lower_bound())
-        else:
-            lower = np.array([self._load(i)._lead_accel_lower_bound() for i in idx.tolist()])
-        return np.column_stack([lower, np.full(len(idx), one.sampled_data_mu)])
+        return np.column_stack([self._a_lower[idx], np.full(len(idx), one.sampled_data_mu)])
 
     def _barriers(self, idx: np.ndarray) -> np.ndarray:
         """The reported barriers (``ACCEnv.true_model``) on the true state, one native call."""
         return batched_barriers(self.true_model, self._true_state(idx), self._true_params(idx))
 
     def _estimate(self, idx: np.ndarray) -> np.ndarray:
-        if self.single.state_noise_std > 0:  # ACCEnv._estimate on sub-env i's generator
-            return np.stack([self._load(i)._estimate() for i in idx.tolist()])
-        return self._true_state(idx)
+        one = self.single
+        if one.state_noise_std == 0:  # ACCEnv._estimate: the true state
+            return self._true_state(idx)
+        est = np.empty((len(idx), 4 if one.lead_model else 3))
+        for k, i in enumerate(idx.tolist()):  # ACCEnv._estimate on sub-env i's state and generator
+            one._x, one._v_lead, one.np_random = self._x[i], float(self._v_lead[i]), self.rng(i)
+            est[k] = one._estimate()
+        return est
 
     def _collision(self, idx: np.ndarray) -> np.ndarray:
         return self._x[idx, 2] <= 0.0
