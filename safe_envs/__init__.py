@@ -10,7 +10,10 @@ from gymnasium.envs.registration import register, registry
 __all__ = ["ENV_IDS", "SHIELDED_IDS", "register_envs"]
 
 ENV_IDS: dict[str, dict] = {
-    "safe_envs/ACC-v0": {"entry_point": "safe_envs.acc:ACCEnv"},
+    "safe_envs/ACC-v0": {
+        "entry_point": "safe_envs.acc:ACCEnv",
+        "vector_entry_point": "safe_envs.acc.vector:ACCVectorEnv",  # natively batched
+    },
     "safe_envs/TractorTrailerTurn-v0": {
         "entry_point": "safe_envs.tractor_trailer:TractorTrailerEnv",
         "kwargs": {"scenario": "turn"},

@@ -146,7 +146,9 @@ class ACCEnv(SafeEnv):
       speed is a model state, the lead's braking bound is in the model (``safety_params = [â_L, μ]``),
       the shield defends ``("headway", "stopping")``, ``braking`` is reported one-sided, and random
       starts lie in the defended set (``sampled_data=False`` and the constant lead restore the
-      previous shield exactly).
+      previous shield exactly). Registered with a ``vector_entry_point``: ``gym.make_vec(id, N)``
+      returns the natively batched :class:`~safe_envs.acc.vector.ACCVectorEnv` (the same trajectories
+      per seed; ``vectorization_mode="sync"`` for a ``SyncVectorEnv``).
     * v0: initial version.
     """
 
