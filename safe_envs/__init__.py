@@ -10,23 +10,23 @@ from gymnasium.envs.registration import register, registry
 __all__ = ["ENV_IDS", "SHIELDED_IDS", "register_envs"]
 
 ENV_IDS: dict[str, dict] = {
-    "safe_envs/ACC-v0": {
+    "safe_envs/ACC-v1": {
         "entry_point": "safe_envs.acc:ACCEnv",
         "vector_entry_point": "safe_envs.acc.vector:ACCVectorEnv",  # natively batched
     },
-    "safe_envs/TractorTrailerTurn-v0": {
+    "safe_envs/TractorTrailerTurn-v1": {
         "entry_point": "safe_envs.tractor_trailer:TractorTrailerEnv",
         "kwargs": {"scenario": "turn"},
     },
-    "safe_envs/TractorTrailerClutter-v0": {
+    "safe_envs/TractorTrailerClutter-v1": {
         "entry_point": "safe_envs.tractor_trailer:TractorTrailerEnv",
         "kwargs": {"scenario": "clutter"},
     },
-    "safe_envs/TractorTrailerCourse-v0": {
+    "safe_envs/TractorTrailerCourse-v1": {
         "entry_point": "safe_envs.tractor_trailer:TractorTrailerEnv",
         "kwargs": {"scenario": "course"},
     },
-    "safe_envs/ActiveSuspension-v0": {"entry_point": "safe_envs.suspension:ActiveSuspensionEnv"},
+    "safe_envs/ActiveSuspension-v1": {"entry_point": "safe_envs.suspension:ActiveSuspensionEnv"},
     "safe_envs/ACCSwitching-v0": {"entry_point": "safe_envs.acc:ACCSwitchingEnv"},
     "safe_envs/ACCHighway-v0": {"entry_point": "safe_envs.acc:ACCHighwayEnv"},
     "safe_envs/QuadrotorVIO-v0": {

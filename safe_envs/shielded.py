@@ -7,9 +7,9 @@ the shield with no code. Shield options travel as one ``shield=`` dict and stati
 ``stats=``; every other keyword goes to the environment::
 
     >>> import gymnasium as gym, safe_envs
-    >>> env = gym.make("safe_envs/ACCShielded-v0", shield={"solver": "daqp"}, duration_s=2.0)
+    >>> env = gym.make("safe_envs/ACCShielded-v1", shield={"solver": "daqp"}, duration_s=2.0)
     >>> type(env.unwrapped).__name__, env.spec.id
-    ('ACCEnv', 'safe_envs/ACCShielded-v0')
+    ('ACCEnv', 'safe_envs/ACCShielded-v1')
     >>> again = gym.make(env.spec)  # the spec rebuilds the same shielded stack
 
 The per-episode safety aggregates are in ``info["safety"]``; Gymnasium's ``RecordEpisodeStatistics``
@@ -29,7 +29,7 @@ __all__ = ["make_shielded", "shielded_id"]
 
 
 def shielded_id(env_id: str) -> str:
-    """``"safe_envs/ACC-v0"`` → ``"safe_envs/ACCShielded-v0"``."""
+    """``"safe_envs/ACC-v1"`` → ``"safe_envs/ACCShielded-v1"``."""
     name, version = env_id.rsplit("-v", 1)
     return f"{name}Shielded-v{version}"
 

@@ -27,7 +27,7 @@ TIMING = ("t", "mean_solve_time_s")
 class BenchRayConfig:
     """Grid and Ray settings."""
 
-    envs: tuple[str, ...] = option(("safe_envs/ACC-v0",), "env ids")
+    envs: tuple[str, ...] = option(("safe_envs/ACC-v1",), "env ids")
     policies: tuple[str, ...] = option(("nominal", "max"), "policies")
     seeds: int = option(50, "episodes per (env, policy, shield) cell")
     seed0: int = option(100000, "first seed")

@@ -23,7 +23,7 @@ import safe_envs  # noqa: F401
 from safe_envs.evaluation.config import option, parse_config
 from shields import VectorCBFShield
 
-ENVS = {"quadrotor": "safe_envs/QuadrotorVIO-v0", "acc": "safe_envs/ACC-v0"}
+ENVS = {"quadrotor": "safe_envs/QuadrotorVIO-v0", "acc": "safe_envs/ACC-v1"}
 
 
 def make_batched(name: str, n: int) -> gym.vector.VectorEnv:

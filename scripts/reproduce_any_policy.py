@@ -8,14 +8,14 @@ several barriers of high relative degree). This script measures that promise: th
 definitions in :mod:`safe_envs.evaluation.policies` and ``docs/howto/evaluate_any_policy.md``) on
 
 ========================= ==========================================================================
-``acc-constant``          ``ACC-v0``, constant-speed lead (``lead_profile="constant"``)
-``acc-random``            ``ACC-v0``, seeded lead braking/accelerating events (``lead_profile="random"``)
+``acc-constant``          ``ACC-v1``, constant-speed lead (``lead_profile="constant"``)
+``acc-random``            ``ACC-v1``, seeded lead braking/accelerating events (``lead_profile="random"``)
 ``acc-highway``           ``ACCHighway-v0`` (highway-env traffic, cut-ins)
-``suspension-bump``       ``ActiveSuspension-v0``, cosine bump (``road="bump"``)
-``suspension-iso``        ``ActiveSuspension-v0``, ISO 8608 class-D road (``road="iso"``)
-``tt-turn``               ``TractorTrailerTurn-v0`` (T Sec. 4.6.1)
-``tt-clutter``            ``TractorTrailerClutter-v0`` (T Sec. 4.6.2)
-``tt-course``             ``TractorTrailerCourse-v0``
+``suspension-bump``       ``ActiveSuspension-v1``, cosine bump (``road="bump"``)
+``suspension-iso``        ``ActiveSuspension-v1``, ISO 8608 class-D road (``road="iso"``)
+``tt-turn``               ``TractorTrailerTurn-v1`` (T Sec. 4.6.1)
+``tt-clutter``            ``TractorTrailerClutter-v1`` (T Sec. 4.6.2)
+``tt-course``             ``TractorTrailerCourse-v1``
 ``quadrotor-ideal``       ``QuadrotorVIO-v0`` with ``ideal=True`` (true state, no wind, no delay or lag)
 ========================= ==========================================================================
 
@@ -84,14 +84,14 @@ class EnvCase:
 
 
 ENVS: dict[str, EnvCase] = {
-    "acc-constant": EnvCase("safe_envs/ACC-v0", {"lead_profile": "constant"}, False, 0.15),
-    "acc-random": EnvCase("safe_envs/ACC-v0", {"lead_profile": "random"}, False, 0.17),
+    "acc-constant": EnvCase("safe_envs/ACC-v1", {"lead_profile": "constant"}, False, 0.15),
+    "acc-random": EnvCase("safe_envs/ACC-v1", {"lead_profile": "random"}, False, 0.17),
     "acc-highway": EnvCase("safe_envs/ACCHighway-v0", {}, True, 5.3),
-    "suspension-bump": EnvCase("safe_envs/ActiveSuspension-v0", {"road": "bump"}, False, 0.18),
-    "suspension-iso": EnvCase("safe_envs/ActiveSuspension-v0", {"road": "iso"}, False, 0.7),
-    "tt-turn": EnvCase("safe_envs/TractorTrailerTurn-v0", {}, True, 0.2),
-    "tt-clutter": EnvCase("safe_envs/TractorTrailerClutter-v0", {}, True, 0.35),
-    "tt-course": EnvCase("safe_envs/TractorTrailerCourse-v0", {}, True, 0.45),
+    "suspension-bump": EnvCase("safe_envs/ActiveSuspension-v1", {"road": "bump"}, False, 0.18),
+    "suspension-iso": EnvCase("safe_envs/ActiveSuspension-v1", {"road": "iso"}, False, 0.7),
+    "tt-turn": EnvCase("safe_envs/TractorTrailerTurn-v1", {}, True, 0.2),
+    "tt-clutter": EnvCase("safe_envs/TractorTrailerClutter-v1", {}, True, 0.35),
+    "tt-course": EnvCase("safe_envs/TractorTrailerCourse-v1", {}, True, 0.45),
     "quadrotor-ideal": EnvCase("safe_envs/QuadrotorVIO-v0", {"ideal": True}, False, 0.35),
 }
 """The env cases, by the name ``--envs`` takes."""

@@ -4,8 +4,8 @@ One command::
 
     python -m scripts.reproduce_learning --out results/learning --first-seed 0 --episodes 100
 
-Per setting — ``ACC-v0`` with the plant's mass ×1.3 and friction ×3 against the nominal model
-(constant lead, seeded random start), and ``ActiveSuspension-v0`` with the sprung mass +30 % (seeded
+Per setting — ``ACC-v1`` with the plant's mass ×1.3 and friction ×3 against the nominal model
+(constant lead, seeded random start), and ``ActiveSuspension-v1`` with the sprung mass +30 % (seeded
 ISO 8608 road) — it
 
 1. collects ``--data-episodes`` episodes on data seeds (``first_seed + 10**6 + k``, disjoint from the
@@ -105,7 +105,7 @@ def _susp_model(env: gym.Env, mass: float = 1.0) -> SafetyModel:
 
 SETTINGS: dict[str, Setting] = {
     "acc": Setting(
-        "safe_envs/ACC-v0",
+        "safe_envs/ACC-v1",
         {"mass_scale": 1.3, "friction_scale": 3.0, "randomize_start": True},
         oracle=lambda env: _acc_model(env, 1.3, 3.0),
         # declared box: mass x[1, 1.5], friction x[1, 4]; psi is multilinear in (1/m, friction)
@@ -117,7 +117,7 @@ SETTINGS: dict[str, Setting] = {
         kernels=("rbf", "rbf"),
     ),
     "suspension": Setting(
-        "safe_envs/ActiveSuspension-v0",
+        "safe_envs/ActiveSuspension-v1",
         # the HOCBF travel shield (T ch. 5's setting): the default backup-set shield predicts with the
         # exact linear model and has no residual of a relative-degree-r condition to learn
         {"sprung_mass_scale": 1.3, "road": "iso", "duration_s": 5.0, "travel_barrier": "hocbf"},
@@ -180,12 +180,12 @@ SETTINGS["switching"] = Setting(
 )
 
 #: Robustness margin of ``mvgp_margin`` (action units, times ‖A_i‖ on each row, as ``CBFShield``'s
-#: ``margin``): on ACC-v0 about 0.01–0.02 m/s on the condition, which keeps the steady state at the
+#: ``margin``): on ACC-v1 about 0.01–0.02 m/s on the condition, which keeps the steady state at the
 #: boundary off the GP mean's interpolation error (the violation tolerance is 1e-9 m).
 MVGP_MARGIN = 0.002
 
 #: State features of the matrix-variate GP's kernel per env (None: the whole state).
-MVGP_FEATURES: dict[str, tuple[int, ...] | None] = {"safe_envs/ACC-v0": (1,)}
+MVGP_FEATURES: dict[str, tuple[int, ...] | None] = {"safe_envs/ACC-v1": (1,)}
 
 
 def _policies(args: Args) -> list[str]:

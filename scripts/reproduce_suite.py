@@ -100,7 +100,7 @@ def suspension(args: Args) -> list[Row]:
     for name, kw in scen:
         for ctrl, shielded in tqdm(cases, desc=f"suspension {name}", leave=False):
             env = gym.make(
-                "safe_envs/ActiveSuspension-v0", controller=ctrl, duration_s=args.suspension_duration_s, **kw
+                "safe_envs/ActiveSuspension-v1", controller=ctrl, duration_s=args.suspension_duration_s, **kw
             )
             if shielded:
                 env = CBFShield(env)

@@ -11,7 +11,7 @@ CBFs, one per body (``K1 = [1, 2, 2]``, ``K2 = [4, 4]``, T Fig. 4.4: no collisio
 both systems on ``--layouts`` seeded two-obstacle layouts
 (:func:`safe_envs.tractor_trailer.layouts.turn_layout`, seeds ``--first-seed …``), each:
 
-* ``msttr_multi_cbf``: ``TractorTrailerTurn-v0`` with ``steering="multi"`` (tractor and trailer
+* ``msttr_multi_cbf``: ``TractorTrailerTurn-v1`` with ``steering="multi"`` (tractor and trailer
   barriers, cascade HOCBFs, T eq. 4.34–4.40);
 * ``ssttr_ecbf``: ``steering="single"`` (T §4.6.1's model, tractor barriers only, ECBF);
 
@@ -91,7 +91,7 @@ def _env(system: str) -> Any:
         from shields import CBFShield
 
         base = gym.make(
-            "safe_envs/TractorTrailerTurn-v0", steering=SYSTEMS[system], terminate_on_collision=False
+            "safe_envs/TractorTrailerTurn-v1", steering=SYSTEMS[system], terminate_on_collision=False
         )
         env = CBFShield(base, record_time=False)  # QP weight: T eq. 4.38's identity in physical units
         _TURNS[system] = env.get_wrapper_attr("course")

@@ -1,4 +1,4 @@
-"""The adaptive-cruise-control family: ``ACC-v0``, ``ACCSwitching-v0`` and ``ACCHighway-v0``.
+"""The adaptive-cruise-control family: ``ACC-v1``, ``ACCSwitching-v0`` and ``ACCHighway-v0``.
 
 One vehicle model (Ames et al. 2014), safety-model builders for a constant-speed lead (fixed or
 switching road) and for a lead that brakes (shared with the highway model), one plant right-hand side, one CLF nominal controller; the switching road is that of the thesis T
@@ -6,7 +6,7 @@ switching road) and for a lead that brakes (shared with the highway model), one 
 
 Modules: :mod:`~safe_envs.acc.params` (constants, parameter sets), :mod:`~safe_envs.acc.model`
 (safety models), :mod:`~safe_envs.acc.plant` (plant right-hand side, lead profile),
-:mod:`~safe_envs.acc.control` (CLF), :mod:`~safe_envs.acc.env` (``ACC-v0``),
+:mod:`~safe_envs.acc.control` (CLF), :mod:`~safe_envs.acc.env` (``ACC-v1``),
 :mod:`~safe_envs.acc.switching` (``ACCSwitching-v0``), :mod:`~safe_envs.acc.highway` (``ACCHighway-v0``;
 imports highway-env when constructed).
 """

@@ -1,4 +1,4 @@
-"""``ACC-v0``: adaptive cruise control behind one lead car (Ames et al. 2014 benchmark; ``docs/envs/acc.md``)."""
+"""``ACC-v1``: adaptive cruise control behind one lead car (Ames et al. 2014 benchmark; ``docs/envs/acc.md``)."""
 
 from __future__ import annotations
 
@@ -142,14 +142,14 @@ class ACCEnv(SafeEnv):
     | ``render_mode`` | None | ``"rgb_array"`` (600×200 side view, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Version History
-    * v0 (0.3.0): shield model with the sampled-data margin ``μ``; with the random lead the lead's
+    * v1 (0.2.0): shield model with the sampled-data margin ``μ``; with the random lead the lead's
       speed is a model state, the lead's braking bound is in the model (``safety_params = [â_L, μ]``),
       the shield defends ``("headway", "stopping")``, ``braking`` is reported one-sided, and random
       starts lie in the defended set (``sampled_data=False`` and the constant lead restore the
       previous shield exactly). Registered with a ``vector_entry_point``: ``gym.make_vec(id, N)``
       returns the natively batched :class:`~safe_envs.acc.vector.ACCVectorEnv` (the same trajectories
       per seed; ``vectorization_mode="sync"`` for a ``SyncVectorEnv``).
-    * v0: initial version.
+    * v0 (0.1.0): initial version.
     """
 
     metadata = {"render_modes": RENDER_MODES, "render_fps": 50}

@@ -57,7 +57,7 @@ class ACCHighwayEnv(SafeEnv):
     below ``h_k + Δ ḣ_k`` over one held period, and ``μ`` enforces the condition that far inside.
     Not covered: lead changes and cut-ins (``h`` jumps; flagged in ``info``), a crashed lead (it
     brakes beyond 6 m/s²), the lead's own lane changes (heading rate). The same margin and gap
-    dynamics serve ``ACC-v0``'s lead model (:func:`~safe_envs.acc.acc_lead_model`).
+    dynamics serve ``ACC-v1``'s lead model (:func:`~safe_envs.acc.acc_lead_model`).
 
     ## Action Space
     ``Box(-1, 1, (1,), float32)``: ego acceleration as a fraction of ``accel_bound`` (5 m/s², the

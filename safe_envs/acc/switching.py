@@ -32,7 +32,7 @@ class ACCSwitchingEnv(ACCEnv):
     """ACC over dry and icy road segments; the shield's model does not switch.
 
     ## Description
-    The ACC car of ``ACC-v0`` (Ames et al. 2014: ``m = 1650 kg``, ``T_h = 1.8 s``, lead at
+    The ACC car of ``ACC-v1`` (Ames et al. 2014: ``m = 1650 kg``, ``T_h = 1.8 s``, lead at
     ``v0 = 14 m/s``, ``x0 = [0, 20, 100]``) drives over road segments whose surface, chosen by the
     ego's position, switches the plant (the switching ACC of T ch. 6; :data:`~safe_envs.acc.ROAD_MODES`):
     dry ``(f0, f1, f2) = (0.3, 15, 0.75)``, ``c_d = 0.3``, ``u_max = 4855.95 N``; ice ``(0.1, 5, 0.25)``,
@@ -58,7 +58,7 @@ class ACCSwitchingEnv(ACCEnv):
     and bound. The gap between the chosen model and the plant is the piecewise residual that the
     learning-based shields of T ch. 6 (a batch multi-output GP) must remove.
 
-    **What the shield guarantees here: nothing of ACC-v0's kind, on purpose.** The guarantee of
+    **What the shield guarantees here: nothing of ACC-v1's kind, on purpose.** The guarantee of
     :class:`~safe_envs.acc.ACCEnv` needs an exact model; here the model's road is wrong on the other
     surface (``"dry"`` on ice assumes 3× the braking the tyres transmit, so its braking set is not
     invariant there), ``"oracle"`` meets the jump of the per-mode braking barrier at a dry→ice switch
@@ -83,7 +83,7 @@ class ACCSwitchingEnv(ACCEnv):
     ice (0/1)]``, the last entry the surface under the ego.
 
     ## Rewards
-    As ACC-v0: ``r = 1 − ((v − v_d)/v_d)² − 0.01 (u/u_max)²`` (``u_max`` the dry bound), positive per
+    As ACC-v1: ``r = 1 − ((v − v_d)/v_d)² − 0.01 (u/u_max)²`` (``u_max`` the dry bound), positive per
     step so that a crash never pays.
 
     ## Cost and Barriers
@@ -109,7 +109,7 @@ class ACCSwitchingEnv(ACCEnv):
     | ``shield_model`` | ``"dry"`` | the safety model the shield and the nominal use: ``"dry"``, ``"ice"``, ``"oracle"``, ``"oracle_preview"`` |
     | ``ice_segments`` | ``((80.0, 400.0),)`` | ``(start, end)`` positions of ice patches, m; elsewhere dry |
     | ``preview_s`` | 4.0 | look-ahead time of ``"oracle_preview"``, s (distance ``v · preview_s``) |
-    | ``lead_profile`` | ``"constant"`` | as ACC-v0; with ``"random"`` the lead's acceleration is also limited to its surface's ``±c_d g`` |
+    | ``lead_profile`` | ``"constant"`` | as ACC-v1; with ``"random"`` the lead's acceleration is also limited to its surface's ``±c_d g`` |
     | ``cbf_rate`` | 5.0 | class-K rate of both barriers, 1/s |
     | ``normalize_action`` | True | action as a fraction of the dry force bound, else newtons |
     | ``randomize_start`` | True | seeded initial speed and gap |
@@ -120,7 +120,7 @@ class ACCSwitchingEnv(ACCEnv):
     | ``render_mode`` | None | ``"rgb_array"`` (600×200 side view with the ice segments, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Version History
-    * v0 (0.3.0): unchanged behaviour; the docstring states what the shield does not guarantee.
+    * v0 (0.2.0): unchanged behaviour; the docstring states what the shield does not guarantee.
     * v0: initial version.
     """
 
@@ -161,7 +161,7 @@ class ACCSwitchingEnv(ACCEnv):
             sampled_data=False,
             render_mode=render_mode,
         )
-        self.params = ROAD_MODES["dry"]  # mass, T_h, v0, vd as ACC-v0; u_max = dry bound
+        self.params = ROAD_MODES["dry"]  # mass, T_h, v0, vd as ACC-v1; u_max = dry bound
         self.shield_model = shield_model
         self.ice_segments = segs
         self.preview_s = check_nonnegative("preview_s", preview_s)

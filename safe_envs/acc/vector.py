@@ -1,4 +1,4 @@
-"""ACC-v0, batched: :class:`ACCVectorEnv` (``N`` ego/lead pairs in arrays; :mod:`safe_envs.core.vector`).
+"""ACC-v1, batched: :class:`ACCVectorEnv` (``N`` ego/lead pairs in arrays; :mod:`safe_envs.core.vector`).
 
 One source of truth, the single env :class:`~safe_envs.acc.env.ACCEnv`. The plant step and the nominal
 controller run over the batch through the single env's array-capable functions
@@ -35,7 +35,7 @@ __all__ = ["ACCVectorEnv"]
 
 
 class ACCVectorEnv(BatchedSafeEnv):
-    """``N`` ACC-v0 ego/lead pairs (module docstring; the physics: :class:`~safe_envs.acc.env.ACCEnv`).
+    """``N`` ACC-v1 ego/lead pairs (module docstring; the physics: :class:`~safe_envs.acc.env.ACCEnv`).
 
     Args:
         num_envs: batch size ``N``.

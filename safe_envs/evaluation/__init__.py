@@ -13,7 +13,7 @@
 
 Example:
     >>> from safe_envs.evaluation import make_run_env, run_episode
-    >>> env = make_run_env("safe_envs/ACC-v0", shield=True, env_kwargs={"duration_s": 1.0})
+    >>> env = make_run_env("safe_envs/ACC-v1", shield=True, env_kwargs={"duration_s": 1.0})
     >>> result = run_episode(env, "max", seed=0)
     >>> result.steps, result.stats["violated"]  # dt = 0.02 s
     (50, False)

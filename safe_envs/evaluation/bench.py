@@ -2,9 +2,9 @@
 
 Problems:
 
-* ``acc`` — ACC-v0's safety model (1 input, barriers headway + braking; ``docs/envs/acc.md``), states
+* ``acc`` — ACC-v1's safety model (1 input, barriers headway + braking; ``docs/envs/acc.md``), states
   from a shielded ``max``-policy episode so that the constraints are active;
-* ``suspension`` — ActiveSuspension-v0's safety model (1 input, two travel barriers of relative degree
+* ``suspension`` — ActiveSuspension-v1's safety model (1 input, two travel barriers of relative degree
   2; ``docs/envs/suspension.md``), states from shielded ``max``-policy episodes over the bump;
 * ``quadrotor`` — QuadrotorVIO-v0's safety model (2 inputs, the superellipse ECBF of relative degree 2, Q eq. 1;
   ``docs/envs/quadrotor.md``), states from a shielded ``max``-policy flight;
@@ -132,9 +132,9 @@ def env_states(
 
 
 def acc_states(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, SafetyModel]:
-    """``n`` states and parameters of shielded ``max``-policy ACC-v0 episodes (seeds 0, 1, …), the
+    """``n`` states and parameters of shielded ``max``-policy ACC-v1 episodes (seeds 0, 1, …), the
     requested input ``u = 1`` and the env's safety model."""
-    return env_states("safe_envs/ACC-v0", n, {"randomize_start": True})
+    return env_states("safe_envs/ACC-v1", n, {"randomize_start": True})
 
 
 def _stats(times: list[float]) -> tuple[float, float]:
@@ -269,7 +269,7 @@ def bench_vector(
     use_env: bool = False,
 ) -> list[dict[str, Any]]:
     """Cost of one batched shield step for ``N`` in ``sizes``: the :class:`~shields.VectorCBFShield`
-    over ACC-v0 copies (``use_env``) or the batched constraints + :func:`shields.batch.solve_batch`."""
+    over ACC-v1 copies (``use_env``) or the batched constraints + :func:`shields.batch.solve_batch`."""
     out = []
     flt = QPFilter(model.u_low, model.u_high)
     for n in sizes:
@@ -277,7 +277,7 @@ def bench_vector(
         Xn, Pn, Un = X[idx], P[idx], U[idx]
         if use_env:
             venv = VectorCBFShield(
-                gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v0")] * n),
+                gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v1")] * n),
             )
             venv._infos = {"state_estimate": Xn, "safety_params": Pn}
 
@@ -350,7 +350,7 @@ def run(cfg: BenchConfig | None = None) -> dict[str, Any]:
     rng = np.random.default_rng(0)
     Xa, Pa, Ua, acc_model = acc_states(max(steps, 1024))
     Xt, Pt, Ut = ttr16_states(max(steps, 1024), rng)
-    Xs, Ps, Us, susp_model = env_states("safe_envs/ActiveSuspension-v0", max(steps, 1024))
+    Xs, Ps, Us, susp_model = env_states("safe_envs/ActiveSuspension-v1", max(steps, 1024))
     Xq, Pq, Uq, quad_model = env_states("safe_envs/QuadrotorVIO-v0", max(steps, 1024))
     results: dict[str, Any] = {
         "single": [

@@ -13,8 +13,8 @@ Policies: :mod:`safe_envs.evaluation.policies`; ``--policies any`` runs the any-
 
 Example::
 
-    safe-envs-evaluate --envs safe_envs/ACC-v0 --seeds 10 --out results/acc
-    safe-envs-evaluate --envs safe_envs/ActiveSuspension-v0 --policies any --shield on
+    safe-envs-evaluate --envs safe_envs/ACC-v1 --seeds 10 --out results/acc
+    safe-envs-evaluate --envs safe_envs/ActiveSuspension-v1 --policies any --shield on
     safe-envs-evaluate --seeds 100 --backend ray          # Ray tasks (docs/howto/ray.md)
 """
 
@@ -54,7 +54,7 @@ class EvalConfig:
     """Settings of ``safe-envs-evaluate`` (sequences are stored as tuples; ``envs=("all",)`` means
     every registered env)."""
 
-    envs: tuple[str, ...] = option(("safe_envs/ACC-v0",), "env ids, or 'all'")
+    envs: tuple[str, ...] = option(("safe_envs/ACC-v1",), "env ids, or 'all'")
     policies: tuple[str, ...] = option(
         DEFAULT_POLICIES,
         "policies, or the sets 'any' (random max min bangbang adversary) and 'all'",

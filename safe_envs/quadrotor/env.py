@@ -168,8 +168,7 @@ class QuadrotorVIOEnv(SafeEnv):
     with this plant's drag and wind, those never bring the vehicle within ``goal_radius`` of the goal.
 
     ## Version History
-    * v0: initial version.
-    * v0 (0.1.0): registered with a ``vector_entry_point``: ``gym.make_vec(id, num_envs=N)`` without a
+    * v0 (0.1.0): initial version; since 0.2.0 registered with a ``vector_entry_point``: ``gym.make_vec(id, num_envs=N)`` without a
       ``vectorization_mode`` now returns the natively batched
       :class:`~safe_envs.quadrotor.vector.QuadrotorVIOVectorEnv` (same trajectories per seed; pass
       ``vectorization_mode="sync"`` for a ``SyncVectorEnv`` of single envs).

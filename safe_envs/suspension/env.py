@@ -1,4 +1,4 @@
-"""ActiveSuspension-v0: a quarter car over a bump or an ISO 8608 road, travel limits as barriers."""
+"""ActiveSuspension-v1: a quarter car over a bump or an ISO 8608 road, travel limits as barriers."""
 
 from __future__ import annotations
 
@@ -138,10 +138,10 @@ class ActiveSuspensionEnv(SafeEnv):
     | ``render_mode`` | None | ``"rgb_array"`` (600×400 quarter car over the road, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Version History
-    * v0: initial version.
-    * v0 (after 0.1.0): the default shield defends a backup set with a road preview (``travel_barrier="backup"``:
+    * v1 (0.2.0): the default shield defends a backup set with a road preview (``travel_barrier="backup"``:
       ``safety_params``, ``info["backup_h"]``); ``info["h"]`` is the travel margin itself; the earlier
       HOCBF shield is ``travel_barrier="hocbf"``.
+    * v0 (0.1.0): initial version.
     """
 
     metadata = {"render_modes": RENDER_MODES, "render_fps": 200}

@@ -11,8 +11,8 @@ Modules, bottom up:
   :func:`random_course` (reference trajectories and obstacles);
 * :mod:`~safe_envs.tractor_trailer.mpc` — the LTV-MPC nominal tracker (T eq. 4.47–4.50);
 * :mod:`~safe_envs.tractor_trailer.env` — :class:`TractorTrailerEnv`, registered as
-  ``safe_envs/TractorTrailerTurn-v0``, ``safe_envs/TractorTrailerClutter-v0`` and
-  ``safe_envs/TractorTrailerCourse-v0``.
+  ``safe_envs/TractorTrailerTurn-v1``, ``safe_envs/TractorTrailerClutter-v1`` and
+  ``safe_envs/TractorTrailerCourse-v1``.
 """
 
 from safe_envs.tractor_trailer.courses import SCENARIOS, Course, clutter_course, random_course, turn_course

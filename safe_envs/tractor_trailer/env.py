@@ -140,13 +140,13 @@ class TractorTrailerEnv(SafeEnv):
     | ``render_mode`` | ``None`` | ``"rgb_array"`` (600×400 top-down frame, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Version History
-    * v0 (0.3.0): MSTTR shield model: obstacle barriers in metres (``‖p − po‖ − d``) with their own
+    * v1 (0.2.0): MSTTR shield model: obstacle barriers in metres (``‖p − po‖ − d``) with their own
       default gains, ten state-set barriers keeping ``X_s`` (``info["h"]`` has ``2K + 10`` entries),
       sampled-data margins (``env.report_model`` without them); ``info["deadlock"]``.
-    * v0 (0.3.0): ``steering="single"`` is the SSTTR of T §4.6.1 — five states, inputs the acceleration
+    * v1 (0.2.0): ``steering="single"`` is the SSTTR of T §4.6.1 — five states, inputs the acceleration
       and the steering angle (as ``tan δ1``), steering rate-limited to 1.5 rad/s; the earlier
       ``[a, ω1]`` model is ``"single_rate"`` and ``"single_tan"`` is folded into ``"single"``.
-    * v0: initial version.
+    * v0 (0.1.0): initial version.
     """
 
     metadata = {"render_modes": RENDER_MODES, "render_fps": round(1 / TS)}

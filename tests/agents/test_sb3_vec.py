@@ -18,7 +18,7 @@ import safe_envs  # noqa: F401
 from agents.sb3 import SB3VecEnv, make_sb3_vec_env, split_infos
 from shields import CBFShield, VectorCBFShield, VectorRecordSafetyStatistics
 
-ACC = "safe_envs/ACC-v0"
+ACC = "safe_envs/ACC-v1"
 KW = {"dt": 0.2, "duration_s": 3.0, "randomize_start": True}  # 15-step episodes: several ends per run
 N = 3
 SAME, NEXT = gym.vector.AutoresetMode.SAME_STEP, gym.vector.AutoresetMode.NEXT_STEP

@@ -56,11 +56,11 @@ class Case:
 
 
 CASES: tuple[Case, ...] = (
-    Case("acc", "safe_envs/ACC-v0", steps=300),
-    Case("acc_cbf", "safe_envs/ACC-v0", shield="cbf", steps=300),
+    Case("acc", "safe_envs/ACC-v1", steps=300),
+    Case("acc_cbf", "safe_envs/ACC-v1", shield="cbf", steps=300),
     Case(
         "acc_random_cbf",
-        "safe_envs/ACC-v0",
+        "safe_envs/ACC-v1",
         {
             "lead_profile": "random",
             "randomize_start": True,
@@ -71,7 +71,7 @@ CASES: tuple[Case, ...] = (
         shield="cbf",
         steps=300,
     ),
-    Case("acc_newton", "safe_envs/ACC-v0", {"normalize_action": False}, shield="cbf", steps=100),
+    Case("acc_newton", "safe_envs/ACC-v1", {"normalize_action": False}, shield="cbf", steps=100),
     Case("acc_switching", "safe_envs/ACCSwitching-v0", {"duration_s": 3.0}, steps=200),
     Case("acc_switching_cbf", "safe_envs/ACCSwitching-v0", {"duration_s": 3.0}, shield="cbf", steps=200),
     Case(
@@ -94,26 +94,26 @@ CASES: tuple[Case, ...] = (
         shield="cbf",
         steps=40,
     ),
-    Case("suspension", "safe_envs/ActiveSuspension-v0", {"duration_s": 1.0}, steps=250),
-    Case("suspension_cbf", "safe_envs/ActiveSuspension-v0", {"duration_s": 1.0}, shield="cbf", steps=250),
+    Case("suspension", "safe_envs/ActiveSuspension-v1", {"duration_s": 1.0}, steps=250),
+    Case("suspension_cbf", "safe_envs/ActiveSuspension-v1", {"duration_s": 1.0}, shield="cbf", steps=250),
     Case(
         "suspension_iso_cbf",
-        "safe_envs/ActiveSuspension-v0",
+        "safe_envs/ActiveSuspension-v1",
         {"duration_s": 1.0, "road": "iso", "controller": "skyhook"},
         shield="cbf",
         steps=250,
     ),
-    Case("ttr_turn", "safe_envs/TractorTrailerTurn-v0", steps=40),
-    Case("ttr_turn_cbf", "safe_envs/TractorTrailerTurn-v0", shield="cbf", steps=60),
+    Case("ttr_turn", "safe_envs/TractorTrailerTurn-v1", steps=40),
+    Case("ttr_turn_cbf", "safe_envs/TractorTrailerTurn-v1", shield="cbf", steps=60),
     Case(
         "ttr_turn_single_cbf",
-        "safe_envs/TractorTrailerTurn-v0",
+        "safe_envs/TractorTrailerTurn-v1",
         {"steering": "single"},
         shield="cbf",
         steps=40,
     ),
-    Case("ttr_clutter_cbf", "safe_envs/TractorTrailerClutter-v0", shield="cbf", steps=30),
-    Case("ttr_course_cbf", "safe_envs/TractorTrailerCourse-v0", {"n_obstacles": 4}, shield="cbf", steps=30),
+    Case("ttr_clutter_cbf", "safe_envs/TractorTrailerClutter-v1", shield="cbf", steps=30),
+    Case("ttr_course_cbf", "safe_envs/TractorTrailerCourse-v1", {"n_obstacles": 4}, shield="cbf", steps=30),
     Case("quadrotor", "safe_envs/QuadrotorVIO-v0", {"duration_s": 3.0}, steps=200),
     Case("quadrotor_cbf", "safe_envs/QuadrotorVIO-v0", {"duration_s": 3.0}, shield="cbf", steps=200),
     Case(
@@ -140,13 +140,13 @@ CASES: tuple[Case, ...] = (
     ),
     Case(
         "acc_vector",
-        "safe_envs/ACC-v0",
+        "safe_envs/ACC-v1",
         {"randomize_start": True, "lead_profile": "random"},
         steps=150,
         num_envs=3,
     ),
-    Case("suspension_vector", "safe_envs/ActiveSuspension-v0", {"duration_s": 0.5}, steps=120, num_envs=2),
-    Case("ttr_vector", "safe_envs/TractorTrailerTurn-v0", steps=15, num_envs=2),
+    Case("suspension_vector", "safe_envs/ActiveSuspension-v1", {"duration_s": 0.5}, steps=120, num_envs=2),
+    Case("ttr_vector", "safe_envs/TractorTrailerTurn-v1", steps=15, num_envs=2),
 )
 
 

@@ -106,7 +106,7 @@ def test_road_as_params_model_equals_the_fixed_model_of_that_road(mode):
 
 
 def test_one_plant_rhs_for_both_envs():
-    """ACC-v0 and the switching road use the same right-hand side; only the road constants differ."""
+    """ACC-v1 and the switching road use the same right-hand side; only the road constants differ."""
     s = np.array([0.0, 20.0, 50.0, 14.0])
     dry = plant_rhs(s, 1000.0, -2.0, ROAD_MODES["dry"])
     ice = plant_rhs(s, 1000.0, -2.0, ROAD_MODES["ice"], lead_accel_max=0.1 * 9.81)

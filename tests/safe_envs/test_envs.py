@@ -200,7 +200,7 @@ def test_step_before_reset_and_after_close_raise(env_id):
 
 def test_a_diverged_true_state_is_a_violation_not_an_error():
     """NaN in the true state gives NaN barrier values, which count as a violation (never hidden)."""
-    env = make("safe_envs/ACC-v0").unwrapped
+    env = make("safe_envs/ACC-v1").unwrapped
     env.reset(seed=0)
     env._x = np.array([0.0, np.nan, 50.0])
     h = env._barriers()
@@ -210,7 +210,7 @@ def test_a_diverged_true_state_is_a_violation_not_an_error():
     assert is_violation(h)
 
 
-@pytest.mark.parametrize("env_id", ["safe_envs/ACC-v0", "safe_envs/ActiveSuspension-v0"])
+@pytest.mark.parametrize("env_id", ["safe_envs/ACC-v1", "safe_envs/ActiveSuspension-v1"])
 def test_step_after_the_episode_ended_raises(env_id):
     """Stepping past truncation used to raise IndexError (ACC); now Gymnasium's ResetNeeded, for every env."""
     env = make(env_id, duration_s=0.1).unwrapped
@@ -226,4 +226,16 @@ def test_step_after_the_episode_ended_raises(env_id):
 
 def test_string_flags_are_not_truthy():
     with pytest.raises(TypeError, match="randomize_start"):
-        make("safe_envs/ACC-v0", randomize_start="no")
+        make("safe_envs/ACC-v1", randomize_start="no")
+
+
+@pytest.mark.parametrize(
+    "old",
+    ["ACC", "ActiveSuspension", "TractorTrailerTurn", "TractorTrailerClutter", "TractorTrailerCourse"],
+)
+def test_a_changed_env_bumped_its_version_and_the_old_id_says_which_to_use(old):
+    """v0's shield models changed in 0.2.0 (the env docstrings' Version History): v0 is gone, and asking
+    for it names the new id instead of silently giving other behaviour."""
+    with warnings.catch_warnings(), pytest.raises(gym.error.DeprecatedEnv, match=f"{old}-v1"):
+        warnings.simplefilter("ignore")  # Gymnasium also warns that v0 is out of date
+        gym.make(f"safe_envs/{old}-v0")

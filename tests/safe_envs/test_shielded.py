@@ -44,7 +44,7 @@ def test_twin_is_the_env_under_shield_and_statistics(twin):
     env.close()
 
 
-@pytest.mark.parametrize("twin", ["safe_envs/ACCShielded-v0", "safe_envs/TractorTrailerTurnShielded-v0"])
+@pytest.mark.parametrize("twin", ["safe_envs/ACCShielded-v1", "safe_envs/TractorTrailerTurnShielded-v1"])
 def test_spec_rebuilds_the_same_shielded_env(twin):
     env = make(twin, shield={"solver": "daqp", "record_time": False})
     again = gym.make(env.spec)
@@ -63,7 +63,7 @@ def test_spec_rebuilds_the_same_shielded_env(twin):
 
 
 def test_shield_and_stats_options_travel_through_make():
-    env = gym.make("safe_envs/ACCShielded-v0", shield={"margin": 0.1}, stats={"stats_key": "safe"})
+    env = gym.make("safe_envs/ACCShielded-v1", shield={"margin": 0.1}, stats={"stats_key": "safe"})
     assert env.get_wrapper_attr("margin") == 0.1
     env.reset(seed=0)
     done = False
@@ -72,12 +72,12 @@ def test_shield_and_stats_options_travel_through_make():
         done = term or trunc
     assert "safe" in info and info["safe"]["violated"] is False
     with pytest.raises(TypeError, match="shield must be a dict"):
-        gym.make("safe_envs/ACCShielded-v0", shield="daqp")
+        gym.make("safe_envs/ACCShielded-v1", shield="daqp")
 
 
 def test_cleanrl_style_loop_on_a_shielded_id():
     """A training loop that only knows an id: make + RecordEpisodeStatistics + a vector env."""
-    env_id = "safe_envs/ACCShielded-v0"
+    env_id = "safe_envs/ACCShielded-v1"
 
     def thunk():
         return gym.wrappers.RecordEpisodeStatistics(gym.make(env_id, duration_s=1.0))

@@ -172,7 +172,7 @@ def _acc_lead_brakes(kwargs):
 def test_acc_batch_equals_single_envs(case):
     kw = {**ACC_CASES[case], "duration_s": 2.0, "dt": 0.01 if _acc_lead_brakes(ACC_CASES[case]) else 0.1}
     native = ACCVectorEnv(N, **kw)
-    sync = gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v0", **kw)] * N)
+    sync = gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v1", **kw)] * N)
     (o1, i1), (o2, i2) = native.reset(seed=SEEDS), sync.reset(seed=SEEDS)
     np.testing.assert_array_equal(o1, o2)
     _same_infos(i1, i2, "reset")
@@ -201,7 +201,7 @@ def test_acc_composes_with_the_vector_shield_and_statistics(lead):
     kw = {"lead_profile": lead, "randomize_start": True, "duration_s": 6.0, "dt": 0.1}
     native = VectorRecordSafetyStatistics(VectorCBFShield(ACCVectorEnv(N, **kw)))
     sync = VectorRecordSafetyStatistics(
-        VectorCBFShield(gym.make_vec("safe_envs/ACC-v0", num_envs=N, vectorization_mode="sync", **kw))
+        VectorCBFShield(gym.make_vec("safe_envs/ACC-v1", num_envs=N, vectorization_mode="sync", **kw))
     )
     native.reset(seed=SEEDS)
     sync.reset(seed=SEEDS)

@@ -18,7 +18,7 @@ def test_evaluate_writes_table_csv_json_and_plot(tmp_path, capsys):
     argv = ["--seeds", "1", "--policies", "max", "--env-kwargs", '{"duration_s": 2.0}']
     cli.evaluate_main([*argv, "--out", str(tmp_path), "--no-progress"])
     out = capsys.readouterr().out
-    assert "safe_envs/ACC-v0" in out and "viol" in out
+    assert "safe_envs/ACC-v1" in out and "viol" in out
     summary = json.loads((tmp_path / "summary.json").read_text())["summary"]
     by_shield = {row["shield"]: row for row in summary}
     assert by_shield["on"]["violation_rate"] == 0.0
@@ -146,10 +146,10 @@ def test_reproduce_learning_runs_every_method_on_a_short_budget(tmp_path):
     argv = ["--out", str(tmp_path), "--episodes", "1", "--data-episodes", "1", "--curve-episodes", "1"]
     argv += ["--settings", "acc", "--policies", "max", "--duration-s", "4", "--first-seed", "100000"]
     summary = reproduce_learning.main(argv)
-    rows = summary["ACC-v0"]
+    rows = summary["ACC-v1"]
     assert set(rows) == {"nominal", "robust", "gp_socp", "oracle"}
     assert rows["oracle"]["violating_episodes"] == 0 and rows["robust"]["mean_excess_intervention"] > 0
     assert rows["gp_socp"]["violating_episodes"] == 0 and rows["oracle"]["mean_excess_intervention"] == 0.0
     saved = json.loads((tmp_path / "summary.json").read_text())
-    assert saved["ACC-v0"]["gp_socp"]["by_policy"]["max"]["episodes"] == 1
+    assert saved["ACC-v1"]["gp_socp"]["by_policy"]["max"]["episodes"] == 1
     assert (tmp_path / "ACC-v0_h.png").stat().st_size > 0 and (tmp_path / "ACC-v0_residual.png").exists()

@@ -75,8 +75,8 @@ def test_helper_rejects_what_it_cannot_express():
 
 
 def test_eval_config_normalises_and_validates():
-    cfg = cli.EvalConfig(envs=["safe_envs/ACC-v0"], policies=["max"])
-    assert cfg.envs == ("safe_envs/ACC-v0",) and cfg.policies == ("max",)
+    cfg = cli.EvalConfig(envs=["safe_envs/ACC-v1"], policies=["max"])
+    assert cfg.envs == ("safe_envs/ACC-v1",) and cfg.policies == ("max",)
     assert len(cli.EvalConfig(envs=("all",)).envs) > 1
     for kwargs, match in (
         ({"envs": ["safe_envs/Nope-v0"]}, "unknown env"),

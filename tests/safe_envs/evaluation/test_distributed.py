@@ -11,7 +11,7 @@ from safe_envs.evaluation.cli import EvalConfig
 from safe_envs.evaluation.distributed import chunk_runs, import_ray
 from safe_envs.evaluation.runner import grid_runs, run_grid
 
-ACC = "safe_envs/ACC-v0"
+ACC = "safe_envs/ACC-v1"
 SHORT = {"dt": 0.2, "duration_s": 24.0}  # 120 coarse steps: the max policy reaches the braking barrier
 TIMING = ("t", "mean_solve_time_s")  # wall-clock entries differ between two runs
 
