@@ -30,7 +30,7 @@ import numpy as np
 
 from shields.backends import STATUS_NAMES, Status
 from shields.backends.base import request_box
-from shields.qp import QPFilter, _real
+from shields.qp import _ZERO_TOL, QPFilter, _real, drop_vanished
 
 __all__ = ["STATUS_NAMES", "BatchResult", "solve_batch"]
 
@@ -101,12 +101,14 @@ def _one_barrier(u_req, a, b, lo_box, hi_box, w, tol):
 
 
 def _normalise(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rows scaled to unit norm; a vanished row (norm < 1e-12) becomes ``0 ≤ b``."""
+    """Rows scaled to unit norm; a vanished row (norm < 1e-12) becomes ``0 ≤ b``, dropped (``0 ≤ 1``)
+    when ``b ≥ −1e-9`` (:func:`shields.qp.drop_vanished`)."""
     norms = np.sqrt(np.einsum("ijk,ijk->ij", A, A))
     vanished = norms < 1e-12
     scale = np.where(vanished, 1.0, 1.0 / np.where(vanished, 1.0, norms))
     An = np.where(vanished[:, :, None], 0.0, A * scale[:, :, None])
-    return An, b * scale
+    bn = b * scale
+    return drop_vanished(norms, b, An, bn) if vanished.any() else (An, bn)
 
 
 def _check(flt: QPFilter, u_req: Any, A: Any, b: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -169,6 +171,9 @@ def solve_batch(
         sol = backend.solve_batch(W, u_req, A, b, lo, hi)  # rows normalised, requests saturated there
         u, ok = sol.x, sol.status == _OPTIMAL
         proved = np.flatnonzero(~ok & sol.certified)
+        if proved.size:  # a vanished row with -1e-9 <= b < 0 holds (the C path says no): one by one
+            tiny = np.sqrt(np.einsum("ijk,ijk->ij", A[proved], A[proved])) < 1e-12
+            proved = proved[~np.any(tiny & (b[proved] < 0) & (b[proved] >= -_ZERO_TOL), axis=1)]
         if proved.size:  # the relaxation of the single-env filter, batched
             An, bn = _normalise(A[proved], b[proved])
             R = np.clip(u_req[proved], *request_box(lo, hi, bn))

@@ -195,7 +195,13 @@ class ShieldCore:
         if weights is None:
             weights = safety_model.input_weights
         self.qp = QPFilter(
-            lo, hi, weights=weights, solver=solver, slack_penalty=slack_penalty, solver_options=solver_options
+            lo,
+            hi,
+            weights=weights,
+            solver=solver,
+            slack_penalty=slack_penalty,
+            solver_options=solver_options,
+            priorities=safety_model.priorities,
         )
         self.margin = nonnegative("margin", margin)
         self.intervention_tol = nonnegative("intervention_tol", intervention_tol)

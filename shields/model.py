@@ -148,6 +148,10 @@ class Barrier:
         relative_degree: expected relative degree; ``None`` finds it automatically. If given, it is
             checked against the derived one.
         units: unit of ``h`` (e.g. ``"m"`` or ``"m^2"``), for tables.
+        priority: the barrier's tier in the shield's relaxation (an int, default 0; higher = kept
+            first). Only used when the QP is infeasible: the least violation of the highest tier is
+            found first, the next tier's with it fixed, and so on (:mod:`shields.qp`). Barriers of
+            equal priority share one least-squares violation, as with a single tier.
     """
 
     name: str
@@ -156,6 +160,7 @@ class Barrier:
     form: BarrierForm = "hocbf"
     relative_degree: int | None = None
     units: str = ""
+    priority: int = 0
     _ecbf: tuple[float, ...] = field(default=(), init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -163,6 +168,9 @@ class Barrier:
             raise ValueError(
                 f"barrier {self.name!r}: form must be 'cbf', 'hocbf' or 'ecbf', got {self.form!r}"
             )
+        if isinstance(self.priority, bool) or not isinstance(self.priority, int | np.integer):
+            raise TypeError(f"barrier {self.name!r}: priority must be an int, got {self.priority!r}")
+        object.__setattr__(self, "priority", int(self.priority))
         if not callable(self.h):
             raise TypeError(f"barrier {self.name!r}: h must be a callable (x, p) -> expression")
         gains = _as_float_tuple(f"barrier {self.name!r} gains", self.gains)

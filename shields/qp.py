@@ -7,7 +7,9 @@
 with a C compiler, else daqp). Each backend's module documents its tolerances, options and iteration /
 time limits. The filter uses the backend's prepared fast path when it offers one, and asks the backend's
 declared fallback (native → daqp) whenever an answer comes back uncertified. Rows are scaled to unit norm
-before the solve, so feasibility tolerances are in input units.
+before the solve, so feasibility tolerances are in input units. A *vanished* row (``‖A_i‖ < 1e-12``: the
+input does not act on it) is not scaled: with ``b_i ≥ −1e-9`` (an absolute tolerance in the row's own
+units) it holds and is dropped, with ``b_i < −1e-9`` it is infeasible (relaxed, :func:`drop_vanished`).
 
 Invalid data: ``u_req``, ``A``, ``b`` must be real (int or float; bool, str, complex, object raise
 ``TypeError``), of shapes ``(m,)``, ``(k, m)``, ``(k,)`` and finite: a NaN or inf anywhere raises
@@ -28,7 +30,9 @@ bound) is solved in ``u / σ`` for a power of two ``σ``: exact scaling, no over
 Infeasibility (lexicographic, request-independent safety): when ``A u ≤ b`` and the box have no common
 point, (1) the least violation inside the box is found, ``s* = argmin ‖s‖²`` over ``A u − s ≤ b,
 s ≥ 0``, box (:func:`relaxed_problem`, independent of the request), then (2) the closest action to the
-request among those that reach it (the QP with ``b + s*``). Status ``"relaxed"``; ``slack`` and
+request among those that reach it (the QP with ``b + s*``). With ``priorities`` (tiers, e.g. the
+:attr:`~shields.model.Barrier.priority` of each barrier) step (1) is lexicographic over the tiers,
+highest first (:mod:`shields.relaxation`): a lower tier never costs a higher one any violation. Status ``"relaxed"``; ``slack`` and
 ``slacks`` are the row violations of the returned action. A larger request can never buy a larger
 violation. If a backend fails or hits its limit (and its fallback too), the status is ``"solver_error"``:
 ``u`` is then the relaxation's answer when the relaxation succeeded (verified rows: ``slacks``), else the
@@ -44,9 +48,10 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from numbers import Real
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
@@ -61,6 +66,15 @@ from shields.backends import (
     resolve_name,
 )
 from shields.backends.base import request_box
+from shields.relaxation import (
+    _RETRY,
+    _ROUND,
+    RelaxedQP,
+    _iterations,
+    relaxed_problem,
+    tier_rows,
+    tiered_least_violation,
+)
 
 __all__ = [
     "SOLVERS",
@@ -106,55 +120,6 @@ class FilterResult:
     slacks: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
-class RelaxedQP(NamedTuple):
-    """Stage 1 of the relaxation in the variables ``z = (u, s)`` (built by :func:`relaxed_problem`).
-
-    A backend problem ``min ½ (z − z_c)ᵀ H (z − z_c)  s.t.  A z ≤ b, lb ≤ z ≤ ub`` whose request ``z_c``
-    is :attr:`center` (``q = −H z_c``).
-    """
-
-    H: np.ndarray  # (m + k, m + k)
-    A: np.ndarray  # (..., k, m + k)
-    lb: np.ndarray  # (m + k,)
-    ub: np.ndarray  # (m + k,)
-    center: np.ndarray  # (m + k,)
-    m: int
-
-    def slacks(self, An: np.ndarray, bn: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """The violations ``max(An u − bn, 0)`` reached by the ``u`` part of solutions ``z``."""
-        u = z[..., : self.m]
-        return np.maximum(np.einsum("...ij,...j->...i", An, u) - bn, 0.0)
-
-
-def relaxed_problem(
-    W: np.ndarray, An: np.ndarray, lb: np.ndarray, ub: np.ndarray, slack_penalty: float
-) -> RelaxedQP:
-    """The least-violation problem over the box, for unit rows ``An (k, m)`` or ``(N, k, m)``::
-
-        min  w̄ ‖s‖² + (w̄/ρ) (u − c)ᵀ (W/w̄) (u − c)   s.t.   An u − s ≤ bn,  s ≥ 0,  lb ≤ u ≤ ub
-
-    with ``w̄ = max|W|``, ``ρ = slack_penalty`` and ``c = clip(0, lb, ub)``. The second term only makes
-    the problem strictly convex (every backend needs that): the minimising ``s`` is the unique
-    least-squares violation (up to ``O(1/ρ)``), and it does not depend on the request. The right-hand
-    side ``bn`` is the problem's own. The one builder of this problem (single and batch paths).
-    """
-    m, k = W.shape[0], An.shape[-2]
-    wbar = float(np.max(np.abs(W)))
-    H = np.zeros((m + k, m + k))
-    H[:m, :m] = W / slack_penalty
-    H[m:, m:] = wbar * np.eye(k)
-    AA = np.concatenate([An, np.broadcast_to(-np.eye(k), (*An.shape[:-2], k, k))], axis=-1)
-    lo = np.concatenate([lb, np.zeros(k)])
-    hi = np.concatenate([ub, np.full(k, np.inf)])
-    center = np.concatenate([np.clip(np.zeros(m), lb, ub), np.zeros(k)])
-    return RelaxedQP(H, AA, lo, hi, center, m)
-
-
-def _iterations(*counts: int) -> int:
-    known = [c for c in counts if c >= 0]
-    return sum(known) if known else -1
-
-
 def _real(x: Any, name: str) -> np.ndarray:
     """``x`` as a float array; bool, str, complex, object, datetime data raise ``TypeError``."""
     a = np.asarray(x)
@@ -173,8 +138,8 @@ def _scale(r: np.ndarray) -> float:
     return 1.0 if big <= _BIG else float(2.0 ** np.frexp(big)[1])
 
 
-_ROUND = 8 * np.finfo(float).eps  # stage 2 of the relaxation: room for the rounding of bn + s1
-_RETRY = 1e-11  # stage 2 again, when a solver found no point in the thin set of least violation
+_ZERO_ROW = 1e-12  # a row of norm below this is a vanished row (the input does not act on it)
+_ZERO_TOL = 1e-9  # absolute tolerance on b of a vanished row: b >= -_ZERO_TOL holds (module docstring)
 _TOL = 1e-9  # row tolerance (input units, relative to max(1, |b|)) of a certified violation
 _BIG = 2.0**26  # the native batch entry point's bound for an unscaled request (shields/c/se_qp.c)
 _ERROR = Status.SOLVER_ERROR
@@ -195,6 +160,10 @@ class QPFilter:
             ``ρ`` times more than its regularisation; a finite number > 0.
         solver_options: options of the named backend (its module documents them; unknown keys raise
             ``TypeError``). Not allowed together with a backend instance.
+        priorities: one int per row, the rows' tiers in the relaxation (higher = kept first;
+            :mod:`shields.relaxation`), e.g. :attr:`SafetyModel.priorities
+            <shields.safety_model.SafetyModel.priorities>`; then every call must pass that many rows.
+            ``None`` or a single tier: one least violation over all rows.
 
     Attributes:
         backend: the :class:`~shields.backends.QPBackend` used; ``fallback``: its declared fallback
@@ -214,6 +183,7 @@ class QPFilter:
         solver: str | QPBackend = "auto",
         slack_penalty: float = 1e6,
         solver_options: dict[str, Any] | None = None,
+        priorities: Sequence[int] | None = None,
     ) -> None:
         self.u_low = _real(u_low, "u_low").reshape(-1)
         self.u_high = _real(u_high, "u_high").reshape(-1)
@@ -269,6 +239,8 @@ class QPFilter:
             request_box(self.u_low, self.u_high) if finite else None
         )
         self._prepared: dict[tuple[int, ...], PreparedSolve | None] = {}
+        #: the rows of each tier, highest first (``None``: one tier); :func:`shields.relaxation.tier_rows`
+        self.tiers: tuple[np.ndarray, ...] | None = tier_rows(priorities)
 
     def __getstate__(self) -> dict[str, Any]:
         """Pickle / deepcopy without the prepared fast paths (ctypes buffers): rebuilt on first use."""
@@ -341,9 +313,11 @@ class QPFilter:
             t0 = time.perf_counter()
         u_req, A, b = self.check(u_req, A, b)
         norms = np.sqrt(np.einsum("ij,ij->i", A, A))
-        scale = 1.0 / np.maximum(norms, 1e-12)
+        scale = 1.0 / np.maximum(norms, _ZERO_ROW)
         An = A * scale[:, None]
         bn = b * scale
+        if norms.min(initial=1.0) < _ZERO_ROW:  # vanished rows: 0 ≤ b holds within _ZERO_TOL (dropped)
+            An, bn = drop_vanished(norms, b, An, bn)
         lo, hi = self.u_low, self.u_high
         rlo, rhi = self._request_box or request_box(lo, hi, bn)
         r = np.minimum(np.maximum(u_req, rlo), rhi)  # np.clip, without its Python overhead
@@ -406,7 +380,8 @@ class QPFilter:
         """The lexicographic relaxation of ``N`` QPs the backend could not solve (single and batch paths).
 
         (1) the least violation of the unit rows inside the box, whatever the request
-        (:func:`relaxed_problem`, then once more regularised towards its own answer); (2) the closest action to the request ``R_i`` among those that reach
+        (:func:`relaxed_problem`, then once more regularised towards its own answer; by tiers,
+        :func:`~shields.relaxation.tiered_least_violation`, when the filter has :attr:`tiers`); (2) the closest action to the request ``R_i`` among those that reach
         it: the QP again with ``b = bn + s*`` (stage 1's answer satisfies it). A larger request can
         therefore never buy a larger violation. ``X0``: the backends' last iterates, ``certified``: whether
         their failure was a proof of infeasibility; ``solve(H, U, A, b, lb, ub) -> (X, optimal,
@@ -416,18 +391,28 @@ class QPFilter:
         """
         W, m = self.W, self.m
         N = R.shape[0]
-        rel = relaxed_problem(W, An, lo, hi, self.slack_penalty)
-        center = np.broadcast_to(rel.center, (N, rel.center.size))
-        X1, ok1, its1 = solve(rel.H, center, rel.A, bn, rel.lb, rel.ub)
-        # one proximal step (regularised towards stage 1's own answer): the O(1/ρ) bias of the least
-        # violation becomes O(1/ρ²); still independent of the request
-        prox = center.copy()
-        prox[:, :m] = np.where(ok1[:, None], X1[:, :m], prox[:, :m])
-        X1p, ok1p, its1p = solve(rel.H, prox, rel.A, bn, rel.lb, rel.ub)
-        X1 = np.where((ok1 & ok1p)[:, None], X1p, X1)
-        its1 = _iterations(its1, its1p)
-        u1 = np.clip(X1[:, :m], lo, hi)
-        s1 = np.maximum(np.einsum("nkm,nm->nk", An, u1) - bn, 0.0)
+        if self.tiers is not None:  # by tiers, highest first (shields.relaxation)
+            if sum(t.size for t in self.tiers) != An.shape[-2]:
+                raise ValueError(
+                    f"the filter's priorities cover {sum(t.size for t in self.tiers)} rows, "
+                    f"the problem has {An.shape[-2]}"
+                )
+            u1, s1, ok1, its1 = tiered_least_violation(
+                W, An, bn, lo, hi, self.slack_penalty, self.tiers, solve
+            )
+        else:
+            rel = relaxed_problem(W, An, lo, hi, self.slack_penalty)
+            center = np.broadcast_to(rel.center, (N, rel.center.size))
+            X1, ok1, its1 = solve(rel.H, center, rel.A, bn, rel.lb, rel.ub)
+            # one proximal step (regularised towards stage 1's own answer): the O(1/ρ) bias of the least
+            # violation becomes O(1/ρ²); still independent of the request
+            prox = center.copy()
+            prox[:, :m] = np.where(ok1[:, None], X1[:, :m], prox[:, :m])
+            X1p, ok1p, its1p = solve(rel.H, prox, rel.A, bn, rel.lb, rel.ub)
+            X1 = np.where((ok1 & ok1p)[:, None], X1p, X1)
+            its1 = _iterations(its1, its1p)
+            u1 = np.clip(X1[:, :m], lo, hi)
+            s1 = np.maximum(np.einsum("nkm,nm->nk", An, u1) - bn, 0.0)
         # infeasible: proved by the backend, or by a certified least violation above the row tolerance
         proved = certified | np.any(s1 > _TOL * np.maximum(1.0, np.abs(bn)), axis=1)
         room = np.maximum(1.0, np.abs(bn) + s1)
@@ -443,3 +428,16 @@ class QPFilter:
             u[i] = cands[int(np.argmin(worst))]
         slacks = np.maximum(np.einsum("nkm,nm->nk", An, u) - bn, 0.0)
         return u, status, slacks, _iterations(its1, its2)
+
+
+def drop_vanished(
+    norms: np.ndarray, b: np.ndarray, An: np.ndarray, bn: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Unit rows ``(An, bn)`` with the vanished rows (``norms < 1e-12``) that hold dropped.
+
+    A vanished row ``a·u ≤ b`` does not see the input; with ``b ≥ −1e-9`` (absolute, the row's own
+    units) it holds and becomes ``0 ≤ 1`` (never active, violation 0); with ``b < −1e-9`` it is left
+    as scaled before (``1e12 b``: infeasible, relaxed). Works on one ``(k, m)`` or a batch ``(N, k, m)``.
+    """
+    drop = (norms < _ZERO_ROW) & (b >= -_ZERO_TOL)
+    return np.where(drop[..., None], 0.0, An), np.where(drop, 1.0, bn)

@@ -97,6 +97,8 @@ class SafetyModel:
     Attributes:
         relative_degrees: derived relative degree of each barrier.
         barrier_names: names in row order.
+        priorities: each row's :attr:`Barrier.priority <shields.model.Barrier.priority>` (tier of the
+            relaxation, higher = kept first), in row order.
 
     Example:
         >>> from shields import Barrier, ControlAffineModel, SafetyModel
@@ -126,6 +128,7 @@ class SafetyModel:
         self.barriers: tuple[Barrier, ...] | None = barriers
         self.name = name
         self.barrier_names = tuple(b.name for b in barriers)
+        self.priorities = tuple(b.priority for b in barriers)
         n, m, npar = model.state_dim, model.input_dim, model.param_dim
         self.state_dim, self.input_dim, self.param_dim = n, m, npar
         self.u_low = np.array(model.u_low, dtype=float)
@@ -219,6 +222,7 @@ class SafetyModel:
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
+        self.__dict__.setdefault("priorities", (0,) * self.n_barriers)  # pickled before priorities
         self.model = None
         self.barriers = None
         self._dyn_fn = None

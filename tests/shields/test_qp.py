@@ -676,3 +676,79 @@ def test_a_far_vacuous_row_changes_nothing_and_inexact_answers_are_verified(solv
     for u_req in (-1e20, -1e300, -2.0):
         res = flt.solve(np.array([u_req]), A, b)
         assert res.status == "optimal" and -1.0 <= res.u[0] <= -1.0 + 1e-9, res
+
+
+# ----------------------------------------------------------------- priority tiers, vanished rows
+def _spill_problem():
+    """Two inputs in [-1, 1]²: rows u0 ≤ 0.5, u0 ≥ -0.5 and u0 ≥ 2 (no box point meets the last).
+    One tier shares the violation between the first and the last; with tiers the lower takes it."""
+    A = np.array([[1.0, 0.0], [-1.0, 0.0], [-1.0, 0.0]])
+    b = np.array([0.5, 0.5, -2.0])
+    return np.array([0.3, 0.9]), A, b
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_tiers_keep_the_top_tier_and_spill_nothing_into_it(solver):
+    u_req, A, b = _spill_problem()
+    flat = QPFilter([-1, -1], [1, 1], solver=solver).solve(u_req, A, b)
+    assert flat.status == "relaxed"
+    assert flat.slacks[0] > 0.1  # one tier: the hard row gives up some of its bound
+    tiered = QPFilter([-1, -1], [1, 1], solver=solver, priorities=[1, 0, 0]).solve(u_req, A, b)
+    assert tiered.status == "relaxed"
+    assert tiered.slacks[0] <= 1e-9 and tiered.slacks[1] <= 1e-9
+    np.testing.assert_allclose(tiered.u, [0.5, 0.9], atol=1e-6)  # then the closest to the request
+    np.testing.assert_allclose(tiered.slacks[2], 1.5, atol=1e-6)
+    # three tiers, the conflicting pair split: the higher of the pair wins
+    three = QPFilter([-1, -1], [1, 1], solver=solver, priorities=[0, 2, 1]).solve(u_req, A, b)
+    # u0 ≥ -0.5 kept, u0 ≥ 2 next (the box edge u0 = 1), u0 ≤ 0.5 last: it takes what is left
+    np.testing.assert_allclose(three.u[0], 1.0, atol=1e-6)
+    assert three.slacks[1] <= 1e-9
+    np.testing.assert_allclose(three.slacks[[0, 2]], [0.5, 1.0], atol=1e-6)
+
+
+def test_one_tier_is_the_flat_relaxation_bit_for_bit():
+    u_req, A, b = _spill_problem()
+    flat = QPFilter([-1, -1], [1, 1]).solve(u_req, A, b)
+    same = QPFilter([-1, -1], [1, 1], priorities=[3, 3, 3]).solve(u_req, A, b)
+    assert same.u.tobytes() == flat.u.tobytes() and same.slacks.tobytes() == flat.slacks.tobytes()
+
+
+def test_tiers_in_the_batch_path_match_the_single_filter():
+    u_req, A, b = _spill_problem()
+    U = np.stack([u_req, [0.0, 0.0], [-0.2, 0.4]])
+    AA = np.stack([A, A, A])
+    bb = np.stack([b, b, np.array([0.5, 0.5, 0.0])])  # the last one is feasible
+    for solver in [s for s in ("native", "daqp") if s in SOLVERS]:
+        flt = QPFilter([-1, -1], [1, 1], solver=solver, priorities=[1, 1, 0])
+        res = solve_batch(flt, U, AA, bb)
+        for i in range(3):
+            one = flt.solve(U[i], AA[i], bb[i])
+            np.testing.assert_allclose(res.u[i], one.u, atol=1e-9)
+            assert res.status_names[i] == one.status
+        assert list(res.status_names) == ["relaxed", "relaxed", "optimal"]
+
+
+def test_priorities_are_checked():
+    with pytest.raises(TypeError, match="priorities"):
+        QPFilter([-1], [1], priorities=[0, 1.5])
+    flt = QPFilter([-1, -1], [1, 1], priorities=[1, 0])
+    u_req, A, b = _spill_problem()  # three rows, the filter knows two: an infeasible call says so
+    with pytest.raises(ValueError, match="priorities cover 2 rows"):
+        flt.solve(u_req, A, b)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_a_vanished_row_within_tolerance_is_dropped_beyond_it_is_infeasible(solver):
+    flt = QPFilter([-1, -1], [1, 1], solver=solver)
+    A = np.array([[1.0, 0.0], [3e-13, 0.0]])
+    for b_zero in (-1e-13, 0.0, 1e-13, 5.0):  # holds (0·u ≤ b within 1e-9): dropped, whatever its scale
+        res = flt.solve(np.array([0.8, 0.1]), A, np.array([0.5, b_zero]))
+        assert res.status == "optimal", b_zero
+        np.testing.assert_allclose(res.u, [0.5, 0.1], atol=1e-9)
+        batch = solve_batch(flt, np.array([[0.8, 0.1]]), A[None], np.array([[0.5, b_zero]]))
+        assert batch.status_names[0] == "optimal"
+        np.testing.assert_allclose(batch.u[0], [0.5, 0.1], atol=1e-9)
+    res = flt.solve(np.array([0.8, 0.1]), A, np.array([0.5, -1e-6]))  # beyond the tolerance
+    assert res.status == "relaxed" and res.slack > 0
+    batch = solve_batch(flt, np.array([[0.8, 0.1]]), A[None], np.array([[0.5, -1e-6]]))
+    assert batch.status_names[0] != "optimal"

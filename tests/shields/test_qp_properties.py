@@ -173,3 +173,42 @@ def test_batch_path_gives_the_single_answers(problem, N):
             tol = 1e-9 if one.status == "optimal" else 1e-7  # relaxed: stage 2's thin set (shields.qp)
             np.testing.assert_allclose(res.u[i], one.u, rtol=tol, atol=tol * scale)
             assert res.slack[i] == pytest.approx(one.slack, rel=1e-9, abs=1e-9)
+
+
+@st.composite
+def tiered_problems(draw):
+    """Random (often infeasible) rows on [-1, 1]^m with random tiers; the top tier is tier 1."""
+    m = draw(st.integers(1, 3))
+    k = draw(st.integers(2, 6))
+    seed = draw(st.integers(0, 2**31 - 1))
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((k, m))
+    b = rng.uniform(-2.0, 1.0, k) * np.linalg.norm(A, axis=1)
+    prio = rng.integers(0, 3, k)
+    prio[rng.integers(k)] = 2  # the top tier is never empty
+    return rng.uniform(-3, 3, m), A, b, [int(v) for v in prio]
+
+
+@pytest.mark.parametrize("solver", [s for s in BACKENDS if s in EXACT])
+def test_top_tier_violation_is_never_larger_than_alone_and_kept_when_feasible(solver):
+    @SETTINGS
+    @hypothesis.given(tiered_problems())
+    def check(problem):
+        u_req, A, b, prio = problem
+        m = u_req.size
+        lo, hi = -np.ones(m), np.ones(m)
+        top = np.array(prio) == max(prio)
+        res = QPFilter(lo, hi, solver=solver, priorities=prio).solve(u_req, A, b)
+        alone = QPFilter(lo, hi, solver=solver).solve(u_req, A[top], b[top])
+        An_top = A[top] / np.linalg.norm(A[top], axis=1)[:, None]
+        bn_top = b[top] / np.linalg.norm(A[top], axis=1)
+        viol = np.maximum(An_top @ res.u - bn_top, 0.0)
+        viol_alone = np.maximum(An_top @ alone.u - bn_top, 0.0)
+        tol = 1e-8 * max(1.0, float(np.abs(bn_top).max()))  # the solvers' feasibility tolerances
+        assert res.status in ("optimal", "relaxed")
+        assert np.linalg.norm(viol) <= np.linalg.norm(viol_alone) + tol
+        if alone.status == "optimal":  # a jointly feasible top tier: the action satisfies it
+            assert viol.max() <= tol
+        assert np.all(res.u >= lo - 1e-12) and np.all(res.u <= hi + 1e-12)  # daqp: the box to rounding
+
+    check()
