@@ -140,6 +140,9 @@ class TractorTrailerEnv(SafeEnv):
     | ``render_mode`` | ``None`` | ``"rgb_array"`` (600×400 top-down frame, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Version History
+    * v0 (0.3.0): MSTTR shield model: when its QP is infeasible the relaxation keeps the speed,
+      acceleration and steering rows first, then the hitch rows, then the obstacle rows (priority
+      tiers); ``speed_lo`` defends ``v ≥ 0`` (no reverse creep).
     * v0 (0.3.0): MSTTR shield model: obstacle barriers in metres (``‖p − po‖ − d``) with their own
       default gains, ten state-set barriers keeping ``X_s`` (``info["h"]`` has ``2K + 10`` entries),
       sampled-data margins (``env.report_model`` without them); ``info["deadlock"]``.

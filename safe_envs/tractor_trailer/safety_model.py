@@ -56,10 +56,23 @@ weighs the jerk 16 times more, so the shield steers around (10 of 10); ``"thesis
 **Sampled data.** The rows are continuous-time conditions applied with a 0.2 s zero-order hold. The
 shield therefore defends ``h ≥ c`` (``MARGIN_*``, barrier units) while the env reports ``h``
 (``margins=False``), so the inter-sample motion stays inside the reported set (the sampled-data
-argument of Breeden, Garg & Panagou 2021). ``speed_lo`` is the exception: the shield allows
-``CREEP = 1 mm/s`` of reverse creep (a vehicle brought to rest converges to ``v = 0`` asymptotically;
-at ``v → 0`` the hitch rows lose their input and a row of zeros with ``b = −1e-13`` would be
-infeasible), the env reports ``v + 0.02 ≥ 0``.
+argument of Breeden, Garg & Panagou 2021). ``speed_lo`` is the exception: the shield defends
+``v ≥ 0`` (a vehicle brought to rest converges to ``v = 0`` asymptotically), the env reports
+``v + 0.02 ≥ 0``. At ``v → 0`` the hitch rows lose their input; the QP filter treats such a vanished
+row (``‖A_i‖ < 1e-12``) with ``b ≥ −1e-9`` as holding (:mod:`shields.qp`), so no reverse creep is needed.
+
+**Priorities when the QP is infeasible** (:attr:`shields.Barrier.priority`, the relaxation of
+:mod:`shields.relaxation`). Three tiers, kept in this order: (2) the eight rows ``speed_*``, ``accel_*``,
+``steer*`` (``PRIORITY_BOX``), (1) ``hitch_lo/hi`` (``PRIORITY_HITCH``), (0) the obstacle rows. The
+eight box rows are always jointly feasible (above), so the top tier costs the obstacle rows nothing
+where a solution of all the rows exists: the tiers only matter where none does, and there the obstacle
+rows get their least violation *inside* ``X_s``. Giving up ``X_s`` to buy obstacle clearance would be
+a bad trade: the obstacle rows are feasible only in ``X_s`` (above ``V_MAX`` they were not, the
+``V_MAX`` paragraph), so a state pushed out of it to spare one step's obstacle violation meets
+infeasible rows on the next steps; with one tier a single infeasible obstacle or hitch row spread its
+violation into ``speed_hi`` (a violated episode, docs/envs/tractor_trailer.md). The hitch rows sit
+between: they are part of ``X_s`` (no jackknife) but not proved feasible, so their violation may not
+spill into the box rows, nor the obstacles' into them.
 
 **What is guaranteed.** For the continuous-time model: ``X_s`` is forward invariant whenever the QP is
 feasible (T Theorem 4.1, Xiao & Belta 2019 for HOCBFs; Nguyen & Sreenath 2016 for the ECBF form), and
@@ -85,7 +98,6 @@ from shields import symbolic as s
 __all__ = [
     "ALPHA_BOX",
     "ANY_POLICY",
-    "CREEP",
     "D1",
     "D2",
     "HITCH_GAINS",
@@ -98,6 +110,8 @@ __all__ = [
     "MARGIN_HITCH",
     "MARGIN_OBSTACLE",
     "MARGIN_SPEED",
+    "PRIORITY_BOX",
+    "PRIORITY_HITCH",
     "QP_WEIGHTS",
     "SHAPES",
     "SPEED_GAINS",
@@ -122,7 +136,8 @@ HITCH_GAINS = (2.0, 4.0)  # cascade coefficients of the hitch-angle barriers, 1/
 MARGIN_OBSTACLE = 0.05  # sampled-data margin of the distance barriers, m
 MARGIN_SPEED = 0.02  # sampled-data margin of speed_hi and the report tolerance of speed_lo, m/s
 MARGIN_HITCH = 0.02  # sampled-data margin of the hitch barriers, rad
-CREEP = 1e-3  # reverse creep the shield's speed_lo allows, m/s (module docstring)
+PRIORITY_BOX = 2  # relaxation tier of the speed, acceleration and steering rows (module docstring)
+PRIORITY_HITCH = 1  # relaxation tier of the hitch rows; the obstacle rows have tier 0
 QP_WEIGHTS = ("thesis", "steer")
 #: The options of the MSTTR env's default shield model (the any-policy shield of the module docstring).
 ANY_POLICY: dict[str, Any] = {"shape": "distance", "state_set": True, "qp_weights": "steer"}
@@ -142,7 +157,7 @@ def state_set_barriers(v_max: float = V_MAX, margins: bool = True) -> list[Barri
             env reports.
     """
     stop = STEERING_STOP
-    cv, cpsi, lo = (MARGIN_SPEED, MARGIN_HITCH, CREEP) if margins else (0.0, 0.0, MARGIN_SPEED)
+    cv, cpsi, lo = (MARGIN_SPEED, MARGIN_HITCH, 0.0) if margins else (0.0, 0.0, MARGIN_SPEED)
     speed, box, hitch = list(SPEED_GAINS), [ALPHA_BOX], list(HITCH_GAINS)
     defs: list[tuple[str, Callable[[Any, Any], Any], list[float], str]] = [
         ("speed_lo", lambda x, p: x[2] + lo, speed, "m/s"),
@@ -156,7 +171,10 @@ def state_set_barriers(v_max: float = V_MAX, margins: bool = True) -> list[Barri
         ("hitch_lo", lambda x, p: stop - cpsi + x[5], hitch, "rad"),
         ("hitch_hi", lambda x, p: stop - cpsi - x[5], hitch, "rad"),
     ]
-    return [Barrier(name, h, k, "hocbf", relative_degree=len(k), units=u) for name, h, k, u in defs]
+    return [
+        Barrier(name, h, k, "hocbf", relative_degree=len(k), units=u, priority=prio)
+        for (name, h, k, u), prio in zip(defs, [PRIORITY_BOX] * 8 + [PRIORITY_HITCH] * 2, strict=True)
+    ]
 
 
 def _weights(qp_weights: str, scale: list[float], normalized: bool) -> list[float] | None:
