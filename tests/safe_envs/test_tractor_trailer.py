@@ -414,3 +414,36 @@ def test_qp_weights_steer_by_default_and_the_thesis_weighting_on_request():
     assert ttr_safety_model("single", 1, normalized=True).input_weights is not None
     with pytest.raises(ValueError, match="qp_weights"):
         ttr_safety_model("single", 1, qp_weights="steer")
+
+
+def test_relaxation_tiers_and_braking_to_rest_without_reverse_creep():
+    """State rows first, hitch next, obstacles last; a rig braked to rest (hitch rows without input,
+    ``speed_lo`` at ``v = 0`` exactly, no creep allowed) is never relaxed and never reverses."""
+    sm = ttr_safety_model("multi", 2, **ANY_POLICY)
+    assert sm.priorities == (0,) * 4 + (2,) * 8 + (1, 1)
+    env = _shielded("safe_envs/TractorTrailerTurn-v0", duration_s=20.0)
+    _, info = env.reset(seed=0)
+    brake = env.action_space.low.copy()
+    statuses, speeds = [], []
+    for _ in range(60):
+        _, _, _, _, info = env.step(brake)
+        statuses.append(info["shield_status"])
+        speeds.append(float(info["state_estimate"][2]))
+    assert speeds[-1] < 1e-3  # at rest
+    assert "relaxed" not in statuses and min(speeds) >= -1e-6
+
+
+def test_hitch_rows_at_rest_on_their_boundary_hold():
+    """At ``v = 0`` the hitch rows lose their input (a vanished row, ``b = k¹k² h``): on the boundary,
+    rounding makes ``b ≈ −1e-12``; the filter holds it (absolute tolerance 1e-9), no relaxation."""
+    from safe_envs.tractor_trailer.kinematics import STEERING_STOP
+    from safe_envs.tractor_trailer.safety_model import MARGIN_HITCH
+    from shields import QPFilter
+
+    sm = ttr_safety_model("multi", 1, normalized=True, **ANY_POLICY)
+    flt = QPFilter(sm.u_low, sm.u_high, weights=sm.input_weights, priorities=sm.priorities)
+    for psi in (STEERING_STOP - MARGIN_HITCH + 1e-13, -(STEERING_STOP - MARGIN_HITCH + 1e-13)):
+        x = np.array([0.0, 0.0, 0.0, 0.0, 0.3, psi, 0.1, -0.2])
+        c = sm.constraints(x, np.array([40.0, 40.0]))
+        assert np.linalg.norm(c.A[-2:], axis=1).max() < 1e-12 and c.b[-2:].min() < 0
+        assert flt.solve(np.zeros(3), c.A, c.b).status == "optimal"
