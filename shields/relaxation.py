@@ -133,32 +133,41 @@ def tiered_least_violation(
     above = np.zeros(0, dtype=int)
     c = np.broadcast_to(u[:1], (N, m))
     for t, rows in enumerate(tiers):
-        rel = relaxed_problem(W, An[:, rows, :], lo, hi, slack_penalty)
-        A_t, b_t, b_retry = rel.A, bn[:, rows], bn[:, rows]
         A_f, b_f = An[:, rows, :], bn[:, rows]
+        try_f = np.ones(N, dtype=bool)
         if above.size:  # the tiers above: hard rows at the violations their stages reached
             s_up = np.maximum(np.einsum("nkm,nm->nk", An[:, above, :], u) - bn[:, above], 0.0)
             room = np.maximum(1.0, np.abs(bn[:, above]) + s_up)
-            hard = np.concatenate([An[:, above, :], np.zeros((N, above.size, rows.size))], axis=-1)
-            A_t = np.concatenate([hard, A_t], axis=-2)
-            b_up = bn[:, above] + s_up + _ROUND * room
-            b_t = np.concatenate([b_up, bn[:, rows]], axis=-1)
-            b_retry = np.concatenate([bn[:, above] + s_up + _RETRY * room, bn[:, rows]], axis=-1)
-            A_f, b_f = An[:, np.concatenate([above, rows]), :], np.concatenate([b_up, b_f], axis=-1)
+            b_up = bn[:, above] + s_up
+            A_f = np.concatenate([An[:, above, :], A_f], axis=-2)
+            b_f = np.concatenate([b_up + _ROUND * room, b_f], axis=-1)
+            if t == len(tiers) - 1:  # where the tiers above are met, this is the infeasible QP itself
+                try_f = np.any(s_up > 1e-9 * np.maximum(1.0, np.abs(bn[:, above])), axis=1)
         # the tier met exactly where it can be (the least-squares stage leaves an O(1/ρ²) bias)
-        Xf, ok_f, it_f = solve(W, c, A_f, b_f, lo, hi)
-        sel = np.flatnonzero(~ok_f)
-        u_t, ok_t = np.clip(Xf, lo, hi), ok_f.copy()
-        if sel.size:
-            At, bt, br = A_t[sel], b_t[sel], b_retry[sel]
+        u_t, ok_t, it_f = u.copy(), np.zeros(N, dtype=bool), -1
+        if try_f.any():
+            idx = np.flatnonzero(try_f)
+            Xf, ok_t[idx], it_f = solve(W, c[idx], A_f[idx], b_f[idx], lo, hi)
+            u_t[idx] = np.clip(Xf, lo, hi)
+        sel = np.flatnonzero(~ok_t)
+        if sel.size:  # the least violation of the tier, the tiers above held
+            rel = relaxed_problem(W, An[sel][:, rows, :], lo, hi, slack_penalty)
+            A_t, bt = rel.A, bn[sel][:, rows]
+            br = bt
+            if above.size:
+                n_up = above.size
+                hard = np.concatenate([An[sel][:, above, :], np.zeros((sel.size, n_up, rows.size))], axis=-1)
+                A_t = np.concatenate([hard, A_t], axis=-2)
+                bt = np.concatenate([(b_up + _ROUND * room)[sel], bt], axis=-1)
+                br = np.concatenate([(b_up + _RETRY * room)[sel], br], axis=-1)
             center = np.broadcast_to(rel.center, (sel.size, rel.center.size))
-            X, ok_s, it = solve(rel.H, center, At, bt, rel.lb, rel.ub)
+            X, ok_s, it = solve(rel.H, center, A_t, bt, rel.lb, rel.ub)
             redo = np.flatnonzero(~ok_s) if above.size else np.zeros(0, dtype=int)
             if redo.size:  # e.g. a degenerate vertex of the thin set: retry with room for the solver
-                X[redo], ok_s[redo], _ = solve(rel.H, center[redo], At[redo], br[redo], rel.lb, rel.ub)
+                X[redo], ok_s[redo], _ = solve(rel.H, center[redo], A_t[redo], br[redo], rel.lb, rel.ub)
             prox = center.copy()  # one proximal step, as with a single tier (QPFilter.relax)
             prox[:, :m] = np.where(ok_s[:, None], X[:, :m], prox[:, :m])
-            Xp, ok_p, it_p = solve(rel.H, prox, At, br if redo.size else bt, rel.lb, rel.ub)
+            Xp, ok_p, it_p = solve(rel.H, prox, A_t, br if redo.size else bt, rel.lb, rel.ub)
             X = np.where((ok_s & ok_p)[:, None], Xp, X)
             u_t[sel], ok_t[sel] = np.clip(X[:, :m], lo, hi), ok_s
             it_f = _iterations(it_f, it, it_p)
