@@ -421,7 +421,7 @@ def test_relaxation_tiers_and_braking_to_rest_without_reverse_creep():
     ``speed_lo`` at ``v = 0`` exactly, no creep allowed) is never relaxed and never reverses."""
     sm = ttr_safety_model("multi", 2, **ANY_POLICY)
     assert sm.priorities == (0,) * 4 + (2,) * 8 + (1, 1)
-    env = _shielded("safe_envs/TractorTrailerTurn-v0", duration_s=20.0)
+    env = _shielded("safe_envs/TractorTrailerTurn-v1", duration_s=20.0)
     _, info = env.reset(seed=0)
     brake = env.action_space.low.copy()
     statuses, speeds = [], []

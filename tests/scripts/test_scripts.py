@@ -22,7 +22,7 @@ def test_evaluate_writes_table_csv_json_and_plot(tmp_path, capsys):
     summary = json.loads((tmp_path / "summary.json").read_text())["summary"]
     by_shield = {row["shield"]: row for row in summary}
     assert by_shield["on"]["violation_rate"] == 0.0
-    assert (tmp_path / "episodes.csv").exists() and (tmp_path / "ACC-v0_trace.png").stat().st_size > 0
+    assert (tmp_path / "episodes.csv").exists() and (tmp_path / "ACC-v1_trace.png").stat().st_size > 0
 
 
 def test_evaluate_rejects_bad_arguments():
@@ -152,4 +152,4 @@ def test_reproduce_learning_runs_every_method_on_a_short_budget(tmp_path):
     assert rows["gp_socp"]["violating_episodes"] == 0 and rows["oracle"]["mean_excess_intervention"] == 0.0
     saved = json.loads((tmp_path / "summary.json").read_text())
     assert saved["ACC-v1"]["gp_socp"]["by_policy"]["max"]["episodes"] == 1
-    assert (tmp_path / "ACC-v0_h.png").stat().st_size > 0 and (tmp_path / "ACC-v0_residual.png").exists()
+    assert (tmp_path / "ACC-v1_h.png").stat().st_size > 0 and (tmp_path / "ACC-v1_residual.png").exists()
