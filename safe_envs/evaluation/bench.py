@@ -224,7 +224,7 @@ def bench_problem(
     names = available_solvers()  # every registered backend that imports here, from the registry
     for solver in [n for n in names if ":" not in n] + [n for n in names if n == "qpsolvers:daqp"]:
         try:
-            flt = QPFilter(lo, hi, solver=solver)
+            flt = QPFilter(lo, hi, weights=model.input_weights, solver=solver)
         except (ImportError, ValueError):
             continue
 
