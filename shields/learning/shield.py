@@ -76,6 +76,23 @@ def pin_blas_threads(n: int = 1) -> bool:
     return True
 
 
+def check_beta_predictor(beta: float | str, predictor: ResidualPredictor | None) -> float:
+    """``beta`` as a number (a preset name of :data:`BETA_PRESETS` or a finite number ``≥ 0``), after
+    checking that ``predictor`` is ``None`` or follows :class:`ResidualPredictor`; the shared argument
+    checks of the single-env and vector GP shields."""
+    if isinstance(beta, str):
+        if beta not in BETA_PRESETS:
+            raise ValueError(f"beta must be a number >= 0 or one of {sorted(BETA_PRESETS)}, got {beta!r}")
+        beta = BETA_PRESETS[beta]
+    if not (math.isfinite(float(beta)) and float(beta) >= 0):
+        raise ValueError(f"beta must be a finite number >= 0, got {beta!r}")
+    if predictor is not None and not isinstance(predictor, ResidualPredictor):
+        raise TypeError(
+            f"predictor must have predict(x, params) and fit(dataset), got {type(predictor).__name__}"
+        )
+    return float(beta)
+
+
 class GPCBFShield(CBFShield):
     """CBF shield with a learned residual and a chance constraint per barrier (an SOCP).
 
@@ -113,17 +130,7 @@ class GPCBFShield(CBFShield):
         **kwargs: Any,
     ) -> None:
         super().__init__(env, **kwargs)
-        if isinstance(beta, str):
-            if beta not in BETA_PRESETS:
-                raise ValueError(f"beta must be a number >= 0 or one of {sorted(BETA_PRESETS)}, got {beta!r}")
-            beta = BETA_PRESETS[beta]
-        if not (math.isfinite(float(beta)) and float(beta) >= 0):
-            raise ValueError(f"beta must be a finite number >= 0, got {beta!r}")
-        if predictor is not None and not isinstance(predictor, ResidualPredictor):
-            raise TypeError(
-                f"predictor must have predict(x, params) and fit(dataset), got {type(predictor).__name__}"
-            )
-        self.beta = float(beta)
+        self.beta = check_beta_predictor(beta, predictor)
         self.predictor = predictor
         self.want_margin = bool(feasibility_margin)
         self.conic = ConicFilter(soft_penalty=soft_penalty)

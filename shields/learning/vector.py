@@ -11,7 +11,6 @@ the single-env shield, as ``(N,)`` arrays (``(N, n_barriers)`` for the residual 
 
 from __future__ import annotations
 
-import math
 import time
 from typing import Any
 
@@ -22,7 +21,7 @@ from shields.backends import Status
 from shields.core import InvalidStateError
 from shields.learning.cone import ConeConstraint, ConicFilter, solve_cone_filter
 from shields.learning.dataset import ResidualPredictor
-from shields.learning.shield import BETA_PRESETS, pin_blas_threads
+from shields.learning.shield import check_beta_predictor, pin_blas_threads
 from shields.wrappers.vector import VectorCBFShield
 
 __all__ = ["VectorGPCBFShield"]
@@ -50,17 +49,8 @@ class VectorGPCBFShield(VectorCBFShield):
         **kwargs: Any,
     ) -> None:
         super().__init__(env, **kwargs)
-        if isinstance(beta, str):
-            if beta not in BETA_PRESETS:
-                raise ValueError(f"beta must be a number >= 0 or one of {sorted(BETA_PRESETS)}, got {beta!r}")
-            beta = BETA_PRESETS[beta]
-        if not (math.isfinite(float(beta)) and float(beta) >= 0):
-            raise ValueError(f"beta must be a finite number >= 0, got {beta!r}")
-        if predictor is not None and not isinstance(predictor, ResidualPredictor):
-            raise TypeError(
-                f"predictor must have predict(x, params) and fit(dataset), got {type(predictor).__name__}"
-            )
-        self.beta, self.predictor, self.want_margin = float(beta), predictor, bool(feasibility_margin)
+        beta = check_beta_predictor(beta, predictor)
+        self.beta, self.predictor, self.want_margin = beta, predictor, bool(feasibility_margin)
         self.conic = ConicFilter(soft_penalty=soft_penalty)
         if pin_threads:
             pin_blas_threads(1)
