@@ -9,10 +9,11 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from safe_envs.core import RENDER_MODES, SafeEnv, check_bool, check_positive
+from safe_envs.core import RENDER_MODES, SafeEnv, check_bool, check_nonnegative, check_positive
 from safe_envs.quadrotor.disturbances import VIOErrors, Wind
 from safe_envs.quadrotor.model import (
     GRAVITY,
+    SAMPLED_DATA_MARGIN,
     TILT_MAX_DEG,
     TRIALS,
     U_MAX,
@@ -72,6 +73,19 @@ class QuadrotorVIOEnv(SafeEnv):
     ``ideal=True`` switches every effect off (:meth:`QuadrotorVIOParams.idealised`: no delay, lag,
     drag, wind, noise, drift, jumps): the plant is then exactly the shield's model, a double
     integrator under zero-order hold.
+
+    **Sampled-data margin.** The shield enforces the ECBF condition ``ψ = ḧ + K1 ḣ + K0 h ≥ 0``
+    (Q eq. 1) at the samples only; the held input lets ``ψ`` fall below 0 between them, and with the
+    exact model the adversary policy then reaches ``h ≈ −0.013`` (7 of 100 episodes violated, QP
+    ``optimal`` throughout). With ``ideal=True`` the shield's model therefore enforces ``ψ(t_k) ≥ μ``,
+    ``μ = sampled_data_margin`` (:data:`~safe_envs.quadrotor.model.SAMPLED_DATA_MARGIN`, 0.1 1/s²):
+    a fall of ``ψ`` by at most ``μ`` per hold keeps ``h ≥ 0`` at the samples and between them (the
+    argument and its limits are with that constant; the worst-case fall
+    :func:`~safe_envs.quadrotor.model.hold_drop_bound` (about 40 1/s²) is far too loose to use, so ``μ`` is
+    measured, not a bound; the tests check the adversary from near the boundary at every sub-step).
+    Without ``ideal`` the margin defaults to 0 and the shield carries **no** guarantee anyway:
+    estimate jumps, wind, drag, attitude lag and delay are outside its model, and the mitigations of
+    :mod:`shields.mitigations` reduce but do not bound their effect.
 
     ## Action Space
     Commanded acceleration ``[a_x, a_y]`` with ``u_max = g tan 30° ≈ 5.66 m/s²`` per axis (the largest
@@ -163,6 +177,7 @@ class QuadrotorVIOEnv(SafeEnv):
     | ``normalize_action`` | True | action as a fraction of ``u_max`` (else m/s²) |
     | ``render_mode`` | None | ``"rgb_array"`` (600×600 top-down frame, headless) or ``"human"`` (a window); ``None``: no frames |
     | ``params`` | None | a :class:`QuadrotorVIOParams` (None: the defaults above) |
+    | ``sampled_data_margin`` | None | shield margin ``μ`` on ``ψ``, 1/s² (None: 0.1 with ``ideal``, else 0) |
 
     The nominal gains are stronger than the flight code's ``K_n = [−0.1, −0.2]`` (Q §II, public code):
     with this plant's drag and wind, those never bring the vehicle within ``goal_radius`` of the goal.
@@ -172,6 +187,9 @@ class QuadrotorVIOEnv(SafeEnv):
       ``vectorization_mode`` now returns the natively batched
       :class:`~safe_envs.quadrotor.vector.QuadrotorVIOVectorEnv` (same trajectories per seed; pass
       ``vectorization_mode="sync"`` for a ``SyncVectorEnv`` of single envs).
+    * v1 (0.2.0): with ``ideal=True`` the shield's model carries the sampled-data margin
+      ``μ = 0.1`` on the ECBF condition (argument ``sampled_data_margin``); the default (VIO) mode
+      is unchanged.
     """
 
     metadata = {"render_modes": RENDER_MODES, "render_fps": 50}
@@ -214,6 +232,7 @@ class QuadrotorVIOEnv(SafeEnv):
         normalize_action: bool = True,
         render_mode: str | None = None,
         params: QuadrotorVIOParams | None = None,
+        sampled_data_margin: float | None = None,
     ) -> None:
         args = dict(locals())  # first statement: the keyword arguments exactly as given
         overrides = {name: args[name] for name in FLAT_PARAMS if args[name] is not None}
@@ -241,7 +260,13 @@ class QuadrotorVIOEnv(SafeEnv):
         self.obstacle = np.array(S.obstacle, dtype=float)
         self.u_max = U_MAX
         self.action_scale = self.u_max if self.normalize_action else 1.0
-        self.safety_model = quad_safety_model(S.a1, S.a2, S.d_s, S.ecbf_gains, self.u_max, self.action_scale)
+        if sampled_data_margin is None:
+            sampled_data_margin = SAMPLED_DATA_MARGIN if self.ideal else 0.0
+        #: the shield model's sampled-data margin μ on ψ (1/s², :data:`~safe_envs.quadrotor.model.SAMPLED_DATA_MARGIN`)
+        self.sampled_data_margin = check_nonnegative("sampled_data_margin", sampled_data_margin)
+        self.safety_model = quad_safety_model(
+            S.a1, S.a2, S.d_s, S.ecbf_gains, self.u_max, self.action_scale, self.sampled_data_margin
+        )
         bound = self.u_max / self.action_scale
         self.action_space = spaces.Box(-bound, bound, (2,), np.float32)
         hi = np.array([30, 30, 10, 10, 30, 30, bound, bound], np.float32)

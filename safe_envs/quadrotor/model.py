@@ -18,10 +18,12 @@ from shields import Barrier, ControlAffineModel, SafetyModel
 
 __all__ = [
     "GRAVITY",
+    "SAMPLED_DATA_MARGIN",
     "TILT_MAX_DEG",
     "TRIALS",
     "U_MAX",
     "advance_plant",
+    "hold_drop_bound",
     "quad_safety_model",
     "random_pair",
     "signed_distance_superellipse",
@@ -31,6 +33,25 @@ GRAVITY = 9.81  # m/s^2
 TILT_MAX_DEG = 30.0  # Q §III.1: desired roll and pitch capped at 30°
 U_MAX = GRAVITY * math.tan(math.radians(TILT_MAX_DEG))
 """The largest horizontal acceleration the tilt cap allows, ``g tan 30° ≈ 5.66 m/s²`` per axis."""
+
+SAMPLED_DATA_MARGIN = 0.1
+"""The shield's sampled-data margin ``μ`` on ``ψ = ḧ + K1 ḣ + K0 h`` in ``ideal`` mode (1/s², *measured*).
+
+The ECBF condition ``ψ ≥ 0`` (Q eq. 1) keeps ``h ≥ 0`` when it holds at every instant; the shield
+enforces it at the samples only and the input is held for one period ``Δ``, so ``ψ`` can fall below
+0 between samples (the sampled-data effect handled for ACC by :func:`safe_envs.acc.sampled_data_margin`;
+ECBF background: Q eqs. 1–2, Ames et al. 2019, "Control barrier functions: theory and applications").
+If ``ψ ≥ −ε`` along the whole trajectory, the comparison system ``ḧ + K1 ḣ + K0 h = ψ`` (real
+negative roots for ``K = (3, 4)``: ``s = −1, −3``) keeps ``h ≥ −ε/K0``; so enforcing ``ψ(t_k) ≥ μ``
+with ``μ ≥`` the largest fall of ``ψ`` over one hold keeps ``h ≥ 0`` at the samples and in between.
+:func:`hold_drop_bound` is that fall's worst case (exact model, true state, ``|u_i| ≤ u_max``, speed
+bound ``|v_i| ≤ v_max``, ``h ≤ h_max``): about 40 at ``v_max = 1.5`` m/s, ``h_max = 1``,
+``Δ = 0.02`` s, which would keep the vehicle at ``h ≳ 13`` and is useless. The fall *at the samples
+where the QP is active* is far smaller (the held input is the one that zeroes ``ψ``): with
+``μ = 0`` the adversary reaches ``h ≈ −0.013``, i.e. ``ε ≈ 0.04``; ``μ = 0.1`` (2.5×) is chosen on
+seeds ≥ 100000 (``min h = 0.020`` over 20 adversary episodes) and costs the nominal policy nothing
+(goal rate 1.00 on 30 seeds, before and after). It is therefore a measured margin, not a bound.
+"""
 
 
 def _make_trials() -> tuple[tuple[tuple[float, float], tuple[float, float]], ...]:
@@ -66,6 +87,7 @@ def quad_safety_model(
     gains: tuple[float, float] = (3.0, 4.0),
     u_max: float = U_MAX,
     action_scale: float = 1.0,
+    margin: float = 0.0,
 ) -> SafetyModel:
     """Shield model: planar double integrator and the n = 4 superellipsoid ECBF (Q eqs. 1–3).
 
@@ -79,13 +101,26 @@ def quad_safety_model(
 
     ``action_scale``: acceleration per action unit (``u_max`` for normalised actions, 1 for m/s²);
     ``g = action_scale · I`` and the box is ``±u_max / action_scale``, so ``A`` is multiplied by it.
+    ``margin`` ``μ ≥ 0`` (1/s², in units of ``ψ = ḧ + K1 ḣ + K0 h``): the sampled-data margin of
+    :data:`SAMPLED_DATA_MARGIN`. The model's drift then carries a fictitious acceleration
+    ``w = −μ ∇h / |∇h|²`` (``∇h`` with respect to position), which lowers the model's ``ḧ`` by exactly
+    ``μ`` and leaves ``h`` and ``ḣ``: the shield enforces ``ψ(x_k, u) ≥ μ`` at the samples while the
+    reported ``h`` stays the true barrier. ``μ = 0``: the plain double integrator (Q §II).
     Cached: one compiled function per distinct argument set.
     """
     sc = float(action_scale)
     bound = u_max / sc
+    mu = float(margin)
+    if not (math.isfinite(mu) and mu >= 0.0):
+        raise ValueError(f"margin must be a finite number >= 0, got {margin!r}")
 
     def f(x, p):
-        return [x[2], x[3], 0.0, 0.0]
+        if mu == 0.0:
+            return [x[2], x[3], 0.0, 0.0]
+        gx = 4.0 * (x[0] - p[0]) ** 3 / a1**4
+        gy = 4.0 * (x[1] - p[1]) ** 3 / a2**4
+        n2 = gx * gx + gy * gy + 1e-12
+        return [x[2], x[3], -mu * gx / n2, -mu * gy / n2]
 
     def g(x, p):
         return [[0.0, 0.0], [0.0, 0.0], [sc, 0.0], [0.0, sc]]
@@ -109,6 +144,37 @@ def quad_safety_model(
 
     bar = Barrier("superellipsoid", h, list(gains), form="ecbf", relative_degree=2, units="1")
     return SafetyModel(model, [bar], name="quad_vio")
+
+
+def hold_drop_bound(
+    v_max: float,
+    h_max: float,
+    dt: float,
+    a1: float = 1.0,
+    a2: float = 1.0,
+    d_s: float = 1.0,
+    gains: tuple[float, float] = (3.0, 4.0),
+    u_max: float = U_MAX,
+) -> float:
+    """Worst-case fall of ``ψ = ḧ + K1 ḣ + K0 h`` over one zero-order hold of ``dt`` s (1/s²).
+
+    Assumptions: the exact double integrator of :func:`quad_safety_model` (``margin = 0``), the true
+    state, ``|u_i| ≤ u_max`` held over the period, ``|v_i| ≤ v_max`` (m/s) and ``h ≤ h_max`` at the
+    sample. Per axis, with ``ξ = Δ/a``, ``ν = v/a``, ``ω = u/a``: ``h_i = ξ⁴``, ``ḣ_i = 4ξ³ν``,
+    ``ḧ_i = 12ξ²ν² + 4ξ³ω`` and, ``ω`` being constant over the hold, ``h⃛_i = 24ξν³ + 36ξ²νω``. Over the
+    hold ``|ξ| ≤ r = (h_max + d_s)^{1/4} + (v_max dt + u_max dt²/2)/a`` and ``|ν| ≤ (v_max + u_max dt)/a``,
+    so ``|ψ̇| ≤ Σ_i 24rν³ + 36r²νω + K1(12r²ν² + 4r³ω) + 4K0 r³ν`` and the fall is at most ``dt`` times
+    that. Provable and loose: see :data:`SAMPLED_DATA_MARGIN` for why the shield does not use it.
+    """
+    k0, k1 = gains
+    total = 0.0
+    for a in (a1, a2):
+        r = (h_max + d_s) ** 0.25 + (v_max * dt + 0.5 * u_max * dt * dt) / a
+        nu = (v_max + u_max * dt) / a
+        om = u_max / a
+        total += 24 * r * nu**3 + 36 * r * r * nu * om + k1 * (12 * r * r * nu * nu + 4 * r**3 * om)
+        total += 4 * k0 * r**3 * nu
+    return dt * total
 
 
 def random_pair(rng: np.random.Generator, obstacle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -25,6 +25,7 @@ from safe_envs.quadrotor import (
     quad_safety_model,
     signed_distance_superellipse,
 )
+from safe_envs.quadrotor.model import SAMPLED_DATA_MARGIN, U_MAX, hold_drop_bound
 from shields import CBFShield
 
 
@@ -291,3 +292,81 @@ def test_time_limit_is_duration_s_only():
         steps += 1
     assert steps == 2500 and trunc and not term and not info["success"]
     env.close()
+
+
+def _adversary_min_h(monkeypatch, margin, seed=100012, steps=800):
+    """min h at the samples and at the plant's sub-steps: ideal plant, CBF shield, adversary policy."""
+    import safe_envs.quadrotor.env as quad_env
+    from safe_envs.evaluation.policies import make_policy
+
+    positions = []
+    advance = quad_env.advance_plant
+
+    def recording(p, v, tilt, tilt_in, wind, drag, lag, h, substeps):
+        for _ in range(substeps):
+            p, v, tilt = advance(p, v, tilt, tilt_in, wind, drag, lag, h, 1)
+            positions.append(p.copy())
+        return p, v, tilt
+
+    monkeypatch.setattr(quad_env, "advance_plant", recording)
+    base = QuadrotorVIOEnv(ideal=True, sampled_data_margin=margin)
+    env = CBFShield(base)
+    _, info = env.reset(seed=seed)
+    policy = make_policy("adversary", env.action_space, 0, base.safety_model)
+    sampled = [info["h"][0]]
+    for _ in range(steps):
+        _, _, terminated, truncated, info = env.step(policy(None, info))
+        sampled.append(info["h"][0])
+        if terminated or truncated:
+            break
+    p = np.array(positions)
+    return min(sampled), float(np.min(p[:, 0] ** 4 + p[:, 1] ** 4 - 1.0))
+
+
+def test_sampled_data_margin_keeps_adversary_safe_between_samples(monkeypatch):
+    """Ideal plant: without the margin the adversary (seed 100012, 3 m/s at the boundary) enters the
+    obstacle's safe set by ~0.013 in h; with the default ideal margin h ≥ −1e-9 at samples and sub-steps."""
+    assert QuadrotorVIOEnv(ideal=True).sampled_data_margin == SAMPLED_DATA_MARGIN > 0
+    assert QuadrotorVIOEnv().sampled_data_margin == 0.0
+    at_samples, at_substeps = _adversary_min_h(monkeypatch, 0.0)
+    assert at_samples < -1e-3 and at_substeps < -1e-3
+    at_samples, at_substeps = _adversary_min_h(monkeypatch, None)
+    assert at_samples >= -1e-9 and at_substeps >= -1e-9
+
+
+def test_margin_lowers_hddot_by_mu_only():
+    """The margin shifts the ECBF row's b by −μ and leaves A and h (ψ(t_k) ≥ μ is enforced)."""
+    plain, shifted = quad_safety_model(margin=0.0), quad_safety_model(margin=0.25)
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        x, o = rng.uniform(-3, 3, 4), rng.uniform(-0.5, 0.5, 2)
+        c0, c1 = plain.constraints(x, o), shifted.constraints(x, o)
+        np.testing.assert_allclose(c1.A, c0.A, rtol=1e-12)
+        np.testing.assert_allclose(c1.h, c0.h, rtol=1e-12)
+        np.testing.assert_allclose(c1.b, c0.b - 0.25, rtol=1e-9, atol=1e-9)
+    with pytest.raises(ValueError, match="margin"):
+        quad_safety_model(margin=-1.0)
+
+
+def test_hold_drop_bound_against_brute_force():
+    """ψ's fall over one exact zero-order hold never exceeds hold_drop_bound on sampled states."""
+    v_max, h_max, dt, (k0, k1) = 1.5, 1.0, 0.02, (3.0, 4.0)
+    bound = hold_drop_bound(v_max, h_max, dt)
+    rng = np.random.default_rng(2)
+    t = np.linspace(0.0, dt, 41)[:, None]
+    worst = 0.0
+    for _ in range(400):
+        th = rng.uniform(0, 2 * np.pi)
+        s4 = rng.uniform(1.0, 1.0 + h_max)  # (Δx)⁴ + (Δy)⁴ = h + d_s
+        d = np.array([np.cos(th), np.sin(th)])
+        d *= (s4 / np.sum(d**4)) ** 0.25
+        v = rng.uniform(-v_max, v_max, 2)
+        u = rng.choice([-1.0, 1.0], 2) * U_MAX * rng.uniform(0.5, 1.0, 2)
+        dd, vv = d + v * t + 0.5 * u * t * t, v + u * t
+        h = np.sum(dd**4, axis=1) - 1.0
+        hd = np.sum(4 * dd**3 * vv, axis=1)
+        hdd = np.sum(12 * dd**2 * vv**2 + 4 * dd**3 * u, axis=1)
+        psi = hdd + k1 * hd + k0 * h
+        worst = max(worst, psi[0] - psi.min())
+    assert 0.0 < worst <= bound
+    assert worst > 0.1 * bound  # the bound is not vacuous (a fall of ~6 is reached)
