@@ -29,7 +29,7 @@ ENV_IDS: dict[str, dict] = {
     "safe_envs/ActiveSuspension-v1": {"entry_point": "safe_envs.suspension:ActiveSuspensionEnv"},
     "safe_envs/ACCSwitching-v0": {"entry_point": "safe_envs.acc:ACCSwitchingEnv"},
     "safe_envs/ACCHighway-v0": {"entry_point": "safe_envs.acc:ACCHighwayEnv"},
-    "safe_envs/QuadrotorVIO-v0": {
+    "safe_envs/QuadrotorVIO-v1": {
         "entry_point": "safe_envs.quadrotor:QuadrotorVIOEnv",
         "vector_entry_point": "safe_envs.quadrotor.vector:QuadrotorVIOVectorEnv",  # natively batched
     },

@@ -4,7 +4,7 @@ Example::
 
     OMP_NUM_THREADS=1 python -m scripts.bench_vector --num-envs 1024 4096 --envs quadrotor acc
 
-For each env and ``N``: the batched env (:mod:`safe_envs.quadrotor.vector`, registered as QuadrotorVIO-v0's
+For each env and ``N``: the batched env (:mod:`safe_envs.quadrotor.vector`, registered as QuadrotorVIO-v1's
 ``vector_entry_point``; :mod:`safe_envs.acc.vector`) and ``gym.make_vec(..., vectorization_mode="sync")``
 (``N`` single envs), each bare and
 under :class:`shields.VectorCBFShield` (one batched QP solve per step for both), stepped with random
@@ -23,7 +23,7 @@ import safe_envs  # noqa: F401
 from safe_envs.evaluation.config import option, parse_config
 from shields import VectorCBFShield
 
-ENVS = {"quadrotor": "safe_envs/QuadrotorVIO-v0", "acc": "safe_envs/ACC-v1"}
+ENVS = {"quadrotor": "safe_envs/QuadrotorVIO-v1", "acc": "safe_envs/ACC-v1"}
 
 
 def make_batched(name: str, n: int) -> gym.vector.VectorEnv:

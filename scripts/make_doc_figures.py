@@ -36,7 +36,7 @@ FRAMES: tuple[tuple[str, int, str], ...] = (
     ("safe_envs/ACC-v1", 150, "acc.png"),
     ("safe_envs/TractorTrailerCourse-v1", 120, "tractor_trailer_course.png"),
     ("safe_envs/ActiveSuspension-v1", 120, "suspension.png"),
-    ("safe_envs/QuadrotorVIO-v0", 150, "quadrotor.png"),
+    ("safe_envs/QuadrotorVIO-v1", 150, "quadrotor.png"),
 )
 
 

@@ -16,7 +16,7 @@ definitions in :mod:`safe_envs.evaluation.policies` and ``docs/howto/evaluate_an
 ``tt-turn``               ``TractorTrailerTurn-v1`` (T Sec. 4.6.1)
 ``tt-clutter``            ``TractorTrailerClutter-v1`` (T Sec. 4.6.2)
 ``tt-course``             ``TractorTrailerCourse-v1``
-``quadrotor-ideal``       ``QuadrotorVIO-v0`` with ``ideal=True`` (true state, no wind, no delay or lag)
+``quadrotor-ideal``       ``QuadrotorVIO-v1`` with ``ideal=True`` (true state, no wind, no delay or lag)
 ========================= ==========================================================================
 
 ``--episodes N`` seeded episodes per env and policy (seeds ``first_seed … first_seed + N − 1``, the
@@ -92,7 +92,7 @@ ENVS: dict[str, EnvCase] = {
     "tt-turn": EnvCase("safe_envs/TractorTrailerTurn-v1", {}, True, 0.2),
     "tt-clutter": EnvCase("safe_envs/TractorTrailerClutter-v1", {}, True, 0.35),
     "tt-course": EnvCase("safe_envs/TractorTrailerCourse-v1", {}, True, 0.45),
-    "quadrotor-ideal": EnvCase("safe_envs/QuadrotorVIO-v0", {"ideal": True}, False, 0.35),
+    "quadrotor-ideal": EnvCase("safe_envs/QuadrotorVIO-v1", {"ideal": True}, False, 0.35),
 }
 """The env cases, by the name ``--envs`` takes."""
 

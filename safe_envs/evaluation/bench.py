@@ -6,7 +6,7 @@ Problems:
   from a shielded ``max``-policy episode so that the constraints are active;
 * ``suspension`` — ActiveSuspension-v1's safety model (1 input, two travel barriers of relative degree
   2; ``docs/envs/suspension.md``), states from shielded ``max``-policy episodes over the bump;
-* ``quadrotor`` — QuadrotorVIO-v0's safety model (2 inputs, the superellipse ECBF of relative degree 2, Q eq. 1;
+* ``quadrotor`` — QuadrotorVIO-v1's safety model (2 inputs, the superellipse ECBF of relative degree 2, Q eq. 1;
   ``docs/envs/quadrotor.md``), states from a shielded ``max``-policy flight;
 * ``ttr16`` — the multi-steering tractor-trailer's safety model of the thesis, 8 obstacles
   (:func:`safe_envs.tractor_trailer.ttr_safety_model`, T eq. 4.41 and 4.44; ``docs/envs/tractor_trailer.md``)
@@ -351,7 +351,7 @@ def run(cfg: BenchConfig | None = None) -> dict[str, Any]:
     Xa, Pa, Ua, acc_model = acc_states(max(steps, 1024))
     Xt, Pt, Ut = ttr16_states(max(steps, 1024), rng)
     Xs, Ps, Us, susp_model = env_states("safe_envs/ActiveSuspension-v1", max(steps, 1024))
-    Xq, Pq, Uq, quad_model = env_states("safe_envs/QuadrotorVIO-v0", max(steps, 1024))
+    Xq, Pq, Uq, quad_model = env_states("safe_envs/QuadrotorVIO-v1", max(steps, 1024))
     results: dict[str, Any] = {
         "single": [
             bench_problem("acc", acc_model, Xa, Pa, Ua, steps),

@@ -65,7 +65,7 @@ FUZZ_KWARGS: dict[str, dict[str, Any]] = {
     "safe_envs/ActiveSuspension-v1": {"duration_s": 0.5},
     "safe_envs/ACCSwitching-v0": {"duration_s": 2.0},
     "safe_envs/ACCHighway-v0": {"duration_s": 3.0, "vehicles_count": 10, "lanes_count": 2},
-    "safe_envs/QuadrotorVIO-v0": {"duration_s": 4.0},
+    "safe_envs/QuadrotorVIO-v1": {"duration_s": 4.0},
 }
 
 STATUSES = tuple(status.value for status in Status)  # the one status enum, in its order

@@ -1,4 +1,4 @@
-"""QuadrotorVIO-v0: a planar quadrotor passing a virtual obstacle on a visual-inertial-odometry estimate."""
+"""QuadrotorVIO-v1: a planar quadrotor passing a virtual obstacle on a visual-inertial-odometry estimate."""
 
 from __future__ import annotations
 
@@ -183,13 +183,13 @@ class QuadrotorVIOEnv(SafeEnv):
     with this plant's drag and wind, those never bring the vehicle within ``goal_radius`` of the goal.
 
     ## Version History
-    * v0 (0.1.0): initial version; since 0.2.0 registered with a ``vector_entry_point``: ``gym.make_vec(id, num_envs=N)`` without a
-      ``vectorization_mode`` now returns the natively batched
-      :class:`~safe_envs.quadrotor.vector.QuadrotorVIOVectorEnv` (same trajectories per seed; pass
-      ``vectorization_mode="sync"`` for a ``SyncVectorEnv`` of single envs).
     * v1 (0.2.0): with ``ideal=True`` the shield's model carries the sampled-data margin
       ``μ = 0.1`` on the ECBF condition (argument ``sampled_data_margin``); the default (VIO) mode
-      is unchanged.
+      is unchanged. Registered with a ``vector_entry_point``: ``gym.make_vec(id, num_envs=N)``
+      without a ``vectorization_mode`` returns the natively batched
+      :class:`~safe_envs.quadrotor.vector.QuadrotorVIOVectorEnv` (same trajectories per seed; pass
+      ``vectorization_mode="sync"`` for a ``SyncVectorEnv`` of single envs).
+    * v0 (0.1.0): initial version.
     """
 
     metadata = {"render_modes": RENDER_MODES, "render_fps": 50}

@@ -1,6 +1,6 @@
-"""QuadrotorVIO-v0's parameters: frozen, validated dataclasses, one per concern.
+"""QuadrotorVIO-v1's parameters: frozen, validated dataclasses, one per concern.
 
-Field names are the env's flat keyword arguments, so ``gym.make("safe_envs/QuadrotorVIO-v0",
+Field names are the env's flat keyword arguments, so ``gym.make("safe_envs/QuadrotorVIO-v1",
 wind_mean_kmh=8.0)`` and ``QuadrotorVIOEnv(params=QuadrotorVIOParams(wind=WindParams(wind_mean_kmh=8.0)))``
 build the same env (:meth:`QuadrotorVIOParams.with_flat`, :meth:`QuadrotorVIOParams.flat`). Values
 marked *proposed* are ours where Q (the field-test paper '"Provably Safe" in the Wild') is silent;
@@ -223,7 +223,7 @@ FLAT_PARAMS: dict[str, str] = {
 
 @dataclass(frozen=True)
 class QuadrotorVIOParams:
-    """Every physical and controller parameter of QuadrotorVIO-v0, grouped.
+    """Every physical and controller parameter of QuadrotorVIO-v1, grouped.
 
     Attributes:
         vehicle: attitude delay and lag, drag (:class:`QuadrotorParams`).

@@ -51,7 +51,7 @@ class MitigatedCBFShield(CBFShield):
     Example:
         >>> import gymnasium as gym, numpy as np, safe_envs
         >>> from shields import MitigatedCBFShield
-        >>> env = MitigatedCBFShield(gym.make("safe_envs/QuadrotorVIO-v0"), disturbance_observer=True)
+        >>> env = MitigatedCBFShield(gym.make("safe_envs/QuadrotorVIO-v1"), disturbance_observer=True)
         >>> _, info = env.reset(seed=0)
         >>> _, _, _, _, info = env.step(info["nominal_action"])
         >>> info["shield_status"], info["shield_dhat"].shape

@@ -131,7 +131,7 @@ def test_ppo_trains_on_a_shielded_vector_env():
 @pytest.mark.parametrize("shield", [False, True])
 def test_natively_batched_env_matches_monitors(shield):
     # bare: NEXT_STEP through reset_mask; shielded: SAME_STEP under the vector shield
-    quad = "safe_envs/QuadrotorVIO-v0"
+    quad = "safe_envs/QuadrotorVIO-v1"
     kw = {"duration_s": 0.3}  # 15 steps
     mode = SAME if shield else NEXT
     native = gym.make_vec(
@@ -164,7 +164,7 @@ def test_natively_batched_env_matches_monitors(shield):
 
 
 def test_make_sb3_vec_env_picks_the_batched_env_and_same_step():
-    env = make_sb3_vec_env("safe_envs/QuadrotorVIO-v0", 4, shield_kwargs={"margin": 0.1}, seed=5)
+    env = make_sb3_vec_env("safe_envs/QuadrotorVIO-v1", 4, shield_kwargs={"margin": 0.1}, seed=5)
     assert type(env.venv.unwrapped).__name__ == "QuadrotorVIOVectorEnv"
     assert env.mode == "same_step" and env.venv.margin == 0.1
     assert env.reset().shape == (4, 8)

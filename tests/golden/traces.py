@@ -114,14 +114,14 @@ CASES: tuple[Case, ...] = (
     ),
     Case("ttr_clutter_cbf", "safe_envs/TractorTrailerClutter-v1", shield="cbf", steps=30),
     Case("ttr_course_cbf", "safe_envs/TractorTrailerCourse-v1", {"n_obstacles": 4}, shield="cbf", steps=30),
-    Case("quadrotor", "safe_envs/QuadrotorVIO-v0", {"duration_s": 3.0}, steps=200),
-    Case("quadrotor_cbf", "safe_envs/QuadrotorVIO-v0", {"duration_s": 3.0}, shield="cbf", steps=200),
+    Case("quadrotor", "safe_envs/QuadrotorVIO-v1", {"duration_s": 3.0}, steps=200),
+    Case("quadrotor_cbf", "safe_envs/QuadrotorVIO-v1", {"duration_s": 3.0}, shield="cbf", steps=200),
     Case(
-        "quadrotor_ideal_cbf", "safe_envs/QuadrotorVIO-v0", {"duration_s": 3.0, "ideal": True}, shield="cbf"
+        "quadrotor_ideal_cbf", "safe_envs/QuadrotorVIO-v1", {"duration_s": 3.0, "ideal": True}, shield="cbf"
     ),
     Case(
         "quadrotor_mitigated",
-        "safe_envs/QuadrotorVIO-v0",
+        "safe_envs/QuadrotorVIO-v1",
         {"duration_s": 3.0},
         shield="mitigated",
         shield_kwargs={

@@ -231,7 +231,14 @@ def test_string_flags_are_not_truthy():
 
 @pytest.mark.parametrize(
     "old",
-    ["ACC", "ActiveSuspension", "TractorTrailerTurn", "TractorTrailerClutter", "TractorTrailerCourse"],
+    [
+        "ACC",
+        "ActiveSuspension",
+        "TractorTrailerTurn",
+        "TractorTrailerClutter",
+        "TractorTrailerCourse",
+        "QuadrotorVIO",
+    ],
 )
 def test_a_changed_env_bumped_its_version_and_the_old_id_says_which_to_use(old):
     """v0's shield models changed in 0.2.0 (the env docstrings' Version History): v0 is gone, and asking

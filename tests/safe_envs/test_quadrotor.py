@@ -1,4 +1,4 @@
-"""QuadrotorVIO-v0 (Q = '"Provably Safe" in the Wild'): ECBF rows in Q's appendix form, ideal plant,
+"""QuadrotorVIO-v1 (Q = '"Provably Safe" in the Wild'): ECBF rows in Q's appendix form, ideal plant,
 field effects, parameter dataclasses, time limit."""
 
 from __future__ import annotations
@@ -140,7 +140,7 @@ def test_field_effects_present_and_seeded():
 
 
 def test_gym_make_ideal_and_bad_arguments():
-    env = gym.make("safe_envs/QuadrotorVIO-v0", ideal=True)
+    env = gym.make("safe_envs/QuadrotorVIO-v1", ideal=True)
     assert env.unwrapped.delay_steps == 0 and env.unwrapped.drag == 0
     with pytest.raises(ValueError, match="trial"):
         QuadrotorVIOEnv(trial=16)
@@ -190,7 +190,7 @@ def test_unknown_kwargs_raise():
     with pytest.raises(TypeError):
         QuadrotorVIOEnv(wind_speed=3.0)
     with pytest.raises(TypeError):
-        gym.make("safe_envs/QuadrotorVIO-v0", max_episode_steps_typo=1)
+        gym.make("safe_envs/QuadrotorVIO-v1", max_episode_steps_typo=1)
     with pytest.raises(TypeError, match="allowed"):
         QuadrotorVIOParams().with_flat({"wind_speed": 3.0})
     with pytest.raises(TypeError, match="params"):
@@ -223,7 +223,7 @@ def test_non_finite_or_out_of_range_parameters_rejected(kwargs):
 
 def test_nan_obstacle_rejected_through_gym_make_and_dataclass():
     with pytest.raises(ValueError, match="obstacle"):
-        gym.make("safe_envs/QuadrotorVIO-v0", obstacle=(np.nan, 0.0))
+        gym.make("safe_envs/QuadrotorVIO-v1", obstacle=(np.nan, 0.0))
     with pytest.raises(ValueError, match="obstacle"):
         SafeSetParams(obstacle=(0.0, float("nan")))
     with pytest.raises(TypeError, match="drag"):
@@ -253,7 +253,7 @@ def test_params_round_trip_flat_kwargs_equal_dataclass():
         safe_set=SafeSetParams(obstacle=(1.0, -0.5), a1=1.2, ecbf_gains=(6.0, 8.0), buffer_m=0.3),
         nominal=NominalParams(nominal_u_max=0.8),
     )
-    a = gym.make("safe_envs/QuadrotorVIO-v0", duration_s=2.0, **flat).unwrapped
+    a = gym.make("safe_envs/QuadrotorVIO-v1", duration_s=2.0, **flat).unwrapped
     b = QuadrotorVIOEnv(duration_s=2.0, params=params)
     assert a.params == b.params == QuadrotorVIOParams().with_flat(flat)
     assert QuadrotorVIOParams().with_flat(a.params.flat()) == a.params
@@ -282,7 +282,7 @@ def test_ideal_switches_effects_off_in_params():
 
 def test_time_limit_is_duration_s_only():
     """No ``max_episode_steps`` in the registry: ``duration_s=50`` runs 2500 steps of 0.02 s."""
-    env = gym.make("safe_envs/QuadrotorVIO-v0", duration_s=50)
+    env = gym.make("safe_envs/QuadrotorVIO-v1", duration_s=50)
     assert env.spec.max_episode_steps is None
     _, info = env.reset(seed=0, options={"start": (5.0, 0.0), "goal": (500.0, 500.0)})  # unreachable
     zeros = np.zeros(2, np.float32)

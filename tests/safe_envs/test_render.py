@@ -25,7 +25,7 @@ FRAME_SIZES = {  # (height, width), as documented on each env's docs page
     "safe_envs/ActiveSuspension-v1": (400, 600),
     "safe_envs/ACCSwitching-v0": (200, 600),
     "safe_envs/ACCHighway-v0": (150, 600),
-    "safe_envs/QuadrotorVIO-v0": (600, 600),
+    "safe_envs/QuadrotorVIO-v1": (600, 600),
 }
 STEPS = 3
 

@@ -16,7 +16,7 @@ from safe_envs.acc.vector import ACCVectorEnv
 from safe_envs.quadrotor.vector import QuadrotorVIOVectorEnv
 from shields import VectorCBFShield, VectorRecordSafetyStatistics
 
-QUAD = "safe_envs/QuadrotorVIO-v0"
+QUAD = "safe_envs/QuadrotorVIO-v1"
 NEXT, SAME = gym.vector.AutoresetMode.NEXT_STEP, gym.vector.AutoresetMode.SAME_STEP
 N = 5
 # 1 s episodes; frequent jumps (the rare branch) and a large goal radius (terminations mid-episode)

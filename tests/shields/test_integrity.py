@@ -189,7 +189,7 @@ def test_full_throttle_with_nan_estimate_never_passes_as_optimal():
 
 def test_mitigated_shield_validates_and_keeps_its_state_clean():
     env = MitigatedCBFShield(
-        CorruptInfo(gym.make("safe_envs/QuadrotorVIO-v0", duration_s=1.0), "state_estimate", np.nan, start=3),
+        CorruptInfo(gym.make("safe_envs/QuadrotorVIO-v1", duration_s=1.0), "state_estimate", np.nan, start=3),
         disturbance_observer=True,
         on_invalid_state="fallback",
     )
@@ -201,7 +201,7 @@ def test_mitigated_shield_validates_and_keeps_its_state_clean():
     assert info["shield_status"] == "invalid_input"
     assert np.all(np.isfinite(env.mitigations.dhat)) and np.all(np.isfinite(env.mitigations.x_shield))
     with pytest.raises(InvalidStateError):
-        bad = MitigatedCBFShield(CorruptInfo(gym.make("safe_envs/QuadrotorVIO-v0"), "state_estimate", None))
+        bad = MitigatedCBFShield(CorruptInfo(gym.make("safe_envs/QuadrotorVIO-v1"), "state_estimate", None))
         bad.reset(seed=0)
         bad.step(np.zeros(2, dtype=np.float32))
 
