@@ -323,8 +323,10 @@ class QuadrotorVIOEnv(SafeEnv):
         return np.clip(u, self.action_space.low, self.action_space.high).astype(np.float32)
 
     # ------------------------------------------------------------------ template hooks
-    def _reset_state(self, options: dict[str, Any]) -> None:
-        """Start/goal from the options ``trial``, ``start`` + ``goal``, or a seeded pair; scripted jumps."""
+    def _reset_options(self, options: dict[str, Any]) -> tuple[np.ndarray | None, np.ndarray | None, Any]:
+        """``(start, goal, injected jumps)`` from the reset options (:data:`RESET_OPTIONS`); start and
+        goal are ``None`` when neither ``start`` + ``goal`` nor a ``trial`` is given (a seeded pair then;
+        shared by the batched env)."""
         options = dict(options)
         trial = options.pop("trial", self.trial)
         start = options.pop("start", None)
@@ -342,7 +344,12 @@ class QuadrotorVIOEnv(SafeEnv):
         elif trial is not None:
             s, g = TRIALS[_check_trial("reset option trial", trial)]
             start, goal = self.obstacle + np.array(s), self.obstacle + np.array(g)
-        else:
+        return start, goal, injected
+
+    def _reset_state(self, options: dict[str, Any]) -> None:
+        """Start/goal from the options ``trial``, ``start`` + ``goal``, or a seeded pair; scripted jumps."""
+        start, goal, injected = self._reset_options(options)
+        if start is None or goal is None:
             start, goal = self._random_pair()
         self._start_episode(start, goal)
         self._vio.reset(injected)

@@ -23,8 +23,8 @@ import numpy as np
 
 from safe_envs.core.vector import BatchedSafeEnv, Info
 from safe_envs.quadrotor.disturbances import KMH
-from safe_envs.quadrotor.env import RESET_OPTIONS, SUBSTEPS, QuadrotorVIOEnv, _check_trial
-from safe_envs.quadrotor.model import GRAVITY, TILT_MAX_DEG, TRIALS, advance_plant, random_pair
+from safe_envs.quadrotor.env import SUBSTEPS, QuadrotorVIOEnv
+from safe_envs.quadrotor.model import GRAVITY, TILT_MAX_DEG, advance_plant, random_pair
 
 __all__ = ["QuadrotorVIOVectorEnv", "signed_distance_superellipse_batch"]
 
@@ -102,23 +102,7 @@ class QuadrotorVIOVectorEnv(BatchedSafeEnv):
 
     # ------------------------------------------------------------------ reset
     def _reset_state(self, idx: np.ndarray, options: dict[str, Any]) -> None:
-        options = dict(options)
-        trial = options.pop("trial", self.trial)
-        start = options.pop("start", None)
-        goal = options.pop("goal", None)
-        inject = options.pop("inject_jumps", ())
-        if options:
-            raise ValueError(f"unknown reset options {sorted(options)}; allowed: {', '.join(RESET_OPTIONS)}")
-        injected = self.single._injected_jumps(inject)
-        if (start is None) != (goal is None):
-            raise ValueError("reset options 'start' and 'goal' must be given together")
-        if start is not None:
-            start, goal = np.asarray(start, float), np.asarray(goal, float)
-            if start.shape != (2,) or goal.shape != (2,) or not np.all(np.isfinite([*start, *goal])):
-                raise ValueError(f"start and goal must be finite (x, y) pairs, got {start!r}, {goal!r}")
-        elif trial is not None:
-            s, g = TRIALS[_check_trial("reset option trial", trial)]
-            start, goal = self.obstacle + np.array(s), self.obstacle + np.array(g)
+        start, goal, injected = self.single._reset_options(options)
         for i in idx:
             rng = self.rng(i)
             s_i, g_i = (start, goal) if start is not None else random_pair(rng, self.obstacle)
