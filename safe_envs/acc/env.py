@@ -10,7 +10,7 @@ from gymnasium import spaces
 from safe_envs.acc.control import CLF_RATE, clf_action
 from safe_envs.acc.model import acc_lead_model, acc_safety_model, ego_accel_bound, sampled_data_margin
 from safe_envs.acc.params import ACCParams
-from safe_envs.acc.plant import LEAD_ACCEL_RANGE, lead_acceleration_profile, plant_rhs
+from safe_envs.acc.plant import LEAD_ACCEL_RANGE, lead_acceleration, lead_acceleration_profile, plant_rhs
 from safe_envs.acc.render import draw_acc
 from safe_envs.core import (
     RENDER_MODES,
@@ -283,11 +283,8 @@ class ACCEnv(SafeEnv):
         s[1] = max(s[1], 0.0)
         s[3] = max(s[3], 0.0)
         self._x, self._v_lead = s[:3], float(s[3])
-        # the lead's acceleration over the period just simulated (clipped as the plant does; 0 once it stands)
-        lead_max = self._lead_accel_max(s)
-        if lead_max is not None:
-            a_lead = float(np.clip(a_lead, -lead_max, lead_max))
-        self._a_lead = 0.0 if (self._v_lead <= 0.0 and a_lead < 0.0) else a_lead
+        # the lead's acceleration over the period just simulated, by the plant's own rule
+        self._a_lead = float(lead_acceleration(self._v_lead, a_lead, self._lead_accel_max(s)))
 
     def _start_is_safe(self) -> bool:
         """Every reported barrier, and every barrier the shield defends, ``≥ 0`` at the current state."""
