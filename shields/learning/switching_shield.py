@@ -231,7 +231,7 @@ class SwitchingGPShield(gym.Wrapper):
 
         The hard rows give an interval ``[l, r]`` (projecting the box ends on it, relaxed to the least
         worst-row violation if empty); the objective ``w (u − u_req)² + ρ Σ max(0, −g_j(u))²`` over the
-        soft rows is convex in ``u``, minimised on ``[l, r]`` by bounded Brent (scipy).
+        soft rows is convex in ``u``, minimised on ``[l, r]`` by grid refinement (4 rounds of 65 points).
         """
         hard = [c for c in cons if not c.soft]
         status, l, r = Status.OPTIMAL, lo, hi
@@ -240,6 +240,7 @@ class SwitchingGPShield(gym.Wrapper):
             right = solve_cone_filter([hi], None, hard, [lo], [hi], margin=False)
             status, l, r = left.status, float(left.u[0]), float(right.u[0])
         soft = [c for c in cons if c.soft]
+        u = min(max(float(u_req[0]), l), r)  # no soft row to trade against (or a one-point interval)
         w = 1.0 if self.weights is None else float(np.asarray(self.weights, dtype=float).reshape(-1)[0])
         rho = self._solver.soft_penalty
         if soft and r > l:
@@ -248,7 +249,7 @@ class SwitchingGPShield(gym.Wrapper):
             B = np.array([c.beta for c in soft])
             ur = float(u_req[0])
             lo_, hi_ = l, r
-            best = min(max(ur, l), r)
+            best = u
             for _ in range(4):  # convex in u: grid refinement, exact to (r − l)/64⁴
                 grid = np.r_[np.linspace(lo_, hi_, 65), best]
                 sig = np.linalg.norm(Ls[:, 0, :, None] + Ls[:, 1, :, None] * grid, axis=1)

@@ -87,3 +87,19 @@ def test_short_switching_run_learns_the_ice_residual_and_has_no_violation():
     ub = np.array([1.0, -0.2])
     assert mean_ice[1] @ ub == pytest.approx(-dry.T_h * dv, rel=0.15)
     assert abs(mean_dry[1] @ ub) < 0.05
+
+
+def test_one_input_solve_without_soft_rows_projects_on_the_hard_interval():
+    """No soft row (or a one-point hard interval) leaves nothing to trade: the answer is the request
+    projected on the hard rows' interval (this path used to raise ``NameError``)."""
+    from types import SimpleNamespace
+
+    from shields.learning import SwitchingGPShield
+
+    stub = SimpleNamespace(weights=None, _solver=SimpleNamespace(soft_penalty=1e4))
+    # hard row 0.5 − u ≥ 0 (no uncertainty): the interval is [−1, 0.5]
+    hard = ConeConstraint(np.array([0.5, -1.0]), np.zeros((2, 1)), 2.326, "cbf")
+    for req, want in ((1.0, 0.5), (-0.25, -0.25)):
+        u, status, slack, soft_slack = SwitchingGPShield._solve_1d(stub, np.array([req]), [hard], -1.0, 1.0)
+        assert status is Status.OPTIMAL and u[0] == pytest.approx(want) and slack == 0.0
+        assert soft_slack.tolist() == [0.0]
