@@ -52,6 +52,20 @@ VIOLATION_TOL = 1e-9
 by the shield (``h → 0``) ends a few ulps below zero from rounding alone, which is not a violation."""
 
 
+def time_limit(duration_s: float, dt: float) -> tuple[float, float, int]:
+    """``(dt, duration_s, max_steps)``: the checked control period and episode length (s) and the number
+    of periods, the one time limit of the single and the batched envs."""
+    dt = check_positive("dt", dt)
+    duration_s = check_positive("duration_s", duration_s)
+    return dt, duration_s, round(duration_s / dt)
+
+
+def render_fps(dt: float) -> float:
+    """``1 / dt`` (an int when it is one, within 1e-9): frames play in real time."""
+    fps = 1.0 / dt
+    return round(fps) if abs(fps - round(fps)) < 1e-9 else fps
+
+
 def is_violation(h: np.ndarray) -> bool:
     """``True`` when any barrier value is below ``−VIOLATION_TOL`` or is not a number."""
     return not bool(np.all(h >= -VIOLATION_TOL))
@@ -90,15 +104,12 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
     # ------------------------------------------------------------------ set-up helpers
     def _set_time_limit(self, duration_s: float, dt: float) -> None:
         """Control period ``dt`` (s) and episode length ``duration_s`` (s) → ``max_steps`` periods."""
-        self.dt = check_positive("dt", dt)
-        self.duration_s = check_positive("duration_s", duration_s)
-        self.max_steps = round(self.duration_s / self.dt)
+        self.dt, self.duration_s, self.max_steps = time_limit(duration_s, dt)
         self._set_render_fps(self.dt)
 
     def _set_render_fps(self, dt: float) -> None:
         """``metadata["render_fps"] = 1 / dt`` (an int when it is one), so videos play in real time."""
-        fps = 1.0 / dt
-        self.metadata = {**self.metadata, "render_fps": round(fps) if abs(fps - round(fps)) < 1e-9 else fps}
+        self.metadata = {**self.metadata, "render_fps": render_fps(dt)}
 
     def _check_render_mode(self, render_mode: str | None) -> None:
         modes = self.metadata.get("render_modes", [])

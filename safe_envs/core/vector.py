@@ -48,8 +48,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector.utils import batch_space
 
-from safe_envs.core.env import VIOLATION_TOL, true_barriers
-from safe_envs.core.validation import check_positive
+from safe_envs.core.env import VIOLATION_TOL, render_fps, time_limit, true_barriers
 from shields import SafetyModel
 
 __all__ = ["BatchedSafeEnv", "batched_barriers"]
@@ -118,15 +117,8 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         self.observation_space = batch_space(observation_space, self.num_envs)
         self.action_space = batch_space(action_space, self.num_envs)
         self.safety_model = safety_model
-        self.dt = check_positive("dt", dt)
-        self.duration_s = check_positive("duration_s", duration_s)
-        self.max_steps = round(self.duration_s / self.dt)
-        fps = 1.0 / self.dt
-        self.metadata = {
-            **self.metadata,
-            "autoreset_mode": mode,
-            "render_fps": round(fps) if abs(fps - round(fps)) < 1e-9 else fps,
-        }
+        self.dt, self.duration_s, self.max_steps = time_limit(duration_s, dt)
+        self.metadata = {**self.metadata, "autoreset_mode": mode, "render_fps": render_fps(self.dt)}
         self.autoreset_mode = mode
         self.render_mode = None
         self.np_randoms: list[np.random.Generator | None] = [None] * self.num_envs
