@@ -47,9 +47,7 @@ class ACCVectorEnv(BatchedSafeEnv):
     has_bodies = True
 
     def __init__(self, num_envs: int = 1, autoreset_mode: Any = "NextStep", **kwargs: Any) -> None:
-        if kwargs.get("render_mode") is not None:
-            raise ValueError(f"ACCVectorEnv does not render, got render_mode={kwargs['render_mode']!r}")
-        one = ACCEnv(**kwargs)  # checks every argument; its settings are the batch's
+        one = self._single_env(ACCEnv, kwargs)
         if type(one) is not ACCEnv:  # pragma: no cover - the batched plant and controller are ACCEnv's
             raise TypeError(f"ACCVectorEnv batches ACCEnv itself, got {type(one).__name__}")
         self.single = one

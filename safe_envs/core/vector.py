@@ -40,7 +40,7 @@ vectorization_mode="vector_entry_point")``; docs/howto/add_env.md). Needs gymnas
 
 from __future__ import annotations
 
-from typing import Any, cast
+from typing import Any, TypeVar, cast
 
 import gymnasium as gym
 import numpy as np
@@ -52,6 +52,8 @@ from safe_envs.core.env import VIOLATION_TOL, render_fps, time_limit, true_barri
 from shields import SafetyModel
 
 __all__ = ["BatchedSafeEnv", "batched_barriers"]
+
+T = TypeVar("T")
 
 Info = dict[str, np.ndarray]
 
@@ -88,6 +90,15 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
     safety_model: SafetyModel
 
     # ------------------------------------------------------------------ set-up
+    def _single_env(self, env_cls: type[T], kwargs: dict[str, Any]) -> T:
+        """One ``env_cls(**kwargs)``: it checks every argument, and its settings are the batch's (a
+        batched env does not render: ``render_mode`` must be ``None``)."""
+        if kwargs.get("render_mode") is not None:
+            raise ValueError(
+                f"{type(self).__name__} does not render, got render_mode={kwargs['render_mode']!r}"
+            )
+        return env_cls(**kwargs)
+
     def _setup(
         self,
         num_envs: int,

@@ -58,11 +58,7 @@ class QuadrotorVIOVectorEnv(BatchedSafeEnv):
     has_bodies = True
 
     def __init__(self, num_envs: int = 1, autoreset_mode: Any = "NextStep", **kwargs: Any) -> None:
-        if kwargs.get("render_mode") is not None:
-            raise ValueError(
-                f"QuadrotorVIOVectorEnv does not render, got render_mode={kwargs['render_mode']!r}"
-            )
-        one = QuadrotorVIOEnv(**kwargs)  # checks every argument; its settings are the batch's
+        one = self._single_env(QuadrotorVIOEnv, kwargs)
         self.single = one
         self._setup(
             num_envs,
