@@ -29,6 +29,13 @@ __all__ = ["ACCEnv"]
 _MAX_START_DRAWS = 1000
 
 
+def tracking_reward(v: Any, action: Any, action_scale: float, params: ACCParams) -> Any:
+    """``1 − ((v − v_d)/v_d)² − 0.01 (u/u_max)²`` for speed ``v`` (m/s) and action ``action`` (``u =
+    action · action_scale`` N); floats or arrays (the batched env), element by element the same."""
+    a_frac = action * action_scale / params.u_max
+    return 1.0 - ((v - params.vd) / params.vd) ** 2 - 0.01 * a_frac**2
+
+
 class ACCEnv(SafeEnv):
     """Adaptive cruise control: follow a lead car without closing the safe headway.
 
@@ -331,9 +338,7 @@ class ACCEnv(SafeEnv):
         return bool(info["collision"] and self.terminate_on_collision)
 
     def _reward(self, action: np.ndarray, info: dict[str, Any]) -> float:
-        v = self._x[1]
-        a_frac = float(action[0]) * self.action_scale / self.params.u_max
-        return 1.0 - ((v - self.params.vd) / self.params.vd) ** 2 - 0.01 * a_frac**2
+        return float(tracking_reward(self._x[1], float(action[0]), self.action_scale, self.params))
 
     def _observation(self, estimate: np.ndarray) -> np.ndarray:
         return np.array([estimate[1], estimate[2], self._v_lead], dtype=np.float32)

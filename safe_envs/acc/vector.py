@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from safe_envs.acc.control import CLF_RATE, clf_action
-from safe_envs.acc.env import ACCEnv
+from safe_envs.acc.env import ACCEnv, tracking_reward
 from safe_envs.acc.plant import lead_acceleration, plant_rhs
 from safe_envs.core import rk4
 from safe_envs.core.vector import BatchedSafeEnv, Info, batched_barriers
@@ -156,9 +156,7 @@ class ACCVectorEnv(BatchedSafeEnv):
         return info["collision"] & self.single.terminate_on_collision
 
     def _reward(self, idx: np.ndarray, actions: np.ndarray, info: Info) -> np.ndarray:
-        v = self._x[idx, 1]
-        a_frac = actions[:, 0] * self.action_scale / self.params.u_max
-        return 1.0 - ((v - self.params.vd) / self.params.vd) ** 2 - 0.01 * a_frac**2
+        return tracking_reward(self._x[idx, 1], actions[:, 0], self.action_scale, self.params)
 
     def _observation(self, idx: np.ndarray, estimate: np.ndarray) -> np.ndarray:
         return np.stack([estimate[:, 1], estimate[:, 2], self._v_lead[idx]], axis=1)
