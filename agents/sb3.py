@@ -20,7 +20,8 @@ sub-env is reset **in the same step**, ``obs[i]`` is the new episode's first obs
   natively batched envs): a :class:`gymnasium.vector.VectorWrapper` between the adapter and such an env
   raises ``ValueError`` at construction unless it declares ``supports_reset_mask = True``, because a
   wrapper that keeps per-step state (the shield's last estimates, the statistics' running episode)
-  would see a partial reset as a whole one. Shielded stacks therefore use ``SAME_STEP``.
+  must treat a partial reset as one. :class:`shields.VectorCBFShield` and
+  :class:`shields.VectorRecordSafetyStatistics` do; :func:`make_sb3_vec_env` uses ``SAME_STEP``.
 
 ``info`` keys per sub-env: every key whose mask is set for that sub-env (nested dicts, such as
 ``final_info`` or the safety statistics, converted recursively), the ``shield_*`` keys of
@@ -106,7 +107,7 @@ def make_sb3_vec_env(
     """``SB3VecEnv(VectorCBFShield(gym.make_vec(env_id, num_envs)))`` with the right autoreset mode.
 
     The natively batched env when ``env_id`` registers a ``vector_entry_point`` (else a
-    ``SyncVectorEnv``), with ``autoreset_mode=SAME_STEP`` (the shield keeps per-step state, module
+    ``SyncVectorEnv``), with ``autoreset_mode=SAME_STEP`` (one reset per finished episode, module
     docstring); ``shield=False`` drops the shield. ``shield_kwargs`` go to
     :class:`shields.VectorCBFShield`, ``env_kwargs`` to the env; ``seed`` seeds the first reset.
     """

@@ -35,6 +35,45 @@ def _vector_name(env: gym.vector.VectorEnv) -> str:
     return f"{type(env.unwrapped).__name__}" + (f" of {spec.id}" if spec is not None else "")
 
 
+def reset_mask_of(options: dict[str, Any] | None, n: int) -> np.ndarray | None:
+    """The ``(n,)`` bool mask of a partial reset (``options["reset_mask"]``, Gymnasium 1.x), or ``None``
+    for a whole one; ``ValueError`` for a mask of another shape or dtype (the vector env would reject it
+    too, but a wrapper must not update its state from a malformed one first)."""
+    mask = (options or {}).get("reset_mask")
+    if mask is None:
+        return None
+    arr = np.asarray(mask)
+    if arr.dtype != np.bool_ or arr.shape != (n,):
+        raise ValueError(f"options['reset_mask'] must be a bool array of shape ({n},), got {mask!r}")
+    return arr
+
+
+def merge_partial_infos(old: dict[str, Any], new: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
+    """The infos after a partial reset: ``new``'s entries for the reset sub-envs (``mask``), ``old``'s
+    (the last step's) for the others. Keys whose arrays do not line up are taken from ``new``."""
+    merged = dict(old)
+    for key, value in new.items():
+        if key.startswith("_") and key[1:] in new:
+            continue
+        prev = old.get(key)
+        if (
+            isinstance(value, np.ndarray)
+            and isinstance(prev, np.ndarray)
+            and value.shape == prev.shape
+            and value.dtype == prev.dtype
+        ):
+            rows = np.asarray(new.get(f"_{key}", mask), dtype=bool) & mask
+            out = prev.copy()
+            out[rows] = value[rows]
+            merged[key] = out
+            merged[f"_{key}"] = np.asarray(old.get(f"_{key}", np.zeros_like(mask)), dtype=bool) | rows
+        else:
+            merged[key] = value
+            if f"_{key}" in new:
+                merged[f"_{key}"] = new[f"_{key}"]
+    return merged
+
+
 def _check_vector_action_path(env: gym.vector.VectorEnv, shield: str) -> None:
     layer: Any = env
     while layer is not env.unwrapped:
@@ -73,7 +112,14 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
     The shield must see the sub-envs' own action space: ``ValueError`` at construction if a
     ``SyncVectorEnv``'s first sub-env has an ``ActionWrapper`` or a changed action space between it and
     its base env, or a vector ``ActionWrapper`` sits between the shield and the vector env.
+
+    Partial resets (``reset(options={"reset_mask": mask})``, Gymnasium 1.x): the shield keeps the last
+    step's state estimates of the sub-envs not reset and takes the reset ones' from the reset info, so
+    the next step filters every sub-env at its own current state (``supports_reset_mask``).
     """
+
+    supports_reset_mask = True
+    """Partial resets keep the state estimates of the sub-envs that were not reset."""
 
     def __init__(
         self,
@@ -134,9 +180,13 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
         return self.filter_actions(actions)[0]
 
     def reset(self, *, seed=None, options=None):
+        mask = reset_mask_of(options, self.num_envs)
         obs, infos = self.env.reset(seed=seed, options=options)
         infos = stack_infos(infos)
-        self._infos = infos
+        if mask is None or self._infos is None or mask.all():
+            self._infos = infos
+        else:
+            self._infos = merge_partial_infos(self._infos, infos, mask)
         return obs, infos
 
     def step(self, actions: Any):
@@ -161,10 +211,17 @@ class VectorRecordSafetyStatistics(VectorWrapper, gym.utils.RecordConstructorArg
     vector ``RecordEpisodeStatistics``, the reset step that follows an episode's end starts the next
     episode's statistics (its barrier values count, its zero reward and length do not).
 
+    A partial reset (``reset(options={"reset_mask": mask})``) starts new episodes in the masked sub-envs;
+    their unfinished episodes are dropped without a summary (as a whole reset drops all of them), the
+    others go on (``supports_reset_mask``).
+
     Args:
         env: the (usually shielded) vector env, ``autoreset_mode=NEXT_STEP``.
         stats_key: the info key of the aggregates (default ``"safety"``; ``"episode"`` is Gymnasium's).
     """
+
+    supports_reset_mask = True
+    """A partial reset restarts the statistics of the masked sub-envs only."""
 
     def __init__(
         self, env: gym.vector.VectorEnv, *, stats_key: str = DEFAULT_STATS_KEY, **kwargs: Any
@@ -187,10 +244,14 @@ class VectorRecordSafetyStatistics(VectorWrapper, gym.utils.RecordConstructorArg
         self._prev_done = np.zeros(self.num_envs, dtype=bool)
 
     def reset(self, *, seed=None, options=None):
+        mask = reset_mask_of(options, self.num_envs)
         obs, infos = self.env.reset(seed=seed, options=options)
-        self.stats.start()
-        self._prev_done[:] = False
-        self.stats.observe_state(infos)
+        self.stats.start(mask)
+        if mask is None:
+            self._prev_done[:] = False
+        else:
+            self._prev_done[mask] = False
+        self.stats.observe_state(infos, mask)
         return obs, infos
 
     def step(self, actions: Any):

@@ -77,9 +77,15 @@ def test_shielded_same_step_vector_env_matches_shielded_monitors():
     _compare(adapter, _dummy(shield=True), atol=1e-5)  # batched vs single QP solves (tests/shields)
 
 
+def test_shielded_next_step_vector_env_matches_shielded_monitors():
+    # partial resets through the shield and the statistics (supports_reset_mask)
+    adapter = SB3VecEnv(VectorRecordSafetyStatistics(VectorCBFShield(_vec(NEXT))))
+    _compare(adapter, _dummy(shield=True), atol=1e-5)
+
+
 def test_stateful_wrapper_over_next_step_env_is_refused():
     with pytest.raises(ValueError, match="supports_reset_mask"):
-        SB3VecEnv(VectorRecordSafetyStatistics(VectorCBFShield(_vec(NEXT))))
+        SB3VecEnv(gym.wrappers.vector.RecordEpisodeStatistics(VectorCBFShield(_vec(NEXT))))
     with pytest.raises(ValueError, match="autoreset_mode"):
         SB3VecEnv(_vec(gym.vector.AutoresetMode.DISABLED))
     with pytest.raises(TypeError, match="VectorEnv"):
