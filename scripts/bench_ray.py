@@ -4,23 +4,20 @@ Example::
 
     OMP_NUM_THREADS=1 python -m scripts.bench_ray --seeds 100 --num-cpus 2
 
-Runs ``run_grid`` over ``envs × policies × shield × seeds`` once in this process and once as Ray tasks on a
-local instance of ``num_cpus`` CPUs, and prints both wall times (the Ray one without and with the start
-of the local instance), their ratio and whether the episode rows agree (all entries but the wall-clock
-``t`` and ``mean_solve_time_s``).
+Runs ``run_grid`` over ``envs × policies × shield off/on × seeds`` once in this process and once as Ray
+tasks on a local instance of ``num_cpus`` CPUs (:func:`safe_envs.evaluation.distributed.compare_backends`),
+and prints both wall times (the Ray one without and with the start of the local instance), their ratio
+and whether the episode rows agree (all entries but the wall-clock ``t`` and ``mean_solve_time_s``).
+``safe-envs-bench`` prints the same comparison as its last table.
 """
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import safe_envs  # noqa: F401
 from safe_envs.evaluation.config import option, parse_config
-from safe_envs.evaluation.distributed import import_ray
-from safe_envs.evaluation.runner import run_grid
-
-TIMING = ("t", "mean_solve_time_s")
+from safe_envs.evaluation.distributed import compare_backends
 
 
 @dataclass(frozen=True)
@@ -38,26 +35,15 @@ class BenchRayConfig:
 def main(argv: list[str] | None = None) -> None:
     cfg = parse_config(BenchRayConfig, argv, description=__doc__)
     seeds = range(cfg.seed0, cfg.seed0 + cfg.seeds)
-    grid = dict(envs=cfg.envs, policies=cfg.policies, shields=("off", "on"), seeds=seeds, progress=False)
-    t0 = time.perf_counter()
-    serial = run_grid(**grid)
-    t_serial = time.perf_counter() - t0
-    ray = import_ray()
-    t0 = time.perf_counter()
-    ray.init(num_cpus=cfg.num_cpus, include_dashboard=False, log_to_driver=False)
-    t_init = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    dist = run_grid(**grid, backend="ray", chunk_size=cfg.chunk_size)
-    t_ray = time.perf_counter() - t0
-    ray.shutdown()
-    same = [{k: v for k, v in r.items() if k not in TIMING} for r in serial.rows] == [
-        {k: v for k, v in r.items() if k not in TIMING} for r in dist.rows
-    ]
-    print(f"episodes: {len(serial.rows)} ({', '.join(cfg.envs)}; {', '.join(cfg.policies)}; shield off/on)")
-    print(f"serial: {t_serial:.2f} s")
-    print(f"ray ({cfg.num_cpus} CPUs): {t_ray:.2f} s, {t_ray + t_init:.2f} s with ray.init ({t_init:.2f} s)")
-    print(f"speed-up: {t_serial / t_ray:.2f}x ({t_serial / (t_ray + t_init):.2f}x with ray.init)")
-    print(f"identical rows: {same}")
+    r = compare_backends(cfg.envs, cfg.policies, seeds, num_cpus=cfg.num_cpus, chunk_size=cfg.chunk_size)
+    print(f"episodes: {r['episodes']} ({', '.join(cfg.envs)}; {', '.join(cfg.policies)}; shield off/on)")
+    print(f"serial: {r['serial_s']:.2f} s")
+    print(
+        f"ray ({cfg.num_cpus} CPUs): {r['ray_s']:.2f} s, {r['ray_s'] + r['ray_init_s']:.2f} s with ray.init "
+        f"({r['ray_init_s']:.2f} s)"
+    )
+    print(f"speed-up: {r['speedup']:.2f}x ({r['speedup_with_init']:.2f}x with ray.init)")
+    print(f"identical rows: {r['identical']}")
 
 
 if __name__ == "__main__":

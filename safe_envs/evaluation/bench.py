@@ -25,7 +25,15 @@ actions must agree within 1e-6.
 Also: the raw QP backends on the same problems (why ``daqp`` is the default), and the vector shield's
 cost per env at N = 1, 64, 1024.
 
-Run: ``safe-envs-bench`` (``--steps``, ``--quick``, ``--json PATH``). Needs the ``bench`` extra (cvxpy).
+Then (sections ``throughput`` and ``ray``, :mod:`safe_envs.evaluation.throughput`): the env throughput
+table — a single step bare and shielded next to Pendulum-v1, and env-steps/s of the ``SyncVectorEnv``
+and the natively batched env, bare and shielded — and the Ray speed-up of an evaluation grid of
+``4 × ray_seeds`` ACC-v1 episodes (policies nominal and max, shield off/on) on a local instance, with the
+check that its rows equal the serial ones (:func:`~safe_envs.evaluation.distributed.compare_backends`).
+
+Run: ``safe-envs-bench`` (``--sections``, ``--steps``, ``--quick``, ``--json PATH``; docs/howto/benchmarks.md).
+The shield section needs the ``bench`` extra (cvxpy), the Ray section the ``ray`` extra (skipped, with a
+note, without it).
 """
 
 from __future__ import annotations
@@ -39,6 +47,7 @@ import gymnasium as gym
 import numpy as np
 
 import safe_envs  # noqa: F401  (registers the envs)
+from safe_envs.evaluation import throughput
 from safe_envs.evaluation.config import option
 from safe_envs.evaluation.io import write_json
 from safe_envs.evaluation.summary import Column, format_table
@@ -301,17 +310,33 @@ def bench_vector(
     return out
 
 
+SECTIONS = ("shield", "throughput", "ray")
+
+
 @dataclass(frozen=True)
 class BenchConfig:
     """Settings of ``safe-envs-bench``."""
 
+    sections: tuple[str, ...] = option(SECTIONS, "what to run", choices=SECTIONS)
     steps: int = option(3000, "timed shield steps per problem")
-    quick: bool = option(False, "few steps (smoke test)")
+    envs: tuple[str, ...] = option(throughput.DEFAULT_ENVS, "env ids of the throughput table")
+    num_envs: tuple[int, ...] = option((1024, 4096), "batch sizes N of the vector throughput table")
+    step_repeats: int = option(5, "alternating repeats of the single-step timing (medians)")
+    ray_seeds: int = option(50, "episodes per cell of the Ray grid (4 cells: nominal/max × shield off/on)")
+    ray_cpus: int = option(2, "CPUs of the local Ray instance")
+    quick: bool = option(False, "few steps, N = 16, a 4-episode Ray grid (smoke test)")
     json: str | None = option(None, "write results to this JSON file")
 
     def __post_init__(self) -> None:
-        if self.steps < 1:
-            raise ValueError(f"steps must be >= 1, got {self.steps}")
+        for name in ("steps", "step_repeats", "ray_seeds", "ray_cpus"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+        bad = [s for s in self.sections if s not in SECTIONS]
+        if bad or not self.sections:
+            raise ValueError(f"sections must be a non-empty subset of {SECTIONS}, got {self.sections!r}")
+        if any(isinstance(n, bool) or not isinstance(n, int) or n < 1 for n in self.num_envs):
+            raise ValueError(f"num_envs must be ints >= 1, got {self.num_envs!r}")
 
 
 SINGLE_COLUMNS = (
@@ -344,8 +369,22 @@ VECTOR_COLUMNS = (
 
 
 def run(cfg: BenchConfig | None = None) -> dict[str, Any]:
-    """Run the benchmark, print the tables and return the results."""
+    """Run the benchmark's sections, print the tables and return the results."""
     cfg = cfg or BenchConfig()
+    results: dict[str, Any] = {}
+    if "shield" in cfg.sections:
+        results.update(run_shield(cfg))
+    if "throughput" in cfg.sections:
+        results["throughput"] = run_throughput(cfg)
+    if "ray" in cfg.sections:
+        results["ray"] = run_ray(cfg)
+    if cfg.json:
+        write_json(cfg.json, results, indent=2, default=float)
+    return results
+
+
+def run_shield(cfg: BenchConfig) -> dict[str, Any]:
+    """The shield step against the cvxpy reference, the QP backends, the vector shield per env."""
     steps = 60 if cfg.quick else cfg.steps
     rng = np.random.default_rng(0)
     Xa, Pa, Ua, acc_model = acc_states(max(steps, 1024))
@@ -379,6 +418,48 @@ def run(cfg: BenchConfig | None = None) -> dict[str, Any]:
     for r in results["vector"]:
         r["cheaper_than_single"] = single[r["problem"]] / r["median_us_per_env"]
     print(format_table(results["vector"], VECTOR_COLUMNS, header=False, indent="  "))
-    if cfg.json:
-        write_json(cfg.json, results, indent=2, default=float)
     return results
+
+
+def run_throughput(cfg: BenchConfig) -> dict[str, Any]:
+    """The single-step and vector throughput tables (:mod:`safe_envs.evaluation.throughput`)."""
+    single = throughput.single_step_table(
+        cfg.envs, steps=100 if cfg.quick else 2000, repeats=2 if cfg.quick else cfg.step_repeats
+    )
+    vector = throughput.vector_table(
+        cfg.envs,
+        (16,) if cfg.quick else cfg.num_envs,
+        steps=2 if cfg.quick else 30,
+        sync_steps=1 if cfg.quick else 5,
+        warmup=1 if cfg.quick else 2,
+    )
+    throughput.print_tables(single, vector)
+    return {"single": single, "vector": vector}
+
+
+def run_ray(cfg: BenchConfig) -> dict[str, Any] | None:
+    """Serial vs Ray wall time of an ACC-v1 grid; ``None`` (with a note) without the ``ray`` extra."""
+    from safe_envs.evaluation.distributed import compare_backends
+
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        print("\nRay: not installed, section skipped (pip install 'safe-envs[ray]')")
+        return None
+    seeds = range(100000, 100000 + (1 if cfg.quick else cfg.ray_seeds))
+    kwargs = {"safe_envs/ACC-v1": {"duration_s": 1.0}} if cfg.quick else None
+    r = compare_backends(
+        ["safe_envs/ACC-v1"],
+        ["nominal", "max"],
+        seeds,
+        num_cpus=cfg.ray_cpus,
+        env_kwargs=kwargs["safe_envs/ACC-v1"] if kwargs else None,
+    )
+    print(
+        f"\nRay evaluation backend, {r['episodes']} ACC-v1 episodes (nominal/max × shield off/on, seeds "
+        f"100000…), local instance of {r['num_cpus']} CPUs:\n"
+        f"  serial {r['serial_s']:.2f} s, ray {r['ray_s']:.2f} s (+ {r['ray_init_s']:.2f} s ray.init): "
+        f"speed-up {r['speedup']:.2f}x ({r['speedup_with_init']:.2f}x with the start); identical rows: "
+        f"{r['identical']}"
+    )
+    return r

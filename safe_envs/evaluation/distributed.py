@@ -9,8 +9,9 @@ and ``mean_solve_time_s`` differ.
 
 In a worker:
 
-* BLAS and OpenMP are pinned to one thread (``OMP_NUM_THREADS=1`` and friends in the task's
-  ``runtime_env``): one task per CPU, no oversubscription;
+* BLAS and OpenMP are pinned to one thread (``OMP_NUM_THREADS=1`` and friends: in the job's
+  ``runtime_env`` of a local instance started here, else in each task's): one task per CPU, no
+  oversubscription;
 * the task imports :mod:`safe_envs` (Gymnasium's registry is per process: a fresh worker knows no
   ``safe_envs/...`` id until the package registers them).
 
@@ -23,6 +24,7 @@ down again at the end. Needs the ``ray`` extra: ``pip install 'safe-envs[ray]'``
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 from collections.abc import Sequence
@@ -33,7 +35,7 @@ from tqdm.auto import tqdm
 
 from safe_envs.evaluation.runner import EpisodeResult, Run, run_episodes
 
-__all__ = ["THREAD_VARS", "chunk_runs", "import_ray", "run_grid_ray"]
+__all__ = ["THREAD_VARS", "chunk_runs", "compare_backends", "import_ray", "run_grid_ray"]
 
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 """Environment variables set to ``"1"`` in every worker (one BLAS/OpenMP thread per task)."""
@@ -88,15 +90,29 @@ def _init(ray: Any, address: str | None, num_cpus: int | None) -> bool:
     if address is None and not os.environ.get("RAY_ADDRESS"):
         root = str(Path(__file__).resolve().parents[2])  # the checkout holding safe_envs/
         path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH", "")) if p)
+        env_vars = {"PYTHONPATH": path, **dict.fromkeys(THREAD_VARS, "1")}
         ray.init(
             num_cpus=num_cpus,
             include_dashboard=False,
             log_to_driver=False,
-            runtime_env={"env_vars": {"PYTHONPATH": path}},
+            logging_level=logging.WARNING,
+            runtime_env={"env_vars": env_vars},
         )
         return True
     ray.init(address=address, log_to_driver=False)
     return False
+
+
+def _task_runtime_env(ray: Any) -> dict[str, Any]:
+    """The task option pinning BLAS to one thread, unless the job's runtime env already does: a task
+    ``runtime_env`` that differs from the job's makes Ray start dedicated workers for it (a process
+    start and a fresh import per worker), so a local instance started here sets the variables once,
+    for the whole job."""
+    job = ray.get_runtime_context().runtime_env or {}
+    env_vars = job.get("env_vars") or {}
+    if all(env_vars.get(k) == "1" for k in THREAD_VARS):
+        return {}
+    return {"runtime_env": {"env_vars": dict.fromkeys(THREAD_VARS, "1")}}
 
 
 def run_grid_ray(
@@ -126,7 +142,7 @@ def run_grid_ray(
             cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
             chunk_size = max(1, math.ceil(len(runs) / (TASKS_PER_CPU * cpus)))
         chunks = chunk_runs(runs, chunk_size)
-        task = ray.remote(num_cpus=1, runtime_env={"env_vars": dict.fromkeys(THREAD_VARS, "1")})(_run_chunk)
+        task = ray.remote(num_cpus=1, **_task_runtime_env(ray))(_run_chunk)
         keep = set(record)
         refs = [task.remote(c, solver, env_kwargs, [r for r in c if r in keep]) for c in chunks]
         sizes = {ref: len(c) for ref, c in zip(refs, chunks, strict=True)}
@@ -139,3 +155,61 @@ def run_grid_ray(
     finally:
         if started:
             ray.shutdown()
+
+
+TIMING_KEYS = ("t", "mean_solve_time_s")
+"""Episode-record entries that are wall-clock measurements (they differ between any two runs)."""
+
+
+def compare_backends(
+    envs: Sequence[str],
+    policies: Sequence[str],
+    seeds: Sequence[int],
+    *,
+    num_cpus: int = 2,
+    chunk_size: int | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Wall time of one grid (``envs × policies × shield off/on × seeds``) run serially in this process
+    and as Ray tasks on a local instance of ``num_cpus`` CPUs started here, and whether the episode
+    records agree (all entries but :data:`TIMING_KEYS`). Ray must not be initialised already.
+
+    Returns ``episodes``, ``serial_s``, ``ray_s`` (the grid alone), ``ray_init_s`` (starting the
+    instance), ``speedup`` (``serial_s / ray_s``), ``speedup_with_init`` and ``identical``.
+    """
+    import time
+
+    from safe_envs.evaluation.runner import run_grid
+
+    ray = import_ray()
+    if ray.is_initialized():
+        raise ValueError("compare_backends starts its own local Ray instance: call ray.shutdown() first")
+    grid: dict[str, Any] = dict(
+        envs=list(envs), policies=list(policies), shields=("off", "on"), seeds=list(seeds), progress=False
+    )
+    t0 = time.perf_counter()
+    serial = run_grid(**grid, env_kwargs=env_kwargs)
+    t_serial = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    _init(ray, None, num_cpus)
+    t_init = time.perf_counter() - t0
+    try:
+        t0 = time.perf_counter()
+        dist = run_grid(**grid, env_kwargs=env_kwargs, backend="ray", chunk_size=chunk_size)
+        t_ray = time.perf_counter() - t0
+    finally:
+        ray.shutdown()
+
+    def strip(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        return [{k: v for k, v in r.items() if k not in TIMING_KEYS} for r in rows]
+
+    return {
+        "episodes": len(serial.rows),
+        "num_cpus": num_cpus,
+        "serial_s": t_serial,
+        "ray_s": t_ray,
+        "ray_init_s": t_init,
+        "speedup": t_serial / t_ray,
+        "speedup_with_init": t_serial / (t_ray + t_init),
+        "identical": strip(serial.rows) == strip(dist.rows),
+    }

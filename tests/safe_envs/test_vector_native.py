@@ -246,22 +246,10 @@ def test_acc_plant_and_controller_rows_equal_the_single_state_calls():
 
 
 def test_bench_vector_script_runs(capsys):
-    from scripts.bench_vector import main
+    from scripts.bench_vector import batched_ids, main
 
-    main(
-        [
-            "--envs",
-            "quadrotor",
-            "acc",
-            "--num-envs",
-            "3",
-            "--steps",
-            "2",
-            "--sync-steps",
-            "1",
-            "--warmup",
-            "1",
-        ]
-    )
+    assert {QUAD, "safe_envs/ACC-v1"} <= set(batched_ids())
+    main(["--envs", QUAD, "safe_envs/ACC-v1", "--num-envs", "3", "--steps", "2", "--sync-steps", "1"])
     out = capsys.readouterr().out
-    assert out.count("x\n") == 4 and "quadrotor" in out and "acc" in out  # 2 envs × shield off/on
+    rows = [line for line in out.splitlines() if line.startswith(("QuadrotorVIO-v1", "ACC-v1"))]
+    assert len(rows) == 2 and all(line.count("x") == 2 for line in rows)  # two ratios (bare, shielded)

@@ -47,10 +47,22 @@ def test_bench_quick_agrees_with_reference(tmp_path, capsys):
         ("ttr16", 16),
         ("ttr26", 26),
     ]
-    assert "ttr16" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "ttr16" in out and "single env step" in out and "env-steps/s" in out
+    envs = [r["env"] for r in res["throughput"]["single"]]
+    assert envs == [e.removeprefix("safe_envs/") for e in bench.throughput.DEFAULT_ENVS]
+    for row in res["throughput"]["single"]:
+        assert row["bare_us"] > 0 and row["shielded_ratio"] == row["shielded_us"] / row["reference_us"]
+    vector = {r["env"]: r for r in res["throughput"]["vector"]}
+    assert vector["ACC-v1"]["native_shielded"] > 0 and vector["ACC-v1"]["N"] == 16
+    if res.get("ray") is not None:  # the ray extra is installed
+        assert res["ray"]["identical"] and res["ray"]["episodes"] == 4
+        assert "speed-up" in out
     assert bench.BenchConfig(quick=True).steps == 3000
     with pytest.raises(SystemExit):
         cli.bench_main(["--steps", "0"])
+    with pytest.raises(SystemExit):
+        cli.bench_main(["--num-envs", "0"])
 
 
 def test_console_entry_points_are_library_code_and_scripts_is_not_installed():

@@ -94,3 +94,18 @@ def test_tune_trial_reports_the_aggregates_of_its_margin():
     loose, tight = trial({**base, "margin": 0.0}), trial({**base, "margin": 0.5})
     assert loose.keys() == {"violation_rate", "intervention_rate", "min_h", "return"}
     assert tight["min_h"] > loose["min_h"]  # a margin keeps the state further inside the safe set
+
+
+def test_workers_run_with_one_blas_thread(ray_local):
+    from safe_envs.evaluation.distributed import THREAD_VARS, _task_runtime_env
+
+    opts = _task_runtime_env(ray_local)  # the fixture's job sets no thread variables: per-task ones
+    assert opts == {"runtime_env": {"env_vars": dict.fromkeys(THREAD_VARS, "1")}}
+
+    def env_vars():
+        import os
+
+        return {k: os.environ.get(k) for k in THREAD_VARS}
+
+    seen = ray_local.get(ray_local.remote(num_cpus=1, **opts)(env_vars).remote())
+    assert seen == dict.fromkeys(THREAD_VARS, "1")
