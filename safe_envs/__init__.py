@@ -26,7 +26,10 @@ ENV_IDS: dict[str, dict] = {
         "entry_point": "safe_envs.tractor_trailer:TractorTrailerEnv",
         "kwargs": {"scenario": "course"},
     },
-    "safe_envs/ActiveSuspension-v1": {"entry_point": "safe_envs.suspension:ActiveSuspensionEnv"},
+    "safe_envs/ActiveSuspension-v1": {
+        "entry_point": "safe_envs.suspension:ActiveSuspensionEnv",
+        "vector_entry_point": "safe_envs.suspension.vector:ActiveSuspensionVectorEnv",  # natively batched
+    },
     "safe_envs/ACCSwitching-v0": {"entry_point": "safe_envs.acc:ACCSwitchingEnv"},
     "safe_envs/ACCHighway-v0": {"entry_point": "safe_envs.acc:ACCHighwayEnv"},
     "safe_envs/QuadrotorVIO-v1": {

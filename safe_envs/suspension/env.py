@@ -16,10 +16,19 @@ from safe_envs.core import (
     check_positive,
     rk4,
 )
-from safe_envs.suspension.model import SuspensionParams, comfort_lqr_gain, suspension_safety_model
+from safe_envs.suspension.model import (
+    SuspensionParams,
+    comfort_lqr_gain,
+    nominal_force,
+    quarter_car_rhs,
+    ride_reward,
+    sprung_acceleration,
+    suspension_safety_model,
+    tyre_load_ratio,
+)
 from safe_envs.suspension.render import draw_quarter_car
 from safe_envs.suspension.road import ISO_CLASSES, CosineBump, ISO8608Road, Road
-from safe_envs.suspension.travel import BackupPredictor, row_margins, travel_safety_model
+from safe_envs.suspension.travel import BackupPredictor, backup_safety_params, travel_safety_model
 
 __all__ = ["ActiveSuspensionEnv"]
 
@@ -214,7 +223,7 @@ class ActiveSuspensionEnv(SafeEnv):
                 self._backup = BackupPredictor(self.params, self.dt, self.substeps, steps)
             except ValueError as err:
                 raise ValueError(f"backup_horizon={backup_horizon!r}: {err}") from None
-        self._backup_h = (self.params.z_max, self.params.z_max)
+        self._backup_h = np.full(2, self.params.z_max)
         self.lqr_gain = comfort_lqr_gain(self.params)
         bound = self.params.u_max / self.action_scale
         self.action_space = spaces.Box(-bound, bound, (1,), np.float32)
@@ -228,41 +237,31 @@ class ActiveSuspensionEnv(SafeEnv):
     # ------------------------------------------------------------------ dynamics
     def _rhs(self, x: np.ndarray, force: float, zr_dot: float) -> np.ndarray:
         """Plant ``ẋ`` (Description) under ``force`` (N) and road velocity ``zr_dot`` (m/s)."""
-        P = self.params
-        fs = P.k_s * x[0] + P.b_s * self.damper_scale * (x[1] - x[3])
-        return np.array(
-            [x[1] - x[3], (force - fs) / self._m_s, x[3] - zr_dot, (fs - P.k_t * x[2] - force) / P.m_u]
-        )
-
-    def _sprung_acceleration(self, force: float) -> float:
-        """``a_s = ẋ2`` (m/s²) of the current state under ``force`` (N)."""
-        P = self.params
-        x = self._x
-        fs = P.k_s * x[0] + P.b_s * self.damper_scale * (x[1] - x[3])
-        return float((force - fs) / self._m_s)
+        return quarter_car_rhs(x, force, zr_dot, self.params, self._m_s, self.damper_scale)
 
     def nominal_policy(self, estimate: np.ndarray) -> np.ndarray:
         """Nominal comfort controller on the state estimate, in action units, clipped to the action space."""
-        if self.controller == "passive":
-            u = 0.0
-        elif self.controller == "skyhook":
-            u = -self.skyhook_damping * float(estimate[1])
-        else:
-            u = -float(self.lqr_gain @ np.asarray(estimate, dtype=float))
+        u = nominal_force(estimate, self.controller, self.lqr_gain, self.skyhook_damping)
         a = np.clip(u / self.action_scale, self.action_space.low, self.action_space.high)
         return a.astype(np.float32).reshape(1)
+
+    def _sample_episode(self, rng: np.random.Generator) -> tuple[Road, float]:
+        """The episode's road and plant sprung mass (kg), drawn from ``rng`` in this order: the ISO road's
+        phases, then the load (``load_variation``)."""
+        road: Road
+        if self.road_kind == "iso":
+            road = ISO8608Road(self.road_class, rng, self.speed)
+        else:
+            road = CosineBump(self.bump_amplitude, self.bump_duration)
+        scale = self.sprung_mass_scale
+        if self.load_variation > 0:
+            scale *= rng.uniform(1.0 - self.load_variation, 1.0 + self.load_variation)
+        return road, self.params.m_s * scale
 
     # ------------------------------------------------------------------ template hooks
     def _reset_state(self, options: dict[str, Any]) -> None:
         super()._reset_state(options)
-        if self.road_kind == "iso":
-            self._road = ISO8608Road(self.road_class, self.np_random, self.speed)
-        else:
-            self._road = CosineBump(self.bump_amplitude, self.bump_duration)
-        scale = self.sprung_mass_scale
-        if self.load_variation > 0:
-            scale *= self.np_random.uniform(1.0 - self.load_variation, 1.0 + self.load_variation)
-        self._m_s = self.params.m_s * scale
+        self._road, self._m_s = self._sample_episode(self.np_random)
         self._x = np.zeros(4)
         self._sprung_acc = 0.0
         if self._backup is not None:
@@ -274,7 +273,7 @@ class ActiveSuspensionEnv(SafeEnv):
         self._x = rk4(
             lambda t, x: self._rhs(x, force, road(t)[1]), self._x, self.dt, self.substeps, self._t * self.dt
         )
-        self._sprung_acc = self._sprung_acceleration(force)
+        self._sprung_acc = sprung_acceleration(self._x, force, self.params, self._m_s, self.damper_scale)
 
     def _true_state(self) -> np.ndarray:
         return self._x
@@ -293,29 +292,30 @@ class ActiveSuspensionEnv(SafeEnv):
         """``safety_params = [ż_r, μ_ext, μ_cmp]``: previewed road velocity and the backup rows' margins."""
         if self._backup is None:
             return None
-        u_lo, u_hi, *h = self._backup.force_bounds(estimate, self._t, self.cbf_rate * self.dt)
-        self._backup_h = (h[0], h[1])
-        bound = float(self.action_space.high[0])
-        a_lo, a_hi = (float(np.clip(u / self.action_scale, -2.0 * bound, 2.0 * bound)) for u in (u_lo, u_hi))
-        mu = row_margins(estimate, (a_lo, a_hi), self.params, self.cbf_rate, self.action_scale)
-        return np.array([self._backup.road_velocity(self._t), mu[0], mu[1]])
-
-    def _tyre_load_ratio(self) -> float:
-        P = self.params
-        return float(P.k_t * self._x[2] / ((P.m_s + P.m_u) * P.g))
+        backup, k = self._backup, self._t
+        params, self._backup_h = backup_safety_params(
+            backup,
+            estimate,
+            backup.window(k),
+            backup.road_velocity(k),
+            self.cbf_rate,
+            self.action_scale,
+            float(self.action_space.high[0]),
+        )
+        return params
 
     def _extra_info(self, estimate: np.ndarray, h: np.ndarray) -> dict[str, Any]:
         extra = {} if self._backup is None else {"backup_h": np.array(self._backup_h)}
         return extra | {
             "travel": float(self._x[0]),
             "sprung_acc": self._sprung_acc,
-            "tyre_load_ratio": self._tyre_load_ratio(),
+            "tyre_load_ratio": float(tyre_load_ratio(self._x, self.params)),
             "road_height": float(self._road(self._t * self.dt)[0]),
             "sprung_mass": self._m_s,
         }
 
     def _reward(self, action: np.ndarray, info: dict[str, Any]) -> float:
-        return -((self._sprung_acc / self.params.g) ** 2) - info["tyre_load_ratio"] ** 2
+        return float(ride_reward(self._sprung_acc, info["tyre_load_ratio"], self.params))
 
     def _observation(self, estimate: np.ndarray) -> np.ndarray:
         return estimate

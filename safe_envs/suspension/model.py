@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
@@ -21,7 +22,16 @@ import scipy.linalg as sla
 from safe_envs.core import check_positive
 from shields import Barrier, ControlAffineModel, SafetyModel
 
-__all__ = ["SuspensionParams", "comfort_lqr_gain", "suspension_safety_model"]
+__all__ = [
+    "SuspensionParams",
+    "comfort_lqr_gain",
+    "nominal_force",
+    "quarter_car_rhs",
+    "ride_reward",
+    "sprung_acceleration",
+    "suspension_safety_model",
+    "tyre_load_ratio",
+]
 
 
 @dataclass(frozen=True)
@@ -66,6 +76,68 @@ def _matrices(P: SuspensionParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     B = np.array([[0.0], [1.0 / P.m_s], [0.0], [-1.0 / P.m_u]])
     E = np.array([[0.0], [0.0], [-1.0], [0.0]])
     return A, B, E
+
+
+def _strut_force(x: Any, params: SuspensionParams, damper_scale: float) -> Any:
+    """Spring and damper force ``k_s x1 + b_s (x2 − x4)`` (N) between the masses (damper ``× damper_scale``)."""
+    P = params
+    return P.k_s * x[0] + P.b_s * damper_scale * (x[1] - x[3])
+
+
+def quarter_car_rhs(
+    x: np.ndarray, force: Any, zr_dot: Any, params: SuspensionParams, m_s: Any, damper_scale: float = 1.0
+) -> np.ndarray:
+    """``ẋ`` of the quarter car (T ch. 5; equations in :class:`~safe_envs.suspension.ActiveSuspensionEnv`).
+
+    Args:
+        x: state ``[z_s − z_u, ż_s, z_u − z_r, ż_u]`` (m, m/s, m, m/s), ``(4,)`` or ``(4, N)`` for ``N``
+            cars (one column each).
+        force: actuator force, N (a float or ``(N,)``), held over the period.
+        zr_dot: road velocity under the wheel, m/s (a float or ``(N,)``).
+        params: the constants; the plant's sprung mass ``m_s`` (kg, a float or ``(N,)``) and damper
+            scale replace the nominal ones (load and damper mismatch).
+
+    Returns:
+        ``ẋ`` in the shape of ``x``; a column equals the single-state call on that column exactly.
+    """
+    P = params
+    fs = _strut_force(x, P, damper_scale)
+    return np.array([x[1] - x[3], (force - fs) / m_s, x[3] - zr_dot, (fs - P.k_t * x[2] - force) / P.m_u])
+
+
+def sprung_acceleration(
+    x: np.ndarray, force: Any, params: SuspensionParams, m_s: Any, damper_scale: float = 1.0
+) -> Any:
+    """``a_s = ẋ2`` (m/s²) of :func:`quarter_car_rhs` at ``x`` (``(4,)``: a float; ``(4, N)``: ``(N,)``)."""
+    a = (force - _strut_force(x, params, damper_scale)) / m_s
+    return float(a) if np.ndim(a) == 0 else a
+
+
+def tyre_load_ratio(x: np.ndarray, params: SuspensionParams) -> Any:
+    """Dynamic tyre load relative to the static load, ``k_t x3 / ((m_s + m_u) g)``, at ``x`` (``(4,)`` or
+    ``(4, N)``)."""
+    P = params
+    return P.k_t * x[2] / ((P.m_s + P.m_u) * P.g)
+
+
+def ride_reward(sprung_acc: Any, tyre_ratio: Any, params: SuspensionParams) -> Any:
+    """``−(a_s/g)² − r_t²``: ride comfort (sprung acceleration ``a_s``, m/s²) and road holding (the
+    dynamic tyre load ratio ``r_t``, :func:`tyre_load_ratio`); floats or arrays element by element."""
+    return -((sprung_acc / params.g) ** 2) - tyre_ratio**2
+
+
+def nominal_force(estimate: np.ndarray, controller: str, lqr_gain: np.ndarray, skyhook_damping: float) -> Any:
+    """Force (N) of the nominal comfort controller at ``estimate`` (``(4,)``: a float; ``(4, N)``:
+    ``(N,)``): ``"lqr"`` ``u = −K x`` (:func:`comfort_lqr_gain`), ``"skyhook"`` ``u = −c_sky ż_s``,
+    ``"passive"`` ``u = 0``."""
+    x = np.asarray(estimate, dtype=float)
+    if controller == "passive":
+        u = np.zeros(x.shape[1:])
+    elif controller == "skyhook":
+        u = -skyhook_damping * x[1]
+    else:
+        u = -(lqr_gain @ x)
+    return float(u) if np.ndim(u) == 0 else u
 
 
 @lru_cache(maxsize=16)

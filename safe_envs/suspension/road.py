@@ -6,7 +6,8 @@ at time ``t`` (s). Both roads and their parameters are described in docs/envs/su
 
 from __future__ import annotations
 
-from typing import Protocol
+import copy
+from typing import Any, Protocol, overload
 
 import numpy as np
 
@@ -44,13 +45,23 @@ class CosineBump:
         self.duration = check_positive("duration", duration)
         self.t0 = check_nonnegative("t0", t0)
 
-    def __call__(self, t: float) -> tuple[float, float]:
-        """Road height (m) and road velocity (m/s) at time ``t``."""
-        tau = t - self.t0
-        if tau < 0.0 or tau > self.duration:
-            return 0.0, 0.0
+    @overload
+    def __call__(self, t: float) -> tuple[float, float]: ...
+    @overload
+    def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+    def __call__(self, t: float | np.ndarray) -> tuple[Any, Any]:
+        """Road height (m) and road velocity (m/s) at time ``t`` (s); an array of times gives arrays."""
+        if np.ndim(t) == 0:
+            tau = t - self.t0
+            if tau < 0.0 or tau > self.duration:
+                return 0.0, 0.0
+            w = 2.0 * np.pi / self.duration
+            return 0.5 * self.amplitude * (1.0 - np.cos(w * tau)), 0.5 * self.amplitude * w * np.sin(w * tau)
+        times = np.asarray(t, dtype=float)
+        tau = times - self.t0
         w = 2.0 * np.pi / self.duration
-        return 0.5 * self.amplitude * (1.0 - np.cos(w * tau)), 0.5 * self.amplitude * w * np.sin(w * tau)
+        inside = (tau >= 0.0) & (tau <= self.duration)
+        return np.where(inside, 0.5 * self.amplitude * (1.0 - np.cos(w * tau)), 0.0), self.velocities(times)
 
     def velocities(self, t: np.ndarray) -> np.ndarray:
         """Road velocities (m/s) at the times ``t`` (s), as :meth:`__call__` gives them."""
@@ -96,19 +107,48 @@ class ISO8608Road:
         self.phase = rng.uniform(0.0, 2.0 * np.pi, n_waves)
         self.fade_in = check_nonnegative("fade_in", fade_in)
 
-    def __call__(self, t: float) -> tuple[float, float]:
-        """Road height (m) and road velocity (m/s) at time ``t``."""
-        arg = self.omega * t + self.phase
-        z = float(self.amp @ np.cos(arg))
-        zd = float(-(self.amp * self.omega) @ np.sin(arg))
-        if self.fade_in > 0.0 and t < self.fade_in:
+    def with_phase(self, phase: np.ndarray) -> ISO8608Road:
+        """This road's class, speed and fade-in with other phases (rad): ``(n_waves,)`` is one road,
+        ``(B, n_waves)`` ``B`` roads evaluated together, whose :meth:`__call__` and :meth:`velocities`
+        then take one time per road (``(B,)`` s; the batched env)."""
+        phase = np.asarray(phase, dtype=float)
+        if phase.ndim not in (1, 2) or phase.shape[-1] != self.phase.shape[-1]:
+            raise ValueError(
+                f"phase must have shape ({self.phase.shape[-1]},) or (B, {self.phase.shape[-1]}), got {phase.shape}"
+            )
+        road = copy.copy(self)
+        road.phase = phase
+        return road
+
+    @overload
+    def __call__(self, t: float) -> tuple[float, float]: ...
+    @overload
+    def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+    def __call__(self, t: float | np.ndarray) -> tuple[Any, Any]:
+        """Road height (m) and road velocity (m/s) at time ``t`` (s); an array of times gives arrays
+        (one time per road for a batch of roads, :meth:`with_phase`)."""
+        if np.ndim(t) == 0 and self.phase.ndim == 1:
+            arg = self.omega * t + self.phase
+            z = float(self.amp @ np.cos(arg))
+            zd = float(-(self.amp * self.omega) @ np.sin(arg))
+            if self.fade_in > 0.0 and t < self.fade_in:
+                s = t / self.fade_in
+                w, wd = s * s * (3.0 - 2.0 * s), 6.0 * s * (1.0 - s) / self.fade_in
+                return w * z, w * zd + wd * z
+            return z, zd
+        t = np.asarray(t, dtype=float)
+        arg = np.multiply.outer(t, self.omega) + self.phase
+        za, zda = np.cos(arg) @ self.amp, np.sin(arg) @ -(self.amp * self.omega)
+        if self.fade_in > 0.0:
+            ramp = t < self.fade_in
             s = t / self.fade_in
             w, wd = s * s * (3.0 - 2.0 * s), 6.0 * s * (1.0 - s) / self.fade_in
-            return w * z, w * zd + wd * z
-        return z, zd
+            za, zda = np.where(ramp, w * za, za), np.where(ramp, w * zda + wd * za, zda)
+        return za, zda
 
     def velocities(self, t: np.ndarray) -> np.ndarray:
-        """Road velocities (m/s) at the times ``t`` (s), faded in as in :meth:`__call__`."""
+        """Road velocities (m/s) at the times ``t`` (s), faded in as in :meth:`__call__` (a batch of
+        roads, :meth:`with_phase`: one time per road)."""
         t = np.asarray(t, dtype=float)
         arg = np.multiply.outer(t, self.omega) + self.phase
         zd = np.sin(arg) @ -(self.amp * self.omega)

@@ -55,7 +55,7 @@ from safe_envs.suspension.model import SuspensionParams, _matrices
 from safe_envs.suspension.road import Road
 from shields import Barrier, ControlAffineModel, SafetyModel
 
-__all__ = ["CARRIER_TIME", "BackupPredictor", "row_margins", "travel_safety_model"]
+__all__ = ["CARRIER_TIME", "BackupPredictor", "backup_safety_params", "row_margins", "travel_safety_model"]
 
 CARRIER_TIME = 0.02
 """``τ`` of the carrier barriers, s: ``L_g h = ∓τ κ u_max = ∓1`` per normalised action at the defaults."""
@@ -168,8 +168,9 @@ class BackupPredictor:
                 "so the one-step condition is not a single force bound; shorten the horizon"
             )
 
-    def preview(self, road: Road, steps: int) -> None:
-        """Road contributions ``ρ_k`` of the periods ``0 … steps + N`` (the preview of the whole ride)."""
+    def preview_terms(self, road: Road, steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """Road contributions ``ρ_k`` ``(steps + N + 2, 4)`` of the periods ``0 … steps + N + 1`` and the
+        road velocities (m/s) at their starts: the preview of a whole ride over ``road``."""
         d = self.dt / self.substeps
         K = steps + self.n + 2
         t = np.arange(K)[:, None] * self.dt + np.arange(self.substeps)[None, :] * d
@@ -183,12 +184,23 @@ class BackupPredictor:
             k3 = (X + 0.5 * d * k2) @ A.T + bm
             k4 = (X + d * k3) @ A.T + b1
             X = X + (d / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        self._rho = X
-        self._zr_dot = v0[:, 0]
+        return X, v0[:, 0]
+
+    def preview(self, road: Road, steps: int) -> None:
+        """Hold :meth:`preview_terms` of ``road`` for :meth:`force_bounds` and :meth:`road_velocity`."""
+        self._rho, self._zr_dot = self.preview_terms(road, steps)
 
     def road_velocity(self, k: int) -> float:
         """The previewed road velocity at ``t_k`` (m/s)."""
         return float(self._zr_dot[k])
+
+    def window(self, k: int) -> np.ndarray:
+        """The road contributions ``ρ_k … ρ_{k+N}`` ``(N + 1, 4)`` that :meth:`bounds` reads at step ``k``."""
+        return self._rho[k : k + self.n + 1]
+
+    def _flat(self, rho: np.ndarray) -> np.ndarray:
+        """``N`` consecutive ``ρ`` rows as :attr:`_L`'s operand: ``(4N,)``, or ``(4N, B)`` for a batch."""
+        return rho.reshape(-1) if rho.ndim == 2 else rho.reshape(rho.shape[0], -1).T
 
     def _road(self, k: int) -> np.ndarray:
         """Road contribution to ``x1(t_k + jΔ)`` from the zero state, ``j = 0 … N``."""
@@ -198,43 +210,92 @@ class BackupPredictor:
         """Predicted travel ``x1(t_k + jΔ)``, ``j = 0 … N``, from ``x`` under the held ``force`` (N)."""
         return self._C @ x + self._held * force + self._road(k)
 
+    def _barriers(self, x: np.ndarray, road: np.ndarray) -> tuple[Any, Any]:
+        col = (slice(None),) + (None,) * (x.ndim - 1)  # per-j vectors against (N + 1, B) columns
+        free = self._C @ x + road
+        held = (self._held * self.params.u_max)[col]
+        z = self.params.z_max
+        return (z - free + held).min(axis=0), (z + free + held).min(axis=0)
+
     def barriers(self, x: np.ndarray, k: int) -> tuple[float, float]:
         """``(h_ext, h_cmp)`` of the backup set at ``x`` at step ``k`` (m)."""
-        free = self._C @ x + self._road(k)
-        held = self._held * self.params.u_max
-        z = self.params.z_max
-        return float((z - free + held).min()), float((z + free + held).min())
+        h_ext, h_cmp = self._barriers(x, self._road(k))
+        return float(h_ext), float(h_cmp)
+
+    def bounds(self, x: np.ndarray, rho: np.ndarray, gamma: float) -> tuple[Any, Any, Any, Any]:
+        """``(u_lo, u_hi, h_ext, h_cmp)``: the forces (N) whose next state keeps ``h ≥ (1 − γ) h(x)``.
+
+        ``x``: the state ``(4,)`` with ``rho`` = :meth:`window` of its step (floats out), or ``B`` states
+        ``(4, B)`` (one column each) with their windows ``(B, N + 1, 4)`` (``(B,)`` arrays out; a column
+        equals the single-state call up to the rounding of a matrix product).
+        """
+        n = self.n
+        h_ext, h_cmp = self._barriers(x, self._L @ self._flat(rho[..., :n, :]))
+        col = (slice(None),) + (None,) * (x.ndim - 1)
+        z, held = self.params.z_max, (self._held * self.params.u_max)[col]
+        slope = self._slope[col]
+        rho_k = rho[..., 0, :].T  # x1 predictions from x_{k+1} with u_k = 0:
+        free = self._C @ (self.M @ x + rho_k) + self._L @ self._flat(rho[..., 1:, :])
+        hi = (z - (1.0 - gamma) * h_ext - (free - held)) / slope
+        lo = (-z + (1.0 - gamma) * h_cmp - (free + held)) / slope
+        return lo.max(axis=0), hi.min(axis=0), h_ext, h_cmp
 
     def force_bounds(self, x: np.ndarray, k: int, gamma: float) -> tuple[float, float, float, float]:
-        """``(u_lo, u_hi, h_ext, h_cmp)``: the forces (N) whose next state keeps ``h ≥ (1 − γ) h(x)``."""
-        h_ext, h_cmp = self.barriers(x, k)
-        z, held = self.params.z_max, self._held * self.params.u_max
-        free = self._C @ (self.M @ x + self._rho[k]) + self._road(k + 1)  # x1 predictions with u_k = 0
-        hi = (z - (1.0 - gamma) * h_ext - (free - held)) / self._slope
-        lo = (-z + (1.0 - gamma) * h_cmp - (free + held)) / self._slope
-        return float(lo.max()), float(hi.min()), h_ext, h_cmp
+        """:meth:`bounds` at ``x`` at step ``k`` of the held preview (floats)."""
+        u_lo, u_hi, h_ext, h_cmp = self.bounds(x, self.window(k), gamma)
+        return float(u_lo), float(u_hi), float(h_ext), float(h_cmp)
+
+
+def backup_safety_params(
+    predictor: BackupPredictor,
+    x: np.ndarray,
+    rho: np.ndarray,
+    zr_dot: Any,
+    cbf_rate: float,
+    action_scale: float,
+    action_bound: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(safety_params, backup_h)`` of :func:`travel_safety_model` at the estimate ``x``.
+
+    ``safety_params = [ż_r, μ_ext, μ_cmp]`` (m/s): the previewed road velocity ``zr_dot`` and the row
+    margins (:func:`row_margins`) that make the rows admit exactly the forces of
+    :meth:`BackupPredictor.bounds` (``γ = cbf_rate · dt``), as actions clipped to ``±2 action_bound``;
+    ``backup_h = [h_ext, h_cmp]`` (m). ``x (4,)`` with its window ``rho`` gives ``(3,)`` and ``(2,)``;
+    ``x (4, B)`` with ``rho (B, N + 1, 4)`` and ``zr_dot (B,)`` gives ``(B, 3)`` and ``(B, 2)``.
+    """
+    u_lo, u_hi, h_ext, h_cmp = predictor.bounds(x, rho, cbf_rate * predictor.dt)
+    if x.ndim == 1:
+        u_lo, u_hi, h_ext, h_cmp = float(u_lo), float(u_hi), float(h_ext), float(h_cmp)
+    a_lo, a_hi = (np.clip(u / action_scale, -2.0 * action_bound, 2.0 * action_bound) for u in (u_lo, u_hi))
+    mu = row_margins(x, (a_lo, a_hi), predictor.params, cbf_rate, action_scale)
+    if x.ndim == 1:
+        return np.array([zr_dot, mu[0], mu[1]]), np.array([h_ext, h_cmp])
+    return np.column_stack([zr_dot, mu[0], mu[1]]), np.column_stack([h_ext, h_cmp])
 
 
 def row_margins(
     x: np.ndarray,
-    action_bounds: tuple[float, float],
+    action_bounds: tuple[Any, Any],
     params: SuspensionParams,
     cbf_rate: float,
     action_scale: float,
-) -> tuple[float, float]:
+) -> tuple[Any, Any]:
     """``(μ_ext, μ_cmp)`` (m/s) that make the carrier rows of :func:`travel_safety_model` admit exactly
     ``a_lo ≤ a ≤ a_hi`` (``action_bounds``, action units).
 
     ``extension`` ``h = z_max − x1 − τ v`` (``v = ẋ1``): ``ḣ = −v − τ (d + κ s a)`` with ``s =
     action_scale``, so ``ḣ ≥ −α h + μ`` reads ``a ≤ (−v − τ d + α h − μ)/(τ κ s)`` and ``μ_ext = −v − τ d
-    + α h − τ κ s a_hi``; ``compression`` mirrored, ``μ_cmp = v + τ d + α h + τ κ s a_lo``.
+    + α h − τ κ s a_hi``; ``compression`` mirrored, ``μ_cmp = v + τ d + α h + τ κ s a_lo``. ``x (4,)``
+    gives floats; ``x (4, B)`` (one state per column) with ``(B,)`` bounds gives ``(B,)`` arrays.
     """
     P = params
     kappa = 1.0 / P.m_s + 1.0 / P.m_u
-    x1, v, x3 = float(x[0]), float(x[1] - x[3]), float(x[2])
+    x1, v, x3 = x[0], x[1] - x[3], x[2]
     d = -kappa * (P.k_s * x1 + P.b_s * v) + P.k_t / P.m_u * x3
     tau, alpha, gain = CARRIER_TIME, float(cbf_rate), CARRIER_TIME * kappa * float(action_scale)
     h_ext, h_cmp = P.z_max - x1 - tau * v, P.z_max + x1 + tau * v
     mu_ext = -v - tau * d + alpha * h_ext - gain * action_bounds[1]
     mu_cmp = v + tau * d + alpha * h_cmp + gain * action_bounds[0]
+    if np.ndim(mu_ext) == 0:
+        return float(mu_ext), float(mu_cmp)
     return mu_ext, mu_cmp
