@@ -30,7 +30,10 @@ ENV_IDS: dict[str, dict] = {
         "entry_point": "safe_envs.suspension:ActiveSuspensionEnv",
         "vector_entry_point": "safe_envs.suspension.vector:ActiveSuspensionVectorEnv",  # natively batched
     },
-    "safe_envs/ACCSwitching-v0": {"entry_point": "safe_envs.acc:ACCSwitchingEnv"},
+    "safe_envs/ACCSwitching-v0": {
+        "entry_point": "safe_envs.acc:ACCSwitchingEnv",
+        "vector_entry_point": "safe_envs.acc.switching_vector:ACCSwitchingVectorEnv",  # natively batched
+    },
     "safe_envs/ACCHighway-v0": {"entry_point": "safe_envs.acc:ACCHighwayEnv"},
     "safe_envs/QuadrotorVIO-v1": {
         "entry_point": "safe_envs.quadrotor:QuadrotorVIOEnv",

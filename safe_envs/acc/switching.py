@@ -15,9 +15,18 @@ from gymnasium import spaces
 from safe_envs.acc.env import ACCEnv
 from safe_envs.acc.model import acc_safety_model
 from safe_envs.acc.params import ROAD_MODES, ACCParams
+from safe_envs.acc.plant import _select
 from safe_envs.core import check_choice, check_nonnegative, true_barriers
 
-__all__ = ["SHIELD_MODELS", "ACCSwitchingEnv"]
+__all__ = [
+    "SHIELD_MODELS",
+    "ACCSwitchingEnv",
+    "friction_limited_force",
+    "ice_ahead",
+    "lead_accel_limit",
+    "model_on_ice",
+    "on_ice",
+]
 
 SHIELD_MODELS = ("dry", "ice", "oracle", "oracle_preview")
 """The safety models ``ACCSwitching-v0`` can give the shield (see :class:`ACCSwitchingEnv`)."""
@@ -26,6 +35,56 @@ SHIELD_MODELS = ("dry", "ice", "oracle", "oracle_preview")
 def _road_params(mode: str) -> np.ndarray:
     m = ROAD_MODES[mode]
     return np.array([m.f0, m.f1, m.f2, m.c_d])
+
+
+def _mode(ice: bool) -> str:
+    return "ice" if ice else "dry"
+
+
+def on_ice(position: Any, segments: np.ndarray) -> Any:
+    """Whether ``position`` (m) lies in an ice segment ``[start, end)`` of ``segments`` ``(k, 2)``: a
+    ``bool`` for a float, a bool array for an array of positions (element by element the same)."""
+    p = np.asarray(position, dtype=float)[..., None]
+    ice = np.any((segments[:, 0] <= p) & (p < segments[:, 1]), axis=-1)
+    return bool(ice) if ice.ndim == 0 else ice
+
+
+def ice_ahead(position: Any, distance: Any, segments: np.ndarray) -> Any:
+    """Whether an ice segment meets ``[position, position + distance]`` (m); floats or arrays, as
+    :func:`on_ice`."""
+    p, end = (
+        np.asarray(position, dtype=float)[..., None],
+        np.asarray(position + distance, dtype=float)[..., None],
+    )
+    ice = np.any((segments[:, 0] <= end) & (p < segments[:, 1]), axis=-1)
+    return bool(ice) if ice.ndim == 0 else ice
+
+
+def model_on_ice(shield_model: str, state: Any, segments: np.ndarray, preview_s: float) -> Any:
+    """Whether the shield model and the nominal use the ice constants at ``state`` ``[p, v, …]`` (``(3,)``:
+    a ``bool``; ``(3, N)``, one state per column: ``(N,)``): ``"oracle"`` the surface under the ego,
+    ``"oracle_preview"`` any ice on ``[p, p + max(v, 0) · preview_s]``, else the fixed model's."""
+    if shield_model == "oracle":
+        return on_ice(state[0], segments)
+    if shield_model == "oracle_preview":
+        return ice_ahead(state[0], np.maximum(state[1], 0.0) * preview_s, segments)
+    ice = shield_model == "ice"
+    return ice if np.ndim(state) == 1 else np.full(np.shape(state)[1:], ice)
+
+
+def friction_limited_force(force: Any, ice: Any) -> tuple[Any, Any]:
+    """``(applied, saturated)``: the wheel force (N) clipped to the friction limit ``u_max`` of the
+    surface under the ego (``ice``), and whether the request exceeded it (beyond ``1e-6`` relative);
+    floats or arrays."""
+    u_mode = _select(ice, ROAD_MODES["ice"].u_max, ROAD_MODES["dry"].u_max)
+    saturated = abs(force) > u_mode * (1 + 1e-6)
+    applied = np.clip(force, -u_mode, u_mode)
+    return (float(applied), bool(saturated)) if np.ndim(applied) == 0 else (applied, saturated)
+
+
+def lead_accel_limit(ego_ice: bool, lead_ice: bool) -> float:
+    """The random lead's acceleration bound (m/s²): ``c_d g`` of the surface under the lead."""
+    return ROAD_MODES[_mode(lead_ice)].c_d * ROAD_MODES[_mode(ego_ice)].g
 
 
 class ACCSwitchingEnv(ACCEnv):
@@ -185,22 +244,16 @@ class ACCSwitchingEnv(ACCEnv):
     # ------------------------------------------------------------------ modes
     def mode_at(self, position: float) -> str:
         """Road surface at ``position`` (m): ``"ice"`` inside an ice segment, else ``"dry"``."""
-        s = self.ice_segments
-        return "ice" if bool(np.any((s[:, 0] <= position) & (position < s[:, 1]))) else "dry"
+        return _mode(on_ice(position, self.ice_segments))
 
     def mode_ahead(self, position: float, distance: float) -> str:
         """``"ice"`` if any ice segment meets ``[position, position + distance]``, else ``"dry"``."""
-        s = self.ice_segments
-        return "ice" if bool(np.any((s[:, 0] <= position + distance) & (position < s[:, 1]))) else "dry"
+        return _mode(ice_ahead(position, distance, self.ice_segments))
 
     def _model_mode(self, state: np.ndarray | None = None) -> str:
         """The mode whose constants the shield model and the nominal use now."""
         x = self._x if state is None else state
-        if self.shield_model == "oracle":
-            return self.mode_at(float(x[0]))
-        if self.shield_model == "oracle_preview":
-            return self.mode_ahead(float(x[0]), max(float(x[1]), 0.0) * self.preview_s)
-        return self.shield_model
+        return _mode(model_on_ice(self.shield_model, x, self.ice_segments, self.preview_s))
 
     # ------------------------------------------------------------------ ACCEnv hooks
     def _uses_lead_model(self) -> bool:
@@ -214,13 +267,12 @@ class ACCSwitchingEnv(ACCEnv):
         """With the random lead: the friction limit ``c_d g`` of the surface under the lead (``p + z``)."""
         if self.lead_profile != "random":
             return None
-        return ROAD_MODES[self.mode_at(float(s[0] + s[2]))].c_d * self._road_at(float(s[0])).g
+        return lead_accel_limit(self.mode_at(float(s[0])) == "ice", self.mode_at(float(s[0] + s[2])) == "ice")
 
     def _applied_force(self, force: float) -> float:
         """Clip to the friction limit of the surface under the ego; flag the saturation in ``info``."""
-        u_mode = ROAD_MODES[self.mode_at(float(self._x[0]))].u_max
-        self._saturated = abs(force) > u_mode * (1 + 1e-6)
-        return float(np.clip(force, -u_mode, u_mode))
+        applied, self._saturated = friction_limited_force(force, self.mode_at(float(self._x[0])) == "ice")
+        return float(applied)
 
     def _controller_road(self, estimate: np.ndarray) -> ACCParams:
         return ROAD_MODES[self._model_mode(estimate)]
