@@ -296,7 +296,7 @@ class ActiveSuspensionEnv(SafeEnv):
         params, self._backup_h = backup_safety_params(
             backup,
             estimate,
-            backup.window(k),
+            backup.road_terms(k),
             backup.road_velocity(k),
             self.cbf_rate,
             self.action_scale,

@@ -57,6 +57,9 @@ from shields import Barrier, ControlAffineModel, SafetyModel
 
 __all__ = ["CARRIER_TIME", "BackupPredictor", "backup_safety_params", "row_margins", "travel_safety_model"]
 
+RoadTerms = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""``(ρ_k, road(k), road(k + 1))``: the preview's part of one step's rows (:meth:`BackupPredictor.road_terms`)."""
+
 CARRIER_TIME = 0.02
 """``τ`` of the carrier barriers, s: ``L_g h = ∓τ κ u_max = ∓1`` per normalised action at the defaults."""
 
@@ -194,17 +197,25 @@ class BackupPredictor:
         """The previewed road velocity at ``t_k`` (m/s)."""
         return float(self._zr_dot[k])
 
-    def window(self, k: int) -> np.ndarray:
-        """The road contributions ``ρ_k … ρ_{k+N}`` ``(N + 1, 4)`` that :meth:`bounds` reads at step ``k``."""
-        return self._rho[k : k + self.n + 1]
-
-    def _flat(self, rho: np.ndarray) -> np.ndarray:
-        """``N`` consecutive ``ρ`` rows as :attr:`_L`'s operand: ``(4N,)``, or ``(4N, B)`` for a batch."""
-        return rho.reshape(-1) if rho.ndim == 2 else rho.reshape(rho.shape[0], -1).T
-
     def _road(self, k: int) -> np.ndarray:
         """Road contribution to ``x1(t_k + jΔ)`` from the zero state, ``j = 0 … N``."""
         return self._L @ self._rho[k : k + self.n].reshape(-1)
+
+    def road_terms(self, k: int) -> RoadTerms:
+        """What :meth:`bounds` reads of the held preview at step ``k``: ``ρ_k`` ``(4,)`` and the road
+        contributions to the travel predictions from ``t_k`` and from ``t_{k+1}`` ``(N + 1,)``."""
+        return self._rho[k], self._road(k), self._road(k + 1)
+
+    def road_terms_of(self, windows: np.ndarray) -> RoadTerms:
+        """:meth:`road_terms` of ``B`` previews at once, from their rows ``ρ_k … ρ_{k+N}`` ``(B, N + 1, 4)``:
+        ``(4, B)``, ``(N + 1, B)``, ``(N + 1, B)`` (a column equals :meth:`road_terms` up to the rounding of
+        a matrix product)."""
+        B, n = windows.shape[0], self.n
+        return (
+            windows[:, 0].T,
+            self._L @ windows[:, :n].reshape(B, -1).T,
+            self._L @ windows[:, 1:].reshape(B, -1).T,
+        )
 
     def travel(self, x: np.ndarray, k: int, force: float) -> np.ndarray:
         """Predicted travel ``x1(t_k + jΔ)``, ``j = 0 … N``, from ``x`` under the held ``force`` (N)."""
@@ -222,34 +233,32 @@ class BackupPredictor:
         h_ext, h_cmp = self._barriers(x, self._road(k))
         return float(h_ext), float(h_cmp)
 
-    def bounds(self, x: np.ndarray, rho: np.ndarray, gamma: float) -> tuple[Any, Any, Any, Any]:
+    def bounds(self, x: np.ndarray, road: RoadTerms, gamma: float) -> tuple[Any, Any, Any, Any]:
         """``(u_lo, u_hi, h_ext, h_cmp)``: the forces (N) whose next state keeps ``h ≥ (1 − γ) h(x)``.
 
-        ``x``: the state ``(4,)`` with ``rho`` = :meth:`window` of its step (floats out), or ``B`` states
-        ``(4, B)`` (one column each) with their windows ``(B, N + 1, 4)`` (``(B,)`` arrays out; a column
-        equals the single-state call up to the rounding of a matrix product).
+        ``x``: the state ``(4,)`` with its step's :meth:`road_terms` (floats out), or ``B`` states ``(4, B)``
+        (one column each) with :meth:`road_terms_of` (``(B,)`` arrays out; a column equals the
+        single-state call up to the rounding of a matrix product).
         """
-        n = self.n
-        h_ext, h_cmp = self._barriers(x, self._L @ self._flat(rho[..., :n, :]))
+        rho_k, road_k, road_k1 = road
+        h_ext, h_cmp = self._barriers(x, road_k)
         col = (slice(None),) + (None,) * (x.ndim - 1)
         z, held = self.params.z_max, (self._held * self.params.u_max)[col]
-        slope = self._slope[col]
-        rho_k = rho[..., 0, :].T  # x1 predictions from x_{k+1} with u_k = 0:
-        free = self._C @ (self.M @ x + rho_k) + self._L @ self._flat(rho[..., 1:, :])
-        hi = (z - (1.0 - gamma) * h_ext - (free - held)) / slope
-        lo = (-z + (1.0 - gamma) * h_cmp - (free + held)) / slope
+        free = self._C @ (self.M @ x + rho_k) + road_k1  # x1 predictions from x_{k+1} with u_k = 0
+        hi = (z - (1.0 - gamma) * h_ext - (free - held)) / self._slope[col]
+        lo = (-z + (1.0 - gamma) * h_cmp - (free + held)) / self._slope[col]
         return lo.max(axis=0), hi.min(axis=0), h_ext, h_cmp
 
     def force_bounds(self, x: np.ndarray, k: int, gamma: float) -> tuple[float, float, float, float]:
         """:meth:`bounds` at ``x`` at step ``k`` of the held preview (floats)."""
-        u_lo, u_hi, h_ext, h_cmp = self.bounds(x, self.window(k), gamma)
+        u_lo, u_hi, h_ext, h_cmp = self.bounds(x, self.road_terms(k), gamma)
         return float(u_lo), float(u_hi), float(h_ext), float(h_cmp)
 
 
 def backup_safety_params(
     predictor: BackupPredictor,
     x: np.ndarray,
-    rho: np.ndarray,
+    road: RoadTerms,
     zr_dot: Any,
     cbf_rate: float,
     action_scale: float,
@@ -260,10 +269,10 @@ def backup_safety_params(
     ``safety_params = [ż_r, μ_ext, μ_cmp]`` (m/s): the previewed road velocity ``zr_dot`` and the row
     margins (:func:`row_margins`) that make the rows admit exactly the forces of
     :meth:`BackupPredictor.bounds` (``γ = cbf_rate · dt``), as actions clipped to ``±2 action_bound``;
-    ``backup_h = [h_ext, h_cmp]`` (m). ``x (4,)`` with its window ``rho`` gives ``(3,)`` and ``(2,)``;
-    ``x (4, B)`` with ``rho (B, N + 1, 4)`` and ``zr_dot (B,)`` gives ``(B, 3)`` and ``(B, 2)``.
+    ``backup_h = [h_ext, h_cmp]`` (m). ``x (4,)`` with its :meth:`~BackupPredictor.road_terms` gives
+    ``(3,)`` and ``(2,)``; ``x (4, B)`` with batched terms and ``zr_dot (B,)`` gives ``(B, 3)`` and ``(B, 2)``.
     """
-    u_lo, u_hi, h_ext, h_cmp = predictor.bounds(x, rho, cbf_rate * predictor.dt)
+    u_lo, u_hi, h_ext, h_cmp = predictor.bounds(x, road, cbf_rate * predictor.dt)
     if x.ndim == 1:
         u_lo, u_hi, h_ext, h_cmp = float(u_lo), float(u_hi), float(h_ext), float(h_cmp)
     a_lo, a_hi = (np.clip(u / action_scale, -2.0 * action_bound, 2.0 * action_bound) for u in (u_lo, u_hi))

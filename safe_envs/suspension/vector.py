@@ -76,11 +76,15 @@ class ActiveSuspensionVectorEnv(BatchedSafeEnv):
         self._bump = CosineBump(one.bump_amplitude, one.bump_duration)  # the bump road (same for all)
         self._iso_road: ISO8608Road | None = None  # class, speed and fade-in of the ISO roads
         self._phase = np.zeros((n, 0))
-        # the preview ρ_k and ż_r(t_k) per sub-env (ISO) or shared (bump: one row, the same for every ride)
-        self._rho, self._zr = np.zeros((1, 0, 4)), np.zeros((1, 0))
+        # ISO: the preview ρ_k and ż_r(t_k) per sub-env; the bump's is the same for every ride, and so are
+        # its road terms, held per step k as the single env computes them (BackupPredictor.road_terms)
+        self._rho, self._zr = np.zeros((n, 0, 4)), np.zeros((n, 0))
+        self._bump_terms: tuple[np.ndarray, ...] = ()
         if self._backup is not None and not self._iso:
-            rho, zr = self._backup.preview_terms(self._bump, self.max_steps)
-            self._rho, self._zr = rho[None], zr[None]
+            self._backup.preview(self._bump, self.max_steps)
+            terms = [self._backup.road_terms(k) for k in range(self.max_steps + 1)]
+            zr = [self._backup.road_velocity(k) for k in range(self.max_steps + 1)]
+            self._bump_terms = (*(np.array(t) for t in zip(*terms, strict=True)), np.array(zr))
 
     # ------------------------------------------------------------------ reset
     def _reset_state(self, idx: np.ndarray, options: dict[str, Any]) -> None:
@@ -148,14 +152,19 @@ class ActiveSuspensionVectorEnv(BatchedSafeEnv):
         if backup is None:
             return None
         k = self._t[idx]
-        rows = idx if self._rho.shape[0] > 1 else np.zeros_like(idx)
-        window = self._rho[rows[:, None], k[:, None] + np.arange(backup.n + 1)]  # (B, N + 1, 4)
+        if self._bump_terms:
+            rho_k, road_k, road_k1, zr = self._bump_terms
+            terms = (rho_k[k].T, road_k[k].T, road_k1[k].T)
+            zr_k = zr[k]
+        else:  # ρ_k … ρ_{k+N} of each sub-env's preview, (B, N + 1, 4)
+            terms = backup.road_terms_of(self._rho[idx[:, None], k[:, None] + np.arange(backup.n + 1)])
+            zr_k = self._zr[idx, k]
         one = self.single
         params, self._backup_h[idx] = backup_safety_params(
             backup,
             estimate.T,
-            window,
-            self._zr[rows, k],
+            terms,
+            zr_k,
             one.cbf_rate,
             self.action_scale,
             float(self.single_action_space.high[0]),

@@ -122,12 +122,18 @@ def test_batched_physics_columns_equal_the_single_state_calls():
     bp = env._backup
     assert isinstance(bp, BackupPredictor)
     k = rng.integers(0, env.max_steps + 1, 32)
-    window = bp._rho[k[:, None] + np.arange(bp.n + 1)]
-    params, h = backup_safety_params(bp, X.T, window, bp._zr_dot[k], env.cbf_rate, env.action_scale, 1.0)
+    terms = bp.road_terms_of(bp._rho[k[:, None] + np.arange(bp.n + 1)])
+    params, h = backup_safety_params(bp, X.T, terms, bp._zr_dot[k], env.cbf_rate, env.action_scale, 1.0)
     assert params.shape == (32, 3) and h.shape == (32, 2)
     for i in range(32):
         p_i, h_i = backup_safety_params(
-            bp, X[i], bp.window(int(k[i])), bp.road_velocity(int(k[i])), env.cbf_rate, env.action_scale, 1.0
+            bp,
+            X[i],
+            bp.road_terms(int(k[i])),
+            bp.road_velocity(int(k[i])),
+            env.cbf_rate,
+            env.action_scale,
+            1.0,
         )
         np.testing.assert_allclose(params[i], p_i, atol=TOL, rtol=0)
         np.testing.assert_allclose(h[i], h_i, atol=TOL, rtol=0)
