@@ -9,12 +9,14 @@ that results do not depend on how a period is split into calls.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 __all__ = ["rk4"]
 
-RHS = Callable[[float, np.ndarray], np.ndarray]
+RHS = Callable[[Any, np.ndarray], np.ndarray]
+"""``(t, x) ↦ ẋ``; ``t`` a float, or an array of per-column times for a batch (columns of ``x``)."""
 
 
 def rk4(
@@ -22,7 +24,7 @@ def rk4(
     x: np.ndarray,
     dt: float,
     substeps: int = 1,
-    t0: float = 0.0,
+    t0: float | np.ndarray = 0.0,
     after_substep: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> np.ndarray:
     """Integrate ``ẋ = fun(t, x)`` from ``t0`` over ``dt`` seconds with ``substeps`` RK4 sub-steps.
@@ -32,7 +34,7 @@ def rk4(
         x: state at ``t0``.
         dt: integration length, s (> 0).
         substeps: number of equal sub-steps (≥ 1).
-        t0: time at the start, s.
+        t0: time at the start, s (an array: one per column of a batched ``x``).
         after_substep: optional ``x ↦ x'`` applied after each sub-step (e.g. clipping to mechanical stops).
 
     Returns:

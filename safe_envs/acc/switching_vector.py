@@ -177,30 +177,3 @@ class ACCSwitchingVectorEnv(ACCVectorEnv):
             road = ROAD_MODES["ice" if key else "dry"]
             out[cols] = clf_action(estimate[cols, 1], road, self.action_scale, high, CLF_RATE)
         return out
-
-    # ------------------------------------------------------------------ object-array infos
-    def _scatter(
-        self, parts: list[tuple[np.ndarray, Info]], infos: dict[str, Any] | None = None
-    ) -> dict[str, Any]:
-        """The template's layout, with ``None`` (not 0) where an object array (``mode``) has no entry, as
-        ``SyncVectorEnv`` fills them."""
-        return _none_where_absent(super()._scatter(parts, infos))
-
-    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        obs, rewards, terminated, truncated, infos = super().step(actions)
-        if "final_info" in infos:
-            _none_where_absent(infos["final_info"])
-        return obs, rewards, terminated, truncated, infos
-
-
-def _none_where_absent(infos: dict[str, Any]) -> dict[str, Any]:
-    """Set the entries of object arrays whose ``_key`` mask is ``False`` to ``None`` (in place)."""
-    for key, value in infos.items():
-        if (
-            isinstance(value, np.ndarray)
-            and value.dtype == object
-            and f"_{key}" in infos
-            and key != "final_obs"
-        ):
-            value[~infos[f"_{key}"]] = None
-    return infos

@@ -262,7 +262,13 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         for idx, info in parts:
             for key, value in info.items():
                 if key not in out:
-                    out[key] = np.zeros((self.num_envs, *value.shape[1:]), dtype=value.dtype)
+                    shape = (self.num_envs, *value.shape[1:])
+                    # SyncVectorEnv's fill: None in an object array (e.g. strings), zeros otherwise
+                    out[key] = (
+                        np.full(shape, None, dtype=object)
+                        if value.dtype == object
+                        else np.zeros(shape, dtype=value.dtype)
+                    )
                     out[f"_{key}"] = np.zeros(self.num_envs, dtype=bool)
                 out[key][idx] = value
                 out[f"_{key}"][idx] = True
@@ -334,7 +340,11 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             ended[done] = True
             final_info: dict[str, Any] = {}
             for key, value in infos.items():  # as SyncVectorEnv: entries (and masks) of the ended only
-                final_info[key] = np.zeros_like(value)
+                final_info[key] = (
+                    np.full(value.shape, None, dtype=object)
+                    if value.dtype == object
+                    else np.zeros_like(value)
+                )
                 final_info[key][done] = value[done]
             final_obs = np.full(n, None, dtype=object)
             for i in done:

@@ -127,7 +127,7 @@ class ActiveSuspensionVectorEnv(BatchedSafeEnv):
             return quarter_car_rhs(x, force, cache[1], self.params, m_s, one.damper_scale)
 
         t0 = self._t[idx] * self.dt  # rk4 advances these stage times element by element
-        x = rk4(rhs, self._x[idx].T, self.dt, one.substeps, cast(float, t0))
+        x = rk4(rhs, self._x[idx].T, self.dt, one.substeps, t0)
         self._x[idx] = x.T
         self._sprung_acc[idx] = sprung_acceleration(x, force, self.params, m_s, one.damper_scale)
 

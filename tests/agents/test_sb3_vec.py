@@ -175,8 +175,11 @@ def test_make_sb3_vec_env_picks_the_batched_env_and_same_step():
     assert env.mode == "same_step" and env.venv.margin == 0.1
     assert env.reset().shape == (4, 8)
     assert type(make_sb3_vec_env(ACC, 2).venv.unwrapped).__name__ == "ACCVectorEnv"
-    switching = "safe_envs/ACCSwitching-v0"  # no vector_entry_point: a SyncVectorEnv
-    plain = make_sb3_vec_env(switching, 2, shield=False, env_kwargs={"duration_s": 1.0})
+    assert type(make_sb3_vec_env("safe_envs/ACCSwitching-v0", 2).venv.unwrapped).__name__ == (
+        "ACCSwitchingVectorEnv"
+    )
+    unbatched = "safe_envs/ACCShielded-v1"  # no vector_entry_point: a SyncVectorEnv
+    plain = make_sb3_vec_env(unbatched, 2, shield=False, env_kwargs={"duration_s": 1.0})
     assert isinstance(plain.venv, gym.vector.SyncVectorEnv) and plain.get_attr("duration_s") == [1.0, 1.0]
     with pytest.raises(ValueError, match="need shield=True"):
         make_sb3_vec_env(ACC, 2, shield=False, shield_kwargs={"margin": 0.1})
