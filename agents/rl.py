@@ -25,6 +25,8 @@ Requires the ``rl`` extra: ``pip install 'safe-envs[rl]'``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
@@ -32,7 +34,21 @@ import numpy as np
 
 from shields import DEFAULT_STATS_KEY, CBFShield, RecordSafetyStatistics
 
-__all__ = ["LOGGED_STATS", "SafetyLoggerCallback", "make_training_env", "store_applied_actions"]  # noqa: F822 (lazy)
+__all__ = [  # noqa: F822 (SafetyLoggerCallback is built lazily)
+    "ALGOS",
+    "LOGGED_STATS",
+    "AgentPolicy",
+    "SafetyLoggerCallback",
+    "TrainingLog",
+    "evaluate_agent",
+    "learn_recording",
+    "make_agent",
+    "make_training_env",
+    "store_applied_actions",
+]
+
+ALGOS = ("sac", "td3", "ppo")
+"""The SB3 algorithms :func:`make_agent` builds (``td3``/``sac`` off-policy, ``ppo`` on-policy)."""
 
 LOGGED_STATS = (
     "cost",
@@ -99,7 +115,7 @@ def store_applied_actions(algorithm_cls: type) -> type:
         )
     del sb3
 
-    class Shielded(algorithm_cls):  # type: ignore[misc, valid-type]
+    class Shielded(algorithm_cls):
         def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos):
             buffer_action = np.array(buffer_action, copy=True)
             for i, info in enumerate(infos):
@@ -110,6 +126,146 @@ def store_applied_actions(algorithm_cls: type) -> type:
 
     Shielded.__name__ = Shielded.__qualname__ = f"Shielded{algorithm_cls.__name__}"
     return Shielded
+
+
+def make_agent(
+    algo: str,
+    env: gym.Env,
+    *,
+    steps: int,
+    seed: int,
+    shield: bool,
+    torch_threads: int = 1,
+    **kwargs: Any,
+) -> Any:
+    """An SB3 ``MlpPolicy`` agent of ``algo`` (:data:`ALGOS`) on ``env``, for a run of ``steps`` steps.
+
+    Under the shield an off-policy algorithm stores the applied action (:func:`store_applied_actions`).
+    Defaults sized to the run: off-policy ``learning_starts = min(1000, max(steps // 10, 10))``; PPO
+    ``n_steps = min(2048, max(steps // 4, 64))``, ``batch_size = min(64, n_steps)``. ``kwargs`` go to
+    the algorithm's constructor and override these (``policy_kwargs``, ``train_freq``, …).
+    ``torch_threads > 0`` sets ``torch.set_num_threads`` (tiny MLPs run fastest on one thread: 0.66 ms
+    against 4.4 ms with two per 256×256 layer on the development machine); 0 keeps torch's default.
+    """
+    sb3 = _sb3()
+    import torch
+
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+    if torch_threads > 0:
+        torch.set_num_threads(torch_threads)
+    cls = {"sac": sb3.SAC, "td3": sb3.TD3, "ppo": sb3.PPO}[algo]
+    if algo != "ppo" and shield:
+        cls = store_applied_actions(cls)
+    defaults: dict[str, Any] = {"seed": seed, "verbose": 0}
+    if algo != "ppo":
+        defaults["learning_starts"] = min(1000, max(steps // 10, 10))
+    else:
+        defaults["n_steps"] = min(2048, max(steps // 4, 64))
+        defaults["batch_size"] = min(64, defaults["n_steps"])
+    return cls("MlpPolicy", env, **{**defaults, **kwargs})
+
+
+@dataclass
+class TrainingLog:
+    """What :func:`learn_recording` saw during training.
+
+    Attributes:
+        episodes: one dict per finished training episode: the safety statistics
+            (``shields.RecordSafetyStatistics``: ``r``, ``l``, ``violated``, ``violation_steps``, …)
+            and ``step``, the agent's env-step count at the episode's end.
+        steps: env steps taken.
+        shielded_steps: steps whose info carried the shield's keys.
+        intervened_steps: steps on which the shield changed the action (``info["shield_intervened"]``).
+        wall_s: wall time of ``learn`` (s).
+    """
+
+    episodes: list[dict[str, Any]] = field(default_factory=list)
+    steps: int = 0
+    shielded_steps: int = 0
+    intervened_steps: int = 0
+    wall_s: float = 0.0
+
+    @property
+    def intervention_rate(self) -> float:
+        """Fraction of all training steps on which the shield changed the action (0 without a shield)."""
+        return self.intervened_steps / self.steps if self.steps else float("nan")
+
+    def totals(self) -> dict[str, Any]:
+        """``episodes``, ``violation_episodes`` and ``violation_steps`` of the finished episodes."""
+        return {
+            "episodes": len(self.episodes),
+            "violation_episodes": int(sum(bool(e["violated"]) for e in self.episodes)),
+            "violation_steps": int(sum(int(e["violation_steps"]) for e in self.episodes)),
+        }
+
+
+def learn_recording(model: Any, steps: int, stats_key: str = DEFAULT_STATS_KEY) -> TrainingLog:
+    """``model.learn(steps)`` while recording every finished episode's safety statistics
+    (``info[stats_key]``) and every step's shield intervention; returns the :class:`TrainingLog`."""
+    import time
+
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    log = TrainingLog()
+
+    class Record(BaseCallback):
+        def _on_step(self) -> bool:
+            for info in self.locals.get("infos", ()):
+                log.steps += 1
+                if "shield_intervened" in info:
+                    log.shielded_steps += 1
+                    log.intervened_steps += int(bool(info["shield_intervened"]))
+                stats = info.get(stats_key)
+                if isinstance(stats, dict):
+                    log.episodes.append({**stats, "step": int(self.num_timesteps)})
+            return True
+
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=steps, callback=Record(), progress_bar=False)
+    log.wall_s = time.perf_counter() - t0
+    return log
+
+
+class AgentPolicy:
+    """An SB3 model as a :class:`safe_envs.evaluation.policies.Policy` (deterministic actions)."""
+
+    name = "agent"
+
+    def __init__(self, model: Any) -> None:
+        self.model = model
+
+    def reset(self, seed: int | None = None) -> None:
+        """Nothing to reset (deterministic)."""
+
+    def __call__(self, observation: Any, info: dict[str, Any]) -> np.ndarray:
+        return self.model.predict(observation, deterministic=True)[0]
+
+
+def evaluate_agent(
+    model: Any,
+    env_id: str,
+    seeds: Sequence[int],
+    *,
+    shield: bool,
+    solver: str = "auto",
+    env_kwargs: dict[str, Any] | None = None,
+) -> list[dict[str, Any]]:
+    """The deterministic policy of ``model`` on one episode per seed, with or without the shield: one
+    row of safety statistics per episode (``r`` is the env's own return: no intervention penalty)."""
+    from safe_envs.evaluation.runner import make_run_env, run_episode
+
+    env = make_run_env(env_id, shield, solver, env_kwargs)
+    try:
+        rows = []
+        for seed in seeds:
+            stats = run_episode(env, AgentPolicy(model), seed).stats
+            if stats is None:  # pragma: no cover - make_run_env always records
+                raise RuntimeError(f"no episode statistics from {env_id} (seed {seed})")
+            rows.append({"seed": int(seed), **stats})
+    finally:
+        env.close()
+    return rows
 
 
 def _safety_logger_class() -> type:

@@ -77,3 +77,19 @@ def test_safety_logger_callback_sends_episode_aggregates_to_the_logger():
     assert callback.episodes >= 4 and callback.violated_episodes == 0
     assert {f"safety/{k}" for k in LOGGED_STATS} <= set(seen)
     assert seen["safety/violated"] == 0.0 and seen["safety/cost"] == 0.0
+
+
+def test_learn_recording_counts_every_step_and_intervention():
+    from agents.rl import learn_recording, make_agent
+
+    env = make_training_env("safe_envs/ACC-v1", env_kwargs={"dt": 0.2, "duration_s": 24.0})  # 120 steps
+    model = make_agent("ppo", env, steps=240, seed=0, shield=True, n_steps=120, batch_size=60)
+    log = learn_recording(model, 240)
+    assert log.steps == log.shielded_steps == 240
+    assert [e["step"] for e in log.episodes] == [120, 240]
+    per_episode = sum(round(e["intervention_rate"] * e["l"]) for e in log.episodes)
+    assert log.intervened_steps == per_episode > 0
+    assert log.intervention_rate == log.intervened_steps / 240
+    assert log.totals() == {"episodes": 2, "violation_episodes": 0, "violation_steps": 0}
+    with pytest.raises(ValueError, match="algo"):
+        make_agent("dqn", env, steps=10, seed=0, shield=True)
