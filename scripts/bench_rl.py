@@ -88,17 +88,17 @@ class EnvCase:
 ENVS: dict[str, EnvCase] = {
     # reward ≈ 1 per step (speed tracking); 1000-step episodes; the constant lead: the shield's model is exact
     "acc": EnvCase(
-        "safe_envs/ACC-v1", ("sac", "ppo"), {"sac": 24_000, "ppo": 60_000}, 1.0, {"duration_s": 2.0}
+        "safe_envs/ACC-v1", ("sac", "ppo"), {"sac": 20_000, "ppo": 40_000}, 1.0, {"duration_s": 2.0}
     ),
     # reward ≈ −0.3 per step (comfort, road holding); 600-step bump rides; backup-set shield
     "suspension": EnvCase(
-        "safe_envs/ActiveSuspension-v1", ("sac",), {"sac": 24_000}, 0.3, {"duration_s": 0.5}
+        "safe_envs/ActiveSuspension-v1", ("sac",), {"sac": 20_000}, 0.3, {"duration_s": 0.5}
     ),
     # reward ≈ 0.03 per step (metres of progress); ≤ 2000-step flights; the shield reads the VIO estimate
-    "quadrotor": EnvCase("safe_envs/QuadrotorVIO-v1", ("sac",), {"sac": 24_000}, 0.03, {"duration_s": 2.0}),
+    "quadrotor": EnvCase("safe_envs/QuadrotorVIO-v1", ("sac",), {"sac": 20_000}, 0.03, {"duration_s": 2.0}),
     # reward ≈ 1 per step on schedule (progress, tracking); ~350-step courses, the slowest env per step
     "tractor": EnvCase(
-        "safe_envs/TractorTrailerCourse-v1", ("sac",), {"sac": 16_000}, 1.0, {"duration_s": 10.0}
+        "safe_envs/TractorTrailerCourse-v1", ("sac",), {"sac": 14_000}, 1.0, {"duration_s": 10.0}
     ),
 }
 """The env cases, by the name ``--envs`` takes."""
@@ -224,6 +224,7 @@ def train_run(cfg: BenchRLConfig, case: str, algo: str, setting: str) -> tuple[d
         "seed": cfg.seed,
         "steps": steps,
         **log.totals(),
+        "relaxed_steps": int(sum(int(e["relaxed_steps"]) for e in log.episodes)),
         "train_return": float(np.mean([e["env_return"] for e in last])) if last else float("nan"),
         "intervention_rate": log.intervention_rate if shield else 0.0,
         "eval_episodes": len(seeds),
@@ -307,7 +308,7 @@ def plot_curves(path: Path, case: str, rows: Sequence[dict[str, Any]], curves: d
         kw = {"color": colours[row["setting"]], "ls": styles.get(row["algo"], ":"), "label": label}
         axes[0].plot(steps[len(steps) - len(smooth) :], smooth, **kw)
         axes[1].plot(steps, np.cumsum([bool(e["violated"]) for e in episodes]), **kw)
-    axes[0].set_ylabel("episode return (env reward)")
+    axes[0].set_ylabel("episode return (env reward, mean of 5)")
     axes[1].set_ylabel("violating episodes (cumulative)")
     for ax in axes:
         ax.set_xlabel("env steps")
