@@ -20,6 +20,12 @@ rl-zoo3 hyperparameter file (``hyperparams/sac.yml``)::
 
 (run with ``python -m rl_zoo3.train --algo sac --env safe_envs/ACCShielded-v1 --gym-packages safe_envs``).
 
+For scripts (``scripts/train.py``, ``scripts/bench_rl.py``; ``docs/rl_benchmark.md``):
+:func:`make_agent` builds an SB3 agent sized to a run, :func:`learn_recording` trains it and keeps every
+training episode's safety statistics and every step's shield intervention (:class:`TrainingLog`),
+:func:`evaluate_agent` runs the deterministic policy (:class:`AgentPolicy`) on seeded episodes with or
+without the shield.
+
 Requires the ``rl`` extra: ``pip install 'safe-envs[rl]'``.
 """
 
