@@ -24,6 +24,7 @@ nav:
   - Shield guide: shields.md
   - Learning shields: learning.md
   - Dynamics GP and switching systems: learning_switching.md
+  - RL under the shield: rl_benchmark.md
   - Environments:
       - ACC: envs/acc.md
       - Tractor-trailer: envs/tractor_trailer.md
