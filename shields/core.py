@@ -60,6 +60,7 @@ __all__ = [
 ]
 
 _OPTIMAL = Status.OPTIMAL
+_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
 
 #: The keys :meth:`ShieldCore.shield_info` adds to ``info`` (scalars for one env, ``(N,)`` arrays for N).
 SHIELD_INFO_KEYS = (
@@ -224,14 +225,17 @@ class ShieldCore:
         self.last_certified: np.ndarray = np.clip(np.zeros(safety_model.input_dim), lo, hi)
         self._warned_invalid = False
         self._warned_rows: set[int] = set()
-        nb, m = safety_model.n_barriers, safety_model.input_dim
-        self._sl_A = slice(nb, nb + nb * m)
-        self._sl_b = slice(nb + nb * m, nb + nb * m + nb)
+        self._shape = (safety_model.input_dim,)
 
     # ----------------------------------------------------------------- inputs
     def validate_action(self, action: Any) -> np.ndarray:
         """The request as a float array of shape ``(m,)``; ``TypeError`` for a non-numeric or
         non-real dtype (:func:`shields.inputs.check_action_dtype`), ``ValueError`` for NaN/inf or a wrong shape."""
+        if type(action) is np.ndarray and action.dtype in _FLOATS and action.shape == self._shape:
+            u = action.astype(float, copy=False)  # the common case: a float array of the right shape
+            if all_finite(u):
+                return u
+            raise ValueError(f"action must be finite, got {action!r}")
         u = check_action_dtype(action).astype(float, copy=False)
         m = self.safety_model.input_dim
         if u.shape != (m,):
@@ -315,9 +319,8 @@ class ShieldCore:
     # ----------------------------------------------------------------- constraint rows
     def raw_rows(self, x: np.ndarray, p: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(h, A, b)`` of the safety model at ``(x, p)``, without the margin (new arrays)."""
-        out = self.safety_model.evaluate(x, p)
-        nb = self.safety_model.n_barriers
-        return out[:nb].copy(), out[self._sl_A].reshape(nb, -1).copy(), out[self._sl_b].copy()
+        h, A, b = self.safety_model.evaluate_rows(x, p)
+        return h.copy(), A.copy(), b.copy()
 
     def with_margin(self, A: np.ndarray, b: np.ndarray) -> np.ndarray:
         """``b − margin ‖A_i‖`` row by row (one state ``(k, m)`` or a batch ``(N, k, m)``)."""
@@ -338,6 +341,9 @@ class ShieldCore:
     def check_rows(self, A: np.ndarray) -> None:
         """Warn once per barrier whose decoupling row (a row of ``E(x)``, T eq. 4.37–4.40) vanished at
         the current state, or at any state of a batch: no input can change its constraint there."""
+        if A.ndim == 2 and A.size <= 64:  # one state: rows as Python floats (~5x cheaper than NumPy)
+            if all(max(map(abs, row)) >= 1e-12 for row in A.tolist()):
+                return  # (a NaN entry may hide here only if the row holds a larger one: not small then)
         small = np.abs(A).max(axis=-1) < 1e-12
         if not small.any():
             return
@@ -424,8 +430,11 @@ class ShieldCore:
     ) -> dict[str, Any]:
         """The ``shield_*`` info keys (:data:`SHIELD_INFO_KEYS`) of one step, for one env (``u (m,)``:
         scalars) or a batch (``u (N, m)``: ``(N,)`` arrays)."""
-        if u.ndim == 1:
-            corr: Any = float(np.linalg.norm(u - u_req))
+        if u.shape == (1,):  # |u − u_req| as np.linalg.norm computes it for one entry: sqrt(d·d)
+            d = float(u[0]) - float(u_req[0])
+            corr: Any = math.sqrt(d * d)
+        elif u.ndim == 1:
+            corr = float(np.linalg.norm(u - u_req))
         else:
             corr = np.linalg.norm(u - u_req, axis=1)
         if not self.record_time:

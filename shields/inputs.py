@@ -72,7 +72,7 @@ def all_finite(a: np.ndarray) -> bool:
     if a.dtype.kind in "iu":
         return True
     if a.size <= 16:
-        if math.isfinite(sum(a.ravel().tolist())):
+        if math.isfinite(sum(a.tolist() if a.ndim == 1 else a.ravel().tolist())):
             return True
     elif math.isfinite(a.sum()):
         return True

@@ -145,6 +145,8 @@ _BIG = 2.0**26  # the native batch entry point's bound for an unscaled request (
 _ERROR = Status.SOLVER_ERROR
 _F8 = np.dtype(float)
 _SUM = np.add.reduce
+_NO_SLACKS = np.zeros(0)  # the (read-only, empty) slacks of every optimal answer of the fast path
+_NO_SLACKS.flags.writeable = False
 
 
 class QPFilter:
@@ -271,7 +273,7 @@ class QPFilter:
         if fast is not None:
             z = fast(u_req, A, b)
             if z is not None:
-                return FilterResult(z.copy(), _OPTIMAL, 0.0, time.perf_counter() - t0)
+                return FilterResult(z.copy(), _OPTIMAL, 0.0, time.perf_counter() - t0, -1, _NO_SLACKS)
         return self.solve_general(u_req, A, b, t0)
 
     def _prepare(self, u_req: Any, A: Any, b: Any) -> PreparedSolve | None:

@@ -30,12 +30,14 @@ Models pickle, cloudpickle and deepcopy; the copy compiles (from the cache) on a
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import math
 import threading
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -64,6 +66,50 @@ class Constraints:
     h: np.ndarray
     A: np.ndarray
     b: np.ndarray
+
+
+class _PreparedCall:
+    """One caller's native evaluation of a :class:`~shields.codegen.NativeFunction`: its own input,
+    output and work buffers and ready ctypes arguments, so a call is one C call plus two buffer
+    copies (≈ 0.6 µs instead of ≈ 1 µs). ``h``, ``A``, ``b`` are views of the output buffer (valid
+    until the next call). Not thread-safe: :class:`SafetyModel` keeps one per thread."""
+
+    __slots__ = ("A", "_args", "_call", "_fn", "_keep", "b", "h", "np", "nx", "out", "p", "x")
+
+    def __init__(self, fn: NativeFunction, nb: int, m: int) -> None:
+        self._fn = fn
+        self.nx, self.np = fn.nx, fn.np
+        bx, bp = np.zeros(max(fn.nx, 1)), np.zeros(max(fn.np, 1))
+        out, w = np.zeros(max(fn.nout, 1)), np.zeros(max(int(getattr(fn, "_sz_w", 1)), 1))
+        self.x, self.p, self.out = bx[: fn.nx], bp[: fn.np], out[: fn.nout]
+        self.h, self.A, self.b = (
+            out[:nb],
+            out[nb : nb + nb * m].reshape(nb, m),
+            out[nb + nb * m : nb + nb * m + nb],
+        )
+        self._keep = (bx, bp, out, w)
+        self._call = None
+        lib_fn = getattr(fn, "_fn", None) if fn.backend == "native" else None
+        if lib_fn is not None:  # the same C function without argtypes, called with ready ctypes values
+            address = ctypes.cast(lib_fn, ctypes.c_void_p).value
+            self._call = type(lib_fn)(address)
+            self._call.restype = ctypes.c_int
+            self._args = (ctypes.c_longlong(1), *(ctypes.c_void_p(a.ctypes.data) for a in self._keep))
+
+    def __call__(self, x: Any, p: Any) -> np.ndarray:
+        """The packed output at ``(x, p)`` in :attr:`out` (lengths checked as ``NativeFunction``)."""
+        if self._call is None:  # CasADi's interpreter (no C compiler)
+            self.out[...] = self._fn(x, p)
+            return self.out
+        if len(x) != self.nx:
+            raise ValueError(f"{self._fn.name}: x must have {self.nx} entries, got {len(x)}")
+        self.x[...] = x
+        if self.np:
+            if len(p) != self.np:
+                raise ValueError(f"{self._fn.name}: p must have {self.np} entries, got {len(p)}")
+            self.p[...] = p
+        self._call(*self._args)
+        return self.out
 
 
 def _to_sx_vector(value, length: int, what: str) -> ca.SX:
@@ -210,12 +256,13 @@ class SafetyModel:
             for lie, row in zip(self._lie, self._rows, strict=True)
         ]
         self._nb = self.n_barriers
+        self._local = threading.local()  # this thread's _PreparedCall (SafetyModel.evaluate)
 
     # ------------------------------------------------------------------ pickling
     # CasADi functions serialise; ctypes handles and the user's Python callables (often lambdas) do
     # not. An unpickled model (e.g. sent from an AsyncVectorEnv worker) evaluates, differentiates and
     # compiles exactly like the original; only `model.f/g` and `barriers[i].h` are not carried.
-    _UNPICKLED = ("_fn", "_dyn_fn", "_x", "_p", "_f", "_g", "_lie", "_rows", "model", "barriers")
+    _UNPICKLED = ("_fn", "_dyn_fn", "_x", "_p", "_f", "_g", "_lie", "_rows", "model", "barriers", "_local")
 
     def __getstate__(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if k not in self._UNPICKLED}
@@ -227,6 +274,7 @@ class SafetyModel:
         self.barriers = None
         self._dyn_fn = None
         self._fn = NativeFunction(self._cbf_casadi, self._fn_name)
+        self._local = threading.local()
 
     # ------------------------------------------------------------------ evaluation
     @property
@@ -244,6 +292,13 @@ class SafetyModel:
             p = np.zeros(0)
         return x, p
 
+    def _prepared(self) -> _PreparedCall:
+        try:
+            return self._local.call
+        except AttributeError:
+            call = self._local.call = _PreparedCall(self._fn, self._nb, self.input_dim)
+            return call
+
     def evaluate(self, x: np.ndarray, p: np.ndarray | None = None) -> np.ndarray:
         """Raw packed output ``[h (nb), A row-major (nb·m), b (nb)]`` in this thread's reused buffer.
 
@@ -251,7 +306,14 @@ class SafetyModel:
         (``param_dim``) are checked, not their values (NaN in, NaN out). Copy the result if you keep
         it past this thread's next call; other threads never write to it.
         """
-        return self._fn(x, _NO_PARAMS if p is None else p)
+        return self._prepared()(x, _NO_PARAMS if p is None else p)
+
+    def evaluate_rows(self, x: Any, p: Any = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`evaluate` as ``(h (nb,), A (nb, m), b (nb,))``: views of this thread's reused
+        buffer (overwritten by its next :meth:`evaluate`); ``x``, ``p`` arrays or sequences of floats."""
+        call = self._prepared()
+        call(x, _NO_PARAMS if p is None else p)
+        return call.h, call.A, call.b
 
     def constraints(self, x, p=None) -> Constraints:
         """Barrier values and the rows ``A u ≤ b`` at state ``x`` with parameters ``p`` (new arrays)."""

@@ -13,7 +13,7 @@ from typing import overload
 import numpy as np
 
 from safe_envs.acc.params import ACCParams
-from safe_envs.acc.plant import _select
+from safe_envs.acc.plant import _clip, _select
 
 __all__ = ["CLF_RATE", "clf_action", "clf_force"]
 
@@ -55,4 +55,7 @@ def clf_action(
     array of ``N`` speeds the ``(N, 1)`` actions."""
     u = clf_force(v, road, rate)
     bound = min(road.u_max / action_scale, action_bound)
-    return np.asarray(np.clip(u / action_scale, -bound, bound), dtype=np.float32)[..., None]
+    a = _clip(u / action_scale, -bound, bound)
+    if isinstance(a, np.ndarray):
+        return np.asarray(a, dtype=np.float32)[..., None]
+    return np.array([a], dtype=np.float32)

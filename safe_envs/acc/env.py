@@ -10,7 +10,13 @@ from gymnasium import spaces
 from safe_envs.acc.control import CLF_RATE, clf_action
 from safe_envs.acc.model import acc_lead_model, acc_safety_model, ego_accel_bound, sampled_data_margin
 from safe_envs.acc.params import ACCParams
-from safe_envs.acc.plant import LEAD_ACCEL_RANGE, lead_acceleration, lead_acceleration_profile, plant_rhs
+from safe_envs.acc.plant import (
+    LEAD_ACCEL_RANGE,
+    lead_acceleration,
+    lead_acceleration_profile,
+    plant_derivatives,
+    plant_step,
+)
 from safe_envs.acc.render import draw_acc
 from safe_envs.core import (
     RENDER_MODES,
@@ -19,7 +25,6 @@ from safe_envs.core import (
     check_choice,
     check_nonnegative,
     check_positive,
-    rk4,
     true_barriers,
 )
 
@@ -229,6 +234,11 @@ class ACCEnv(SafeEnv):
         self._v_lead = self.params.v0
         self._a_lead = 0.0
         self._profile = np.zeros(0)
+        self._action_high = float(self.action_space.high[0])
+        # the road and lead bound hooks are ACCEnv's own (one surface, an unbounded lead): the RK4
+        # stages need not ask them (a subclass that overrides either is asked at every stage)
+        cls = type(self)
+        self._plain_road = cls._road_at is ACCEnv._road_at and cls._lead_accel_max is ACCEnv._lead_accel_max
 
     # ------------------------------------------------------------------ road and controller
     def _uses_lead_model(self) -> bool:
@@ -239,8 +249,9 @@ class ACCEnv(SafeEnv):
         """Constants of the road surface under the ego at ``position`` (m); one surface here."""
         return self.params
 
-    def _lead_accel_max(self, s: np.ndarray) -> float | None:
-        """Bound on the lead's acceleration at plant state ``s`` (m/s²); ``None``: unbounded here."""
+    def _lead_accel_max(self, s: Any) -> float | None:
+        """Bound on the lead's acceleration at plant state ``s = (p, v, z, v_lead)`` (a sequence of
+        floats; m/s²); ``None``: unbounded here."""
         return None
 
     def _applied_force(self, force: float) -> float:
@@ -257,7 +268,7 @@ class ACCEnv(SafeEnv):
             float(estimate[1]),
             self._controller_road(estimate),
             self.action_scale,
-            float(self.action_space.high[0]),
+            self._action_high,
             CLF_RATE,
         )
 
@@ -281,15 +292,24 @@ class ACCEnv(SafeEnv):
     def _apply_action(self, action: np.ndarray) -> None:
         force = self._applied_force(float(action[0]) * self.action_scale)
         a_lead = float(self._profile[self._t])
+        ms, fs = self.mass_scale, self.friction_scale
+        Rhs = tuple[float, float, float, float]
 
-        def rhs(t: float, y: np.ndarray) -> np.ndarray:
-            road, lead_max = self._road_at(float(y[0])), self._lead_accel_max(y)
-            return plant_rhs(y, force, a_lead, road, lead_max, self.mass_scale, self.friction_scale)
+        if self._plain_road:
 
-        s = rk4(rhs, np.concatenate([self._x, [self._v_lead]]), self.dt)
-        s[1] = max(s[1], 0.0)
-        s[3] = max(s[3], 0.0)
-        self._x, self._v_lead = s[:3], float(s[3])
+            def rhs(y: Rhs) -> Rhs:
+                return plant_derivatives(y[1], y[3], force, a_lead, self.params, None, ms, fs)
+
+        else:
+
+            def rhs(y: Rhs) -> Rhs:
+                road, lead_max = self._road_at(float(y[0])), self._lead_accel_max(y)
+                return plant_derivatives(y[1], y[3], force, a_lead, road, lead_max, ms, fs)
+
+        p, v, z = self._x.tolist()
+        p, v, z, v_lead = plant_step(rhs, (p, v, z, self._v_lead), self.dt)  # RK4 (shields.integrate.rk4)
+        s = (p, max(v, 0.0), z, max(v_lead, 0.0))
+        self._x, self._v_lead = np.array(s[:3]), s[3]
         # the lead's acceleration over the period just simulated, by the plant's own rule
         self._a_lead = float(lead_acceleration(self._v_lead, a_lead, self._lead_accel_max(s)))
 
@@ -310,7 +330,7 @@ class ACCEnv(SafeEnv):
 
     def _true_state(self) -> np.ndarray:
         if self.lead_model:
-            return np.concatenate([self._x, [self._v_lead]])
+            return np.array([*self._x.tolist(), self._v_lead])
         return self._x
 
     def _true_params(self) -> np.ndarray:
@@ -326,7 +346,7 @@ class ACCEnv(SafeEnv):
         if self.state_noise_std > 0:
             noise = self.np_random.normal(0.0, self.state_noise_std, 3)
             return x + np.concatenate([noise, np.zeros(x.size - 3)])
-        return x.copy()
+        return x.copy() if x is self._x else x
 
     def _collision(self) -> bool:
         return bool(self._x[2] <= 0.0)

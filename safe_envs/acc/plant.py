@@ -9,13 +9,21 @@ state-dependent ``road`` (see ``docs/envs/acc.md``).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from safe_envs.acc.params import ACCParams
 
-__all__ = ["LEAD_ACCEL_RANGE", "lead_acceleration", "lead_acceleration_profile", "plant_rhs"]
+__all__ = [
+    "LEAD_ACCEL_RANGE",
+    "lead_acceleration",
+    "lead_acceleration_profile",
+    "plant_derivatives",
+    "plant_rhs",
+    "plant_step",
+]
 
 LEAD_ACCEL_RANGE = (-3.0, 1.5)
 """Range of the random lead profile's accelerations, m/s² (*proposed*): it brakes harder than the ego can
@@ -25,9 +33,19 @@ LEAD_ACCEL_RANGE = (-3.0, 1.5)
 def _select(cond: Any, a: Any, b: Any) -> Any:
     """``a`` where ``cond`` else ``b``: :func:`numpy.where` for arrays, the scalar branch for scalars (the
     same values; the branch keeps the single env's step fast, ``np.where`` on scalars costs ~10x)."""
+    if cond.__class__ is bool and not isinstance(a, np.ndarray) and not isinstance(b, np.ndarray):
+        return a if cond else b  # Python floats (the single env): the cheapest test first
     if isinstance(cond, np.ndarray) or isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         return np.where(cond, a, b)
     return a if cond else b
+
+
+def _clip(x: Any, lo: float, hi: float) -> Any:
+    """:func:`numpy.clip` for arrays, the scalar branch for scalars (a float; the same value: ``x`` itself
+    unless it is strictly outside ``[lo, hi]``, NaN stays NaN)."""
+    if isinstance(x, np.ndarray):
+        return np.clip(x, lo, hi)
+    return lo if x < lo else hi if x > hi else float(x)
 
 
 def lead_acceleration(v_lead: Any, a_lead: Any, lead_accel_max: float | None = None) -> Any:
@@ -35,9 +53,57 @@ def lead_acceleration(v_lead: Any, a_lead: Any, lead_accel_max: float | None = N
     ``a_lead``: clipped to ``±lead_accel_max`` if given, and 0 where the lead stands (``v_lead ≤ 0``) and
     would brake. Floats give a float, arrays (broadcast) an array, element by element the same."""
     if lead_accel_max is not None:
-        a_lead = np.clip(a_lead, -lead_accel_max, lead_accel_max)
+        a_lead = _clip(a_lead, -lead_accel_max, lead_accel_max)
         a_lead = a_lead if isinstance(a_lead, np.ndarray) and a_lead.ndim else float(a_lead)
     return _select((v_lead <= 0.0) & (a_lead < 0.0), 0.0, a_lead)
+
+
+def plant_derivatives(
+    v: Any,
+    v_lead: Any,
+    force: Any,
+    a_lead: Any,
+    road: ACCParams,
+    lead_accel_max: float | None = None,
+    mass_scale: float = 1.0,
+    friction_scale: float = 1.0,
+) -> tuple[Any, Any, Any, Any]:
+    """``(ṗ, v̇, ż, v̇_lead)`` of the ACC plant at ego speed ``v`` and lead speed ``v_lead`` (m/s): the
+    one definition of the plant (:func:`plant_rhs` packs it in an array). Floats give floats (the
+    single env's RK4 stages, :func:`plant_step`), arrays give arrays, element by element the same."""
+    m = road.mass * mass_scale
+    fr = friction_scale * (road.f0 + road.f1 * v + road.f2 * v * v)
+    acc = (force - fr) / m
+    acc = _select((v <= 0.0) & (acc < 0.0), 0.0, acc)
+    return v, acc, v_lead - v, lead_acceleration(v_lead, a_lead, lead_accel_max)
+
+
+def plant_step(
+    rhs: Callable[[tuple[float, float, float, float]], tuple[float, float, float, float]],
+    s: tuple[float, float, float, float],
+    dt: float,
+) -> tuple[float, float, float, float]:
+    """One RK4 period of ``ṡ = rhs(s)`` on the four plant floats ``s = (p, v, z, v_lead)``.
+
+    The arithmetic of :func:`shields.integrate.rk4` (one sub-step), operation for operation on
+    Python floats instead of 4-element arrays (a NumPy call on 4 entries costs ~10x the float
+    arithmetic), so the result is bit-identical to ``rk4(lambda t, y: plant_rhs(y, …), s, dt)``
+    (``tests/safe_envs/test_step_fast.py``).
+    """
+    p, v, z, w = s
+    h = dt
+    c = 0.5 * h
+    k1 = rhs(s)
+    k2 = rhs((p + c * k1[0], v + c * k1[1], z + c * k1[2], w + c * k1[3]))
+    k3 = rhs((p + c * k2[0], v + c * k2[1], z + c * k2[2], w + c * k2[3]))
+    k4 = rhs((p + h * k3[0], v + h * k3[1], z + h * k3[2], w + h * k3[3]))
+    k = h / 6.0
+    return (
+        p + k * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]),
+        v + k * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]),
+        z + k * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2]),
+        w + k * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3]),
+    )
 
 
 def plant_rhs(
@@ -52,7 +118,8 @@ def plant_rhs(
     """``ṡ`` of the ACC plant at ``s = [p, v, z, v_lead]`` under a wheel force held over the period.
 
     ``v̇ = (force − friction_scale · F_r(v)) / (mass_scale · m)``, ``F_r = f0 + f1 v + f2 v²`` with the
-    constants of ``road``; ``ż = v_lead − v``; ``v̇_lead = a_lead`` (:func:`lead_acceleration`).
+    constants of ``road``; ``ż = v_lead − v``; ``v̇_lead = a_lead`` (:func:`lead_acceleration`); the
+    values of :func:`plant_derivatives`.
 
     Args:
         s: plant state (m, m/s, m, m/s), shape ``(4,)``, or ``(4, N)`` for ``N`` cars on the same road
@@ -71,12 +138,9 @@ def plant_rhs(
     acceleration and at ``v_lead ≤ 0`` a negative lead acceleration are set to 0.
     """
     _, v, _, v_lead = s
-    m = road.mass * mass_scale
-    fr = friction_scale * (road.f0 + road.f1 * v + road.f2 * v * v)
-    acc = (force - fr) / m
-    acc = _select((v <= 0.0) & (acc < 0.0), 0.0, acc)
-    lead_acc = lead_acceleration(v_lead, a_lead, lead_accel_max)
-    return np.array([v, acc, v_lead - v, lead_acc])
+    return np.array(
+        plant_derivatives(v, v_lead, force, a_lead, road, lead_accel_max, mass_scale, friction_scale)
+    )
 
 
 def lead_acceleration_profile(rng: np.random.Generator, n_steps: int, kind: str) -> np.ndarray:

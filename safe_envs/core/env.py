@@ -38,10 +38,15 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from safe_envs.core.validation import check_action, check_positive
+from safe_envs.core.validation import ActionCheck, check_positive
 from shields import SafetyModel
 
 __all__ = ["RENDER_MODES", "VIOLATION_TOL", "SafeEnv", "is_violation", "true_barriers"]
+
+try:  # the ufunc np.clip ends in (NumPy 2); np.clip itself adds ~1 µs of Python dispatch per call
+    from numpy._core.umath import clip as _clip
+except ImportError:  # pragma: no cover - NumPy 1.x
+    _clip = np.clip
 
 RENDER_MODES = ["human", "rgb_array"]
 """The render modes of an env that implements ``_render_frame`` (``metadata["render_modes"]``)."""
@@ -68,6 +73,11 @@ def render_fps(dt: float) -> float:
 
 def is_violation(h: np.ndarray) -> bool:
     """``True`` when any barrier value is below ``−VIOLATION_TOL`` or is not a number."""
+    if h.ndim == 1 and h.size <= 16:  # a few barriers: Python floats, ~10x cheaper than np.all
+        for v in h.tolist():
+            if not v >= -VIOLATION_TOL:
+                return True
+        return False
     return not bool(np.all(h >= -VIOLATION_TOL))
 
 
@@ -100,6 +110,7 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
     _closed: bool = False
     _viewer: Any = None
     _estimate_now: np.ndarray
+    _action_check: ActionCheck | None = None
 
     # ------------------------------------------------------------------ set-up helpers
     def _set_time_limit(self, duration_s: float, dt: float) -> None:
@@ -182,9 +193,18 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
         raise NotImplementedError
 
     # ------------------------------------------------------------------ bookkeeping
+    def _check_action(self, action: Any) -> np.ndarray:
+        """:func:`~safe_envs.core.validation.check_action` against ``action_space`` (its bounds read
+        once per space object, :class:`~safe_envs.core.validation.ActionCheck`)."""
+        check = self._action_check
+        if check is None or check.space is not self.action_space:
+            check = self._action_check = ActionCheck(self.action_space)
+        return check(action)
+
     def _observe(self, estimate: np.ndarray) -> np.ndarray:
         obs = np.asarray(self._observation(estimate), dtype=np.float32)
-        return np.clip(obs, self.observation_space.low, self.observation_space.high)
+        space = self.observation_space
+        return _clip(obs, space.low, space.high)  # np.clip's own ufunc, without its Python layers
 
     def _build_info(self, estimate: np.ndarray, h: np.ndarray, violation: bool) -> dict[str, Any]:
         info: dict[str, Any] = {
@@ -229,7 +249,7 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
             raise gym.error.ResetNeeded(
                 f"{type(self).__name__}: call reset() before step() (at the start and after an episode ends)"
             )
-        a = check_action(self.action_space, action)
+        a = self._check_action(action)
         self._apply_action(a)
         self._t += 1
         estimate = self._estimate()

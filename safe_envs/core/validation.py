@@ -11,6 +11,7 @@ import gymnasium as gym
 import numpy as np
 
 __all__ = [
+    "ActionCheck",
     "check_action",
     "check_bool",
     "check_choice",
@@ -45,6 +46,61 @@ def check_action(space: gym.spaces.Box, action: Any) -> np.ndarray:
             f"{space.high.tolist()}]; clip it (gymnasium.wrappers.ClipAction) or shield it"
         )
     return np.clip(a, space.low, space.high)
+
+
+_FAST_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
+_FAST_SIZE = 16  # actions up to this many entries are checked in Python floats
+
+
+class ActionCheck:
+    """:func:`check_action` for one ``Box``, with its bounds precomputed as Python floats.
+
+    Calling it gives exactly what ``check_action(space, action)`` gives (the same clipped float64
+    array, or the same error): a float32/float64 array of the space's shape is checked entry by entry
+    in Python floats against thresholds computed once with :func:`check_action`'s own NumPy
+    expressions (so the accept/reject decisions and the clipped values are bit-identical); anything
+    else, and every rejected action, goes to :func:`check_action`. For a one-dimensional space of at
+    most 16 entries this is about 5x cheaper than :func:`check_action`. The space's bounds are read
+    once: the check belongs to that space object (:attr:`space`) and assumes its ``low``/``high``
+    are not changed in place afterwards.
+    """
+
+    __slots__ = ("_bounds", "_fast", "shape", "space")
+
+    def __init__(self, space: gym.spaces.Box) -> None:
+        self.space = space
+        self.shape = space.shape
+        tol = 1e-6 * np.maximum(1.0, np.abs(space.high - space.low))
+        self._fast = len(space.shape) == 1 and space.shape[0] <= _FAST_SIZE
+        # (low − tol, high + tol, low, high) per entry, as check_action computes them
+        self._bounds = (
+            tuple(
+                zip(
+                    (space.low - tol).tolist(),
+                    (space.high + tol).tolist(),
+                    np.asarray(space.low, dtype=np.float64).tolist(),
+                    np.asarray(space.high, dtype=np.float64).tolist(),
+                    strict=True,
+                )
+            )
+            if self._fast
+            else ()
+        )
+
+    def __call__(self, action: Any) -> np.ndarray:
+        if not (
+            self._fast
+            and type(action) is np.ndarray
+            and action.dtype in _FAST_DTYPES
+            and action.shape == self.shape
+        ):
+            return check_action(self.space, action)
+        out = []
+        for v, (lo_tol, hi_tol, lo, hi) in zip(action.tolist(), self._bounds, strict=True):
+            if not (math.isfinite(v) and lo_tol <= v <= hi_tol):
+                return check_action(self.space, action)  # raises the documented error
+            out.append(lo if v < lo else hi if v > hi else v)  # np.clip: the value itself on a tie
+        return np.array(out)
 
 
 def _real(name: str, value: Any) -> float:
