@@ -368,8 +368,11 @@ class ShieldCore:
         ``shield_solve_time_s`` covers the rows, the hook and the QP.
         """
         t0 = time.perf_counter()
-        h, A, b = self.rows(x, p)
-        if self.adjust_rows is not None:
+        if self.adjust_rows is None:  # the rows go to the QP as they are: A, b may be the buffer's views
+            h, A, b = self.safety_model.evaluate_rows(x, p)
+            h, b = h.copy(), self.with_margin(A, b)
+        else:
+            h, A, b = self.rows(x, p)
             A, b = self.adjust_rows(A, b, x, p)
         res = self.qp.solve(u_req, A, b)
         dt = time.perf_counter() - t0

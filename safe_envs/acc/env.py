@@ -293,21 +293,18 @@ class ACCEnv(SafeEnv):
         force = self._applied_force(float(action[0]) * self.action_scale)
         a_lead = float(self._profile[self._t])
         ms, fs = self.mass_scale, self.friction_scale
-        Rhs = tuple[float, float, float, float]
+        p, v, z = self._x.tolist()
+        s0 = (p, v, z, self._v_lead)
+        if self._plain_road:  # RK4 (shields.integrate.rk4's arithmetic) of plant_derivatives
+            s = plant_step(plant_derivatives, s0, self.dt, force, a_lead, self.params, None, ms, fs)
+        else:  # the road and the lead's bound at every stage's state y
 
-        if self._plain_road:
-
-            def rhs(y: Rhs) -> Rhs:
-                return plant_derivatives(y[1], y[3], force, a_lead, self.params, None, ms, fs)
-
-        else:
-
-            def rhs(y: Rhs) -> Rhs:
+            def rhs(y: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
                 road, lead_max = self._road_at(float(y[0])), self._lead_accel_max(y)
                 return plant_derivatives(y[1], y[3], force, a_lead, road, lead_max, ms, fs)
 
-        p, v, z = self._x.tolist()
-        p, v, z, v_lead = plant_step(rhs, (p, v, z, self._v_lead), self.dt)  # RK4 (shields.integrate.rk4)
+            s = plant_step(rhs, s0, self.dt)
+        p, v, z, v_lead = s
         s = (p, max(v, 0.0), z, max(v_lead, 0.0))
         self._x, self._v_lead = np.array(s[:3]), s[3]
         # the lead's acceleration over the period just simulated, by the plant's own rule
@@ -358,10 +355,11 @@ class ACCEnv(SafeEnv):
         return bool(info["collision"] and self.terminate_on_collision)
 
     def _reward(self, action: np.ndarray, info: dict[str, Any]) -> float:
-        return float(tracking_reward(self._x[1], float(action[0]), self.action_scale, self.params))
+        return float(tracking_reward(float(self._x[1]), float(action[0]), self.action_scale, self.params))
 
     def _observation(self, estimate: np.ndarray) -> np.ndarray:
-        return np.array([estimate[1], estimate[2], self._v_lead], dtype=np.float32)
+        e = estimate.tolist()
+        return np.array([e[1], e[2], self._v_lead], dtype=np.float32)
 
     def _road_segments(self) -> np.ndarray | None:
         """``(start, end)`` positions (m) of road segments drawn as ice; ``None``: a uniform road."""

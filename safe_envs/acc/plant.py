@@ -55,7 +55,8 @@ def lead_acceleration(v_lead: Any, a_lead: Any, lead_accel_max: float | None = N
     if lead_accel_max is not None:
         a_lead = _clip(a_lead, -lead_accel_max, lead_accel_max)
         a_lead = a_lead if isinstance(a_lead, np.ndarray) and a_lead.ndim else float(a_lead)
-    return _select((v_lead <= 0.0) & (a_lead < 0.0), 0.0, a_lead)
+    stands = (v_lead <= 0.0) & (a_lead < 0.0)
+    return (0.0 if stands else a_lead) if stands.__class__ is bool else _select(stands, 0.0, a_lead)
 
 
 def plant_derivatives(
@@ -74,16 +75,20 @@ def plant_derivatives(
     m = road.mass * mass_scale
     fr = friction_scale * (road.f0 + road.f1 * v + road.f2 * v * v)
     acc = (force - fr) / m
-    acc = _select((v <= 0.0) & (acc < 0.0), 0.0, acc)
+    stop = (v <= 0.0) & (acc < 0.0)
+    acc = (0.0 if stop else acc) if stop.__class__ is bool else _select(stop, 0.0, acc)
     return v, acc, v_lead - v, lead_acceleration(v_lead, a_lead, lead_accel_max)
 
 
 def plant_step(
-    rhs: Callable[[tuple[float, float, float, float]], tuple[float, float, float, float]],
+    rhs: Callable[..., tuple[float, float, float, float]],
     s: tuple[float, float, float, float],
     dt: float,
+    *args: Any,
 ) -> tuple[float, float, float, float]:
-    """One RK4 period of ``ṡ = rhs(s)`` on the four plant floats ``s = (p, v, z, v_lead)``.
+    """One RK4 period of ``ṡ = rhs(v, v_lead, *args)`` on the four plant floats ``s = (p, v, z,
+    v_lead)`` (``rhs``: :func:`plant_derivatives`, or a function of the whole stage state ``y`` when
+    ``args`` is empty: ``rhs(y)``).
 
     The arithmetic of :func:`shields.integrate.rk4` (one sub-step), operation for operation on
     Python floats instead of 4-element arrays (a NumPy call on 4 entries costs ~10x the float
@@ -93,10 +98,16 @@ def plant_step(
     p, v, z, w = s
     h = dt
     c = 0.5 * h
-    k1 = rhs(s)
-    k2 = rhs((p + c * k1[0], v + c * k1[1], z + c * k1[2], w + c * k1[3]))
-    k3 = rhs((p + c * k2[0], v + c * k2[1], z + c * k2[2], w + c * k2[3]))
-    k4 = rhs((p + h * k3[0], v + h * k3[1], z + h * k3[2], w + h * k3[3]))
+    if args:  # rhs = plant_derivatives(v, v_lead, *args): the stage's speeds are all it reads
+        k1 = rhs(v, w, *args)
+        k2 = rhs(v + c * k1[1], w + c * k1[3], *args)
+        k3 = rhs(v + c * k2[1], w + c * k2[3], *args)
+        k4 = rhs(v + h * k3[1], w + h * k3[3], *args)
+    else:
+        k1 = rhs(s)
+        k2 = rhs((p + c * k1[0], v + c * k1[1], z + c * k1[2], w + c * k1[3]))
+        k3 = rhs((p + c * k2[0], v + c * k2[1], z + c * k2[2], w + c * k2[3]))
+        k4 = rhs((p + h * k3[0], v + h * k3[1], z + h * k3[2], w + h * k3[3]))
     k = h / 6.0
     return (
         p + k * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]),

@@ -61,7 +61,7 @@ class ShieldAccess(gym.utils.RecordConstructorArgs):
         self,
         safety_model: SafetyModel,
         action_space: gym.Space,
-        adjust_rows: RowHook,
+        adjust_rows: RowHook | None,
         space_name: str,
         source: str,
         **options: Any,

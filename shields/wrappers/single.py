@@ -108,10 +108,14 @@ class CBFShield(gym.ActionWrapper, ShieldAccess):
         check_kwargs(type(self).__name__, kwargs)
         gym.ActionWrapper.__init__(self, env)
         check_action_path(env, type(self).__name__)
+        # the core skips the hook (and the copies of the rows it would get) while it is the identity
+        hook = (
+            None if type(self).adjust_constraints is CBFShield.adjust_constraints else self.adjust_constraints
+        )
         self._build_core(
             safety_model if safety_model is not None else get_safety_model(env),
             env.action_space,
-            self.adjust_constraints,
+            hook,
             "the env's action space",
             env_name(env),
             solver=solver,
@@ -195,9 +199,9 @@ class CBFShield(gym.ActionWrapper, ShieldAccess):
     def step(self, action: Any):
         u, sinfo = self.filter_action(action)
         obs, reward, terminated, truncated, info = self.env.step(u)
-        info = dict(info)
-        info.update(sinfo)
-        reward = self.core.penalised(reward, sinfo["shield_intervention"])
+        info = {**info, **sinfo}
+        if self.core.intervention_penalty:
+            reward = self.core.penalised(reward, sinfo["shield_intervention"])
         self._info = info
         return obs, reward, terminated, truncated, info
 
