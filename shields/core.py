@@ -342,8 +342,12 @@ class ShieldCore:
         """Warn once per barrier whose decoupling row (a row of ``E(x)``, T eq. 4.37–4.40) vanished at
         the current state, or at any state of a batch: no input can change its constraint there."""
         if A.ndim == 2 and A.size <= 64:  # one state: rows as Python floats (~5x cheaper than NumPy)
-            if all(max(map(abs, row)) >= 1e-12 for row in A.tolist()):
-                return  # (a NaN entry may hide here only if the row holds a larger one: not small then)
+            if A.shape[1] == 1:
+                least = min(map(abs, A.ravel().tolist()), default=1.0)
+            else:
+                least = min((max(map(abs, row)) for row in A.tolist()), default=1.0)
+            if least >= 1e-12:  # no row is small (NaN may be skipped here only beside larger
+                return  # entries or rows, and a NaN row is not small); else NumPy decides below
         small = np.abs(A).max(axis=-1) < 1e-12
         if not small.any():
             return

@@ -42,6 +42,7 @@ INVALID_STATE_MODES = ("raise", "fallback")
 
 #: dtype kinds a numeric real array may have (signed, unsigned integers and floats; no bool).
 _REAL_KINDS = frozenset("iuf")
+_F8 = np.dtype(np.float64)
 
 
 class InvalidStateError(ValueError):
@@ -130,6 +131,17 @@ def read_state(info: dict[str, Any], model: SafetyModel, source: str) -> tuple[n
     env) and the value unless ``state_estimate`` is ``(state_dim,)`` finite reals and, when ``model``
     has parameters, ``safety_params`` is ``(param_dim,)`` finite reals. Valid values are returned as
     read (``p`` too when the model has no parameters: it is not used)."""
+    # the common case in one test: float64 arrays of the model's shapes whose entries sum to a finite
+    # number, so every entry is finite (a NaN or ±inf anywhere makes the sum non-finite; an overflow
+    # only sends valid data to the entry-wise tests below)
+    raw, p, npar = info.get("state_estimate"), info.get("safety_params"), model.param_dim
+    if type(raw) is np.ndarray and raw.dtype is _F8 and raw.shape == (model.state_dim,):
+        if not npar:
+            if math.isfinite(sum(raw.tolist())):
+                return raw, p
+        elif type(p) is np.ndarray and p.dtype is _F8 and p.shape == (npar,):
+            if math.isfinite(sum(raw.tolist()) + sum(p.tolist())):
+                return raw, p
     if "state_estimate" not in info:
         raise InvalidStateError(
             f"{source}: info has no 'state_estimate'; a shielded env must put it in the info of reset() "
