@@ -44,7 +44,7 @@ from shields import SafetyModel
 __all__ = ["RENDER_MODES", "VIOLATION_TOL", "SafeEnv", "is_violation", "true_barriers"]
 
 try:  # the ufunc np.clip ends in (NumPy 2); np.clip itself adds ~1 µs of Python dispatch per call
-    from numpy._core.umath import clip as _clip
+    from numpy._core.umath import clip as _clip  # type: ignore[attr-defined]
 except ImportError:  # pragma: no cover - NumPy 1.x
     _clip = np.clip
 
@@ -84,7 +84,7 @@ def is_violation(h: np.ndarray) -> bool:
 def true_barriers(model: SafetyModel, x: np.ndarray, p: np.ndarray | None = None) -> np.ndarray:
     """``h_i(x, p)`` of every barrier (new array); a non-finite state gives NaN values (counted as a
     violation by :func:`is_violation`) instead of raising, so a diverged plant is reported, not hidden."""
-    return model.evaluate(np.asarray(x, dtype=np.float64), p)[: model.n_barriers].copy()
+    return model.evaluate_rows(x, p)[0].copy()
 
 
 class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -208,7 +208,9 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _build_info(self, estimate: np.ndarray, h: np.ndarray, violation: bool) -> dict[str, Any]:
         info: dict[str, Any] = {
-            "h": np.array(h, dtype=np.float64),
+            "h": h.copy()
+            if type(h) is np.ndarray and h.dtype == np.float64
+            else np.array(h, dtype=np.float64),
             "cost": float(violation),
             "violation": violation,
             "success": False,
