@@ -374,7 +374,9 @@ class ShieldCore:
         t0 = time.perf_counter()
         if self.adjust_rows is None:  # the rows go to the QP as they are: A, b may be the buffer's views
             h, A, b = self.safety_model.evaluate_rows(x, p)
-            h, b = h.copy(), self.with_margin(A, b)
+            h = h.copy()
+            if self.margin:
+                b = self.with_margin(A, b)
         else:
             h, A, b = self.rows(x, p)
             A, b = self.adjust_rows(A, b, x, p)

@@ -96,7 +96,7 @@ class ActionCheck:
         ):
             return check_action(self.space, action)
         out = []
-        for v, (lo_tol, hi_tol, lo, hi) in zip(action.tolist(), self._bounds, strict=True):
+        for v, (lo_tol, hi_tol, lo, hi) in zip(action.tolist(), self._bounds, strict=False):  # shape checked
             if not (math.isfinite(v) and lo_tol <= v <= hi_tol):
                 return check_action(self.space, action)  # raises the documented error
             out.append(lo if v < lo else hi if v > hi else v)  # np.clip: the value itself on a tie
