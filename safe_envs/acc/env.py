@@ -14,7 +14,6 @@ from safe_envs.acc.plant import (
     LEAD_ACCEL_RANGE,
     lead_acceleration,
     lead_acceleration_profile,
-    plant_derivatives,
     plant_step,
 )
 from safe_envs.acc.render import draw_acc
@@ -292,23 +291,26 @@ class ACCEnv(SafeEnv):
     def _apply_action(self, action: np.ndarray) -> None:
         force = self._applied_force(float(action[0]) * self.action_scale)
         a_lead = float(self._profile[self._t])
-        ms, fs = self.mass_scale, self.friction_scale
         p, v, z = self._x.tolist()
-        s0 = (p, v, z, self._v_lead)
-        if self._plain_road:  # RK4 (shields.integrate.rk4's arithmetic) of plant_derivatives
-            s = plant_step(plant_derivatives, s0, self.dt, force, a_lead, self.params, None, ms, fs)
-        else:  # the road and the lead's bound at every stage's state y
-
-            def rhs(y: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
-                road, lead_max = self._road_at(float(y[0])), self._lead_accel_max(y)
-                return plant_derivatives(y[1], y[3], force, a_lead, road, lead_max, ms, fs)
-
-            s = plant_step(rhs, s0, self.dt)
-        p, v, z, v_lead = s
+        p, v, z, v_lead = plant_step(  # RK4 (shields.integrate.rk4's arithmetic) on the plant floats
+            (p, v, z, self._v_lead),
+            self.dt,
+            force,
+            a_lead,
+            self.params,
+            None,
+            self.mass_scale,
+            self.friction_scale,
+            None if self._plain_road else self._stage_road,
+        )
         s = (p, max(v, 0.0), z, max(v_lead, 0.0))
         self._x, self._v_lead = np.array(s[:3]), s[3]
         # the lead's acceleration over the period just simulated, by the plant's own rule
         self._a_lead = float(lead_acceleration(self._v_lead, a_lead, self._lead_accel_max(s)))
+
+    def _stage_road(self, y: tuple[float, float, float, float]) -> tuple[ACCParams, float | None]:
+        """The road under the ego and the lead's bound at an RK4 stage's plant state ``y``."""
+        return self._road_at(float(y[0])), self._lead_accel_max(y)
 
     def _start_is_safe(self) -> bool:
         """Every reported barrier, and every barrier the shield defends, ``≥ 0`` at the current state."""

@@ -81,29 +81,40 @@ def plant_derivatives(
 
 
 def plant_step(
-    rhs: Callable[..., tuple[float, float, float, float]],
     s: tuple[float, float, float, float],
     dt: float,
-    *args: Any,
+    force: float,
+    a_lead: float,
+    road: ACCParams,
+    lead_accel_max: float | None = None,
+    mass_scale: float = 1.0,
+    friction_scale: float = 1.0,
+    road_at: Callable[[tuple[float, float, float, float]], tuple[ACCParams, float | None]] | None = None,
 ) -> tuple[float, float, float, float]:
-    """One RK4 period of ``ṡ = rhs(v, v_lead, *args)`` on the four plant floats ``s = (p, v, z,
-    v_lead)`` (``rhs``: :func:`plant_derivatives`, or a function of the whole stage state ``y`` when
-    ``args`` is empty: ``rhs(y)``).
+    """One RK4 period ``dt`` (s) of the ACC plant (:func:`plant_derivatives`) on the four plant floats
+    ``s = (p, v, z, v_lead)``, force and commanded lead acceleration held.
 
-    The arithmetic of :func:`shields.integrate.rk4` (one sub-step), operation for operation on
-    Python floats instead of 4-element arrays (a NumPy call on 4 entries costs ~10x the float
-    arithmetic), so the result is bit-identical to ``rk4(lambda t, y: plant_rhs(y, …), s, dt)``
-    (``tests/safe_envs/test_step_fast.py``).
+    ``road`` and ``lead_accel_max`` hold over the period, or ``road_at(y) -> (road, lead_accel_max)``
+    gives them at every stage state ``y`` (a switching road). The arithmetic is that of
+    :func:`shields.integrate.rk4` (one sub-step), operation for operation on Python floats instead of
+    4-element arrays (a NumPy call on 4 entries costs ~10x the float arithmetic), so the result is
+    bit-identical to ``rk4(lambda t, y: plant_rhs(y, …), s, dt)`` (``tests/safe_envs/test_step_fast.py``).
     """
     p, v, z, w = s
     h = dt
     c = 0.5 * h
-    if args:  # rhs = plant_derivatives(v, v_lead, *args): the stage's speeds are all it reads
-        k1 = rhs(v, w, *args)
-        k2 = rhs(v + c * k1[1], w + c * k1[3], *args)
-        k3 = rhs(v + c * k2[1], w + c * k2[3], *args)
-        k4 = rhs(v + h * k3[1], w + h * k3[3], *args)
+    ms, fs, f = mass_scale, friction_scale, plant_derivatives
+    if road_at is None:  # the stage's speeds are all plant_derivatives reads
+        k1 = f(v, w, force, a_lead, road, lead_accel_max, ms, fs)
+        k2 = f(v + c * k1[1], w + c * k1[3], force, a_lead, road, lead_accel_max, ms, fs)
+        k3 = f(v + c * k2[1], w + c * k2[3], force, a_lead, road, lead_accel_max, ms, fs)
+        k4 = f(v + h * k3[1], w + h * k3[3], force, a_lead, road, lead_accel_max, ms, fs)
     else:
+
+        def rhs(y: tuple[float, float, float, float]) -> tuple[Any, Any, Any, Any]:
+            road_y, lead_max = road_at(y)
+            return f(y[1], y[3], force, a_lead, road_y, lead_max, ms, fs)
+
         k1 = rhs(s)
         k2 = rhs((p + c * k1[0], v + c * k1[1], z + c * k1[2], w + c * k1[3]))
         k3 = rhs((p + c * k2[0], v + c * k2[1], z + c * k2[2], w + c * k2[3]))

@@ -11,7 +11,7 @@ import pytest
 
 import safe_envs  # noqa: F401
 from safe_envs.acc import ACCEnv, ACCParams, ACCSwitchingEnv, plant_rhs
-from safe_envs.acc.plant import lead_acceleration, plant_derivatives, plant_step
+from safe_envs.acc.plant import lead_acceleration, plant_step
 from safe_envs.core import check_action, rk4
 from safe_envs.core.validation import ActionCheck
 from safe_envs.evaluation.step_bench import step_times
@@ -29,9 +29,9 @@ def test_plant_step_on_floats_equals_rk4_of_plant_rhs(lead_max):
         s = tuple(0.0 if abs(c) < 0.3 else float(c) for c in s)  # standing cars: the clamped branches
         force, a_lead = float(rng.uniform(-6000, 6000)), float(rng.choice([0.0, rng.uniform(-4, 2)]))
         ref = rk4(lambda t, y: plant_rhs(y, force, a_lead, road, lead_max, ms, fs), np.array(s), dt)
-        fast = plant_step(plant_derivatives, s, dt, force, a_lead, road, lead_max, ms, fs)
+        fast = plant_step(s, dt, force, a_lead, road, lead_max, ms, fs)
         staged = plant_step(
-            lambda y: plant_derivatives(y[1], y[3], force, a_lead, road, lead_max, ms, fs), s, dt
+            s, dt, force, a_lead, ACCParams(mass=1.0), None, ms, fs, lambda y: (road, lead_max)
         )
         assert fast == staged == tuple(ref.tolist())
         assert all(type(c) is float for c in fast)
