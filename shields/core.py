@@ -42,6 +42,7 @@ from shields.inputs import (
     all_finite,
     check_action_dtype,
     checked_fallback,
+    no_vanished_row,
     read_state,
     read_states,
 )
@@ -60,7 +61,6 @@ __all__ = [
 ]
 
 _OPTIMAL = Status.OPTIMAL
-_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
 
 #: The keys :meth:`ShieldCore.shield_info` adds to ``info`` (scalars for one env, ``(N,)`` arrays for N).
 SHIELD_INFO_KEYS = (
@@ -225,17 +225,11 @@ class ShieldCore:
         self.last_certified: np.ndarray = np.clip(np.zeros(safety_model.input_dim), lo, hi)
         self._warned_invalid = False
         self._warned_rows: set[int] = set()
-        self._shape = (safety_model.input_dim,)
 
     # ----------------------------------------------------------------- inputs
     def validate_action(self, action: Any) -> np.ndarray:
         """The request as a float array of shape ``(m,)``; ``TypeError`` for a non-numeric or
         non-real dtype (:func:`shields.inputs.check_action_dtype`), ``ValueError`` for NaN/inf or a wrong shape."""
-        if type(action) is np.ndarray and action.dtype in _FLOATS and action.shape == self._shape:
-            u = action.astype(float, copy=False)  # the common case: a float array of the right shape
-            if all_finite(u):
-                return u
-            raise ValueError(f"action must be finite, got {action!r}")
         u = check_action_dtype(action).astype(float, copy=False)
         m = self.safety_model.input_dim
         if u.shape != (m,):
@@ -341,13 +335,8 @@ class ShieldCore:
     def check_rows(self, A: np.ndarray) -> None:
         """Warn once per barrier whose decoupling row (a row of ``E(x)``, T eq. 4.37–4.40) vanished at
         the current state, or at any state of a batch: no input can change its constraint there."""
-        if A.ndim == 2 and A.size <= 64:  # one state: rows as Python floats (~5x cheaper than NumPy)
-            if A.shape[1] == 1:
-                least = min(map(abs, A.ravel().tolist()), default=1.0)
-            else:
-                least = min((max(map(abs, row)) for row in A.tolist()), default=1.0)
-            if least >= 1e-12:  # no row is small (NaN may be skipped here only beside larger
-                return  # entries or rows, and a NaN row is not small); else NumPy decides below
+        if A.ndim == 2 and A.size <= 64 and no_vanished_row(A):  # one state: the cheap test first
+            return
         small = np.abs(A).max(axis=-1) < 1e-12
         if not small.any():
             return
@@ -374,9 +363,7 @@ class ShieldCore:
         t0 = time.perf_counter()
         if self.adjust_rows is None:  # the rows go to the QP as they are: A, b may be the buffer's views
             h, A, b = self.safety_model.evaluate_rows(x, p)
-            h = h.copy()
-            if self.margin:
-                b = self.with_margin(A, b)
+            h, b = h.copy(), (self.with_margin(A, b) if self.margin else b)
         else:
             h, A, b = self.rows(x, p)
             A, b = self.adjust_rows(A, b, x, p)

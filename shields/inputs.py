@@ -32,6 +32,7 @@ __all__ = [
     "check_action_dtype",
     "checked_fallback",
     "finite_real",
+    "no_vanished_row",
     "read_state",
     "read_states",
 ]
@@ -78,6 +79,17 @@ def all_finite(a: np.ndarray) -> bool:
     elif math.isfinite(a.sum()):
         return True
     return bool(np.isfinite(a).all())
+
+
+def no_vanished_row(A: np.ndarray) -> bool:
+    """``True`` when every row of one state's ``A (k, m)`` has an entry of magnitude ``≥ 1e-12``, tested
+    in Python floats (~5x cheaper than NumPy for a few rows). ``False``: a row may be small, or a NaN
+    came first (Python's ``min``/``max`` skip a NaN only after a number); the caller then asks NumPy."""
+    if A.shape[1] == 1:
+        least = min(map(abs, A.ravel().tolist()), default=1.0)
+    else:
+        least = min((max(map(abs, row)) for row in A.tolist()), default=1.0)
+    return least >= 1e-12
 
 
 def check_action_dtype(action: Any, what: str = "action") -> np.ndarray:
