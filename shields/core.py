@@ -42,6 +42,7 @@ from shields.inputs import (
     all_finite,
     check_action_dtype,
     checked_fallback,
+    no_vanished_row,
     read_state,
     read_states,
 )
@@ -224,9 +225,6 @@ class ShieldCore:
         self.last_certified: np.ndarray = np.clip(np.zeros(safety_model.input_dim), lo, hi)
         self._warned_invalid = False
         self._warned_rows: set[int] = set()
-        nb, m = safety_model.n_barriers, safety_model.input_dim
-        self._sl_A = slice(nb, nb + nb * m)
-        self._sl_b = slice(nb + nb * m, nb + nb * m + nb)
 
     # ----------------------------------------------------------------- inputs
     def validate_action(self, action: Any) -> np.ndarray:
@@ -315,9 +313,8 @@ class ShieldCore:
     # ----------------------------------------------------------------- constraint rows
     def raw_rows(self, x: np.ndarray, p: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(h, A, b)`` of the safety model at ``(x, p)``, without the margin (new arrays)."""
-        out = self.safety_model.evaluate(x, p)
-        nb = self.safety_model.n_barriers
-        return out[:nb].copy(), out[self._sl_A].reshape(nb, -1).copy(), out[self._sl_b].copy()
+        h, A, b = self.safety_model.evaluate_rows(x, p)
+        return h.copy(), A.copy(), b.copy()
 
     def with_margin(self, A: np.ndarray, b: np.ndarray) -> np.ndarray:
         """``b − margin ‖A_i‖`` row by row (one state ``(k, m)`` or a batch ``(N, k, m)``)."""
@@ -338,6 +335,8 @@ class ShieldCore:
     def check_rows(self, A: np.ndarray) -> None:
         """Warn once per barrier whose decoupling row (a row of ``E(x)``, T eq. 4.37–4.40) vanished at
         the current state, or at any state of a batch: no input can change its constraint there."""
+        if A.ndim == 2 and A.size <= 64 and no_vanished_row(A):  # one state: the cheap test first
+            return
         small = np.abs(A).max(axis=-1) < 1e-12
         if not small.any():
             return
@@ -362,8 +361,11 @@ class ShieldCore:
         ``shield_solve_time_s`` covers the rows, the hook and the QP.
         """
         t0 = time.perf_counter()
-        h, A, b = self.rows(x, p)
-        if self.adjust_rows is not None:
+        if self.adjust_rows is None:  # the rows go to the QP as they are: A, b may be the buffer's views
+            h, A, b = self.safety_model.evaluate_rows(x, p)
+            h, b = h.copy(), (self.with_margin(A, b) if self.margin else b)
+        else:
+            h, A, b = self.rows(x, p)
             A, b = self.adjust_rows(A, b, x, p)
         res = self.qp.solve(u_req, A, b)
         dt = time.perf_counter() - t0
@@ -424,8 +426,11 @@ class ShieldCore:
     ) -> dict[str, Any]:
         """The ``shield_*`` info keys (:data:`SHIELD_INFO_KEYS`) of one step, for one env (``u (m,)``:
         scalars) or a batch (``u (N, m)``: ``(N,)`` arrays)."""
-        if u.ndim == 1:
-            corr: Any = float(np.linalg.norm(u - u_req))
+        if u.shape == (1,):  # |u − u_req| as np.linalg.norm computes it for one entry: sqrt(d·d)
+            d = float(u[0]) - float(u_req[0])
+            corr: Any = math.sqrt(d * d)
+        elif u.ndim == 1:
+            corr = float(np.linalg.norm(u - u_req))
         else:
             corr = np.linalg.norm(u - u_req, axis=1)
         if not self.record_time:

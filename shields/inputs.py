@@ -32,6 +32,7 @@ __all__ = [
     "check_action_dtype",
     "checked_fallback",
     "finite_real",
+    "no_vanished_row",
     "read_state",
     "read_states",
 ]
@@ -42,6 +43,7 @@ INVALID_STATE_MODES = ("raise", "fallback")
 
 #: dtype kinds a numeric real array may have (signed, unsigned integers and floats; no bool).
 _REAL_KINDS = frozenset("iuf")
+_F8 = np.dtype(np.float64)
 
 
 class InvalidStateError(ValueError):
@@ -72,11 +74,22 @@ def all_finite(a: np.ndarray) -> bool:
     if a.dtype.kind in "iu":
         return True
     if a.size <= 16:
-        if math.isfinite(sum(a.ravel().tolist())):
+        if math.isfinite(sum(a.tolist() if a.ndim == 1 else a.ravel().tolist())):
             return True
     elif math.isfinite(a.sum()):
         return True
     return bool(np.isfinite(a).all())
+
+
+def no_vanished_row(A: np.ndarray) -> bool:
+    """``True`` when every row of one state's ``A (k, m)`` has an entry of magnitude ``≥ 1e-12``, tested
+    in Python floats (~5x cheaper than NumPy for a few rows). ``False``: a row may be small, or a NaN
+    came first (Python's ``min``/``max`` skip a NaN only after a number); the caller then asks NumPy."""
+    if A.shape[1] == 1:
+        least = min(map(abs, A.ravel().tolist()), default=1.0)
+    else:
+        least = min((max(map(abs, row)) for row in A.tolist()), default=1.0)
+    return least >= 1e-12
 
 
 def check_action_dtype(action: Any, what: str = "action") -> np.ndarray:
@@ -130,6 +143,17 @@ def read_state(info: dict[str, Any], model: SafetyModel, source: str) -> tuple[n
     env) and the value unless ``state_estimate`` is ``(state_dim,)`` finite reals and, when ``model``
     has parameters, ``safety_params`` is ``(param_dim,)`` finite reals. Valid values are returned as
     read (``p`` too when the model has no parameters: it is not used)."""
+    # the common case in one test: float64 arrays of the model's shapes whose entries sum to a finite
+    # number, so every entry is finite (a NaN or ±inf anywhere makes the sum non-finite; an overflow
+    # only sends valid data to the entry-wise tests below)
+    raw, p, npar = info.get("state_estimate"), info.get("safety_params"), model.param_dim
+    if type(raw) is np.ndarray and raw.dtype is _F8 and raw.shape == (model.state_dim,):
+        if not npar:
+            if math.isfinite(sum(raw.tolist())):
+                return raw, p
+        elif type(p) is np.ndarray and p.dtype is _F8 and p.shape == (npar,):
+            if math.isfinite(sum(raw.tolist()) + sum(p.tolist())):
+                return raw, p
     if "state_estimate" not in info:
         raise InvalidStateError(
             f"{source}: info has no 'state_estimate'; a shielded env must put it in the info of reset() "
