@@ -4,14 +4,15 @@ What ``safe-envs-bench`` prints after the shield tables (``docs/howto/benchmarks
 
 * **single step** — µs per ``env.step`` of ``gym.make(id)`` and of ``CBFShield(gym.make(id))``, next to
   ``gym.make("Pendulum-v1")`` (Gymnasium's cheapest classic-control env, the same wrappers from
-  ``gym.make``) timed in the same process, alternating, several repeats, medians;
+  ``gym.make``) timed in the same process, alternating, several repeats, medians
+  (:func:`~safe_envs.evaluation.step_bench.step_times`);
 * **vector** — env-steps/s (``N`` × vector steps / wall time) of ``gym.make_vec(id, N, "sync")`` (``N``
   single envs) and of the natively batched env (``vectorization_mode="vector_entry_point"``, where the id
   registers one; :mod:`safe_envs.core.vector`), each bare and under :class:`shields.VectorCBFShield`
   (one batched constraint build and QP solve per step for both), and the batched/sync ratio.
 
-Actions are uniform random in the action box (seeded), a finished episode is reset (the vector envs
-autoreset), timing starts after a warm-up. Wall-clock numbers on a shared machine are noisy: medians of
+The vector envs step uniform random actions in the action box (seeded) and autoreset; timing starts
+after a warm-up. Wall-clock numbers on a shared machine are noisy: medians of
 alternating repeats, the reference timed beside ours.
 """
 
@@ -25,8 +26,9 @@ import gymnasium as gym
 import numpy as np
 
 import safe_envs  # noqa: F401  (registers the envs)
+from safe_envs.evaluation.step_bench import BASELINE, step_times
 from safe_envs.evaluation.summary import Column, format_table
-from shields import CBFShield, VectorCBFShield
+from shields import VectorCBFShield
 
 __all__ = [
     "DEFAULT_ENVS",
@@ -37,12 +39,11 @@ __all__ = [
     "make_vector",
     "print_tables",
     "single_step_table",
-    "single_step_us",
     "steps_per_second",
     "vector_table",
 ]
 
-REFERENCE = "Pendulum-v1"
+REFERENCE = BASELINE
 DEFAULT_ENVS = (
     "safe_envs/ACC-v1",
     "safe_envs/ACCSwitching-v0",
@@ -60,21 +61,6 @@ def _box_actions(space: gym.spaces.Space, shape: tuple[int, ...], rng: np.random
     return rng.uniform(low, high, (*shape, *space.shape)).astype(space.dtype)
 
 
-def single_step_us(env: gym.Env, steps: int, seed: int) -> float:
-    """Mean µs per ``env.step`` over ``steps`` random-action steps (resets on episode ends not counted)."""
-    rng = np.random.default_rng(seed)
-    actions = _box_actions(env.action_space, (steps,), rng)
-    env.reset(seed=seed)
-    total = 0.0
-    for a in actions:
-        t0 = time.perf_counter()
-        _, _, term, trunc, _ = env.step(a)
-        total += time.perf_counter() - t0
-        if term or trunc:
-            env.reset()
-    return total / steps * 1e6
-
-
 def _check_positive(**values: int) -> None:
     for name, value in values.items():
         if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
@@ -82,35 +68,19 @@ def _check_positive(**values: int) -> None:
 
 
 def single_step_table(
-    env_ids: Sequence[str],
-    *,
-    steps: int = 2000,
-    repeats: int = 5,
-    seed: int = 100000,
-    env_kwargs: dict[str, dict[str, Any]] | None = None,
+    env_ids: Sequence[str], *, steps: int = 2000, repeats: int = 7, seed: int = 100000
 ) -> list[dict[str, Any]]:
-    """Per env: median µs per step bare and shielded, and Pendulum-v1's, over ``repeats`` alternating
-    rounds of ``steps`` steps each (after one warm-up round of ``steps // 4``); ratios to Pendulum."""
+    """Per env: median µs per step bare and shielded, Pendulum-v1's, and the ratios to it, from
+    :func:`~safe_envs.evaluation.step_bench.step_times` (alternating blocks of ``steps`` steps,
+    ``repeats`` rounds after a warm-up round, medians)."""
     _check_positive(steps=steps, repeats=repeats)
-    kwargs = env_kwargs or {}
-    envs: dict[str, gym.Env] = {REFERENCE: gym.make(REFERENCE)}
+    rows = step_times(env_ids, steps, repeats, seed)
+    ref = rows[0]["us_per_step"]
+    by = {(r["env_id"], r["shielded"]): r["us_per_step"] for r in rows[1:]}
+    out = []
     for env_id in env_ids:
-        kw = kwargs.get(env_id, {})
-        envs[f"{env_id}|off"] = gym.make(env_id, **kw)
-        envs[f"{env_id}|on"] = CBFShield(gym.make(env_id, **kw))
-    times: dict[str, list[float]] = {name: [] for name in envs}
-    for env in envs.values():  # warm-up: compilation, caches
-        single_step_us(env, max(steps // 4, 1), seed)
-    for r in range(repeats):
-        for name, env in envs.items():
-            times[name].append(single_step_us(env, steps, seed + r))
-    for env in envs.values():
-        env.close()
-    ref = float(np.median(times[REFERENCE]))
-    rows = []
-    for env_id in env_ids:
-        off, on = float(np.median(times[f"{env_id}|off"])), float(np.median(times[f"{env_id}|on"]))
-        rows.append(
+        off, on = by[env_id, False], by[env_id, True]
+        out.append(
             {
                 "env": env_id.removeprefix("safe_envs/"),
                 "reference_us": ref,
@@ -120,7 +90,7 @@ def single_step_table(
                 "shielded_ratio": on / ref,
             }
         )
-    return rows
+    return out
 
 
 def has_native_vector(env_id: str) -> bool:
