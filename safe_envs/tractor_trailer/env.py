@@ -12,7 +12,7 @@ from gymnasium import spaces
 
 from safe_envs.core import RENDER_MODES, SafeEnv, check_choice, true_barriers
 from safe_envs.tractor_trailer.courses import SCENARIOS, Course, clutter_course, random_course, turn_course
-from safe_envs.tractor_trailer.geometry import obstacle_clearances
+from safe_envs.tractor_trailer.geometry import body_barriers, obstacle_clearances
 from safe_envs.tractor_trailer.kinematics import (
     TS,
     plant_step,
@@ -24,9 +24,9 @@ from safe_envs.tractor_trailer.kinematics import (
 from safe_envs.tractor_trailer.mpc import LTVMPC, MPCResult
 from safe_envs.tractor_trailer.params import TractorTrailerParams
 from safe_envs.tractor_trailer.render import draw_tractor_trailer
-from safe_envs.tractor_trailer.safety_model import ANY_POLICY, D1, D2, ttr_safety_model
+from safe_envs.tractor_trailer.safety_model import ANY_POLICY, ttr_safety_model
 
-__all__ = ["TractorTrailerEnv"]
+__all__ = ["TractorTrailerEnv", "tracking_reward"]
 
 OBS_NEAREST = 4  # obstacles in the observation
 PREVIEW = (5, 10, 15, 20, 25)  # reference preview, steps ahead
@@ -34,6 +34,13 @@ GOAL_RADIUS = 3.0  # m
 DEADLOCK_WINDOW_S = 10.0  # s without progress that count as a deadlock
 DEADLOCK_PROGRESS_M = 1.0  # m of progress along the reference path within that window
 _DEFAULTS = TractorTrailerParams()
+
+
+def tracking_reward(progress: Any, tracking_error: Any, collision: Any, penalty: float) -> Any:
+    """``clip(progress, −2, 3) − 0.1 min(e, 10) − penalty·collision`` (docs/envs/tractor_trailer.md):
+    ``progress`` the arc length gained per scheduled one, ``e`` the tracking error (m); scalars or arrays
+    over a batch (elementwise, the same operations)."""
+    return np.clip(progress, -2.0, 3.0) - 0.1 * np.minimum(tracking_error, 10.0) - np.where(collision, penalty, 0.0)
 
 
 class TractorTrailerEnv(SafeEnv):
@@ -318,14 +325,7 @@ class TractorTrailerEnv(SafeEnv):
 
     def _body_h(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Both bodies' obstacle barriers, in the safety model's shape (distance m, or squared m²)."""
-        obs = self._course().obstacles
-        p1 = x[:2]
-        p2 = np.array(trailer_point(x, self.steering))
-        if self.steering == "multi":
-            return np.hypot(*(p1 - obs).T) - D1, np.hypot(*(p2 - obs).T) - D2
-        h1 = np.sum((p1 - obs) ** 2, axis=1) - D1**2
-        h2 = np.sum((p2 - obs) ** 2, axis=1) - D2**2
-        return h1, h2
+        return body_barriers(x[:2], np.array(trailer_point(x, self.steering)), self._course().obstacles, self.steering)
 
     def _deadlock(self) -> bool:
         """No progress along the reference path for ``DEADLOCK_WINDOW_S``: less than ``DEADLOCK_PROGRESS_M``
@@ -429,10 +429,8 @@ class TractorTrailerEnv(SafeEnv):
         return self._done_goal
 
     def _reward(self, action: np.ndarray, info: dict[str, Any]) -> float:
-        reward = float(np.clip(self._progress, -2.0, 3.0)) - 0.1 * min(info["tracking_error"], 10.0)
-        if info["collision"]:
-            reward -= self.params.collision_penalty
-        return reward
+        penalty = self.params.collision_penalty
+        return float(tracking_reward(self._progress, info["tracking_error"], info["collision"], penalty))
 
     def _observation(self, estimate: np.ndarray) -> np.ndarray:
         c = self._course()

@@ -18,7 +18,14 @@ import numpy as np
 from safe_envs.tractor_trailer.kinematics import L1, L2, ttr_spec
 from safe_envs.tractor_trailer.safety_model import D1, D2
 
-__all__ = ["BODY_WIDTH", "OBSTACLE_RADIUS", "body_rectangles", "obstacle_clearances", "protected_radius"]
+__all__ = [
+    "BODY_WIDTH",
+    "OBSTACLE_RADIUS",
+    "body_barriers",
+    "body_rectangles",
+    "obstacle_clearances",
+    "protected_radius",
+]
 
 BODY_WIDTH = 2.5  # m, rectangles around each wheelbase (ours, docs/envs/tractor_trailer.md)
 OBSTACLE_RADIUS = 1.0  # m, obstacle disc radius (ours; < protected_radius(), see module docstring)
@@ -57,7 +64,45 @@ def obstacle_clearances(
     inside a rectangle reports ``−radius`` (so the penetration depth ``max(0, −clearance)`` is ≤ the
     radius). Row 0 is the tractor, row 1 the trailer; ``obstacles`` has shape ``(K, 2)`` (m).
     """
+    if np.ndim(x) == 2:
+        return _clearances_batch(x, obstacles, steering, radius)
     return np.stack([_rect_distance(obstacles, *r) - radius for r in body_rectangles(x, steering)])
+
+
+def _clearances_batch(X: np.ndarray, obstacles: np.ndarray, steering: str, radius: float) -> np.ndarray:
+    """:func:`obstacle_clearances` at ``B`` states ``X (B, n)`` with obstacles ``(B, K, 2)``: ``(B, 2, K)``
+    (the same rectangles and distances, numpy over the batch)."""
+    i = ttr_spec(steering).idx
+    th, psi = X[:, i["theta"]], X[:, i["psi"]]
+    p1 = X[:, :2]
+    e1 = np.stack([np.cos(th), np.sin(th)], axis=1)
+    e2 = np.stack([np.cos(th - psi), np.sin(th - psi)], axis=1)
+    p2 = p1 - L2 * e2
+    out = []
+    for start, e, length in ((p1, e1, L1), (p2, e2, L2)):
+        d = obstacles - start[:, None, :]
+        along = d[..., 0] * e[:, None, 0] + d[..., 1] * e[:, None, 1]
+        lat = d[..., 0] * -e[:, None, 1] + d[..., 1] * e[:, None, 0]
+        dx = np.maximum(0.0, np.maximum(-along, along - length))
+        dy = np.maximum(0.0, np.abs(lat) - BODY_WIDTH / 2)
+        out.append(np.hypot(dx, dy) - radius)
+    return np.stack(out, axis=1)
+
+
+def body_barriers(
+    p1: np.ndarray, p2: np.ndarray, obstacles: np.ndarray, steering: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """Both bodies' obstacle barriers in the safety model's shape: ``‖p − po_k‖ − d`` (m, ``"multi"``)
+    or ``‖p − po_k‖² − d²`` (m², single; T eq. 4.44), tractor point ``p1`` with ``d1``, trailer point
+    ``p2`` with ``d2`` (T eq. 4.42).
+
+    Shapes: ``p1, p2 (2,)`` with ``obstacles (K, 2)`` give ``(K,)`` each; ``(B, 1, 2)`` with
+    ``(B, K, 2)`` give ``(B, K)``.
+    """
+    d1, d2 = p1 - obstacles, p2 - obstacles
+    if steering == "multi":
+        return np.hypot(d1[..., 0], d1[..., 1]) - D1, np.hypot(d2[..., 0], d2[..., 1]) - D2
+    return np.sum(d1**2, axis=-1) - D1**2, np.sum(d2**2, axis=-1) - D2**2
 
 
 def protected_radius(d1: float = D1, d2: float = D2) -> tuple[float, float]:

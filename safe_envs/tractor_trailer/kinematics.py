@@ -59,6 +59,7 @@ __all__ = [
     "TTRSpec",
     "plant_step",
     "rate_limit",
+    "rate_limit_batch",
     "steering_angle",
     "trailer_point",
     "ttr_rhs",
@@ -202,8 +203,9 @@ def plant_step(
     """The plant over one period: ``x(t + dt)`` under ``ẋ = F(x, u)`` (T eq. 4.41), ``u`` held.
 
     Args:
-        x: state at ``t`` (SI units, rad), shape ``(n,)``.
-        u: input in physical units, shape ``(m,)``, held constant over ``dt``.
+        x: state at ``t`` (SI units, rad), shape ``(n,)``, or ``(n, B)`` for ``B`` plants at once
+            (one column each; elementwise, the same operations).
+        u: input in physical units, shape ``(m,)`` (or ``(m, B)``), held constant over ``dt``.
         steering: one of :data:`STEERING_MODES`.
         dt: period, s.
         substeps: RK4 sub-steps (:func:`safe_envs.core.rk4`).
@@ -260,3 +262,21 @@ def rate_limit(
         return np.asarray(u, dtype=float), delta
     delta = delta_prev + math.copysign(step, delta - delta_prev)
     return np.array([float(u[0]), math.tan(delta)]), delta
+
+
+def rate_limit_batch(
+    u: np.ndarray, delta_prev: np.ndarray, dt: float = TS, rate: float = STEERING_RATE_MAX
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`rate_limit` over a batch: ``u (B, 2)`` (physical units), ``delta_prev (B,)`` rad; returns
+    ``(u_applied (B, 2), δ1_applied (B,))``, rows within the limit unchanged (the same tolerance and
+    rule, numpy's ``arctan``/``tan`` for ``math``'s: equal up to the last bit)."""
+    step = rate * dt
+    u = np.asarray(u, dtype=float)
+    delta = np.arctan(u[:, 1])
+    over = np.abs(delta - delta_prev) > step + _RATE_TOL
+    if not over.any():
+        return u.copy(), delta
+    out = u.copy()
+    delta = np.where(over, delta_prev + np.copysign(step, delta - delta_prev), delta)
+    out[over, 1] = np.tan(delta[over])
+    return out, delta
