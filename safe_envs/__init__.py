@@ -16,14 +16,17 @@ ENV_IDS: dict[str, dict] = {
     },
     "safe_envs/TractorTrailerTurn-v1": {
         "entry_point": "safe_envs.tractor_trailer:TractorTrailerEnv",
+        "vector_entry_point": "safe_envs.tractor_trailer.vector:TractorTrailerVectorEnv",  # natively batched
         "kwargs": {"scenario": "turn"},
     },
     "safe_envs/TractorTrailerClutter-v1": {
         "entry_point": "safe_envs.tractor_trailer:TractorTrailerEnv",
+        "vector_entry_point": "safe_envs.tractor_trailer.vector:TractorTrailerVectorEnv",  # natively batched
         "kwargs": {"scenario": "clutter"},
     },
     "safe_envs/TractorTrailerCourse-v1": {
         "entry_point": "safe_envs.tractor_trailer:TractorTrailerEnv",
+        "vector_entry_point": "safe_envs.tractor_trailer.vector:TractorTrailerVectorEnv",  # natively batched
         "kwargs": {"scenario": "course"},
     },
     "safe_envs/ActiveSuspension-v1": {"entry_point": "safe_envs.suspension:ActiveSuspensionEnv"},

@@ -40,7 +40,11 @@ def tracking_reward(progress: Any, tracking_error: Any, collision: Any, penalty:
     """``clip(progress, −2, 3) − 0.1 min(e, 10) − penalty·collision`` (docs/envs/tractor_trailer.md):
     ``progress`` the arc length gained per scheduled one, ``e`` the tracking error (m); scalars or arrays
     over a batch (elementwise, the same operations)."""
-    return np.clip(progress, -2.0, 3.0) - 0.1 * np.minimum(tracking_error, 10.0) - np.where(collision, penalty, 0.0)
+    return (
+        np.clip(progress, -2.0, 3.0)
+        - 0.1 * np.minimum(tracking_error, 10.0)
+        - np.where(collision, penalty, 0.0)
+    )
 
 
 class TractorTrailerEnv(SafeEnv):
@@ -325,7 +329,9 @@ class TractorTrailerEnv(SafeEnv):
 
     def _body_h(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Both bodies' obstacle barriers, in the safety model's shape (distance m, or squared m²)."""
-        return body_barriers(x[:2], np.array(trailer_point(x, self.steering)), self._course().obstacles, self.steering)
+        return body_barriers(
+            x[:2], np.array(trailer_point(x, self.steering)), self._course().obstacles, self.steering
+        )
 
     def _deadlock(self) -> bool:
         """No progress along the reference path for ``DEADLOCK_WINDOW_S``: less than ``DEADLOCK_PROGRESS_M``

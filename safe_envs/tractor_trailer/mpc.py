@@ -313,7 +313,11 @@ class LTVMPC:
         Su = np.zeros((nb, N, n, N * m))
         Sx = np.zeros((nb, N, n, n))
         Sc = np.zeros((nb, N, n))
-        Sx_prev, Su_prev, Sc_prev = np.broadcast_to(np.eye(n), (nb, n, n)), np.zeros((nb, n, N * m)), np.zeros((nb, n))
+        Sx_prev, Su_prev, Sc_prev = (
+            np.broadcast_to(np.eye(n), (nb, n, n)),
+            np.zeros((nb, n, N * m)),
+            np.zeros((nb, n)),
+        )
         for k in range(N):
             Sx[:, k] = A[:, k] @ Sx_prev
             Su[:, k] = A[:, k] @ Su_prev
@@ -345,7 +349,9 @@ class LTVMPC:
                 if not ok:
                     z, st = None, "relaxed"
             if z is None:
-                z, ok = self._qp(H[b], f[b], Gr, np.concatenate([ub_u, gr_hi]), np.concatenate([-ub_u, gr_lo]))
+                z, ok = self._qp(
+                    H[b], f[b], Gr, np.concatenate([ub_u, gr_hi]), np.concatenate([-ub_u, gr_lo])
+                )
                 if not ok:
                     z, st = np.clip(u_ref[b].reshape(-1), -ub_u, ub_u), "failed"
             U[b] = z
