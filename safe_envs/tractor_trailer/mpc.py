@@ -91,10 +91,11 @@ def _linearisation_point(steering: str) -> ca.Function:
     return ca.Function("ttr_lin", [x, u], [F, ca.jacobian(F, x), ca.jacobian(F, u)])
 
 
-@lru_cache(maxsize=32)
+@lru_cache(maxsize=8)
 def _linearisation(steering: str, horizon: int) -> ca.Function:
     """:func:`_linearisation_point` mapped over ``horizon`` columns: ``(Xr (n×N), Ur (m×N)) -> (F (n×N),
-    Fx (n×nN), Fu (n×mN))`` (one call per solve; :meth:`LTVMPC.solve_batch` maps it over ``B·N``)."""
+    Fx (n×nN), Fu (n×mN))`` (one call per solve; :mod:`~safe_envs.tractor_trailer.mpc_batch` compiles
+    the point function for the batch)."""
     return _linearisation_point(steering).map(horizon)
 
 
@@ -272,95 +273,6 @@ class LTVMPC:
         if angle:
             Um = to_model_input(Um, self.steering)
         return MPCResult(Um[0].copy(), status, time.perf_counter() - t0, X, Um)
-
-    def solve_batch(
-        self, x0: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray, steering_prev: np.ndarray | None = None
-    ) -> tuple[np.ndarray, list[str]]:
-        """:meth:`solve` at ``B`` states at once: first inputs ``(B, m)`` (model coordinates) and statuses.
-
-        ``x0 (B, n)``, ``x_ref (B, N+1, n)``, ``u_ref (B, N, m)`` (model coordinates), ``steering_prev
-        (B,)`` rad (``"single"``) or ``None``. The linearisation (one CasADi call over the ``B·N``
-        reference points), the discretisation and the condensing run over the batch as numpy arrays,
-        in :meth:`solve`'s formulas; the QPs are then solved one per row with the same DAQP calls
-        (:meth:`_qp`, a dual active-set solver that has no batched form), so row ``b`` equals
-        ``solve(x0[b], x_ref[b], u_ref[b], steering_prev[b])`` up to the rounding of the batched
-        products (about 1e-15 relative).
-        """
-        n, m, N, dt = self.spec.n, self.spec.m, self.N, self.dt
-        x0 = np.asarray(x0, dtype=float)
-        x_ref = np.asarray(x_ref, dtype=float)
-        u_ref = np.asarray(u_ref, dtype=float)
-        nb = x0.shape[0] if x0.ndim == 2 else -1
-        if x0.shape != (nb, n) or x_ref.shape != (nb, N + 1, n) or u_ref.shape != (nb, N, m):
-            raise ValueError(
-                f"expected x0 (B, {n}), x_ref (B, {N + 1}, {n}), u_ref (B, {N}, {m}); got "
-                f"{x0.shape}, {x_ref.shape}, {u_ref.shape}"
-            )
-        angle = _angle_input(self.steering)
-        if angle:
-            u_ref = to_mpc_input(u_ref, self.steering)
-        cols = N * nb
-        width = 1 << (cols - 1).bit_length()  # mapped widths in powers of two: few CasADi functions
-        pad = np.arange(width) % cols  # padded with repeated columns (valid points), dropped after
-        Xc, Uc = x_ref[:, :N].reshape(cols, n)[pad].T, u_ref.reshape(cols, m)[pad].T
-        F, Fx, Fu = _linearisation(self.steering, width)(Xc, Uc)
-        F = np.asarray(F)[:, :cols].T.reshape(nb, N, n)
-        Fx = np.asarray(Fx)[:, : cols * n].reshape(n, nb, N, n).transpose(1, 2, 0, 3)  # (B, N, n, n)
-        Fu = np.asarray(Fu)[:, : cols * m].reshape(n, nb, N, m).transpose(1, 2, 0, 3)  # (B, N, n, m)
-        A = np.eye(n) + dt * Fx
-        Bk = dt * Fu
-        C = dt * (F - np.einsum("bkij,bkj->bki", Fx, x_ref[:, :N]) - np.einsum("bkij,bkj->bki", Fu, u_ref))
-        Su = np.zeros((nb, N, n, N * m))
-        Sx = np.zeros((nb, N, n, n))
-        Sc = np.zeros((nb, N, n))
-        Sx_prev, Su_prev, Sc_prev = (
-            np.broadcast_to(np.eye(n), (nb, n, n)),
-            np.zeros((nb, n, N * m)),
-            np.zeros((nb, n)),
-        )
-        for k in range(N):
-            Sx[:, k] = A[:, k] @ Sx_prev
-            Su[:, k] = A[:, k] @ Su_prev
-            Su[:, k, :, k * m : (k + 1) * m] += Bk[:, k]
-            Sc[:, k] = np.einsum("bij,bj->bi", A[:, k], Sc_prev) + C[:, k]
-            Sx_prev, Su_prev, Sc_prev = Sx[:, k], Su[:, k], Sc[:, k]
-        Su2 = Su.reshape(nb, N * n, N * m)
-        free = (np.einsum("bkij,bj->bki", Sx, x0) + Sc).reshape(nb, N * n)
-        err0 = free - x_ref[:, 1:].reshape(nb, N * n)
-        WSu = Su2 * self._Qbar[:, None]
-        H = np.swapaxes(Su2, 1, 2) @ WSu + np.diag(self._Rbar)
-        H = 0.5 * (H + np.swapaxes(H, 1, 2))
-        f = np.einsum("bij,bi->bj", WSu, err0) - self._Rbar * u_ref.reshape(nb, N * m)
-        ub_u = np.tile(self.u_max, N)
-        rows = (np.arange(N)[:, None] * n + self._bounded[None, :]).reshape(-1)
-        xm = np.tile(self._x_max, N)
-        U = np.empty((nb, N * m))
-        status = []
-        for b in range(nb):  # DAQP, one QP per row (solve's sequence: state bounds, then inputs only)
-            Gr, gr_hi, gr_lo = self._rate_rows(None if steering_prev is None else float(steering_prev[b]))
-            st, z = "optimal", None
-            if self.state_bounds and self._bounded.size:
-                G, g0 = Su2[b, rows], free[b, rows]
-                bu = np.concatenate([ub_u, xm - g0])
-                bl = np.concatenate([-ub_u, -xm - g0])
-                if Gr.shape[0]:
-                    G, bu, bl = np.vstack([G, Gr]), np.concatenate([bu, gr_hi]), np.concatenate([bl, gr_lo])
-                z, ok = self._qp(H[b], f[b], G, bu, bl)
-                if not ok:
-                    z, st = None, "relaxed"
-            if z is None:
-                z, ok = self._qp(
-                    H[b], f[b], Gr, np.concatenate([ub_u, gr_hi]), np.concatenate([-ub_u, gr_lo])
-                )
-                if not ok:
-                    z, st = np.clip(u_ref[b].reshape(-1), -ub_u, ub_u), "failed"
-            U[b] = z
-            status.append(st)
-        U = np.clip(U, -ub_u, ub_u)
-        u0 = U[:, :m]
-        if angle:
-            u0 = to_model_input(u0, self.steering)
-        return u0.copy(), status
 
     def _rate_rows(self, steering_prev: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Rows ``G`` and bounds of ``|δ1,k − δ1,k−1| ≤ rate·Ts`` in the stacked ``U`` (``"single"``)."""

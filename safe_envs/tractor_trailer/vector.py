@@ -12,8 +12,9 @@ vectorised call. One source of truth, the single env's functions, called over th
   :func:`~safe_envs.tractor_trailer.geometry.body_barriers` on ``(B, …)`` arrays; the reported barriers
   in one native call (:func:`~safe_envs.core.vector.batched_barriers` on ``env.report_model``, each rig's
   obstacles as its ``safety_params`` row);
-* the nominal LTV-MPC :meth:`~safe_envs.tractor_trailer.mpc.LTVMPC.solve_batch` (linearisation and
-  condensing over the batch; the DAQP QP solve is the one per-rig loop of the step);
+* the nominal LTV-MPC, :func:`~safe_envs.tractor_trailer.mpc_batch.solve_batch` (the single env's
+  :class:`~safe_envs.tractor_trailer.mpc.LTVMPC` over the batch; the QPs with active state bounds are
+  the one per-rig loop of the step, DAQP as in the single env);
 * the reward :func:`~safe_envs.tractor_trailer.env.tracking_reward`; the projection onto the reference
   path, the deadlock window, the observation and the ``info`` keys restate ``TractorTrailerEnv``'s
   formulas over the batch.
@@ -51,6 +52,7 @@ from safe_envs.tractor_trailer.kinematics import (
     steering_angle,
     trailer_point,
 )
+from safe_envs.tractor_trailer.mpc_batch import solve_batch
 
 __all__ = ["TractorTrailerVectorEnv"]
 
@@ -343,7 +345,7 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
         )
 
     def nominal_policy(self, idx: np.ndarray, estimate: np.ndarray) -> np.ndarray:
-        """:meth:`TractorTrailerEnv.nominal_policy` over the batch (:meth:`LTVMPC.solve_batch` on each
+        """:meth:`TractorTrailerEnv.nominal_policy` over the batch (:func:`~safe_envs.tractor_trailer.mpc_batch.solve_batch` on each
         sub-env's reference window at its time index), action units."""
         s = self._slot[idx]
         L = self._len[s]
@@ -353,7 +355,7 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
         iu = np.minimum(t[:, None] + np.arange(H), L[:, None] - 2)
         xr, ur = self._ref_x[s[:, None], ix], self._ref_u[s[:, None], iu]
         prev = self._delta[idx] if self.steering == "single" else None
-        u, status = self.mpc.solve_batch(estimate, xr, ur, steering_prev=prev)
+        u, status = solve_batch(self.mpc, estimate, xr, ur, steering_prev=prev)
         self._status[idx] = status
         space = self.single_action_space
         return np.clip(u / self.action_scale, space.low, space.high).astype(np.float32)

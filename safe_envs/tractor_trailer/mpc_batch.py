@@ -1,0 +1,230 @@
+"""The LTV-MPC of :class:`~safe_envs.tractor_trailer.mpc.LTVMPC` at ``B`` states at once (the batched env's
+nominal controller).
+
+:func:`solve_batch` builds the condensed QPs of :meth:`LTVMPC.solve` (T eq. 4.47–4.50) for the whole
+batch with numpy — the same linearisation (the CasADi Jacobian of
+:func:`~safe_envs.tractor_trailer.kinematics.ttr_rhs`, compiled by :class:`shields.codegen.NativeFunction`),
+the same forward-Euler discretisation, condensing and weights — and solves them as ``solve`` does:
+
+1. the QP with the state bounds; where it is infeasible, 2. the QP with the input bounds (and the
+``"single"`` steering-rate rows) only (status ``"relaxed"``); where that fails too, the clipped
+reference input (``"failed"``).
+
+Step 1 runs DAQP row by row (:meth:`LTVMPC._qp`, the same call) except where one state row alone
+cannot meet its bounds inside the input box — ``max_{|z| ≤ u_max} |g·z|`` short of the bound by more
+than DAQP's primal tolerance scaled by ``‖g‖₁`` (a Farkas certificate, so DAQP would report the QP
+infeasible as well). Step 2 without rate rows is a bound-constrained strictly convex QP, solved for
+all rows at once by block principal pivoting (Júdice & Pires 1994: fix the variables outside their
+box at the bound, release the bound variables whose multiplier has the wrong sign, solve the reduced
+KKT system, repeat), with the KKT conditions checked at the end; rows that do not settle within
+``PIVOT_ITERATIONS`` go to DAQP. The minimiser of a strictly convex QP is unique, so either way the
+result equals ``solve``'s up to rounding.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from safe_envs.tractor_trailer.kinematics import ttr_spec
+from safe_envs.tractor_trailer.mpc import (
+    LTVMPC,
+    _angle_input,
+    _linearisation_point,
+    to_model_input,
+    to_mpc_input,
+)
+from shields.codegen import NativeFunction
+
+__all__ = ["PIVOT_ITERATIONS", "box_qp_batch", "solve_batch"]
+
+PIVOT_ITERATIONS = 30  # block principal pivoting sweeps before a row is handed to DAQP
+_KKT_TOL = 1e-10  # bound and multiplier-sign tolerance of the pivoting's KKT check
+_PRIMAL_TOL = 1e-6  # DAQP's primal feasibility tolerance (daqp.solve's default), in the certificate
+
+
+@lru_cache(maxsize=8)
+def _native_linearisation(steering: str) -> tuple[NativeFunction, tuple[np.ndarray, ...]]:
+    """``(x, u) -> [F; nz(F_x); nz(F_u)]`` of :func:`~safe_envs.tractor_trailer.mpc._linearisation_point`,
+    compiled, and the (row, column) indices of the Jacobians' structural non-zeros."""
+    spec = ttr_spec(steering)
+    x, u = ca.SX.sym("x", spec.n), ca.SX.sym("u", spec.m)
+    F, Fx, Fu = _linearisation_point(steering)(x, u)
+    nzx = [Fx.nz[k] for k in range(Fx.nnz())]
+    nzu = [Fu.nz[k] for k in range(Fu.nnz())]
+    fn = ca.Function(f"ttr_lin_{steering}", [x, u], [ca.vertcat(F, *nzx, *nzu)])
+    rx, cx = Fx.sparsity().get_triplet()
+    ru, cu = Fu.sparsity().get_triplet()
+    return NativeFunction(fn, f"ttr_lin_{steering}"), tuple(np.asarray(a) for a in (rx, cx, ru, cu))
+
+
+def _linearise(steering: str, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``F (P, n)``, ``F_x (P, n, n)``, ``F_u (P, n, m)`` at ``P`` points ``X (P, n)``, ``U (P, m)``."""
+    fn, (rx, cx, ru, cu) = _native_linearisation(steering)
+    n, m = X.shape[1], U.shape[1]
+    out = fn.batch(X, U)
+    Fx = np.zeros((len(X), n, n))
+    Fu = np.zeros((len(X), n, m))
+    Fx[:, rx, cx] = out[:, n : n + len(rx)]
+    Fu[:, ru, cu] = out[:, n + len(rx) :]
+    return out[:, :n], Fx, Fu
+
+
+def box_qp_batch(H: np.ndarray, f: np.ndarray, ub: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``min ½ zᵀHz + fᵀz`` s.t. ``−ub ≤ z ≤ ub`` for ``B`` strictly convex QPs at once.
+
+    Args:
+        H: ``(B, k, k)`` symmetric positive definite.
+        f: ``(B, k)``.
+        ub: ``(k,)`` positive bounds.
+
+    Returns:
+        ``(z (B, k), ok (B,))``; ``ok`` where the KKT conditions hold (within 1e-10) after at most
+        :data:`PIVOT_ITERATIONS` block principal pivoting sweeps (module docstring).
+    """
+    nb, k = f.shape
+    z = np.linalg.solve(H, -f[..., None])[..., 0]
+    lower, upper = z < -ub, z > ub
+    ok = np.zeros(nb, dtype=bool)
+    todo = np.arange(nb)
+    eye = np.eye(k, dtype=bool)
+    for _ in range(PIVOT_ITERATIONS):
+        lo, hi = lower[todo], upper[todo]
+        free = ~(lo | hi)
+        Hs, fs = H[todo], f[todo]
+        bound = np.where(lo, -ub, np.where(hi, ub, 0.0))
+        M = np.where(free[:, :, None], Hs, eye)
+        r = np.where(free, -fs, bound)
+        zs = np.linalg.solve(M, r[..., None])[..., 0]
+        g = np.einsum("bij,bj->bi", Hs, zs) + fs
+        to_lo = free & (zs < -ub - _KKT_TOL)
+        to_hi = free & (zs > ub + _KKT_TOL)
+        release = (lo & (g < -_KKT_TOL)) | (hi & (g > _KKT_TOL))
+        done = ~np.any(to_lo | to_hi | release, axis=1)
+        z[todo] = zs
+        ok[todo[done]] = True
+        lower[todo] = (lo & ~release) | to_lo
+        upper[todo] = (hi & ~release) | to_hi
+        todo = todo[~done]
+        if not len(todo):
+            break
+    return z, ok
+
+
+def solve_batch(
+    mpc: LTVMPC,
+    x0: np.ndarray,
+    x_ref: np.ndarray,
+    u_ref: np.ndarray,
+    steering_prev: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:meth:`LTVMPC.solve` at ``B`` states: first inputs ``(B, m)`` (model coordinates) and statuses.
+
+    Args:
+        mpc: the controller (its steering mode, horizon ``N``, weights and bounds).
+        x0: ``(B, n)`` states.
+        x_ref: ``(B, N+1, n)`` reference states.
+        u_ref: ``(B, N, m)`` reference inputs, model coordinates.
+        steering_prev: ``(B,)`` steering angles applied over the last period (rad; ``"single"``), or
+            ``None`` (no bound on the first change).
+
+    Returns:
+        ``(u, status)``: row ``b`` is ``solve(x0[b], x_ref[b], u_ref[b], steering_prev[b])``'s ``u`` (up
+        to rounding) and ``status`` (an object array of ``"optimal"``, ``"relaxed"``, ``"failed"``).
+    """
+    n, m, N, dt = mpc.spec.n, mpc.spec.m, mpc.N, mpc.dt
+    x0 = np.asarray(x0, dtype=float)
+    x_ref = np.asarray(x_ref, dtype=float)
+    u_ref = np.asarray(u_ref, dtype=float)
+    nb = x0.shape[0] if x0.ndim == 2 else -1
+    if x0.shape != (nb, n) or x_ref.shape != (nb, N + 1, n) or u_ref.shape != (nb, N, m):
+        raise ValueError(
+            f"expected x0 (B, {n}), x_ref (B, {N + 1}, {n}), u_ref (B, {N}, {m}); got "
+            f"{x0.shape}, {x_ref.shape}, {u_ref.shape}"
+        )
+    angle = _angle_input(mpc.steering)
+    if angle:
+        u_ref = to_mpc_input(u_ref, mpc.steering)
+    F, Fx, Fu = _linearise(mpc.steering, x_ref[:, :N].reshape(nb * N, n), u_ref.reshape(nb * N, m))
+    F, Fx, Fu = F.reshape(nb, N, n), Fx.reshape(nb, N, n, n), Fu.reshape(nb, N, n, m)
+    # T eq. 4.49 (forward Euler), horizon-major so that each stage's matrices are contiguous
+    Fx, Fu = Fx.transpose(1, 0, 2, 3), Fu.transpose(1, 0, 2, 3)  # (N, B, n, n), (N, B, n, m)
+    A = np.eye(n) + dt * Fx
+    Bk = dt * Fu
+    Xr = x_ref[:, :N, :, None].transpose(1, 0, 2, 3)
+    Ur = u_ref[..., None].transpose(1, 0, 2, 3)
+    C = dt * (F.transpose(1, 0, 2) - (Fx @ Xr)[..., 0] - (Fu @ Ur)[..., 0])
+    # condensing: x_{k+1} = Sx[k] x0 + Su[k] U + Sc[k] (Su[k] is zero right of its block k)
+    Su = np.zeros((N, nb, n, N * m))
+    Sx = np.empty((N, nb, n, n))
+    Sc = np.empty((N, nb, n))
+    for k in range(N):
+        if k:
+            Sx[k] = A[k] @ Sx[k - 1]
+            Su[k, :, :, : k * m] = A[k] @ Su[k - 1, :, :, : k * m]
+            Sc[k] = (A[k] @ Sc[k - 1][..., None])[..., 0] + C[k]
+        else:
+            Sx[k], Sc[k] = A[k], C[k]
+        Su[k, :, :, k * m : (k + 1) * m] += Bk[k]
+    free_k = (Sx @ x0[:, :, None])[..., 0] + Sc  # (N, B, n)
+    err0 = free_k - x_ref[:, 1:].transpose(1, 0, 2)
+    q = [mpc.Q] * (N - 1) + [mpc.P]  # weights of x_1 … x_N
+    H = np.zeros((nb, N * m, N * m))
+    f = -mpc._Rbar * u_ref.reshape(nb, N * m)
+    for k in range(N):  # H = Σ_k Su_kᵀ Q_k Su_k + R, f = Σ_k Su_kᵀ Q_k e_k − R u_ref (weighted rows)
+        w = np.flatnonzero(q[k])
+        S = Su[k][:, w]
+        WSt = np.swapaxes(S * q[k][w][:, None], 1, 2)
+        H += WSt @ S
+        f += (WSt @ err0[k][:, w, None])[..., 0]
+    H += np.diag(mpc._Rbar)
+    H = 0.5 * (H + np.swapaxes(H, 1, 2))
+    Su2 = Su.transpose(1, 0, 2, 3).reshape(nb, N * n, N * m)
+    free = free_k.transpose(1, 0, 2).reshape(nb, N * n)
+    ub_u = np.tile(mpc.u_max, N)
+    # the steering-rate rows (LTVMPC._rate_rows): one matrix, bounds per row of the batch
+    Gr, hi0, lo0 = mpc._rate_rows(None if steering_prev is None else 0.0)
+    gr_hi, gr_lo = np.tile(hi0, (nb, 1)), np.tile(lo0, (nb, 1))
+    if steering_prev is not None and Gr.shape[0]:
+        prev = np.asarray(steering_prev, dtype=float)
+        gr_hi[:, 0] += prev
+        gr_lo[:, 0] += prev
+    U = np.empty((nb, N * m))
+    status = np.full(nb, "optimal", dtype=object)
+    relaxed = np.ones(nb, dtype=bool)
+    if mpc.state_bounds and mpc._bounded.size:
+        rows = (np.arange(N)[:, None] * n + mpc._bounded[None, :]).reshape(-1)
+        G, g0 = Su2[:, rows], free[:, rows]
+        xm = np.tile(mpc._x_max, N)
+        reach = np.abs(G) @ ub_u  # max |g·z| over the input box, per state row
+        margin = _PRIMAL_TOL * (np.abs(G).sum(axis=2) + 1.0) * 10.0
+        hopeless = np.any((-xm - g0 > reach + margin) | (xm - g0 < -reach - margin), axis=1)
+        relaxed = hopeless.copy()
+        BU = np.concatenate([np.broadcast_to(ub_u, (nb, N * m)), xm - g0, gr_hi], axis=1)
+        BL = np.concatenate([np.broadcast_to(-ub_u, (nb, N * m)), -xm - g0, gr_lo], axis=1)
+        if Gr.shape[0]:
+            G = np.concatenate([G, np.broadcast_to(Gr, (nb, *Gr.shape))], axis=1)
+        for b in np.flatnonzero(~hopeless).tolist():  # DAQP with the state bounds, as solve
+            z, ok = mpc._qp(H[b], f[b], G[b], BU[b], BL[b])
+            if ok:
+                U[b] = z
+            relaxed[b] = not ok
+    status[relaxed] = "relaxed"
+    rest = np.flatnonzero(relaxed)
+    if len(rest) and not Gr.shape[0]:  # input bounds only: a box QP, all rows at once
+        z, ok = box_qp_batch(H[rest], f[rest], ub_u)
+        U[rest[ok]] = z[ok]
+        rest = rest[~ok]
+    for b in rest.tolist():  # DAQP with the input bounds (and rate rows), as solve
+        z, ok = mpc._qp(H[b], f[b], Gr, np.concatenate([ub_u, gr_hi[b]]), np.concatenate([-ub_u, gr_lo[b]]))
+        if ok:
+            U[b] = z
+        else:
+            U[b], status[b] = np.clip(u_ref[b].reshape(-1), -ub_u, ub_u), "failed"
+    U = np.clip(U, -ub_u, ub_u)
+    u0 = U[:, :m]
+    if angle:
+        u0 = to_model_input(u0, mpc.steering)
+    return u0.copy(), status
