@@ -214,9 +214,9 @@ def solve_batch(
     status[relaxed] = "relaxed"
     rest = np.flatnonzero(relaxed)
     if len(rest) and not Gr.shape[0]:  # input bounds only: a box QP, all rows at once
-        z, ok = box_qp_batch(H[rest], f[rest], ub_u)
-        U[rest[ok]] = z[ok]
-        rest = rest[~ok]
+        zb, okb = box_qp_batch(H[rest], f[rest], ub_u)
+        U[rest[okb]] = zb[okb]
+        rest = rest[~okb]
     for b in rest.tolist():  # DAQP with the input bounds (and rate rows), as solve
         z, ok = mpc._qp(H[b], f[b], Gr, np.concatenate([ub_u, gr_hi[b]]), np.concatenate([-ub_u, gr_lo[b]]))
         if ok:

@@ -31,7 +31,7 @@ plus ``num_envs`` and ``autoreset_mode``; no rendering, no ``course`` replacemen
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -216,8 +216,6 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
         self._push_history(idx, self._s[idx])
         if self.steering == "single":
             self._delta[idx] = [steering_angle(self._course(i).ref_inputs[0]) for i in idx.tolist()]
-        if self._per_env_limit:
-            self.max_steps = self._limit.copy()
 
     def _course(self, i: int) -> Course:
         c = self.courses[int(self._slot[i])]
@@ -368,16 +366,28 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
         _none_where_unset(out)
         return out
 
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        out = super().reset(seed=seed, options=options)
+        if self._per_env_limit:  # each sub-env's course's limit (TractorTrailerEnv._time_limit)
+            self._set_max_steps(self._limit.copy())
+        return out
+
+    def _set_max_steps(self, value: np.ndarray) -> None:
+        """``max_steps`` as per-sub-env limits (the template's attribute is one int)."""
+        cast(Any, self).max_steps = value
+
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """The template's step; with per-course time limits (``"course"`` without ``duration_s``) the
         template compares each live sub-env's step count with its own course's limit."""
-        if self._per_env_limit:
-            self.max_steps = self._limit[~self._autoreset]
+        if self._per_env_limit:  # the template compares self._t[live] with max_steps
+            self._set_max_steps(self._limit[~self._autoreset])
         try:
             obs, rewards, terminated, truncated, infos = super().step(actions)
         finally:
             if self._per_env_limit:
-                self.max_steps = self._limit.copy()
+                self._set_max_steps(self._limit.copy())
         if "final_info" in infos:
             _none_where_unset(infos["final_info"])
         return obs, rewards, terminated, truncated, infos
