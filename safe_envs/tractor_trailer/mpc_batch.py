@@ -72,21 +72,30 @@ def _linearise(steering: str, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray,
     return out[:, :n], Fx, Fu
 
 
-def box_qp_batch(H: np.ndarray, f: np.ndarray, ub: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def box_qp_batch(
+    H: np.ndarray, f: np.ndarray, ub: np.ndarray, active: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``min ½ zᵀHz + fᵀz`` s.t. ``−ub ≤ z ≤ ub`` for ``B`` strictly convex QPs at once.
 
     Args:
         H: ``(B, k, k)`` symmetric positive definite.
         f: ``(B, k)``.
         ub: ``(k,)`` positive bounds.
+        active: ``(B, k)`` first guess of the bounds that bind (−1 lower, +1 upper, 0 free), e.g. the
+            last control period's; ``None``: those the unconstrained minimiser violates. The minimiser
+            is unique, so the guess changes only the number of sweeps.
 
     Returns:
-        ``(z (B, k), ok (B,))``; ``ok`` where the KKT conditions hold (within 1e-10) after at most
-        :data:`PIVOT_ITERATIONS` block principal pivoting sweeps (module docstring).
+        ``(z (B, k), ok (B,), active (B, k) int8)``; ``ok`` where the KKT conditions hold (within 1e-10)
+        after at most :data:`PIVOT_ITERATIONS` block principal pivoting sweeps (module docstring).
     """
     nb, k = f.shape
-    z = np.linalg.solve(H, -f[..., None])[..., 0]
-    lower, upper = z < -ub, z > ub
+    if active is None:
+        z0 = np.linalg.solve(H, -f[..., None])[..., 0]
+        lower, upper = z0 < -ub, z0 > ub
+    else:
+        lower, upper = active < 0, active > 0
+    z = np.zeros((nb, k))
     ok = np.zeros(nb, dtype=bool)
     todo = np.arange(nb)
     eye = np.eye(k, dtype=bool)
@@ -98,7 +107,7 @@ def box_qp_batch(H: np.ndarray, f: np.ndarray, ub: np.ndarray) -> tuple[np.ndarr
         M = np.where(free[:, :, None], Hs, eye)
         r = np.where(free, -fs, bound)
         zs = np.linalg.solve(M, r[..., None])[..., 0]
-        g = np.einsum("bij,bj->bi", Hs, zs) + fs
+        g = (Hs @ zs[..., None])[..., 0] + fs
         to_lo = free & (zs < -ub - _KKT_TOL)
         to_hi = free & (zs > ub + _KKT_TOL)
         release = (lo & (g < -_KKT_TOL)) | (hi & (g > _KKT_TOL))
@@ -110,7 +119,7 @@ def box_qp_batch(H: np.ndarray, f: np.ndarray, ub: np.ndarray) -> tuple[np.ndarr
         todo = todo[~done]
         if not len(todo):
             break
-    return z, ok
+    return z, ok, upper.astype(np.int8) - lower.astype(np.int8)
 
 
 def solve_batch(
@@ -119,7 +128,8 @@ def solve_batch(
     x_ref: np.ndarray,
     u_ref: np.ndarray,
     steering_prev: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
+    active: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """:meth:`LTVMPC.solve` at ``B`` states: first inputs ``(B, m)`` (model coordinates) and statuses.
 
     Args:
@@ -129,10 +139,14 @@ def solve_batch(
         u_ref: ``(B, N, m)`` reference inputs, model coordinates.
         steering_prev: ``(B,)`` steering angles applied over the last period (rad; ``"single"``), or
             ``None`` (no bound on the first change).
+        active: ``(B, N·m)`` int8, the box QP's binding bounds of the last call (a warm start for
+            :func:`box_qp_batch`; it changes no result), or ``None``.
 
     Returns:
-        ``(u, status)``: row ``b`` is ``solve(x0[b], x_ref[b], u_ref[b], steering_prev[b])``'s ``u`` (up
-        to rounding) and ``status`` (an object array of ``"optimal"``, ``"relaxed"``, ``"failed"``).
+        ``(u, status, active)``: row ``b`` is ``solve(x0[b], x_ref[b], u_ref[b], steering_prev[b])``'s
+        ``u`` (up to rounding) and ``status`` (an object array of ``"optimal"``, ``"relaxed"``,
+        ``"failed"``); ``active`` the box QP's binding bounds to pass to the next call (``None`` when
+        there is no box QP: ``"single"`` with its steering-rate rows).
     """
     n, m, N, dt = mpc.spec.n, mpc.spec.m, mpc.N, mpc.dt
     x0 = np.asarray(x0, dtype=float)
@@ -156,33 +170,32 @@ def solve_batch(
     Xr = x_ref[:, :N, :, None].transpose(1, 0, 2, 3)
     Ur = u_ref[..., None].transpose(1, 0, 2, 3)
     C = dt * (F.transpose(1, 0, 2) - (Fx @ Xr)[..., 0] - (Fu @ Ur)[..., 0])
-    # condensing: x_{k+1} = Sx[k] x0 + Su[k] U + Sc[k] (Su[k] is zero right of its block k)
-    Su = np.zeros((N, nb, n, N * m))
+    # condensing: x_{k+1} = Sx[k] x0 + Su[k] U + Sc[k]; Su[k] is zero right of its block k, so only
+    # its first (k+1)·m columns are kept (contiguous, for numpy's fast batched products)
     Sx = np.empty((N, nb, n, n))
     Sc = np.empty((N, nb, n))
+    Su: list[np.ndarray] = []
     for k in range(N):
         if k:
             Sx[k] = A[k] @ Sx[k - 1]
-            Su[k, :, :, : k * m] = A[k] @ Su[k - 1, :, :, : k * m]
+            Su.append(np.concatenate([A[k] @ Su[k - 1], Bk[k]], axis=2))
             Sc[k] = (A[k] @ Sc[k - 1][..., None])[..., 0] + C[k]
         else:
             Sx[k], Sc[k] = A[k], C[k]
-        Su[k, :, :, k * m : (k + 1) * m] += Bk[k]
+            Su.append(Bk[k].copy())
     free_k = (Sx @ x0[:, :, None])[..., 0] + Sc  # (N, B, n)
     err0 = free_k - x_ref[:, 1:].transpose(1, 0, 2)
     q = [mpc.Q] * (N - 1) + [mpc.P]  # weights of x_1 … x_N
     H = np.zeros((nb, N * m, N * m))
     f = -mpc._Rbar * u_ref.reshape(nb, N * m)
     for k in range(N):  # H = Σ_k Su_kᵀ Q_k Su_k + R, f = Σ_k Su_kᵀ Q_k e_k − R u_ref (weighted rows)
-        w = np.flatnonzero(q[k])
+        w, c = np.flatnonzero(q[k]), (k + 1) * m
         S = Su[k][:, w]
-        WSt = np.swapaxes(S * q[k][w][:, None], 1, 2)
-        H += WSt @ S
-        f += (WSt @ err0[k][:, w, None])[..., 0]
+        WSt = np.ascontiguousarray(np.swapaxes(S * q[k][w][:, None], 1, 2))
+        H[:, :c, :c] += WSt @ S
+        f[:, :c] += (WSt @ err0[k][:, w, None])[..., 0]
     H += np.diag(mpc._Rbar)
     H = 0.5 * (H + np.swapaxes(H, 1, 2))
-    Su2 = Su.transpose(1, 0, 2, 3).reshape(nb, N * n, N * m)
-    free = free_k.transpose(1, 0, 2).reshape(nb, N * n)
     ub_u = np.tile(mpc.u_max, N)
     # the steering-rate rows (LTVMPC._rate_rows): one matrix, bounds per row of the batch
     Gr, hi0, lo0 = mpc._rate_rows(None if steering_prev is None else 0.0)
@@ -194,29 +207,42 @@ def solve_batch(
     U = np.empty((nb, N * m))
     status = np.full(nb, "optimal", dtype=object)
     relaxed = np.ones(nb, dtype=bool)
+    act = None
+    box = not Gr.shape[0]  # the QP with input bounds only is a box QP
+    if box:  # its minimiser: the relaxed solution, and the full one where it meets the state bounds
+        zb, okb, act = box_qp_batch(H, f, ub_u, active)
     if mpc.state_bounds and mpc._bounded.size:
-        rows = (np.arange(N)[:, None] * n + mpc._bounded[None, :]).reshape(-1)
-        G, g0 = Su2[:, rows], free[:, rows]
+        nbd = len(mpc._bounded)
+        G = np.zeros((nb, N * nbd, N * m))
+        for k in range(N):
+            G[:, k * nbd : (k + 1) * nbd, : (k + 1) * m] = Su[k][:, mpc._bounded]
+        g0 = free_k[:, :, mpc._bounded].transpose(1, 0, 2).reshape(nb, N * nbd)
         xm = np.tile(mpc._x_max, N)
         reach = np.abs(G) @ ub_u  # max |g·z| over the input box, per state row
         margin = _PRIMAL_TOL * (np.abs(G).sum(axis=2) + 1.0) * 10.0
         hopeless = np.any((-xm - g0 > reach + margin) | (xm - g0 < -reach - margin), axis=1)
         relaxed = hopeless.copy()
+        todo = ~hopeless
+        if box:  # the box minimiser inside the state bounds (exactly) is the full QP's minimiser
+            Gz = (G @ zb[..., None])[..., 0]
+            inside = todo & okb & np.all((Gz <= xm - g0) & (Gz >= -xm - g0), axis=1)
+            U[inside] = zb[inside]
+            todo &= ~inside
         BU = np.concatenate([np.broadcast_to(ub_u, (nb, N * m)), xm - g0, gr_hi], axis=1)
         BL = np.concatenate([np.broadcast_to(-ub_u, (nb, N * m)), -xm - g0, gr_lo], axis=1)
         if Gr.shape[0]:
             G = np.concatenate([G, np.broadcast_to(Gr, (nb, *Gr.shape))], axis=1)
-        for b in np.flatnonzero(~hopeless).tolist():  # DAQP with the state bounds, as solve
+        for b in np.flatnonzero(todo).tolist():  # DAQP with the state bounds, as solve
             z, ok = mpc._qp(H[b], f[b], G[b], BU[b], BL[b])
             if ok:
                 U[b] = z
             relaxed[b] = not ok
     status[relaxed] = "relaxed"
     rest = np.flatnonzero(relaxed)
-    if len(rest) and not Gr.shape[0]:  # input bounds only: a box QP, all rows at once
-        zb, okb = box_qp_batch(H[rest], f[rest], ub_u)
-        U[rest[okb]] = zb[okb]
-        rest = rest[~okb]
+    if len(rest) and box:
+        good = rest[okb[rest]]
+        U[good] = zb[good]
+        rest = rest[~okb[rest]]
     for b in rest.tolist():  # DAQP with the input bounds (and rate rows), as solve
         z, ok = mpc._qp(H[b], f[b], Gr, np.concatenate([ub_u, gr_hi[b]]), np.concatenate([-ub_u, gr_lo[b]]))
         if ok:
@@ -227,4 +253,4 @@ def solve_batch(
     u0 = U[:, :m]
     if angle:
         u0 = to_model_input(u0, mpc.steering)
-    return u0.copy(), status
+    return u0.copy(), status, act

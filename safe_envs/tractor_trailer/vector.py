@@ -121,6 +121,8 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
         self._hist = np.zeros((n, width))
         self._n_hist = np.zeros(n, dtype=np.int64)
         self._status = np.full(n, "none", dtype=object)
+        # the MPC's box-QP binding bounds per sub-env (a warm start: it changes no result)
+        self._active = np.zeros((n, self.mpc.N * spec.m), dtype=np.int8)
         self._clear: tuple[np.ndarray, np.ndarray] | None = None  # (idx, clearances) of the last _collision
         xm = np.array(spec.x_max)
         self._bounded = np.flatnonzero(np.isfinite(xm))
@@ -353,8 +355,12 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
         iu = np.minimum(t[:, None] + np.arange(H), L[:, None] - 2)
         xr, ur = self._ref_x[s[:, None], ix], self._ref_u[s[:, None], iu]
         prev = self._delta[idx] if self.steering == "single" else None
-        u, status = solve_batch(self.mpc, estimate, xr, ur, steering_prev=prev)
+        u, status, active = solve_batch(
+            self.mpc, estimate, xr, ur, steering_prev=prev, active=self._active[idx]
+        )
         self._status[idx] = status
+        if active is not None:
+            self._active[idx] = active
         space = self.single_action_space
         return np.clip(u / self.action_scale, space.low, space.high).astype(np.float32)
 

@@ -203,8 +203,11 @@ def test_batched_pieces_equal_the_single_calls():
     M = rng.normal(size=(64, 6, 6))
     H = M @ np.swapaxes(M, 1, 2) + 0.1 * np.eye(6)
     f = rng.normal(size=(64, 6)) * 5
-    z, ok = box_qp_batch(H, f, np.ones(6))
-    assert ok.all()
+    z, ok, active = box_qp_batch(H, f, np.ones(6))
+    assert ok.all() and np.any(active != 0) and np.any(active == 0)
+    z2, ok2, active2 = box_qp_batch(H, f, np.ones(6), -active)  # a wrong first guess: same minimiser
+    assert ok2.all() and np.array_equal(active2, active)
+    np.testing.assert_allclose(z2, z, atol=1e-12, rtol=0)
     for i in range(64):
         zi, good = LTVMPC._qp(H[i], f[i], np.zeros((0, 6)), np.ones(6), -np.ones(6))
         assert good
@@ -223,7 +226,7 @@ def test_batched_mpc_equals_the_single_solves(steering):
         res = env.mpc.solve(env._x, xr, ur, steering_prev=env._delta if steering == "single" else None)
         rows.append((env._x.copy(), xr, ur, env._delta, res))
     x0, xr, ur, prev = (np.array([r[k] for r in rows]) for k in range(4))
-    u, status = solve_batch(env.mpc, x0, xr, ur, prev if steering == "single" else None)
+    u, status, _ = solve_batch(env.mpc, x0, xr, ur, prev if steering == "single" else None)
     np.testing.assert_allclose(u, [r[4].u for r in rows], atol=1e-11, rtol=0)
     assert status.tolist() == [r[4].status for r in rows]
     assert "optimal" in status and (steering == "single" or "relaxed" in status)
