@@ -10,15 +10,18 @@ the same forward-Euler discretisation, condensing and weights — and solves the
 ``"single"`` steering-rate rows) only (status ``"relaxed"``); where that fails too, the clipped
 reference input (``"failed"``).
 
-Step 1 runs DAQP row by row (:meth:`LTVMPC._qp`, the same call) except where one state row alone
-cannot meet its bounds inside the input box — ``max_{|z| ≤ u_max} |g·z|`` short of the bound by more
-than DAQP's primal tolerance scaled by ``‖g‖₁`` (a Farkas certificate, so DAQP would report the QP
-infeasible as well). Step 2 without rate rows is a bound-constrained strictly convex QP, solved for
-all rows at once by block principal pivoting (Júdice & Pires 1994: fix the variables outside their
-box at the bound, release the bound variables whose multiplier has the wrong sign, solve the reduced
-KKT system, repeat), with the KKT conditions checked at the end; rows that do not settle within
-``PIVOT_ITERATIONS`` go to DAQP. The minimiser of a strictly convex QP is unique, so either way the
-result equals ``solve``'s up to rounding.
+Where no steering-rate rows enter (``"multi"``, ``"single_rate"``), step 2 is a bound-constrained
+strictly convex QP, solved for all rows at once by block principal pivoting (Júdice & Pires 1994: fix
+the variables outside their box at the bound, release the bound ones whose multiplier has the wrong
+sign, solve the reduced KKT system, repeat; warm-started from the last period's binding bounds), with
+the KKT conditions checked at the end; rows that do not settle within ``PIVOT_ITERATIONS`` sweeps go to
+DAQP. Its minimiser is also step 1's wherever it meets the state bounds (a feasible minimiser of a
+relaxation is the minimiser). Step 1 runs DAQP row by row (:meth:`LTVMPC._qp`, the same call) on the
+other rows, except where one state row alone cannot meet its bounds inside the input box —
+``max_{|z| ≤ u_max} |g·z|`` short of the bound by more than ten times DAQP's primal tolerance scaled
+by ``‖g‖₁`` (a Farkas certificate, so DAQP reports that QP infeasible too): those are ``"relaxed"``
+at once. The minimiser of a strictly convex QP is unique, so each row equals ``solve``'s up to
+rounding (about 1e-13 in the inputs; ``tests/safe_envs/test_vector_tractor.py``).
 """
 
 from __future__ import annotations
@@ -218,8 +221,9 @@ def solve_batch(
             G[:, k * nbd : (k + 1) * nbd, : (k + 1) * m] = Su[k][:, mpc._bounded]
         g0 = free_k[:, :, mpc._bounded].transpose(1, 0, 2).reshape(nb, N * nbd)
         xm = np.tile(mpc._x_max, N)
-        reach = np.abs(G) @ ub_u  # max |g·z| over the input box, per state row
-        margin = _PRIMAL_TOL * (np.abs(G).sum(axis=2) + 1.0) * 10.0
+        absG = np.abs(G)
+        reach = absG @ ub_u  # max |g·z| over the input box, per state row
+        margin = _PRIMAL_TOL * (absG.sum(axis=2) + 1.0) * 10.0
         hopeless = np.any((-xm - g0 > reach + margin) | (xm - g0 < -reach - margin), axis=1)
         relaxed = hopeless.copy()
         todo = ~hopeless

@@ -13,8 +13,9 @@ vectorised call. One source of truth, the single env's functions, called over th
   in one native call (:func:`~safe_envs.core.vector.batched_barriers` on ``env.report_model``, each rig's
   obstacles as its ``safety_params`` row);
 * the nominal LTV-MPC, :func:`~safe_envs.tractor_trailer.mpc_batch.solve_batch` (the single env's
-  :class:`~safe_envs.tractor_trailer.mpc.LTVMPC` over the batch; the QPs with active state bounds are
-  the one per-rig loop of the step, DAQP as in the single env);
+  :class:`~safe_envs.tractor_trailer.mpc.LTVMPC` over the batch; the one per-rig loop of the step is
+  DAQP, as in the single env, on the rows whose state bounds bind — with ``steering="single"`` on every
+  row, its steering-rate rows leaving no box QP to batch);
 * the reward :func:`~safe_envs.tractor_trailer.env.tracking_reward`; the projection onto the reference
   path, the deadlock window, the observation and the ``info`` keys restate ``TractorTrailerEnv``'s
   formulas over the batch.
@@ -26,6 +27,8 @@ sub-env (``max_steps`` is then an ``(N,)`` array). Reset with ``seed=[s_0, …]`
 envs with those seeds in a ``SyncVectorEnv`` up to rounding in the last bits
 (``tests/safe_envs/test_vector_tractor.py``). Arguments: those of ``TractorTrailerEnv`` (checked by it)
 plus ``num_envs`` and ``autoreset_mode``; no rendering, no ``course`` replacement (``with_obstacles``).
+``info["mpc_status"]`` is an object array of strings (``None`` where a sub-env reports none, as
+``SyncVectorEnv``'s).
 """
 
 from __future__ import annotations
