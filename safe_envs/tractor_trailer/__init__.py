@@ -10,9 +10,12 @@ Modules, bottom up:
 * :mod:`~safe_envs.tractor_trailer.courses` — :func:`turn_course`, :func:`clutter_course`,
   :func:`random_course` (reference trajectories and obstacles);
 * :mod:`~safe_envs.tractor_trailer.mpc` — the LTV-MPC nominal tracker (T eq. 4.47–4.50);
+  :mod:`~safe_envs.tractor_trailer.mpc_batch` — the same at many states at once;
 * :mod:`~safe_envs.tractor_trailer.env` — :class:`TractorTrailerEnv`, registered as
   ``safe_envs/TractorTrailerTurn-v1``, ``safe_envs/TractorTrailerClutter-v1`` and
-  ``safe_envs/TractorTrailerCourse-v1``.
+  ``safe_envs/TractorTrailerCourse-v1``;
+* :mod:`~safe_envs.tractor_trailer.vector` — :class:`TractorTrailerVectorEnv`, their natively batched
+  ``vector_entry_point``.
 """
 
 from safe_envs.tractor_trailer.courses import SCENARIOS, Course, clutter_course, random_course, turn_course
