@@ -77,8 +77,8 @@ def to_model_input(u: np.ndarray, steering: str) -> np.ndarray:
 
 
 @lru_cache(maxsize=8)
-def _linearisation(steering: str, horizon: int) -> ca.Function:
-    """CasADi function ``(Xr (n×N), Ur (m×N)) -> (F (n×N), Fx (n×nN), Fu (n×mN))`` (one call per solve).
+def _linearisation_point(steering: str) -> ca.Function:
+    """CasADi function ``(x, u) -> (F, F_x, F_u)`` at one point.
 
     ``u`` are the MPC's decision variables (:func:`to_mpc_input`): for ``"single"`` the Jacobian is
     taken with respect to ``δ1`` through the model's ``tan δ1`` (exact chain rule, CasADi).
@@ -88,8 +88,15 @@ def _linearisation(steering: str, horizon: int) -> ca.Function:
     u = ca.SX.sym("u", spec.m)
     u_model = ca.vertcat(u[0], ca.tan(u[1])) if _angle_input(steering) else u
     F = ca.vertcat(*ttr_rhs(x, u_model, steering, CASADI_MATH))
-    fn = ca.Function("ttr_lin", [x, u], [F, ca.jacobian(F, x), ca.jacobian(F, u)])
-    return fn.map(horizon)
+    return ca.Function("ttr_lin", [x, u], [F, ca.jacobian(F, x), ca.jacobian(F, u)])
+
+
+@lru_cache(maxsize=8)
+def _linearisation(steering: str, horizon: int) -> ca.Function:
+    """:func:`_linearisation_point` mapped over ``horizon`` columns: ``(Xr (n×N), Ur (m×N)) -> (F (n×N),
+    Fx (n×nN), Fu (n×mN))`` (one call per solve; :mod:`~safe_envs.tractor_trailer.mpc_batch` compiles
+    the point function for the batch)."""
+    return _linearisation_point(steering).map(horizon)
 
 
 @dataclass
