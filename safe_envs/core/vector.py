@@ -30,7 +30,8 @@ and the single envs meet the same noise. The order *across* sub-envs does not ma
 Hooks (``idx``: int array of sub-env indices; arrays returned are stacked over ``idx``):
 ``_reset_state(idx, options)``, ``_apply_action(idx, a)``, ``_true_state(idx)``, ``_true_params(idx)``,
 ``_estimate(idx)``, ``_shield_params(idx, estimate)``, ``_collision(idx)``,
-``_extra_info(idx, estimate, h)``, ``_is_terminated(idx, info)``, ``_is_success(idx, info, terminated,
+``_extra_info(idx, estimate, h)``, ``_is_terminated(idx, info)``, ``_step_limits(idx)``,
+``_is_success(idx, info, terminated,
 truncated)``, ``_reward(idx, a, info)``, ``_observation(idx, estimate)``, ``nominal_policy(idx,
 estimate)``. ``info`` given to the hooks holds the arrays of ``idx`` only.
 
@@ -182,6 +183,11 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
     def _is_terminated(self, idx: np.ndarray, info: Info) -> np.ndarray:
         return np.zeros(len(idx), dtype=bool)
 
+    def _step_limits(self, idx: np.ndarray) -> int | np.ndarray:
+        """The step counts at which sub-envs ``idx`` truncate: ``max_steps`` (one time limit,
+        :func:`~safe_envs.core.env.time_limit`), or an array where sub-envs have their own limits."""
+        return self.max_steps
+
     def _is_success(
         self, idx: np.ndarray, info: Info, terminated: np.ndarray, truncated: np.ndarray
     ) -> np.ndarray:
@@ -327,7 +333,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             self._t[live] += 1
             obs_l, info_l, _ = self._observe(live)
             term = np.asarray(self._is_terminated(live, info_l), dtype=bool)
-            trunc = (self._t[live] >= self.max_steps) & ~term
+            trunc = (self._t[live] >= self._step_limits(live)) & ~term
             info_l["success"] = np.asarray(self._is_success(live, info_l, term, trunc), dtype=bool)
             rewards[live] = self._reward(live, a[live], info_l)
             terminated[live], truncated[live] = term, trunc

@@ -23,7 +23,7 @@ vectorised call. One source of truth, the single env's functions, called over th
 Courses: ``"turn"`` and ``"clutter"`` share one course; ``"course"`` draws one per sub-env at reset from
 that sub-env's generator (:func:`~safe_envs.tractor_trailer.courses.random_course`, a per-sub-env loop in
 reset only), so obstacles, references and — without ``duration_s`` — episode lengths differ per
-sub-env (``max_steps`` is then an ``(N,)`` array). Reset with ``seed=[s_0, …]`` it equals ``N`` single
+sub-env (``_step_limits`` then gives each its own limit). Reset with ``seed=[s_0, …]`` it equals ``N`` single
 envs with those seeds in a ``SyncVectorEnv`` up to rounding in the last bits
 (``tests/safe_envs/test_vector_tractor.py``). Arguments: those of ``TractorTrailerEnv`` (checked by it)
 plus ``num_envs`` and ``autoreset_mode``; no rendering, no ``course`` replacement (``with_obstacles``).
@@ -34,7 +34,7 @@ plus ``num_envs`` and ``autoreset_mode``; no rendering, no ``course`` replacemen
 from __future__ import annotations
 
 import math
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 
@@ -367,39 +367,11 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
         space = self.single_action_space
         return np.clip(u / self.action_scale, space.low, space.high).astype(np.float32)
 
-    # ------------------------------------------------------------------ per-sub-env limits, object infos
-    def _scatter(
-        self, parts: list[tuple[np.ndarray, Info]], infos: dict[str, Any] | None = None
-    ) -> dict[str, Any]:
-        out = super()._scatter(parts, infos)
-        _none_where_unset(out)
-        return out
-
-    def reset(
-        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[np.ndarray, dict[str, Any]]:
-        out = super().reset(seed=seed, options=options)
-        if self._per_env_limit:  # each sub-env's course's limit (TractorTrailerEnv._time_limit)
-            self._set_max_steps(self._limit.copy())
-        return out
-
-    def _set_max_steps(self, value: np.ndarray) -> None:
-        """``max_steps`` as per-sub-env limits (the template's attribute is one int)."""
-        cast(Any, self).max_steps = value
-
-    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """The template's step; with per-course time limits (``"course"`` without ``duration_s``) the
-        template compares each live sub-env's step count with its own course's limit."""
-        if self._per_env_limit:  # the template compares self._t[live] with max_steps
-            self._set_max_steps(self._limit[~self._autoreset])
-        try:
-            obs, rewards, terminated, truncated, infos = super().step(actions)
-        finally:
-            if self._per_env_limit:
-                self._set_max_steps(self._limit.copy())
-        if "final_info" in infos:
-            _none_where_unset(infos["final_info"])
-        return obs, rewards, terminated, truncated, infos
+    # ------------------------------------------------------------------ per-sub-env limits
+    def _step_limits(self, idx: np.ndarray) -> int | np.ndarray:
+        """Each sub-env's course's limit (``TractorTrailerEnv._time_limit``) with ``"course"`` and no
+        ``duration_s``; else the one limit."""
+        return self._limit[idx] if self._per_env_limit else self.max_steps
 
     def close_extras(self, **kwargs: Any) -> None:
         self.single.close()
@@ -413,17 +385,3 @@ def _grow(table: np.ndarray, cap: int) -> np.ndarray:
     if table.shape[1]:
         out[:, table.shape[1] :] = table[:, -1:]
     return out
-
-
-def _none_where_unset(infos: dict[str, Any]) -> None:
-    """Object-dtype entries outside their ``_key`` mask hold ``None``, as ``SyncVectorEnv``'s (the template
-    fills them with ``0``)."""
-    for key, value in infos.items():
-        mask = infos.get(f"_{key}")
-        if (
-            isinstance(value, np.ndarray)
-            and value.dtype == object
-            and key != "final_obs"
-            and mask is not None
-        ):
-            value[~mask] = None

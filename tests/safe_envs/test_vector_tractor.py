@@ -136,7 +136,7 @@ def test_reset_mask_and_per_course_time_limits_equal_sync_vector_env():
     native.reset(seed=SEEDS)
     sync.reset(seed=SEEDS)
     limits = [e.unwrapped.max_steps for e in sync.envs]
-    assert native.max_steps.tolist() == limits and len(set(limits)) > 1
+    assert native._step_limits(np.arange(4)).tolist() == limits and len(set(limits)) > 1
     mask = np.array([False, True, False, True])
     (o1, i1), (o2, i2) = native.reset(options={"reset_mask": mask}), sync.reset(options={"reset_mask": mask})
     np.testing.assert_allclose(o1, o2, atol=1e-6, rtol=0)
