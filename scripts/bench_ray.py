@@ -6,8 +6,8 @@ Example::
 
 Runs ``run_grid`` over ``envs × policies × shield off/on × seeds`` once in this process and once as Ray
 tasks on a local instance of ``num_cpus`` CPUs (:func:`safe_envs.evaluation.distributed.compare_backends`),
-and prints both wall times (the Ray one without and with the start of the local instance), their ratio
-and whether the episode rows agree (all entries but the wall-clock ``t`` and ``mean_solve_time_s``).
+and prints both wall times (the Ray one without and with the start-up of the local instance: ``ray.init``
+and the workers' first import of ``safe_envs``), their ratio and whether the episode rows agree (all entries but the wall-clock ``t`` and ``mean_solve_time_s``).
 ``safe-envs-bench`` prints the same comparison as its last table.
 """
 
@@ -39,10 +39,10 @@ def main(argv: list[str] | None = None) -> None:
     print(f"episodes: {r['episodes']} ({', '.join(cfg.envs)}; {', '.join(cfg.policies)}; shield off/on)")
     print(f"serial: {r['serial_s']:.2f} s")
     print(
-        f"ray ({cfg.num_cpus} CPUs): {r['ray_s']:.2f} s, {r['ray_s'] + r['ray_init_s']:.2f} s with ray.init "
-        f"({r['ray_init_s']:.2f} s)"
+        f"ray ({cfg.num_cpus} CPUs): {r['ray_s']:.2f} s, {r['ray_s'] + r['ray_init_s']:.2f} s with the start-up "
+        f"({r['ray_init_s']:.2f} s: ray.init, workers importing safe_envs)"
     )
-    print(f"speed-up: {r['speedup']:.2f}x ({r['speedup_with_init']:.2f}x with ray.init)")
+    print(f"speed-up: {r['speedup']:.2f}x ({r['speedup_with_init']:.2f}x with the start-up)")
     print(f"identical rows: {r['identical']}")
 
 

@@ -458,8 +458,9 @@ def run_ray(cfg: BenchConfig) -> dict[str, Any] | None:
     print(
         f"\nRay evaluation backend, {r['episodes']} ACC-v1 episodes (nominal/max × shield off/on, seeds "
         f"100000…), local instance of {r['num_cpus']} CPUs:\n"
-        f"  serial {r['serial_s']:.2f} s, ray {r['ray_s']:.2f} s (+ {r['ray_init_s']:.2f} s ray.init): "
-        f"speed-up {r['speedup']:.2f}x ({r['speedup_with_init']:.2f}x with the start); identical rows: "
+        f"  serial {r['serial_s']:.2f} s, ray {r['ray_s']:.2f} s (+ {r['ray_init_s']:.2f} s start-up: ray.init, "
+        f"workers importing safe_envs): speed-up {r['speedup']:.2f}x ({r['speedup_with_init']:.2f}x with the "
+        f"start-up); identical rows: "
         f"{r['identical']}"
     )
     return r

@@ -35,7 +35,7 @@ from tqdm.auto import tqdm
 
 from safe_envs.evaluation.runner import EpisodeResult, Run, run_episodes
 
-__all__ = ["THREAD_VARS", "chunk_runs", "compare_backends", "import_ray", "run_grid_ray"]
+__all__ = ["THREAD_VARS", "chunk_runs", "compare_backends", "import_ray", "run_grid_ray", "warm_up"]
 
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 """Environment variables set to ``"1"`` in every worker (one BLAS/OpenMP thread per task)."""
@@ -157,6 +157,21 @@ def run_grid_ray(
             ray.shutdown()
 
 
+def _warm() -> int:
+    import os
+
+    import safe_envs  # noqa: F401  (the registry, the compiled constraint functions)
+
+    return os.getpid()
+
+
+def warm_up(ray: Any, num_cpus: int) -> int:
+    """Start the workers of a fresh instance and import :mod:`safe_envs` in them (one task per CPU);
+    returns how many distinct worker processes answered."""
+    task = ray.remote(num_cpus=1, **_task_runtime_env(ray))(_warm)
+    return len(set(ray.get([task.remote() for _ in range(num_cpus)])))
+
+
 TIMING_KEYS = ("t", "mean_solve_time_s")
 """Episode-record entries that are wall-clock measurements (they differ between any two runs)."""
 
@@ -174,8 +189,10 @@ def compare_backends(
     and as Ray tasks on a local instance of ``num_cpus`` CPUs started here, and whether the episode
     records agree (all entries but :data:`TIMING_KEYS`). Ray must not be initialised already.
 
-    Returns ``episodes``, ``serial_s``, ``ray_s`` (the grid alone), ``ray_init_s`` (starting the
-    instance), ``speedup`` (``serial_s / ray_s``), ``speedup_with_init`` and ``identical``.
+    Returns ``episodes``, ``serial_s``, ``ray_s`` (the grid on the started instance), ``ray_init_s``
+    (the start-up: ``ray.init`` and :func:`warm_up`, the workers' start and first import of
+    :mod:`safe_envs`, paid once per instance, not per grid), ``speedup`` (``serial_s / ray_s``),
+    ``speedup_with_init`` (``serial_s / (ray_s + ray_init_s)``) and ``identical``.
     """
     import time
 
@@ -192,6 +209,7 @@ def compare_backends(
     t_serial = time.perf_counter() - t0
     t0 = time.perf_counter()
     _init(ray, None, num_cpus)
+    warm_up(ray, num_cpus)
     t_init = time.perf_counter() - t0
     try:
         t0 = time.perf_counter()
