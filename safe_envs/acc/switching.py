@@ -179,7 +179,7 @@ class ACCSwitchingEnv(ACCEnv):
     | ``render_mode`` | None | ``"rgb_array"`` (600×200 side view with the ice segments, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Version History
-    * Unreleased: registered with a ``vector_entry_point``: ``gym.make_vec(id, N)`` returns the natively
+    * v0 (0.3.0): registered with a ``vector_entry_point``: ``gym.make_vec(id, N)`` returns the natively
       batched :class:`~safe_envs.acc.switching_vector.ACCSwitchingVectorEnv` (the same trajectories per
       seed; ``vectorization_mode="sync"`` for a ``SyncVectorEnv``); behaviour unchanged.
     * v0 (0.2.0): unchanged behaviour; the docstring states what the shield does not guarantee.

@@ -321,6 +321,7 @@ class BenchConfig:
     steps: int = option(3000, "timed shield steps per problem")
     envs: tuple[str, ...] = option(throughput.DEFAULT_ENVS, "env ids of the throughput table")
     num_envs: tuple[int, ...] = option((1024, 4096), "batch sizes N of the vector throughput table")
+    sync_max_envs: int = option(256, "sub-envs of the SyncVectorEnv reference (min(N, this))")
     step_repeats: int = option(5, "alternating repeats of the single-step timing (medians)")
     ray_seeds: int = option(50, "episodes per cell of the Ray grid (4 cells: nominal/max × shield off/on)")
     ray_cpus: int = option(2, "CPUs of the local Ray instance")
@@ -328,7 +329,7 @@ class BenchConfig:
     json: str | None = option(None, "write results to this JSON file")
 
     def __post_init__(self) -> None:
-        for name in ("steps", "step_repeats", "ray_seeds", "ray_cpus"):
+        for name in ("steps", "sync_max_envs", "step_repeats", "ray_seeds", "ray_cpus"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be an int >= 1, got {value!r}")
@@ -432,6 +433,8 @@ def run_throughput(cfg: BenchConfig) -> dict[str, Any]:
         steps=2 if cfg.quick else 30,
         sync_steps=1 if cfg.quick else 5,
         warmup=1 if cfg.quick else 2,
+        progress=lambda line: print(line, flush=True),
+        sync_max_envs=cfg.sync_max_envs,
     )
     throughput.print_tables(single, vector)
     return {"single": single, "vector": vector}

@@ -130,24 +130,31 @@ def vector_table(
     seed: int = 100000,
     env_kwargs: dict[str, dict[str, Any]] | None = None,
     progress: Callable[[str], None] | None = None,
+    sync_max_envs: int | None = 256,
 ) -> list[dict[str, Any]]:
     """Per env and ``N`` in ``sizes``: env-steps/s of the ``SyncVectorEnv`` (``sync_bare``,
     ``sync_shielded``) and of the natively batched env (``native_*``, absent where the id registers
-    none), and the ratios batched/sync (``ratio_*``)."""
+    none), and the ratios batched/sync (``ratio_*``). The ``SyncVectorEnv`` runs ``sync_N = min(N,
+    sync_max_envs)`` sub-envs (``None``: ``N``): its env-steps/s do not depend on ``N`` beyond noise (it
+    steps its sub-envs one after the other), while building thousands of single envs (an MPC each, for
+    the tractor-trailer) would take minutes."""
     _check_positive(steps=steps, sync_steps=sync_steps)
     kwargs = env_kwargs or {}
     rows = []
     for env_id in env_ids:
         for n in sizes:
             _check_positive(num_envs=n)
-            row: dict[str, Any] = {"env": env_id.removeprefix("safe_envs/"), "N": int(n)}
+            n_sync = int(n) if sync_max_envs is None else min(int(n), sync_max_envs)
+            row: dict[str, Any] = {"env": env_id.removeprefix("safe_envs/"), "N": int(n), "sync_N": n_sync}
             for shield in (False, True):
                 tag = "shielded" if shield else "bare"
                 for native, k in ((False, sync_steps), (True, steps)):
                     key = f"{'native' if native else 'sync'}_{tag}"
                     if native and not has_native_vector(env_id):
                         continue  # no batched env: no entry ("-" in the table)
-                    env = make_vector(env_id, n, native, shield, **kwargs.get(env_id, {}))
+                    env = make_vector(
+                        env_id, n if native else n_sync, native, shield, **kwargs.get(env_id, {})
+                    )
                     row[key] = steps_per_second(env, k, warmup, seed)
                     env.close()
                 if f"native_{tag}" in row:
@@ -169,6 +176,7 @@ SINGLE_COLUMNS = (
 VECTOR_COLUMNS = (
     Column("env", "env", "{:<24}"),
     Column("N", "N", "{:>5}"),
+    Column("sync_N", "sync N", "{:>6}"),
     Column("sync_bare", "sync bare /s", "{:>12,.0f}"),
     Column("native_bare", "native bare /s", "{:>14,.0f}"),
     Column("ratio_bare", "ratio", "{:>6.0f}x", width=7),

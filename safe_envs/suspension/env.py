@@ -147,7 +147,7 @@ class ActiveSuspensionEnv(SafeEnv):
     | ``render_mode`` | None | ``"rgb_array"`` (600×400 quarter car over the road, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Version History
-    * Unreleased: registered with a ``vector_entry_point``: ``gym.make_vec(id, N)`` returns the natively
+    * v1 (0.3.0): registered with a ``vector_entry_point``: ``gym.make_vec(id, N)`` returns the natively
       batched :class:`~safe_envs.suspension.vector.ActiveSuspensionVectorEnv` (the same trajectories per
       seed; ``vectorization_mode="sync"`` for a ``SyncVectorEnv``); behaviour unchanged.
     * v1 (0.2.0): the default shield defends a backup set with a road preview (``travel_barrier="backup"``:

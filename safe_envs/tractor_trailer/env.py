@@ -151,6 +151,8 @@ class TractorTrailerEnv(SafeEnv):
     | ``render_mode`` | ``None`` | ``"rgb_array"`` (600×400 top-down frame, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Version History
+    * v1 (0.3.0): registered with a ``vector_entry_point``: ``gym.make_vec(id, N)`` returns the
+      natively batched :class:`~safe_envs.tractor_trailer.vector.TractorTrailerVectorEnv`; behaviour unchanged.
     * v1 (0.2.0): MSTTR shield model: when its QP is infeasible the relaxation keeps the speed,
       acceleration and steering rows first, then the hitch rows, then the obstacle rows (priority
       tiers); ``speed_lo`` defends ``v ≥ 0`` (no reverse creep).
