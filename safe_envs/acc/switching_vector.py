@@ -63,30 +63,13 @@ class ACCSwitchingVectorEnv(ACCVectorEnv):
 
     single: ACCSwitchingEnv
 
+    single_env_cls = ACCSwitchingEnv
+
     def __init__(self, num_envs: int = 1, autoreset_mode: Any = "NextStep", **kwargs: Any) -> None:
-        one = self._single_env(ACCSwitchingEnv, kwargs)
-        if type(one) is not ACCSwitchingEnv:  # pragma: no cover - the batched road is ACCSwitchingEnv's
-            raise TypeError(f"ACCSwitchingVectorEnv batches ACCSwitchingEnv itself, got {type(one).__name__}")
-        self.single = one
-        self._setup(
-            num_envs,
-            one.observation_space,
-            one.action_space,
-            one.safety_model,
-            one.duration_s,
-            one.dt,
-            autoreset_mode,
-        )
-        self.params, self.action_scale = one.params, one.action_scale
-        #: the barriers ``info["h"]`` reports (``ACCSwitchingEnv.true_model``); ``safety_model`` is the defended one
-        self.true_model = one.true_model
-        n = self.num_envs
-        self._x = np.zeros((n, 3))
-        self._v_lead = np.zeros(n)
-        self._a_lead = np.zeros(n)
-        self._a_lower = np.zeros(n)  # unused: the switching env's models keep the lead's speed a parameter
-        self._profile = np.zeros((n, self.max_steps + 1))
-        self._saturated = np.zeros(n, dtype=bool)
+        # ACCVectorEnv's set-up on ACCSwitchingEnv; â_L is unused (the switching env's models keep the
+        # lead's speed a parameter); true_model: the barriers info["h"] reports
+        super().__init__(num_envs, autoreset_mode, **kwargs)
+        self._saturated = np.zeros(self.num_envs, dtype=bool)
 
     def _reset_state(self, idx: np.ndarray, options: dict[str, Any]) -> None:
         super()._reset_state(idx, options)  # ACCSwitchingEnv._reset_state per sub-env

@@ -45,21 +45,11 @@ class ACCVectorEnv(BatchedSafeEnv):
 
     metadata = {"render_modes": [], "autoreset_mode": None}
     has_bodies = True
+    single_env_cls: type[ACCEnv] = ACCEnv
+    """The single env whose physics this batches (a subclass batching a subclass of it sets its own)."""
 
     def __init__(self, num_envs: int = 1, autoreset_mode: Any = "NextStep", **kwargs: Any) -> None:
-        one = self._single_env(ACCEnv, kwargs)
-        if type(one) is not ACCEnv:  # pragma: no cover - the batched plant and controller are ACCEnv's
-            raise TypeError(f"ACCVectorEnv batches ACCEnv itself, got {type(one).__name__}")
-        self.single = one
-        self._setup(
-            num_envs,
-            one.observation_space,
-            one.action_space,
-            one.safety_model,
-            one.duration_s,
-            one.dt,
-            autoreset_mode,
-        )
+        one = self._setup_from(self.single_env_cls, kwargs, num_envs, autoreset_mode)
         self.params, self.action_scale = one.params, one.action_scale
         #: the barriers ``info["h"]`` reports (``ACCEnv.true_model``); ``safety_model`` is the defended one
         self.true_model = one.true_model

@@ -49,12 +49,13 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector.utils import batch_space
 
-from safe_envs.core.env import VIOLATION_TOL, render_fps, time_limit, true_barriers
+from safe_envs.core.env import VIOLATION_TOL, SafeEnv, render_fps, time_limit, true_barriers
 from shields import SafetyModel
 
 __all__ = ["BatchedSafeEnv", "batched_barriers"]
 
 T = TypeVar("T")
+E = TypeVar("E", bound=SafeEnv)
 
 Info = dict[str, np.ndarray]
 
@@ -89,6 +90,8 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
     single_action_space: spaces.Box
     single_observation_space: spaces.Box
     safety_model: SafetyModel
+    single: Any
+    """The single env whose settings and hooks the batch uses (:meth:`_setup_from`)."""
 
     # ------------------------------------------------------------------ set-up
     def _single_env(self, env_cls: type[T], kwargs: dict[str, Any]) -> T:
@@ -99,6 +102,27 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
                 f"{type(self).__name__} does not render, got render_mode={kwargs['render_mode']!r}"
             )
         return env_cls(**kwargs)
+
+    def _setup_from(self, env_cls: type[E], kwargs: dict[str, Any], num_envs: int, autoreset_mode: Any) -> E:
+        """Build the single env (:meth:`_single_env`; exactly ``env_cls``, whose physics the subclass
+        batches), keep it as ``self.single`` and :meth:`_setup` the batch from its spaces, safety model
+        and time base (``duration_s``, ``dt``)."""
+        one = self._single_env(env_cls, kwargs)
+        if type(one) is not env_cls:  # pragma: no cover - a factory returning a subclass
+            raise TypeError(
+                f"{type(self).__name__} batches {env_cls.__name__} itself, got {type(one).__name__}"
+            )
+        self.single = one
+        self._setup(
+            num_envs,
+            one.observation_space,
+            one.action_space,
+            one.safety_model,
+            one.duration_s,
+            one.dt,
+            autoreset_mode,
+        )
+        return one
 
     def _setup(
         self,

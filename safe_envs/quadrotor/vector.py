@@ -58,17 +58,7 @@ class QuadrotorVIOVectorEnv(BatchedSafeEnv):
     has_bodies = True
 
     def __init__(self, num_envs: int = 1, autoreset_mode: Any = "NextStep", **kwargs: Any) -> None:
-        one = self._single_env(QuadrotorVIOEnv, kwargs)
-        self.single = one
-        self._setup(
-            num_envs,
-            one.observation_space,
-            one.action_space,
-            one.safety_model,
-            one.duration_s,
-            one.dt,
-            autoreset_mode,
-        )
+        one = self._setup_from(QuadrotorVIOEnv, kwargs, num_envs, autoreset_mode)
         self.params, self.trial, self.obstacle = one.params, one.trial, one.obstacle
         self.goal_radius, self.terminate_on_collision = one.goal_radius, one.terminate_on_collision
         self.action_scale, self.u_max, self.drag = one.action_scale, one.u_max, one.drag

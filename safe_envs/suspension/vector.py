@@ -54,17 +54,7 @@ class ActiveSuspensionVectorEnv(BatchedSafeEnv):
     metadata = {"render_modes": [], "autoreset_mode": None}
 
     def __init__(self, num_envs: int = 1, autoreset_mode: Any = "NextStep", **kwargs: Any) -> None:
-        one = self._single_env(ActiveSuspensionEnv, kwargs)
-        self.single = one
-        self._setup(
-            num_envs,
-            one.observation_space,
-            one.action_space,
-            one.safety_model,
-            one.duration_s,
-            one.dt,
-            autoreset_mode,
-        )
+        one = self._setup_from(ActiveSuspensionEnv, kwargs, num_envs, autoreset_mode)
         self.params, self.action_scale = one.params, one.action_scale
         self._backup = one._backup
         n, P = self.num_envs, one.params

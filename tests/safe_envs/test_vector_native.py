@@ -15,6 +15,8 @@ from safe_envs.acc import ACCParams, clf_action, clf_force, plant_rhs
 from safe_envs.acc.vector import ACCVectorEnv
 from safe_envs.quadrotor.vector import QuadrotorVIOVectorEnv
 from shields import VectorCBFShield, VectorRecordSafetyStatistics
+from tests.safe_envs.vector_compare import TOL, make_pair, same_shielded_statistics, same_step
+from tests.safe_envs.vector_compare import same_infos as _same_infos
 
 QUAD = "safe_envs/QuadrotorVIO-v1"
 NEXT, SAME = gym.vector.AutoresetMode.NEXT_STEP, gym.vector.AutoresetMode.SAME_STEP
@@ -23,36 +25,11 @@ N = 5
 BUSY = {"duration_s": 1.0, "jump_rate_hz": 3.0, "jump_rate_near_hz": 10.0, "goal_radius": 8.5}
 IDEAL = {"duration_s": 0.6, "ideal": True, "delay_s": 0.0, "normalize_action": False}
 SEEDS = [3, 11, 100001, 7, 42]
-TOL = 1e-12  # vectorised numpy functions may round the last bit differently from the scalar ones
 
 
 def _pair(kwargs, mode=NEXT):
-    native = gym.make_vec(
-        QUAD, num_envs=N, vectorization_mode="vector_entry_point", autoreset_mode=mode, **kwargs
-    )
-    sync = gym.make_vec(
-        QUAD, num_envs=N, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode}, **kwargs
-    )
+    native, sync = make_pair(QUAD, N, kwargs, mode)
     return native, sync
-
-
-def _same_infos(a, b, where):
-    assert list(a) == list(b), where  # same keys, same order
-    for key, y in b.items():
-        x = a[key]
-        if isinstance(y, dict):
-            _same_infos(x, y, f"{where}/{key}")
-        elif key == "final_obs":
-            for u, v in zip(x, y, strict=True):
-                assert (u is None) == (v is None), where
-                if v is not None:
-                    np.testing.assert_allclose(u, v, atol=1e-6, rtol=0, err_msg=where)
-        else:
-            assert x.dtype == y.dtype and x.shape == y.shape, (where, key, x.dtype, y.dtype)
-            if y.dtype == bool:
-                np.testing.assert_array_equal(x, y, err_msg=f"{where}/{key}")
-            else:
-                np.testing.assert_allclose(x, y, atol=TOL, rtol=0, err_msg=f"{where}/{key}")
 
 
 def _run_both(native, sync, steps, rng, scale):
@@ -63,12 +40,7 @@ def _run_both(native, sync, steps, rng, scale):
     for t in range(steps):
         actions = (rng.uniform(-1, 1, (N, 2)) * scale).astype(np.float32)
         out1, out2 = native.step(actions), sync.step(actions)
-        assert out1[0].dtype == out2[0].dtype == np.float32
-        np.testing.assert_allclose(out1[0], out2[0], atol=1e-6, rtol=0)  # float32 observations
-        for k in (1, 2, 3):
-            assert out1[k].dtype == out2[k].dtype
-            np.testing.assert_allclose(out1[k], out2[k], atol=TOL, rtol=0, err_msg=f"step {t} output {k}")
-        _same_infos(out1[4], out2[4], f"step {t}")
+        same_step(out1, out2, f"step {t}")
         ends += int(np.sum(out2[2] | out2[3]))
         jumps += int(np.sum(out2[4]["estimate_jump"]))
     return ends, jumps
@@ -203,18 +175,8 @@ def test_acc_composes_with_the_vector_shield_and_statistics(lead):
     sync = VectorRecordSafetyStatistics(
         VectorCBFShield(gym.make_vec("safe_envs/ACC-v1", num_envs=N, vectorization_mode="sync", **kw))
     )
-    native.reset(seed=SEEDS)
-    sync.reset(seed=SEEDS)
-    full = np.ones((N, 1), np.float32)  # full throttle: the shield must brake
-    for _ in range(60):  # the episodes end at the 60th step
-        out1, out2 = native.step(full), sync.step(full)
-        np.testing.assert_allclose(out1[4]["shield_applied"], out2[4]["shield_applied"], atol=1e-9)
-        np.testing.assert_allclose(out1[1], out2[1], atol=1e-9, rtol=0)
-        np.testing.assert_allclose(out1[4]["h"], out2[4]["h"], atol=1e-9, rtol=0)
-    s1, s2 = out1[4]["safety"], out2[4]["safety"]
-    assert out1[4]["_safety"].all()
-    for key in ("l", "violated", "min_h", "intervention_rate", "mean_correction"):
-        np.testing.assert_allclose(s1[key], s2[key], atol=1e-9, err_msg=key)
+    # full throttle: the shield must brake; the episodes end at step 60
+    s1 = same_shielded_statistics(native, sync, SEEDS, 60)
     assert np.any(s1["intervention_rate"] > 0) and not np.any(s1["violated"])
 
 

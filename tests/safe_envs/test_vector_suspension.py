@@ -15,7 +15,8 @@ from safe_envs.suspension.model import quarter_car_rhs
 from safe_envs.suspension.travel import backup_safety_params
 from safe_envs.suspension.vector import ActiveSuspensionVectorEnv
 from shields import VectorCBFShield, VectorRecordSafetyStatistics
-from tests.safe_envs.test_vector_native import TOL, _same_infos
+from tests.safe_envs.vector_compare import TOL, make_pair, same_step
+from tests.safe_envs.vector_compare import same_infos as _same_infos
 
 ID = "safe_envs/ActiveSuspension-v1"
 NEXT, SAME = gym.vector.AutoresetMode.NEXT_STEP, gym.vector.AutoresetMode.SAME_STEP
@@ -27,12 +28,7 @@ ISO = {"duration_s": 0.3, "road": "iso", "road_class": "F", "controller": "skyho
 
 
 def _pair(kwargs, mode=NEXT):
-    native = gym.make_vec(
-        ID, num_envs=N, vectorization_mode="vector_entry_point", autoreset_mode=mode, **kwargs
-    )
-    sync = gym.make_vec(
-        ID, num_envs=N, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode}, **kwargs
-    )
+    native, sync = make_pair(ID, N, kwargs, mode)
     assert isinstance(native, ActiveSuspensionVectorEnv)
     return native, sync
 
@@ -45,12 +41,7 @@ def _run_both(native, sync, steps, rng, scale=1.0):
     for t in range(steps):
         actions = (rng.uniform(-1, 1, (N, 1)) * scale).astype(np.float32)
         out1, out2 = native.step(actions), sync.step(actions)
-        assert out1[0].dtype == out2[0].dtype == np.float32
-        np.testing.assert_allclose(out1[0], out2[0], atol=1e-6, rtol=0)  # float32 observations
-        for k in (1, 2, 3):
-            assert out1[k].dtype == out2[k].dtype
-            np.testing.assert_allclose(out1[k], out2[k], atol=TOL, rtol=0, err_msg=f"step {t} output {k}")
-        _same_infos(out1[4], out2[4], f"step {t}")
+        same_step(out1, out2, f"step {t}")
         ends += int(np.sum(out2[2] | out2[3]))
         road = max(road, float(np.max(np.abs(out2[4]["road_height"]))))
     return ends, road

@@ -13,7 +13,8 @@ import safe_envs  # noqa: F401
 from safe_envs.acc.switching import friction_limited_force, ice_ahead, model_on_ice, on_ice
 from safe_envs.acc.switching_vector import ACCSwitchingVectorEnv
 from shields import VectorCBFShield, VectorRecordSafetyStatistics
-from tests.safe_envs.test_vector_native import TOL
+from tests.safe_envs.vector_compare import TOL, make_pair, same_shielded_statistics
+from tests.safe_envs.vector_compare import same_infos as _same_infos
 
 ID = "safe_envs/ACCSwitching-v0"
 NEXT, SAME = gym.vector.AutoresetMode.NEXT_STEP, gym.vector.AutoresetMode.SAME_STEP
@@ -34,33 +35,8 @@ CASES = {
 }
 
 
-def _same_infos(a, b, where):
-    """As ``test_vector_native._same_infos``, with the object arrays (``mode``) compared entry by entry."""
-    assert list(a) == list(b), where  # same keys, same order
-    for key, y in b.items():
-        x = a[key]
-        if isinstance(y, dict):
-            _same_infos(x, y, f"{where}/{key}")
-        elif key == "final_obs":
-            for u, v in zip(x, y, strict=True):
-                assert (u is None) == (v is None), where
-                if v is not None:
-                    np.testing.assert_allclose(u, v, atol=1e-6, rtol=0, err_msg=where)
-        else:
-            assert x.dtype == y.dtype and x.shape == y.shape, (where, key, x.dtype, y.dtype)
-            if y.dtype == object or y.dtype == bool:
-                assert x.tolist() == y.tolist(), f"{where}/{key}"
-            else:
-                np.testing.assert_allclose(x, y, atol=TOL, rtol=0, err_msg=f"{where}/{key}")
-
-
 def _pair(kwargs, mode):
-    native = gym.make_vec(
-        ID, num_envs=N, vectorization_mode="vector_entry_point", autoreset_mode=mode, **kwargs
-    )
-    sync = gym.make_vec(
-        ID, num_envs=N, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode}, **kwargs
-    )
+    native, sync = make_pair(ID, N, kwargs, mode)
     assert isinstance(native, ACCSwitchingVectorEnv)
     return native, sync
 
@@ -109,18 +85,8 @@ def test_composes_with_the_vector_shield_and_statistics(shield_model):
         VectorCBFShield(gym.make_vec(ID, num_envs=N, vectorization_mode="sync", **kw))
     )
     assert isinstance(native.unwrapped, ACCSwitchingVectorEnv)
-    native.reset(seed=SEEDS)
-    sync.reset(seed=SEEDS)
-    full = np.ones((N, 1), np.float32)  # full throttle: the shield must brake
-    for _ in range(100):  # the episodes end at the 100th step
-        out1, out2 = native.step(full), sync.step(full)
-        np.testing.assert_allclose(out1[4]["shield_applied"], out2[4]["shield_applied"], atol=1e-9)
-        np.testing.assert_allclose(out1[1], out2[1], atol=1e-9, rtol=0)
-        np.testing.assert_allclose(out1[4]["h"], out2[4]["h"], atol=1e-9, rtol=0)
-    s1, s2 = out1[4]["safety"], out2[4]["safety"]
-    assert out1[4]["_safety"].all()
-    for key in ("l", "violated", "min_h", "intervention_rate", "mean_correction"):
-        np.testing.assert_allclose(s1[key], s2[key], atol=1e-9, err_msg=key)
+    # full throttle: the shield must brake; the episodes end at step 100
+    s1 = same_shielded_statistics(native, sync, SEEDS, 100)
     assert np.all(s1["intervention_rate"] > 0)
     assert np.all(s1["violated"]) == (
         shield_model == "dry"

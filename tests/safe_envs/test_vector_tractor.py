@@ -16,41 +16,18 @@ from safe_envs.tractor_trailer.mpc import LTVMPC
 from safe_envs.tractor_trailer.mpc_batch import box_qp_batch, solve_batch
 from safe_envs.tractor_trailer.vector import TractorTrailerVectorEnv
 from shields import VectorCBFShield, VectorRecordSafetyStatistics
+from tests.safe_envs.vector_compare import TOL, make_pair
+from tests.safe_envs.vector_compare import same_infos as _same_infos
 
 NEXT, SAME = gym.vector.AutoresetMode.NEXT_STEP, gym.vector.AutoresetMode.SAME_STEP
 TURN, CLUTTER, COURSE = (f"safe_envs/TractorTrailer{s}-v1" for s in ("Turn", "Clutter", "Course"))
 N = 4
 SEEDS = [100001, 7, 100003, 42]
-TOL = 1e-12  # vectorised numpy functions may round the last bit differently from the scalar ones
 NEAR = 27.5  # m, an obstacle radius that puts the turn's first obstacle ~2 m from the tractor at the start
 
 
-def _same_infos(a, b, where):
-    assert list(a) == list(b), where  # same keys, same order
-    for key, y in b.items():
-        x = a[key]
-        if isinstance(y, dict):
-            _same_infos(x, y, f"{where}/{key}")
-        elif key == "final_obs":
-            for u, v in zip(x, y, strict=True):
-                assert (u is None) == (v is None), where
-                if v is not None:
-                    np.testing.assert_allclose(u, v, atol=1e-6, rtol=0, err_msg=where)
-        else:
-            assert x.dtype == y.dtype and x.shape == y.shape, (where, key, x.dtype, y.dtype)
-            if y.dtype in (bool, object):  # object: mpc_status strings (None where unset)
-                np.testing.assert_array_equal(x, y, err_msg=f"{where}/{key}")
-            else:
-                np.testing.assert_allclose(x, y, atol=TOL, rtol=0, err_msg=f"{where}/{key}")
-
-
 def _pair(env_id, kwargs, mode=NEXT):
-    native = gym.make_vec(
-        env_id, num_envs=N, vectorization_mode="vector_entry_point", autoreset_mode=mode, **kwargs
-    )
-    sync = gym.make_vec(
-        env_id, num_envs=N, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode}, **kwargs
-    )
+    native, sync = make_pair(env_id, N, kwargs, mode)
     assert isinstance(native, TractorTrailerVectorEnv)
     return native, sync
 
