@@ -142,26 +142,35 @@ def vector_table(
     kwargs = env_kwargs or {}
     rows = []
     for env_id in env_ids:
+        syncs: dict[int, gym.vector.VectorEnv] = {}  # one SyncVectorEnv per size, reused across N
         for n in sizes:
             _check_positive(num_envs=n)
             n_sync = int(n) if sync_max_envs is None else min(int(n), sync_max_envs)
             row: dict[str, Any] = {"env": env_id.removeprefix("safe_envs/"), "N": int(n), "sync_N": n_sync}
-            for shield in (False, True):
-                tag = "shielded" if shield else "bare"
-                for native, k in ((False, sync_steps), (True, steps)):
-                    key = f"{'native' if native else 'sync'}_{tag}"
-                    if native and not has_native_vector(env_id):
-                        continue  # no batched env: no entry ("-" in the table)
-                    env = make_vector(
-                        env_id, n if native else n_sync, native, shield, **kwargs.get(env_id, {})
+            for native, k in ((False, sync_steps), (True, steps)):
+                if native and not has_native_vector(env_id):
+                    continue  # no batched env: no entry ("-" in the table)
+                if native:
+                    base = make_vector(env_id, n, True, False, **kwargs.get(env_id, {}))
+                else:
+                    if n_sync not in syncs:
+                        syncs[n_sync] = make_vector(env_id, n_sync, False, False, **kwargs.get(env_id, {}))
+                    base = syncs[n_sync]
+                for shield in (False, True):  # the same env, bare and under the vector shield
+                    env = VectorCBFShield(base) if shield else base
+                    row[f"{'native' if native else 'sync'}_{'shielded' if shield else 'bare'}"] = (
+                        steps_per_second(env, k, warmup, seed)
                     )
-                    row[key] = steps_per_second(env, k, warmup, seed)
-                    env.close()
+                if native:
+                    base.close()
+            for tag in ("bare", "shielded"):
                 if f"native_{tag}" in row:
                     row[f"ratio_{tag}"] = row[f"native_{tag}"] / row[f"sync_{tag}"]
             rows.append(row)
             if progress is not None:
                 progress(f"  {row['env']} N={n}: done")
+        for env in syncs.values():
+            env.close()
     return rows
 
 
