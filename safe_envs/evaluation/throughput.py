@@ -49,9 +49,12 @@ DEFAULT_ENVS = (
     "safe_envs/ACCSwitching-v0",
     "safe_envs/ActiveSuspension-v1",
     "safe_envs/QuadrotorVIO-v1",
-    "safe_envs/TractorTrailerCourse-v1",
+    "safe_envs/TractorTrailerTurn-v1",
 )
-"""One env per family (``ACCHighway-v0`` needs the ``highway`` extra and is not batched)."""
+"""One env per family (``ACCHighway-v0`` needs the ``highway`` extra and is not batched). The
+tractor-trailer runs the thesis's turn: one fixed course, so a reset costs little; ``Course-v1`` steps at
+the same cost but draws a course per sub-env at every reset (about 80 ms each, its reference is an RK4
+rollout), which would dominate a short benchmark."""
 
 
 def _box_actions(space: gym.spaces.Space, shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
