@@ -15,7 +15,7 @@ from safe_envs.suspension.model import quarter_car_rhs
 from safe_envs.suspension.travel import backup_safety_params
 from safe_envs.suspension.vector import ActiveSuspensionVectorEnv
 from shields import VectorCBFShield, VectorRecordSafetyStatistics
-from tests.safe_envs.vector_compare import TOL, make_pair, same_step
+from tests.safe_envs.vector_compare import TOL, make_pair, same_shielded_statistics, same_step
 from tests.safe_envs.vector_compare import same_infos as _same_infos
 
 ID = "safe_envs/ActiveSuspension-v1"
@@ -85,18 +85,8 @@ def test_composes_with_the_vector_shield_and_statistics():
         VectorCBFShield(gym.make_vec(ID, num_envs=N, vectorization_mode="sync", **kw))
     )
     assert isinstance(native.unwrapped, ActiveSuspensionVectorEnv)
-    native.reset(seed=SEEDS)
-    sync.reset(seed=SEEDS)
     push = np.array([[1.0], [-1.0], [1.0], [-1.0], [0.5]], np.float32)  # full force both ways
-    for _ in range(160):  # the episodes end at the 160th step
-        out1, out2 = native.step(push), sync.step(push)
-        np.testing.assert_allclose(out1[4]["shield_applied"], out2[4]["shield_applied"], atol=1e-9)
-        np.testing.assert_allclose(out1[1], out2[1], atol=1e-9, rtol=0)
-        np.testing.assert_allclose(out1[4]["h"], out2[4]["h"], atol=1e-9, rtol=0)
-    s1, s2 = out1[4]["safety"], out2[4]["safety"]
-    assert out1[4]["_safety"].all()
-    for key in ("l", "violated", "min_h", "intervention_rate", "mean_correction"):
-        np.testing.assert_allclose(s1[key], s2[key], atol=1e-9, err_msg=key)
+    s1 = same_shielded_statistics(native, sync, SEEDS, 160, push)  # the episodes end at step 160
     assert np.all(s1["intervention_rate"][:4] > 0) and not np.any(s1["violated"])
 
 

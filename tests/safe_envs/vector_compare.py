@@ -55,13 +55,18 @@ def same_step(out1: tuple, out2: tuple, where: str, tol: float = TOL) -> None:
     same_infos(out1[4], out2[4], where, tol)
 
 
-def same_shielded_statistics(native: Any, sync: Any, seeds: list[int], steps: int) -> dict[str, Any]:
-    """Step two ``VectorRecordSafetyStatistics(VectorCBFShield(...))`` stacks at full throttle (the shield
-    must act) for ``steps`` steps, the episodes ending at the last one: the applied actions, rewards,
-    barriers and the episode statistics agree (1e-9). Returns the batched stack's statistics."""
+def same_shielded_statistics(
+    native: Any, sync: Any, seeds: list[int], steps: int, actions: np.ndarray | None = None
+) -> dict[str, Any]:
+    """Step two ``VectorRecordSafetyStatistics(VectorCBFShield(...))`` stacks with ``actions`` (default:
+    full throttle, so the shield must act) for ``steps`` steps, the episodes ending at the last one: the
+    applied actions, rewards, barriers and the episode statistics agree (1e-9). Returns the batched
+    stack's statistics."""
     native.reset(seed=seeds)
     sync.reset(seed=seeds)
     full = np.ones((native.num_envs, *native.single_action_space.shape), np.float32)
+    if actions is not None:
+        full = actions
     for _ in range(steps):
         out1, out2 = native.step(full), sync.step(full)
         np.testing.assert_allclose(out1[4]["shield_applied"], out2[4]["shield_applied"], atol=1e-9)
