@@ -18,6 +18,7 @@ __all__ = [
     "check_finite",
     "check_nonnegative",
     "check_positive",
+    "check_positive_int",
     "replace_params",
 ]
 
@@ -123,6 +124,13 @@ def check_positive(name: str, value: Any) -> float:
     if v <= 0.0:
         raise ValueError(f"{name} must be a positive number, got {value!r}")
     return v
+
+
+def check_positive_int(name: str, value: Any) -> int:
+    """``value`` as an int ``≥ 1`` (a Python or NumPy integer, not a bool): counts, sizes, repeats."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+    return int(value)
 
 
 def check_nonnegative(name: str, value: Any) -> float:

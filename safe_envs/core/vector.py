@@ -50,6 +50,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector.utils import batch_space
 
 from safe_envs.core.env import VIOLATION_TOL, SafeEnv, render_fps, time_limit, true_barriers
+from safe_envs.core.validation import check_positive_int
 from shields import SafetyModel
 
 __all__ = ["BatchedSafeEnv", "batched_barriers"]
@@ -136,8 +137,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
     ) -> None:
         if not hasattr(gym.vector, "AutoresetMode"):  # pragma: no cover - gymnasium 0.29
             raise TypeError(f"{type(self).__name__} needs gymnasium >= 1.0 (gymnasium.vector.AutoresetMode)")
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
-            raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        check_positive_int("num_envs", num_envs)
         modes = (gym.vector.AutoresetMode.NEXT_STEP, gym.vector.AutoresetMode.SAME_STEP)
         try:
             mode = gym.vector.AutoresetMode(autoreset_mode)

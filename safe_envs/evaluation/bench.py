@@ -47,6 +47,7 @@ import gymnasium as gym
 import numpy as np
 
 import safe_envs  # noqa: F401  (registers the envs)
+from safe_envs.core.validation import check_positive_int
 from safe_envs.evaluation import throughput
 from safe_envs.evaluation.config import option
 from safe_envs.evaluation.io import write_json
@@ -330,9 +331,7 @@ class BenchConfig:
 
     def __post_init__(self) -> None:
         for name in ("steps", "sync_max_envs", "step_repeats", "ray_seeds", "ray_cpus"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+            check_positive_int(name, getattr(self, name))
         bad = [s for s in self.sections if s not in SECTIONS]
         if bad or not self.sections:
             raise ValueError(f"sections must be a non-empty subset of {SECTIONS}, got {self.sections!r}")

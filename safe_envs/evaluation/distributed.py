@@ -33,6 +33,7 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
+from safe_envs.core.validation import check_positive_int
 from safe_envs.evaluation.runner import EpisodeResult, Run, run_episodes
 
 __all__ = ["THREAD_VARS", "chunk_runs", "compare_backends", "import_ray", "run_grid_ray", "warm_up"]
@@ -63,8 +64,7 @@ def chunk_runs(runs: Sequence[Run], chunk_size: int) -> list[list[Run]]:
         >>> [[r[3] for r in c] for c in chunk_runs(runs, 2)]
         [[0, 1], [2, 3], [4], [0]]
     """
-    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
-        raise ValueError(f"chunk_size must be an int >= 1, got {chunk_size!r}")
+    check_positive_int("chunk_size", chunk_size)
     chunks: list[list[Run]] = []
     for run in runs:
         if chunks and len(chunks[-1]) < chunk_size and chunks[-1][-1][:3] == run[:3]:

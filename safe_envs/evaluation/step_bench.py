@@ -24,6 +24,7 @@ from typing import Any
 import gymnasium as gym
 
 import safe_envs  # noqa: F401  (registers the envs)
+from safe_envs.core.validation import check_positive_int
 from safe_envs.evaluation.config import option
 from safe_envs.evaluation.summary import Column, format_table
 
@@ -53,9 +54,7 @@ class StepBenchConfig:
 
     def __post_init__(self) -> None:
         for name in ("steps", "repeats"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+            check_positive_int(name, getattr(self, name))
         if not self.envs:
             raise ValueError("envs must name at least one env id")
 

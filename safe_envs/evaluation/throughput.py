@@ -26,6 +26,7 @@ import gymnasium as gym
 import numpy as np
 
 import safe_envs  # noqa: F401  (registers the envs)
+from safe_envs.core.validation import check_positive_int
 from safe_envs.evaluation.step_bench import BASELINE, step_times
 from safe_envs.evaluation.summary import Column, format_table
 from shields import VectorCBFShield
@@ -64,19 +65,14 @@ def _box_actions(space: gym.spaces.Space, shape: tuple[int, ...], rng: np.random
     return rng.uniform(low, high, (*shape, *space.shape)).astype(space.dtype)
 
 
-def _check_positive(**values: int) -> None:
-    for name, value in values.items():
-        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-            raise ValueError(f"{name} must be an int >= 1, got {value!r}")
-
-
 def single_step_table(
     env_ids: Sequence[str], *, steps: int = 2000, repeats: int = 7, seed: int = 100000
 ) -> list[dict[str, Any]]:
     """Per env: median µs per step bare and shielded, Pendulum-v1's, and the ratios to it, from
     :func:`~safe_envs.evaluation.step_bench.step_times` (alternating blocks of ``steps`` steps,
     ``repeats`` rounds after a warm-up round, medians)."""
-    _check_positive(steps=steps, repeats=repeats)
+    check_positive_int("steps", steps)
+    check_positive_int("repeats", repeats)
     rows = step_times(env_ids, steps, repeats, seed)
     ref = rows[0]["us_per_step"]
     by = {(r["env_id"], r["shielded"]): r["us_per_step"] for r in rows[1:]}
@@ -141,13 +137,14 @@ def vector_table(
     sync_max_envs)`` sub-envs (``None``: ``N``): its env-steps/s do not depend on ``N`` beyond noise (it
     steps its sub-envs one after the other), while building thousands of single envs (an MPC each, for
     the tractor-trailer) would take minutes."""
-    _check_positive(steps=steps, sync_steps=sync_steps)
+    check_positive_int("steps", steps)
+    check_positive_int("sync_steps", sync_steps)
     kwargs = env_kwargs or {}
     rows = []
     for env_id in env_ids:
         syncs: dict[int, gym.vector.VectorEnv] = {}  # one SyncVectorEnv per size, reused across N
         for n in sizes:
-            _check_positive(num_envs=n)
+            check_positive_int("num_envs", n)
             n_sync = int(n) if sync_max_envs is None else min(int(n), sync_max_envs)
             row: dict[str, Any] = {"env": env_id.removeprefix("safe_envs/"), "N": int(n), "sync_N": n_sync}
             for native, k in ((False, sync_steps), (True, steps)):
