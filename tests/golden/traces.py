@@ -1,4 +1,4 @@
-"""Recorded reference trajectories: refactors must leave every env and shield bit-identical.
+"""Recorded reference trajectories: refactors must leave every env and shield's behaviour unchanged.
 
 Each case is an env id, constructor arguments, an optional shield and a step count. A rollout takes
 the nominal action every third step and a seeded uniform draw from the action space otherwise, resets
@@ -9,7 +9,11 @@ Record (only for a deliberate, documented behaviour change, with the reason in t
 
     python -m tests.golden.traces --record
 
-``tests/golden/test_traces.py`` replays every case and compares with ``assert_array_equal``.
+``tests/golden/test_traces.py`` replays every case: discrete fields (:data:`DISCRETE_KEYS`, per-step sizes)
+exactly, floats within the cross-machine tolerances of :mod:`tests.tolerance`. The spread of this machine's
+replay against the recording, per case and key, is printed by::
+
+    python -m tests.golden.traces --spread
 """
 
 from __future__ import annotations
@@ -41,6 +45,16 @@ INFO_KEYS = (
     "shield_slack",
     "shield_h",
 )
+
+#: Recorded quantities that are discrete (flags, counts, statuses): compared exactly on every machine.
+DISCRETE_KEYS = frozenset(
+    {"terminated", "truncated", "violation", "success", "collision", "shield_intervened", "shield_status"}
+)
+
+
+def is_discrete(key: str) -> bool:
+    """Whether the recorded array ``key`` holds discrete values (flags, statuses or per-step sizes)."""
+    return key in DISCRETE_KEYS or key.endswith("__sizes")
 
 
 @dataclass(frozen=True)
@@ -235,13 +249,47 @@ def rollout(case: Case) -> dict[str, np.ndarray]:
     return rec.arrays()
 
 
+def spread(case: Case) -> list[tuple[str, float, float]]:
+    """``(key, max |Δ|, max |Δ|/|ref| over |ref| > 1e-12)`` of this machine's replay of ``case`` against its
+    recording, for every float key that differs at all (discrete keys must be equal: they raise)."""
+    with np.load(DATA / f"{case.name}.npz") as f:
+        ref = dict(f)
+    got = rollout(case)
+    out = []
+    for key, value in ref.items():
+        if is_discrete(key):
+            np.testing.assert_array_equal(got[key], value, err_msg=f"{case.name}: {key}")
+            continue
+        diff = np.abs(got[key] - value)
+        if np.any(diff > 0):
+            big = np.abs(value) > 1e-12
+            rel = float(np.max(diff[big] / np.abs(value[big]))) if np.any(big) else 0.0
+            out.append((key, float(np.max(diff)), rel))
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--record", action="store_true", help="overwrite the recorded traces")
+    parser.add_argument(
+        "--spread", action="store_true", help="print how far this machine's replay is from the recording"
+    )
     parser.add_argument("cases", nargs="*", help="case names (default: all)")
     args = parser.parse_args()
+    if args.spread:
+        worst = (0.0, 0.0)
+        for case in CASES:
+            if args.cases and case.name not in args.cases:
+                continue
+            for key, absolute, relative in spread(case):
+                worst = (max(worst[0], absolute), max(worst[1], relative))
+                print(f"{case.name:28s} {key:18s} max|Δ| {absolute:.2e}  max|Δ|/|ref| {relative:.2e}")
+        print(f"worst: max|Δ| {worst[0]:.2e}, max|Δ|/|ref| {worst[1]:.2e} (discrete fields equal)")
+        return
     if not args.record:
-        parser.error("pass --record to overwrite the reference traces (pytest replays them)")
+        parser.error(
+            "pass --record to overwrite the reference traces, or --spread to measure (pytest replays them)"
+        )
     DATA.mkdir(exist_ok=True)
     for case in CASES:
         if args.cases and case.name not in args.cases:

@@ -13,6 +13,7 @@ import pytest
 from safe_envs.evaluation import episode_stats
 from scripts import reproduce_any_policy as ap
 from shields import RecordSafetyStatistics
+from tests.tolerance import assert_records_close
 
 ARGV = ["--episodes", "1", "--envs", "acc-constant", "suspension-bump", "--first-seed", "100000"]
 
@@ -59,7 +60,7 @@ def test_script_writes_its_files_and_parallel_equals_serial(tmp_path, capsys):
     ap.main([*argv, "--policies", "max", "bangbang", "adversary"])
     parallel = json.loads((tmp_path / "parallel" / "any_policy.json").read_text())["episodes"]
     subset = [r for r in episodes if r["policy"] in ("max", "bangbang", "adversary")]
-    assert _without_timings(parallel) == _without_timings(subset)
+    assert_records_close(_without_timings(parallel), _without_timings(subset))  # worker processes
 
 
 def test_tasks_seeds_and_estimate():

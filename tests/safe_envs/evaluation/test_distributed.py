@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import sys
 
-import numpy as np
 import pytest
 
 from safe_envs.evaluation.cli import EvalConfig
 from safe_envs.evaluation.distributed import chunk_runs, import_ray
 from safe_envs.evaluation.runner import grid_runs, run_grid
+from tests.tolerance import assert_floats_close, assert_records_close
 
 ACC = "safe_envs/ACC-v1"
 SHORT = {"dt": 0.2, "duration_s": 24.0}  # 120 coarse steps: the max policy reaches the braking barrier
@@ -34,15 +34,15 @@ def test_ray_rows_equal_serial_rows(ray_local):
     serial = run_grid(**grid, env_kwargs=SHORT, record=record, progress=False)
     dist = run_grid(**grid, env_kwargs=SHORT, record=record, progress=False, backend="ray", chunk_size=2)
     assert len(dist.rows) == 20
-    assert _strip(dist.rows) == _strip(serial.rows)
+    assert_records_close(_strip(dist.rows), _strip(serial.rows))  # two processes: floats within tolerance
     assert [(r["policy"], r["shield"], r["seed"]) for r in dist.rows] == [
         (p, s, k) for p in ("max", "random") for s in ("off", "on") for k in range(5)
     ]
     assert any(r["intervention_rate"] > 0 for r in dist.rows)  # the shield acted: the comparison has teeth
     assert dist.recorded.keys() == serial.recorded.keys() == set(record)
     for key in record:
-        np.testing.assert_array_equal(dist.recorded[key].trace().h, serial.recorded[key].trace().h)
-        np.testing.assert_array_equal(dist.recorded[key].trace().u, serial.recorded[key].trace().u)
+        assert_floats_close(dist.recorded[key].trace().h, serial.recorded[key].trace().h)
+        assert_floats_close(dist.recorded[key].trace().u, serial.recorded[key].trace().u)
 
 
 def test_chunks_stay_within_one_cell_and_keep_the_order():
