@@ -23,15 +23,10 @@ from typing import Any
 import gymnasium as gym
 from gymnasium.envs.registration import load_env_creator
 
+from safe_envs.registration import shielded_id
 from shields import CBFShield, RecordSafetyStatistics
 
 __all__ = ["make_shielded", "shielded_id"]
-
-
-def shielded_id(env_id: str) -> str:
-    """``"safe_envs/ACC-v1"`` → ``"safe_envs/ACCShielded-v1"``."""
-    name, version = env_id.rsplit("-v", 1)
-    return f"{name}Shielded-v{version}"
 
 
 def make_shielded(
