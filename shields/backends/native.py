@@ -73,6 +73,9 @@ class NativeQP:
     Stateless apart from the library handle: every call allocates its own work buffers.
     """
 
+    #: The C entry points it binds: a cached library without them is marked bad and recompiled.
+    SYMBOLS = ("se_qp_solve", "se_qp_batch")
+
     def __init__(self, lib: ctypes.CDLL) -> None:
         self._solve = lib.se_qp_solve
         self._solve.restype = ctypes.c_int
@@ -151,7 +154,7 @@ class NativeQP:
 @lru_cache(maxsize=1)
 def native_qp() -> NativeQP | None:
     """The compiled solver, or ``None`` when no C compiler is available."""
-    lib = load_library(package_source(SOURCE_FILE), "se_qp")
+    lib = load_library(package_source(SOURCE_FILE), "se_qp", symbols=NativeQP.SYMBOLS)
     return None if lib is None else NativeQP(lib)
 
 

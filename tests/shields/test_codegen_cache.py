@@ -134,6 +134,50 @@ def test_wrong_library_with_matching_record_is_recompiled(cache, filled):
     assert run(cache)["warnings"] == []
 
 
+QP_SCRIPT = """
+import json, warnings
+import numpy as np
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    from shields.backends.native import native_qp
+    qp = native_qp()
+    z, flag, _ = qp.solve(np.eye(1), np.array([-2.0]), np.array([[1.0]]), np.array([1.0]),
+                          np.array([-5.0]), np.array([5.0]))
+print(json.dumps({"z": z.tolist(), "flag": flag, "warnings": [str(w.message) for w in caught]}))
+"""
+
+
+def test_qp_library_replaced_by_another_library_with_matching_record_is_recompiled(cache, filled):
+    """The C QP solver heals from the fault the constraint libraries heal from: a cached ``se_qp`` that
+    verifies but lacks ``se_qp_solve`` (another library with its own record) is recompiled, not loaded
+    until the first solve crashes every later process with ``undefined symbol``."""
+    environ = {**os.environ, "SAFE_ENVS_CACHE": str(cache), "OMP_NUM_THREADS": "1"}
+    environ.pop("SAFE_ENVS_CODEGEN", None)
+
+    def solve() -> dict:
+        proc = subprocess.run(
+            [sys.executable, "-c", QP_SCRIPT],
+            capture_output=True,
+            text=True,
+            env=environ,
+            cwd=ROOT,
+            timeout=300,
+        )
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        return json.loads(proc.stdout.strip().splitlines()[-1])
+
+    ref = solve()  # min (z - 2)^2 / 2 s.t. z <= 1
+    assert ref["z"] == pytest.approx([1.0]) and ref["flag"] == 0
+    (qp_lib,) = cache.glob("se_qp_*.so")
+    other = library(cache, "cache_other")
+    shutil.copyfile(other, qp_lib)
+    shutil.copyfile(other.with_name(other.name + ".json"), qp_lib.with_name(qp_lib.name + ".json"))
+    got = solve()
+    assert got["z"] == ref["z"] and got["flag"] == 0
+    assert any("loading the compiled se_qp" in w and "recompiled" in w for w in got["warnings"]), got
+    assert solve()["warnings"] == []
+
+
 def test_damaged_record_is_recompiled(cache, filled):
     lib = library(cache)
     lib.with_name(lib.name + ".json").write_text("{not json")
