@@ -132,10 +132,28 @@ def _sub_info(infos: dict[str, Any], i: int) -> dict[str, Any]:
         if mask.ndim and not (i < mask.size and mask[i]):
             continue
         try:
-            out[key] = infos[key][i]
+            out[key] = _real_object_row(infos[key][i])
         except (TypeError, IndexError, KeyError):
             out[key] = None
     return out
+
+
+def _real_object_row(value: Any) -> Any:
+    """A sub-env's row of an ``object`` stack as float64 when every entry is a real number (not bool).
+
+    Gymnasium's merge of the sub-envs' infos takes its dtype from the first sub-env, so one sub-env whose
+    estimate holds a ``None`` (or a str) makes the whole ``(N, n)`` stack ``object``: the rows of the
+    other sub-envs are still real numbers and are read as such, so only the bad sub-env gets the
+    fallback. Anything else is returned unchanged (and rejected by :func:`finite_real`).
+    """
+    if type(value) is not np.ndarray or value.dtype != object:
+        return value
+    entries = value.ravel().tolist()
+    if all(
+        isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool) for v in entries
+    ):
+        return np.array(entries, dtype=float).reshape(value.shape)
+    return value
 
 
 def read_state(info: dict[str, Any], model: SafetyModel, source: str) -> tuple[np.ndarray, Any]:

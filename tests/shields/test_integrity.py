@@ -54,6 +54,10 @@ def corrupt(info: dict, key: str, how) -> dict:
         info[key] = np.asarray(info[key])[:-1]
     elif how == "complex":
         info[key] = np.asarray(info[key]) + 0j
+    elif how == "entry_none":  # one entry None: an object array
+        value = np.array(info[key], dtype=object)
+        value[0] = None
+        info[key] = value
     else:
         value = np.array(info[key], dtype=float)
         value.reshape(-1)[0] = how
@@ -240,6 +244,31 @@ def test_vector_shield_fallback_only_on_invalid_sub_envs(key, how):
     for k in ("shield_applied", "shield_h", "shield_slack", "shield_intervention"):
         np.testing.assert_array_equal(info[k][[0, 2]], ref_info[k][[0, 2]])
     assert np.isnan(info["shield_h"][1]).all()
+
+
+@pytest.mark.parametrize("corrupt_env", [0, 1, 2])
+def test_one_bad_entry_in_one_sub_env_condemns_only_that_sub_env(corrupt_env):
+    """A ``None`` in one sub-env's estimate makes Gymnasium's merged stack ``object`` when that sub-env
+    comes first: the other sub-envs' rows are still real numbers and are filtered as usual."""
+    ref = _vector(corrupt_env=-1)
+    venv = _vector(
+        corrupt_env=corrupt_env,
+        how="entry_none",
+        on_invalid_state="fallback",
+        fallback_action=np.array([-1.0]),
+    )
+    ref.reset(seed=0)
+    venv.reset(seed=0)
+    req = np.ones((3, 1), dtype=np.float32)
+    with pytest.warns(RuntimeWarning, match="sub-env"):
+        _, _, _, _, info = venv.step(req)
+    _, _, _, _, ref_info = ref.step(req)
+    expected = ["optimal"] * 3
+    expected[corrupt_env] = "invalid_input"
+    assert info["shield_status"].tolist() == expected
+    good = [i for i in range(3) if i != corrupt_env]
+    for k in ("shield_applied", "shield_h", "shield_slack", "shield_intervention"):
+        np.testing.assert_array_equal(info[k][good], ref_info[k][good])
 
 
 def test_vector_default_fallback_per_sub_env():
