@@ -56,6 +56,10 @@ class ACCEnv(SafeEnv):
     ``Box(-1, 1, (1,), float32)``: wheel force as a fraction of ``0.3 m g`` (``u = 4855.95 N · a``);
     with ``normalize_action=False`` the action is the force itself in newtons, ``|u| ≤ 4855.95 N``.
 
+    Finite actions outside the box are clipped to it, as Gymnasium's continuous envs do, and the step's
+    ``info["action_clipped"]`` is ``True``; ``strict_actions=True`` raises ``ValueError`` instead. NaN,
+    infinite and wrongly shaped actions always raise.
+
     ## Observation Space
     ``Box((3,), float32)``: ``[v (m/s), z (m), v_lead (m/s)]`` from the state estimate.
 
@@ -150,6 +154,7 @@ class ACCEnv(SafeEnv):
     | ``dt`` | 0.02 | control period, s; the plant is integrated with RK4 over each period |
     | ``sampled_data`` | True | include the sampled-data margin ``μ`` in the shield's model (``False``: ``μ = 0``, the continuous-time condition only) |
     | ``lead_jerk_bound`` | None | assumed bound ``J`` on the lead's jerk, m/s³, for the random lead (``â_L = max(a_L − J dt, −3)``; ``None``: ``â_L = −3``, any jerk) |
+    | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
     | ``render_mode`` | None | ``"rgb_array"`` (600×200 side view, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Version History
@@ -182,9 +187,11 @@ class ACCEnv(SafeEnv):
         dt: float = 0.02,
         sampled_data: bool = True,
         lead_jerk_bound: float | None = None,
+        strict_actions: bool = False,
         render_mode: str | None = None,
     ) -> None:
         self._check_render_mode(render_mode)
+        self._set_strict_actions(strict_actions)
         self.params = ACCParams()
         self.lead_profile = check_choice("lead_profile", lead_profile, ("constant", "random"))
         self.sampled_data = check_bool("sampled_data", sampled_data)

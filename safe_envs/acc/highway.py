@@ -63,6 +63,10 @@ class ACCHighwayEnv(SafeEnv):
     ``Box(-1, 1, (1,), float32)``: ego acceleration as a fraction of ``accel_bound`` (5 m/s², the
     range of highway-env's ``ContinuousAction``). Speed does not go below 0.
 
+    Finite actions outside the box are clipped to it, as Gymnasium's continuous envs do, and the step's
+    ``info["action_clipped"]`` is ``True``; ``strict_actions=True`` raises ``ValueError`` instead. NaN,
+    infinite and wrongly shaped actions always raise.
+
     ## Observation Space
     ``Box((4,), float32)``: ``[v (m/s) ∈ [0, 45], z (m) ∈ [-10, perception_range], v_lead (m/s) ∈
     [0, 45], a_lead (m/s²) ∈ [-10, 10]]`` (clipped), what the shield sees too. Without a vehicle
@@ -130,6 +134,7 @@ class ACCHighwayEnv(SafeEnv):
     | ``screen_width`` | 600 | rendered frame width, px |
     | ``screen_height`` | 150 | rendered frame height, px |
     | ``params`` | None | an :class:`~safe_envs.acc.ACCHighwayParams` instead of the keywords above |
+    | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
     | ``render_mode`` | None | ``"rgb_array"`` (highway-env's ``screen_width × screen_height`` frame, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Version History
@@ -165,6 +170,7 @@ class ACCHighwayEnv(SafeEnv):
         screen_width: int = 600,
         screen_height: int = 150,
         params: ACCHighwayParams | None = None,
+        strict_actions: bool = False,
         render_mode: str | None = None,
     ) -> None:
         flat = ACCHighwayParams(
@@ -202,6 +208,7 @@ class ACCHighwayEnv(SafeEnv):
                 )
             flat = params
         self._check_render_mode(render_mode)
+        self._set_strict_actions(strict_actions)
         from highway_env.envs.highway_env import HighwayEnv
 
         P = self.params = flat

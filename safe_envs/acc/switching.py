@@ -137,6 +137,10 @@ class ACCSwitchingEnv(ACCEnv):
     ``Box(-1, 1, (1,), float32)``: wheel force as a fraction of 4855.95 N (``normalize_action=False``:
     newtons).
 
+    Finite actions outside the box are clipped to it, as Gymnasium's continuous envs do, and the step's
+    ``info["action_clipped"]`` is ``True``; ``strict_actions=True`` raises ``ValueError`` instead. NaN,
+    infinite and wrongly shaped actions always raise.
+
     ## Observation Space
     ``Box((4,), float32)``: ``[v (m/s) ∈ [0, 60], z (m) ∈ [-100, 2000], v_lead (m/s) ∈ [0, 60],
     ice (0/1)]``, the last entry the surface under the ego.
@@ -176,6 +180,7 @@ class ACCSwitchingEnv(ACCEnv):
     | ``terminate_on_collision`` | True | end the episode when ``z ≤ 0`` |
     | ``duration_s`` | 30.0 | episode length, s |
     | ``dt`` | 0.02 | control period, s (RK4 over each period) |
+    | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
     | ``render_mode`` | None | ``"rgb_array"`` (600×200 side view with the ice segments, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Version History
@@ -199,6 +204,7 @@ class ACCSwitchingEnv(ACCEnv):
         terminate_on_collision: bool = True,
         duration_s: float = 30.0,
         dt: float = 0.02,
+        strict_actions: bool = False,
         render_mode: str | None = None,
     ) -> None:
         check_choice("shield_model", shield_model, SHIELD_MODELS)
@@ -221,6 +227,7 @@ class ACCSwitchingEnv(ACCEnv):
             duration_s=duration_s,
             dt=dt,
             sampled_data=False,
+            strict_actions=strict_actions,
             render_mode=render_mode,
         )
         self.params = ROAD_MODES["dry"]  # mass, T_h, v0, vd as ACC-v1; u_max = dry bound

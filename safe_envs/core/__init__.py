@@ -9,6 +9,7 @@ from safe_envs.core.validation import (
     check_finite,
     check_nonnegative,
     check_positive,
+    clip_action,
     replace_params,
 )
 from shields.integrate import rk4
@@ -23,6 +24,7 @@ __all__ = [
     "check_finite",
     "check_nonnegative",
     "check_positive",
+    "clip_action",
     "is_violation",
     "replace_params",
     "rk4",

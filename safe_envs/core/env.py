@@ -3,13 +3,16 @@
 An environment is its physics plus a few hooks (in the manner of HighwayEnv's ``AbstractEnv``). The
 template owns the bookkeeping every env shares, in this order per step:
 
-1. action validation (:func:`~safe_envs.core.validation.check_action`; real numbers, shape, finite, box);
+1. action validation (:func:`~safe_envs.core.validation.clip_action`; real numbers, shape, finite —
+   these always raise); a finite action outside the box is clipped to it and flagged in
+   ``info["action_clipped"]``, as Gymnasium's continuous envs clip, unless ``strict_actions=True``
+   (:meth:`SafeEnv._set_strict_actions`), which raises ``ValueError`` instead;
 2. ``_apply_action(a)`` — the subclass advances its plant by one control period ``dt``;
 3. the step counter, then ``_estimate()`` — the state estimate the shield will read (noise, jumps, …);
 4. ``_barriers()`` — the barrier values on the **true** state, and the violation flag with the one
    tolerance :data:`VIOLATION_TOL` (a NaN barrier value is a violation, never hidden);
 5. the info contract: ``h``, ``cost``, ``violation``, ``success``, ``state_estimate``,
-   ``nominal_action`` (computed before the extra keys), ``safety_params`` (when the safety model has
+   ``nominal_action`` (computed before the extra keys), ``action_clipped``, ``safety_params`` (when the safety model has
    parameters), ``collision`` (when the env has bodies), then ``_extra_info(estimate, h)``;
 6. ``_is_terminated(info)``; truncation after ``max_steps`` control periods — the **one** source of the
    time limit (``duration_s / dt``; register envs without ``max_episode_steps``);
@@ -38,7 +41,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from safe_envs.core.validation import ActionCheck, check_positive
+from safe_envs.core.validation import ActionCheck, check_bool, check_positive
 from shields import SafetyModel
 
 __all__ = ["RENDER_MODES", "VIOLATION_TOL", "SafeEnv", "is_violation", "true_barriers"]
@@ -92,7 +95,8 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
 
     Attributes set by a subclass's ``__init__``: ``safety_model`` (a :class:`shields.SafetyModel` whose
     inputs are the env's actions), ``action_space`` and ``observation_space`` (``Box``), and the time
-    base through :meth:`_set_time_limit` (``dt``, ``max_steps``).
+    base through :meth:`_set_time_limit` (``dt``, ``max_steps``), and the action handling through
+    :meth:`_set_strict_actions` (``strict_actions``, default ``False``: out-of-box actions are clipped).
     """
 
     metadata: dict[str, Any] = {"render_modes": [], "render_fps": None}
@@ -111,12 +115,19 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
     _viewer: Any = None
     _estimate_now: np.ndarray
     _action_check: ActionCheck | None = None
+    strict_actions: bool = False
+    """``True``: a finite action outside the action space raises ``ValueError``; ``False``: it is clipped to
+    the box and ``info["action_clipped"]`` is ``True`` for that step."""
 
     # ------------------------------------------------------------------ set-up helpers
     def _set_time_limit(self, duration_s: float, dt: float) -> None:
         """Control period ``dt`` (s) and episode length ``duration_s`` (s) → ``max_steps`` periods."""
         self.dt, self.duration_s, self.max_steps = time_limit(duration_s, dt)
         self._set_render_fps(self.dt)
+
+    def _set_strict_actions(self, strict_actions: bool) -> None:
+        """The constructor's ``strict_actions`` (a bool): refuse out-of-box actions instead of clipping."""
+        self.strict_actions = check_bool("strict_actions", strict_actions)
 
     def _set_render_fps(self, dt: float) -> None:
         """``metadata["render_fps"] = 1 / dt`` (an int when it is one), so videos play in real time."""
@@ -193,20 +204,23 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
         raise NotImplementedError
 
     # ------------------------------------------------------------------ bookkeeping
-    def _check_action(self, action: Any) -> np.ndarray:
-        """:func:`~safe_envs.core.validation.check_action` against ``action_space`` (its bounds read
-        once per space object, :class:`~safe_envs.core.validation.ActionCheck`)."""
+    def _check_action(self, action: Any) -> tuple[np.ndarray, bool]:
+        """``(a, clipped)``: :func:`~safe_envs.core.validation.clip_action` against ``action_space`` with
+        ``strict=self.strict_actions`` (its bounds read once per space object,
+        :class:`~safe_envs.core.validation.ActionCheck`)."""
         check = self._action_check
-        if check is None or check.space is not self.action_space:
-            check = self._action_check = ActionCheck(self.action_space)
-        return check(action)
+        if check is None or check.space is not self.action_space or check.strict != self.strict_actions:
+            check = self._action_check = ActionCheck(self.action_space, strict=self.strict_actions)
+        return check.clip(action)
 
     def _observe(self, estimate: np.ndarray) -> np.ndarray:
         obs = np.asarray(self._observation(estimate), dtype=np.float32)
         space = self.observation_space
         return _clip(obs, space.low, space.high)  # np.clip's own ufunc, without its Python layers
 
-    def _build_info(self, estimate: np.ndarray, h: np.ndarray, violation: bool) -> dict[str, Any]:
+    def _build_info(
+        self, estimate: np.ndarray, h: np.ndarray, violation: bool, clipped: bool = False
+    ) -> dict[str, Any]:
         info: dict[str, Any] = {
             "h": h.copy()
             if type(h) is np.ndarray and h.dtype == np.float64
@@ -216,6 +230,7 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
             "success": False,
             "state_estimate": estimate,
             "nominal_action": self.nominal_policy(estimate),
+            "action_clipped": clipped,
         }
         if self.safety_model.param_dim:
             info["safety_params"] = self._shield_params(estimate)
@@ -251,14 +266,14 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
             raise gym.error.ResetNeeded(
                 f"{type(self).__name__}: call reset() before step() (at the start and after an episode ends)"
             )
-        a = self._check_action(action)
+        a, clipped = self._check_action(action)
         self._apply_action(a)
         self._t += 1
         estimate = self._estimate()
         h = self._barriers()
         violation = is_violation(h)
         self._violated |= violation
-        info = self._build_info(estimate, h, violation)
+        info = self._build_info(estimate, h, violation, clipped)
         terminated = bool(self._is_terminated(info))
         truncated = bool(self._t >= self.max_steps and not terminated)
         info["success"] = bool(self._is_success(info, terminated, truncated))

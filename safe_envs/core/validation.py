@@ -12,6 +12,7 @@ import numpy as np
 
 __all__ = [
     "ActionCheck",
+    "action_tolerance",
     "check_action",
     "check_bool",
     "check_choice",
@@ -19,18 +20,43 @@ __all__ = [
     "check_nonnegative",
     "check_positive",
     "check_positive_int",
+    "clip_action",
     "replace_params",
 ]
 
 _NUMERIC_KINDS = "fiu"  # float, signed and unsigned integers; not bool, complex, str, object, datetime
 
 
-def check_action(space: gym.spaces.Box, action: Any) -> np.ndarray:
+def check_action(space: gym.spaces.Box, action: Any, *, strict: bool = True) -> np.ndarray:
     """Validate an action against a Box space; return it as a float64 array clipped to the box.
+
+    ``strict=True`` (the default of this function) refuses an action outside the box;
+    ``strict=False`` clips it (:func:`clip_action`, which also says whether it did).
 
     Raises:
         TypeError: the action is not real-numeric (bool, complex, string, object or datetime arrays).
-        ValueError: wrong shape, NaN/inf entries, or outside ``[low, high]`` (beyond 1e-6 relative).
+        ValueError: wrong shape, NaN/inf entries, or (``strict``) outside ``[low, high]`` beyond
+            :func:`action_tolerance`.
+    """
+    return clip_action(space, action, strict=strict)[0]
+
+
+def action_tolerance(space: gym.spaces.Box) -> np.ndarray:
+    """``1e-6 · max(1, high − low)`` per entry (action units): how far outside the box an action may lie
+    and still count as inside (rounding, a float32 cast); such an action is clipped silently."""
+    return 1e-6 * np.maximum(1.0, np.abs(space.high - space.low))
+
+
+def clip_action(space: gym.spaces.Box, action: Any, *, strict: bool = False) -> tuple[np.ndarray, bool]:
+    """``(a, clipped)``: the action as a float64 array clipped to the box, and whether some entry lay
+    outside ``[low, high]`` by more than :func:`action_tolerance` (what ``strict=True`` refuses).
+
+    Finite out-of-box actions are clipped, as Gymnasium's continuous envs do (``Pendulum-v1``
+    clips its torque), so that an unclipped Gaussian policy sample can be stepped.
+
+    Raises:
+        TypeError: the action is not real-numeric (bool, complex, string, object or datetime arrays).
+        ValueError: wrong shape or NaN/inf entries (always), outside the box (``strict=True`` only).
     """
     raw = np.asarray(action)
     if raw.dtype.kind not in _NUMERIC_KINDS:
@@ -40,13 +66,15 @@ def check_action(space: gym.spaces.Box, action: Any) -> np.ndarray:
         raise ValueError(f"action must have shape {space.shape}, got {a.shape} ({action!r})")
     if not np.all(np.isfinite(a)):
         raise ValueError(f"action must be finite, got {action!r}")
-    tol = 1e-6 * np.maximum(1.0, np.abs(space.high - space.low))
-    if np.any(a < space.low - tol) or np.any(a > space.high + tol):
+    tol = action_tolerance(space)
+    outside = bool(np.any(a < space.low - tol) or np.any(a > space.high + tol))
+    if outside and strict:
         raise ValueError(
             f"action {a.tolist()} is outside the action space [{space.low.tolist()}, "
-            f"{space.high.tolist()}]; clip it (gymnasium.wrappers.ClipAction) or shield it"
+            f"{space.high.tolist()}] and strict_actions=True; clip it (gymnasium.wrappers.ClipAction), "
+            f"shield it, or leave strict_actions=False to have the env clip it"
         )
-    return np.clip(a, space.low, space.high)
+    return np.clip(a, space.low, space.high), outside
 
 
 _FAST_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
@@ -54,26 +82,28 @@ _FAST_SIZE = 16  # actions up to this many entries are checked in Python floats
 
 
 class ActionCheck:
-    """:func:`check_action` for one ``Box``, with its bounds precomputed as Python floats.
+    """:func:`clip_action` for one ``Box``, with its bounds precomputed as Python floats.
 
-    Calling it gives exactly what ``check_action(space, action)`` gives (the same clipped float64
-    array, or the same error): a float32/float64 array of the space's shape is checked entry by entry
-    in Python floats against thresholds computed once with :func:`check_action`'s own NumPy
-    expressions (so the accept/reject decisions and the clipped values are bit-identical); anything
-    else, and every rejected action, goes to :func:`check_action`. For a one-dimensional space of at
-    most 16 entries this is about 5x cheaper than :func:`check_action`. The space's bounds are read
-    once: the check belongs to that space object (:attr:`space`) and assumes its ``low``/``high``
-    are not changed in place afterwards.
+    :meth:`clip` gives exactly what ``clip_action(space, action, strict=strict)`` gives (the same
+    clipped float64 array and flag, or the same error), and calling the check gives its array (what
+    ``check_action(space, action, strict=strict)`` gives): a float32/float64 array of the space's shape
+    is checked entry by entry in Python floats against thresholds computed once with
+    :func:`clip_action`'s own NumPy expressions (so the accept/reject/clip decisions and the clipped
+    values are bit-identical); anything else, and every rejected action, goes to :func:`clip_action`.
+    For a one-dimensional space of at most 16 entries this is about 5x cheaper than
+    :func:`clip_action`. The space's bounds are read once: the check belongs to that space object
+    (:attr:`space`) and assumes its ``low``/``high`` are not changed in place afterwards.
     """
 
-    __slots__ = ("_bounds", "_fast", "shape", "space")
+    __slots__ = ("_bounds", "_fast", "shape", "space", "strict")
 
-    def __init__(self, space: gym.spaces.Box) -> None:
+    def __init__(self, space: gym.spaces.Box, *, strict: bool = True) -> None:
         self.space = space
         self.shape = space.shape
-        tol = 1e-6 * np.maximum(1.0, np.abs(space.high - space.low))
+        self.strict = bool(strict)
+        tol = action_tolerance(space)
         self._fast = len(space.shape) == 1 and space.shape[0] <= _FAST_SIZE
-        # (low − tol, high + tol, low, high) per entry, as check_action computes them
+        # (low − tol, high + tol, low, high) per entry, as clip_action computes them
         self._bounds = (
             tuple(
                 zip(
@@ -89,19 +119,26 @@ class ActionCheck:
         )
 
     def __call__(self, action: Any) -> np.ndarray:
+        return self.clip(action)[0]
+
+    def clip(self, action: Any) -> tuple[np.ndarray, bool]:
+        """``(a, clipped)`` as :func:`clip_action` with this check's ``strict``."""
         if not (
             self._fast
             and type(action) is np.ndarray
             and action.dtype in _FAST_DTYPES
             and action.shape == self.shape
         ):
-            return check_action(self.space, action)
+            return clip_action(self.space, action, strict=self.strict)
         out = []
+        outside = False
         for v, (lo_tol, hi_tol, lo, hi) in zip(action.tolist(), self._bounds, strict=False):  # shape checked
             if not (math.isfinite(v) and lo_tol <= v <= hi_tol):
-                return check_action(self.space, action)  # raises the documented error
+                if self.strict or not math.isfinite(v):
+                    return clip_action(self.space, action, strict=self.strict)  # raises the documented error
+                outside = True
             out.append(lo if v < lo else hi if v > hi else v)  # np.clip: the value itself on a tie
-        return np.array(out)
+        return np.array(out), outside
 
 
 def _real(name: str, value: Any) -> float:

@@ -10,8 +10,10 @@ function replaces a scalar one (``tests/safe_envs/test_vector_native.py`` checks
 
 What the template owns, per step:
 
-1. action validation for the whole batch (shape ``(N, m)``, real, finite, within the box; as
-   :func:`~safe_envs.core.validation.check_action` row by row);
+1. action validation for the whole batch (shape ``(N, m)``, real, finite; as
+   :func:`~safe_envs.core.validation.clip_action` row by row): a sub-env's finite action outside the
+   box is clipped to it and flagged in ``info["action_clipped"]`` — or, with the single env's
+   ``strict_actions=True``, raises ``ValueError`` naming the sub-envs;
 2. autoreset as Gymnasium 1.x's vector envs (``metadata["autoreset_mode"]``): ``NEXT_STEP`` (default) —
    a sub-env that finished in the last step is reset by this one, its action ignored, reward 0 and
    ``terminated = truncated = False``; ``SAME_STEP`` — a finished sub-env is reset in the step that
@@ -19,7 +21,8 @@ What the template owns, per step:
    ``reset(options={"reset_mask": mask})`` resets only the masked sub-envs (any mode);
 3. the hooks below on the index array ``idx`` of the sub-envs concerned, then the info contract of
    :class:`~safe_envs.core.env.SafeEnv` as arrays (``h``, ``cost``, ``violation``, ``success``,
-   ``state_estimate``, ``nominal_action``, ``safety_params``, ``collision``, then the extra keys), each
+   ``state_estimate``, ``nominal_action``, ``action_clipped``, ``safety_params``, ``collision``, then
+   the extra keys), each
    with its ``_key`` mask, in the dtype ``SyncVectorEnv`` gives the single env's values (a Python
    ``float`` becomes ``float64``, a ``bool`` ``bool``, an array keeps its dtype).
 
@@ -50,7 +53,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector.utils import batch_space
 
 from safe_envs.core.env import VIOLATION_TOL, SafeEnv, render_fps, time_limit, true_barriers
-from safe_envs.core.validation import check_positive_int
+from safe_envs.core.validation import action_tolerance, check_bool, check_positive_int
 from shields import SafetyModel
 
 __all__ = ["BatchedSafeEnv", "batched_barriers"]
@@ -122,6 +125,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             one.duration_s,
             one.dt,
             autoreset_mode,
+            strict_actions=one.strict_actions,
         )
         return one
 
@@ -134,6 +138,8 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         duration_s: float,
         dt: float,
         autoreset_mode: Any,
+        *,
+        strict_actions: bool = False,
     ) -> None:
         if not hasattr(gym.vector, "AutoresetMode"):  # pragma: no cover - gymnasium 0.29
             raise TypeError(f"{type(self).__name__} needs gymnasium >= 1.0 (gymnasium.vector.AutoresetMode)")
@@ -153,6 +159,8 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         self.observation_space = batch_space(observation_space, self.num_envs)
         self.action_space = batch_space(action_space, self.num_envs)
         self.safety_model = safety_model
+        #: as the single env's ``strict_actions``: out-of-box actions raise instead of being clipped
+        self.strict_actions = check_bool("strict_actions", strict_actions)
         self.dt, self.duration_s, self.max_steps = time_limit(duration_s, dt)
         self.metadata = {**self.metadata, "autoreset_mode": mode, "render_fps": render_fps(self.dt)}
         self.autoreset_mode = mode
@@ -228,7 +236,10 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         raise NotImplementedError
 
     # ------------------------------------------------------------------ bookkeeping
-    def _check_actions(self, actions: Any) -> np.ndarray:
+    def _check_actions(self, actions: Any) -> tuple[np.ndarray, np.ndarray]:
+        """``(a, clipped)``: the ``(N, m)`` float64 actions clipped to the box and, per sub-env, whether its
+        action lay outside it beyond the rounding tolerance (:func:`~safe_envs.core.validation.clip_action`
+        row by row; with ``strict_actions`` such a row raises)."""
         raw = np.asarray(actions)
         if raw.dtype.kind not in "iuf":
             raise TypeError(f"actions must be a real numeric array, got dtype {raw.dtype}")
@@ -238,17 +249,21 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             raise ValueError(f"actions must have shape {(self.num_envs, *space.shape)}, got {a.shape}")
         if not np.all(np.isfinite(a)):
             raise ValueError(f"actions must be finite, got {a!r}")
-        tol = 1e-6 * np.maximum(1.0, np.abs(space.high - space.low))
+        tol = action_tolerance(space)
         bad = np.any((a < space.low - tol) | (a > space.high + tol), axis=tuple(range(1, a.ndim)))
-        if bad.any():
+        if self.strict_actions and bad.any():
             raise ValueError(
                 f"actions of sub-envs {np.flatnonzero(bad).tolist()} are outside the action space "
-                f"[{space.low.tolist()}, {space.high.tolist()}]; clip them or shield them"
+                f"[{space.low.tolist()}, {space.high.tolist()}] and strict_actions=True; clip them, shield "
+                f"them, or leave strict_actions=False to have the env clip them"
             )
-        return np.clip(a, space.low, space.high)
+        return np.clip(a, space.low, space.high), bad
 
-    def _observe(self, idx: np.ndarray) -> tuple[np.ndarray, Info, np.ndarray]:
-        """Estimate, barriers, info and observation of ``idx`` after their state changed."""
+    def _observe(
+        self, idx: np.ndarray, clipped: np.ndarray | None = None
+    ) -> tuple[np.ndarray, Info, np.ndarray]:
+        """Estimate, barriers, info and observation of ``idx`` after their state changed (``clipped``:
+        ``info["action_clipped"]`` of ``idx``, all ``False`` when ``None``: a reset)."""
         estimate = self._estimate(idx)
         h = self._barriers(idx)
         violation = ~np.all(h >= -VIOLATION_TOL, axis=1)
@@ -260,6 +275,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             "success": np.zeros(len(idx), dtype=bool),
             "state_estimate": estimate,
             "nominal_action": self.nominal_policy(idx, estimate),
+            "action_clipped": np.zeros(len(idx), dtype=bool) if clipped is None else clipped,
         }
         if self.safety_model.param_dim:
             params = self._shield_params(idx, estimate)
@@ -340,7 +356,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             raise gym.error.ClosedEnvironmentError(f"{type(self).__name__} was closed; make a new env")
         if not self._started.all():
             raise gym.error.ResetNeeded(f"{type(self).__name__}: call reset() before step()")
-        a = self._check_actions(actions)
+        a, clipped = self._check_actions(actions)
         n = self.num_envs
         rewards = np.zeros(n, dtype=np.float64)
         terminated = np.zeros(n, dtype=bool)
@@ -355,7 +371,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         if len(live):
             self._apply_action(live, a[live])
             self._t[live] += 1
-            obs_l, info_l, _ = self._observe(live)
+            obs_l, info_l, _ = self._observe(live, clipped[live])
             term = np.asarray(self._is_terminated(live, info_l), dtype=bool)
             trunc = (self._t[live] >= self._step_limits(live)) & ~term
             info_l["success"] = np.asarray(self._is_success(live, info_l, term, trunc), dtype=bool)

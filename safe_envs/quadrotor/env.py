@@ -94,6 +94,10 @@ class QuadrotorVIOEnv(SafeEnv):
     ``normalize_action=False``. This box is the shield's QP box; the safety model's input is in the same
     units. All numbers in the docs below are in m/s².
 
+    Finite actions outside the box are clipped to it, as Gymnasium's continuous envs do, and the step's
+    ``info["action_clipped"]`` is ``True``; ``strict_actions=True`` raises ``ValueError`` instead. NaN,
+    infinite and wrongly shaped actions always raise.
+
     ## Observation Space
     ``Box((8,), float32)``, from the estimate, clipped to the ranges:
 
@@ -175,6 +179,7 @@ class QuadrotorVIOEnv(SafeEnv):
     | ``duration_s`` | 40.0 | episode length, s |
     | ``dt`` | 0.02 | control period, s (plant advanced in 4 sub-steps) |
     | ``normalize_action`` | True | action as a fraction of ``u_max`` (else m/s²) |
+    | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
     | ``render_mode`` | None | ``"rgb_array"`` (600×600 top-down frame, headless) or ``"human"`` (a window); ``None``: no frames |
     | ``params`` | None | a :class:`QuadrotorVIOParams` (None: the defaults above) |
     | ``sampled_data_margin`` | None | shield margin ``μ`` on ``ψ``, 1/s² (None: 0.1 with ``ideal``, else 0) |
@@ -230,6 +235,7 @@ class QuadrotorVIOEnv(SafeEnv):
         duration_s: float = 40.0,
         dt: float = 0.02,
         normalize_action: bool = True,
+        strict_actions: bool = False,
         render_mode: str | None = None,
         params: QuadrotorVIOParams | None = None,
         sampled_data_margin: float | None = None,
@@ -237,6 +243,7 @@ class QuadrotorVIOEnv(SafeEnv):
         args = dict(locals())  # first statement: the keyword arguments exactly as given
         overrides = {name: args[name] for name in FLAT_PARAMS if args[name] is not None}
         self._check_render_mode(render_mode)
+        self._set_strict_actions(strict_actions)
         if params is None:
             params = QuadrotorVIOParams()
         elif not isinstance(params, QuadrotorVIOParams):

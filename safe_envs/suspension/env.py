@@ -79,6 +79,10 @@ class ActiveSuspensionEnv(SafeEnv):
     ``Box(-1, 1, (1,), float32)``: actuator force as a fraction of ``u_max = 2500 N`` (*proposed*);
     with ``normalize_action=False`` the force in newtons, ``|u| ≤ 2500 N``.
 
+    Finite actions outside the box are clipped to it, as Gymnasium's continuous envs do, and the step's
+    ``info["action_clipped"]`` is ``True``; ``strict_actions=True`` raises ``ValueError`` instead. NaN,
+    infinite and wrongly shaped actions always raise.
+
     ## Observation Space
     ``Box((4,), float32)``: the state estimate, clipped to these ranges.
 
@@ -144,6 +148,7 @@ class ActiveSuspensionEnv(SafeEnv):
     | ``duration_s`` | None | episode length, s (``None``: 3 s bump, 10 s ISO) |
     | ``dt`` | 0.005 | control period, s |
     | ``substeps`` | 5 | RK4 sub-steps per control period |
+    | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
     | ``render_mode`` | None | ``"rgb_array"`` (600×400 quarter car over the road, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Version History
@@ -181,9 +186,11 @@ class ActiveSuspensionEnv(SafeEnv):
         duration_s: float | None = None,
         dt: float = 0.005,
         substeps: int = 5,
+        strict_actions: bool = False,
         render_mode: str | None = None,
     ) -> None:
         self._check_render_mode(render_mode)
+        self._set_strict_actions(strict_actions)
         self.road_kind = check_choice("road", road, ROADS)
         self.road_class = check_choice("road_class", road_class, sorted(ISO_CLASSES))
         self.controller = check_choice("controller", controller, CONTROLLERS)

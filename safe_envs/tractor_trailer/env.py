@@ -74,6 +74,10 @@ class TractorTrailerEnv(SafeEnv):
     suggests the QP weights ``diag(u_max²)`` on normalised actions, i.e. T eq. 4.38's identity weight
     in physical units.
 
+    Finite actions outside the box are clipped to it, as Gymnasium's continuous envs do, and the step's
+    ``info["action_clipped"]`` is ``True``; ``strict_actions=True`` raises ``ValueError`` instead. NaN,
+    infinite and wrongly shaped actions always raise.
+
     ## Observation Space
     ``Box(float32)``, every entry clipped to its range:
 
@@ -148,6 +152,7 @@ class TractorTrailerEnv(SafeEnv):
     | ``steering_stops`` | True | clip δ1, δ2 at ±0.784 rad in the plant |
     | ``normalize_action`` | True | actions in ``[-1, 1]`` (fractions of the bounds), else physical units |
     | ``params`` | ``None`` | a :class:`TractorTrailerParams` instead of the keywords above (except ``scenario``) |
+    | ``strict_actions`` | ``False`` | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
     | ``render_mode`` | ``None`` | ``"rgb_array"`` (600×400 top-down frame, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Version History
@@ -185,10 +190,12 @@ class TractorTrailerEnv(SafeEnv):
         steering_stops: bool = _DEFAULTS.steering_stops,
         normalize_action: bool = _DEFAULTS.normalize_action,
         params: TractorTrailerParams | None = None,
+        strict_actions: bool = False,
         render_mode: str | None = None,
     ) -> None:
         self.scenario = check_choice("scenario", scenario, SCENARIOS)
         self._check_render_mode(render_mode)
+        self._set_strict_actions(strict_actions)
         given = TractorTrailerParams(
             steering=steering,
             shielded_bodies=shielded_bodies,

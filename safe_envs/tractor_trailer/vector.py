@@ -95,6 +95,7 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
             steps * TS,
             TS,
             autoreset_mode,
+            strict_actions=one.strict_actions,
         )
         self.report_model = one.report_model
         self.action_scale, self.mpc, self.goal_radius = one.action_scale, one.mpc, one.goal_radius

@@ -106,7 +106,9 @@ def test_info_contract(env_id):
     "bad", ["nan", "inf", "shape", "outside"], ids=["nan", "inf", "wrong-shape", "outside-space"]
 )
 def test_bad_actions_raise(env_id, bad):
-    env = make(env_id)
+    """NaN, inf and wrong shapes always raise; an out-of-box action raises with ``strict_actions=True``
+    (by default it is clipped: tests/safe_envs/test_actions.py)."""
+    env = make(env_id, strict_actions=bad == "outside")
     env.reset(seed=0)
     space = env.action_space
     a = np.asarray(space.sample(), dtype=np.float64)

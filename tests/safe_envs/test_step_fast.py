@@ -12,7 +12,7 @@ import pytest
 import safe_envs  # noqa: F401
 from safe_envs.acc import ACCEnv, ACCParams, ACCSwitchingEnv, plant_rhs
 from safe_envs.acc.plant import lead_acceleration, plant_step
-from safe_envs.core import check_action, rk4
+from safe_envs.core import check_action, clip_action, rk4
 from safe_envs.core.validation import ActionCheck
 from safe_envs.evaluation.step_bench import step_times
 from shields import CBFShield
@@ -83,7 +83,7 @@ class _GenericACC(ACCEnv):
     np.clip on the observation, NumPy scalars in the reward and the observation."""
 
     def _check_action(self, action):
-        return check_action(self.action_space, action)
+        return clip_action(self.action_space, action, strict=self.strict_actions)
 
     def _apply_action(self, action):
         force = self._applied_force(float(action[0]) * self.action_scale)

@@ -112,8 +112,10 @@ def test_arguments_and_misuse_are_checked():
     env.reset(seed=0)
     with pytest.raises(ValueError, match="shape"):
         env.step(np.zeros((3, 2)))
-    with pytest.raises(ValueError, match=r"sub-envs \[1\]"):
-        env.step(np.array([[0.0, 0.0], [2.0, 0.0]]))
+    strict = QuadrotorVIOVectorEnv(2, strict_actions=True)
+    strict.reset(seed=0)
+    with pytest.raises(ValueError, match=r"sub-envs \[1\] are outside the action space"):
+        strict.step(np.array([[0.0, 0.0], [2.0, 0.0]]))
     with pytest.raises(ValueError, match="unknown reset options"):
         env.reset(options={"trail": 1})
     obs, info = env.reset(seed=[5, 6], options={"trial": 2})

@@ -134,5 +134,7 @@ def test_arguments_and_misuse_are_checked():
     with pytest.raises(ValueError, match="takes no options"):
         env.reset(options={"speed": 3.0})
     env.reset(seed=0)
-    with pytest.raises(ValueError, match=r"sub-envs \[1\]"):
-        env.step(np.array([[0.0], [2.0]]))
+    strict = ActiveSuspensionVectorEnv(2, strict_actions=True)
+    strict.reset(seed=0)
+    with pytest.raises(ValueError, match=r"sub-envs \[1\] are outside the action space"):
+        strict.step(np.array([[0.0], [2.0]]))
