@@ -51,6 +51,7 @@ from safe_envs.core.validation import check_positive_int
 from safe_envs.evaluation import throughput
 from safe_envs.evaluation.config import option
 from safe_envs.evaluation.io import write_json
+from safe_envs.evaluation.runner import check_env_ids
 from safe_envs.evaluation.summary import Column, format_table
 from safe_envs.tractor_trailer import ttr_safety_model
 from safe_envs.tractor_trailer.safety_model import ANY_POLICY
@@ -320,7 +321,9 @@ class BenchConfig:
 
     sections: tuple[str, ...] = option(SECTIONS, "what to run", choices=SECTIONS)
     steps: int = option(3000, "timed shield steps per problem")
-    envs: tuple[str, ...] = option(throughput.DEFAULT_ENVS, "env ids of the throughput table")
+    envs: tuple[str, ...] = option(
+        throughput.DEFAULT_ENVS, "env ids of the throughput table (base ids: it times them bare and shielded)"
+    )
     num_envs: tuple[int, ...] = option((1024, 4096), "batch sizes N of the vector throughput table")
     sync_max_envs: int = option(256, "sub-envs of the SyncVectorEnv reference (min(N, this))")
     step_repeats: int = option(5, "alternating repeats of the single-step timing (medians)")
@@ -337,6 +340,7 @@ class BenchConfig:
             raise ValueError(f"sections must be a non-empty subset of {SECTIONS}, got {self.sections!r}")
         if any(isinstance(n, bool) or not isinstance(n, int) or n < 1 for n in self.num_envs):
             raise ValueError(f"num_envs must be ints >= 1, got {self.num_envs!r}")
+        object.__setattr__(self, "envs", check_env_ids(self.envs))  # registered, not shielded twice
 
 
 SINGLE_COLUMNS = (

@@ -39,7 +39,14 @@ from safe_envs.evaluation.policies import (
     expand_policies,
     make_policy,
 )
-from safe_envs.evaluation.runner import BACKENDS, make_run_env, run_grid
+from safe_envs.evaluation.runner import (
+    BACKENDS,
+    check_env_ids,
+    check_env_kwargs,
+    check_solver,
+    make_run_env,
+    run_grid,
+)
 from safe_envs.evaluation.summary import EVALUATE_COLUMNS, format_table, summary_rows
 from shields import get_safety_model
 
@@ -54,7 +61,9 @@ class EvalConfig:
     """Settings of ``safe-envs-evaluate`` (sequences are stored as tuples; ``envs=("all",)`` means
     every registered env)."""
 
-    envs: tuple[str, ...] = option(("safe_envs/ACC-v1",), "env ids, or 'all'")
+    envs: tuple[str, ...] = option(
+        ("safe_envs/ACC-v1",), "env ids, or 'all' (base ids: the command shields them itself)"
+    )
     policies: tuple[str, ...] = option(
         DEFAULT_POLICIES,
         "policies, or the sets 'any' (random max min bangbang adversary) and 'all'",
@@ -68,7 +77,7 @@ class EvalConfig:
         default_factory=dict, metadata={"help": "JSON dict of constructor arguments for every env"}
     )
     out: str | None = option(None, "directory for CSV/JSON and plots")
-    progress: bool = option(True, "show a progress bar")
+    progress: bool = option(True, "show a progress bar", off="hide the progress bar")
     # distributed evaluation (docs/howto/ray.md): one block, read by evaluate()'s run_grid call
     backend: str = option("serial", "where episodes run: this process, or Ray tasks", choices=BACKENDS)
     ray_address: str | None = option(
@@ -80,17 +89,15 @@ class EvalConfig:
             object.__setattr__(self, name, tuple(getattr(self, name)))
         if self.envs == ("all",):
             object.__setattr__(self, "envs", tuple(sorted(safe_envs.ENV_IDS)))
-        unknown = [e for e in self.envs if e not in gym.registry]
-        if unknown:
-            raise ValueError(f"unknown env ids {unknown}; registered: {sorted(safe_envs.ENV_IDS)}")
+        check_env_ids(self.envs)  # registered, and not a shielded twin (it would be shielded twice)
         object.__setattr__(self, "policies", expand_policies(self.policies))
         bad = [s for s in self.shield if s not in ("on", "off")]
         if bad:
             raise ValueError(f"shield must be 'on' and/or 'off', got {bad}")
         if self.seeds < 1:
             raise ValueError(f"seeds must be >= 1, got {self.seeds}")
-        if not isinstance(self.env_kwargs, dict):
-            raise TypeError(f"env_kwargs must be a dict, got {self.env_kwargs!r}")
+        check_env_kwargs(self.envs, self.env_kwargs)
+        check_solver(self.solver)
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         if self.ray_address is not None and self.backend != "ray":
@@ -157,9 +164,23 @@ def render_frame(env_id: str, cfg: EvalConfig, steps: int = 20) -> Any:
     return frame
 
 
+def check_envs_build(env_ids: Sequence[str], env_kwargs: dict[str, Any], name: str = "env_kwargs") -> None:
+    """Build each env once with ``env_kwargs``: a value it refuses (``duration_s=-1``) becomes one
+    ``ValueError`` naming the env, before any episode runs (a command's ``parse_config`` check)."""
+    for env_id in env_ids:
+        try:
+            gym.make(env_id, **env_kwargs).close()
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{name} {env_kwargs}: {env_id} refuses them: {exc}") from None
+
+
 def evaluate_main(argv: Sequence[str] | None = None) -> None:
-    """``safe-envs-evaluate``: parse the options, run :func:`evaluate`, print the table."""
-    cfg = parse_config(EvalConfig, argv, description=DESCRIPTION)
+    """``safe-envs-evaluate``: parse the options, run :func:`evaluate`, print the table. Bad options
+    (a shielded twin id, an unknown env argument or solver, a value an env refuses) exit with a
+    one-line usage error (status 2)."""
+    cfg = parse_config(
+        EvalConfig, argv, description=DESCRIPTION, check=lambda c: check_envs_build(c.envs, c.env_kwargs)
+    )
     _, summary = evaluate(cfg)
     print(format_table(summary, EVALUATE_COLUMNS))
     if cfg.out:

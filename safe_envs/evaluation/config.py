@@ -8,13 +8,17 @@ their help text (:func:`option`); :func:`build_parser` turns the class into an
 
 Field types and their options (``field_name`` becomes ``--field-name``):
 
-* ``bool`` — a flag: ``--name`` when the default is ``False``, ``--no-name`` when it is ``True``;
+* ``bool`` — a flag: ``--name`` when the default is ``False`` (help: the field's help, "(default: off)"),
+  ``--no-name`` when it is ``True`` (help: the field's ``off`` text, else "do not <help>", then
+  "(default: <help>)"), so that the help says what the flag does and what happens without it;
 * ``int``, ``float``, ``str``, :class:`~pathlib.Path` (optionally ``| None``) — one value;
 * ``tuple[T, ...]`` — one or more values (``nargs="+"``);
 * ``dict[str, Any]`` — a JSON object (``--env-kwargs '{"duration_s": 2.0}'``).
 
-Validation belongs in the dataclass's ``__post_init__`` (raise :class:`ValueError` naming the field);
-:func:`parse_config` reports such errors as usage errors (exit status 2), like argparse's own.
+Validation belongs in the dataclass's ``__post_init__`` (raise :class:`ValueError` or :class:`TypeError`
+naming the field); :func:`parse_config` reports such errors, and those of its optional ``check``
+(checks too costly for every instance, e.g. building each env once), as one-line usage errors (exit
+status 2), like argparse's own, without a traceback.
 
 Example:
     >>> from dataclasses import dataclass
@@ -22,7 +26,7 @@ Example:
     ... class Args:
     ...     seeds: int = option(10, "episodes per combination")
     ...     policies: tuple[str, ...] = option(("nominal", "max"), "policies", choices=("nominal", "max"))
-    ...     progress: bool = option(True, "show a progress bar")
+    ...     progress: bool = option(True, "show a progress bar", off="hide the progress bar")
     >>> cfg = parse_config(Args, ["--seeds", "3", "--no-progress"])
     >>> cfg
     Args(seeds=3, policies=('nominal', 'max'), progress=False)
@@ -41,7 +45,7 @@ import dataclasses
 import json
 import types
 import typing
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -52,15 +56,21 @@ C = TypeVar("C")
 _SCALARS: tuple[type, ...] = (int, float, str, Path)
 
 
-def option(default: Any, help: str, *, choices: Sequence[Any] | None = None) -> Any:
+def option(default: Any, help: str, *, choices: Sequence[Any] | None = None, off: str | None = None) -> Any:
     """A dataclass field with an immutable default, its command-line help and its allowed values.
 
+    ``off``: for a ``bool`` whose default is ``True``, the help of its ``--no-<name>`` flag (what
+    the flag does, e.g. ``"hide the progress bar"``; default ``"do not <help>"``).
     Mutable defaults take the dataclass way: ``dataclasses.field(default_factory=dict,
     metadata={"help": ...})``.
     """
     if isinstance(default, dict | list | set):
         raise ValueError(f"option default must be immutable, got {default!r}: use field(default_factory=...)")
-    metadata = {"help": help, "choices": tuple(choices) if choices is not None else None}
+    if off is not None and default is not True:
+        raise ValueError(
+            f"off= is the help of a --no-<name> flag, for a bool defaulting to True; got {default!r}"
+        )
+    metadata = {"help": help, "choices": tuple(choices) if choices is not None else None, "off": off}
     return dataclasses.field(default=default, metadata=metadata)
 
 
@@ -120,7 +130,20 @@ def _json_object(text: str) -> dict[str, Any]:
 
 
 class _Formatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
-    """Keep the description's layout (module docstrings) and show every default."""
+    """Keep the description's layout (module docstrings) and show every default (flags and help texts
+    that already name their default say it in words, not as ``True``/``False``)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.nargs == 0 or "(default" in (action.help or ""):  # flags; a default said in words
+            return action.help
+        return super()._get_help_string(action)
+
+
+def _flag_help(help_text: str, default: bool, off: str | None) -> str:
+    """The help of a bool's flag: ``--name`` (default off) or ``--no-name`` (default on)."""
+    if not default:
+        return f"{help_text} (default: off)"
+    return f"{off or 'do not ' + help_text} (default: {help_text})"
 
 
 def build_parser(cls: type, description: str | None = None) -> argparse.ArgumentParser:
@@ -137,7 +160,7 @@ def build_parser(cls: type, description: str | None = None) -> argparse.Argument
         if kind == "bool":
             flag = _flag(("no_" if default else "") + f.name)
             action = "store_false" if default else "store_true"
-            text = f"turn off: {help_text}" if default else help_text
+            text = _flag_help(help_text, default, f.metadata.get("off"))
             parser.add_argument(flag, dest=f.name, action=action, default=default, help=text)
         elif kind == "scalar":
             parser.add_argument(
@@ -170,19 +193,28 @@ def _from_namespace(cls: type[C], ns: argparse.Namespace) -> C:
     return cls(**values)
 
 
-def parse_config(cls: type[C], argv: Sequence[str] | None = None, description: str | None = None) -> C:
+def parse_config(
+    cls: type[C],
+    argv: Sequence[str] | None = None,
+    description: str | None = None,
+    check: Callable[[C], None] | None = None,
+) -> C:
     """Parse ``argv`` (default ``sys.argv[1:]``) into an instance of the dataclass ``cls``.
 
-    Unknown options, bad values and the :class:`ValueError` of the dataclass's own validation all
-    exit with argparse's usage error (status 2).
+    Unknown options, bad values, and the :class:`ValueError`/:class:`TypeError` of the dataclass's own
+    validation or of ``check(cfg)`` (further checks of the command, run once on the parsed instance)
+    all exit with argparse's one-line usage error (status 2), without a traceback.
     """
     parser = build_parser(cls, description)
     ns = parser.parse_args(argv)
     try:
-        return _from_namespace(cls, ns)
-    except ValueError as exc:
-        parser.error(str(exc))
+        cfg = _from_namespace(cls, ns)
+        if check is not None:
+            check(cfg)
+    except (ValueError, TypeError) as exc:
+        parser.error(" ".join(str(exc).split()))  # one line
         raise  # pragma: no cover - parser.error exits
+    return cfg
 
 
 def config_from_dict(cls: type[C], values: Mapping[str, Any]) -> C:

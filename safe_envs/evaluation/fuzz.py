@@ -49,6 +49,7 @@ from tqdm.auto import tqdm
 import safe_envs
 from safe_envs.evaluation.config import option, parse_config
 from safe_envs.evaluation.io import write_csv, write_json
+from safe_envs.evaluation.runner import check_env_ids, check_solver
 from safe_envs.evaluation.summary import Column, format_table
 from shields import Status
 
@@ -100,15 +101,14 @@ class FuzzConfig:
     chunk: int = option(25_000, "cases per task (one env built per task)")
     workers: int = option(1, "processes (BLAS pinned to one thread each); 1 runs in this process")
     out: str | None = option(None, "write the table to this .csv or .json file")
-    progress: bool = option(True, "show a progress bar")
+    progress: bool = option(True, "show a progress bar", off="hide the progress bar")
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "envs", tuple(self.envs))
         if self.envs == ("all",):
             object.__setattr__(self, "envs", tuple(sorted(safe_envs.ENV_IDS)))
-        unknown = [e for e in self.envs if e not in gym.registry]
-        if unknown:
-            raise ValueError(f"unknown env ids {unknown}; registered: {sorted(safe_envs.ENV_IDS)}")
+        check_env_ids(self.envs)  # registered, and not a shielded twin (it would be shielded twice)
+        check_solver(self.solver)
         for name in ("steps", "window", "chunk", "workers"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")

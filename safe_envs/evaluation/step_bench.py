@@ -57,6 +57,9 @@ class StepBenchConfig:
             check_positive_int(name, getattr(self, name))
         if not self.envs:
             raise ValueError("envs must name at least one env id")
+        from safe_envs.evaluation.runner import check_env_ids
+
+        object.__setattr__(self, "envs", check_env_ids(self.envs))  # registered, not shielded twice
 
 
 def _make(env_id: str, shielded: bool) -> gym.Env:

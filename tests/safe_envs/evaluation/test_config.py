@@ -96,3 +96,76 @@ def test_eval_config_expands_policy_sets_on_the_command_line():
     assert parse_config(cli.EvalConfig, ["--policies", "all"]).policies == tuple(cli.POLICIES)
     with pytest.raises(SystemExit):
         parse_config(cli.EvalConfig, ["--policies", "anything"])
+
+
+def _help_of(parser, flag: str) -> str:
+    action = next(a for a in parser._actions if flag in a.option_strings)
+    return parser._get_formatter()._get_help_string(action) % vars(action)
+
+
+def test_flag_help_says_what_the_flag_does_and_the_default_state():
+    @dataclass(frozen=True)
+    class Flags:
+        quick: bool = option(False, "a short run")
+        progress: bool = option(True, "show a progress bar", off="hide the progress bar")
+        figures: bool = option(True, "save the figures")
+        steps: int = option(10, "steps")
+
+    parser = build_parser(Flags)
+    assert _help_of(parser, "--quick") == "a short run (default: off)"
+    assert _help_of(parser, "--no-progress") == "hide the progress bar (default: show a progress bar)"
+    assert _help_of(parser, "--no-figures") == "do not save the figures (default: save the figures)"
+    assert _help_of(parser, "--steps") == "steps (default: 10)"  # values keep argparse's default
+    text = parser.format_help()
+    assert "turn off" not in text and "(default: True)" not in text and "(default: False)" not in text
+    with pytest.raises(ValueError, match="off="):
+        option(False, "a flag", off="no")
+
+
+def _run_cli(main, argv, capsys) -> str:
+    """Run a console entry point in-process: it must exit with status 2 and one error line on stderr."""
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2, argv
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    lines = [line for line in err.splitlines() if "error:" in line]
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+def test_evaluate_refuses_a_shielded_id_naming_its_base_id(capsys):
+    line = _run_cli(cli.evaluate_main, ["--envs", "safe_envs/ACCShielded-v1", "--no-progress"], capsys)
+    assert "safe_envs/ACCShielded-v1 is a shielded twin, pass its base id safe_envs/ACC-v1" in line
+
+
+def test_evaluate_names_unknown_env_arguments_and_lists_the_allowed_ones(capsys):
+    argv = ["--env-kwargs", '{"duraton_s": 1.0}', "--no-progress"]
+    line = _run_cli(cli.evaluate_main, argv, capsys)
+    assert "safe_envs/ACC-v1 takes no arguments ['duraton_s']" in line
+    assert "'duration_s'" in line and "'strict_actions'" in line
+    line = _run_cli(cli.evaluate_main, ["--env-kwargs", '{"duration_s": -1.0}', "--no-progress"], capsys)
+    assert "safe_envs/ACC-v1 refuses them: duration_s must be a positive number" in line
+
+
+def test_evaluate_lists_the_solvers_for_an_unknown_one(capsys):
+    line = _run_cli(cli.evaluate_main, ["--solver", "nosuch", "--no-progress"], capsys)
+    assert "unknown solver 'nosuch'" in line and "installed here: auto, native" in line
+
+
+def test_bench_and_fuzz_check_their_ids_and_solver_alike(capsys):
+    from safe_envs.evaluation.fuzz import fuzz_main
+
+    line = _run_cli(cli.bench_main, ["--envs", "safe_envs/QuadrotorVIOShielded-v1"], capsys)
+    assert "pass its base id safe_envs/QuadrotorVIO-v1" in line
+    assert "unknown env ids ['nosuch']" in _run_cli(cli.bench_main, ["--envs", "nosuch"], capsys)
+    line = _run_cli(fuzz_main, ["--envs", "safe_envs/ACCShielded-v1", "--no-progress"], capsys)
+    assert "pass its base id safe_envs/ACC-v1" in line
+    assert "unknown solver 'nosuch'" in _run_cli(fuzz_main, ["--solver", "nosuch"], capsys)
+
+
+def test_make_run_env_refuses_a_shielded_twin():
+    from safe_envs.evaluation.runner import make_run_env
+
+    with pytest.raises(ValueError, match="pass its base id safe_envs/ACC-v1"):
+        make_run_env("safe_envs/ACCShielded-v1", shield=False)
