@@ -183,12 +183,15 @@ class CBFShield(gym.ActionWrapper, ShieldAccess):
 
     def render(self) -> Any:
         """The env's frame with the shield overlay (:mod:`shields.overlay`) when it is an RGB array:
-        the last status, how much the shield intervened, and the most critical barrier."""
+        the last status, how much the shield intervened, and the most critical barrier, with a legend
+        (status colours, the correction in action units, the critical barrier's name, value and units)."""
         frame = self.env.render()
         if isinstance(frame, np.ndarray) and frame.ndim == 3:
             lo, hi = self.filter.u_low, self.filter.u_high
             diagonal = float(np.linalg.norm(np.where(np.isfinite(hi - lo), hi - lo, 0.0)))
-            return draw_shield_overlay(frame, self._info, diagonal)
+            model = self.safety_model
+            units = tuple(b.units for b in model.barriers) if model.barriers is not None else ()
+            return draw_shield_overlay(frame, self._info, diagonal, model.barrier_names, units)
         return frame
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

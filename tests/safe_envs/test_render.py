@@ -210,6 +210,7 @@ def test_record_video_script(tmp_path, monkeypatch, moviepy):
 def test_shield_overlay_shows_status_intervention_and_critical_barrier():
     """CBFShield.render(): the env's frame with the shield strips on top (shields.overlay)."""
     from shields import CBFShield
+    from shields.overlay import LEGEND_HEIGHT, STRIPS_HEIGHT
 
     env = CBFShield(gym.make("safe_envs/ACC-v1", render_mode="rgb_array"), record_time=False)
     env.reset(seed=0)
@@ -226,7 +227,8 @@ def test_shield_overlay_shows_status_intervention_and_critical_barrier():
     assert info["shield_status"] == "optimal" and info["shield_intervened"]
     np.testing.assert_array_equal(frame[-15, 5], (40, 170, 70))  # green status square
     assert tuple(frame[-15, 20]) == (250, 140, 30)  # orange intervention bar
-    np.testing.assert_array_equal(frame[:-20], env.unwrapped.render()[:-20])  # the rest is the env's frame
+    top = STRIPS_HEIGHT + LEGEND_HEIGHT  # the strips and the legend above them
+    np.testing.assert_array_equal(frame[:-top], env.unwrapped.render()[:-top])  # the rest is the env's frame
     k = int(np.argmin(info["shield_h"]))
     cell = (frame.shape[1] - 2) // len(info["shield_h"])
     assert tuple(frame[-8, 1 + k * cell + 1]) == (255, 255, 255)  # the most critical barrier is framed
@@ -235,3 +237,52 @@ def test_shield_overlay_shows_status_intervention_and_critical_barrier():
     for _ in range(steps):
         again.step(again.action_space.high)
     np.testing.assert_array_equal(again.render(), frame)  # deterministic
+
+
+@pytest.mark.parametrize(
+    ("env_id", "unit"), [("safe_envs/ACC-v1", " m"), ("safe_envs/TractorTrailerTurn-v1", None)]
+)
+def test_shield_overlay_legend_explains_colours_correction_and_critical_barrier(env_id, unit):
+    """The legend's entries name the status colours, the correction in action units and the critical
+    barrier with its value and units; it is drawn above the strips at the env's default frame size."""
+    from shields import CBFShield
+    from shields.overlay import LEGEND_HEIGHT, STRIPS_HEIGHT, draw_shield_overlay, shield_legend
+
+    env = CBFShield(gym.make(env_id, render_mode="rgb_array"), record_time=False)
+    env.reset(seed=0)
+    for _ in range(5):
+        *_, info = env.step(env.action_space.high)
+    frame = env.render()
+    model = env.safety_model
+    units = tuple(b.units for b in model.barriers)
+    line1, line2 = shield_legend(info, 2.0, model.barrier_names, units)
+    words = [e.text for e in line1]
+    assert words[:5] == ["status", "optimal", "relaxed", "infeasible", "invalid"]
+    assert [e.marked for e in line1[1:5]] == [
+        info["shield_status"] == s for s in ("optimal", "relaxed", "infeasible", "invalid_input")
+    ]
+    assert line1[1].swatch == (40, 170, 70) and line1[4].swatch == (200, 40, 200)
+    k = int(np.argmin(info["shield_h"]))
+    assert line2[0].text.startswith(f"bar: |u - u_req| = {info['shield_intervention']:.3g} action units")
+    assert line2[0].text.endswith(f"{100 * info['shield_intervention'] / 2.0:.0f}% of box diagonal")
+    expected_unit = unit if unit is not None else f" {units[k]}"
+    assert (
+        line2[1].text
+        == f"| framed, critical: {model.barrier_names[k]} h = {info['shield_h'][k]:.3g}{expected_unit}"
+    )
+    raw = env.unwrapped.render()
+    assert frame.shape == raw.shape
+    h, w = raw.shape[:2]
+    diagonal = float(np.linalg.norm(env.filter.u_high - env.filter.u_low))
+    plain = draw_shield_overlay(raw, info, diagonal, model.barrier_names, units, legend=False)
+    np.testing.assert_array_equal(frame[-STRIPS_HEIGHT:], plain[-STRIPS_HEIGHT:])  # the strips are unchanged
+    band = slice(h - STRIPS_HEIGHT - LEGEND_HEIGHT, h - STRIPS_HEIGHT)
+    assert np.any(frame[band] != plain[band])  # the legend is drawn where plain has the env's frame
+    text = frame[band, 60:]  # right of the first swatch: the words are white on the darkened band
+    assert np.sum(np.all(text >= 200, axis=-1)) > 200
+    assert np.sum(np.all(frame[band][3:12] == (40, 170, 70), axis=-1)) == 81  # the 9x9 optimal swatch
+    small = draw_shield_overlay(raw[:100, :300], info, diagonal, model.barrier_names, units)
+    np.testing.assert_array_equal(
+        small[:-STRIPS_HEIGHT], raw[: 100 - STRIPS_HEIGHT, :300]
+    )  # too small: strips only
+    env.close()
