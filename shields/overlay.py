@@ -141,7 +141,11 @@ def _text_alpha(text: str) -> np.ndarray | None:
     font = _FONTS.get(_FONT_SIZE)
     if font is None:
         font = _FONTS[_FONT_SIZE] = pygame.font.Font(None, _FONT_SIZE)
-    surface = font.render(text, True, (255, 255, 255), (0, 0, 0))
+    try:
+        surface = font.render(text, True, (255, 255, 255), (0, 0, 0))
+    except pygame.error:  # the font module was quit and initialised again since the font was made
+        font = _FONTS[_FONT_SIZE] = pygame.font.Font(None, _FONT_SIZE)
+        surface = font.render(text, True, (255, 255, 255), (0, 0, 0))
     return pygame.surfarray.array3d(surface)[:, :, 0].T.astype(np.float64) / 255.0
 
 

@@ -134,7 +134,11 @@ class Canvas:
         if not self.pg.font.get_init():  # first use, or pygame.quit() ran (highway-env's close does)
             self.pg.font.init()
             _FONTS.clear()
-        img = _font(self.pg, size).render(s, True, color)
+        try:
+            img = _font(self.pg, size).render(s, True, color)
+        except self.pg.error:  # the font module was quit and initialised again since the font was made
+            _FONTS.clear()
+            img = _font(self.pg, size).render(s, True, color)
         self.surface.blit(img, (round(u), round(v)))
 
     def to_array(self) -> np.ndarray:

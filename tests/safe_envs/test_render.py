@@ -281,6 +281,11 @@ def test_shield_overlay_legend_explains_colours_correction_and_critical_barrier(
     text = frame[band, 60:]  # right of the first swatch: the words are white on the darkened band
     assert np.sum(np.all(text >= 200, axis=-1)) > 200
     assert np.sum(np.all(frame[band][3:12] == (40, 170, 70), axis=-1)) == 81  # the 9x9 optimal swatch
+    import pygame
+
+    pygame.font.quit()  # another renderer (highway-env's close) quit the font module and started it again
+    pygame.font.init()
+    np.testing.assert_array_equal(env.render(), frame)
     small = draw_shield_overlay(raw[:100, :300], info, diagonal, model.barrier_names, units)
     np.testing.assert_array_equal(
         small[:-STRIPS_HEIGHT], raw[: 100 - STRIPS_HEIGHT, :300]
