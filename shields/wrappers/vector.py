@@ -13,7 +13,7 @@ from shields.safety_model import SafetyModel
 from shields.statistics import DEFAULT_STATS_KEY, SafetyStatistics, check_stats_key, claim_stats_key
 from shields.wrappers._access import ShieldAccess, check_action_path, env_name
 
-__all__ = ["VectorCBFShield", "VectorRecordSafetyStatistics"]
+__all__ = ["VectorCBFShield", "VectorRecordSafetyStatistics", "add_sub_env_keys"]
 
 
 def _vector_safety_model(env: gym.vector.VectorEnv) -> SafetyModel:
@@ -74,6 +74,42 @@ def merge_partial_infos(old: dict[str, Any], new: dict[str, Any], mask: np.ndarr
     return merged
 
 
+def _autoreset_mode(env: gym.vector.VectorEnv) -> Any:
+    """The vector env's ``AutoresetMode`` (Gymnasium 1.x; ``NEXT_STEP`` when undeclared), ``None`` on 0.29."""
+    if not GYMNASIUM_1:
+        return None
+    return env.metadata.get("autoreset_mode", gym.vector.AutoresetMode.NEXT_STEP)
+
+
+def add_sub_env_keys(infos: dict[str, Any], items: dict[str, Any], rows: np.ndarray) -> dict[str, Any]:
+    """``infos`` with the per-sub-env entries ``items`` (arrays with a leading ``(N,)`` axis) of the sub-envs
+    ``rows``, laid out as ``SyncVectorEnv`` collects the infos of single envs that add those keys: values
+    at ``rows``, zeros (``None`` in object arrays; strings become objects) elsewhere, masks ``_key`` =
+    ``rows``, and the keys where the first such sub-env puts them. A wrapper on a ``SyncVectorEnv`` of
+    single wrapped envs and one on a natively batched env then return the same infos.
+
+    The base keys are taken to come from sub-env 0 (as the natively batched envs lay them out): the new
+    keys follow them, before ``final_obs``/``final_info`` unless sub-env 0 ended this step (then those
+    came first). No ``rows``: ``infos`` unchanged, as no sub-env added the keys."""
+    if not rows.any():
+        return infos
+    block: dict[str, Any] = {}
+    for key, value in items.items():
+        arr = np.asarray(value)
+        if arr.dtype.kind in "US":
+            arr = arr.astype(object)
+        out = np.full(arr.shape, None, dtype=object) if arr.dtype == object else np.zeros_like(arr)
+        out[rows] = arr[rows]
+        block[key] = out
+        block[f"_{key}"] = rows.copy()
+    final = infos.get("_final_obs")
+    if final is not None and not bool(final[0]):  # sub-env 0 went on: its keys precede final_*
+        keys = list(infos)
+        cut = keys.index("final_obs")
+        return {**{k: infos[k] for k in keys[:cut]}, **block, **{k: infos[k] for k in keys[cut:]}}
+    return {**infos, **block}
+
+
 def _check_vector_action_path(env: gym.vector.VectorEnv, shield: str) -> None:
     layer: Any = env
     while layer is not env.unwrapped:
@@ -116,6 +152,12 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
     Partial resets (``reset(options={"reset_mask": mask})``, Gymnasium 1.x): the shield keeps the last
     step's state estimates of the sub-envs not reset and takes the reset ones' from the reset info, so
     the next step filters every sub-env at its own current state (``supports_reset_mask``).
+
+    Autoreset (Gymnasium 1.x): the ``shield_*`` keys are laid out as a ``SyncVectorEnv`` of single
+    :class:`~shields.wrappers.CBFShield` envs lays them out (:func:`add_sub_env_keys`). ``NEXT_STEP``: a
+    sub-env that the step resets has no ``shield_*`` entry (mask ``False``, zero or ``None``) and no
+    intervention penalty (its action is ignored); ``SAME_STEP``: a finished sub-env's entries are in
+    ``info["final_info"]`` with its last step, the top level holds its reset info.
     """
 
     supports_reset_mask = True
@@ -159,6 +201,8 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
             record_time=record_time,
         )
         self._infos: dict | None = None
+        self._mode = _autoreset_mode(env)
+        self._restarting = np.zeros(self.num_envs, dtype=bool)  # NEXT_STEP: reset by the next step
 
     def adjust_constraints(
         self, A: np.ndarray, b: np.ndarray, X: np.ndarray, P: np.ndarray | None
@@ -185,38 +229,60 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
         infos = stack_infos(infos)
         if mask is None or self._infos is None or mask.all():
             self._infos = infos
+            self._restarting[:] = False
         else:
             self._infos = merge_partial_infos(self._infos, infos, mask)
+            self._restarting[mask] = False
         return obs, infos
 
     def step(self, actions: Any):
         u, sinfo = self.filter_actions(actions)
         obs, rewards, terminations, truncations, infos = self.env.step(u)
         infos = stack_infos(infos)
-        mask = np.ones(self.num_envs, dtype=bool)
-        for key, value in sinfo.items():
-            infos[key] = value
-            infos[f"_{key}"] = mask
-        rewards = self.core.penalised(rewards, sinfo["shield_intervention"])
+        if self._mode is None:  # gymnasium 0.29: every sub-env stepped, the entries at the top level
+            mask = np.ones(self.num_envs, dtype=bool)
+            for key, value in sinfo.items():
+                infos[key] = value
+                infos[f"_{key}"] = mask
+            rewards = self.core.penalised(rewards, sinfo["shield_intervention"])
+            self._infos = infos
+            return obs, rewards, terminations, truncations, infos
+        stepped = ~self._restarting
+        rewards = self.core.penalised(rewards, np.where(stepped, sinfo["shield_intervention"], 0.0))
+        done = np.logical_or(terminations, truncations)
+        if self._mode == gym.vector.AutoresetMode.SAME_STEP:
+            infos = add_sub_env_keys(infos, sinfo, stepped & ~done)
+            if done.any():
+                infos["final_info"] = add_sub_env_keys(infos["final_info"], sinfo, done)
+        else:
+            infos = add_sub_env_keys(infos, sinfo, stepped)
+            if self._mode == gym.vector.AutoresetMode.NEXT_STEP:
+                self._restarting = done & stepped
         self._infos = infos
         return obs, rewards, terminations, truncations, infos
 
 
 class VectorRecordSafetyStatistics(VectorWrapper, gym.utils.RecordConstructorArgs):
-    """:class:`~shields.wrappers.RecordSafetyStatistics` for a ``gymnasium.vector`` env (``NEXT_STEP`` autoreset).
+    """:class:`~shields.wrappers.RecordSafetyStatistics` for a ``gymnasium.vector`` env (Gymnasium 1.x).
 
     Put it outside :class:`VectorCBFShield` to include the shield statistics. When sub-env ``i``
-    finishes, ``infos[stats_key][key][i]`` holds the same aggregates as the single-env wrapper (arrays
-    over the batch, valid where the mask ``infos["_" + stats_key]`` is ``True``). As in Gymnasium's
-    vector ``RecordEpisodeStatistics``, the reset step that follows an episode's end starts the next
-    episode's statistics (its barrier values count, its zero reward and length do not).
+    finishes, its aggregates are where a ``SyncVectorEnv`` of single-env
+    :class:`~shields.wrappers.RecordSafetyStatistics` puts them, in the same layout: a dict of ``(N,)``
+    arrays (zero where no episode ended) with per-field masks ``_r``, ``_l``, … and the mask
+    ``_<stats_key>`` beside it (:func:`add_sub_env_keys`). By autoreset mode:
+
+    * ``NEXT_STEP`` (Gymnasium's default): in ``infos[stats_key]`` of the step that ends the episode;
+      the reset step that follows starts the next episode's statistics (its barrier values count, its
+      zero reward and length do not), as in Gymnasium's vector ``RecordEpisodeStatistics``;
+    * ``SAME_STEP``: in ``infos["final_info"][stats_key]``, next to the finished step's info; the
+      step's top-level info of that sub-env (its reset info) starts the next episode.
 
     A partial reset (``reset(options={"reset_mask": mask})``) starts new episodes in the masked sub-envs;
     their unfinished episodes are dropped without a summary (as a whole reset drops all of them), the
     others go on (``supports_reset_mask``).
 
     Args:
-        env: the (usually shielded) vector env, ``autoreset_mode=NEXT_STEP``.
+        env: the (usually shielded) vector env, ``autoreset_mode`` ``NEXT_STEP`` or ``SAME_STEP``.
         stats_key: the info key of the aggregates (default ``"safety"``; ``"episode"`` is Gymnasium's).
     """
 
@@ -235,11 +301,13 @@ class VectorRecordSafetyStatistics(VectorWrapper, gym.utils.RecordConstructorArg
                 f"{type(self).__name__} needs gymnasium >= 1.0 (NEXT_STEP autoreset); on 0.29 wrap each "
                 "sub-env in RecordSafetyStatistics instead"
             )
-        mode = env.metadata.get("autoreset_mode", gym.vector.AutoresetMode.NEXT_STEP)
-        if mode != gym.vector.AutoresetMode.NEXT_STEP:
+        mode = _autoreset_mode(env)
+        if mode not in (gym.vector.AutoresetMode.NEXT_STEP, gym.vector.AutoresetMode.SAME_STEP):
             raise ValueError(
-                f"{type(self).__name__} supports autoreset_mode=NEXT_STEP (Gymnasium's default), got {mode}"
+                f"{type(self).__name__} supports autoreset_mode NEXT_STEP (Gymnasium's default) or SAME_STEP, "
+                f"got {mode}"
             )
+        self._same_step = mode == gym.vector.AutoresetMode.SAME_STEP
         self.stats = SafetyStatistics(self.num_envs)
         self._prev_done = np.zeros(self.num_envs, dtype=bool)
 
@@ -254,19 +322,50 @@ class VectorRecordSafetyStatistics(VectorWrapper, gym.utils.RecordConstructorArg
         self.stats.observe_state(infos, mask)
         return obs, infos
 
+    def _summary(self, done: np.ndarray) -> dict[str, Any]:
+        """The finished episodes' aggregates, laid out as ``SyncVectorEnv`` collects the single wrapper's."""
+        out: dict[str, Any] = {}
+        for key, value in self.stats.summary().items():
+            out[key] = np.where(done, value, np.zeros((), dtype=value.dtype))
+            out[f"_{key}"] = done.copy()
+        return out
+
     def step(self, actions: Any):
         obs, rewards, terminations, truncations, infos = self.env.step(actions)
+        done = np.logical_or(terminations, truncations)
+        if self._same_step:
+            return obs, rewards, terminations, truncations, self._same_step_infos(rewards, infos, done)
         restarted = self._prev_done
         if restarted.any():  # NEXT_STEP: this step was a reset of those sub-envs
             self.stats.start(restarted)
             self.stats.observe_state(infos, restarted)
-        live = ~restarted
-        self.stats.observe_step(rewards, infos, live)
-        done = np.logical_or(terminations, truncations) & live
+            live = ~restarted
+            self.stats.observe_step(rewards, infos, live)
+            done &= live
+        else:
+            self.stats.observe_step(rewards, infos)
         self._prev_done = done
         if done.any():
             claim_stats_key(infos, self.stats_key, type(self).__name__)
             infos = dict(infos)
-            infos[self.stats_key] = self.stats.summary()
+            infos[self.stats_key] = self._summary(done)
             infos[f"_{self.stats_key}"] = done
         return obs, rewards, terminations, truncations, infos
+
+    def _same_step_infos(self, rewards: Any, infos: dict[str, Any], done: np.ndarray) -> dict[str, Any]:
+        if not done.any():
+            self.stats.observe_step(rewards, infos)
+            return infos
+        self.stats.observe_step(rewards, infos, ~done)
+        final = infos["final_info"]  # the finished sub-envs' last step; the top level is their reset
+        self.stats.observe_step(rewards, final, done)
+        claim_stats_key(final, self.stats_key, type(self).__name__)
+        infos = dict(infos)
+        infos["final_info"] = {
+            **final,
+            self.stats_key: self._summary(done),
+            f"_{self.stats_key}": done.copy(),
+        }
+        self.stats.start(done)
+        self.stats.observe_state(infos, done)
+        return infos
