@@ -67,10 +67,15 @@ def register_envs() -> None:
     for twin, env_id in SHIELDED_IDS.items():
         if twin not in registry:
             base = ENV_IDS[env_id]
+            batched = base.get("vector_entry_point")
+            kwargs = {"base_entry_point": base["entry_point"], **base.get("kwargs", {})}
+            if batched is not None:
+                kwargs["base_vector_entry_point"] = batched
             register(
                 id=twin,
                 entry_point="safe_envs.shielded:make_shielded",
-                kwargs={"base_entry_point": base["entry_point"], **base.get("kwargs", {})},
+                vector_entry_point="safe_envs.shielded:make_shielded_vector" if batched else None,
+                kwargs=kwargs,
             )
 
 
