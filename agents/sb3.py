@@ -21,12 +21,23 @@ sub-env is reset **in the same step**, ``obs[i]`` is the new episode's first obs
   raises ``ValueError`` at construction unless it declares ``supports_reset_mask = True``, because a
   wrapper that keeps per-step state (the shield's last estimates, the statistics' running episode)
   must treat a partial reset as one. :class:`shields.VectorCBFShield` and
-  :class:`shields.VectorRecordSafetyStatistics` do; :func:`make_sb3_vec_env` uses ``SAME_STEP``.
+  :class:`shields.VectorRecordSafetyStatistics` do; :func:`make_sb3_vec_env` uses ``SAME_STEP``
+  unless told otherwise.
 
 ``info`` keys per sub-env: every key whose mask is set for that sub-env (nested dicts, such as
 ``final_info`` or the safety statistics, converted recursively), the ``shield_*`` keys of
 :class:`shields.VectorCBFShield` included. For a finished sub-env, ``infos[i]`` is the finished
-step's info (keys a wrapper added outside the sub-envs, like ``shield_*``, are taken from the step).
+step's info (keys a wrapper added outside the sub-envs are taken from the step): under ``SAME_STEP``
+its ``final_info`` entry (where :class:`shields.VectorCBFShield` and
+:class:`shields.VectorRecordSafetyStatistics` put a finished sub-env's ``shield_*`` keys and safety
+statistics), under ``NEXT_STEP`` the step's top level.
+
+Episodes: ``SB3VecEnv(env, monitor=True)`` adds what SB3's ``Monitor``/``VecMonitor`` add, so SB3 logs
+``rollout/ep_rew_mean`` and ``rollout/ep_len_mean``: ``infos[i]["episode"] = {"r", "l", "t"}`` when
+sub-env ``i`` finishes (return of the rewards the adapter returns, rounded to 6 decimals as
+``Monitor``; length in steps; seconds since the adapter was made). :func:`make_sb3_vec_env` turns it on
+and adds :class:`shields.VectorRecordSafetyStatistics`, so ``infos[i]["safety"]`` holds the finished
+episode's aggregates (:mod:`shields.statistics`) for :class:`agents.rl.SafetyLoggerCallback`.
 
 Seeding as SB3's: ``seed(s)`` makes the next ``reset`` use ``s, s + 1, …``; ``set_options`` likewise
 (Gymnasium's vector ``reset`` takes one options dict, so per-sub-env options must all be equal).
@@ -55,6 +66,7 @@ Example:
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterable, Sequence
 from typing import Any
 
@@ -101,25 +113,48 @@ def make_sb3_vec_env(
     *,
     shield: bool = True,
     shield_kwargs: dict[str, Any] | None = None,
+    stats_kwargs: dict[str, Any] | None = None,
     env_kwargs: dict[str, Any] | None = None,
+    autoreset_mode: Any = None,
     seed: int | None = None,
 ) -> SB3VecEnv:
-    """``SB3VecEnv(VectorCBFShield(gym.make_vec(env_id, num_envs)))`` with the right autoreset mode.
+    """``SB3VecEnv(VectorRecordSafetyStatistics(VectorCBFShield(gym.make_vec(env_id, num_envs))), monitor=True)``.
 
     The natively batched env when ``env_id`` registers a ``vector_entry_point`` (else a
-    ``SyncVectorEnv``), with ``autoreset_mode=SAME_STEP`` (one reset per finished episode, module
-    docstring); ``shield=False`` drops the shield. ``shield_kwargs`` go to
-    :class:`shields.VectorCBFShield`, ``env_kwargs`` to the env; ``seed`` seeds the first reset.
+    ``SyncVectorEnv``), with ``autoreset_mode`` (default ``SAME_STEP``: one reset per finished episode;
+    ``NEXT_STEP`` works too, through partial resets; module docstring). ``shield=False`` drops the shield
+    (the statistics stay). ``shield_kwargs`` go to :class:`shields.VectorCBFShield`, ``stats_kwargs`` to
+    :class:`shields.VectorRecordSafetyStatistics` (``stats_key``), ``env_kwargs`` to the env; ``seed``
+    seeds the first reset. Every finished episode's ``infos[i]`` holds ``"episode"`` (SB3's
+    ``ep_rew_mean``) and the safety statistics (:class:`agents.rl.SafetyLoggerCallback`).
+
+    A shielded twin (``safe_envs/<Name>Shielded-v<k>``) brings the shield and the statistics itself: it
+    needs ``shield=False`` (else ``ValueError``: it would be shielded twice), and ``stats_kwargs`` go to
+    its ``stats=`` (shield options to its ``shield=``, through ``env_kwargs``).
     """
-    from shields import VectorCBFShield
+    from shields import VectorCBFShield, VectorRecordSafetyStatistics
 
     if not GYMNASIUM_1:  # pragma: no cover - SB3 needs gymnasium 1.x
         raise TypeError("make_sb3_vec_env needs gymnasium >= 1.0")
-    mode = gym.vector.AutoresetMode.SAME_STEP
+    modes = (gym.vector.AutoresetMode.SAME_STEP, gym.vector.AutoresetMode.NEXT_STEP)
+    mode = modes[0] if autoreset_mode is None else autoreset_mode
+    if mode not in modes:
+        raise ValueError(
+            f"autoreset_mode must be gym.vector.AutoresetMode.SAME_STEP or NEXT_STEP, got {autoreset_mode!r}"
+        )
     kwargs = dict(env_kwargs or {})
     if shield_kwargs and not shield:
         raise ValueError(f"shield_kwargs={shield_kwargs!r} need shield=True")
-    if gym.spec(env_id).vector_entry_point is not None:
+    spec = gym.spec(env_id)
+    twin = spec.entry_point == "safe_envs.shielded:make_shielded"
+    if twin and shield:
+        raise ValueError(
+            f"env_id={env_id!r} is a shielded twin (shield and statistics included): pass its base id, or "
+            "shield=False to use the twin as it is"
+        )
+    if twin and stats_kwargs is not None:
+        kwargs["stats"] = dict(stats_kwargs)
+    if spec.vector_entry_point is not None:
         venv = gym.make_vec(
             env_id, num_envs, vectorization_mode="vector_entry_point", autoreset_mode=mode, **kwargs
         )
@@ -127,7 +162,10 @@ def make_sb3_vec_env(
         venv = gym.make_vec(
             env_id, num_envs, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode}, **kwargs
         )
-    env = SB3VecEnv(VectorCBFShield(venv, **(shield_kwargs or {})) if shield else venv)
+    if not twin:
+        shielded = VectorCBFShield(venv, **(shield_kwargs or {})) if shield else venv
+        venv = VectorRecordSafetyStatistics(shielded, **(stats_kwargs or {}))
+    env = SB3VecEnv(venv, monitor=True)
     if seed is not None:
         env.seed(seed)
     return env
@@ -167,13 +205,21 @@ class SB3VecEnv(VecEnv):
     Args:
         env: a ``gymnasium.vector.VectorEnv`` (possibly wrapped, e.g. in
             :class:`shields.VectorCBFShield`); autoreset ``SAME_STEP`` or ``NEXT_STEP``.
+        monitor: add ``infos[i]["episode"]`` at episode ends, as SB3's ``Monitor`` (module docstring);
+            ``ValueError`` at an episode end whose info already holds ``"episode"``.
     """
 
-    def __init__(self, env: gym.vector.VectorEnv, **kwargs: Any) -> None:
+    def __init__(self, env: gym.vector.VectorEnv, *, monitor: bool = False, **kwargs: Any) -> None:
         if kwargs:
             raise TypeError(f"SB3VecEnv got unexpected keyword arguments {sorted(kwargs)}")
         if not isinstance(env, gym.vector.VectorEnv):
             raise TypeError(f"env must be a gymnasium.vector.VectorEnv, got {type(env).__name__}")
+        if not isinstance(monitor, bool):
+            raise TypeError(f"monitor must be a bool, got {monitor!r}")
+        self.monitor = monitor
+        self.t_start = time.time()
+        self._returns = np.zeros(env.num_envs)
+        self._lengths = np.zeros(env.num_envs, dtype=int)
         self.venv = env
         self.mode = _autoreset_mode(env)
         if self.mode == NEXT_STEP:
@@ -200,6 +246,8 @@ class SB3VecEnv(VecEnv):
     def reset(self) -> np.ndarray:
         obs, infos = self.venv.reset(**self._reset_kwargs())
         self.reset_infos = split_infos(infos, self.num_envs)
+        self._returns[:] = 0.0
+        self._lengths[:] = 0
         self._reset_seeds()
         self._reset_options()
         return np.asarray(obs).copy()
@@ -223,7 +271,27 @@ class SB3VecEnv(VecEnv):
                 per_env = self._reset_now(obs, per_env, dones)
         for i in range(self.num_envs):
             per_env[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+        if self.monitor:
+            self._record_episodes(np.asarray(rewards, dtype=float), dones, per_env)
         return obs, np.asarray(rewards, dtype=np.float32), dones, per_env
+
+    def _record_episodes(self, rewards: np.ndarray, dones: np.ndarray, per_env: list[dict[str, Any]]) -> None:
+        """``Monitor``'s ``info["episode"]`` for the finished sub-envs; their counters start again."""
+        self._returns += rewards
+        self._lengths += 1
+        for i in np.flatnonzero(dones):
+            if "episode" in per_env[i]:
+                raise ValueError(
+                    f"SB3VecEnv(monitor=True): sub-env {i}'s info already holds 'episode' (a Monitor or "
+                    "RecordEpisodeStatistics on the env?); remove it or pass monitor=False"
+                )
+            per_env[i]["episode"] = {
+                "r": round(float(self._returns[i]), 6),
+                "l": int(self._lengths[i]),
+                "t": round(time.time() - self.t_start, 6),
+            }
+        self._returns[dones] = 0.0
+        self._lengths[dones] = 0
 
     def _same_step(self, per_env: list[dict[str, Any]], dones: np.ndarray) -> list[dict[str, Any]]:
         obs_key = "final_obs" if GYMNASIUM_1 else "final_observation"

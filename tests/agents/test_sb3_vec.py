@@ -16,9 +16,10 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import safe_envs  # noqa: F401
 from agents.sb3 import SB3VecEnv, make_sb3_vec_env, split_infos
-from shields import CBFShield, VectorCBFShield, VectorRecordSafetyStatistics
+from shields import CBFShield, RecordSafetyStatistics, VectorCBFShield, VectorRecordSafetyStatistics
 
 ACC = "safe_envs/ACC-v1"
+UNBATCHED = "tests/ACCUnbatched-v0"  # registered by a test: an id without a vector_entry_point
 KW = {"dt": 0.2, "duration_s": 3.0, "randomize_start": True}  # 15-step episodes: several ends per run
 N = 3
 SAME, NEXT = gym.vector.AutoresetMode.SAME_STEP, gym.vector.AutoresetMode.NEXT_STEP
@@ -172,14 +173,109 @@ def test_natively_batched_env_matches_monitors(shield):
 def test_make_sb3_vec_env_picks_the_batched_env_and_same_step():
     env = make_sb3_vec_env("safe_envs/QuadrotorVIO-v1", 4, shield_kwargs={"margin": 0.1}, seed=5)
     assert type(env.venv.unwrapped).__name__ == "QuadrotorVIOVectorEnv"
-    assert env.mode == "same_step" and env.venv.margin == 0.1
+    assert env.mode == "same_step" and env.venv.env.margin == 0.1
     assert env.reset().shape == (4, 8)
     assert type(make_sb3_vec_env(ACC, 2).venv.unwrapped).__name__ == "ACCVectorEnv"
     assert type(make_sb3_vec_env("safe_envs/ACCSwitching-v0", 2).venv.unwrapped).__name__ == (
         "ACCSwitchingVectorEnv"
     )
-    unbatched = "safe_envs/ACCShielded-v1"  # no vector_entry_point: a SyncVectorEnv
-    plain = make_sb3_vec_env(unbatched, 2, shield=False, env_kwargs={"duration_s": 1.0})
-    assert isinstance(plain.venv, gym.vector.SyncVectorEnv) and plain.get_attr("duration_s") == [1.0, 1.0]
+    if UNBATCHED not in gym.registry:
+        gym.register(UNBATCHED, entry_point="safe_envs.acc:ACCEnv")  # no vector_entry_point
+    plain = make_sb3_vec_env(UNBATCHED, 2, shield=False, env_kwargs={"duration_s": 1.0})
+    assert isinstance(plain.venv, VectorRecordSafetyStatistics)
+    assert isinstance(plain.venv.env, gym.vector.SyncVectorEnv) and plain.get_attr("duration_s") == [1.0, 1.0]
+    twin = make_sb3_vec_env("safe_envs/ACCShielded-v1", 2, shield=False, stats_kwargs={"stats_key": "s"})
+    assert isinstance(twin.venv, VectorRecordSafetyStatistics) and twin.venv.stats_key == "s"
+    assert isinstance(twin.venv.env, VectorCBFShield)  # the batched twin's own layers, not added twice
     with pytest.raises(ValueError, match="need shield=True"):
         make_sb3_vec_env(ACC, 2, shield=False, shield_kwargs={"margin": 0.1})
+    with pytest.raises(ValueError, match="shielded twin"):
+        make_sb3_vec_env("safe_envs/ACCShielded-v1", 2)
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        make_sb3_vec_env(ACC, 2, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+
+
+def _single_stack(shield: bool, mode):
+    """The reference: a SyncVectorEnv of single envs under RecordSafetyStatistics (shielded or not) and
+    SB3's Monitor, in autoreset mode ``mode``."""
+
+    def make():
+        env = gym.make(ACC, **KW)
+        return Monitor(RecordSafetyStatistics(CBFShield(env) if shield else env))
+
+    return SB3VecEnv(gym.vector.SyncVectorEnv([make] * N, autoreset_mode=mode))
+
+
+@pytest.mark.parametrize("shield", [False, True])
+@pytest.mark.parametrize("mode", ["NEXT_STEP", "SAME_STEP"])
+def test_make_sb3_vec_env_episodes_and_statistics_match_single_env_wrappers(mode, shield):
+    """``info["episode"]`` (SB3's Monitor) and ``info["safety"]`` (RecordSafetyStatistics) of every
+    finished episode agree with single-env wrappers: return, length, violations, shield activity."""
+    autoreset = getattr(gym.vector.AutoresetMode, mode)
+    adapter = make_sb3_vec_env(ACC, N, shield=shield, env_kwargs=KW, autoreset_mode=autoreset)
+    assert adapter.mode == mode.lower()
+    reference = _single_stack(shield, autoreset)
+    adapter.seed(3)
+    reference.seed(3)
+    adapter.reset()
+    reference.reset()
+    rng = np.random.default_rng(2)
+    episodes = violated = interventions = 0
+    for _ in range(50):
+        actions = rng.uniform(-1, 1, (N, 1)).astype(np.float32)
+        actions[0] = 1.0  # full throttle: violations without the shield, interventions with it
+        _, rew_a, done_a, infos_a = adapter.step(actions)
+        _, rew_r, done_r, infos_r = reference.step(actions)
+        np.testing.assert_array_equal(done_a, done_r)
+        np.testing.assert_allclose(rew_a, rew_r, atol=1e-6, rtol=0)
+        for ia, ir in zip(infos_a, infos_r, strict=True):
+            assert ("episode" in ia) == ("episode" in ir) == ("safety" in ia) == ("safety" in ir)
+            if "episode" not in ir:
+                continue
+            episodes += 1
+            assert ia["episode"]["l"] == ir["episode"]["l"]
+            assert ia["episode"]["r"] == pytest.approx(ir["episode"]["r"], abs=2e-6)  # both rounded to 1e-6
+            sa, sr = ia["safety"], ir["safety"]
+            for key in ("l", "violation_steps", "violated", "collision", "relaxed_steps", "infeasible_steps"):
+                assert sa[key] == sr[key], key
+            for key in ("r", "cost", "min_h", "max_penetration", "intervention_rate", "mean_correction"):
+                assert float(sa[key]) == pytest.approx(sr[key], abs=1e-9), key
+            violated += bool(sa["violated"])
+            interventions += round(float(sa["intervention_rate"]) * int(sa["l"]))
+    assert episodes >= 2 * N  # several 15-step episodes per sub-env (fewer steps where one collides)
+    if shield:
+        assert interventions > 0 and violated == 0
+    else:
+        assert violated > 0  # the statistics compared do count violations
+
+
+@pytest.mark.parametrize("mode", ["NEXT_STEP", "SAME_STEP"])
+def test_ppo_logs_ep_rew_mean_and_safety_statistics_out_of_the_box(mode):
+    from stable_baselines3.common.logger import KVWriter, Logger
+
+    from agents.rl import SafetyLoggerCallback
+
+    class Capture(KVWriter):
+        def __init__(self):
+            self.rows = []
+
+        def write(self, key_values, key_excluded, step=0):
+            self.rows.append(dict(key_values))
+
+    autoreset = getattr(gym.vector.AutoresetMode, mode)
+    env = make_sb3_vec_env(ACC, N, env_kwargs=KW, autoreset_mode=autoreset, seed=0)
+    model = PPO("MlpPolicy", env, n_steps=32, batch_size=48, n_epochs=1, seed=0, device="cpu")
+    capture = Capture()
+    model.set_logger(Logger(folder=None, output_formats=[capture]))
+    callback = SafetyLoggerCallback()
+    model.learn(total_timesteps=3 * 32 * N, callback=callback, log_interval=1)
+    assert len(capture.rows) == 3  # one dump per rollout
+    last = capture.rows[-1]
+    assert last["rollout/ep_len_mean"] == 15.0  # fixed 15-step episodes, shielded: no collisions
+    assert np.isfinite(last["rollout/ep_rew_mean"])
+    returns = [ep["r"] for ep in model.ep_info_buffer]
+    assert last["rollout/ep_rew_mean"] == pytest.approx(np.mean(returns), rel=1e-6)
+    # every finished episode reached the callback with its statistics: 96 steps of 3 sub-envs -> 6 each
+    assert callback.episodes == N * (3 * 32 // 15) == len(returns)
+    assert last["safety/episodes"] == callback.episodes and last["safety/violated_episodes"] == 0
+    assert 0.0 < last["safety/intervention_rate"] <= 1.0 and last["safety/violated"] == 0.0
