@@ -35,6 +35,7 @@ from shields.qp import _ZERO_TOL, QPFilter, _real, drop_vanished
 __all__ = ["STATUS_NAMES", "BatchResult", "solve_batch"]
 
 _OPTIMAL = Status.OPTIMAL.code
+_STATUS_OBJECTS = STATUS_NAMES.astype(object)  # Python strings: what SyncVectorEnv collects from single envs
 
 
 class BatchResult:
@@ -47,8 +48,9 @@ class BatchResult:
 
     @property
     def status_names(self) -> np.ndarray:
-        """The status strings, ``(N,)`` (``STATUS_NAMES[status]``)."""
-        return STATUS_NAMES[self.status]
+        """The status strings, an ``(N,)`` object array (``STATUS_NAMES[status]``, as Python strings: the
+        dtype a ``SyncVectorEnv`` gives the single shields' ``shield_status``)."""
+        return _STATUS_OBJECTS[self.status]
 
 
 def _one_input(u_req, A, b, lo_box, hi_box, tol):

@@ -93,13 +93,17 @@ def add_sub_env_keys(infos: dict[str, Any], items: dict[str, Any], rows: np.ndar
     came first). No ``rows``: ``infos`` unchanged, as no sub-env added the keys."""
     if not rows.any():
         return infos
+    every = bool(rows.all())
     block: dict[str, Any] = {}
     for key, value in items.items():
         arr = np.asarray(value)
         if arr.dtype.kind in "US":
             arr = arr.astype(object)
-        out = np.full(arr.shape, None, dtype=object) if arr.dtype == object else np.zeros_like(arr)
-        out[rows] = arr[rows]
+        if every:
+            out = arr
+        else:
+            out = np.full(arr.shape, None, dtype=object) if arr.dtype == object else np.zeros_like(arr)
+            out[rows] = arr[rows]
         block[key] = out
         block[f"_{key}"] = rows.copy()
     final = infos.get("_final_obs")
