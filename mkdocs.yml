@@ -8,9 +8,12 @@ exclude_docs: |
   /_ext/
 hooks:
   - docs/_ext/links.py
+  - docs/_ext/mathjax_assets.py  # MathJax served from the site (offline), from the docs extra
 
 theme:
   name: material
+  # no web fonts: Material's default loads Roboto from Google Fonts; the system fonts work offline
+  font: false
   features:
     - navigation.sections
     - navigation.top
@@ -69,9 +72,12 @@ markdown_extensions:
   - pymdownx.highlight
   - pymdownx.superfences
 
+# MathJax 3 from the site itself (docs/_ext/mathjax_assets.py copies it from the installed package;
+# its fonts load from beside it): every formula also renders offline. Display maths needs its `$$`
+# block set off by blank lines (pymdownx.arithmatex); `python -m scripts.check_site site` checks both.
 extra_javascript:
   - js/mathjax.js
-  - https://cdn.jsdelivr.net/npm/mathjax@3/es5/tex-mml-chtml.js
+  - js/mathjax/tex-chtml.js
 
 plugins:
   - search
