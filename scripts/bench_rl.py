@@ -4,7 +4,7 @@ and under the shield with an intervention penalty (``docs/rl_benchmark.md``).
 Example::
 
     OMP_NUM_THREADS=1 python -m scripts.bench_rl --out results/bench_rl          # the reported run
-    python -m scripts.bench_rl --quick --out /tmp/bench_rl_quick                  # smoke run, ~1 min
+    python -m scripts.bench_rl --quick --out /tmp/bench_rl_quick                  # smoke run, ~2 min
     python -m scripts.bench_rl --envs acc --algos sac ppo --steps 5000 --settings off shield
 
 Each run trains one SB3 agent (:func:`agents.rl.make_agent`) on the training stack
