@@ -28,8 +28,8 @@ compiles once per machine. The cache heals itself:
 Every failure warns with its true cause (no compiler, the compiler's exit status and ``stderr``, a
 compiler that wrote nothing, a cache that is not writable, a library that failed verification). Only
 when compiling is impossible, or with ``SAFE_ENVS_CODEGEN=0``, do the constraint functions run in the
-CasADi virtual machine (results identical, about 20× slower) and is the ``"native"`` QP backend
-unavailable (``"auto"`` then picks daqp).
+CasADi virtual machine (results identical, several times slower: docs/shields.md §3 gives the measured
+ratio and its command) and is the ``"native"`` QP backend unavailable (``"auto"`` then picks daqp).
 
 **Concurrency.** Loading and compiling hold a process-wide lock; across processes the atomic names
 above keep the cache consistent. A :class:`NativeFunction` may be shared by any number of threads: its

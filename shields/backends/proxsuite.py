@@ -5,12 +5,13 @@ from the optimum on many CBF problems, so our defaults differ on purpose: ``chec
 ``eps_abs = eps_duality_gap_abs = eps_duality_gap_rel = 1e-9``, ``eps_rel = 0`` and
 ``eps_primal_inf = 1e-14`` (fewer false "infeasible" answers), ``max_iter = 200`` outer and
 ``max_iter_in = 50`` inner iterations (proxsuite's own ``max_iter_in = 1500`` per outer iteration let one
-solve run 2.8 million iterations, > 5 s). It is 10–20× slower
-than daqp here, and on the filter's relaxation problems (``shields.qp``: a least-violation stage with a
-Hessian of condition ≈ ``slack_penalty``, then a nearly degenerate feasible set) it often stops at
-``max_iter``; such uncertified answers go to its declared fallback, daqp. A "solved" answer is verified
-(rows and box within 1e-9 relative, :func:`~shields.backends.base.violation`): ProxQP's residual test
-on the equilibrated problem let an answer 5e-5 outside the box through.
+solve run 2.8 million iterations, > 5 s). Its median solve is 3–6× daqp's on the problems of
+``safe-envs-bench --sections shield`` (README's solver table; 2.5–4.5× in a run on the 2-core machine
+shared with other jobs), and on the filter's relaxation problems (``shields.qp``: a least-violation
+stage with a Hessian of condition ≈ ``slack_penalty``, then a nearly degenerate feasible set) it often
+stops at ``max_iter``; such uncertified answers go to its declared fallback, daqp. A "solved" answer is
+verified (rows and box within 1e-9 relative, :func:`~shields.backends.base.violation`): ProxQP's
+residual test on the equilibrated problem let an answer 5e-5 outside the box through.
 
 Limits: at most ``max_iter · max_iter_in`` (10⁴) inner iterations per solve, ≈ 20 ms on these problems
 (proxsuite offers no wall-time limit); an answer that is not
