@@ -4,10 +4,12 @@
 (:class:`NativeFunction`) and the QP solver of :mod:`shields.backends.native` (whose source ships as
 package data under ``shields/c/``, read with :func:`package_source`) both go through it.
 
-CasADi's own Python call costs 25–30 µs per evaluation (argument conversion through SWIG), which is
-more than a whole QP solve. We therefore generate C code for each constraint function, append a small
-batch loop, compile it once with the system C compiler (``$CC`` or ``cc``) and call it through
-:mod:`ctypes` on preallocated buffers (≈1–2 µs).
+CasADi's own Python call costs tens of µs per evaluation (argument conversion through SWIG: 47–195 µs
+on the five problems of ``safe-envs-bench --sections shield``, its ``build µs`` column with
+``SAFE_ENVS_CODEGEN=0``, on the 2-core machine shared with other jobs), which is more than a whole QP
+solve. We therefore generate C code for each constraint function, append a small batch loop, compile
+it once with the system C compiler (``$CC`` or ``cc``) and call it through :mod:`ctypes` on
+preallocated buffers (1.6–2.3 µs in the same column of the compiled run, back to back).
 
 **The cache.** Compiled libraries live in ``$SAFE_ENVS_CACHE`` (default ``~/.cache/safe_envs``) as
 ``<name>_<hash>.so``, the hash covering the source, the platform and the CasADi version, so a model
@@ -378,8 +380,8 @@ class NativeFunction:
             self.backend = "native"
         else:
             _warn(
-                f"{_last_failure}: constraint functions run in CasADi's interpreter, about 20x slower "
-                "per call (results identical)"
+                f"{_last_failure}: constraint functions run in CasADi's interpreter, tens of times slower "
+                "per call (results identical; see docs/shields.md, section 3)"
             )
 
     def __getstate__(self) -> dict:

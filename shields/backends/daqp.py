@@ -1,7 +1,9 @@
 """``"daqp"``: the dual active-set solver daqp (Arnström, Bemporad & Axehill, IEEE TAC 2022).
 
-Exact to machine precision on these tiny dense problems; ≈ 5 µs per solve through its Python API. It is
-what ``"auto"`` picks without a C compiler, and the fallback of ``"native"``.
+Exact to machine precision on these tiny dense problems; about 20 µs per solve through its Python API
+and the filter (20.3 and 23.4 µs on 2 and 16 rows in ``safe-envs-bench --sections shield`` on the
+otherwise idle 2-core machine, README's solver table; about 50 µs on that machine shared with other
+jobs). It is what ``"auto"`` picks without a C compiler, and the fallback of ``"native"``.
 
 Options: any daqp setting, passed to ``daqp.solve`` only when given (daqp's own defaults otherwise):
 ``primal_tol=1e-6, dual_tol=1e-12, zero_tol=1e-11, pivot_tol=1e-8, progress_tol=1e-14, cycle_tol=10,

@@ -8,9 +8,10 @@ rounding error) and, for the tiny dense problems of a CBF filter (a handful of i
 needs only O(n³) work per iteration, recomputed rather than updated, for robustness. Rows are scaled to
 unit norm inside the batch entry point, so its feasibility tolerance (1e-10) is in input units.
 
-Why a solver of our own: calling daqp (or any solver) through Python costs ≈ 5 µs per problem; a vector
-env of N = 1024 copies would pay that N times in a Python loop. Here the loop over the batch runs in C
-(:meth:`NativeBackend.solve_batch`), and single problems avoid the wrapper too
+Why a solver of our own: calling daqp (or any solver) through Python costs tens of µs per problem (daqp
+20–23 µs against this solver's 3.0–3.9 µs in one run of ``safe-envs-bench --sections shield``, README's
+solver table); a vector env of N = 1024 copies would pay that N times in a Python loop. Here the loop
+over the batch runs in C (:meth:`NativeBackend.solve_batch`), and single problems avoid the wrapper too
 (:meth:`NativeBackend.prepare`: one ctypes call on preallocated buffers). The code is compiled once with
 the system C compiler through :func:`shields.codegen.load_library`; without a compiler the backend is
 unavailable. Answers it cannot certify (iteration limit, singular or inaccurate active set: rare,
