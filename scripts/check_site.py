@@ -14,7 +14,8 @@ Two checks over every ``*.html`` page (and, for the second, every ``*.css`` file
 * **Offline.** No ``<script src>``, stylesheet or font ``<link href>`` (``rel`` ``stylesheet``,
   ``preload``, ``preconnect``, ``dns-prefetch``), and no CSS ``url(…)`` or ``@import`` points to an
   ``http(s)://`` or protocol-relative ``//`` address: offline such a page shows raw TeX and fallback
-  fonts.
+  fonts. Every local script and stylesheet a page loads exists in the site (MathJax's bundle included:
+  a missing one would leave the TeX raw as surely as an unreachable CDN).
 
 Prints one line per finding and exits 1 when there is any; prints nothing and exits 0 otherwise.
 """
@@ -104,13 +105,29 @@ def remote_urls_in_css(css: str) -> list[str]:
     return [u for u in _CSS_URL.findall(css) if _REMOTE.match(u)]
 
 
-def check_html(html: str) -> list[str]:
-    """Findings for one page: stray ``$`` signs and remotely loaded scripts, styles and fonts."""
+def _missing_local(loads: list[str], page_file: Path, site: Path) -> list[str]:
+    """The local URLs in ``loads`` (relative to ``page_file``, or ``/``-rooted at ``site``) with no file."""
+    missing = []
+    for u in loads:
+        path = u.split("#", 1)[0].split("?", 1)[0]
+        if not path or _REMOTE.match(u) or ":" in path.split("/", 1)[0]:  # remote, data:, blob:, ...
+            continue
+        target = site / path.lstrip("/") if path.startswith("/") else page_file.parent / path
+        if not target.is_file():
+            missing.append(u)
+    return missing
+
+
+def check_html(html: str, page_file: Path | None = None, site: Path | None = None) -> list[str]:
+    """Findings for one page: stray ``$`` signs, remotely loaded scripts, styles and fonts, and (given
+    the page's file and the site folder) local scripts and stylesheets that do not exist."""
     page = _Page()
     page.feed(html)
     page.close()
     findings = [f"literal $ outside maths: ...{e}..." for e in stray_dollars("".join(page.text))]
     findings += [f"loads from another host: {u}" for u in page.loads if _REMOTE.match(u)]
+    if page_file is not None and site is not None:
+        findings += [f"loads a file the site lacks: {u}" for u in _missing_local(page.loads, page_file, site)]
     for css in page.inline_css:
         findings += [f"inline CSS loads from another host: {u}" for u in remote_urls_in_css(css)]
     return findings
@@ -123,7 +140,8 @@ def check_site(site: Path) -> list[str]:
     findings: list[str] = []
     files: Iterable[Path] = sorted(site.rglob("*.html"))
     for f in files:
-        findings += [f"{f.relative_to(site)}: {x}" for x in check_html(f.read_text(encoding="utf-8"))]
+        html = f.read_text(encoding="utf-8")
+        findings += [f"{f.relative_to(site)}: {x}" for x in check_html(html, f, site)]
     for f in sorted(site.rglob("*.css")):
         css = f.read_text(encoding="utf-8", errors="replace")
         findings += [f"{f.relative_to(site)}: loads from another host: {u}" for u in remote_urls_in_css(css)]

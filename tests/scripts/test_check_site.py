@@ -89,6 +89,21 @@ def test_check_site_reads_pages_and_css(tmp_path, capsys):
     assert capsys.readouterr().out == ""
 
 
+def test_check_site_finds_a_local_script_the_site_lacks(tmp_path):
+    head = '<script src="../js/mathjax/tex-chtml.js?v=1"></script><link rel="stylesheet" href="/a.css">'
+    (tmp_path / "page").mkdir()
+    (tmp_path / "page" / "index.html").write_text(_page("<p>x</p>", head), encoding="utf-8")
+    findings = check_site(tmp_path)
+    assert findings == [
+        "page/index.html: loads a file the site lacks: ../js/mathjax/tex-chtml.js?v=1",
+        "page/index.html: loads a file the site lacks: /a.css",
+    ]
+    (tmp_path / "js" / "mathjax").mkdir(parents=True)
+    (tmp_path / "js" / "mathjax" / "tex-chtml.js").write_text("//", encoding="utf-8")
+    (tmp_path / "a.css").write_text("", encoding="utf-8")
+    assert check_site(tmp_path) == []
+
+
 def test_check_site_rejects_a_missing_folder(tmp_path):
     with pytest.raises(ValueError, match=r"site=.*not a folder"):
         check_site(tmp_path / "nowhere")
