@@ -13,8 +13,8 @@ stops at ``max_iter``; such uncertified answers go to its declared fallback, daq
 verified (rows and box within 1e-9 relative, :func:`~shields.backends.base.violation`): ProxQP's
 residual test on the equilibrated problem let an answer 5e-5 outside the box through.
 
-Limits: at most ``max_iter · max_iter_in`` (10⁴) inner iterations per solve, ≈ 20 ms on these problems
-(proxsuite offers no wall-time limit); an answer that is not
+Limits: at most ``max_iter · max_iter_in`` (10⁴) inner iterations per solve (no command here times the
+worst case; proxsuite offers no wall-time limit); an answer that is not
 ``PROXQP_SOLVED`` is uncertified (the filter asks daqp, then reports ``solver_error``).
 
 Options: the keys of :attr:`ProxsuiteBackend.default_options` (proxsuite ``settings`` attributes).
