@@ -110,6 +110,7 @@ def test_check_site_rejects_a_missing_folder(tmp_path):
 
 
 def test_mathjax_hook_serves_the_bundle_its_fonts_and_extensions():
+    pytest.importorskip("mathjax", reason="the docs extra (django-static-mathjax) is not installed")
     spec = importlib.util.spec_from_file_location(
         "mathjax_assets", ROOT / "docs" / "_ext" / "mathjax_assets.py"
     )
