@@ -150,8 +150,8 @@ def make_agent(
     Defaults sized to the run: off-policy ``learning_starts = min(1000, max(steps // 10, 10))``; PPO
     ``n_steps = min(2048, max(steps // 4, 64))``, ``batch_size = min(64, n_steps)``. ``kwargs`` go to
     the algorithm's constructor and override these (``policy_kwargs``, ``train_freq``, …).
-    ``torch_threads > 0`` sets ``torch.set_num_threads`` (tiny MLPs run fastest on one thread: 0.66 ms
-    against 4.4 ms with two per 256×256 layer on the development machine); 0 keeps torch's default.
+    ``torch_threads > 0`` sets ``torch.set_num_threads`` (tiny MLPs ran faster on one thread than on two
+    on the 2-core development machine; no command here times it); 0 keeps torch's default.
     """
     sb3 = _sb3()
     import torch
