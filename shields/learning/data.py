@@ -140,7 +140,8 @@ class ResidualRecorder(gym.Wrapper):
     action space. It reads ``info["state_estimate"]`` (and ``info["safety_params"]``) after every reset
     and step (the info contract of docs/design.md); the barrier values are those of the nominal
     ``safety_model`` on the estimate. :meth:`dataset` turns the logged episodes into a
-    :class:`~shields.learning.ResidualDataset`.
+    :class:`~shields.learning.ResidualDataset`. The targets difference over the control period, so the
+    unwrapped env must have ``dt``, the time (s) each action is held (``TypeError`` otherwise).
 
     Args:
         env: the environment (shielded or not).
@@ -166,7 +167,13 @@ class ResidualRecorder(gym.Wrapper):
         self.method, self.substeps = method, int(substeps)
         dt = getattr(env.unwrapped, "dt", None)
         if dt is None:
-            raise TypeError("ResidualRecorder needs the env's control period env.unwrapped.dt (s)")
+            raise TypeError(
+                f"ResidualRecorder needs the env's control period: {type(env.unwrapped).__name__} has no "
+                "attribute dt; set env.unwrapped.dt to the time in s that each action is held "
+                "(docs/howto/own_env.md)"
+            )
+        if isinstance(dt, bool) or not isinstance(dt, (int, float, np.floating, np.integer)) or not dt > 0:
+            raise ValueError(f"env.unwrapped.dt must be a positive number of seconds, got {dt!r}")
         self.dt = float(dt)
         self.episodes: list[dict[str, list[np.ndarray]]] = []
 

@@ -78,3 +78,22 @@ def test_targets_reject_bad_shapes():
         residual_targets(integrator(1), X, None, U, 0.02, method="central")
     with pytest.raises(ValueError, match="dt"):
         residual_targets(integrator(1), X, None, U, 0.0)
+
+
+def test_recorder_names_the_missing_control_period(probe):
+    """``ResidualRecorder`` needs ``env.unwrapped.dt``: the error names the env, the attribute and its unit."""
+    from shields.learning import ResidualRecorder
+
+    class NoPeriod(probe):
+        def __init__(self):
+            super().__init__(order=1)
+            del self.dt
+
+    with pytest.raises(TypeError, match=r"NoPeriod has no attribute dt; set env.unwrapped.dt .* in s"):
+        ResidualRecorder(NoPeriod())
+    for bad in (0.0, -0.1, float("nan"), "0.1", True):
+        env = probe(order=1)
+        env.dt = bad
+        with pytest.raises(ValueError, match=r"env\.unwrapped\.dt must be a positive number of seconds"):
+            ResidualRecorder(env)
+    assert ResidualRecorder(probe(order=1)).dt == 0.1  # the probe's Euler step (s)
