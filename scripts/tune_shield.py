@@ -8,7 +8,7 @@ One Tune trial per ``margin`` (the :class:`shields.CBFShield` robustness margin,
 each trial runs ``policies × seeds`` shielded episodes of ``env`` (seeds ``seed0…``, the same in every
 trial, so trials differ by the setting only) and reports the violation rate, the mean intervention
 rate, the mean minimum barrier value and the mean return. The table is printed and, with ``--out``,
-written as ``tune.csv``. Needs ``pip install "ray[tune]"``.
+written as ``tune.csv``. Needs the ``tune`` extra (``pip install -e ".[tune]"``: Ray Tune).
 """
 
 from __future__ import annotations
@@ -72,8 +72,13 @@ def trial(config: dict[str, Any]) -> dict[str, float]:
 
 def sweep(cfg: TuneConfig) -> list[dict[str, Any]]:
     """Run the Tune sweep; one row per margin, in the order given."""
-    import ray
-    from ray import tune
+    try:
+        import ray
+        from ray import tune
+    except ImportError as exc:  # ray[tune] pulls pandas and pyarrow beside Ray core
+        raise ImportError(
+            f"scripts.tune_shield needs Ray Tune ({exc}): pip install -e '.[tune]' (ray[tune])"
+        ) from exc
 
     if not ray.is_initialized():
         ray.init(num_cpus=cfg.num_cpus, include_dashboard=False, log_to_driver=False)
