@@ -32,6 +32,7 @@ nav:
       - Quadrotor: envs/quadrotor.md
   - How-to:
       - Add an env / shield your own env: howto/add_env.md
+      - Shield your own env, step by step: howto/own_env.md
       - Add a QP backend: howto/add_backend.md
       - Evaluate a shield under any policy: howto/evaluate_any_policy.md
       - Evaluate on Ray, sweep with Tune: howto/ray.md
