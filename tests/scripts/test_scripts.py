@@ -165,3 +165,17 @@ def test_reproduce_learning_runs_every_method_on_a_short_budget(tmp_path):
     saved = json.loads((tmp_path / "summary.json").read_text())
     assert saved["ACC-v1"]["gp_socp"]["by_policy"]["max"]["episodes"] == 1
     assert (tmp_path / "ACC-v1_h.png").stat().st_size > 0 and (tmp_path / "ACC-v1_residual.png").exists()
+
+
+@pytest.mark.parametrize("missing", ["ray", "ray.tune"])
+def test_tune_shield_names_the_tune_extra_when_tune_is_missing(monkeypatch, missing):
+    """Without Ray (or without its Tune part) the sweep says which extra to install, before any work."""
+    from scripts import tune_shield
+
+    monkeypatch.setitem(sys.modules, missing, None)  # makes `import <missing>` raise ImportError
+    ray = sys.modules.get("ray")
+    if ray is not None:  # `from ray import tune` reads the attribute before sys.modules
+        monkeypatch.delattr(ray, "tune", raising=False)
+    message = r"scripts\.tune_shield needs Ray Tune .*pip install -e '\.\[tune\]'"
+    with pytest.raises(ImportError, match=message):
+        tune_shield.sweep(tune_shield.TuneConfig())
