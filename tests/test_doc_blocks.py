@@ -86,3 +86,84 @@ def test_the_docs_are_collected(pytestconfig, name):
     paths = pytestconfig.getini("testpaths")
     assert any(name == p or name.startswith(p.rstrip("/") + "/") for p in paths)
     assert doc_sybil().should_parse(ROOT / name)
+
+
+# Commands quoted inline in the prose (`python -m scripts.… ARGS`, `safe-envs-… ARGS`): too long to run
+# here (the fenced blocks run their quick forms), but each must parse as written and name registered ids.
+INLINE_COMMAND = re.compile(
+    r"`((?:[A-Z_]+=\S+ +)*(?:python -m scripts\.\w+|safe-envs-(?:evaluate|bench|fuzz))(?:\s[^`]*)?)`"
+)
+ENTRY_POINTS = {
+    "safe-envs-evaluate": ("safe_envs.evaluation.cli", "evaluate_main"),
+    "safe-envs-bench": ("safe_envs.evaluation.cli", "bench_main"),
+    "safe-envs-fuzz": ("safe_envs.evaluation.fuzz", "fuzz_main"),
+}
+
+
+def inline_commands() -> list[tuple[str, str]]:
+    """``(where, command)`` for every inline command outside fenced blocks; placeholders left out."""
+    found = []
+    for path in doc_files():
+        text = re.sub(r"^ *```.*?^ *```", "", path.read_text(encoding="utf-8"), flags=re.S | re.M)
+        for match in INLINE_COMMAND.finditer(text):
+            command = " ".join(match.group(1).split())
+            if re.search(r"[<\[]|--out$", command):  # `<policy>`, `[--env-kwargs …]`, "`… --out` writes"
+                continue
+            found.append((str(path.relative_to(ROOT)), command))
+    return found
+
+
+class _Parsed(Exception):
+    def __init__(self, parsed):
+        self.parsed = parsed
+
+
+def test_inline_commands_are_found():
+    commands = {command for _, command in inline_commands()}
+    assert "python -m scripts.bench_ray --seeds 50 --num-cpus 2" in commands
+    assert len(commands) >= 20
+
+
+@pytest.mark.parametrize(("where", "command"), inline_commands(), ids=lambda v: v)
+def test_inline_command_parses_as_written(monkeypatch, where, command):
+    import argparse
+    import importlib
+    import shlex
+
+    import gymnasium as gym
+
+    import safe_envs  # noqa: F401  (registers the ids)
+
+    words = shlex.split(command)
+    while "=" in words[0]:  # OMP_NUM_THREADS=1 …
+        words.pop(0)
+    if words[0] == "python":
+        module, func, argv = importlib.import_module(words[2]), "main", words[3:]
+    else:
+        name, func = ENTRY_POINTS[words[0]]
+        module, argv = importlib.import_module(name), words[1:]
+    inside = []
+    real_parse_args = argparse.ArgumentParser.parse_args
+
+    def parse_args(self, args=None, namespace=None):
+        ns = real_parse_args(self, args, namespace)
+        if not inside:  # a script with its own argparse parser
+            raise _Parsed(vars(ns))
+        return ns
+
+    monkeypatch.setattr(argparse.ArgumentParser, "parse_args", parse_args)
+    if hasattr(module, "parse_config"):
+        real_parse_config = module.parse_config
+
+        def parse_config(*args, **kwargs):
+            inside.append(True)
+            raise _Parsed(vars(real_parse_config(*args, **kwargs)))
+
+        monkeypatch.setattr(module, "parse_config", parse_config)
+    with pytest.raises(_Parsed) as parsed:  # a bad option or value exits with status 2 instead
+        getattr(module, func)(argv)
+    values = []
+    for value in parsed.value.parsed.values():
+        values.extend(value if isinstance(value, (list, tuple)) else [value])
+    ids = [v for v in values if isinstance(v, str) and v.startswith("safe_envs/")]
+    assert [i for i in ids if i not in gym.registry] == [], f"{where}: unregistered ids in {command!r}"
