@@ -22,6 +22,7 @@ Prints one line per finding and exits 1 when there is any; prints nothing and ex
 
 from __future__ import annotations
 
+import argparse
 import re
 import sys
 from collections.abc import Iterable
@@ -152,11 +153,13 @@ def check_site(site: Path) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m scripts.check_site SITE_DIR``: print the findings, return 1 if any."""
-    args = sys.argv[1:] if argv is None else argv
-    if len(args) != 1:
-        print("usage: python -m scripts.check_site SITE_DIR", file=sys.stderr)
-        return 2
-    findings = check_site(Path(args[0]))
+    parser = argparse.ArgumentParser(
+        prog="python -m scripts.check_site",
+        description="Check a built docs site: no literal $$ outside maths, nothing loaded from another host.",
+    )
+    parser.add_argument("site", type=Path, help="the folder mkdocs built into (e.g. site)")
+    args = parser.parse_args(argv)
+    findings = check_site(args.site)
     for line in findings:
         print(line)
     return 1 if findings else 0
