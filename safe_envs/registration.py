@@ -11,6 +11,10 @@ in a fresh interpreter without ``import safe_envs``:
   in ``safe_envs_gymnasium_plugin.pth`` in site-packages) that calls it right after ``gymnasium`` is
   imported.
 
+Each twin ``safe_envs/<Name>Shielded-v<k>`` (:mod:`safe_envs.shielded`) is registered with
+``make_shielded`` and, where the base id has a natively batched env, ``make_shielded_vector`` as its
+``vector_entry_point``.
+
 This module imports only ``gymnasium.envs.registration``: the envs and shields load when an id is made.
 """
 
