@@ -4,16 +4,23 @@ ideal vs. field.
 For each condition (``ideal``: every plant/estimator effect off; ``field``: the env defaults) and each
 shield configuration (no shield, plain ECBF, (a) uncertainty margin, (b) disturbance observer,
 (c) delay compensation, (d) innovation gating, all combined) it flies the 16-trial protocol (trial
-``i`` with seed ``i``) and ``--random`` seeded random start/goal pairs (seeds ``1000 + j``) under the
-env's nominal goal-seeking controller, and reports violation rate, max penetration (m), peak
+``i`` with seed ``i``) and ``--random`` seeded random start/goal pairs (seeds ``--seed-offset + j``,
+default :data:`REPORT_SEED_OFFSET` = 20000) under the env's nominal goal-seeking controller, and reports violation rate, max penetration (m), peak
 commanded acceleration before clipping (the unclipped ECBF demand, m/s²; Q F1), intervention rate,
 goal-reached rate and time to goal. Writes ``results.csv``, ``results.json``, ``episodes.csv`` and the
 figures (Q Fig. 3: all 16 trajectories, violating ones highlighted; Q Figs. 4–7: position, h, command
 and distance to the safe set over time for one violating trial) to ``--out``.
 
+**Seeds.** The mitigation settings below (``beta``, ``gate_blend_tau_s``) were tuned on the random
+seeds :data:`TUNING_SEEDS` (1000–1199) and checked once on :data:`HELD_OUT_SEEDS` (5000–5199); the
+default report seeds 20000… are disjoint from both. ``--seed-offset 1000`` re-flies the tuning seeds
+(the table then says so: ``seeds`` column ``tuning``); ``--held-out N`` adds the held-out check, the
+combined mitigations (``all``) in the field on seeds 5000… (``N`` flights), reported apart.
+
 Usage::
 
     .venv/bin/python -m scripts.evaluate_quadrotor --out runs/quadrotor --random 200 --workers 2
+    .venv/bin/python -m scripts.evaluate_quadrotor --random 0 --held-out 200 --conditions field --configs all
 """
 
 from __future__ import annotations
@@ -42,9 +49,14 @@ from shields.mitigations import MitigatedCBFShield
 GATE_MEAS_STD = (0.01, 0.01, 0.02, 0.02)  # = env pos/vel white noise (m, m/s)
 GATE_PROCESS_STD = (0.002, 0.002, 0.06, 0.06)  # unmodelled motion per 0.02 s step (≈ 3 m/s² accel)
 KNOWN_DELAY_S = 0.18  # field plant: transport delay 0.1 s + attitude lag time constant 0.08 s
-# Tuning note: beta (3 -> 4) and gate_blend_tau_s (3 -> 10 s) were chosen on the random seeds 1000+ and
-# checked on the held-out seeds 5000-5199 (0 of 200 violations with "all"); the env was not changed.
-RANDOM_SEED_OFFSET = 1000  # random trial j uses seed RANDOM_SEED_OFFSET + j (--seed-offset)
+#: Random seeds on which beta (3 -> 4) and gate_blend_tau_s (3 -> 10 s) were chosen (the env was not
+#: changed); a table on them is not a held-out result.
+TUNING_SEEDS = range(1000, 1200)
+#: Seeds of the held-out check of those settings (``--held-out``; 0 of 200 violations with "all" when
+#: they were chosen).
+HELD_OUT_SEEDS = range(5000, 5200)
+#: Default seed of random trial 0 (random trial j uses seed ``--seed-offset + j``): disjoint from both.
+REPORT_SEED_OFFSET = 20_000
 
 CONFIGS: dict[str, dict | None] = {
     "no_shield": None,
@@ -72,18 +84,24 @@ class Args:
     conditions: tuple[str, ...] = option(("ideal", "field"), "plant conditions", choices=("ideal", "field"))
     configs: tuple[str, ...] = option(tuple(CONFIGS), "shield configurations", choices=tuple(CONFIGS))
     duration_s: float = option(40.0, "episode length, s")
-    seed_offset: int = option(RANDOM_SEED_OFFSET, "seed of random trial 0")
+    seed_offset: int = option(REPORT_SEED_OFFSET, "seed of random trial 0 (1000: the tuning seeds)")
+    held_out: int = option(0, "flights of the held-out check ('all', field, seeds 5000...; 0: none)")
     f1: bool = option(True, "run the scripted F1 jump demonstration")
 
     def __post_init__(self) -> None:
         if self.random < 0 or self.workers < 1:
             raise ValueError(f"--random must be >= 0 and --workers >= 1, got {self.random}, {self.workers}")
+        if not 0 <= self.held_out <= len(HELD_OUT_SEEDS):
+            raise ValueError(f"--held-out must be in [0, {len(HELD_OUT_SEEDS)}], got {self.held_out}")
+        if self.seed_offset < 0:
+            raise ValueError(f"--seed-offset must be >= 0, got {self.seed_offset}")
 
 
 @dataclass(frozen=True)
 class Job:
     """One flight: ``kind`` ``"trial"`` (seed ``index``, protocol trial ``index``), ``"random"`` (seed
-    ``seed_offset + index``) or ``"f1"`` (like a trial, with ``options`` such as scripted jumps)."""
+    ``seed_offset + index``), ``"held_out"`` (seed ``HELD_OUT_SEEDS[index]``) or ``"f1"`` (like a
+    trial, with ``options`` such as scripted jumps)."""
 
     condition: str
     config: str
@@ -92,14 +110,14 @@ class Job:
     duration_s: float
     keep_trace: bool
     options: tuple[tuple[str, Any], ...] = ()
-    seed_offset: int = RANDOM_SEED_OFFSET
+    seed_offset: int = REPORT_SEED_OFFSET
 
 
 @dataclass
 class Episode:
     condition: str
     config: str
-    kind: str  # "trial" or "random"
+    kind: str  # "trial", "random", "held_out" or "f1"
     index: int
     seed: int
     violated: bool
@@ -131,11 +149,30 @@ def make_env(condition: str, config: str, duration_s: float) -> gym.Env:
     return MitigatedCBFShield(env, **opts)
 
 
+def job_seed(job: Job) -> int:
+    """The reset seed of ``job`` (see :class:`Job`)."""
+    if job.kind == "random":
+        return job.seed_offset + job.index
+    if job.kind == "held_out":
+        return HELD_OUT_SEEDS[job.index]
+    return job.index
+
+
+def seed_label(seeds: list[int]) -> str:
+    """``"tuning"`` if any of the random ``seeds`` is a tuning seed (:data:`TUNING_SEEDS`), else
+    ``"held-out"`` if any is a held-out-check seed, else ``"report"``."""
+    if any(s in TUNING_SEEDS for s in seeds):
+        return "tuning"
+    if any(s in HELD_OUT_SEEDS for s in seeds):
+        return "held-out"
+    return "report"
+
+
 def fly(job: Job) -> Episode:
     """One flight under the env's nominal goal-seeking controller, reduced to an :class:`Episode`."""
     env = make_env(job.condition, job.config, job.duration_s)
-    seed = job.index if job.kind != "random" else job.seed_offset + job.index
-    options = {"trial": job.index} if job.kind != "random" else {}
+    seed = job_seed(job)
+    options = {"trial": job.index} if job.kind in ("trial", "f1") else {}
     options.update(dict(job.options))
     result = run_episode(env, "nominal", seed, record=True, options=options)
     env.close()
@@ -212,12 +249,14 @@ def summarize(episodes: list[Episode]) -> list[dict]:
     )
     for cond, cfg in keys:
         row = {"condition": cond, "config": cfg}
-        for kind in ("trial", "random"):
+        for kind, tag in (("trial", "16"), ("random", "rand"), ("held_out", "held")):
             es = [e for e in episodes if e.condition == cond and e.config == cfg and e.kind == kind]
             if not es:
                 continue
-            tag = "16" if kind == "trial" else "rand"
             ttg = [e.time_to_goal_s for e in es if e.success]
+            if kind != "trial":
+                seeds = [e.seed for e in es]
+                row[f"seeds_{tag}"] = f"{min(seeds)}–{max(seeds)} ({seed_label(seeds)})"
             row.update(
                 {
                     f"n_{tag}": len(es),
@@ -238,6 +277,8 @@ def summarize(episodes: list[Episode]) -> list[dict]:
 
 TABLE = (
     Column("config", "config", "{}"),
+    Column("seeds_rand", "rand seeds", "{}"),
+    Column("n_rand", "n rand", "{}"),
     Column("viol_16", "viol 16", "{}"),
     Column("viol_rate_rand", "viol rand", "{:.1%}"),
     Column("viol_pen1um_rand", "rand pen>1µm", "{}"),
@@ -250,6 +291,15 @@ TABLE = (
     Column("goal_rate_rand", "goal rand", "{:.1%}"),
     Column("time_to_goal_rand_s", "t goal rand (s)", "{:.1f}"),
     Column("collisions_rand", "coll rand", "{}"),
+)
+HELD_TABLE = (
+    Column("config", "config"),
+    Column("seeds_held", "held-out seeds"),
+    Column("n_held", "n"),
+    Column("viol_held", "violated"),
+    Column("max_pen_held_m", "max pen (m)", "{:.3f}"),
+    Column("goal_rate_held", "goal", "{:.1%}"),
+    Column("collisions_held", "coll"),
 )
 F1_TABLE = (
     Column("config", "config"),
@@ -265,8 +315,14 @@ def print_table(rows: list[dict]) -> str:
     """Print (and return) one markdown table per condition."""
     lines = []
     for cond in dict.fromkeys(r["condition"] for r in rows):
-        lines.append(f"\n## {cond}")
-        lines.append(format_table([r for r in rows if r["condition"] == cond], TABLE, style="markdown"))
+        main_rows = [r for r in rows if r["condition"] == cond and ("n_16" in r or "n_rand" in r)]
+        if main_rows:
+            lines.append(f"\n## {cond}")
+            lines.append(format_table(main_rows, TABLE, style="markdown"))
+    held = [r for r in rows if "n_held" in r]
+    if held:
+        lines.append("\n## held-out check (settings tuned on seeds 1000-1199)")
+        lines.append(format_table(held, HELD_TABLE, style="markdown"))
     text = "\n".join(lines)
     print(text)
     return text
@@ -398,6 +454,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
         for kind, n in (("trial", len(TRIALS)), ("random", args.random))
         for i in range(n)
     ]
+    jobs += [Job("field", "all", "held_out", i, args.duration_s, False) for i in range(args.held_out)]
     if args.workers > 1:
         with Pool(args.workers) as pool:
             episodes = list(tqdm(pool.imap(fly, jobs, chunksize=4), total=len(jobs)))

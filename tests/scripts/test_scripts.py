@@ -94,11 +94,44 @@ def test_evaluate_quadrotor_main(tmp_path, capsys):
     rows = q.main([*argv, "--configs", "no_shield", "plain_ecbf", "--duration-s", "1.0"])
     assert [r["config"] for r in rows] == ["no_shield", "plain_ecbf"] and rows[0]["n_16"] == 16
     out = capsys.readouterr().out
-    assert "## field" in out and "| config | viol 16 |" in out and "F1 reproduction" in out
+    assert (
+        "## field" in out and "| config | rand seeds | n rand | viol 16 |" in out and "F1 reproduction" in out
+    )
     for name in ("results.csv", "episodes.csv", "results.json", "f1.json", "fig4_7_violating_trial.png"):
         assert (tmp_path / name).stat().st_size > 0, name
     with pytest.raises(SystemExit):
         q.main(["--workers", "0"])
+
+
+def test_evaluate_quadrotor_default_seeds_are_disjoint_from_tuning_and_held_out_seeds():
+    from scripts import evaluate_quadrotor as q
+
+    args = q.Args()
+    report = range(args.seed_offset, args.seed_offset + args.random)
+    assert not set(report) & set(q.TUNING_SEEDS) and not set(report) & set(q.HELD_OUT_SEEDS)
+    assert not set(q.TUNING_SEEDS) & set(q.HELD_OUT_SEEDS)
+    assert q.seed_label(list(report)) == "report"
+    assert q.seed_label([1199, 30_000]) == "tuning" and q.seed_label([5000]) == "held-out"
+    assert q.job_seed(q.Job("field", "all", "held_out", 3, 1.0, False)) == 5003
+    assert q.job_seed(q.Job("field", "all", "random", 3, 1.0, False)) == args.seed_offset + 3
+    with pytest.raises(ValueError, match="--held-out"):
+        q.Args(held_out=len(q.HELD_OUT_SEEDS) + 1)
+
+
+def test_evaluate_quadrotor_held_out_check_and_seed_labels(tmp_path, capsys):
+    from scripts import evaluate_quadrotor as q
+
+    argv = ["--out", str(tmp_path), "--random", "1", "--workers", "1", "--conditions", "ideal"]
+    rows = q.main([*argv, "--configs", "plain_ecbf", "--duration-s", "0.2", "--seed-offset", "1000"])
+    rows += q.main([*argv, "--configs", "plain_ecbf", "--duration-s", "0.2", "--held-out", "2"])
+    assert len(rows) == 3 and rows[0]["seeds_rand"] == "1000–1000 (tuning)" and "n_held" not in rows[0]
+    ideal = [r for r in rows[1:] if r["condition"] == "ideal"]
+    assert len(ideal) == 1 and ideal[0]["seeds_rand"] == "20000–20000 (report)"
+    held = [r for r in rows if "n_held" in r]
+    assert len(held) == 1 and (held[0]["condition"], held[0]["config"]) == ("field", "all")
+    assert held[0]["n_held"] == 2 and held[0]["seeds_held"] == "5000–5001 (held-out)"
+    out = capsys.readouterr().out
+    assert "## held-out check" in out and "| rand seeds | n rand |" in out
 
 
 def test_reproduce_tractor_trailer_main(tmp_path, capsys):
