@@ -88,11 +88,19 @@ class Setting:
 
 
 def _acc_model(env: gym.Env, mass: float = 1.0, friction: float = 1.0) -> SafetyModel:
+    """The ACC model with the mass and the resistance scaled, carrying the env's sampled-data margin.
+
+    The margin ``μ`` (m/s, ``env.sampled_data_mu``, :func:`safe_envs.acc.sampled_data_margin`) is the
+    one of the env's own shield model, so the oracle and the robust vertex models differ from the
+    nominal, GP and MVGP shields (which wrap that model) in the dynamics only, not in the margin.
+    """
     e = env.unwrapped
     P = e.params
     p = ACCParams(mass=P.mass * mass, f0=P.f0 * friction, f1=P.f1 * friction, f2=P.f2 * friction)
     sm = e.safety_model
-    return acc_safety_model(p, sm.barrier_names, 5.0, (1.0, 1.0), e.action_scale)
+    return acc_safety_model(
+        p, sm.barrier_names, 5.0, (1.0, 1.0), e.action_scale, margin=float(e.sampled_data_mu)
+    )
 
 
 def _susp_model(env: gym.Env, mass: float = 1.0) -> SafetyModel:

@@ -198,3 +198,44 @@ def test_reproduce_learning_runs_every_method_on_a_short_budget(tmp_path):
     saved = json.loads((tmp_path / "summary.json").read_text())
     assert saved["ACC-v1"]["gp_socp"]["by_policy"]["max"]["episodes"] == 1
     assert (tmp_path / "ACC-v1_h.png").stat().st_size > 0 and (tmp_path / "ACC-v1_residual.png").exists()
+
+
+def test_reproduce_learning_acc_baselines_carry_the_envs_sampled_data_margin():
+    """The oracle and every robust vertex model defend the same sampled-data margin μ as the env's own
+    shield model (which the nominal, GP and MVGP shields wrap): with ``∂h/∂z = 1`` for headway and
+    braking, μ lowers each row's ``b`` by exactly μ against the same dynamics without it."""
+    import gymnasium as gym
+    import numpy as np
+
+    from safe_envs.acc.model import acc_safety_model
+    from safe_envs.acc.params import ACCParams
+    from scripts import reproduce_learning as rl
+
+    setting = rl.SETTINGS["acc"]
+    env = gym.make(setting.env_id, **setting.env_kwargs)
+    base = env.unwrapped
+    mu, P = base.sampled_data_mu, base.params
+    assert mu > 0.05  # 0.082 m/s at the defaults (safe_envs.acc.ACCEnv)
+    x, p = np.array([0.0, 22.0, 60.0]), np.array([14.0])
+
+    def rows(mass: float, friction: float, margin: float) -> tuple[np.ndarray, np.ndarray]:
+        q = ACCParams(mass=P.mass * mass, f0=P.f0 * friction, f1=P.f1 * friction, f2=P.f2 * friction)
+        c = acc_safety_model(q, ("headway", "braking"), 5.0, (1.0, 1.0), base.action_scale, margin=margin)
+        out = c.constraints(x, p)
+        return out.A, out.b
+
+    def same(model: object, mass: float, friction: float, margin: float) -> bool:
+        c = model.constraints(x, p)  # type: ignore[attr-defined]
+        A, b = rows(mass, friction, margin)
+        return bool(np.allclose(c.A, A, rtol=0, atol=1e-12) and np.allclose(c.b, b, rtol=0, atol=1e-9))
+
+    assert same(base.safety_model, 1.0, 1.0, mu)  # the env's shield model: the nominal dynamics and μ
+    assert same(setting.oracle(env), 1.3, 3.0, mu) and not same(setting.oracle(env), 1.3, 3.0, 0.0)
+    vertices = setting.vertices(env)
+    assert len(vertices) == 4
+    for mass in (1.0, 1.5):
+        for friction in (1.0, 4.0):
+            assert sum(same(v, mass, friction, mu) for v in vertices) == 1, (mass, friction)
+            assert not any(same(v, mass, friction, 0.0) for v in vertices), (mass, friction)
+    _, b0 = rows(1.3, 3.0, 0.0)
+    np.testing.assert_allclose(setting.oracle(env).constraints(x, p).b, b0 - mu, rtol=0, atol=1e-9)
