@@ -1,8 +1,8 @@
 """The adaptive-cruise-control family: ``ACC-v1``, ``ACCSwitching-v0`` and ``ACCHighway-v0``.
 
 One vehicle model (Ames et al. 2014), safety-model builders for a constant-speed lead (fixed or
-switching road) and for a lead that brakes (shared with the highway model), one plant right-hand side, one CLF nominal controller; the switching road is that of the thesis T
-(ch. 6), the highway traffic is highway-env's (Leurent 2018). See ``docs/envs/acc.md``.
+switching road) and for a lead that brakes (shared with the highway model), one plant right-hand side, one CLF nominal controller; the switching road is the setting of the
+thesis T's ch. 6 (its constants are not T's: :data:`~safe_envs.acc.ROAD_MODES`), the highway traffic is highway-env's (Leurent 2018). See ``docs/envs/acc.md``.
 
 Modules: :mod:`~safe_envs.acc.params` (constants, parameter sets), :mod:`~safe_envs.acc.model`
 (safety models), :mod:`~safe_envs.acc.plant` (plant right-hand side, lead profile),

@@ -2,8 +2,10 @@
 
 Vehicle and benchmark values are those of Ames et al. 2014 (the ACC benchmark of "Control barrier
 function based quadratic programs with application to adaptive cruise control", CDC 2014) as used by
-the public CBF-CLF-Helper code; the dry/ice surfaces are those of the switching ACC of the thesis T
-(ch. 6, abstract and §1.2; switching system T §3.1.3, eq. 3.4). See ``docs/envs/acc.md``.
+the public CBF-CLF-Helper code. The dry/ice surfaces (:data:`ROAD_MODES`) are the setting of the
+thesis T's switching ACC (the switching system of T §3.1.3, eq. 3.4; the ACC simulation of ch. 6 is
+named only in T's abstract and §1.2, which give no constants); their values follow public
+switching-ACC CBF examples and are unverified against a primary source. See ``docs/envs/acc.md``.
 """
 
 from __future__ import annotations
@@ -70,8 +72,11 @@ ROAD_MODES: dict[str, ACCParams] = {
     "dry": ACCParams(f0=0.3, f1=15.0, f2=0.75, c_d=0.3, u_max_g=0.3),
     "ice": ACCParams(f0=0.1, f1=5.0, f2=0.25, c_d=0.1, u_max_g=0.1),
 }
-"""Road surfaces of the switching ACC (T ch. 6): resistance ``(f0, f1, f2)``, ``c_d`` and the force bound
-``u_max = c_d m g`` (4855.95 N dry, 1618.65 N ice for ``m = 1650 kg``); vehicle as :class:`ACCParams`."""
+"""Road surfaces of the switching ACC: resistance ``(f0, f1, f2)``, ``c_d`` and the force bound
+``u_max = c_d m g`` (4855.95 N dry, 1618.65 N ice for ``m = 1650 kg``); vehicle as :class:`ACCParams`.
+
+Not from T: T's ch. 6 switching ACC appears in its abstract and §1.2 only, with no constants; the
+values follow public switching-ACC CBF examples, unverified against a primary source."""
 
 
 def _check_int(name: str, value: object, minimum: int) -> int:

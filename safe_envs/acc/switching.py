@@ -93,9 +93,11 @@ class ACCSwitchingEnv(ACCEnv):
     ## Description
     The ACC car of ``ACC-v1`` (Ames et al. 2014: ``m = 1650 kg``, ``T_h = 1.8 s``, lead at
     ``v0 = 14 m/s``, ``x0 = [0, 20, 100]``) drives over road segments whose surface, chosen by the
-    ego's position, switches the plant (the switching ACC of T ch. 6; :data:`~safe_envs.acc.ROAD_MODES`):
-    dry ``(f0, f1, f2) = (0.3, 15, 0.75)``, ``c_d = 0.3``, ``u_max = 4855.95 N``; ice ``(0.1, 5, 0.25)``,
-    ``c_d = 0.1``, ``u_max = 1618.65 N``. The default layout (*proposed*) is an ice patch on
+    ego's position, switches the plant (the setting of T ch. 6's switching ACC;
+    :data:`~safe_envs.acc.ROAD_MODES`): dry ``(f0, f1, f2) = (0.3, 15, 0.75)``, ``c_d = 0.3``,
+    ``u_max = 4855.95 N``; ice ``(0.1, 5, 0.25)``, ``c_d = 0.1``, ``u_max = 1618.65 N`` (T gives no
+    constants in its abstract and §1.2, the only parts of ch. 6 at hand: these follow public
+    switching-ACC CBF examples, unverified against a primary source). The default layout (*proposed*) is an ice patch on
     ``[80, 400)`` m: the ego reaches it while closing in on the lead, so the braking it needs happens
     on ice, and leaves it while following.
 
