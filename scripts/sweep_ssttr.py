@@ -9,20 +9,31 @@ ECBF on the tractor's barrier (Nguyen & Sreenath 2016; ``K1' = [1, 2]``, T Fig. 
 collision with obstacles at the corner of the trailer") with the multi-steering one under multiple
 CBFs, one per body (``K1 = [1, 2, 2]``, ``K2 = [4, 4]``, T Fig. 4.4: no collision). This script runs
 both systems on ``--layouts`` seeded two-obstacle layouts
-(:func:`safe_envs.tractor_trailer.layouts.turn_layout`, seeds ``--first-seed …``), each:
+(:func:`safe_envs.tractor_trailer.layouts.turn_layout`, seeds ``--first-seed …``), each with the
+env's own shield model, as ``gym.make`` builds it:
 
-* ``msttr_multi_cbf``: ``TractorTrailerTurn-v1`` with ``steering="multi"`` (tractor and trailer
-  barriers, cascade HOCBFs, T eq. 4.34–4.40);
-* ``ssttr_ecbf``: ``steering="single"`` (T §4.6.1's model, tractor barriers only, ECBF);
+* ``msttr_multi_cbf``: ``TractorTrailerTurn-v1`` with ``steering="multi"``, i.e.
+  ``ttr_safety_model("multi", 2, normalized=True, **ANY_POLICY)``: tractor and trailer obstacle
+  barriers in the distance form ``‖p_i − po_k‖ − d_i`` (m) with the cascade (T eq. 4.34) gains
+  ``K1_DISTANCE = (0.5, 1, 1)``, ``K2_DISTANCE = (1, 2)`` (not T's ``K1 = [1, 2, 2]``, ``K2 = [4, 4]``
+  of the squared form, T eq. 4.44), the ten state-set barriers, the sampled-data margins, the
+  relaxation tiers and the ``"steer"`` QP weights (jerk 16× T eq. 4.38's weight);
+  ``safe_envs.tractor_trailer.safety_model`` explains each choice;
+* ``ssttr_ecbf``: ``steering="single"``, T §4.6.1's model (``[a, tan δ1]``, steering-rate limited):
+  tractor barriers only, squared form (T eq. 4.44), ECBF with ``K1' = [1, 2]``, T eq. 4.38's identity
+  weight in physical units;
+* ``ssttr_rate_ecbf`` (only with ``--systems``): the ``[a, ω1]`` reading, ``"single_rate"``;
 
 with the env's LTV-MPC (T eq. 4.47–4.50, ``N = 5``, ``Ts = 0.2 s``, T §4.6 / §4.6.1 weights) as the
-policy, tracking the same reference path, behind ``shields.CBFShield`` (T eq. 4.38's identity weight in
-physical units, the env's default), ``terminate_on_collision=False`` (so both bodies' collisions are seen) and the env's
-collision check (2.5 m wide wheelbase rectangles vs 1 m obstacle discs). It prints and writes per
+policy, tracking the same reference path, behind ``shields.CBFShield`` (the model's weights),
+``terminate_on_collision=False`` (so both bodies' collisions are seen) and the env's collision check
+(2.5 m wide wheelbase rectangles vs 1 m obstacle discs). The MSTTR is therefore the any-policy
+shield of ``docs/envs/tractor_trailer.md``, not T's Fig. 4.4 configuration. It prints and writes per
 system the trailer-collision, tractor-collision and goal rates (Wilson 95 % intervals), the paired
-trailer outcomes, and per layout one row: ``DIR/sweep.json``, ``DIR/sweep.csv`` and
-``DIR/ssttr_collision.png`` (an SSTTR collision: footprints over time, obstacles, reference path; as
-T Fig. 4.2, beside the MSTTR run of the same layout).
+trailer outcomes, and per layout one row (``min_h_*_m2`` is the minimum barrier value in the model's
+units: m for the MSTTR's distance form, m² for the SSTTR's squared form): ``DIR/sweep.json``,
+``DIR/sweep.csv`` and ``DIR/ssttr_collision.png`` (an SSTTR collision: footprints over time,
+obstacles, reference path; as T Fig. 4.2, beside the MSTTR run of the same layout).
 """
 
 from __future__ import annotations
@@ -93,7 +104,7 @@ def _env(system: str) -> Any:
         base = gym.make(
             "safe_envs/TractorTrailerTurn-v1", steering=SYSTEMS[system], terminate_on_collision=False
         )
-        env = CBFShield(base, record_time=False)  # QP weight: T eq. 4.38's identity in physical units
+        env = CBFShield(base, record_time=False)  # QP weights: the model's ("steer" MSTTR, thesis SSTTR)
         _TURNS[system] = env.get_wrapper_attr("course")
         _ENVS[system] = env
     return _ENVS[system]
