@@ -53,6 +53,12 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     the barrier conditions could not all hold within the input bounds) and ``infeasible_steps``;
     ``relaxed_fraction`` is ``relaxed_steps / steps`` (of all steps, shielded or not).
 
+    ``distinct_episodes``: the number of different episodes among ``rows``, two episodes counting as
+    the same when their return, length, minimum ``h``, violation and relaxed steps and mean correction
+    are bit-for-bit equal. A fixed scene under a deterministic policy repeats one episode for every
+    seed: ``episodes`` seeds are then ``distinct_episodes = 1`` sample, and a rate over them is one
+    outcome, not a frequency.
+
     Means over episodes: ``violation_rate``, ``collision_rate``, ``intervention_rate``,
     ``mean_correction``, ``success_rate``, ``return``, ``length`` and ``shield_us`` (mean QP solve
     time per shielded step, µs); ``min_h`` is the minimum and ``max_penetration`` the maximum over
@@ -68,8 +74,10 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         return int(np.sum([r[key] for r in rows]))
 
     steps = total("l")
+    keys = ("r", "l", "min_h", "violation_steps", "relaxed_steps", "mean_correction")
     out: dict[str, Any] = {
         "episodes": len(rows),
+        "distinct_episodes": len({tuple(float(r[k]) for k in keys) for r in rows}),
         "violating_episodes": total("violated"),
         "violation_steps": total("violation_steps"),
         "collision_episodes": total("collision"),
@@ -184,6 +192,7 @@ EVALUATE_COLUMNS: tuple[Column, ...] = (
     Column("policy", "policy", "{:<9}"),  # "adversary"
     Column("shield", "shield", "{:<6}"),
     Column("episodes", "n", "{:>4}"),
+    Column("distinct_episodes", "dist", "{:>4}"),
     Column("violation_rate", "viol", "{:>6.2f}"),
     Column("collision_rate", "coll", "{:>6.2f}"),
     Column("min_h", "min h", "{:>9.3g}"),
@@ -197,7 +206,8 @@ EVALUATE_COLUMNS: tuple[Column, ...] = (
     Column("return", "return", "{:>9.3g}"),
     Column("shield_us", "µs/step", "{:>7.1f}"),
 )
-"""The columns of the ``safe-envs-evaluate`` table (a :func:`summarise` row plus env/policy/shield)."""
+"""The columns of the ``safe-envs-evaluate`` table (a :func:`summarise` row plus env/policy/shield;
+``dist``: the distinct episodes among the ``n``, see :func:`summarise`)."""
 
 ANY_POLICY_COLUMNS: tuple[Column, ...] = (
     Column("env", "env"),

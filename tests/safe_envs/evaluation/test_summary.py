@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from safe_envs.evaluation.summary import (
@@ -64,8 +65,8 @@ def test_summary_rows_group_in_order_of_appearance():
 def test_fixed_table_aligns_headers_with_the_value_formats():
     text = format_table(summary_rows(ROWS), EVALUATE_COLUMNS)
     head, first, _ = text.split("\n")
-    assert head.startswith("env" + " " * 32 + "policy    shield    n   viol")
-    assert first.startswith("A" + " " * 34 + "max       off       2   0.50")
+    assert head.startswith("env" + " " * 32 + "policy    shield    n dist   viol")
+    assert first.startswith("A" + " " * 34 + "max       off       2    2   0.50")
     assert head.endswith("return µs/step") and first.endswith("   0.50        15     0.0")
     two = format_table([{"a": 1.5, "b": 2}], [Column("a", fmt="{:>5.1f} ({row[b]})", width=5)])
     assert two == "    a\n  1.5 (2)"
@@ -114,3 +115,15 @@ def test_any_policy_table_shows_counts_percentages_and_a_blank_deadlock_cell():
     assert lines[0].startswith("| env | policy | shield | episodes | violating episodes |")
     assert lines[2] == "| acc | max | on | 1 | 1 | 7 | 1 | 0.5 | 2.5% | 0.25 | 0.00 |  |"
     assert lines[3].endswith("| 0.25 | 0.00 | 1 |")
+
+
+def test_distinct_episodes_counts_repeated_episodes_once():
+    """Three seeds of one deterministic episode and one different episode: 4 episodes, 2 distinct; a
+    change in any fingerprint field (here the return's last bit) makes an episode distinct."""
+    one = _ep(False, 0.25, 0.0, 0.1, 2, True, 29.2, 1e-5)
+    other = _ep(False, 0.25, 0.0, 0.1, 2, True, 31.0, 1e-5)
+    s = summarise([one, dict(one), dict(one), other])
+    assert s["episodes"] == 4 and s["distinct_episodes"] == 2
+    nudged = {**one, "r": float(np.nextafter(29.2, 30.0))}
+    assert summarise([one, nudged])["distinct_episodes"] == 2
+    assert summarise([one, {**one, "mean_solve_time_s": 2e-5}])["distinct_episodes"] == 1  # timing only
