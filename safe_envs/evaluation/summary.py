@@ -214,6 +214,7 @@ ANY_POLICY_COLUMNS: tuple[Column, ...] = (
     Column("policy", "policy"),
     Column("shield", "shield"),
     Column("episodes", "episodes"),
+    Column("distinct_episodes", "distinct"),
     Column("violating_episodes", "violating episodes"),
     Column("violation_steps", "violation steps"),
     Column("collision_episodes", "collisions"),
@@ -224,5 +225,6 @@ ANY_POLICY_COLUMNS: tuple[Column, ...] = (
     Column("deadlock_episodes", "deadlocks", missing=""),
 )
 """The Markdown table of the any-policy evaluation (``scripts/reproduce_any_policy.py``): a
-:func:`summarise` row plus env/policy/shield; ``collisions`` and ``deadlocks`` count episodes, the
-deadlock cell is blank where the env reports no ``info["deadlock"]``."""
+:func:`summarise` row plus env/policy/shield; ``distinct`` counts the different episodes among them
+(one for a fixed scene under a deterministic policy), ``collisions`` and ``deadlocks`` count
+episodes, the deadlock cell is blank where the env reports no ``info["deadlock"]``."""

@@ -24,7 +24,9 @@ def _without_timings(rows):
 def test_script_writes_its_files_and_parallel_equals_serial(tmp_path, capsys):
     summary = ap.main([*ARGV, "--out", str(tmp_path / "serial"), "--no-progress"])
     out = capsys.readouterr().out
-    assert "estimated" in out and "| env | policy | shield | episodes | violating episodes |" in out
+    assert (
+        "estimated" in out and "| env | policy | shield | episodes | distinct | violating episodes |" in out
+    )
     assert [(r["env"], r["policy"]) for r in summary] == [
         (env, policy)
         for env in ("acc-constant", "suspension-bump")
