@@ -528,8 +528,9 @@ def main(argv: list[str] | None = None) -> dict:
             print(
                 f"  {m:10s} "
                 + "  ".join(
-                    f"{p}: {v['violating_episodes']}/{v['episodes']} viol, interv {v['mean_intervention']:.4g}"
-                    f", excess {v['mean_excess_intervention']:.3g}"
+                    f"{p}: {v['violating_episodes']}/{v['episodes']} viol, min h {v['min_h']:.3g}, interv "
+                    f"{v['mean_intervention']:.4g}, excess {v['mean_excess_intervention']:.3g}, "
+                    f"{1e3 * v['mean_solve_time_s']:.2f} ms"
                     for p, v in by_policy.items()
                 ),
                 flush=True,

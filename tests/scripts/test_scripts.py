@@ -239,3 +239,29 @@ def test_reproduce_learning_acc_baselines_carry_the_envs_sampled_data_margin():
             assert not any(same(v, mass, friction, 0.0) for v in vertices), (mass, friction)
     _, b0 = rows(1.3, 3.0, 0.0)
     np.testing.assert_allclose(setting.oracle(env).constraints(x, p).b, b0 - mu, rtol=0, atol=1e-9)
+
+
+def test_reproduce_learning_the_documented_mvgp_command_produces_both_rows(tmp_path, capsys):
+    """The command quoted in docs/learning_switching.md for the MVGP table names both methods, and the
+    script run with it (budgets cut to one episode) prints and writes an ``mvgp_margin`` row."""
+    import shlex
+
+    from safe_envs.evaluation.config import parse_config
+    from scripts import reproduce_learning as rl
+
+    text = (Path(__file__).parents[2] / "docs" / "learning_switching.md").read_text()
+    lines = [ln.strip() for ln in text.splitlines() if "scripts.reproduce_learning" in ln and "mvgp" in ln]
+    assert len(lines) == 1, lines
+    argv = shlex.split(lines[0])[3:]  # after "python -m scripts.reproduce_learning"
+    args = parse_config(rl.Args, argv)
+    assert args.methods.split(",") == ["mvgp", "mvgp_margin"] and args.settings == "acc"
+    short = ["--episodes", "1", "--data-episodes", "1", "--duration-s", "4", "--policies", "max"]
+    summary = rl.main([*argv, *short, "--out", str(tmp_path), "--no-figures"])
+    rows = summary["ACC-v1"]
+    assert set(rows) == {"mvgp", "mvgp_margin"}
+    for row in rows.values():
+        assert row["by_policy"]["max"]["episodes"] == 1 and row["mean_excess_intervention"] >= 0.0
+    out = capsys.readouterr().out
+    assert "mvgp_margin max: " in out and "min h " in out and " ms" in out
+    saved = json.loads((tmp_path / "summary.json").read_text())
+    assert set(saved["ACC-v1"]) == {"mvgp", "mvgp_margin"}
