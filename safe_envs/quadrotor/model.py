@@ -50,7 +50,11 @@ bound ``|v_i| ≤ v_max``, ``h ≤ h_max``): about 40 at ``v_max = 1.5`` m/s, ``
 where the QP is active* is far smaller (the held input is the one that zeroes ``ψ``): with
 ``μ = 0`` the adversary reaches ``h ≈ −0.013``, i.e. ``ε ≈ 0.04``; ``μ = 0.1`` (2.5×) is chosen on
 seeds ≥ 100000 (``min h = 0.020`` over 20 adversary episodes) and costs the nominal policy nothing
-(goal rate 1.00 on 30 seeds, before and after). It is therefore a measured margin, not a bound.
+measurable: goal rate 0.95 with ``μ = 0.1`` and 0.95 with ``μ = 0`` on seeds 20000–20099 (100 distinct
+random start/goal pairs, not used for the choice; ``safe-envs-evaluate --envs
+safe_envs/QuadrotorVIO-v1 --env-kwargs '{"ideal": true, "sampled_data_margin": 0.1}' --policies
+nominal --shield on --seeds 100 --seed0 20000``, then ``0.0``). It is therefore a measured margin, not
+a bound.
 """
 
 
