@@ -23,6 +23,8 @@ ISO 8608 road) — it
    against the true residual along a trajectory; the true residual uses the plant's parameters and
    serves only this figure).
 
+On ACC the oracle and the robust vertex models carry the env's sampled-data margin, as the env's own
+model (wrapped by the nominal and learned shields) does, so every method defends the same margin.
 Nothing is tuned on the evaluation seeds. Methods are a table name → factory; the block marked
 "other learned models" is where further methods (matrix-variate GP, switching multi-output GP) go.
 """
