@@ -14,8 +14,9 @@ and distance to the safe set over time for one violating trial) to ``--out``.
 **Seeds.** The mitigation settings below (``beta``, ``gate_blend_tau_s``) were tuned on the random
 seeds :data:`TUNING_SEEDS` (1000–1199) and checked once on :data:`HELD_OUT_SEEDS` (5000–5199); the
 default report seeds 20000… are disjoint from both. ``--seed-offset 1000`` re-flies the tuning seeds
-(the table then says so: ``seeds`` column ``tuning``); ``--held-out N`` adds the held-out check, the
-combined mitigations (``all``) in the field on seeds 5000… (``N`` flights), reported apart.
+(the table then says so: its ``rand seeds`` column reads ``(tuning)``); ``--held-out N`` adds the
+held-out check, the combined mitigations (``all``) in the field on seeds 5000… (``N`` flights),
+reported apart.
 
 Usage::
 
