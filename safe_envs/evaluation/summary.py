@@ -77,7 +77,7 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     keys = ("r", "l", "min_h", "violation_steps", "relaxed_steps", "mean_correction")
     out: dict[str, Any] = {
         "episodes": len(rows),
-        "distinct_episodes": len({tuple(float(r[k]) for k in keys) for r in rows}),
+        "distinct_episodes": len({tuple(float(r[k]).hex() for k in keys) for r in rows}),  # NaN == NaN
         "violating_episodes": total("violated"),
         "violation_steps": total("violation_steps"),
         "collision_episodes": total("collision"),

@@ -127,3 +127,5 @@ def test_distinct_episodes_counts_repeated_episodes_once():
     nudged = {**one, "r": float(np.nextafter(29.2, 30.0))}
     assert summarise([one, nudged])["distinct_episodes"] == 2
     assert summarise([one, {**one, "mean_solve_time_s": 2e-5}])["distinct_episodes"] == 1  # timing only
+    blank = {**one, "mean_correction": float("nan")}  # e.g. a statistic an unshielded run leaves undefined
+    assert summarise([blank, {**blank, "mean_correction": float("nan")}])["distinct_episodes"] == 1
