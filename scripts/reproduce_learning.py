@@ -23,6 +23,8 @@ ISO 8608 road) — it
    against the true residual along a trajectory; the true residual uses the plant's parameters and
    serves only this figure).
 
+On ACC the oracle and the robust vertex models carry the env's sampled-data margin, as the env's own
+model (wrapped by the nominal and learned shields) does, so every method defends the same margin.
 Nothing is tuned on the evaluation seeds. Methods are a table name → factory; the block marked
 "other learned models" is where further methods (matrix-variate GP, switching multi-output GP) go.
 """
@@ -88,11 +90,19 @@ class Setting:
 
 
 def _acc_model(env: gym.Env, mass: float = 1.0, friction: float = 1.0) -> SafetyModel:
+    """The ACC model with the mass and the resistance scaled, carrying the env's sampled-data margin.
+
+    The margin ``μ`` (m/s, ``env.sampled_data_mu``, :func:`safe_envs.acc.sampled_data_margin`) is the
+    one of the env's own shield model, so the oracle and the robust vertex models differ from the
+    nominal, GP and MVGP shields (which wrap that model) in the dynamics only, not in the margin.
+    """
     e = env.unwrapped
     P = e.params
     p = ACCParams(mass=P.mass * mass, f0=P.f0 * friction, f1=P.f1 * friction, f2=P.f2 * friction)
     sm = e.safety_model
-    return acc_safety_model(p, sm.barrier_names, 5.0, (1.0, 1.0), e.action_scale)
+    return acc_safety_model(
+        p, sm.barrier_names, 5.0, (1.0, 1.0), e.action_scale, margin=float(e.sampled_data_mu)
+    )
 
 
 def _susp_model(env: gym.Env, mass: float = 1.0) -> SafetyModel:
@@ -520,8 +530,9 @@ def main(argv: list[str] | None = None) -> dict:
             print(
                 f"  {m:10s} "
                 + "  ".join(
-                    f"{p}: {v['violating_episodes']}/{v['episodes']} viol, interv {v['mean_intervention']:.4g}"
-                    f", excess {v['mean_excess_intervention']:.3g}"
+                    f"{p}: {v['violating_episodes']}/{v['episodes']} viol, min h {v['min_h']:.3g}, interv "
+                    f"{v['mean_intervention']:.4g}, excess {v['mean_excess_intervention']:.3g}, "
+                    f"{1e3 * v['mean_solve_time_s']:.2f} ms"
                     for p, v in by_policy.items()
                 ),
                 flush=True,

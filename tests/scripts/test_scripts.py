@@ -94,11 +94,44 @@ def test_evaluate_quadrotor_main(tmp_path, capsys):
     rows = q.main([*argv, "--configs", "no_shield", "plain_ecbf", "--duration-s", "1.0"])
     assert [r["config"] for r in rows] == ["no_shield", "plain_ecbf"] and rows[0]["n_16"] == 16
     out = capsys.readouterr().out
-    assert "## field" in out and "| config | viol 16 |" in out and "F1 reproduction" in out
+    assert (
+        "## field" in out and "| config | rand seeds | n rand | viol 16 |" in out and "F1 reproduction" in out
+    )
     for name in ("results.csv", "episodes.csv", "results.json", "f1.json", "fig4_7_violating_trial.png"):
         assert (tmp_path / name).stat().st_size > 0, name
     with pytest.raises(SystemExit):
         q.main(["--workers", "0"])
+
+
+def test_evaluate_quadrotor_default_seeds_are_disjoint_from_tuning_and_held_out_seeds():
+    from scripts import evaluate_quadrotor as q
+
+    args = q.Args()
+    report = range(args.seed_offset, args.seed_offset + args.random)
+    assert not set(report) & set(q.TUNING_SEEDS) and not set(report) & set(q.HELD_OUT_SEEDS)
+    assert not set(q.TUNING_SEEDS) & set(q.HELD_OUT_SEEDS)
+    assert q.seed_label(list(report)) == "report"
+    assert q.seed_label([1199, 30_000]) == "tuning" and q.seed_label([5000]) == "held-out"
+    assert q.job_seed(q.Job("field", "all", "held_out", 3, 1.0, False)) == 5003
+    assert q.job_seed(q.Job("field", "all", "random", 3, 1.0, False)) == args.seed_offset + 3
+    with pytest.raises(ValueError, match="--held-out"):
+        q.Args(held_out=len(q.HELD_OUT_SEEDS) + 1)
+
+
+def test_evaluate_quadrotor_held_out_check_and_seed_labels(tmp_path, capsys):
+    from scripts import evaluate_quadrotor as q
+
+    argv = ["--out", str(tmp_path), "--random", "1", "--workers", "1", "--conditions", "ideal"]
+    rows = q.main([*argv, "--configs", "plain_ecbf", "--duration-s", "0.2", "--seed-offset", "1000"])
+    rows += q.main([*argv, "--configs", "plain_ecbf", "--duration-s", "0.2", "--held-out", "2"])
+    assert len(rows) == 3 and rows[0]["seeds_rand"] == "1000–1000 (tuning)" and "n_held" not in rows[0]
+    ideal = [r for r in rows[1:] if r["condition"] == "ideal"]
+    assert len(ideal) == 1 and ideal[0]["seeds_rand"] == "20000–20000 (report)"
+    held = [r for r in rows if "n_held" in r]
+    assert len(held) == 1 and (held[0]["condition"], held[0]["config"]) == ("field", "all")
+    assert held[0]["n_held"] == 2 and held[0]["seeds_held"] == "5000–5001 (held-out)"
+    out = capsys.readouterr().out
+    assert "## held-out check" in out and "| rand seeds | n rand |" in out
 
 
 def test_reproduce_tractor_trailer_main(tmp_path, capsys):
@@ -179,3 +212,70 @@ def test_tune_shield_names_the_tune_extra_when_tune_is_missing(monkeypatch, miss
     message = r"scripts\.tune_shield needs Ray Tune .*pip install -e '\.\[tune\]'"
     with pytest.raises(ImportError, match=message):
         tune_shield.sweep(tune_shield.TuneConfig())
+
+
+def test_reproduce_learning_acc_baselines_carry_the_envs_sampled_data_margin():
+    """The oracle and every robust vertex model defend the same sampled-data margin μ as the env's own
+    shield model (which the nominal, GP and MVGP shields wrap): with ``∂h/∂z = 1`` for headway and
+    braking, μ lowers each row's ``b`` by exactly μ against the same dynamics without it."""
+    import gymnasium as gym
+    import numpy as np
+
+    from safe_envs.acc.model import acc_safety_model
+    from safe_envs.acc.params import ACCParams
+    from scripts import reproduce_learning as rl
+
+    setting = rl.SETTINGS["acc"]
+    env = gym.make(setting.env_id, **setting.env_kwargs)
+    base = env.unwrapped
+    mu, P = base.sampled_data_mu, base.params
+    assert mu > 0.05  # 0.082 m/s at the defaults (safe_envs.acc.ACCEnv)
+    x, p = np.array([0.0, 22.0, 60.0]), np.array([14.0])
+
+    def rows(mass: float, friction: float, margin: float) -> tuple[np.ndarray, np.ndarray]:
+        q = ACCParams(mass=P.mass * mass, f0=P.f0 * friction, f1=P.f1 * friction, f2=P.f2 * friction)
+        c = acc_safety_model(q, ("headway", "braking"), 5.0, (1.0, 1.0), base.action_scale, margin=margin)
+        out = c.constraints(x, p)
+        return out.A, out.b
+
+    def same(model: object, mass: float, friction: float, margin: float) -> bool:
+        c = model.constraints(x, p)  # type: ignore[attr-defined]
+        A, b = rows(mass, friction, margin)
+        return bool(np.allclose(c.A, A, rtol=0, atol=1e-12) and np.allclose(c.b, b, rtol=0, atol=1e-9))
+
+    assert same(base.safety_model, 1.0, 1.0, mu)  # the env's shield model: the nominal dynamics and μ
+    assert same(setting.oracle(env), 1.3, 3.0, mu) and not same(setting.oracle(env), 1.3, 3.0, 0.0)
+    vertices = setting.vertices(env)
+    assert len(vertices) == 4
+    for mass in (1.0, 1.5):
+        for friction in (1.0, 4.0):
+            assert sum(same(v, mass, friction, mu) for v in vertices) == 1, (mass, friction)
+            assert not any(same(v, mass, friction, 0.0) for v in vertices), (mass, friction)
+    _, b0 = rows(1.3, 3.0, 0.0)
+    np.testing.assert_allclose(setting.oracle(env).constraints(x, p).b, b0 - mu, rtol=0, atol=1e-9)
+
+
+def test_reproduce_learning_the_documented_mvgp_command_produces_both_rows(tmp_path, capsys):
+    """The command quoted in docs/learning_switching.md for the MVGP table names both methods, and the
+    script run with it (budgets cut to one episode) prints and writes an ``mvgp_margin`` row."""
+    import shlex
+
+    from safe_envs.evaluation.config import parse_config
+    from scripts import reproduce_learning as rl
+
+    text = (Path(__file__).parents[2] / "docs" / "learning_switching.md").read_text()
+    lines = [ln.strip() for ln in text.splitlines() if "scripts.reproduce_learning" in ln and "mvgp" in ln]
+    assert len(lines) == 1, lines
+    argv = shlex.split(lines[0])[3:]  # after "python -m scripts.reproduce_learning"
+    args = parse_config(rl.Args, argv)
+    assert args.methods.split(",") == ["mvgp", "mvgp_margin"] and args.settings == "acc"
+    short = ["--episodes", "1", "--data-episodes", "1", "--duration-s", "4", "--policies", "max"]
+    summary = rl.main([*argv, *short, "--out", str(tmp_path), "--no-figures"])
+    rows = summary["ACC-v1"]
+    assert set(rows) == {"mvgp", "mvgp_margin"}
+    for row in rows.values():
+        assert row["by_policy"]["max"]["episodes"] == 1 and row["mean_excess_intervention"] >= 0.0
+    out = capsys.readouterr().out
+    assert "mvgp_margin max: " in out and "min h " in out and " ms" in out
+    saved = json.loads((tmp_path / "summary.json").read_text())
+    assert set(saved["ACC-v1"]) == {"mvgp", "mvgp_margin"}
