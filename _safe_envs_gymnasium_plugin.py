@@ -38,6 +38,8 @@ _DISABLE = "SAFE_ENVS_NO_GYMNASIUM_HOOK"
 
 
 def _register() -> None:
+    if "safe_envs" in sys.modules:  # the package is being imported (it imports gymnasium): it registers
+        return
     try:
         from safe_envs.registration import register_envs
 

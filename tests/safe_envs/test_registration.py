@@ -106,6 +106,21 @@ def test_registering_again_changes_nothing(tmp_path):
     assert int(out.stdout) == len(safe_envs.ENV_IDS) + len(safe_envs.SHIELDED_IDS)
 
 
+@pytest.mark.parametrize(
+    "first", ["import safe_envs", "import safe_envs.evaluation.cli", "import shields", "import gymnasium"]
+)
+def test_every_import_order_registers_silently(tmp_path, first):
+    """Whichever module a program imports first (``safe_envs`` imports gymnasium itself, ``shields``
+    does too), the ids end up registered and nothing warns."""
+    out = _run(
+        f"{first}; import gymnasium as gym; print(gym.spec('safe_envs/ACCShielded-v1').id)",
+        tmp_path,
+        PYTHONWARNINGS="error",
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "safe_envs/ACCShielded-v1" and out.stderr == ""
+
+
 def test_import_safe_envs_loads_no_env_or_shield(tmp_path):
     out = _run(
         "import safe_envs, sys; print([m for m in ('shields', 'safe_envs.acc') if m in sys.modules])",
