@@ -1,17 +1,17 @@
 """Registers the ``safe_envs/...`` ids right after ``import gymnasium``, so they resolve with no import.
 
 Gymnasium 0.26–0.29 call every ``gymnasium.envs`` entry point when ``gymnasium`` is imported (its plugin
-loader); safe-envs declares one (``pyproject.toml``). Gymnasium 1.0 removed that loader, so an id such as
-``safe_envs/ACCShielded-v1`` passed to a tool that only takes an id (CleanRL's ``--env-id``, rl-zoo3's
+loader); safe-envs declares one, :func:`register_envs` here (``pyproject.toml``). Gymnasium 1.0 removed
+that loader, so an id such as ``safe_envs/ACCShielded-v1`` passed to a tool that only takes an id (CleanRL's ``--env-id``, rl-zoo3's
 ``--env``) would fail with ``NamespaceNotFound`` unless the program imported ``safe_envs`` first.
 
 This module closes that gap for every Gymnasium version. The installed ``safe_envs_gymnasium_plugin.pth``
 (one line, ``import _safe_envs_gymnasium_plugin``, written by ``setup.py`` into site-packages) imports it at
-interpreter start. It imports nothing heavy itself: it appends one finder to :data:`sys.meta_path`, which
+interpreter start. It imports nothing heavy itself: it puts one finder first in :data:`sys.meta_path`, which
 answers only for the top-level name ``gymnasium``, lets the normal finders locate it, and wraps the loader
 so that once ``gymnasium`` has executed, :func:`safe_envs.registration.register_envs` runs (it imports only
 ``gymnasium.envs.registration``; the envs and shields load when an id is made). The finder removes itself
-at that first import, so a program that never imports ``gymnasium`` pays one dictionary look-up per import
+at that first import, so a program that never imports ``gymnasium`` pays one string comparison per import
 and nothing else.
 
 A failure to register never breaks ``import gymnasium``: it warns, and ``import safe_envs`` still
@@ -32,18 +32,24 @@ if TYPE_CHECKING:  # nothing but os and sys at start-up: both are loaded before 
     from importlib.machinery import ModuleSpec
     from typing import Any
 
-__all__ = ["install"]
+__all__ = ["install", "register_envs"]
 
 _DISABLE = "SAFE_ENVS_NO_GYMNASIUM_HOOK"
 
 
-def _register() -> None:
-    if "safe_envs" in sys.modules:  # the package is being imported (it imports gymnasium): it registers
+def register_envs() -> None:
+    """Register the ids unless ``safe_envs`` is imported or being imported (its ``__init__`` registers
+    them; it imports gymnasium, so this runs in the middle of that import); never raises.
+
+    The target of the ``gymnasium.envs`` entry point (Gymnasium 0.29's plugin loader, which lets an
+    exception from a plugin break ``import gymnasium``) and of the 1.x hook below.
+    """
+    if "safe_envs" in sys.modules:
         return
     try:
-        from safe_envs.registration import register_envs
+        from safe_envs.registration import register_envs as register_ids
 
-        register_envs()
+        register_ids()
     except Exception as exc:  # never let the hook break ``import gymnasium``
         import warnings
 
@@ -70,7 +76,7 @@ class _RegisteringLoader:
         module.__loader__ = self._loader
         if module.__spec__ is not None:
             module.__spec__.loader = self._loader
-        _register()
+        register_envs()
 
     def __getattr__(self, name: str) -> Any:  # get_resource_reader, is_package, get_code, …
         return getattr(self._loader, name)
@@ -104,7 +110,7 @@ def install() -> None:
     if os.environ.get(_DISABLE, "") not in ("", "0"):
         return
     if "gymnasium" in sys.modules:
-        _register()
+        register_envs()
         return
     if not any(isinstance(f, _GymnasiumFinder) for f in sys.meta_path):
         sys.meta_path.insert(0, _GymnasiumFinder())

@@ -6,7 +6,7 @@ in a fresh interpreter without ``import safe_envs``:
 
 * ``import safe_envs`` (the package registers on import);
 * on Gymnasium 0.26–0.29, Gymnasium's plugin loader, which calls every ``gymnasium.envs`` entry point on
-  ``import gymnasium`` (``pyproject.toml``: ``safe_envs = "safe_envs.registration:register_envs"``);
+  ``import gymnasium`` (``pyproject.toml``: ``safe_envs = "_safe_envs_gymnasium_plugin:register_envs"``);
 * on Gymnasium 1.x, which removed that loader, the start-up hook ``_safe_envs_gymnasium_plugin`` (one line
   in ``safe_envs_gymnasium_plugin.pth`` in site-packages) that calls it right after ``gymnasium`` is
   imported.

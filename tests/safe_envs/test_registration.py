@@ -58,7 +58,7 @@ def test_start_up_imports_nothing_heavy(tmp_path):
 
 def test_the_hook_and_the_entry_point_are_installed():
     eps = metadata.entry_points(group="gymnasium.envs")
-    assert [ep.value for ep in eps if ep.name == "safe_envs"] == ["safe_envs.registration:register_envs"]
+    assert [ep.value for ep in eps if ep.name == "safe_envs"] == ["_safe_envs_gymnasium_plugin:register_envs"]
     dirs = [*site.getsitepackages(), site.getusersitepackages()]
     assert any(Path(d, PTH).is_file() for d in dirs), f"{PTH} is in none of {dirs}: reinstall the package"
 
