@@ -41,7 +41,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from safe_envs.core.validation import ActionCheck, check_bool, check_positive
+from safe_envs.core.validation import ActionCheck, check_bool, check_options, check_positive
 from shields import SafetyModel
 
 __all__ = ["RENDER_MODES", "VIOLATION_TOL", "SafeEnv", "is_violation", "true_barriers"]
@@ -109,6 +109,7 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
     dt: float
     max_steps: int
     _t: int = 0
+    _step_index: int = 0
     _violated: bool = False
     _episode_over: bool = True
     _closed: bool = False
@@ -118,6 +119,13 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
     strict_actions: bool = False
     """``True``: a finite action outside the action space raises ``ValueError``; ``False``: it is clipped to
     the box and ``info["action_clipped"]`` is ``True`` for that step."""
+
+    @property
+    def step_index(self) -> int:
+        """How many times the state was changed by :meth:`reset` or :meth:`step` since construction
+        (read-only; never decreases). A shield records it with each info it forwards and refuses to
+        filter when it has moved since (the env was stepped behind it; :mod:`shields.stale`)."""
+        return self._step_index
 
     # ------------------------------------------------------------------ set-up helpers
     def _set_time_limit(self, duration_s: float, dt: float) -> None:
@@ -243,11 +251,13 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        options = check_options(type(self).__name__, options)
         super().reset(seed=seed)
+        self._step_index += 1
         self._closed = False
         self._t = 0
         self._violated = False
-        self._reset_state(dict(options) if options else {})
+        self._reset_state(options)
         estimate = self._estimate()
         h = self._barriers()
         violation = is_violation(h)
@@ -267,6 +277,7 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
                 f"{type(self).__name__}: call reset() before step() (at the start and after an episode ends)"
             )
         a, clipped = self._check_action(action)
+        self._step_index += 1
         self._apply_action(a)
         self._t += 1
         estimate = self._estimate()

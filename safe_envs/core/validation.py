@@ -18,6 +18,7 @@ __all__ = [
     "check_choice",
     "check_finite",
     "check_nonnegative",
+    "check_options",
     "check_positive",
     "check_positive_int",
     "clip_action",
@@ -176,6 +177,18 @@ def check_nonnegative(name: str, value: Any) -> float:
     if v < 0.0:
         raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
     return v
+
+
+def check_options(owner: str, options: Any) -> dict[str, Any]:
+    """``reset``'s ``options`` as a new dict: ``None`` gives ``{}``; anything but a ``dict`` (a string, a
+    number, a list — even an empty one) raises ``TypeError`` naming ``owner``, the value and its type."""
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise TypeError(
+            f"{owner}.reset: options must be a dict or None, got {options!r} ({type(options).__name__})"
+        )
+    return dict(options)
 
 
 def check_bool(name: str, value: Any) -> bool:

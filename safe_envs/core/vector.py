@@ -53,7 +53,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector.utils import batch_space
 
 from safe_envs.core.env import VIOLATION_TOL, SafeEnv, render_fps, time_limit, true_barriers
-from safe_envs.core.validation import action_tolerance, check_bool, check_positive_int
+from safe_envs.core.validation import action_tolerance, check_bool, check_options, check_positive_int
 from shields import SafetyModel
 
 __all__ = ["BatchedSafeEnv", "batched_barriers"]
@@ -167,11 +167,20 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         self.render_mode = None
         self.np_randoms: list[np.random.Generator | None] = [None] * self.num_envs
         self._t = np.zeros(self.num_envs, dtype=np.int64)
+        self._step_index = np.zeros(self.num_envs, dtype=np.int64)
         self._violated = np.zeros(self.num_envs, dtype=bool)
         self._started = np.zeros(self.num_envs, dtype=bool)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._obs = np.zeros((self.num_envs, *observation_space.shape), dtype=np.float32)
         self._closed = False
+
+    @property
+    def step_index(self) -> np.ndarray:
+        """Per sub-env, how many times its state was changed by a reset (autoresets included) or a step
+        since construction, ``(N,)`` int64 (a copy; never decreases): what the single env's
+        :attr:`~safe_envs.core.env.SafeEnv.step_index` counts, sub-env by sub-env. A vector shield
+        refuses to filter the sub-envs whose counter moved behind it (:mod:`shields.stale`)."""
+        return self._step_index.copy()
 
     def rng(self, i: int) -> np.random.Generator:
         """Sub-env ``i``'s generator (its ``np_random``), seeded from entropy if it never was."""
@@ -292,6 +301,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         return obs, info, violation
 
     def _begin(self, idx: np.ndarray, options: dict[str, Any]) -> tuple[np.ndarray, Info]:
+        self._step_index[idx] += 1
         self._t[idx] = 0
         self._violated[idx] = False
         self._reset_state(idx, dict(options))
@@ -324,7 +334,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        options = dict(options or {})
+        options = check_options(type(self).__name__, options)
         mask = options.pop("reset_mask", None)
         if mask is None:
             mask = np.ones(self.num_envs, dtype=bool)
@@ -369,6 +379,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             self._obs[restart] = obs_r
             parts.append((restart, info_r))
         if len(live):
+            self._step_index[live] += 1
             self._apply_action(live, a[live])
             self._t[live] += 1
             obs_l, info_l, _ = self._observe(live, clipped[live])
