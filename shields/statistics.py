@@ -5,7 +5,8 @@
 contract every env puts in ``info`` (``h``, ``cost``, ``violation``, ``penetration``, ``collision``,
 ``success``; docs/design.md) and the shield's ``shield_*`` keys. The aggregates of an episode (:data:`STATS_FIELDS`):
 
-* ``r``, ``l``, ``t``: return, length (steps), wall time (s);
+* ``r``, ``l``, ``t``: return, length (steps), wall time (s; 0.0 with ``record_time=False``, which makes
+  the aggregates deterministic);
 * ``cost``: sum of ``info["cost"]``; ``violation_steps``: steps with ``info["cost"] > 0``,
   ``info["violation"]`` or a non-finite barrier value in ``info["h"]`` (an unknown barrier value is
   a violation); ``violated``: any such step;
@@ -140,10 +141,14 @@ class SafetyStatistics:
     scalars (``n = 1``) or arrays with a leading ``(n,)`` axis (vector envs); ``mask=None`` means all.
     """
 
-    def __init__(self, n: int) -> None:
+    def __init__(self, n: int, *, record_time: bool = True) -> None:
         if not isinstance(n, int | np.integer) or n < 1:
             raise ValueError(f"n must be a positive integer, got {n!r}")
+        if not isinstance(record_time, bool | np.bool_):
+            raise TypeError(f"record_time must be True or False, got {record_time!r}")
         self.n = int(n)
+        #: ``False``: ``t`` is 0.0 (no wall time in the aggregates, so equal seeds give equal summaries)
+        self.record_time = bool(record_time)
         self.sums = np.zeros((13, self.n))
         self.maxima = np.repeat(_MAX_START[:, None], self.n, axis=1)
         self.t0 = np.full(self.n, time.perf_counter())
@@ -215,7 +220,7 @@ class SafetyStatistics:
         return {
             "r": s[_R].copy(),
             "l": s[_L].astype(int),
-            "t": time.perf_counter() - self.t0,
+            "t": time.perf_counter() - self.t0 if self.record_time else np.zeros(self.n),
             "cost": s[_COST].copy(),
             "violation_steps": s[_VIOL].astype(int),
             "violated": s[_VIOL] > 0,

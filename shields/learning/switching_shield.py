@@ -35,6 +35,7 @@ from shields.backends import Status
 from shields.learning.cone import ConeConstraint, ConicFilter, solve_cone_filter
 from shields.learning.dataset import ResidualDataset, ResidualPredictor
 from shields.safety_model import SafetyModel
+from shields.stale import StepCounter
 
 __all__ = ["SwitchingGPShield"]
 
@@ -142,6 +143,8 @@ class SwitchingGPShield(gym.Wrapper):
         self._alpha = np.array(gains)
         self.record = bool(record)
         self._info: dict | None = None
+        #: the stale-state guard (:mod:`shields.stale`): raises if the env stepped without the shield
+        self.step_counter = StepCounter(env)
         self._rows: list[tuple] = []
         self._episode = -1
 
@@ -268,6 +271,7 @@ class SwitchingGPShield(gym.Wrapper):
     # ----------------------------------------------------------------- gym API
     def reset(self, **kwargs: Any) -> tuple[Any, dict]:
         obs, info = self.env.reset(**kwargs)
+        self.step_counter.seen()
         self._info = info
         self._episode += 1
         return obs, info
@@ -278,9 +282,11 @@ class SwitchingGPShield(gym.Wrapper):
         u_req = np.asarray(action, dtype=float).reshape(-1)
         if u_req.shape != (self.safety_model.input_dim,) or not np.isfinite(u_req).all():
             raise ValueError(f"action must be {self.safety_model.input_dim} finite numbers, got {action!r}")
+        self.step_counter.check(type(self.env.unwrapped).__name__)
         x, p = self._state(self._info)
         u, sinfo = self.filter_action(u_req, x, p)
         obs, reward, terminated, truncated, info = self.env.step(u.astype(self.action_space.dtype))
+        self.step_counter.seen()
         info = dict(info)
         info.update(sinfo)
         if self.record and not sinfo["shield_status"] == Status.SOLVER_ERROR:

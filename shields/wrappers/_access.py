@@ -110,3 +110,19 @@ class ShieldAccess(gym.utils.RecordConstructorArgs):
     def record_time(self) -> bool:
         """Whether ``shield_solve_time_s`` holds the wall time (else 0.0)."""
         return self.core.record_time
+
+
+def shield_record_time(env: Any, record_time: bool | None) -> bool:
+    """The statistics wrappers' ``record_time``: the value given, else (``None``) that of the first
+    shield below ``env`` (its public ``record_time``), else ``True``. A shield built with
+    ``record_time=False`` then gives wall-time-free, deterministic episode statistics too."""
+    if record_time is not None:
+        if not isinstance(record_time, bool | np.bool_):
+            raise TypeError(f"record_time must be True, False or None, got {record_time!r}")
+        return bool(record_time)
+    layer: Any = env
+    while layer is not None:
+        if isinstance(layer, ShieldAccess):
+            return layer.record_time
+        layer = getattr(layer, "env", None)
+    return True

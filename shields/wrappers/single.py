@@ -16,8 +16,9 @@ import numpy as np
 from shields.core import InvalidStateError, check_kwargs, get_safety_model
 from shields.overlay import draw_shield_overlay
 from shields.safety_model import SafetyModel
+from shields.stale import StepCounter
 from shields.statistics import DEFAULT_STATS_KEY, SafetyStatistics, check_stats_key, claim_stats_key
-from shields.wrappers._access import ShieldAccess, check_action_path, env_name
+from shields.wrappers._access import ShieldAccess, check_action_path, env_name, shield_record_time
 
 __all__ = ["CBFShield", "RecordSafetyStatistics"]
 
@@ -130,6 +131,8 @@ class CBFShield(gym.ActionWrapper, ShieldAccess):
             record_time=record_time,
         )
         self._info: dict | None = None
+        #: the stale-state guard (:mod:`shields.stale`): off when the env has no ``step_index``
+        self.step_counter = StepCounter(env)
 
     @property
     def last_info(self) -> dict | None:
@@ -146,6 +149,7 @@ class CBFShield(gym.ActionWrapper, ShieldAccess):
         (:class:`~shields.core.InvalidStateError` for missing, non-finite or wrongly shaped values)."""
         if self._info is None:
             raise gym.error.ResetNeeded(f"call reset() before step() on a {type(self).__name__}")
+        self.step_counter.check(self.core.source)
         return self.core.read_state(self._info)
 
     def constraint_rows(
@@ -197,11 +201,13 @@ class CBFShield(gym.ActionWrapper, ShieldAccess):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
         self._info = info
+        self.step_counter.seen()
         return obs, info
 
     def step(self, action: Any):
         u, sinfo = self.filter_action(action)
         obs, reward, terminated, truncated, info = self.env.step(u)
+        self.step_counter.seen()
         info = {**info, **sinfo}
         if self.core.intervention_penalty:
             reward = self.core.penalised(reward, sinfo["shield_intervention"])
@@ -221,14 +227,25 @@ class RecordSafetyStatistics(gym.Wrapper, gym.utils.RecordConstructorArgs):
     Args:
         env: the (usually shielded) environment.
         stats_key: the info key of the aggregates.
+        record_time: put the episode's wall time in ``t``; ``False`` writes 0.0 (deterministic
+            aggregates); ``None`` (default): as the shield below (its ``record_time``), ``True`` without one.
     """
 
-    def __init__(self, env: gym.Env, *, stats_key: str = DEFAULT_STATS_KEY, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        env: gym.Env,
+        *,
+        stats_key: str = DEFAULT_STATS_KEY,
+        record_time: bool | None = None,
+        **kwargs: Any,
+    ) -> None:
         check_kwargs(type(self).__name__, kwargs)
         self.stats_key = check_stats_key(stats_key)
-        gym.utils.RecordConstructorArgs.__init__(self, stats_key=stats_key)
+        gym.utils.RecordConstructorArgs.__init__(
+            self, stats_key=stats_key, **({} if record_time is None else {"record_time": record_time})
+        )
         gym.Wrapper.__init__(self, env)
-        self.stats = SafetyStatistics(1)
+        self.stats = SafetyStatistics(1, record_time=shield_record_time(env, record_time))
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)

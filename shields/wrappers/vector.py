@@ -10,16 +10,21 @@ import numpy as np
 from shields._compat import GYMNASIUM_1, VectorActionWrapper, VectorWrapper, stack_infos
 from shields.core import check_kwargs, get_safety_model
 from shields.safety_model import SafetyModel
+from shields.stale import VectorStepCounter
 from shields.statistics import DEFAULT_STATS_KEY, SafetyStatistics, check_stats_key, claim_stats_key
-from shields.wrappers._access import ShieldAccess, check_action_path, env_name
+from shields.wrappers._access import ShieldAccess, check_action_path, env_name, shield_record_time
 
 __all__ = ["VectorCBFShield", "VectorRecordSafetyStatistics", "add_sub_env_keys"]
 
 
 def _vector_safety_model(env: gym.vector.VectorEnv) -> SafetyModel:
+    base = env.unwrapped  # through vector wrappers: the vector env itself
+    own = getattr(base, "safety_model", None)
+    if isinstance(own, SafetyModel):  # a natively batched env holds its sub-envs' model
+        return own
     try:
-        if isinstance(env, gym.vector.SyncVectorEnv):
-            return get_safety_model(env.envs[0])
+        if isinstance(base, gym.vector.SyncVectorEnv):
+            return get_safety_model(base.envs[0])
         return cast(Any, env).get_attr("safety_model")[0]  # AsyncVectorEnv: pickled back from worker 0
     except Exception as exc:
         raise TypeError(
@@ -205,6 +210,9 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
             record_time=record_time,
         )
         self._infos: dict | None = None
+        #: the stale-state guard, per sub-env (:mod:`shields.stale`): off for an ``AsyncVectorEnv`` or
+        #: sub-envs without ``step_index``
+        self.step_counter = VectorStepCounter(env, self.num_envs)
         self._mode = _autoreset_mode(env)
         self._restarting = np.zeros(self.num_envs, dtype=bool)  # NEXT_STEP: reset by the next step
 
@@ -219,7 +227,12 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
         u_req = self.core.validate_actions(actions, self.num_envs)
         if self._infos is None:
             raise gym.error.ResetNeeded(f"call reset() before step() on a {type(self).__name__}")
+        stale = self.step_counter.stale()
+        if stale is not None and self.core.on_invalid_state == "raise":
+            raise self.step_counter.error(self.core.source, stale)
         X, P, bad = self.core.read_states(self._infos, self.num_envs)
+        if stale is not None:
+            bad = stale if bad is None else bad | stale
         if bad is None:
             return self.core.filter_actions(u_req, X, P)
         return self.core.filter_actions_masked(u_req, X, P, bad, self._infos)
@@ -230,6 +243,7 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
     def reset(self, *, seed=None, options=None):
         mask = reset_mask_of(options, self.num_envs)
         obs, infos = self.env.reset(seed=seed, options=options)
+        self.step_counter.seen()
         infos = stack_infos(infos)
         if mask is None or self._infos is None or mask.all():
             self._infos = infos
@@ -242,6 +256,7 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
     def step(self, actions: Any):
         u, sinfo = self.filter_actions(actions)
         obs, rewards, terminations, truncations, infos = self.env.step(u)
+        self.step_counter.seen()
         infos = stack_infos(infos)
         if self._mode is None:  # gymnasium 0.29: every sub-env stepped, the entries at the top level
             mask = np.ones(self.num_envs, dtype=bool)
@@ -288,17 +303,25 @@ class VectorRecordSafetyStatistics(VectorWrapper, gym.utils.RecordConstructorArg
     Args:
         env: the (usually shielded) vector env, ``autoreset_mode`` ``NEXT_STEP`` or ``SAME_STEP``.
         stats_key: the info key of the aggregates (default ``"safety"``; ``"episode"`` is Gymnasium's).
+        record_time: as in :class:`~shields.wrappers.RecordSafetyStatistics` (``None``: as the shield below).
     """
 
     supports_reset_mask = True
     """A partial reset restarts the statistics of the masked sub-envs only."""
 
     def __init__(
-        self, env: gym.vector.VectorEnv, *, stats_key: str = DEFAULT_STATS_KEY, **kwargs: Any
+        self,
+        env: gym.vector.VectorEnv,
+        *,
+        stats_key: str = DEFAULT_STATS_KEY,
+        record_time: bool | None = None,
+        **kwargs: Any,
     ) -> None:
         check_kwargs(type(self).__name__, kwargs)
         self.stats_key = check_stats_key(stats_key)
-        gym.utils.RecordConstructorArgs.__init__(self, stats_key=stats_key)
+        gym.utils.RecordConstructorArgs.__init__(
+            self, stats_key=stats_key, **({} if record_time is None else {"record_time": record_time})
+        )
         VectorWrapper.__init__(self, env)
         if not GYMNASIUM_1:
             raise TypeError(
@@ -312,7 +335,7 @@ class VectorRecordSafetyStatistics(VectorWrapper, gym.utils.RecordConstructorArg
                 f"got {mode}"
             )
         self._same_step = mode == gym.vector.AutoresetMode.SAME_STEP
-        self.stats = SafetyStatistics(self.num_envs)
+        self.stats = SafetyStatistics(self.num_envs, record_time=shield_record_time(env, record_time))
         self._prev_done = np.zeros(self.num_envs, dtype=bool)
 
     def reset(self, *, seed=None, options=None):
