@@ -82,6 +82,11 @@ class ControlAffineModel:
         hi = _as_float_tuple("u_high", self.u_high, self.input_dim)
         if any(a > b for a, b in zip(lo, hi, strict=True)):
             raise ValueError(f"u_low must be <= u_high elementwise, got u_low={lo}, u_high={hi}")
+        if any(a == math.inf for a in lo) or any(b == -math.inf for b in hi):
+            raise ValueError(
+                "u_low may be -inf but not +inf, and u_high +inf but not -inf (no finite input would lie in "
+                f"the box), got u_low={lo}, u_high={hi}"
+            )
         object.__setattr__(self, "u_low", lo)
         object.__setattr__(self, "u_high", hi)
         for attr, dim, prefix in (

@@ -32,6 +32,15 @@ __all__ = ["ACCEnv"]
 
 _MAX_START_DRAWS = 1000
 
+ACC_MAX_DT = 0.5
+"""The longest control period ACC accepts, s: the plant takes one RK4 step per period and the speed is
+clipped at 0 only at its end, and a period must stay short next to the 1.8 s time headway ``T_h`` the
+barriers defend (the benchmark's period is 0.02 s)."""
+
+ACC_MAX_NOISE_STD = 100.0
+"""The largest ``state_noise_std`` ACC accepts (m, m/s): beyond it the estimate carries no information
+on the headway (a few metres) the shield defends."""
+
 
 def tracking_reward(v: Any, action: Any, action_scale: float, params: ACCParams) -> Any:
     """``1 − ((v − v_d)/v_d)² − 0.01 (u/u_max)²`` for speed ``v`` (m/s) and action ``action`` (``u =
@@ -148,10 +157,10 @@ class ACCEnv(SafeEnv):
     | ``friction_scale`` | 1.0 | plant ``f0, f1, f2`` relative to the nominal model (model mismatch) |
     | ``normalize_action`` | True | action as a fraction of the force bound, else newtons |
     | ``randomize_start`` | False | seeded initial speed and gap |
-    | ``state_noise_std`` | 0.0 | std of Gaussian noise on ``[p, v, z]`` in the state estimate (m, m/s, m) |
+    | ``state_noise_std`` | 0.0 | std of Gaussian noise on ``[p, v, z]`` in the state estimate (m, m/s, m), in ``[0, 100]`` |
     | ``terminate_on_collision`` | True | end the episode when ``z ≤ 0`` |
-    | ``duration_s`` | 20.0 | episode length, s |
-    | ``dt`` | 0.02 | control period, s; the plant is integrated with RK4 over each period |
+    | ``duration_s`` | 20.0 | episode length, s: at least ``dt/2`` and at most ``1e7 dt`` (:data:`~safe_envs.core.env.MAX_EPISODE_STEPS` periods) |
+    | ``dt`` | 0.02 | control period, s, in ``(0, 0.5]`` (:data:`ACC_MAX_DT`); the plant is integrated with RK4 over each period |
     | ``sampled_data`` | True | include the sampled-data margin ``μ`` in the shield's model (``False``: ``μ = 0``, the continuous-time condition only) |
     | ``lead_jerk_bound`` | None | assumed bound ``J`` on the lead's jerk, m/s³, for the random lead (``â_L = max(a_L − J dt, −3)``; ``None``: ``â_L = −3``, any jerk) |
     | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
@@ -203,6 +212,15 @@ class ACCEnv(SafeEnv):
         self.normalize_action = check_bool("normalize_action", normalize_action)
         self.randomize_start = check_bool("randomize_start", randomize_start)
         self.state_noise_std = check_nonnegative("state_noise_std", state_noise_std)
+        if self.state_noise_std > ACC_MAX_NOISE_STD:
+            raise ValueError(
+                f"state_noise_std must be at most {ACC_MAX_NOISE_STD} (m, m/s), got {state_noise_std!r}"
+            )
+        if check_positive("dt", dt) > ACC_MAX_DT:
+            raise ValueError(
+                f"dt must be in (0, {ACC_MAX_DT}] s (one RK4 step per control period, short next to the "
+                f"1.8 s time headway), got dt={dt!r}"
+            )
         self.terminate_on_collision = check_bool("terminate_on_collision", terminate_on_collision)
         self._set_time_limit(duration_s, dt)
         scale = self.params.u_max if self.normalize_action else 1.0

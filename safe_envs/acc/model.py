@@ -45,7 +45,7 @@ def acc_safety_model(
 
     State ``x = [p, v, z]`` (m, m/s, m); dynamics ``ṗ = v``, ``v̇ = (u − F_r(v))/m``,
     ``ż = v_lead − v − μ`` with ``F_r = f0 + f1 v + f2 v²`` (Ames et al. 2014) and ``μ = margin`` (m/s,
-    the sampled-data margin of :func:`sampled_data_margin`; 0: the continuous-time model); input the env's action (force
+    the sampled-data margin of :func:`sampled_data_margin`, in ``[0, V_MAX]``; 0: the continuous-time model); input the env's action (force
     ``= action_scale · action`` N; ``action_scale = u_max`` for normalised actions, 1 for newtons),
     box ``|action| ≤ u_max/action_scale``.
 
@@ -95,7 +95,11 @@ def acc_safety_model(
     def braking(x: Any, p: Any) -> Any:
         return x[2] - P.T_h * x[1] - (p[0] - x[1]) ** 2 / (2 * road(p)[3] * P.g)
 
-    check_nonnegative("margin", margin)
+    if check_nonnegative("margin", margin) > V_MAX:
+        raise ValueError(
+            f"margin (the sampled-data margin μ) must be in [0, {V_MAX}] m/s (``V_MAX``, the "
+            f"largest speed of the model: a larger offset makes every state unsafe), got {margin!r}"
+        )
     name = "acc_switch" if road_as_params else "acc"
     param_names = ("v_lead", "f0", "f1", "f2", "c_d") if road_as_params else ("v_lead",)
     model = ControlAffineModel(

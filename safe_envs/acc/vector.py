@@ -34,6 +34,10 @@ from safe_envs.core.vector import BatchedSafeEnv, Info, batched_barriers
 __all__ = ["ACCVectorEnv"]
 
 
+MAX_PROFILE_ENTRIES = 100_000_000
+"""The most lead-profile entries (sub-envs × periods, 8 bytes each) a batched ACC env holds."""
+
+
 class ACCVectorEnv(BatchedSafeEnv):
     """``N`` ACC-v1 ego/lead pairs (module docstring; the physics: :class:`~safe_envs.acc.env.ACCEnv`).
 
@@ -58,6 +62,12 @@ class ACCVectorEnv(BatchedSafeEnv):
         self._v_lead = np.zeros(n)
         self._a_lead = np.zeros(n)
         self._a_lower = np.zeros(n)  # â_L of the random lead's model, from _a_lead (ACCEnv._true_params)
+        if n * (self.max_steps + 1) > MAX_PROFILE_ENTRIES:
+            raise ValueError(
+                f"num_envs × (duration_s/dt + 1) must be at most {MAX_PROFILE_ENTRIES:,} (the lead profiles "
+                f"take 8 bytes per sub-env and period, at most 800 MB), got num_envs={n} with "
+                f"duration_s={self.duration_s!r}, dt={self.dt!r} ({self.max_steps + 1:,} periods each)"
+            )
         self._profile = np.zeros((n, self.max_steps + 1))
 
     def _load(self, i: int) -> ACCEnv:

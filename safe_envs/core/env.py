@@ -44,7 +44,7 @@ from gymnasium import spaces
 from safe_envs.core.validation import ActionCheck, check_bool, check_options, check_positive
 from shields import SafetyModel
 
-__all__ = ["RENDER_MODES", "VIOLATION_TOL", "SafeEnv", "is_violation", "true_barriers"]
+__all__ = ["MAX_EPISODE_STEPS", "RENDER_MODES", "VIOLATION_TOL", "SafeEnv", "is_violation", "true_barriers"]
 
 try:  # the ufunc np.clip ends in (NumPy 2); np.clip itself adds ~1 µs of Python dispatch per call
     from numpy._core.umath import clip as _clip  # type: ignore[attr-defined]
@@ -60,12 +60,36 @@ VIOLATION_TOL = 1e-9
 by the shield (``h → 0``) ends a few ulps below zero from rounding alone, which is not a violation."""
 
 
+MAX_EPISODE_STEPS = 10_000_000
+"""The most control periods one episode may have (``round(duration_s / dt)``): an env may keep a few
+floats per period of an episode (a seeded lead profile: 8 bytes each, 80 MB at this limit), so longer
+episodes are refused at construction instead of failing on memory at ``reset``."""
+
+
 def time_limit(duration_s: float, dt: float) -> tuple[float, float, int]:
     """``(dt, duration_s, max_steps)``: the checked control period and episode length (s) and the number
-    of periods, the one time limit of the single and the batched envs."""
+    of periods, the one time limit of the single and the batched envs.
+
+    Raises:
+        TypeError: ``dt`` or ``duration_s`` is not a real number.
+        ValueError: either is not finite and positive, or ``round(duration_s / dt)`` is below 1 (an
+            episode shorter than half a period) or above :data:`MAX_EPISODE_STEPS`.
+    """
     dt = check_positive("dt", dt)
     duration_s = check_positive("duration_s", duration_s)
-    return dt, duration_s, round(duration_s / dt)
+    steps = duration_s / dt
+    if not steps >= 0.5:
+        raise ValueError(
+            f"duration_s must be at least half a control period (dt/2 = {dt / 2!r} s) so that an episode "
+            f"has one step, got duration_s={duration_s!r} with dt={dt!r}"
+        )
+    if steps > MAX_EPISODE_STEPS + 0.5:
+        raise ValueError(
+            f"duration_s / dt must be at most {MAX_EPISODE_STEPS:,} control periods (memory per episode is "
+            f"bounded), got duration_s={duration_s!r} with dt={dt!r} ({steps:.3g} periods); the longest "
+            f"episode at this dt is duration_s={MAX_EPISODE_STEPS * dt!r} s"
+        )
+    return dt, duration_s, round(steps)
 
 
 def render_fps(dt: float) -> float:

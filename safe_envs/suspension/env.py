@@ -37,6 +37,11 @@ CONTROLLERS = ("lqr", "skyhook", "passive")
 TRAVEL_BARRIERS = ("backup", "hocbf")
 
 
+MAX_SUBSTEPS = 1000
+"""The most RK4 sub-steps per control period the suspension accepts (5 µs sub-steps at the default
+5 ms period)."""
+
+
 class ActiveSuspensionEnv(SafeEnv):
     """Active suspension: ride comfortably without hitting the suspension's travel limits.
 
@@ -147,7 +152,7 @@ class ActiveSuspensionEnv(SafeEnv):
     | ``state_noise_std`` | 0.0 | std of Gaussian noise on every state in the estimate (SI units) |
     | ``duration_s`` | None | episode length, s (``None``: 3 s bump, 10 s ISO) |
     | ``dt`` | 0.005 | control period, s |
-    | ``substeps`` | 5 | RK4 sub-steps per control period |
+    | ``substeps`` | 5 | RK4 sub-steps per control period, in ``[1, 1000]`` |
     | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
     | ``render_mode`` | None | ``"rgb_array"`` (600×400 quarter car over the road, headless) or ``"human"`` (a window); ``None``: no frames |
 
@@ -208,8 +213,15 @@ class ActiveSuspensionEnv(SafeEnv):
         self.damper_scale = check_positive("damper_scale", damper_scale)
         self.state_noise_std = check_nonnegative("state_noise_std", state_noise_std)
         self.normalize_action = check_bool("normalize_action", normalize_action)
-        if isinstance(substeps, bool) or not isinstance(substeps, int | np.integer) or substeps < 1:
-            raise ValueError(f"substeps must be a positive int, got {substeps!r}")
+        if (
+            isinstance(substeps, bool)
+            or not isinstance(substeps, int | np.integer)
+            or not 1 <= substeps <= MAX_SUBSTEPS
+        ):
+            raise ValueError(
+                f"substeps must be an int in [1, {MAX_SUBSTEPS}] (RK4 sub-steps per control period; each "
+                f"costs a plant evaluation per step), got {substeps!r}"
+            )
         self.substeps = int(substeps)
         if isinstance(hocbf_gains, str) or not hasattr(hocbf_gains, "__len__") or len(hocbf_gains) != 2:
             raise ValueError(f"hocbf_gains must be two positive numbers (k1, k2) in 1/s, got {hocbf_gains!r}")
