@@ -227,15 +227,22 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
         u_req = self.core.validate_actions(actions, self.num_envs)
         if self._infos is None:
             raise gym.error.ResetNeeded(f"call reset() before step() on a {type(self).__name__}")
-        stale = self.step_counter.stale()
-        if stale is not None and self.core.on_invalid_state == "raise":
-            raise self.step_counter.error(self.core.source, stale)
+        stale = self.stale_sub_envs()
         X, P, bad = self.core.read_states(self._infos, self.num_envs)
         if stale is not None:
             bad = stale if bad is None else bad | stale
         if bad is None:
             return self.core.filter_actions(u_req, X, P)
         return self.core.filter_actions_masked(u_req, X, P, bad, self._infos)
+
+    def stale_sub_envs(self) -> np.ndarray | None:
+        """The ``(N,)`` mask of the sub-envs reset or stepped since the shield's last ``reset``/``step``
+        (the stale-state guard, :mod:`shields.stale`), ``None`` if none was; in ``"raise"`` mode such
+        sub-envs raise :class:`~shields.stale.StaleStateError` naming them."""
+        stale = self.step_counter.stale()
+        if stale is not None and self.core.on_invalid_state == "raise":
+            raise self.step_counter.error(self.core.source, stale)
+        return stale
 
     def actions(self, actions: Any) -> np.ndarray:
         return self.filter_actions(actions)[0]

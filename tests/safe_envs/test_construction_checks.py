@@ -93,3 +93,9 @@ def test_record_time_false_gives_deterministic_episode_statistics():
 def test_suspension_substeps_are_bounded(substeps):
     with pytest.raises(ValueError, match=r"substeps must be an int in \[1, 1000\]"):
         gym.make("safe_envs/ActiveSuspension-v1", substeps=substeps)
+
+
+@pytest.mark.skipif(not GYM1, reason="batched envs need gymnasium >= 1.0")
+def test_batched_acc_lead_profiles_are_memory_bounded():
+    with pytest.raises(ValueError, match=r"num_envs × \(duration_s/dt \+ 1\) must be at most 100,000,000"):
+        gym.make_vec(ACC, num_envs=21, vectorization_mode="vector_entry_point", duration_s=1e5)

@@ -13,7 +13,7 @@ import pytest
 
 import safe_envs  # noqa: F401
 from shields import CBFShield, MitigatedCBFShield, VectorCBFShield
-from shields.learning import GPCBFShield, SwitchingGPShield
+from shields.learning import GPCBFShield, SwitchingGPShield, VectorGPCBFShield
 from shields.stale import StaleStateError
 
 ACC = "safe_envs/ACC-v1"
@@ -64,10 +64,14 @@ def test_fallback_mode_refuses_to_certify_a_stale_state(kind):
 
 @pytest.mark.skipif(not hasattr(gym.vector, "AutoresetMode"), reason="batched envs need gymnasium >= 1.0")
 @pytest.mark.parametrize("mode", ["vector_entry_point", "sync"])
-def test_vector_shield_guards_each_sub_env(mode):
+@pytest.mark.parametrize("gp", [False, True])
+def test_vector_shield_guards_each_sub_env(mode, gp):
+    def shield_of(venv, **kw):
+        return VectorGPCBFShield(venv, None, **kw) if gp else VectorCBFShield(venv, **kw)
+
     venv = gym.make_vec(ACC, num_envs=3, vectorization_mode=mode, **KW)
     base = venv.unwrapped
-    shield = VectorCBFShield(venv)
+    shield = shield_of(venv)
     assert shield.step_counter.active
     shield.reset(seed=0)
     shield.step(np.ones((3, 1), np.float32))
@@ -78,9 +82,7 @@ def test_vector_shield_guards_each_sub_env(mode):
     with pytest.raises(StaleStateError, match=r"sub-envs \[1\]" if mode == "sync" else r"\[0, 1, 2\]"):
         shield.step(np.ones((3, 1), np.float32))
 
-    fb = VectorCBFShield(
-        gym.make_vec(ACC, num_envs=3, vectorization_mode=mode, **KW), on_invalid_state="fallback"
-    )
+    fb = shield_of(gym.make_vec(ACC, num_envs=3, vectorization_mode=mode, **KW), on_invalid_state="fallback")
     fb.reset(seed=0)
     if mode == "sync":
         fb.unwrapped.envs[1].unwrapped.step(FULL)
