@@ -286,13 +286,13 @@ class SwitchingGPShield(gym.Wrapper):
         x, p = self._state(self._info)
         u, sinfo = self.filter_action(u_req, x, p)
         obs, reward, terminated, truncated, info = self.env.step(u.astype(self.action_space.dtype))
-        self.step_counter.seen()
         info = dict(info)
         info.update(sinfo)
         if self.record and not sinfo["shield_status"] == Status.SOLVER_ERROR:
             x1, p1 = self._state(info)
             self._rows.append((self._episode, x, p, u.astype(self.action_space.dtype).astype(float), x1, p1))
         self._info = info
+        self.step_counter.seen()  # last: if anything above raised, the next call refuses the old info
         return obs, reward, terminated, truncated, info
 
     # ----------------------------------------------------------------- data

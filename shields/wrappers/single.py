@@ -207,11 +207,11 @@ class CBFShield(gym.ActionWrapper, ShieldAccess):
     def step(self, action: Any):
         u, sinfo = self.filter_action(action)
         obs, reward, terminated, truncated, info = self.env.step(u)
-        self.step_counter.seen()
         info = {**info, **sinfo}
         if self.core.intervention_penalty:
             reward = self.core.penalised(reward, sinfo["shield_intervention"])
         self._info = info
+        self.step_counter.seen()  # with the info it belongs to
         return obs, reward, terminated, truncated, info
 
 

@@ -250,7 +250,6 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
     def reset(self, *, seed=None, options=None):
         mask = reset_mask_of(options, self.num_envs)
         obs, infos = self.env.reset(seed=seed, options=options)
-        self.step_counter.seen()
         infos = stack_infos(infos)
         if mask is None or self._infos is None or mask.all():
             self._infos = infos
@@ -258,12 +257,12 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
         else:
             self._infos = merge_partial_infos(self._infos, infos, mask)
             self._restarting[mask] = False
+        self.step_counter.seen()
         return obs, infos
 
     def step(self, actions: Any):
         u, sinfo = self.filter_actions(actions)
         obs, rewards, terminations, truncations, infos = self.env.step(u)
-        self.step_counter.seen()
         infos = stack_infos(infos)
         if self._mode is None:  # gymnasium 0.29: every sub-env stepped, the entries at the top level
             mask = np.ones(self.num_envs, dtype=bool)
@@ -272,6 +271,7 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
                 infos[f"_{key}"] = mask
             rewards = self.core.penalised(rewards, sinfo["shield_intervention"])
             self._infos = infos
+            self.step_counter.seen()
             return obs, rewards, terminations, truncations, infos
         stepped = ~self._restarting
         rewards = self.core.penalised(rewards, np.where(stepped, sinfo["shield_intervention"], 0.0))
@@ -285,6 +285,7 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
             if self._mode == gym.vector.AutoresetMode.NEXT_STEP:
                 self._restarting = done & stepped
         self._infos = infos
+        self.step_counter.seen()  # with the infos they belong to
         return obs, rewards, terminations, truncations, infos
 
 

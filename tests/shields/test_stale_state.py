@@ -126,3 +126,17 @@ def test_step_index_counts_resets_and_steps():
     with pytest.raises(ValueError):  # a refused action does not change the state, nor the counter
         env.step(np.array([np.nan], np.float32))
     assert env.step_index == 3
+
+
+def test_switching_shield_refuses_the_info_before_a_step_that_raised():
+    from safe_envs.evaluation.fuzz import CorruptInfo
+
+    inner = CorruptInfo(gym.make(ACC, **KW))
+    env = SwitchingGPShield(inner, inner.unwrapped.safety_model, region=lambda x, p: 0, record=True)
+    env.reset(seed=0)
+    inner.mode = ("state_estimate", "nan")  # the recorder raises after the env stepped
+    with pytest.raises(ValueError, match="non-finite state estimate"):
+        env.step(FULL)
+    inner.mode = None
+    with pytest.raises(StaleStateError):  # not the reset's state, one step old, filtered as optimal
+        env.step(FULL)
