@@ -19,8 +19,11 @@ template owns the bookkeeping every env shares, in this order per step:
 7. ``_is_success(info, terminated, truncated)`` and ``_reward(action, info)``;
 8. the observation ``_observation(estimate)``, cast to float32 and clipped to the observation space.
 
-``reset`` calls ``_reset_state(options)`` (sample the start, reject unknown options) and then steps 3–5
-and 8. Stepping before ``reset``, after the episode ended or after ``close`` raises Gymnasium's
+``reset`` checks that ``options`` is a dict or ``None`` (``TypeError`` otherwise), calls
+``_reset_state(options)`` (sample the start, reject unknown options) and then steps 3–5 and 8. Every
+``reset`` and every accepted ``step`` adds one to :attr:`SafeEnv.step_index`, the counter a shield
+checks to notice that the env moved without it (:mod:`shields.stale`). The time limit is 1 to
+:data:`MAX_EPISODE_STEPS` control periods (:func:`time_limit`). Stepping before ``reset``, after the episode ended or after ``close`` raises Gymnasium's
 ``ResetNeeded`` / ``ClosedEnvironmentError``.
 
 Random numbers must be drawn from ``self.np_random`` only, in the hooks above (dynamics, then estimate),
