@@ -51,13 +51,17 @@ from shields.safety_model import SafetyModel
 
 __all__ = [
     "INVALID_STATE_MODES",
+    "LAST_CERTIFIED",
     "SHIELD_INFO_KEYS",
+    "BackupPolicy",
     "InvalidStateError",
     "RowHook",
     "ShieldCore",
     "check_kwargs",
+    "get_backup_policy",
     "get_safety_model",
     "nonnegative",
+    "rows_finite",
 ]
 
 _OPTIMAL = Status.OPTIMAL
@@ -76,6 +80,46 @@ SHIELD_INFO_KEYS = (
 
 #: ``adjust_rows(A, b, x, p) -> (A, b)``: the rows to enforce, given those built at ``(x, p)``.
 RowHook = Callable[[np.ndarray, np.ndarray, np.ndarray, Any], tuple[np.ndarray, np.ndarray]]
+
+
+#: ``backup(x, p, u_last, k) -> action (m,)``: an env's declared backup policy (see :func:`get_backup_policy`).
+BackupPolicy = Callable[[np.ndarray | None, Any, np.ndarray, int], Any]
+
+#: ``fallback_action=LAST_CERTIFIED``: re-apply the last action applied with status ``optimal``.
+LAST_CERTIFIED = "last_certified"
+
+
+def get_backup_policy(env: Any) -> BackupPolicy | None:
+    """The backup policy an environment declares (``env.unwrapped.backup_policy``), or ``None``.
+
+    The shield finds it the way it finds ``safety_model``: a callable attribute ``backup_policy`` of
+    the base env, ``backup_policy(x, p, u_last, k) -> action (m,)``, where ``(x, p)`` is the last *valid*
+    state estimate (and parameters) the shield read (``None`` before the first), ``u_last`` the action
+    the shield applied at that state (the box point nearest zero before the first) and ``k ≥ 1`` the
+    number of control periods since ``x`` was read (the plant has since moved one period under
+    ``u_last`` and ``k − 1`` under the backup's own actions). It must never look at invalid data (it is given none) and
+    should keep the env's safe set invariant from any state the shield could last have certified;
+    each env documents whether that is proven or measured. ``None`` attribute: no backup declared."""
+    fn = getattr(getattr(env, "unwrapped", env), "backup_policy", None)
+    if fn is not None and not callable(fn):
+        raise TypeError(
+            f"{type(getattr(env, 'unwrapped', env)).__name__}.backup_policy must be callable "
+            f"(x, p, u_last, k) -> action or None, got {type(fn).__name__}"
+        )
+    return fn
+
+
+def rows_finite(A: np.ndarray, b: np.ndarray) -> bool:
+    """Whether the rows ``A``, ``b`` (one state or a batch) can be solved in floating point: every
+    entry finite and the sum of all squared entries below the float range (≈ 1.8e308), so no row norm
+    and no product the QP forms overflows. One test: ``Σ A² + Σ b²`` is finite. Rows of magnitude
+    beyond ≈ 1e154 fail it (finite, but their squares overflow in the normalisation of the QP)."""
+    if A.size + b.size <= 32:  # Python floats: ~0.9 µs, and an overflow gives inf without a warning
+        values = A.ravel().tolist() + b.ravel().tolist()
+        return math.isfinite(sum([v * v for v in values]))
+    a, c = A.reshape(-1), b.reshape(-1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        return math.isfinite(float(np.dot(a, a)) + float(np.dot(c, c)))
 
 
 def get_safety_model(env: gym.Env) -> SafetyModel:
@@ -155,12 +199,22 @@ class ShieldCore:
             ``"raise"`` (default) an :class:`InvalidStateError` naming the key, the env and the
             value; ``"fallback"`` apply ``fallback_action`` with status ``invalid_input`` (warned
             once, counted in the episode statistics). Valid data is filtered the same in both modes.
-        fallback_action: the declared fallback of ``on_invalid_state="fallback"``: an action
-            ``(m,)``, or a callable ``(last_info) -> action`` (for a batch: ``(infos) -> (N, m)``
-            or ``(m,)``); ``None`` (default): the last action the shield applied with status
-            ``optimal`` (per sub-env for a batch), and before the first one the box's point nearest
-            to zero. It is clipped to the box. It is *not* certified at the invalid state (nothing
-            can be): declare the model's braking / backup action where one exists.
+            Rows that cannot be solved (:func:`rows_finite`: NaN, inf or beyond ≈ 1e154 after the
+            margin and the ``adjust_rows`` hook) take the same path (per sub-env for a batch).
+        fallback_action: what ``on_invalid_state="fallback"`` applies: an action ``(m,)``; a callable
+            ``(last_info) -> action`` (for a batch: ``(infos) -> (N, m)`` or ``(m,)``);
+            ``"last_certified"`` (:data:`LAST_CERTIFIED`): the last action applied with status
+            ``optimal`` (per sub-env for a batch; the box point nearest zero before the first) — *not*
+            safe in general (an action certified at one state re-applied for many periods); or
+            ``None`` (default): the env's declared ``backup`` (below). Without a backup the default is
+            the box's point nearest zero, with a one-time ``RuntimeWarning`` naming how to declare one;
+            we apply it rather than refuse ``"fallback"`` because refusing would turn a recoverable
+            sensor dropout into an exception in envs that worked before, while the warning says that
+            nothing certifies it. Every fallback is clipped to the box and none is certified at the
+            invalid state (nothing can be).
+        backup: the env's backup policy ``(x, p, u_last, k) -> action`` (:func:`get_backup_policy`):
+            given the last valid state the shield read, the action applied there and the periods since;
+            the wrappers find it as ``env.unwrapped.backup_policy``.
         adjust_rows: hook ``(A, b, x, p) -> (A, b)`` run between the rows and the QP (robust margins,
             learned residuals, the mitigations of :mod:`shields.mitigations`). It receives what the
             filter call built: ``(k, m)``, ``(k,)`` and one state for :meth:`filter_action`;
@@ -187,6 +241,7 @@ class ShieldCore:
         adjust_rows: RowHook | None = None,
         space_name: str = "the env's action space",
         source: str = "the env",
+        backup: BackupPolicy | None = None,
     ) -> None:
         if not isinstance(safety_model, SafetyModel):
             raise TypeError(f"safety_model must be a shields.SafetyModel, got {type(safety_model).__name__}")
@@ -215,7 +270,13 @@ class ShieldCore:
                 f"on_invalid_state must be one of {INVALID_STATE_MODES}, got {on_invalid_state!r}"
             )
         self.on_invalid_state = on_invalid_state
-        if fallback_action is not None and not callable(fallback_action):
+        if isinstance(fallback_action, str):
+            if fallback_action != LAST_CERTIFIED:
+                raise ValueError(
+                    f"fallback_action must be an action, a callable, {LAST_CERTIFIED!r} or None, "
+                    f"got {fallback_action!r}"
+                )
+        elif fallback_action is not None and not callable(fallback_action):
             fallback_action = checked_fallback(
                 self.safety_model.input_dim, fallback_action, (safety_model.input_dim,)
             )
@@ -223,8 +284,20 @@ class ShieldCore:
         self.source = source
         #: the last action applied with status ``optimal``: ``(m,)`` (single) or ``(N, m)`` (batch)
         self.last_certified: np.ndarray = np.clip(np.zeros(safety_model.input_dim), lo, hi)
+        if backup is not None and not callable(backup):
+            raise TypeError(f"backup must be callable (x, p, u_last, k) -> action or None, got {backup!r}")
+        self.backup = backup
         self._warned_invalid = False
+        self._warned_no_backup = False
         self._warned_rows: set[int] = set()
+        # what a backup may use (fallback mode): the last valid (x, p) read, the last applied action,
+        # the periods since; a batch keeps (N, ...) arrays, created at its first step
+        self._track = on_invalid_state == "fallback"
+        self._last_x: Any = None
+        self._last_p: Any = None
+        self._last_u: np.ndarray = self.last_certified
+        self._since: Any = 0  # int (single) or (N,) ints (batch)
+        self._have: np.ndarray | None = None
 
     # ----------------------------------------------------------------- inputs
     def validate_action(self, action: Any) -> np.ndarray:
@@ -280,6 +353,7 @@ class ShieldCore:
                 stacklevel=4,
             )
         u = self.fallback(u_req.shape, info, rows)
+        self._note_fallback(u, rows)
         nb = self.safety_model.n_barriers
         if u.ndim == 1:
             return u, self.shield_info(u_req, u, Status.INVALID_INPUT, 0.0, 0.0, np.full(nb, np.nan))
@@ -289,9 +363,22 @@ class ShieldCore:
 
     def fallback(self, shape: tuple[int, ...], info: Any, rows: np.ndarray | None = None) -> np.ndarray:
         """The declared fallback action of ``shape`` (``(m,)``, or ``(k, m)`` for the sub-envs ``rows``
-        of a batch), clipped to the box, in the action dtype."""
+        of a batch), clipped to the box, in the action dtype (``fallback_action`` in the class doc)."""
         fa = self.fallback_action
-        if fa is None:
+        if fa is None and self.backup is not None:
+            u = self._backup_action(shape, rows)
+        elif fa is None:
+            if not self._warned_no_backup:
+                self._warned_no_backup = True
+                warnings.warn(
+                    f"{self.source} declares no backup policy: the invalid-state fallback is the box point "
+                    "nearest zero, which nothing certifies; give the env a `backup_policy(x, p, u_last, k)` "
+                    "attribute (shields.core.get_backup_policy) or pass fallback_action=...",
+                    RuntimeWarning,
+                    stacklevel=5,
+                )
+            u = self.last_certified_default
+        elif isinstance(fa, str):  # LAST_CERTIFIED
             last = self.last_certified
             u = last[rows] if rows is not None and last.ndim == 2 and len(last) == len(rows) else last
             if u.shape != shape and u.shape != shape[-1:]:
@@ -304,6 +391,81 @@ class ShieldCore:
             u = fa
         u = np.broadcast_to(np.clip(u, self.qp.u_low, self.qp.u_high), shape)
         return u.astype(self.dtype)
+
+    def _backup_action(self, shape: tuple[int, ...], rows: np.ndarray | None) -> np.ndarray:
+        """The backup policy's action(s) from the recorded last valid states (never the invalid data)."""
+        m = self.safety_model.input_dim
+        backup = self.backup
+        assert backup is not None
+        if len(shape) == 1:
+            return checked_fallback(
+                m, backup(self._last_x, self._last_p, self._last_u, self._since + 1), (m,)
+            )
+        n = shape[0] if rows is None else len(rows)
+        have = self._batch_memory(n)
+        idx = np.arange(n) if rows is None else np.flatnonzero(rows)
+        out = np.empty(shape)
+        for j, i in enumerate(idx):
+            x = self._last_x[i] if have[i] else None
+            p = None if x is None or self._last_p is None else self._last_p[i]
+            out[j] = checked_fallback(m, backup(x, p, self._last_u[i], int(self._since[i]) + 1), (m,))
+        return out
+
+    def _batch_memory(self, n: int) -> np.ndarray:
+        """Create the per-sub-env records (last valid state, parameters, applied action, periods since)
+        unless they exist for ``n`` sub-envs; returns the mask of sub-envs with a valid state read."""
+        if self._have is not None and len(self._have) == n:
+            return self._have
+        sm = self.safety_model
+        self._have = have = np.zeros(n, dtype=bool)
+        self._last_x = np.zeros((n, sm.state_dim))
+        self._last_p = np.zeros((n, sm.param_dim)) if sm.param_dim else None
+        self._last_u = np.repeat(self.last_certified_default[None], n, axis=0)
+        self._since = np.zeros(n, dtype=int)
+        return have
+
+    def _note_fallback(self, u: np.ndarray, rows: np.ndarray | None) -> None:
+        """Record a fallback step: one more period since the last valid state."""
+        if not self._track:
+            return
+        if u.ndim == 1:
+            self._since += 1
+            return
+        n = len(u) if rows is None else len(rows)
+        self._batch_memory(n)
+        idx = np.arange(n) if rows is None else np.flatnonzero(rows)
+        self._since[idx] += 1
+
+    def record(self, x: np.ndarray, p: Any, u: np.ndarray) -> None:
+        """Record a filtered step at the valid state ``(x, p)`` that applied ``u`` (fallback mode only):
+        what the backup policy may use later. Shields that bypass :meth:`filter_action` call it."""
+        if self._track:
+            self._last_x, self._last_p, self._last_u, self._since = x, p, u, 0
+
+    def record_batch(self, rows: np.ndarray | None, X: np.ndarray, P: Any, u: np.ndarray, n: int) -> None:
+        """:meth:`record` for the sub-envs ``rows`` (all ``n`` when ``None``) of a batch."""
+        if not self._track:
+            return
+        have = self._batch_memory(n)
+        idx = np.arange(n) if rows is None else np.flatnonzero(rows)
+        have[idx] = True
+        self._last_x[idx] = X
+        if self._last_p is not None:
+            self._last_p[idx] = P
+        self._last_u[idx] = u
+        self._since[idx] = 0
+
+    def invalid_rows(
+        self, x: np.ndarray, p: Any, A: np.ndarray, b: np.ndarray, sub_envs: Any = None
+    ) -> InvalidStateError:
+        """The error for rows :func:`rows_finite` rejects: names the env, the barriers and the state."""
+        names = self.safety_model.barrier_names
+        where = "" if sub_envs is None else f" (sub-envs {list(sub_envs)})"
+        return InvalidStateError(
+            f"{self.source}{where}: the constraint rows of barriers {list(names)} are not finite or overflow "
+            f"(|entries| beyond ~1e154) after the margin and the row hook, at state_estimate={x!r}, "
+            f"safety_params={p!r}: A={A!r}, b={b!r}"
+        )
 
     @property
     def last_certified_default(self) -> np.ndarray:
@@ -354,11 +516,12 @@ class ShieldCore:
 
     # ----------------------------------------------------------------- the filter
     def filter_action(
-        self, u_req: np.ndarray, x: np.ndarray, p: np.ndarray | None
+        self, u_req: np.ndarray, x: np.ndarray, p: np.ndarray | None, info: Any = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Filter one validated request at state ``(x, p)``; returns ``(u_safe, shield_* info)``.
 
-        ``shield_solve_time_s`` covers the rows, the hook and the QP.
+        ``shield_solve_time_s`` covers the rows, the hook and the QP. Rows :func:`rows_finite` rejects
+        go to :meth:`on_invalid` (``info``: what a callable fallback gets).
         """
         t0 = time.perf_counter()
         if self.adjust_rows is None:  # the rows go to the QP as they are: A, b may be the buffer's views
@@ -367,12 +530,18 @@ class ShieldCore:
         else:
             h, A, b = self.rows(x, p)
             A, b = self.adjust_rows(A, b, x, p)
+        if not rows_finite(A, b):
+            u_bad, sinfo = self.on_invalid(u_req, info, self.invalid_rows(x, p, A, b))
+            sinfo["shield_h"] = h
+            return u_bad, sinfo
         res = self.qp.solve(u_req, A, b)
         dt = time.perf_counter() - t0
         self.check_rows(A)
         u = res.u.astype(self.dtype)
         if res.status is _OPTIMAL:
             self.last_certified = u
+        if self._track:
+            self._last_x, self._last_p, self._last_u, self._since = x, p, u, 0
         return u, self.shield_info(u_req, u, res.status, res.slack, dt, h)
 
     def filter_actions(
@@ -385,13 +554,43 @@ class ShieldCore:
         h, A, b = self.rows_batch(X, P)
         if self.adjust_rows is not None:
             A, b = self.adjust_rows(A, b, X, P)
+        over = None if rows_finite(A, b) else self.overflowing(A, b)
+        if over is not None:  # solve harmless rows (0 ≤ 1) there; the fallback replaces their answers
+            if self.on_invalid_state == "raise":
+                sub = np.flatnonzero(over) if rows is None else np.flatnonzero(rows)[over]
+                raise self.invalid_rows(X[over], None if P is None else P, A[over], b[over], sub.tolist())
+            A, b = A.copy(), b.copy()
+            A[over], b[over] = 0.0, 1.0
         res = solve_batch(self.qp, u_req, A, b)
         dt = time.perf_counter() - t0
         self.check_rows(A)
         u = res.u.astype(self.dtype)
         n = u_req.shape[0]
         status = res.status_names
-        if self.fallback_action is None and self.on_invalid_state == "fallback":
+        n_all = n if rows is None else len(rows)
+        good = None if over is None else ~over
+        if self._track:
+            where = rows
+            if good is not None:
+                where = np.zeros(n_all, dtype=bool)
+                where[(np.arange(n) if rows is None else np.flatnonzero(rows))[good]] = True
+            sel = slice(None) if good is None else good
+            self.record_batch(
+                where, X[sel], None if P is None or not self.safety_model.param_dim else P[sel], u[sel], n_all
+            )
+        if over is not None:
+            status = np.array(status, dtype=object)
+            full = np.zeros(n_all, dtype=bool)
+            full[(np.arange(n) if rows is None else np.flatnonzero(rows))[over]] = True
+            sub = np.flatnonzero(full).tolist()
+            u_bad, _ = self.on_invalid(
+                u_req[over], None, self.invalid_rows(X[over], P, A[over], b[over], sub), full
+            )
+            u[over] = u_bad
+            status[over] = Status.INVALID_INPUT.value
+            status = status.astype(str)
+            res.slack[over] = 0.0
+        if isinstance(self.fallback_action, str) and self._track:  # LAST_CERTIFIED
             n_all = n if rows is None else len(rows)
             if self.last_certified.shape != (n_all, u.shape[1]):
                 self.last_certified = np.repeat(self.last_certified_default[None], n_all, axis=0)
@@ -399,6 +598,13 @@ class ShieldCore:
             ok = status == _OPTIMAL.value
             self.last_certified[idx[ok]] = u[ok]
         return u, self.shield_info(u_req, u, status, res.slack, np.full(n, dt / n), h)
+
+    @staticmethod
+    def overflowing(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """``(N,)`` mask of the states of a batch whose rows :func:`rows_finite` rejects."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            s = np.einsum("nkm,nkm->n", A, A) + np.einsum("nk,nk->n", b, b)
+        return ~np.isfinite(s)
 
     def filter_actions_masked(
         self, u_req: np.ndarray, X: np.ndarray, P: Any, bad: np.ndarray, infos: Any

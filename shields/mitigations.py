@@ -70,7 +70,7 @@ from typing import Any
 
 import numpy as np
 
-from shields.core import RowHook, ShieldCore, nonnegative
+from shields.core import RowHook, ShieldCore, nonnegative, rows_finite
 from shields.qp import QPFilter
 
 __all__ = ["Mitigations", "chi2_quantile"]
@@ -273,7 +273,7 @@ class Mitigations:
             margin = self.uncertainty_margins(x, p, np.clip(u_req, qp.u_low, qp.u_high), cov)
             b = b0 - margin
         A, b = then(A, b, x, p)
-        if self.uncertainty_margin:  # refresh the linearisation at the solution, once
+        if self.uncertainty_margin and rows_finite(A, b):  # refresh the linearisation at the solution, once
             margin = self.uncertainty_margins(x, p, self.core.qp.solve(u_req, A, b).u, cov)
             A, b = then(A, b0 - margin, x, p)
         self.margins = margin

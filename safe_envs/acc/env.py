@@ -26,6 +26,7 @@ from safe_envs.core import (
     check_positive,
     true_barriers,
 )
+from safe_envs.core.backup import ConstantBackup
 
 __all__ = ["ACCEnv"]
 
@@ -231,6 +232,8 @@ class ACCEnv(SafeEnv):
             self.true_model = self.safety_model
         bound = self.params.u_max / scale
         self.action_space = spaces.Box(-bound, bound, (1,), np.float32)
+        #: invalid-state backup: full brake (the braking / stopping barriers are built around it)
+        self.backup_policy = ConstantBackup([-bound])
         self.observation_space = spaces.Box(
             np.array([0.0, -100.0, 0.0], np.float32),
             np.array([60.0, 2000.0, 60.0], np.float32),

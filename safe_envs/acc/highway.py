@@ -17,6 +17,7 @@ from gymnasium import spaces
 from safe_envs.acc.model import IDM_ACC_MAX, highway_safety_model, sampled_data_margin
 from safe_envs.acc.params import ACCHighwayParams
 from safe_envs.core import RENDER_MODES, SafeEnv, is_violation
+from safe_envs.core.backup import ConstantBackup
 
 __all__ = ["ACCHighwayEnv"]
 
@@ -245,6 +246,8 @@ class ACCHighwayEnv(SafeEnv):
             P.accel_bound, P.time_headway, P.standstill_gap, P.cbf_rate, P.braking_decel
         )
         self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+        #: invalid-state backup: full brake (the gap barrier's braking term is built around it)
+        self.backup_policy = ConstantBackup([-1.0])
         self.observation_space = spaces.Box(
             np.array([0.0, -10.0, 0.0, -10.0], np.float32),
             np.array([45.0, P.perception_range, 45.0, 10.0], np.float32),

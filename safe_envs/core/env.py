@@ -115,6 +115,10 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
     _viewer: Any = None
     _estimate_now: np.ndarray
     _action_check: ActionCheck | None = None
+    backup_policy: Any = None
+    """What a shield applies while the state estimate is invalid (``on_invalid_state="fallback"``): a
+    backup policy ``(x, p, u_last, k) -> action`` of :mod:`safe_envs.core.backup`, set by each env
+    (found by :func:`shields.core.get_backup_policy`); ``None``: none declared."""
     strict_actions: bool = False
     """``True``: a finite action outside the action space raises ``ValueError``; ``False``: it is clipped to
     the box and ``info["action_clipped"]`` is ``True`` for that step."""

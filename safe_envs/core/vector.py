@@ -97,6 +97,11 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
     single: Any
     """The single env whose settings and hooks the batch uses (:meth:`_setup_from`)."""
 
+    @property
+    def backup_policy(self) -> Any:
+        """The single env's backup policy (:attr:`safe_envs.core.SafeEnv.backup_policy`), per sub-env."""
+        return getattr(getattr(self, "single", None), "backup_policy", None)
+
     # ------------------------------------------------------------------ set-up
     def _single_env(self, env_cls: type[T], kwargs: dict[str, Any]) -> T:
         """One ``env_cls(**kwargs)``: it checks every argument, and its settings are the batch's (a

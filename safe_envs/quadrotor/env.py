@@ -10,6 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from safe_envs.core import RENDER_MODES, SafeEnv, check_bool, check_nonnegative, check_positive
+from safe_envs.core.backup import BrakeToRest
 from safe_envs.quadrotor.disturbances import VIOErrors, Wind
 from safe_envs.quadrotor.model import (
     GRAVITY,
@@ -276,6 +277,9 @@ class QuadrotorVIOEnv(SafeEnv):
         )
         bound = self.u_max / self.action_scale
         self.action_space = spaces.Box(-bound, bound, (2,), np.float32)
+        #: invalid-state backup: the ideal model's braking input, per axis to rest (measured)
+        sc = float(self.action_scale)
+        self.backup_policy = BrakeToRest((2, 3), (0, 1), (sc, sc), (bound, bound), self.dt, 2)
         hi = np.array([30, 30, 10, 10, 30, 30, bound, bound], np.float32)
         self.observation_space = spaces.Box(-hi, hi, dtype=np.float32)
         self._wind = Wind(p.wind, self.dt)

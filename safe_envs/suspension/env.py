@@ -16,6 +16,7 @@ from safe_envs.core import (
     check_positive,
     rk4,
 )
+from safe_envs.core.backup import ConstantBackup
 from safe_envs.suspension.model import (
     SuspensionParams,
     comfort_lqr_gain,
@@ -237,6 +238,9 @@ class ActiveSuspensionEnv(SafeEnv):
         self.lqr_gain = comfort_lqr_gain(self.params)
         bound = self.params.u_max / self.action_scale
         self.action_space = spaces.Box(-bound, bound, (1,), np.float32)
+        #: invalid-state backup: passive (zero force). Measured (scripts/fallback_dropout.py): the backup
+        #: set's counter-force predicted open loop (CounterForce) violated more, see docs/envs/suspension.md
+        self.backup_policy = ConstantBackup([0.0])
         hi = np.array([0.3, 5.0, 0.2, 10.0], np.float32)
         self.observation_space = spaces.Box(-hi, hi, dtype=np.float32)
         self._x = np.zeros(4)

@@ -11,6 +11,7 @@ import numpy as np
 from gymnasium import spaces
 
 from safe_envs.core import RENDER_MODES, SafeEnv, check_choice, true_barriers
+from safe_envs.core.backup import BrakeToRest, JerkBrakeToRest
 from safe_envs.tractor_trailer.courses import SCENARIOS, Course, clutter_course, random_course, turn_course
 from safe_envs.tractor_trailer.geometry import body_barriers, obstacle_clearances
 from safe_envs.tractor_trailer.kinematics import (
@@ -45,6 +46,17 @@ def tracking_reward(progress: Any, tracking_error: Any, collision: Any, penalty:
         - 0.1 * np.minimum(tracking_error, 10.0)
         - np.where(collision, penalty, 0.0)
     )
+
+
+def _backup(
+    steering: str, scale: np.ndarray, bound: np.ndarray, accel_max: float
+) -> BrakeToRest | JerkBrakeToRest:
+    """Brake to rest with the steering held: SSTTR ``u = [a, tan δ1]`` keeps ``tan δ1``; ``single_rate``
+    ``u = [a, ω1]`` and MSTTR ``u = [J, ω1, ω2]`` set the steering rates to 0 (MSTTR brakes by jerk)."""
+    if steering == "multi":
+        return JerkBrakeToRest(2, 3, 0, float(scale[0]), float(bound[0]), accel_max, TS, 3)
+    hold = (1,) if steering == "single" else ()
+    return BrakeToRest((2,), (0,), (float(scale[0]),), (float(bound[0]),), TS, len(bound), hold)
 
 
 class TractorTrailerEnv(SafeEnv):
@@ -254,6 +266,9 @@ class TractorTrailerEnv(SafeEnv):
         self._mpc_last: MPCResult | None = None
         bound = np.array(spec.u_max) / self.action_scale
         self.action_space = spaces.Box(-bound.astype(np.float32), bound.astype(np.float32), dtype=np.float32)
+        #: invalid-state backup: brake to rest, steering angle held (measured, docs/envs/tractor_trailer.md)
+        a_max = float(spec.x_max[3]) if P.steering == "multi" else float(spec.u_max[0])
+        self.backup_policy = _backup(P.steering, self.action_scale, bound, a_max)
         kin_names = {
             "multi": ("v", "a", "psi", "delta1", "delta2"),
             "single": ("v", "psi"),  # then the applied steering angle (_observation)

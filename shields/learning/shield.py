@@ -27,7 +27,7 @@ import gymnasium as gym
 import numpy as np
 
 from shields.backends import Status
-from shields.core import InvalidStateError
+from shields.core import InvalidStateError, rows_finite
 from shields.learning.cone import ConeConstraint, ConicFilter, solve_cone_filter
 from shields.learning.dataset import ResidualPredictor
 from shields.wrappers.single import CBFShield
@@ -152,6 +152,14 @@ class GPCBFShield(CBFShield):
             a = a + mean
         return [ConeConstraint(a[i], L[i], self.beta, self._names[i]) for i in range(nb)]
 
+    def _invalid(self, u_req: np.ndarray, exc: InvalidStateError) -> tuple[np.ndarray, dict[str, Any]]:
+        """The core's invalid-data path (raise or fallback) with the GP keys set to NaN."""
+        u, info = self.core.on_invalid(u_req, self._info, exc)
+        info.update(shield_feasibility_margin=math.nan)
+        nb = self.safety_model.n_barriers
+        info.update(shield_residual_mean=np.full(nb, np.nan), shield_residual_std=np.full(nb, np.nan))
+        return u, info
+
     def filter_action(self, action: Any) -> tuple[np.ndarray, dict[str, Any]]:
         """Filter ``action`` through the cone filter at the last state estimate."""
         core = self.core
@@ -159,13 +167,13 @@ class GPCBFShield(CBFShield):
         try:
             x, p = self.current_state()
         except InvalidStateError as exc:
-            u, info = core.on_invalid(u_req, self._info, exc)
-            info.update(shield_feasibility_margin=math.nan)
-            nb = self.safety_model.n_barriers
-            info.update(shield_residual_mean=np.full(nb, np.nan), shield_residual_std=np.full(nb, np.nan))
-            return u, info
+            return self._invalid(u_req, exc)
         t0 = time.perf_counter()
         h, A, b = core.rows(x, p)
+        if not rows_finite(A, b):  # the nominal rows themselves: no predictor is to blame
+            u, info = self._invalid(u_req, core.invalid_rows(x, p, A, b))
+            info["shield_h"] = h
+            return u, info
         t1 = time.perf_counter()
         a = np.hstack([b[:, None], -A])
         nb = len(b)
@@ -177,7 +185,8 @@ class GPCBFShield(CBFShield):
         a = a + mean
         if not (np.isfinite(a).all() and np.isfinite(L).all()):
             raise ValueError(
-                f"the residual predictor returned non-finite values at x={x!r}: mean={mean!r}, L={L!r}"
+                f"the residual predictor {type(self.predictor).__name__} returned non-finite values at "
+                f"x={x!r}: mean={mean!r}, L={L!r}"
             )
         cones = [ConeConstraint.unchecked(a[i], L[i], self.beta, self._names[i]) for i in range(nb)]
         t3 = time.perf_counter()
@@ -190,6 +199,7 @@ class GPCBFShield(CBFShield):
         u = res.u.astype(core.dtype)
         if res.status is Status.OPTIMAL:
             core.last_certified = u
+        core.record(x, p, u)
         info = core.shield_info(u_req, u, res.status, res.slack, t4 - t0, h)
         ub = np.concatenate([[1.0], res.u])
         info["shield_feasibility_margin"] = res.feasibility_margin

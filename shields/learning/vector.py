@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 from shields.backends import Status
-from shields.core import InvalidStateError
+from shields.core import InvalidStateError, rows_finite
 from shields.learning.cone import ConeConstraint, ConicFilter, solve_cone_filter
 from shields.learning.dataset import ResidualPredictor
 from shields.learning.shield import check_beta_predictor, pin_blas_threads
@@ -74,8 +74,16 @@ class VectorGPCBFShield(VectorCBFShield):
         if idx.size:
             t0 = time.perf_counter()
             h, A, b = core.rows_batch(X[idx], P[idx] if sm.param_dim else None)
+            if not rows_finite(A, b):  # the nominal rows of some sub-envs cannot be solved
+                over = core.overflowing(A, b)
+                if core.on_invalid_state == "raise":
+                    Pv = P[idx[over]] if sm.param_dim else None
+                    raise core.invalid_rows(X[idx[over]], Pv, A[over], b[over], idx[over].tolist())
+                ok[idx[over]] = False
             core.check_rows(A)
             for k, i in enumerate(idx):
+                if not ok[i]:
+                    continue
                 a = np.hstack([b[k][:, None], -A[k]])
                 if self.predictor is None:
                     mean, L = np.zeros((nb, c)), np.zeros((nb, c, 1))
@@ -83,7 +91,10 @@ class VectorGPCBFShield(VectorCBFShield):
                     mean, L = self.predictor.predict(X[i], P[i] if sm.param_dim else None)
                 a = a + mean
                 if not (np.isfinite(a).all() and np.isfinite(L).all()):
-                    raise ValueError(f"the residual predictor returned non-finite values for sub-env {i}")
+                    raise ValueError(
+                        f"the residual predictor {type(self.predictor).__name__} returned non-finite values "
+                        f"for sub-env {i}"
+                    )
                 names = sm.barrier_names
                 cones = [ConeConstraint.unchecked(a[j], L[j], self.beta, names[j]) for j in range(nb)]
                 res = solve_cone_filter(
@@ -102,7 +113,9 @@ class VectorGPCBFShield(VectorCBFShield):
                 sd_all[i] = np.linalg.norm(np.einsum("bcr,c->br", L, ub), axis=1)
             h_all[idx] = h
             dt[idx] = (time.perf_counter() - t0) / idx.size
-        if bad is not None:
+            core.record_batch(ok, X[ok], P[ok] if sm.param_dim else None, u[ok], n)
+        bad = ~ok
+        if bad.any():
             u_bad, _ = core.on_invalid(u_req[bad], self._infos, _invalid(bad), bad)
             u[bad] = u_bad
         info = core.shield_info(u_req, u, status.astype(str), slack, dt, h_all)

@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from shields.core import RowHook, ShieldCore
+from shields.core import BackupPolicy, RowHook, ShieldCore
 from shields.qp import QPFilter
 from shields.safety_model import SafetyModel
 
@@ -64,12 +64,14 @@ class ShieldAccess(gym.utils.RecordConstructorArgs):
         adjust_rows: RowHook | None,
         space_name: str,
         source: str,
+        backup: BackupPolicy | None = None,
         **options: Any,
     ) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, **options)
         self.core = ShieldCore(
             safety_model,
             action_space,
+            backup=backup,
             adjust_rows=adjust_rows,
             space_name=space_name,
             source=source,

@@ -130,7 +130,9 @@ class MitigatedCBFShield(CBFShield):
             return self.core.on_invalid(u_req, self._info, exc)
         x = self.mitigations.shield_state(x_est, p)
         self._request = u_req
-        u, info = self.core.filter_action(u_req, x, p)
+        u, info = self.core.filter_action(u_req, x, p, self._info)
+        if info["shield_status"] == "invalid_input":  # rows that cannot be solved: as for an invalid state
+            return u, info
         info |= self.mitigations.diagnostics(u_req, x)
         return u, info
 

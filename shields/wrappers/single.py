@@ -13,7 +13,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from shields.core import InvalidStateError, check_kwargs, get_safety_model
+from shields.core import InvalidStateError, check_kwargs, get_backup_policy, get_safety_model
 from shields.overlay import draw_shield_overlay
 from shields.safety_model import SafetyModel
 from shields.statistics import DEFAULT_STATS_KEY, SafetyStatistics, check_stats_key, claim_stats_key
@@ -52,9 +52,13 @@ class CBFShield(gym.ActionWrapper, ShieldAccess):
             (:meth:`~shields.core.ShieldCore.read_state`): raise :class:`~shields.core.InvalidStateError`
             (a ``ValueError`` naming the key, the env and the value), or apply ``fallback_action``
             with ``shield_status = "invalid_input"``.
-        fallback_action: the declared fallback: an action, a callable ``(last_info) -> action``, or
-            ``None`` (default): the last action applied with status ``optimal`` (the box point nearest
-            zero before the first). Clipped to the box; not certified at the invalid state.
+        fallback_action: the declared fallback: an action, a callable ``(last_info) -> action``,
+            ``"last_certified"`` (the last action applied with status ``optimal``; unsafe in general),
+            or ``None`` (default): the env's backup policy ``env.unwrapped.backup_policy``
+            (:func:`~shields.core.get_backup_policy`), else the box point nearest zero with a one-time
+            warning. Clipped to the box; not certified at the invalid state. Constraint rows that are
+            not finite or overflow (:func:`~shields.core.rows_finite`) take the same path as an
+            invalid state.
         record_time: put the wall time in ``shield_solve_time_s``; ``False`` writes 0.0, which makes
             ``info`` deterministic (Gymnasium's ``check_env`` compares infos of equal-seed steps).
 
@@ -118,6 +122,7 @@ class CBFShield(gym.ActionWrapper, ShieldAccess):
             hook,
             "the env's action space",
             env_name(env),
+            backup=get_backup_policy(env),
             solver=solver,
             solver_options=solver_options,
             weights=weights,
@@ -175,7 +180,7 @@ class CBFShield(gym.ActionWrapper, ShieldAccess):
             x, p = self.current_state()
         except InvalidStateError as exc:
             return self.core.on_invalid(u_req, self._info, exc)
-        return self.core.filter_action(u_req, x, p)
+        return self.core.filter_action(u_req, x, p, self._info)
 
     # ----------------------------------------------------------------- gym API
     def action(self, action: Any) -> np.ndarray:

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 
 from shields._compat import GYMNASIUM_1, VectorActionWrapper, VectorWrapper, stack_infos
-from shields.core import check_kwargs, get_safety_model
+from shields.core import BackupPolicy, check_kwargs, get_backup_policy, get_safety_model
 from shields.safety_model import SafetyModel
 from shields.statistics import DEFAULT_STATS_KEY, SafetyStatistics, check_stats_key, claim_stats_key
 from shields.wrappers._access import ShieldAccess, check_action_path, env_name
@@ -26,6 +26,26 @@ def _vector_safety_model(env: gym.vector.VectorEnv) -> SafetyModel:
             "could not read `safety_model` from the sub-envs "
             f"({type(exc).__name__}: {exc}); pass safety_model=... explicitly"
         ) from exc
+
+
+def _vector_backup(env: gym.vector.VectorEnv) -> BackupPolicy | None:
+    """The sub-envs' declared backup policy (:func:`~shields.core.get_backup_policy`): sub-env 0's for a
+    ``SyncVectorEnv``, the batched env's own attribute, or, for an ``AsyncVectorEnv`` (whose
+    ``get_attr`` would call a callable attribute in the worker), that of one sub-env built here from its
+    first ``env_fns`` entry, as ``AsyncVectorEnv`` builds one to read the spaces; else ``None``."""
+    base: Any = env.unwrapped
+    if isinstance(base, gym.vector.SyncVectorEnv):
+        return get_backup_policy(base.envs[0])
+    if hasattr(base, "backup_policy"):
+        return get_backup_policy(base)
+    fns = getattr(base, "env_fns", None)
+    if not fns:
+        return None
+    probe = fns[0]()
+    try:
+        return get_backup_policy(probe)
+    finally:
+        probe.close()
 
 
 def _vector_name(env: gym.vector.VectorEnv) -> str:
@@ -146,8 +166,11 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
         on_invalid_state: as in :class:`~shields.wrappers.CBFShield`, per sub-env: ``"raise"`` names
             every invalid sub-env; ``"fallback"`` filters the valid sub-envs as usual and applies the
             fallback to the others (status ``invalid_input`` in their rows).
-        fallback_action: an action ``(m,)`` or ``(N, m)``, a callable ``(infos) -> (N, m) or (m,)``, or
-            ``None``: each sub-env's last action applied with status ``optimal``.
+        fallback_action: an action ``(m,)`` or ``(N, m)``, a callable ``(infos) -> (N, m) or (m,)``,
+            ``"last_certified"`` (each sub-env's last action applied with status ``optimal``), or
+            ``None``: the sub-envs' backup policy per sub-env, from its own last valid state (found as
+            for :class:`~shields.wrappers.CBFShield`), else the box point nearest zero (warned once).
+            Sub-envs whose rows are not finite or overflow take the fallback alone.
 
     The shield must see the sub-envs' own action space: ``ValueError`` at construction if a
     ``SyncVectorEnv``'s first sub-env has an ``ActionWrapper`` or a changed action space between it and
@@ -193,6 +216,7 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
             self.adjust_constraints,
             "the single action space",
             _vector_name(env),
+            backup=_vector_backup(env),
             solver=solver,
             solver_options=solver_options,
             weights=weights,

@@ -120,10 +120,11 @@ def test_corrupt_info_fallback_is_labelled_and_counted(key, how):
     assert info["safety"]["solver_error_steps"] == 0
 
 
-def test_default_fallback_is_last_certified_action():
+def test_last_certified_fallback_by_name():
     env = CBFShield(
         CorruptInfo(gym.make("safe_envs/ACC-v1"), "state_estimate", np.nan, start=5),
         on_invalid_state="fallback",
+        fallback_action="last_certified",
     )
     env.reset(seed=0)
     for _ in range(5):
@@ -271,8 +272,8 @@ def test_one_bad_entry_in_one_sub_env_condemns_only_that_sub_env(corrupt_env):
         np.testing.assert_array_equal(info[k][good], ref_info[k][good])
 
 
-def test_vector_default_fallback_per_sub_env():
-    venv = _vector(n=2, corrupt_env=-1, on_invalid_state="fallback")
+def test_vector_last_certified_fallback_per_sub_env():
+    venv = _vector(n=2, corrupt_env=-1, on_invalid_state="fallback", fallback_action="last_certified")
     venv.reset(seed=0)
     _, _, _, _, info = venv.step(np.array([[0.1], [0.2]], dtype=np.float32))
     assert info["shield_status"].tolist() == ["optimal", "optimal"]
