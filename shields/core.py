@@ -25,6 +25,7 @@ Example:
 from __future__ import annotations
 
 import math
+import operator
 import time
 import warnings
 from collections.abc import Callable
@@ -114,9 +115,9 @@ def rows_finite(A: np.ndarray, b: np.ndarray) -> bool:
     entry finite and the sum of all squared entries below the float range (≈ 1.8e308), so no row norm
     and no product the QP forms overflows. One test: ``Σ A² + Σ b²`` is finite. Rows of magnitude
     beyond ≈ 1e154 fail it (finite, but their squares overflow in the normalisation of the QP)."""
-    if A.size + b.size <= 32:  # Python floats: ~0.9 µs, and an overflow gives inf without a warning
+    if A.size + b.size <= 32:  # Python floats: ~0.8 µs, and an overflow gives inf without a warning
         values = A.ravel().tolist() + b.ravel().tolist()
-        return math.isfinite(sum([v * v for v in values]))
+        return math.isfinite(sum(map(operator.mul, values, values)))
     a, c = A.reshape(-1), b.reshape(-1)
     with np.errstate(over="ignore", invalid="ignore"):
         return math.isfinite(float(np.dot(a, a)) + float(np.dot(c, c)))

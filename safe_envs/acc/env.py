@@ -158,6 +158,17 @@ class ACCEnv(SafeEnv):
     | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
     | ``render_mode`` | None | ``"rgb_array"`` (600×200 side view, headless) or ``"human"`` (a window); ``None``: no frames |
 
+    ## Invalid-state backup
+    ``backup_policy`` (what ``CBFShield(on_invalid_state="fallback")`` applies while the estimate is
+    invalid, :mod:`safe_envs.core.backup`): full brake, ``action_space.low``. Invariance is *proven* for
+    the exact model: the braking barrier (constant lead) and the stopping barrier (braking lead) are
+    built around full braking, and their sets are control invariant under it (Ames et al. 2014; the
+    derivations in :func:`~safe_envs.acc.acc_safety_model` and :func:`~safe_envs.acc.acc_lead_model`),
+    from any state where the shield last certified ``h ≥ 0``. Measured: 0 violating episodes of 10
+    at full throttle with a NaN estimate from step 100, ``randomize_start=True``
+    (``scripts/fallback_dropout.py --seed 5000``; 8 of 10 with ``fallback_action="last_certified"``). ``ACCSwitching-v0`` inherits it; there a switch to ice
+    during the dropout lowers the barrier itself, which no input can prevent (docs/envs/acc.md).
+
     ## Version History
     * v1 (0.2.0): shield model with the sampled-data margin ``μ``; with the random lead the lead's
       speed is a model state, the lead's braking bound is in the model (``safety_params = [â_L, μ]``),

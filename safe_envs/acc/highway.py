@@ -138,6 +138,12 @@ class ACCHighwayEnv(SafeEnv):
     | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
     | ``render_mode`` | None | ``"rgb_array"`` (highway-env's ``screen_width × screen_height`` frame, headless) or ``"human"`` (a window); ``None``: no frames |
 
+    ## Invalid-state backup
+    ``backup_policy``: full brake (``a = −1``, :mod:`safe_envs.core.backup`). *Proven* for the gap
+    model while ``w⁺ a_L ≥ −b (A T_h − μ)`` (the derivation in
+    :func:`~safe_envs.acc.highway_safety_model`: the braking term is built around full braking); not
+    for a lead braking harder, nor for cars cutting in (docs/envs/acc.md).
+
     ## Version History
     * v0: initial version (not released yet; lead acceleration, sampled-data margin and the positive
       reward are part of it).

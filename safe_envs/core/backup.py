@@ -99,7 +99,7 @@ class JerkBrakeToRest:
 
     From the last valid ``(v, a)`` the backup predicts its own open loop (exact for a held jerk:
     ``v += a dt + J dt²/2``, ``a += J dt``). Each period it steers ``a`` towards the deceleration
-    ``a* = −min(a_max, ½ √(2 J_max v⁺))`` (from which the jerk-limited ramp back to ``a = 0`` ends before
+    ``a* = −min(0.99 a_max, ½ √(2 J_max v⁺))`` (from which the jerk-limited ramp back to ``a = 0`` ends before
     ``v = 0``) with ``J = (a* − a)/dt`` clipped to ``±J_max``, and never lets the predicted speed go
     below 0 within the period; the steering-rate inputs are 0, which holds the steering angles.
 
@@ -127,7 +127,7 @@ class JerkBrakeToRest:
 
     def _jerk(self, v: float, a: float) -> float:
         dt, jmax = self.dt, self.max_units * self.gain
-        target = -min(self.accel_max, 0.5 * (2.0 * jmax * max(v, 0.0)) ** 0.5)
+        target = -min(0.99 * self.accel_max, 0.5 * (2.0 * jmax * max(v, 0.0)) ** 0.5)
         j = min(max((target - a) / dt, -jmax), jmax)
         if v + a * dt + 0.5 * j * dt * dt < 0.0:  # would pass through rest within the period
             j = min(max(-2.0 * (v + a * dt) / (dt * dt), -jmax), jmax)

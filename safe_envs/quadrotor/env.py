@@ -188,6 +188,11 @@ class QuadrotorVIOEnv(SafeEnv):
     The nominal gains are stronger than the flight code's ``K_n = [−0.1, −0.2]`` (Q §II, public code):
     with this plant's drag and wind, those never bring the vehicle within ``goal_radius`` of the goal.
 
+    ## Invalid-state backup
+    ``backup_policy`` (:mod:`safe_envs.core.backup`): the ideal double integrator's braking input, per
+    axis to rest (speed predicted open loop from the last valid state). *Measured, not proven* (the
+    ECBF set is not built around braking); docs/envs/quadrotor.md gives the dropout numbers.
+
     ## Version History
     * v1 (0.2.0): with ``ideal=True`` the shield's model carries the sampled-data margin
       ``μ = 0.1`` on the ECBF condition (argument ``sampled_data_margin``); the default (VIO) mode

@@ -152,6 +152,12 @@ class ActiveSuspensionEnv(SafeEnv):
     | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
     | ``render_mode`` | None | ``"rgb_array"`` (600×400 quarter car over the road, headless) or ``"human"`` (a window); ``None``: no frames |
 
+    ## Invalid-state backup
+    ``backup_policy`` (:mod:`safe_envs.core.backup`): passive, zero force. The backup set's counter-force
+    (:class:`~safe_envs.core.backup.CounterForce`, predicted open loop from the last valid state, the
+    road assumed flat) was measured and violated more on the bump, so it is not the default. *Measured,
+    not proven*: with no estimate no input is certified; docs/envs/suspension.md gives the numbers.
+
     ## Version History
     * v1 (0.3.0): registered with a ``vector_entry_point``: ``gym.make_vec(id, N)`` returns the natively
       batched :class:`~safe_envs.suspension.vector.ActiveSuspensionVectorEnv` (the same trajectories per

@@ -167,6 +167,13 @@ class TractorTrailerEnv(SafeEnv):
     | ``strict_actions`` | ``False`` | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
     | ``render_mode`` | ``None`` | ``"rgb_array"`` (600×400 top-down frame, headless) or ``"human"`` (a window); ``None``: no frames |
 
+    ## Invalid-state backup
+    ``backup_policy`` (:mod:`safe_envs.core.backup`): brake to rest with the steering angle held —
+    SSTTR full deceleration with ``tan δ1`` held, ``single_rate`` and MSTTR steering rates 0, MSTTR
+    braking by jerk inside the acceleration box; the speed is predicted open loop from the last valid
+    state. *Measured, not proven* (the obstacle barriers are not built around this manoeuvre):
+    docs/envs/tractor_trailer.md gives the dropout numbers.
+
     ## Version History
     * v1 (0.3.0): registered with a ``vector_entry_point``: ``gym.make_vec(id, N)`` returns the
       natively batched :class:`~safe_envs.tractor_trailer.vector.TractorTrailerVectorEnv`; behaviour unchanged.

@@ -53,8 +53,9 @@ def test_acc_default_fallback_is_full_brake_and_safe_under_a_dropout():
     """The issue's experiment on seeds not used to build the backup: 0 violating episodes of 10."""
     violating = 0
     for seed in range(7000, 7010):
+        base = gym.make("safe_envs/ACC-v1", randomize_start=True)
         env = CBFShield(
-            CorruptInfo(gym.make("safe_envs/ACC-v1"), "state_estimate", np.nan, start=100),
+            CorruptInfo(base, "state_estimate", np.nan, start=100),
             on_invalid_state="fallback",
         )
         violating += _episode_violates(env, seed)
