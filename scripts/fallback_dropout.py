@@ -1,0 +1,118 @@
+"""The invalid-state fallback under a state-estimate dropout: how often each env violates its safe set.
+
+Each episode runs the shielded env (``CBFShield(on_invalid_state="fallback")``) under a policy that
+always requests the top of the action box (full throttle for the ACC), and from step ``--start`` on
+the ``state_estimate`` the shield reads is NaN (a sensor dropout that never ends), so the shield
+applies its fallback for the rest of the episode. It reports, per env and fallback, the episodes
+with a safety violation (``info["violation"]``) or a collision (``info["collision"]``) and the least
+true barrier value after the dropout began.
+
+    python scripts/fallback_dropout.py --envs safe_envs/ACC-v1 --episodes 10 --seed 20261223
+    python scripts/fallback_dropout.py --fallback last_certified   # the old default, for comparison
+
+``--fallback default`` is the env's declared backup policy (:mod:`safe_envs.core.backup`);
+``last_certified`` re-applies the last action certified ``optimal``; ``zero`` applies the zero action.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import warnings
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import safe_envs  # noqa: F401  (registers the ids)
+from shields import CBFShield
+
+DEFAULT_ENVS = (
+    "safe_envs/ACC-v1",
+    "safe_envs/ACCSwitching-v0",
+    "safe_envs/ActiveSuspension-v1",
+    "safe_envs/QuadrotorVIO-v1",
+    "safe_envs/TractorTrailerTurn-v1",
+    "safe_envs/TractorTrailerClutter-v1",
+)
+
+
+class DropEstimate(gym.Wrapper):
+    """From step ``start`` on, ``info["state_estimate"]`` is NaN (between the env and the shield)."""
+
+    def __init__(self, env: gym.Env, start: int) -> None:
+        super().__init__(env)
+        self.start, self.t = int(start), 0
+
+    def reset(self, **kwargs: Any):
+        self.t = 0
+        return self.env.reset(**kwargs)
+
+    def step(self, action: Any):
+        obs, r, term, trunc, info = self.env.step(action)
+        self.t += 1
+        if self.t >= self.start:
+            info = dict(info, state_estimate=np.full(np.shape(info["state_estimate"]), np.nan))
+        return obs, r, term, trunc, info
+
+
+def run(env_id: str, episodes: int, seed: int, start: int, fallback: str, kwargs: dict) -> dict[str, Any]:
+    """One cell: ``episodes`` episodes from seeds ``seed, seed + 1, …``; counts and the least ``h``."""
+    fa: Any = {"default": None, "zero": np.zeros(1)}.get(fallback, fallback)
+    violating = colliding = 0
+    min_h = np.inf
+    for e in range(episodes):
+        base = gym.make(env_id, **kwargs)
+        if fallback == "zero":
+            fa = np.zeros(base.action_space.shape)
+        env = CBFShield(
+            DropEstimate(base, start), on_invalid_state="fallback", fallback_action=fa, record_time=False
+        )
+        env.reset(seed=seed + e)
+        violated = collided = False
+        done, t = False, 0
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # the one-time fallback warning
+            while not done:
+                _, _, term, trunc, info = env.step(env.action_space.high)
+                t += 1
+                violated |= bool(info.get("violation", False))
+                collided |= bool(info.get("collision", False))
+                if t >= start:
+                    min_h = min(min_h, float(np.min(info["h"])))
+                done = term or trunc
+        env.close()
+        violating += violated
+        colliding += collided
+    return {
+        "env": env_id,
+        "fallback": fallback,
+        "episodes": episodes,
+        "violating": violating,
+        "colliding": colliding,
+        "min_h_after_dropout": min_h,
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--envs", nargs="+", default=list(DEFAULT_ENVS))
+    ap.add_argument("--episodes", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=20261223, help="first seed (episodes use seed, seed+1, …)")
+    ap.add_argument("--start", type=int, default=100, help="first step with a NaN estimate")
+    ap.add_argument("--fallback", choices=("default", "last_certified", "zero"), default="default")
+    ap.add_argument("--kwargs", type=json.loads, default={}, help="JSON env kwargs for every env")
+    args = ap.parse_args(argv)
+    print("| env | fallback | episodes | violating | colliding | min h after dropout |")
+    print("|---|---|---:|---:|---:|---:|")
+    for env_id in args.envs:
+        r = run(env_id, args.episodes, args.seed, args.start, args.fallback, args.kwargs)
+        print(
+            f"| {r['env']} | {r['fallback']} | {r['episodes']} | {r['violating']} | {r['colliding']} | "
+            f"{r['min_h_after_dropout']:.4g} |",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
