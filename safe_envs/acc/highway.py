@@ -17,6 +17,7 @@ from gymnasium import spaces
 from safe_envs.acc.model import IDM_ACC_MAX, highway_safety_model, sampled_data_margin
 from safe_envs.acc.params import ACCHighwayParams
 from safe_envs.core import RENDER_MODES, SafeEnv, is_violation
+from safe_envs.core.backup import ConstantBackup
 
 __all__ = ["ACCHighwayEnv"]
 
@@ -137,6 +138,12 @@ class ACCHighwayEnv(SafeEnv):
     | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
     | ``render_mode`` | None | ``"rgb_array"`` (highway-env's ``screen_width × screen_height`` frame, headless) or ``"human"`` (a window); ``None``: no frames |
 
+    ## Invalid-state backup
+    ``backup_policy``: full brake (``a = −1``, :mod:`safe_envs.core.backup`). *Proven* for the gap
+    model while ``w⁺ a_L ≥ −b (A T_h − μ)`` (the derivation in
+    :func:`~safe_envs.acc.highway_safety_model`: the braking term is built around full braking); not
+    for a lead braking harder, nor for cars cutting in (docs/envs/acc.md).
+
     ## Version History
     * v0: initial version (not released yet; lead acceleration, sampled-data margin and the positive
       reward are part of it).
@@ -245,6 +252,8 @@ class ACCHighwayEnv(SafeEnv):
             P.accel_bound, P.time_headway, P.standstill_gap, P.cbf_rate, P.braking_decel
         )
         self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+        #: invalid-state backup: full brake (the gap barrier's braking term is built around it)
+        self.backup_policy = ConstantBackup([-1.0])
         self.observation_space = spaces.Box(
             np.array([0.0, -10.0, 0.0, -10.0], np.float32),
             np.array([45.0, P.perception_range, 45.0, 10.0], np.float32),

@@ -10,6 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from safe_envs.core import RENDER_MODES, SafeEnv, check_bool, check_nonnegative, check_positive
+from safe_envs.core.backup import BrakeToRest
 from safe_envs.quadrotor.disturbances import VIOErrors, Wind
 from safe_envs.quadrotor.model import (
     GRAVITY,
@@ -187,6 +188,11 @@ class QuadrotorVIOEnv(SafeEnv):
     The nominal gains are stronger than the flight code's ``K_n = [−0.1, −0.2]`` (Q §II, public code):
     with this plant's drag and wind, those never bring the vehicle within ``goal_radius`` of the goal.
 
+    ## Invalid-state backup
+    ``backup_policy`` (:mod:`safe_envs.core.backup`): the ideal double integrator's braking input, per
+    axis to rest (speed predicted open loop from the last valid state). *Measured, not proven* (the
+    ECBF set is not built around braking); docs/envs/quadrotor.md gives the dropout numbers.
+
     ## Version History
     * v1 (0.2.0): with ``ideal=True`` the shield's model carries the sampled-data margin
       ``μ = 0.1`` on the ECBF condition (argument ``sampled_data_margin``); the default (VIO) mode
@@ -276,6 +282,9 @@ class QuadrotorVIOEnv(SafeEnv):
         )
         bound = self.u_max / self.action_scale
         self.action_space = spaces.Box(-bound, bound, (2,), np.float32)
+        #: invalid-state backup: the ideal model's braking input, per axis to rest (measured)
+        sc = float(self.action_scale)
+        self.backup_policy = BrakeToRest((2, 3), (0, 1), (sc, sc), (bound, bound), self.dt, 2)
         hi = np.array([30, 30, 10, 10, 30, 30, bound, bound], np.float32)
         self.observation_space = spaces.Box(-hi, hi, dtype=np.float32)
         self._wind = Wind(p.wind, self.dt)

@@ -16,6 +16,7 @@ from safe_envs.core import (
     check_positive,
     rk4,
 )
+from safe_envs.core.backup import ConstantBackup
 from safe_envs.suspension.model import (
     SuspensionParams,
     comfort_lqr_gain,
@@ -156,6 +157,12 @@ class ActiveSuspensionEnv(SafeEnv):
     | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
     | ``render_mode`` | None | ``"rgb_array"`` (600×400 quarter car over the road, headless) or ``"human"`` (a window); ``None``: no frames |
 
+    ## Invalid-state backup
+    ``backup_policy`` (:mod:`safe_envs.core.backup`): passive, zero force. The backup set's counter-force
+    (:class:`~safe_envs.core.backup.CounterForce`, predicted open loop from the last valid state, the
+    road assumed flat) was measured and violated more on the bump, so it is not the default. *Measured,
+    not proven*: with no estimate no input is certified; docs/envs/suspension.md gives the numbers.
+
     ## Version History
     * v1 (0.3.0): registered with a ``vector_entry_point``: ``gym.make_vec(id, N)`` returns the natively
       batched :class:`~safe_envs.suspension.vector.ActiveSuspensionVectorEnv` (the same trajectories per
@@ -249,6 +256,9 @@ class ActiveSuspensionEnv(SafeEnv):
         self.lqr_gain = comfort_lqr_gain(self.params)
         bound = self.params.u_max / self.action_scale
         self.action_space = spaces.Box(-bound, bound, (1,), np.float32)
+        #: invalid-state backup: passive (zero force). Measured (scripts/fallback_dropout.py): the backup
+        #: set's counter-force predicted open loop (CounterForce) violated more, see docs/envs/suspension.md
+        self.backup_policy = ConstantBackup([0.0])
         hi = np.array([0.3, 5.0, 0.2, 10.0], np.float32)
         self.observation_space = spaces.Box(-hi, hi, dtype=np.float32)
         self._x = np.zeros(4)
