@@ -7,8 +7,11 @@ applies its fallback for the rest of the episode. It reports, per env and fallba
 with a safety violation (``info["violation"]``) or a collision (``info["collision"]``) and the least
 true barrier value after the dropout began.
 
-    python scripts/fallback_dropout.py --envs safe_envs/ACC-v1 --episodes 10 --seed 20261223
-    python scripts/fallback_dropout.py --fallback last_certified   # the old default, for comparison
+    python -m scripts.fallback_dropout --envs safe_envs/ACC-v1 --episodes 10
+    python -m scripts.fallback_dropout --fallback last_certified   # the old default, for comparison
+
+The default seeds (5000, 5001, …) are the reported ones; the tractor-trailer's backup was adjusted on
+seeds 20261223–20261225, which no report uses.
 
 ``--fallback default`` is the env's declared backup policy (:mod:`safe_envs.core.backup`);
 ``last_certified`` re-applies the last action certified ``optimal``; ``zero`` applies the zero action.
@@ -98,7 +101,12 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--envs", nargs="+", default=list(DEFAULT_ENVS))
     ap.add_argument("--episodes", type=int, default=10)
-    ap.add_argument("--seed", type=int, default=20261223, help="first seed (episodes use seed, seed+1, …)")
+    ap.add_argument(
+        "--seed",
+        type=int,
+        default=5000,
+        help="first seed (episodes use seed, seed+1, …; tuning used 20261223…)",
+    )
     ap.add_argument("--start", type=int, default=100, help="first step with a NaN estimate")
     ap.add_argument("--fallback", choices=("default", "last_certified", "zero"), default="default")
     ap.add_argument("--kwargs", type=json.loads, default={}, help="JSON env kwargs for every env")
