@@ -123,6 +123,11 @@ def rows_finite(A: np.ndarray, b: np.ndarray) -> bool:
         return math.isfinite(float(np.dot(a, a)) + float(np.dot(c, c)))
 
 
+def _sub_envs(rows: np.ndarray | None, n: int) -> np.ndarray:
+    """The sub-env indices of a batch: all ``n`` when ``rows`` is ``None``, else where the mask ``rows`` is set."""
+    return np.arange(n) if rows is None else np.flatnonzero(rows)
+
+
 def get_safety_model(env: gym.Env) -> SafetyModel:
     """The :class:`SafetyModel` an environment provides (``env.unwrapped.safety_model``)."""
     model = getattr(env.unwrapped, "safety_model", None)
@@ -404,7 +409,7 @@ class ShieldCore:
             )
         n = shape[0] if rows is None else len(rows)
         have = self._batch_memory(n)
-        idx = np.arange(n) if rows is None else np.flatnonzero(rows)
+        idx = _sub_envs(rows, n)
         out = np.empty(shape)
         for j, i in enumerate(idx):
             x = self._last_x[i] if have[i] else None
@@ -434,7 +439,7 @@ class ShieldCore:
             return
         n = len(u) if rows is None else len(rows)
         self._batch_memory(n)
-        idx = np.arange(n) if rows is None else np.flatnonzero(rows)
+        idx = _sub_envs(rows, n)
         self._since[idx] += 1
 
     def record(self, x: np.ndarray, p: Any, u: np.ndarray) -> None:
@@ -448,7 +453,7 @@ class ShieldCore:
         if not self._track:
             return
         have = self._batch_memory(n)
-        idx = np.arange(n) if rows is None else np.flatnonzero(rows)
+        idx = _sub_envs(rows, n)
         have[idx] = True
         self._last_x[idx] = X
         if self._last_p is not None:
@@ -541,8 +546,7 @@ class ShieldCore:
         u = res.u.astype(self.dtype)
         if res.status is _OPTIMAL:
             self.last_certified = u
-        if self._track:
-            self._last_x, self._last_p, self._last_u, self._since = x, p, u, 0
+        self.record(x, p, u)
         return u, self.shield_info(u_req, u, res.status, res.slack, dt, h)
 
     def filter_actions(
@@ -555,47 +559,44 @@ class ShieldCore:
         h, A, b = self.rows_batch(X, P)
         if self.adjust_rows is not None:
             A, b = self.adjust_rows(A, b, X, P)
+        n = u_req.shape[0]
+        n_all = n if rows is None else len(rows)
         over = None if rows_finite(A, b) else self.overflowing(A, b)
+        # the sub-env of each row of the batch, needed only off the common path (overflow, fallback records)
+        idx = _sub_envs(rows, n) if over is not None or self._track else np.empty(0, dtype=np.intp)
         if over is not None:  # solve harmless rows (0 ≤ 1) there; the fallback replaces their answers
             if self.on_invalid_state == "raise":
-                sub = np.flatnonzero(over) if rows is None else np.flatnonzero(rows)[over]
-                raise self.invalid_rows(X[over], None if P is None else P, A[over], b[over], sub.tolist())
+                raise self.invalid_rows(X[over], P, A[over], b[over], idx[over].tolist())
             A, b = A.copy(), b.copy()
             A[over], b[over] = 0.0, 1.0
         res = solve_batch(self.qp, u_req, A, b)
         dt = time.perf_counter() - t0
         self.check_rows(A)
         u = res.u.astype(self.dtype)
-        n = u_req.shape[0]
         status = res.status_names
-        n_all = n if rows is None else len(rows)
-        good = None if over is None else ~over
         if self._track:
+            sel = slice(None) if over is None else ~over
             where = rows
-            if good is not None:
+            if over is not None:
                 where = np.zeros(n_all, dtype=bool)
-                where[(np.arange(n) if rows is None else np.flatnonzero(rows))[good]] = True
-            sel = slice(None) if good is None else good
+                where[idx[~over]] = True
             self.record_batch(
                 where, X[sel], None if P is None or not self.safety_model.param_dim else P[sel], u[sel], n_all
             )
         if over is not None:
             status = np.array(status, dtype=object)
             full = np.zeros(n_all, dtype=bool)
-            full[(np.arange(n) if rows is None else np.flatnonzero(rows))[over]] = True
-            sub = np.flatnonzero(full).tolist()
+            full[idx[over]] = True
             u_bad, _ = self.on_invalid(
-                u_req[over], None, self.invalid_rows(X[over], P, A[over], b[over], sub), full
+                u_req[over], None, self.invalid_rows(X[over], P, A[over], b[over], idx[over].tolist()), full
             )
             u[over] = u_bad
             status[over] = Status.INVALID_INPUT.value
             status = status.astype(str)
             res.slack[over] = 0.0
         if isinstance(self.fallback_action, str) and self._track:  # LAST_CERTIFIED
-            n_all = n if rows is None else len(rows)
             if self.last_certified.shape != (n_all, u.shape[1]):
                 self.last_certified = np.repeat(self.last_certified_default[None], n_all, axis=0)
-            idx = np.arange(n_all) if rows is None else np.flatnonzero(rows)
             ok = status == _OPTIMAL.value
             self.last_certified[idx[ok]] = u[ok]
         return u, self.shield_info(u_req, u, status, res.slack, np.full(n, dt / n), h)

@@ -60,12 +60,7 @@ class VectorGPCBFShield(VectorCBFShield):
         declared fallback, as in :class:`~shields.VectorCBFShield`)."""
         core, n = self.core, self.num_envs
         u_req = core.validate_actions(actions, n)
-        if self._infos is None:
-            raise gym.error.ResetNeeded(f"call reset() before step() on a {type(self).__name__}")
-        stale = self.stale_sub_envs()
-        X, P, bad = core.read_states(self._infos, n)
-        if stale is not None:
-            bad = stale if bad is None else bad | stale
+        X, P, bad = self.current_states()
         ok = np.ones(n, dtype=bool) if bad is None else ~bad
         sm = core.safety_model
         nb, c = sm.n_barriers, sm.input_dim + 1

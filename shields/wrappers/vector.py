@@ -249,15 +249,22 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
     def filter_actions(self, actions: Any) -> tuple[np.ndarray, dict[str, Any]]:
         """Filter a batch ``(N, m)`` of actions at the last state estimates."""
         u_req = self.core.validate_actions(actions, self.num_envs)
+        X, P, bad = self.current_states()
+        if bad is None:
+            return self.core.filter_actions(u_req, X, P)
+        return self.core.filter_actions_masked(u_req, X, P, bad, self._infos)
+
+    def current_states(self) -> tuple[np.ndarray, Any, np.ndarray | None]:
+        """``(X, P, bad)`` read from the last infos (:meth:`~shields.core.ShieldCore.read_states`), with
+        the stale sub-envs (:meth:`stale_sub_envs`) counted as bad; ``bad`` is ``None`` when every sub-env
+        can be filtered. ``ResetNeeded`` before the first ``reset``."""
         if self._infos is None:
             raise gym.error.ResetNeeded(f"call reset() before step() on a {type(self).__name__}")
         stale = self.stale_sub_envs()
         X, P, bad = self.core.read_states(self._infos, self.num_envs)
         if stale is not None:
             bad = stale if bad is None else bad | stale
-        if bad is None:
-            return self.core.filter_actions(u_req, X, P)
-        return self.core.filter_actions_masked(u_req, X, P, bad, self._infos)
+        return X, P, bad
 
     def stale_sub_envs(self) -> np.ndarray | None:
         """The ``(N,)`` mask of the sub-envs reset or stepped since the shield's last ``reset``/``step``
