@@ -78,6 +78,7 @@ try:
 except ImportError as exc:  # pragma: no cover - depends on the extra
     raise ImportError("agents.sb3 needs stable-baselines3: pip install 'safe-envs[rl]'") from exc
 
+from safe_envs.registration import SHIELDED_IDS
 from shields._compat import GYMNASIUM_1
 
 __all__ = ["SB3VecEnv", "make_sb3_vec_env", "split_infos"]
@@ -146,7 +147,7 @@ def make_sb3_vec_env(
     if shield_kwargs and not shield:
         raise ValueError(f"shield_kwargs={shield_kwargs!r} need shield=True")
     spec = gym.spec(env_id)
-    twin = spec.entry_point == "safe_envs.shielded:make_shielded"
+    twin = spec.id in SHIELDED_IDS
     if twin and shield:
         raise ValueError(
             f"env_id={env_id!r} is a shielded twin (shield and statistics included): pass its base id, or "
