@@ -175,7 +175,7 @@ class ACCEnv(SafeEnv):
     derivations in :func:`~safe_envs.acc.acc_safety_model` and :func:`~safe_envs.acc.acc_lead_model`),
     from any state where the shield last certified ``h ≥ 0``. Measured: 0 violating episodes of 10
     at full throttle with a NaN estimate from step 100, ``randomize_start=True``
-    (``scripts/fallback_dropout.py --seed 5000``; 8 of 10 with ``fallback_action="last_certified"``). ``ACCSwitching-v0`` inherits it; there a switch to ice
+    (``python -m scripts.fallback_dropout --seed 5000``; 8 of 10 with ``fallback_action="last_certified"``). ``ACCSwitching-v0`` inherits it; there a switch to ice
     during the dropout lowers the barrier itself, which no input can prevent (docs/envs/acc.md).
 
     ## Version History
