@@ -51,6 +51,7 @@ __all__ = [  # noqa: F822 (SafetyLoggerCallback is built lazily)
     "make_agent",
     "make_training_env",
     "store_applied_actions",
+    "training_env_kwargs",
 ]
 
 ALGOS = ("sac", "td3", "ppo")
@@ -81,6 +82,20 @@ def _sb3():
     return stable_baselines3
 
 
+def training_env_kwargs(env_id: str, env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
+    """``env_kwargs`` for training: with ``nominal_info=False`` added when ``env_id``'s constructor takes
+    it and the caller did not set it, so the env does not run its nominal controller on every step for
+    an agent that never reads ``info["nominal_action"]`` (the tractor-trailer's LTV-MPC is ~80 % of its
+    step; :attr:`safe_envs.core.SafeEnv.nominal_info`). Pass ``nominal_info=True`` to keep it."""
+    from safe_envs.evaluation.runner import env_arguments
+
+    kwargs = dict(env_kwargs or {})
+    names = env_arguments(env_id)
+    if "nominal_info" not in kwargs and names is not None and "nominal_info" in names:
+        kwargs["nominal_info"] = False
+    return kwargs
+
+
 def make_training_env(
     env_id: str,
     *,
@@ -93,11 +108,12 @@ def make_training_env(
 
     SB3's ``Monitor`` writes ``info["episode"]``; the safety aggregates go to ``info["safety"]``
     (``shields.DEFAULT_STATS_KEY``), so the two never collide. The ``Monitor`` is placed inside so SB3
-    does not add another one outermost.
+    does not add another one outermost. The env is built without the nominal controller in its info
+    (:func:`training_env_kwargs`) unless ``env_kwargs`` sets ``nominal_info``.
     """
     from stable_baselines3.common.monitor import Monitor
 
-    env = gym.make(env_id, **(env_kwargs or {}))
+    env = gym.make(env_id, **training_env_kwargs(env_id, env_kwargs))
     if shield:
         env = CBFShield(env, solver=solver, intervention_penalty=intervention_penalty)
     return RecordSafetyStatistics(Monitor(env))

@@ -131,8 +131,11 @@ def make_sb3_vec_env(
 
     A shielded twin (``safe_envs/<Name>Shielded-v<k>``) brings the shield and the statistics itself: it
     needs ``shield=False`` (else ``ValueError``: it would be shielded twice), and ``stats_kwargs`` go to
-    its ``stats=`` (shield options to its ``shield=``, through ``env_kwargs``).
+    its ``stats=`` (shield options to its ``shield=``, through ``env_kwargs``). The env is built without
+    the nominal controller in its infos (:func:`agents.rl.training_env_kwargs`) unless ``env_kwargs``
+    sets ``nominal_info``.
     """
+    from agents.rl import training_env_kwargs
     from shields import VectorCBFShield, VectorRecordSafetyStatistics
 
     if not GYMNASIUM_1:  # pragma: no cover - SB3 needs gymnasium 1.x
@@ -143,7 +146,7 @@ def make_sb3_vec_env(
         raise ValueError(
             f"autoreset_mode must be gym.vector.AutoresetMode.SAME_STEP or NEXT_STEP, got {autoreset_mode!r}"
         )
-    kwargs = dict(env_kwargs or {})
+    kwargs = training_env_kwargs(env_id, env_kwargs)
     if shield_kwargs and not shield:
         raise ValueError(f"shield_kwargs={shield_kwargs!r} need shield=True")
     spec = gym.spec(env_id)

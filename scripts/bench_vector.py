@@ -3,6 +3,8 @@
 Example::
 
     OMP_NUM_THREADS=1 python -m scripts.bench_vector --num-envs 1024 4096 --envs safe_envs/ACC-v1
+    OMP_NUM_THREADS=1 python -m scripts.bench_vector --num-envs 1024 --envs safe_envs/TractorTrailerTurn-v1 \
+        --no-nominal-info
 
 For each env and ``N``: the batched env (the id's ``vector_entry_point``, :mod:`safe_envs.core.vector`)
 and ``gym.make_vec(..., vectorization_mode="sync")`` (``N`` single envs), each bare and under
@@ -40,6 +42,7 @@ class BenchVectorConfig:
     sync_steps: int = option(10, "timed vector steps of the SyncVectorEnv")
     warmup: int = option(3, "untimed steps after reset")
     seed: int = option(100000, "reset seed (sub-envs seed, seed + 1, ...)")
+    nominal_info: bool = option(True, "put the nominal action in the envs' infos (RL training does not)")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -51,6 +54,7 @@ def main(argv: list[str] | None = None) -> None:
         sync_steps=cfg.sync_steps,
         warmup=cfg.warmup,
         seed=cfg.seed,
+        env_kwargs={e: {"nominal_info": cfg.nominal_info} for e in cfg.envs},
         progress=lambda line: print(line, flush=True),
     )
     print(format_table(rows, VECTOR_COLUMNS))

@@ -165,6 +165,7 @@ class ACCEnv(SafeEnv):
     | ``sampled_data`` | True | include the sampled-data margin ``μ`` in the shield's model (``False``: ``μ = 0``, the continuous-time condition only) |
     | ``lead_jerk_bound`` | None | assumed bound ``J`` on the lead's jerk, m/s³, for the random lead (``â_L = max(a_L − J dt, −3)``; ``None``: ``â_L = −3``, any jerk) |
     | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
+    | ``nominal_info`` | True | put the nominal controller's action in ``info["nominal_action"]`` on every reset and step; ``False``: only :meth:`nominal_action` computes it (RL training that never reads it) |
     | ``render_mode`` | None | ``"rgb_array"`` (600×200 side view, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Invalid-state backup
@@ -209,10 +210,12 @@ class ACCEnv(SafeEnv):
         sampled_data: bool = True,
         lead_jerk_bound: float | None = None,
         strict_actions: bool = False,
+        nominal_info: bool = True,
         render_mode: str | None = None,
     ) -> None:
         self._check_render_mode(render_mode)
         self._set_strict_actions(strict_actions)
+        self._set_nominal_info(nominal_info)
         self.params = ACCParams()
         self.lead_profile = check_choice("lead_profile", lead_profile, ("constant", "random"))
         self.sampled_data = check_bool("sampled_data", sampled_data)

@@ -136,6 +136,7 @@ class ACCHighwayEnv(SafeEnv):
     | ``screen_height`` | 150 | rendered frame height, px |
     | ``params`` | None | an :class:`~safe_envs.acc.ACCHighwayParams` instead of the keywords above |
     | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
+    | ``nominal_info`` | True | put the nominal controller's action in ``info["nominal_action"]`` on every reset and step; ``False``: only :meth:`nominal_action` computes it (RL training that never reads it) |
     | ``render_mode`` | None | ``"rgb_array"`` (highway-env's ``screen_width × screen_height`` frame, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Invalid-state backup
@@ -178,6 +179,7 @@ class ACCHighwayEnv(SafeEnv):
         screen_height: int = 150,
         params: ACCHighwayParams | None = None,
         strict_actions: bool = False,
+        nominal_info: bool = True,
         render_mode: str | None = None,
     ) -> None:
         flat = ACCHighwayParams(
@@ -216,6 +218,7 @@ class ACCHighwayEnv(SafeEnv):
             flat = params
         self._check_render_mode(render_mode)
         self._set_strict_actions(strict_actions)
+        self._set_nominal_info(nominal_info)
         from highway_env.envs.highway_env import HighwayEnv
 
         P = self.params = flat

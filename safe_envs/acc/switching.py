@@ -183,6 +183,7 @@ class ACCSwitchingEnv(ACCEnv):
     | ``duration_s`` | 30.0 | episode length, s |
     | ``dt`` | 0.02 | control period, s (RK4 over each period) |
     | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
+    | ``nominal_info`` | True | put the nominal controller's action in ``info["nominal_action"]`` on every reset and step; ``False``: only :meth:`nominal_action` computes it (RL training that never reads it) |
     | ``render_mode`` | None | ``"rgb_array"`` (600×200 side view with the ice segments, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Version History
@@ -207,6 +208,7 @@ class ACCSwitchingEnv(ACCEnv):
         duration_s: float = 30.0,
         dt: float = 0.02,
         strict_actions: bool = False,
+        nominal_info: bool = True,
         render_mode: str | None = None,
     ) -> None:
         check_choice("shield_model", shield_model, SHIELD_MODELS)
@@ -230,6 +232,7 @@ class ACCSwitchingEnv(ACCEnv):
             dt=dt,
             sampled_data=False,
             strict_actions=strict_actions,
+            nominal_info=nominal_info,
             render_mode=render_mode,
         )
         self.params = ROAD_MODES["dry"]  # mass, T_h, v0, vd as ACC-v1; u_max = dry bound

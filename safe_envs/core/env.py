@@ -12,7 +12,8 @@ template owns the bookkeeping every env shares, in this order per step:
 4. ``_barriers()`` — the barrier values on the **true** state, and the violation flag with the one
    tolerance :data:`VIOLATION_TOL` (a NaN barrier value is a violation, never hidden);
 5. the info contract: ``h``, ``cost``, ``violation``, ``success``, ``state_estimate``,
-   ``nominal_action`` (computed before the extra keys), ``action_clipped``, ``safety_params`` (when the safety model has
+   ``nominal_action`` (computed before the extra keys; only with ``nominal_info=True``, the default —
+   :meth:`SafeEnv._set_nominal_info`), ``action_clipped``, ``safety_params`` (when the safety model has
    parameters), ``collision`` (when the env has bodies), then ``_extra_info(estimate, h)``;
 6. ``_is_terminated(info)``; truncation after ``max_steps`` control periods — the **one** source of the
    time limit (``duration_s / dt``; register envs without ``max_episode_steps``);
@@ -123,7 +124,9 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
     Attributes set by a subclass's ``__init__``: ``safety_model`` (a :class:`shields.SafetyModel` whose
     inputs are the env's actions), ``action_space`` and ``observation_space`` (``Box``), and the time
     base through :meth:`_set_time_limit` (``dt``, ``max_steps``), and the action handling through
-    :meth:`_set_strict_actions` (``strict_actions``, default ``False``: out-of-box actions are clipped).
+    :meth:`_set_strict_actions` (``strict_actions``, default ``False``: out-of-box actions are clipped),
+    and whether ``info`` carries the nominal action through :meth:`_set_nominal_info` (``nominal_info``,
+    default ``True``).
     """
 
     metadata: dict[str, Any] = {"render_modes": [], "render_fps": None}
@@ -150,6 +153,11 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
     strict_actions: bool = False
     """``True``: a finite action outside the action space raises ``ValueError``; ``False``: it is clipped to
     the box and ``info["action_clipped"]`` is ``True`` for that step."""
+    nominal_info: bool = True
+    """``True``: every ``info`` carries ``nominal_action`` (the nominal controller runs on every reset and
+    step); ``False``: it does not — the controller runs only when :meth:`nominal_action` is called, so an
+    agent that never reads it (an RL policy) does not pay for it (the tractor-trailer's LTV-MPC is most of
+    its step time)."""
 
     @property
     def step_index(self) -> int:
@@ -167,6 +175,10 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
     def _set_strict_actions(self, strict_actions: bool) -> None:
         """The constructor's ``strict_actions`` (a bool): refuse out-of-box actions instead of clipping."""
         self.strict_actions = check_bool("strict_actions", strict_actions)
+
+    def _set_nominal_info(self, nominal_info: bool) -> None:
+        """The constructor's ``nominal_info`` (a bool): whether ``info`` carries ``nominal_action``."""
+        self.nominal_info = check_bool("nominal_info", nominal_info)
 
     def _set_render_fps(self, dt: float) -> None:
         """``metadata["render_fps"] = 1 / dt`` (an int when it is one), so videos play in real time."""
@@ -235,8 +247,26 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
         raise NotImplementedError
 
     def nominal_policy(self, estimate: np.ndarray) -> np.ndarray:
-        """The env's nominal (performance, not safety-aware) action at ``estimate``, in action units."""
+        """The env's nominal (performance, not safety-aware) action at ``estimate``, in action units.
+
+        Must not change the env's state (it may run at any time: every step with ``nominal_info=True``,
+        or only when :meth:`nominal_action` is called)."""
         raise NotImplementedError
+
+    def _nominal_info(self, estimate: np.ndarray) -> dict[str, Any]:
+        """The info keys of the nominal controller (``nominal_action``; an env may add its solver's
+        status); called once per reset/step when ``nominal_info`` is ``True``."""
+        return {"nominal_action": self.nominal_policy(estimate)}
+
+    def nominal_action(self) -> np.ndarray:
+        """The nominal action at the current state estimate, computed now (what ``info["nominal_action"]``
+        holds with ``nominal_info=True``); for envs built with ``nominal_info=False``.
+
+        Raises Gymnasium's ``ResetNeeded`` before the first :meth:`reset`.
+        """
+        if not hasattr(self, "_estimate_now"):
+            raise gym.error.ResetNeeded(f"{type(self).__name__}.nominal_action() needs reset() first")
+        return self.nominal_policy(self._estimate_now)
 
     def _render_frame(self) -> np.ndarray:
         """The current frame, ``(H, W, 3)`` ``uint8`` RGB (only called when the env declares render modes)."""
@@ -268,9 +298,10 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
             "violation": violation,
             "success": False,
             "state_estimate": estimate,
-            "nominal_action": self.nominal_policy(estimate),
-            "action_clipped": clipped,
         }
+        if self.nominal_info:
+            info.update(self._nominal_info(estimate))
+        info["action_clipped"] = clipped
         if self.safety_model.param_dim:
             info["safety_params"] = self._shield_params(estimate)
         if self.has_bodies:

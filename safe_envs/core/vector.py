@@ -21,8 +21,8 @@ What the template owns, per step:
    ``reset(options={"reset_mask": mask})`` resets only the masked sub-envs (any mode);
 3. the hooks below on the index array ``idx`` of the sub-envs concerned, then the info contract of
    :class:`~safe_envs.core.env.SafeEnv` as arrays (``h``, ``cost``, ``violation``, ``success``,
-   ``state_estimate``, ``nominal_action``, ``action_clipped``, ``safety_params``, ``collision``, then
-   the extra keys), each
+   ``state_estimate``, ``nominal_action`` (with ``nominal_info``), ``action_clipped``, ``safety_params``,
+   ``collision``, then the extra keys), each
    with its ``_key`` mask, in the dtype ``SyncVectorEnv`` gives the single env's values (a Python
    ``float`` becomes ``float64``, a ``bool`` ``bool``, an array keeps its dtype).
 
@@ -131,6 +131,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             one.dt,
             autoreset_mode,
             strict_actions=one.strict_actions,
+            nominal_info=one.nominal_info,
         )
         return one
 
@@ -145,6 +146,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         autoreset_mode: Any,
         *,
         strict_actions: bool = False,
+        nominal_info: bool = True,
     ) -> None:
         if not hasattr(gym.vector, "AutoresetMode"):  # pragma: no cover - gymnasium 0.29
             raise TypeError(f"{type(self).__name__} needs gymnasium >= 1.0 (gymnasium.vector.AutoresetMode)")
@@ -166,6 +168,8 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         self.safety_model = safety_model
         #: as the single env's ``strict_actions``: out-of-box actions raise instead of being clipped
         self.strict_actions = check_bool("strict_actions", strict_actions)
+        #: as the single env's ``nominal_info``: ``False`` leaves ``nominal_action`` out of the infos
+        self.nominal_info = check_bool("nominal_info", nominal_info)
         self.dt, self.duration_s, self.max_steps = time_limit(duration_s, dt)
         self.metadata = {**self.metadata, "autoreset_mode": mode, "render_fps": render_fps(self.dt)}
         self.autoreset_mode = mode
@@ -173,6 +177,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         self.np_randoms: list[np.random.Generator | None] = [None] * self.num_envs
         self._t = np.zeros(self.num_envs, dtype=np.int64)
         self._step_index = np.zeros(self.num_envs, dtype=np.int64)
+        self._estimate_all: np.ndarray | None = None  # every sub-env's latest estimate
         self._violated = np.zeros(self.num_envs, dtype=bool)
         self._started = np.zeros(self.num_envs, dtype=bool)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
@@ -246,10 +251,24 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         raise NotImplementedError
 
     def nominal_policy(self, idx: np.ndarray, estimate: np.ndarray) -> np.ndarray:
-        """The nominal actions of sub-envs ``idx`` at ``estimate`` ``(len(idx), n)``, action units."""
+        """The nominal actions of sub-envs ``idx`` at ``estimate`` ``(len(idx), n)``, action units.
+
+        Must not change the batch's state (as :meth:`safe_envs.core.SafeEnv.nominal_policy`)."""
         raise NotImplementedError
 
     # ------------------------------------------------------------------ bookkeeping
+    def _nominal_info(self, idx: np.ndarray, estimate: np.ndarray) -> dict[str, Any]:
+        """The info keys of the nominal controller for ``idx`` (``nominal_action``), when ``nominal_info``."""
+        return {"nominal_action": self.nominal_policy(idx, estimate)}
+
+    def nominal_actions(self) -> np.ndarray:
+        """The nominal actions of every sub-env at its current estimate ``(num_envs, m)``, computed now
+        (what ``infos["nominal_action"]`` holds with ``nominal_info=True``)."""
+        estimate = self._estimate_all
+        if estimate is None:
+            raise gym.error.ResetNeeded(f"{type(self).__name__}.nominal_actions() needs reset() first")
+        return self.nominal_policy(np.arange(self.num_envs), estimate)
+
     def _check_actions(self, actions: Any) -> tuple[np.ndarray, np.ndarray]:
         """``(a, clipped)``: the ``(N, m)`` float64 actions clipped to the box and, per sub-env, whether its
         action lay outside it beyond the rounding tolerance (:func:`~safe_envs.core.validation.clip_action`
@@ -288,9 +307,13 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             "violation": violation,
             "success": np.zeros(len(idx), dtype=bool),
             "state_estimate": estimate,
-            "nominal_action": self.nominal_policy(idx, estimate),
-            "action_clipped": np.zeros(len(idx), dtype=bool) if clipped is None else clipped,
         }
+        if self.nominal_info:
+            info.update(self._nominal_info(idx, estimate))
+        if self._estimate_all is None or self._estimate_all.shape[1:] != estimate.shape[1:]:
+            self._estimate_all = np.full((self.num_envs, *estimate.shape[1:]), np.nan)
+        self._estimate_all[idx] = estimate  # for nominal_actions(), the controller on demand
+        info["action_clipped"] = np.zeros(len(idx), dtype=bool) if clipped is None else clipped
         if self.safety_model.param_dim:
             params = self._shield_params(idx, estimate)
             if params is None:

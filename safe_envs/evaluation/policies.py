@@ -108,7 +108,10 @@ class NominalPolicy:
 
     def __call__(self, observation: Any, info: dict[str, Any]) -> np.ndarray:
         if "nominal_action" not in info:
-            raise KeyError("policy 'nominal' needs info['nominal_action'] from the env")
+            raise KeyError(
+                "policy 'nominal' needs info['nominal_action'] from the env; build a safe_envs env with "
+                "nominal_info=True (the default), or call env.unwrapped.nominal_action()"
+            )
         return np.asarray(info["nominal_action"], dtype=self.space.dtype)
 
 

@@ -181,6 +181,7 @@ class QuadrotorVIOEnv(SafeEnv):
     | ``dt`` | 0.02 | control period, s (plant advanced in 4 sub-steps) |
     | ``normalize_action`` | True | action as a fraction of ``u_max`` (else m/s²) |
     | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
+    | ``nominal_info`` | True | put the nominal controller's action in ``info["nominal_action"]`` on every reset and step; ``False``: only :meth:`nominal_action` computes it (RL training that never reads it) |
     | ``render_mode`` | None | ``"rgb_array"`` (600×600 top-down frame, headless) or ``"human"`` (a window); ``None``: no frames |
     | ``params`` | None | a :class:`QuadrotorVIOParams` (None: the defaults above) |
     | ``sampled_data_margin`` | None | shield margin ``μ`` on ``ψ``, 1/s² (None: 0.1 with ``ideal``, else 0) |
@@ -242,6 +243,7 @@ class QuadrotorVIOEnv(SafeEnv):
         dt: float = 0.02,
         normalize_action: bool = True,
         strict_actions: bool = False,
+        nominal_info: bool = True,
         render_mode: str | None = None,
         params: QuadrotorVIOParams | None = None,
         sampled_data_margin: float | None = None,
@@ -250,6 +252,7 @@ class QuadrotorVIOEnv(SafeEnv):
         overrides = {name: args[name] for name in FLAT_PARAMS if args[name] is not None}
         self._check_render_mode(render_mode)
         self._set_strict_actions(strict_actions)
+        self._set_nominal_info(nominal_info)
         if params is None:
             params = QuadrotorVIOParams()
         elif not isinstance(params, QuadrotorVIOParams):

@@ -155,6 +155,7 @@ class ActiveSuspensionEnv(SafeEnv):
     | ``dt`` | 0.005 | control period, s |
     | ``substeps`` | 5 | RK4 sub-steps per control period, in ``[1, 1000]`` |
     | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
+    | ``nominal_info`` | True | put the nominal controller's action in ``info["nominal_action"]`` on every reset and step; ``False``: only :meth:`nominal_action` computes it (RL training that never reads it) |
     | ``render_mode`` | None | ``"rgb_array"`` (600×400 quarter car over the road, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Invalid-state backup
@@ -199,10 +200,12 @@ class ActiveSuspensionEnv(SafeEnv):
         dt: float = 0.005,
         substeps: int = 5,
         strict_actions: bool = False,
+        nominal_info: bool = True,
         render_mode: str | None = None,
     ) -> None:
         self._check_render_mode(render_mode)
         self._set_strict_actions(strict_actions)
+        self._set_nominal_info(nominal_info)
         self.road_kind = check_choice("road", road, ROADS)
         self.road_class = check_choice("road_class", road_class, sorted(ISO_CLASSES))
         self.controller = check_choice("controller", controller, CONTROLLERS)

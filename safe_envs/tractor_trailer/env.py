@@ -165,6 +165,7 @@ class TractorTrailerEnv(SafeEnv):
     | ``normalize_action`` | True | actions in ``[-1, 1]`` (fractions of the bounds), else physical units |
     | ``params`` | ``None`` | a :class:`TractorTrailerParams` instead of the keywords above (except ``scenario``) |
     | ``strict_actions`` | ``False`` | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
+    | ``nominal_info`` | ``True`` | put the nominal controller's action in ``info["nominal_action"]`` on every reset and step; ``False``: only :meth:`nominal_action` computes it (RL training that never reads it) |
     | ``render_mode`` | ``None`` | ``"rgb_array"`` (600×400 top-down frame, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Invalid-state backup
@@ -210,11 +211,13 @@ class TractorTrailerEnv(SafeEnv):
         normalize_action: bool = _DEFAULTS.normalize_action,
         params: TractorTrailerParams | None = None,
         strict_actions: bool = False,
+        nominal_info: bool = True,
         render_mode: str | None = None,
     ) -> None:
         self.scenario = check_choice("scenario", scenario, SCENARIOS)
         self._check_render_mode(render_mode)
         self._set_strict_actions(strict_actions)
+        self._set_nominal_info(nominal_info)
         given = TractorTrailerParams(
             steering=steering,
             shielded_bodies=shielded_bodies,
@@ -328,15 +331,24 @@ class TractorTrailerEnv(SafeEnv):
         return self._course().reference_window(t, horizon)
 
     def nominal_policy(self, estimate: np.ndarray, t: int | None = None) -> np.ndarray:
-        """The LTV-MPC action (action units) at ``estimate`` and reference time index ``t`` (default: now)."""
+        """The LTV-MPC action (action units) at ``estimate`` and reference time index ``t`` (default: now).
+
+        Changes nothing in the env (the info builder records the solve for :attr:`last_mpc`)."""
+        return self._solve_nominal(estimate, t)[0]
+
+    def _solve_nominal(self, estimate: np.ndarray, t: int | None = None) -> tuple[np.ndarray, MPCResult]:
         t = self._t if t is None else int(t)
         xr, ur = self.reference_window(t, self.mpc.N)
         res = self.mpc.solve(
             estimate, xr, ur, steering_prev=self._delta if self.steering == "single" else None
         )
-        self._mpc_last = res  # public as ``last_mpc`` (the solve time is not put in info: determinism)
         u = np.clip(res.u / self.action_scale, self.action_space.low, self.action_space.high)
-        return u.astype(np.float32)
+        return u.astype(np.float32), res
+
+    def _nominal_info(self, estimate: np.ndarray) -> dict[str, Any]:
+        u, res = self._solve_nominal(estimate)
+        self._mpc_last = res  # public as ``last_mpc`` (the solve time is not put in info: determinism)
+        return {"nominal_action": u}
 
     @property
     def steering_angle(self) -> float:
@@ -444,7 +456,7 @@ class TractorTrailerEnv(SafeEnv):
         t = min(self._t, len(c.ref_states) - 1)
         xm = np.array(self.state_spec.x_max)
         bounded = np.isfinite(xm)
-        mpc = self._mpc_last  # nominal_policy(estimate) ran just before (template order)
+        mpc = self._mpc_last if self.nominal_info else None  # _nominal_info ran just before (template order)
         return {
             "penetration": float(max(0.0, -clear.min())),
             "clearance_tractor": float(clear[0].min()),
@@ -456,7 +468,7 @@ class TractorTrailerEnv(SafeEnv):
             "goal_reached": self._done_goal,
             "deadlock": self._deadlock(),
             "time_index": self._t,
-            "mpc_status": mpc.status if mpc is not None else "none",
+            "mpc_status": mpc.status if mpc is not None else ("none" if self.nominal_info else "off"),
         }
 
     def _is_terminated(self, info: dict[str, Any]) -> bool:

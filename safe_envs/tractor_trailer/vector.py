@@ -96,6 +96,7 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
             TS,
             autoreset_mode,
             strict_actions=one.strict_actions,
+            nominal_info=one.nominal_info,
         )
         self.report_model = one.report_model
         self.action_scale, self.mpc, self.goal_radius = one.action_scale, one.mpc, one.goal_radius
@@ -286,7 +287,7 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
             "goal_reached": self._done_goal[idx].copy(),
             "deadlock": self._deadlock(idx),
             "time_index": self._t[idx].copy(),
-            "mpc_status": self._status[idx].copy(),
+            "mpc_status": self._status[idx].copy() if self.nominal_info else np.full(len(idx), "off", object),
         }
 
     def _is_terminated(self, idx: np.ndarray, info: Info) -> np.ndarray:
@@ -350,7 +351,20 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
 
     def nominal_policy(self, idx: np.ndarray, estimate: np.ndarray) -> np.ndarray:
         """:meth:`TractorTrailerEnv.nominal_policy` over the batch (:func:`~safe_envs.tractor_trailer.mpc_batch.solve_batch` on each
-        sub-env's reference window at its time index), action units."""
+        sub-env's reference window at its time index), action units. Changes nothing in the batch (the
+        info builder records the statuses and the warm start)."""
+        return self._solve_nominal(idx, estimate)[0]
+
+    def _nominal_info(self, idx: np.ndarray, estimate: np.ndarray) -> dict[str, Any]:
+        u, status, active = self._solve_nominal(idx, estimate)
+        self._status[idx] = status
+        if active is not None:
+            self._active[idx] = active
+        return {"nominal_action": u}
+
+    def _solve_nominal(
+        self, idx: np.ndarray, estimate: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         s = self._slot[idx]
         L = self._len[s]
         t = self._t[idx]
@@ -362,11 +376,8 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
         u, status, active = solve_batch(
             self.mpc, estimate, xr, ur, steering_prev=prev, active=self._active[idx]
         )
-        self._status[idx] = status
-        if active is not None:
-            self._active[idx] = active
         space = self.single_action_space
-        return np.clip(u / self.action_scale, space.low, space.high).astype(np.float32)
+        return np.clip(u / self.action_scale, space.low, space.high).astype(np.float32), status, active
 
     # ------------------------------------------------------------------ per-sub-env limits
     def _step_limits(self, idx: np.ndarray) -> int | np.ndarray:
