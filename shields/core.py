@@ -6,7 +6,12 @@ intervention tolerance and penalty, and it turns a requested action and a state 
 action and the ``shield_*`` info keys. The wrappers of :mod:`shields.wrappers` only read the state from
 ``info`` and call it. One filter step (rows of T eq. 4.37–4.40, the CBF-QP of T eq. 3.44 / 4.38)::
 
-    validate u_req ─► rows (h, A, b) at (x, p), margin on b ─► adjust_rows hook ─► QP ─► shield_* info
+    validate u_req ─► rows (h, A, b) at (x, p), margin on b ─► adjust_rows hook ─► rows_finite
+        ─► filter (QP, or the cone filter of a learned residual) ─► shield_* info
+
+The filter stage is a strategy (:class:`~shields.filters.Filter`, set by :meth:`ShieldCore.use_filter`):
+the QP by default, the GP cone filters of :mod:`shields.learning` for the learning shields; every other
+stage, and every check, is the core's.
 
 The same stages exist for a batch of ``N`` states (:meth:`ShieldCore.filter_actions`), built by one
 native call and solved by :func:`shields.batch.solve_batch`.
@@ -36,7 +41,7 @@ import numpy as np
 from gymnasium import spaces
 
 from shields.backends import Status
-from shields.batch import solve_batch
+from shields.filters import Filter, QPFilter
 from shields.inputs import (
     INVALID_STATE_MODES,
     InvalidStateError,
@@ -47,7 +52,6 @@ from shields.inputs import (
     read_state,
     read_states,
 )
-from shields.qp import QPFilter
 from shields.safety_model import SafetyModel
 
 __all__ = [
@@ -256,6 +260,8 @@ class ShieldCore:
         lo, hi = _bounds(space, safety_model)
         if weights is None:
             weights = safety_model.input_weights
+        #: the QP (box = action space ∩ model bounds, weights, backend): the default filter, and the
+        #: box and weights another filter (:meth:`use_filter`) is built from
         self.qp = QPFilter(
             lo,
             hi,
@@ -265,6 +271,9 @@ class ShieldCore:
             solver_options=solver_options,
             priorities=safety_model.priorities,
         )
+        #: the filter stage (:mod:`shields.filters`): the QP unless :meth:`use_filter` set another
+        self.filter: Filter = self.qp
+        self._extra: tuple[str, ...] = ()
         self.margin = nonnegative("margin", margin)
         self.intervention_tol = nonnegative("intervention_tol", intervention_tol)
         self.intervention_penalty = nonnegative("intervention_penalty", intervention_penalty)
@@ -304,6 +313,33 @@ class ShieldCore:
         self._last_u: np.ndarray = self.last_certified
         self._since: Any = 0  # int (single) or (N,) ints (batch)
         self._have: np.ndarray | None = None
+
+    # ----------------------------------------------------------------- the filter strategy
+    def use_filter(self, filter: Filter) -> None:
+        """Solve with ``filter`` (a :class:`~shields.filters.Filter`) instead of the QP; every other stage
+        of the pipeline (validation, rows, the invalid-data path, records, info keys) stays the core's.
+
+        ``TypeError`` unless ``filter`` follows the protocol; ``ValueError`` unless its box lies within
+        the core's (action space ∩ model bounds) and has the model's input dimension."""
+        if not isinstance(filter, Filter):
+            raise TypeError(
+                "filter must follow shields.filters.Filter (u_low, u_high, info_keys, filter, filter_batch, "
+                f"step_info, invalid_info), got {type(filter).__name__}"
+            )
+        m = self.safety_model.input_dim
+        lo, hi = np.asarray(filter.u_low, dtype=float), np.asarray(filter.u_high, dtype=float)
+        if lo.shape != (m,) or hi.shape != (m,) or np.any(lo < self.qp.u_low) or np.any(hi > self.qp.u_high):
+            raise ValueError(
+                f"filter box [{lo}, {hi}] must have {m} entries and lie within the shield's box "
+                f"[{self.qp.u_low}, {self.qp.u_high}]"
+            )
+        self.filter = filter
+        self._extra = tuple(filter.info_keys)
+
+    @property
+    def info_keys(self) -> tuple[str, ...]:
+        """Every info key a filtered step adds: :data:`SHIELD_INFO_KEYS` and the filter's own."""
+        return SHIELD_INFO_KEYS + self._extra
 
     # ----------------------------------------------------------------- inputs
     def validate_action(self, action: Any) -> np.ndarray:
@@ -362,10 +398,16 @@ class ShieldCore:
         self._note_fallback(u, rows)
         nb = self.safety_model.n_barriers
         if u.ndim == 1:
-            return u, self.shield_info(u_req, u, Status.INVALID_INPUT, 0.0, 0.0, np.full(nb, np.nan))
+            sinfo = self.shield_info(u_req, u, Status.INVALID_INPUT, 0.0, 0.0, np.full(nb, np.nan))
+            if self._extra:
+                sinfo.update(self.filter.invalid_info(None))
+            return u, sinfo
         k = u.shape[0]
         status = np.full(k, Status.INVALID_INPUT.value)
-        return u, self.shield_info(u_req, u, status, np.zeros(k), np.zeros(k), np.full((k, nb), np.nan))
+        sinfo = self.shield_info(u_req, u, status, np.zeros(k), np.zeros(k), np.full((k, nb), np.nan))
+        if self._extra:
+            sinfo.update(self.filter.invalid_info(k))
+        return u, sinfo
 
     def fallback(self, shape: tuple[int, ...], info: Any, rows: np.ndarray | None = None) -> np.ndarray:
         """The declared fallback action of ``shape`` (``(m,)``, or ``(k, m)`` for the sub-envs ``rows``
@@ -521,33 +563,57 @@ class ShieldCore:
                 )
 
     # ----------------------------------------------------------------- the filter
+    def _step_rows(self, x: np.ndarray, p: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(h, A, b)`` at one state after the margin and the row hook (``A``, ``b`` may be views of
+        the model's buffers when there is no hook: the filter only reads them)."""
+        if self.adjust_rows is None:
+            h, A, b = self.safety_model.evaluate_rows(x, p)
+            return h.copy(), A, (self.with_margin(A, b) if self.margin else b)
+        h, A, b = self.rows(x, p)
+        A, b = self.adjust_rows(A, b, x, p)
+        return h, A, b
+
     def filter_action(
         self, u_req: np.ndarray, x: np.ndarray, p: np.ndarray | None, info: Any = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Filter one validated request at state ``(x, p)``; returns ``(u_safe, shield_* info)``.
 
-        ``shield_solve_time_s`` covers the rows, the hook and the QP. Rows :func:`rows_finite` rejects
-        go to :meth:`on_invalid` (``info``: what a callable fallback gets).
+        ``shield_solve_time_s`` covers the rows, the hook and the filter. Rows :func:`rows_finite`
+        rejects go to :meth:`on_invalid` (``info``: what a callable fallback gets).
         """
         t0 = time.perf_counter()
-        if self.adjust_rows is None:  # the rows go to the QP as they are: A, b may be the buffer's views
-            h, A, b = self.safety_model.evaluate_rows(x, p)
-            h, b = h.copy(), (self.with_margin(A, b) if self.margin else b)
-        else:
-            h, A, b = self.rows(x, p)
-            A, b = self.adjust_rows(A, b, x, p)
+        h, A, b = self._step_rows(x, p)
         if not rows_finite(A, b):
             u_bad, sinfo = self.on_invalid(u_req, info, self.invalid_rows(x, p, A, b))
             sinfo["shield_h"] = h
             return u_bad, sinfo
-        res = self.qp.solve(u_req, A, b)
+        res = self.filter.filter(u_req, A, b, x, p)
         dt = time.perf_counter() - t0
         self.check_rows(A)
         u = res.u.astype(self.dtype)
         if res.status is _OPTIMAL:
             self.last_certified = u
         self.record(x, p, u)
-        return u, self.shield_info(u_req, u, res.status, res.slack, dt, h)
+        sinfo = self.shield_info(u_req, u, res.status, res.slack, dt, h)
+        if self._extra:
+            sinfo.update(self.filter.step_info(res, None))
+        return u, sinfo
+
+    def preview(self, u_req: np.ndarray, x: np.ndarray, p: Any) -> tuple[np.ndarray, Status]:
+        """What :meth:`filter_action` would apply to ``u_req`` at ``(x, p)`` and its status, without
+        side effects: no record of certified actions, no backup memory, no warning, no info.
+
+        For a search through the shield (an attacker scoring candidate requests). The request is
+        validated as :meth:`validate_action` does; rows :func:`rows_finite` rejects give the box point
+        nearest zero with status ``invalid_input`` (the declared fallback may depend on the shield's
+        memory, which a preview does not touch).
+        """
+        u_req = self.validate_action(u_req)
+        _, A, b = self._step_rows(x, p)
+        if not rows_finite(A, b):
+            return self.last_certified_default.astype(self.dtype), Status.INVALID_INPUT
+        res = self.filter.filter(u_req, A, b, x, p)
+        return res.u.astype(self.dtype), res.status
 
     def filter_actions(
         self, u_req: np.ndarray, X: np.ndarray, P: np.ndarray | None, rows: np.ndarray | None = None
@@ -569,7 +635,7 @@ class ShieldCore:
                 raise self.invalid_rows(X[over], P, A[over], b[over], idx[over].tolist())
             A, b = A.copy(), b.copy()
             A[over], b[over] = 0.0, 1.0
-        res = solve_batch(self.qp, u_req, A, b)
+        res = self.filter.filter_batch(u_req, A, b, X, P if self.safety_model.param_dim else None)
         dt = time.perf_counter() - t0
         self.check_rows(A)
         u = res.u.astype(self.dtype)
@@ -599,7 +665,16 @@ class ShieldCore:
                 self.last_certified = np.repeat(self.last_certified_default[None], n_all, axis=0)
             ok = status == _OPTIMAL.value
             self.last_certified[idx[ok]] = u[ok]
-        return u, self.shield_info(u_req, u, status, res.slack, np.full(n, dt / n), h)
+        sinfo = self.shield_info(u_req, u, status, res.slack, np.full(n, dt / n), h)
+        if self._extra:
+            extra = self.filter.step_info(res, n)
+            if over is not None:  # the fallback's rows: the filter's keys as for invalid data
+                bad = self.filter.invalid_info(int(over.sum()))
+                for key in self._extra:
+                    extra[key] = np.array(extra[key], dtype=np.result_type(extra[key], bad[key]))
+                    extra[key][over] = bad[key]
+            sinfo.update(extra)
+        return u, sinfo
 
     @staticmethod
     def overflowing(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -620,12 +695,13 @@ class ShieldCore:
             parts.append((ok, self.filter_actions(u_req[ok], X[ok], P_ok, rows=ok)))
         u = np.empty(u_req.shape, dtype=self.dtype)
         info: dict[str, Any] = {}
-        for key in SHIELD_INFO_KEYS:
+        keys = self.info_keys
+        for key in keys:
             values = [np.asarray(part[key]) for _, (_, part) in parts]
             info[key] = np.empty((len(bad), *values[0].shape[1:]), dtype=np.result_type(*values))
         for mask, (u_part, part) in parts:
             u[mask] = u_part
-            for key in SHIELD_INFO_KEYS:
+            for key in keys:
                 info[key][mask] = part[key]
         return u, info
 
