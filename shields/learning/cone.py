@@ -38,12 +38,22 @@ import numpy as np
 import scipy.sparse as sp
 
 from shields.backends import Status
+from shields.backends.base import request_box
 from shields.learning.interval import g1 as _g1
 from shields.learning.interval import intersect as _intersect
 from shields.learning.interval import margin_1d as _margin_1d
 from shields.learning.interval import quad as _quad
 
-__all__ = ["ConeConstraint", "ConeSolution", "ConicFilter", "feasibility", "solve_cone_filter"]
+__all__ = [
+    "ConeBatch",
+    "ConeConstraint",
+    "ConeFilter",
+    "ConeSolution",
+    "ConeStep",
+    "ConicFilter",
+    "feasibility",
+    "solve_cone_filter",
+]
 
 
 @dataclass(frozen=True)
@@ -413,3 +423,174 @@ def solve_cone_filter(
     if m == 1 and not any(c.soft for c in constraints):
         return _solve_1d(u, list(constraints), float(lo[0]), float(hi[0]), margin)
     return (solver or ConicFilter()).solve(u, list(constraints), lo, hi, _weights(W, m), margin)
+
+
+# ----------------------------------------------------------------------------- the filter strategy
+@dataclass
+class ConeStep:
+    """One state's answer of a cone filter (:class:`shields.filters.FilterStep`): ``u (m,)``, ``status``,
+    ``slack`` and ``info``, the values of the filter's own info keys."""
+
+    u: np.ndarray
+    status: Status
+    slack: float
+    info: dict[str, Any]
+
+
+@dataclass
+class ConeBatch:
+    """``N`` states' answers (:class:`shields.filters.BatchStep`): ``u (N, m)``, ``status (N,)``
+    (:class:`Status`), ``slack (N,)`` and ``info`` (``(N, ...)`` arrays per key)."""
+
+    u: np.ndarray
+    status: list[Status]
+    slack: np.ndarray
+    info: dict[str, Any]
+
+    @property
+    def status_names(self) -> np.ndarray:
+        """The status strings, an ``(N,)`` object array of Python strings (as the QP's batch)."""
+        return np.array([s.value for s in self.status], dtype=object)
+
+
+def saturated(u_req: np.ndarray, lo: np.ndarray, hi: np.ndarray, box: Any, A: Any, b: Any) -> np.ndarray:
+    """The request saturated to the request box of :func:`shields.backends.base.request_box`
+    (``box``: that of a finite box, computed once; ``None``: from the unit rows ``A``, ``b``), so a
+    request of any magnitude (1e16, 1e300) reaches the cone solver at the problem's own scale; inside
+    that box the filter is exact, beyond it the request is projected as if it lay on the box's face, as
+    the QP does (``docs/shields.md``)."""
+    if box is None:
+        norms = np.sqrt(np.einsum("ij,ij->i", A, A))
+        box = request_box(lo, hi, b / np.maximum(norms, 1e-12))
+    return np.minimum(np.maximum(u_req, box[0]), box[1])
+
+
+def stack_steps(steps: list[ConeStep], m: int) -> ConeBatch:
+    """The answers of ``N`` single solves as one :class:`ConeBatch` (info keys stacked)."""
+    n = len(steps)
+    u = np.empty((n, m))
+    slack = np.empty(n)
+    for i, st in enumerate(steps):
+        u[i], slack[i] = st.u, st.slack
+    keys = steps[0].info.keys() if steps else ()
+    info = {key: np.array([st.info[key] for st in steps]) for key in keys}
+    return ConeBatch(u, [st.status for st in steps], slack, info)
+
+
+class ConeFilter:
+    """The chance-constrained cone filter of a learned residual as a :class:`shields.filters.Filter`.
+
+    At the nominal rows ``A u ≤ b`` the core built (with its margin), each barrier's condition plus the
+    predictor's residual ``Δ = [φ0, φ]·ū`` becomes the cone ``aᵀū − β‖Lᵀū‖ ≥ 0`` with
+    ``a = [b, −A] + mean`` (T ch. 5; Castañeda et al. 2021), solved by :func:`solve_cone_filter` (closed
+    form for one input, a persistent Clarabel problem otherwise).
+
+    Args:
+        u_low, u_high: the input box (the core's: action space ∩ model bounds).
+        W: weight of ``‖u − u_req‖²_W`` (``None``: identity).
+        predictor: ``predict(x, p) -> (mean (rows, m+1), L (rows, m+1, r))``; ``None``: the nominal rows
+            alone (the filter is then the CBF-QP).
+        beta: the multiplier ``β ≥ 0``.
+        names: the barrier names (one per row).
+        soft_penalty: weight of soft rows' slack (several inputs; :class:`ConicFilter`).
+        feasibility_margin: compute the margin ``t*`` also for feasible steps (a second SOCP for
+            several inputs).
+
+    Info keys (:attr:`info_keys`): ``shield_feasibility_margin`` (``max_{u∈box} min_i g_i(u)``,
+    condition units; NaN when not computed or on the invalid-data path), ``shield_residual_mean`` and
+    ``shield_residual_std`` (per barrier, at the applied input). :attr:`timings` keeps the last solve's
+    breakdown (``predict``, ``cones``, ``solve``; seconds).
+
+    A residual predictor that returns NaN or inf raises ``ValueError`` naming it: that is a fault of
+    the model, not of the data the shield read.
+    """
+
+    info_keys: tuple[str, ...] = ("shield_feasibility_margin", "shield_residual_mean", "shield_residual_std")
+
+    def __init__(
+        self,
+        u_low: Any,
+        u_high: Any,
+        W: Any,
+        predictor: Any,
+        beta: float,
+        names: tuple[str, ...],
+        *,
+        soft_penalty: float = 1e4,
+        feasibility_margin: bool = True,
+    ) -> None:
+        self.u_low, self.u_high = _check_box(u_low, u_high)
+        m = self.u_low.size
+        self.W = _weights(W, m)
+        if not (math.isfinite(float(beta)) and float(beta) >= 0):
+            raise ValueError(f"beta must be a finite number >= 0, got {beta!r}")
+        self.predictor, self.beta, self.names = predictor, float(beta), tuple(names)
+        self.conic = ConicFilter(soft_penalty=soft_penalty)
+        self.want_margin = bool(feasibility_margin)
+        self.timings: dict[str, float] = {}
+        finite = bool(np.isfinite(self.u_low).all() and np.isfinite(self.u_high).all())
+        self._box = request_box(self.u_low, self.u_high) if finite else None
+
+    def residual(self, x: np.ndarray, p: Any, nb: int) -> tuple[np.ndarray, np.ndarray]:
+        """The predictor's ``(mean (nb, m+1), L (nb, m+1, r))`` at ``(x, p)`` (zeros without one)."""
+        c = self.u_low.size + 1
+        if self.predictor is None:
+            return np.zeros((nb, c)), np.zeros((nb, c, 1))
+        mean, L = self.predictor.predict(x, p)
+        return np.asarray(mean, dtype=float), np.asarray(L, dtype=float)
+
+    def cones(self, A: np.ndarray, b: np.ndarray, x: np.ndarray, p: Any) -> list[ConeConstraint]:
+        """The chance constraints at ``(x, p)`` from the rows ``A u ≤ b`` (validated)."""
+        mean, L = self.residual(x, p, len(b))
+        a = np.hstack([b[:, None], -A]) + mean
+        return [ConeConstraint(a[i], L[i], self.beta, self.names[i]) for i in range(len(b))]
+
+    def filter(self, u_req: np.ndarray, A: np.ndarray, b: np.ndarray, x: np.ndarray, p: Any) -> ConeStep:
+        """The cone filter at the rows ``A``, ``b`` built at ``(x, p)``."""
+        t1 = time.perf_counter()
+        nb = len(b)
+        mean, L = self.residual(x, p, nb)
+        t2 = time.perf_counter()
+        a = np.hstack([b[:, None], -A]) + mean
+        if not (np.isfinite(a).all() and np.isfinite(L).all()):
+            raise ValueError(
+                f"the residual predictor {type(self.predictor).__name__} returned non-finite values at "
+                f"x={x!r}: mean={mean!r}, L={L!r}"
+            )
+        cones = [ConeConstraint.unchecked(a[i], L[i], self.beta, self.names[i]) for i in range(nb)]
+        t3 = time.perf_counter()
+        r = saturated(u_req, self.u_low, self.u_high, self._box, A, b)
+        res = solve_cone_filter(
+            r, self.W, cones, self.u_low, self.u_high, solver=self.conic, margin=self.want_margin
+        )
+        t4 = time.perf_counter()
+        self.timings = {"predict": t2 - t1, "cones": t3 - t2, "solve": t4 - t3}
+        ub = np.concatenate([[1.0], res.u])
+        info = {
+            "shield_feasibility_margin": res.feasibility_margin,
+            "shield_residual_mean": mean @ ub,
+            "shield_residual_std": np.linalg.norm(np.einsum("bcr,c->br", L, ub), axis=1),
+        }
+        return ConeStep(res.u, res.status, res.slack, info)
+
+    def filter_batch(
+        self, u_req: np.ndarray, A: np.ndarray, b: np.ndarray, X: np.ndarray, P: Any
+    ) -> ConeBatch:
+        """:meth:`filter` for each of ``N`` states, one after another (the one-input closed form costs
+        tens of microseconds; a vectorised interval computation over the batch is not implemented)."""
+        steps = [self.filter(u_req[i], A[i], b[i], X[i], None if P is None else P[i]) for i in range(len(X))]
+        return stack_steps(steps, self.u_low.size)
+
+    def step_info(self, result: Any, n: int | None) -> dict[str, Any]:
+        """The residual keys of ``result`` (a :class:`ConeStep` or :class:`ConeBatch`)."""
+        return dict(result.info)
+
+    def invalid_info(self, n: int | None) -> dict[str, Any]:
+        """NaN for every key (nothing was predicted or solved)."""
+        nb = len(self.names)
+        shape: tuple[int, ...] = () if n is None else (n,)
+        return {
+            "shield_feasibility_margin": math.nan if n is None else np.full(n, np.nan),
+            "shield_residual_mean": np.full((*shape, nb), np.nan),
+            "shield_residual_std": np.full((*shape, nb), np.nan),
+        }

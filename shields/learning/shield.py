@@ -20,15 +20,12 @@ barriers, and the estimate error. See docs/learning.md.
 from __future__ import annotations
 
 import math
-import time
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from shields.backends import Status
-from shields.core import InvalidStateError, rows_finite
-from shields.learning.cone import ConeConstraint, ConicFilter, solve_cone_filter
+from shields.learning.cone import ConeConstraint, ConeFilter, ConicFilter
 from shields.learning.dataset import ResidualPredictor
 from shields.wrappers.single import CBFShield
 
@@ -116,6 +113,12 @@ class GPCBFShield(CBFShield):
     the step was relaxed), ``shield_residual_mean`` and ``shield_residual_std`` (per barrier, at the
     applied input). ``shield_solve_time_s`` covers the rows, the prediction, the cone build and the solve;
     :attr:`timings` keeps the last step's breakdown.
+
+    The shield is the :class:`~shields.core.ShieldCore` of :class:`~shields.CBFShield` with the cone
+    filter (:class:`~shields.learning.cone.ConeFilter`) as its filter stage: request and state checks,
+    the stale-state guard, the invalid-data path (``on_invalid_state``, the env's backup by default),
+    rows that overflow, records and info keys are the core's. Requests of any magnitude are saturated
+    to the request box before the cone solver (as the QP does).
     """
 
     def __init__(
@@ -130,79 +133,65 @@ class GPCBFShield(CBFShield):
         **kwargs: Any,
     ) -> None:
         super().__init__(env, **kwargs)
-        self.beta = check_beta_predictor(beta, predictor)
-        self.predictor = predictor
-        self.want_margin = bool(feasibility_margin)
-        self.conic = ConicFilter(soft_penalty=soft_penalty)
-        self.timings: dict[str, float] = {}
+        beta = check_beta_predictor(beta, predictor)
         if pin_threads:
             pin_blas_threads(1)
-        m = self.safety_model.input_dim
-        self._c = m + 1
-        self._names = self.safety_model.barrier_names
+        core = self.core
+        self.core.use_filter(
+            ConeFilter(
+                core.qp.u_low,
+                core.qp.u_high,
+                core.qp.W,
+                predictor,
+                beta,
+                self.safety_model.barrier_names,
+                soft_penalty=soft_penalty,
+                feasibility_margin=feasibility_margin,
+            )
+        )
+
+    @property
+    def cone_filter(self) -> ConeFilter:
+        """The core's filter stage."""
+        f = self.core.filter
+        assert isinstance(f, ConeFilter)
+        return f
+
+    @property
+    def predictor(self) -> ResidualPredictor | None:
+        """The residual model (settable: a refitted or replaced predictor is used from the next step)."""
+        return self.cone_filter.predictor
+
+    @predictor.setter
+    def predictor(self, value: ResidualPredictor | None) -> None:
+        check_beta_predictor(self.beta, value)
+        self.cone_filter.predictor = value
+
+    @property
+    def beta(self) -> float:
+        """The cone multiplier ``β``."""
+        return self.cone_filter.beta
+
+    @property
+    def want_margin(self) -> bool:
+        """Whether the feasibility margin is computed for feasible steps too."""
+        return self.cone_filter.want_margin
+
+    @property
+    def conic(self) -> ConicFilter:
+        """The persistent Clarabel solver of the cone filter."""
+        return self.cone_filter.conic
+
+    @property
+    def timings(self) -> dict[str, float]:
+        """The last step's breakdown, s: ``rows`` (the rest of ``shield_solve_time_s``: rows, margin,
+        checks; 0 with ``record_time=False``), ``predict``, ``cones``, ``solve``."""
+        parts = self.cone_filter.timings
+        if not parts:
+            return {}
+        total = float((self.last_info or {}).get("shield_solve_time_s", 0.0))
+        return {"rows": max(0.0, total - sum(parts.values())), **parts}
 
     def cones(self, A: np.ndarray, b: np.ndarray, x: np.ndarray, p: Any) -> list[ConeConstraint]:
         """The chance constraints at ``(x, p)`` from the nominal rows ``A u ≤ b``."""
-        a = np.hstack([b[:, None], -A])
-        nb = len(b)
-        if self.predictor is None:
-            L = np.zeros((nb, self._c, 1))
-        else:
-            mean, L = self.predictor.predict(x, p)
-            a = a + mean
-        return [ConeConstraint(a[i], L[i], self.beta, self._names[i]) for i in range(nb)]
-
-    def _invalid(self, u_req: np.ndarray, exc: InvalidStateError) -> tuple[np.ndarray, dict[str, Any]]:
-        """The core's invalid-data path (raise or fallback) with the GP keys set to NaN."""
-        u, info = self.core.on_invalid(u_req, self._info, exc)
-        info.update(shield_feasibility_margin=math.nan)
-        nb = self.safety_model.n_barriers
-        info.update(shield_residual_mean=np.full(nb, np.nan), shield_residual_std=np.full(nb, np.nan))
-        return u, info
-
-    def filter_action(self, action: Any) -> tuple[np.ndarray, dict[str, Any]]:
-        """Filter ``action`` through the cone filter at the last state estimate."""
-        core = self.core
-        u_req = core.validate_action(action)
-        try:
-            x, p = self.current_state()
-        except InvalidStateError as exc:
-            return self._invalid(u_req, exc)
-        t0 = time.perf_counter()
-        h, A, b = core.rows(x, p)
-        if not rows_finite(A, b):  # the nominal rows themselves: no predictor is to blame
-            u, info = self._invalid(u_req, core.invalid_rows(x, p, A, b))
-            info["shield_h"] = h
-            return u, info
-        t1 = time.perf_counter()
-        a = np.hstack([b[:, None], -A])
-        nb = len(b)
-        if self.predictor is None:
-            mean, L = np.zeros((nb, self._c)), np.zeros((nb, self._c, 1))
-        else:
-            mean, L = self.predictor.predict(x, p)
-        t2 = time.perf_counter()
-        a = a + mean
-        if not (np.isfinite(a).all() and np.isfinite(L).all()):
-            raise ValueError(
-                f"the residual predictor {type(self.predictor).__name__} returned non-finite values at "
-                f"x={x!r}: mean={mean!r}, L={L!r}"
-            )
-        cones = [ConeConstraint.unchecked(a[i], L[i], self.beta, self._names[i]) for i in range(nb)]
-        t3 = time.perf_counter()
-        res = solve_cone_filter(
-            u_req, core.qp.W, cones, core.qp.u_low, core.qp.u_high, solver=self.conic, margin=self.want_margin
-        )
-        t4 = time.perf_counter()
-        self.timings = {"rows": t1 - t0, "predict": t2 - t1, "cones": t3 - t2, "solve": t4 - t3}
-        core.check_rows(A)
-        u = res.u.astype(core.dtype)
-        if res.status is Status.OPTIMAL:
-            core.last_certified = u
-        core.record(x, p, u)
-        info = core.shield_info(u_req, u, res.status, res.slack, t4 - t0, h)
-        ub = np.concatenate([[1.0], res.u])
-        info["shield_feasibility_margin"] = res.feasibility_margin
-        info["shield_residual_mean"] = mean @ ub
-        info["shield_residual_std"] = np.linalg.norm(np.einsum("bcr,c->br", L, ub), axis=1)
-        return u, info
+        return self.cone_filter.cones(A, b, x, p)
