@@ -15,18 +15,28 @@ uncertainty; the filter enforces the chance constraint as a second-order cone (:
 * :class:`MatrixVariateGP`, :class:`MVGPPredictor`: the matrix-variate GP on the dynamics
   (Dhiman et al. 2021) and the barrier cones it induces;
 * :class:`BatchAffineGP`, :class:`SwitchingResidualGP`, :class:`SwitchingGPShield`: the batch
-  multi-output GP of switching systems (T ch. 6) and its soft-CLF / hard-CBF cone shield.
+  multi-output GP of switching systems (T ch. 6) and its soft-CLF / hard-CBF cone shield, and
+  :class:`VectorSwitchingGPShield` for a ``gymnasium.vector`` env;
+* :class:`ConeFilter`, :class:`SwitchingConeFilter`: the cone filters these shields put in the shield
+  core's filter stage (:mod:`shields.filters`).
 """
 
 from shields.learning.baselines import RobustCBFShield, box_vertices, vertex_models
-from shields.learning.cone import ConeConstraint, ConeSolution, ConicFilter, feasibility, solve_cone_filter
+from shields.learning.cone import (
+    ConeConstraint,
+    ConeFilter,
+    ConeSolution,
+    ConicFilter,
+    feasibility,
+    solve_cone_filter,
+)
 from shields.learning.data import ResidualRecorder, residual_targets
 from shields.learning.dataset import ResidualDataset, ResidualPredictor
 from shields.learning.gp import AffineGP
 from shields.learning.mvgp import MatrixVariateGP, MVGPPredictor
 from shields.learning.shield import BETA_PRESETS, GPCBFShield, beta_cantelli, beta_gaussian, pin_blas_threads
 from shields.learning.switching import BatchAffineGP, SwitchingResidualGP
-from shields.learning.switching_shield import SwitchingGPShield
+from shields.learning.switching_shield import SwitchingConeFilter, SwitchingGPShield, VectorSwitchingGPShield
 from shields.learning.vector import VectorGPCBFShield
 
 __all__ = [
@@ -34,6 +44,7 @@ __all__ = [
     "AffineGP",
     "BatchAffineGP",
     "ConeConstraint",
+    "ConeFilter",
     "ConeSolution",
     "ConicFilter",
     "GPCBFShield",
@@ -43,9 +54,11 @@ __all__ = [
     "ResidualPredictor",
     "ResidualRecorder",
     "RobustCBFShield",
+    "SwitchingConeFilter",
     "SwitchingGPShield",
     "SwitchingResidualGP",
     "VectorGPCBFShield",
+    "VectorSwitchingGPShield",
     "beta_cantelli",
     "beta_gaussian",
     "box_vertices",

@@ -13,6 +13,7 @@ import pytest
 
 import safe_envs  # noqa: F401
 from shields import CBFShield, MitigatedCBFShield, VectorCBFShield
+from shields.inputs import InvalidStateError
 from shields.learning import GPCBFShield, SwitchingGPShield, VectorGPCBFShield
 from shields.stale import StaleStateError
 
@@ -29,7 +30,7 @@ def _single(kind: str, **kw):
         return MitigatedCBFShield(env, **kw)
     if kind == "gp":
         return GPCBFShield(env, None, **kw)
-    return SwitchingGPShield(env, env.unwrapped.safety_model, region=lambda x, p: 0, record=False)
+    return SwitchingGPShield(env, env.unwrapped.safety_model, region=lambda x, p: 0, record=False, **kw)
 
 
 @pytest.mark.parametrize("kind", ["cbf", "mitigated", "gp", "switching"])
@@ -49,7 +50,7 @@ def test_stepping_behind_the_shield_raises(kind, behind):
     assert env.step(FULL)[4]["shield_status"] == "optimal"
 
 
-@pytest.mark.parametrize("kind", ["cbf", "mitigated", "gp"])
+@pytest.mark.parametrize("kind", ["cbf", "mitigated", "gp", "switching"])
 def test_fallback_mode_refuses_to_certify_a_stale_state(kind):
     env = _single(kind, on_invalid_state="fallback", fallback_action=-FULL)
     env.reset(seed=0)
@@ -128,15 +129,16 @@ def test_step_index_counts_resets_and_steps():
     assert env.step_index == 3
 
 
-def test_switching_shield_refuses_the_info_before_a_step_that_raised():
+def test_switching_shield_refuses_a_corrupted_info_before_stepping_the_env():
     from safe_envs.evaluation.fuzz import CorruptInfo
 
     inner = CorruptInfo(gym.make(ACC, **KW))
     env = SwitchingGPShield(inner, inner.unwrapped.safety_model, region=lambda x, p: 0, record=True)
     env.reset(seed=0)
-    inner.mode = ("state_estimate", "nan")  # the recorder raises after the env stepped
-    with pytest.raises(ValueError, match="non-finite state estimate"):
-        env.step(FULL)
+    inner.mode = ("state_estimate", "nan")  # the step returns (the env stepped); its info is not recorded
+    assert env.step(FULL)[4]["shield_status"] == "optimal"
     inner.mode = None
-    with pytest.raises(StaleStateError):  # not the reset's state, one step old, filtered as optimal
+    stepped = env.unwrapped.step_index
+    with pytest.raises(InvalidStateError, match="state_estimate"):  # not filtered as optimal
         env.step(FULL)
+    assert env.unwrapped.step_index == stepped

@@ -57,8 +57,8 @@ def test_one_input_soft_solve_agrees_with_the_conic_solver():
         ConeConstraint(np.array([-3.0, 2.0]), L, 2.0, "clf", soft=True),
         ConeConstraint(np.array([1.0, -2.0]), L, 2.0, "cbf"),
     ]
-    u, status, _, soft_slack = env._solve_1d(np.array([0.9]), cons, -1.0, 1.0)
-    ref = ConicFilter(soft_penalty=env._solver.soft_penalty).solve(
+    u, status, _, soft_slack = env.cone_filter.solve_1d(np.array([0.9]), cons, -1.0, 1.0)
+    ref = ConicFilter(soft_penalty=env.cone_filter.conic.soft_penalty).solve(
         np.array([0.9]), cons, np.array([-1.0]), np.array([1.0]), np.eye(1), False
     )
     assert status is Status.OPTIMAL and ref.status is Status.OPTIMAL
@@ -92,14 +92,11 @@ def test_short_switching_run_learns_the_ice_residual_and_has_no_violation():
 def test_one_input_solve_without_soft_rows_projects_on_the_hard_interval():
     """No soft row (or a one-point hard interval) leaves nothing to trade: the answer is the request
     projected on the hard rows' interval (this path used to raise ``NameError``)."""
-    from types import SimpleNamespace
+    from shields.learning.switching_shield import solve_soft_1d
 
-    from shields.learning import SwitchingGPShield
-
-    stub = SimpleNamespace(weights=None, _solver=SimpleNamespace(soft_penalty=1e4))
     # hard row 0.5 − u ≥ 0 (no uncertainty): the interval is [−1, 0.5]
     hard = ConeConstraint(np.array([0.5, -1.0]), np.zeros((2, 1)), 2.326, "cbf")
     for req, want in ((1.0, 0.5), (-0.25, -0.25)):
-        u, status, slack, soft_slack = SwitchingGPShield._solve_1d(stub, np.array([req]), [hard], -1.0, 1.0)
+        u, status, slack, soft_slack = solve_soft_1d(np.array([req]), [hard], -1.0, 1.0, 1.0, 1e4)
         assert status is Status.OPTIMAL and u[0] == pytest.approx(want) and slack == 0.0
         assert soft_slack.tolist() == [0.0]
