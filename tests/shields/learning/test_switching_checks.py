@@ -121,7 +121,10 @@ def test_a_corrupted_info_does_not_raise_after_the_env_stepped():
     env.reset(seed=0)
     info = env.step(FULL)[4]
     assert info["shield_status"] == "optimal" and env.unwrapped.step_index == 2
-    assert env._rows == []  # the transition to an invalid state is not recorded
+    with pytest.raises(
+        ValueError, match="no transitions"
+    ):  # the transition to an invalid state is not recorded
+        env.dataset()
     with pytest.raises(InvalidStateError):
         env.step(FULL)
     assert env.unwrapped.step_index == 2
