@@ -606,7 +606,9 @@ class ShieldCore:
         For a search through the shield (an attacker scoring candidate requests). The request is
         validated as :meth:`validate_action` does; rows :func:`rows_finite` rejects give the box point
         nearest zero with status ``invalid_input`` (the declared fallback may depend on the shield's
-        memory, which a preview does not touch).
+        memory, which a preview does not touch). The ``adjust_rows`` hook is called as in
+        :meth:`filter_action`: the preview is as pure as the hook (the hooks of :mod:`shields.mitigations`
+        keep the last rows and margins they built for their diagnostics).
         """
         u_req = self.validate_action(u_req)
         _, A, b = self._step_rows(x, p)
