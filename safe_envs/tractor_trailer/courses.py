@@ -24,6 +24,7 @@ __all__ = [
     "Course",
     "clutter_course",
     "random_course",
+    "random_courses",
     "turn_course",
 ]
 
@@ -70,29 +71,45 @@ class Course:
 
 def _reference(delta1: np.ndarray, v_ref: float, steering: str) -> tuple[np.ndarray, np.ndarray]:
     """Apply the reference inputs (ω1 = Δδ1/Ts, J = a = ω2 = 0) from rest pose at speed ``v_ref``."""
+    X, U = _references([delta1], np.array([v_ref]), steering)
+    return X[0], U[0]
+
+
+def _references(
+    delta1s: list[np.ndarray], v_refs: np.ndarray, steering: str
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """:func:`_reference` of ``B`` steering programs at once (their own lengths ``T_b``): the plants are
+    integrated side by side, as the columns of one ``(n, B)`` state (:func:`plant_step` batches
+    elementwise), the shorter programs held at their last angle past their end (steps no one keeps)."""
     spec = ttr_spec(steering)
     n, m, i = spec.n, spec.m, spec.idx
-    T = delta1.size
-    U = np.zeros((T - 1, m))
+    B = len(delta1s)
+    lengths = [d.size for d in delta1s]
+    T = max(lengths)
+    D = np.stack([np.concatenate([d, np.full(T - d.size, d[-1])]) for d in delta1s])  # (B, T)
+    U = np.zeros((T - 1, m, B))
     has_delta = "delta1" in i
     if has_delta:
-        U[:, 1] = np.diff(delta1) / TS
-        worst = float(np.max(np.abs(U[:, 1]), initial=0.0))
-        if worst > spec.u_max[1] + 1e-9:
-            raise ValueError(
-                f"reference steering rate {worst} rad/s exceeds the omega1 bound {spec.u_max[1]} rad/s"
-            )
+        U[:, 1] = (np.diff(D, axis=1) / TS).T
+        for d in delta1s:
+            worst = float(np.max(np.abs(np.diff(d) / TS), initial=0.0))
+            if worst > spec.u_max[1] + 1e-9:
+                raise ValueError(
+                    f"reference steering rate {worst} rad/s exceeds the omega1 bound {spec.u_max[1]} rad/s"
+                )
     else:  # "single": the angle itself is the input (as tan δ1), held over each period
-        U[:, 1] = np.tan(0.5 * (delta1[:-1] + delta1[1:]))
-    X = np.zeros((T, n))
-    X[0, i["v"]] = v_ref
+        U[:, 1] = np.tan(0.5 * (D[:, :-1] + D[:, 1:])).T
+    X = np.zeros((T, n, B))
+    X[0, i["v"]] = v_refs
     if has_delta:
-        X[0, i["delta1"]] = delta1[0]
+        X[0, i["delta1"]] = D[:, 0]
     for k in range(T - 1):
         X[k + 1] = plant_step(X[k], U[k], steering, substeps=8, steering_stops=False)
         if has_delta:
-            X[k + 1, i["delta1"]] = delta1[k + 1]  # exact (linear ramp), removes round-off
-    return X, U
+            X[k + 1, i["delta1"]] = D[:, k + 1]  # exact (linear ramp), removes round-off
+    Xs = [np.ascontiguousarray(X[: lengths[b], :, b]) for b in range(B)]
+    Us = [np.ascontiguousarray(U[: lengths[b] - 1, :, b]) for b in range(B)]
+    return Xs, Us
 
 
 def _delta_program(pieces: list[tuple[float, float]], ramp_rate: float = 0.1) -> np.ndarray:
@@ -227,75 +244,125 @@ def random_course(
         detour: lateral shift of the corridor around an obstacle, m.
         clearance: least corridor-to-obstacle distance, m.
     """
+    return random_courses([rng], steering, n_obstacles, detour, clearance)[0]
+
+
+def _draw_program(rng: np.random.Generator) -> tuple[float, np.ndarray]:
+    """The first draws of one try of :func:`random_course`: the reference speed and the steering program
+    (the main part; ``_reference`` appends 40 s of straight)."""
+    v_ref = float(rng.uniform(2.5, 4.0))
+    pieces: list[tuple[float, float]] = [(6.0, 0.0)]
+    heading, total = 0.0, 6.0
+    while total < 40.0:
+        if rng.random() < 0.4:
+            hold = float(rng.uniform(3, 6))
+            pieces.append((hold, 0.0))
+            total += hold
+        else:
+            delta = float(rng.uniform(0.06, 0.18)) * (1 if rng.random() < 0.5 else -1)
+            hold = float(rng.uniform(2, 5))
+            turn = v_ref * math.tan(delta) / L1 * (hold + abs(delta) / 0.1)
+            if abs(heading + turn) > math.radians(100):
+                delta, turn = -delta, -turn
+            heading += turn
+            pieces += [(hold, delta), (0.0, 0.0)]
+            total += hold + 2 * abs(delta) / 0.1
+    pieces.append((10.0, 0.0))
+    return v_ref, _delta_program(pieces)
+
+
+def _place_obstacles(
+    rng: np.random.Generator,
+    X: np.ndarray,
+    U: np.ndarray,
+    goal: int,
+    steering: str,
+    n_obstacles: int,
+    detour: float,
+    clearance: float,
+) -> Course | None:
+    """The rest of one try of :func:`random_course` on its reference ``X, U``: obstacles, the corridor
+    and its checks; ``None`` when the try is rejected (the caller draws again from ``rng``)."""
+    pts = X[:, :2]
+    s_arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    s_goal = s_arc[goal]
+    want = int(rng.integers(min(3, n_obstacles), n_obstacles + 1))
+    centres: list[float] = []
+    offsets: list[float] = []
+    sides: list[int] = []
+    arc = float(rng.uniform(22.0, 30.0))
+    while len(centres) < want and arc < s_goal - 25.0:  # detours end before the goal
+        if sides and arc - centres[-1] < 40.0:
+            side = sides[-1]
+        else:
+            side = 1 if rng.random() < 0.5 else -1
+        centres.append(arc)
+        sides.append(side)
+        offsets.append(-side * float(rng.uniform(0.0, 1.5)))
+        arc += float(rng.uniform(16.0, 34.0))
+    if not centres:
+        return None
+    normals = np.stack(
+        [-np.sin(X[:, ttr_spec(steering).idx["theta"]]), np.cos(X[:, ttr_spec(steering).idx["theta"]])],
+        axis=1,
+    )
+    ks = [int(np.searchsorted(s_arc, c)) for c in centres]
+    obs = np.array([pts[k] + o * normals[k] for k, o in zip(ks, offsets, strict=True)])
+    e = np.zeros_like(s_arc)
+    j = 0
+    while j < len(centres):  # one plateau per run of obstacles sharing a detour side
+        k = j
+        while k + 1 < len(centres) and sides[k + 1] == sides[j] and centres[k + 1] - centres[k] < 40.0:
+            k += 1
+        e += sides[j] * detour * _bump(s_arc, centres[j], centres[k])
+        j = k + 1
+    corridor = (pts + e[:, None] * normals)[: goal + 1]
+    dist = np.linalg.norm(corridor[:, None, :] - obs[None], axis=2)
+    start_ok = np.min(np.linalg.norm(obs - X[0, :2], axis=1)) > 20.0
+    seg = np.diff(corridor, axis=0)
+    turn = np.abs(np.diff(np.unwrap(np.arctan2(seg[:, 1], seg[:, 0]))))
+    drivable = np.max(turn / np.linalg.norm(seg[1:], axis=1)) < 1.0 / MIN_CORRIDOR_RADIUS
+    if dist.min() >= clearance and start_ok and drivable:
+        x0 = _initial_state(
+            X,
+            steering,
+            offset=(float(rng.uniform(-2, 0)), float(rng.uniform(-1.5, 1.5))),
+            heading=float(rng.uniform(-0.15, 0.15)),
+        )
+        return Course("course", X, U, _pad(obs, n_obstacles), len(obs), goal, x0, corridor)
+    return None
+
+
+def random_courses(
+    rngs: list[np.random.Generator],
+    steering: str = "multi",
+    n_obstacles: int = 8,
+    detour: float = 6.0,
+    clearance: float = D1 + 0.5,
+) -> list[Course]:
+    """:func:`random_course` for each generator of ``rngs``, the reference plants of all pending tries
+    integrated together (:func:`_references`): each course, and each generator's state afterwards, is the
+    one :func:`random_course` gives with that generator alone (its draws keep their order; only the
+    arithmetic is batched, elementwise)."""
     if isinstance(n_obstacles, bool) or not isinstance(n_obstacles, int | np.integer) or n_obstacles < 1:
         raise ValueError(f"n_obstacles must be a positive int, got {n_obstacles!r}")
+    out: list[Course | None] = [None] * len(rngs)
+    pending = list(range(len(rngs)))
+    tail = np.zeros(round(40.0 / TS))
     for _ in range(200):
-        v_ref = float(rng.uniform(2.5, 4.0))
-        pieces: list[tuple[float, float]] = [(6.0, 0.0)]
-        heading, total = 0.0, 6.0
-        while total < 40.0:
-            if rng.random() < 0.4:
-                hold = float(rng.uniform(3, 6))
-                pieces.append((hold, 0.0))
-                total += hold
-            else:
-                delta = float(rng.uniform(0.06, 0.18)) * (1 if rng.random() < 0.5 else -1)
-                hold = float(rng.uniform(2, 5))
-                turn = v_ref * math.tan(delta) / L1 * (hold + abs(delta) / 0.1)
-                if abs(heading + turn) > math.radians(100):
-                    delta, turn = -delta, -turn
-                heading += turn
-                pieces += [(hold, delta), (0.0, 0.0)]
-                total += hold + 2 * abs(delta) / 0.1
-        pieces.append((10.0, 0.0))
-        main = _delta_program(pieces)
-        goal = len(main) - 1
-        X, U = _reference(np.concatenate([main, np.zeros(round(40.0 / TS))]), v_ref, steering)
-        pts = X[:, :2]
-        s_arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
-        s_goal = s_arc[goal]
-        want = int(rng.integers(min(3, n_obstacles), n_obstacles + 1))
-        centres: list[float] = []
-        offsets: list[float] = []
-        sides: list[int] = []
-        arc = float(rng.uniform(22.0, 30.0))
-        while len(centres) < want and arc < s_goal - 25.0:  # detours end before the goal
-            if sides and arc - centres[-1] < 40.0:
-                side = sides[-1]
-            else:
-                side = 1 if rng.random() < 0.5 else -1
-            centres.append(arc)
-            sides.append(side)
-            offsets.append(-side * float(rng.uniform(0.0, 1.5)))
-            arc += float(rng.uniform(16.0, 34.0))
-        if not centres:
-            continue
-        normals = np.stack(
-            [-np.sin(X[:, ttr_spec(steering).idx["theta"]]), np.cos(X[:, ttr_spec(steering).idx["theta"]])],
-            axis=1,
+        if not pending:
+            break
+        drawn = [_draw_program(rngs[b]) for b in pending]
+        Xs, Us = _references(
+            [np.concatenate([main, tail]) for _, main in drawn], np.array([v for v, _ in drawn]), steering
         )
-        ks = [int(np.searchsorted(s_arc, c)) for c in centres]
-        obs = np.array([pts[k] + o * normals[k] for k, o in zip(ks, offsets, strict=True)])
-        e = np.zeros_like(s_arc)
-        j = 0
-        while j < len(centres):  # one plateau per run of obstacles sharing a detour side
-            k = j
-            while k + 1 < len(centres) and sides[k + 1] == sides[j] and centres[k + 1] - centres[k] < 40.0:
-                k += 1
-            e += sides[j] * detour * _bump(s_arc, centres[j], centres[k])
-            j = k + 1
-        corridor = (pts + e[:, None] * normals)[: goal + 1]
-        dist = np.linalg.norm(corridor[:, None, :] - obs[None], axis=2)
-        start_ok = np.min(np.linalg.norm(obs - X[0, :2], axis=1)) > 20.0
-        seg = np.diff(corridor, axis=0)
-        turn = np.abs(np.diff(np.unwrap(np.arctan2(seg[:, 1], seg[:, 0]))))
-        drivable = np.max(turn / np.linalg.norm(seg[1:], axis=1)) < 1.0 / MIN_CORRIDOR_RADIUS
-        if dist.min() >= clearance and start_ok and drivable:
-            x0 = _initial_state(
-                X,
-                steering,
-                offset=(float(rng.uniform(-2, 0)), float(rng.uniform(-1.5, 1.5))),
-                heading=float(rng.uniform(-0.15, 0.15)),
-            )
-            return Course("course", X, U, _pad(obs, n_obstacles), len(obs), goal, x0, corridor)
-    raise RuntimeError("could not generate a course with a collision-free corridor in 200 tries")
+        still = []
+        for j, b in enumerate(pending):
+            goal = len(drawn[j][1]) - 1
+            out[b] = _place_obstacles(rngs[b], Xs[j], Us[j], goal, steering, n_obstacles, detour, clearance)
+            if out[b] is None:
+                still.append(b)
+        pending = still
+    if pending:
+        raise RuntimeError("could not generate a course with a collision-free corridor in 200 tries")
+    return [c for c in out if c is not None]

@@ -21,8 +21,8 @@ vectorised call. One source of truth, the single env's functions, called over th
   formulas over the batch.
 
 Courses: ``"turn"`` and ``"clutter"`` share one course; ``"course"`` draws one per sub-env at reset from
-that sub-env's generator (:func:`~safe_envs.tractor_trailer.courses.random_course`, a per-sub-env loop in
-reset only), so obstacles, references and — without ``duration_s`` — episode lengths differ per
+that sub-env's generator (:func:`~safe_envs.tractor_trailer.courses.random_courses`: the reference plants
+of all sub-envs being reset are integrated together, each course equal to the single env's), so obstacles, references and — without ``duration_s`` — episode lengths differ per
 sub-env (``_step_limits`` then gives each its own limit). Reset with ``seed=[s_0, …]`` it equals ``N`` single
 envs with those seeds in a ``SyncVectorEnv`` up to rounding in the last bits
 (``tests/safe_envs/test_vector_tractor.py``). Arguments: those of ``TractorTrailerEnv`` (checked by it)
@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from safe_envs.core.vector import BatchedSafeEnv, Info, batched_barriers
-from safe_envs.tractor_trailer.courses import Course, random_course
+from safe_envs.tractor_trailer.courses import Course, random_courses
 from safe_envs.tractor_trailer.env import (
     DEADLOCK_PROGRESS_M,
     OBS_NEAREST,
@@ -207,8 +207,9 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
         super()._reset_state(idx, options)
         one = self.single
         if not self._shared:  # TractorTrailerEnv._reset_state: a course from sub-env i's generator
-            for i in idx.tolist():
-                c = random_course(self.rng(i), self.steering, one.n_obstacles)
+            rows = idx.tolist()  # generated together: the reference plants integrated side by side
+            courses = random_courses([self.rng(i) for i in rows], self.steering, one.n_obstacles)
+            for i, c in zip(rows, courses, strict=True):
                 self._load_course(i, c)
                 self._limit[i] = one._time_limit(c)
         if self._shared:

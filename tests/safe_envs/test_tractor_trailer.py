@@ -447,3 +447,27 @@ def test_hitch_rows_at_rest_on_their_boundary_hold():
         c = sm.constraints(x, np.array([40.0, 40.0]))
         assert np.linalg.norm(c.A[-2:], axis=1).max() < 1e-12 and c.b[-2:].min() < 0
         assert flt.solve(np.zeros(3), c.A, c.b).status == "optimal"
+
+
+@pytest.mark.parametrize("steering", ["multi", "single", "single_rate"])
+def test_random_courses_equal_random_course_per_generator(steering):
+    """The batched course generator (the reference plants of all sub-envs integrated side by side) gives
+    each generator the course ``random_course`` gives it alone, and leaves it in the same state (its next
+    draw is equal: the draws kept their order, rejected tries included)."""
+    from safe_envs.tractor_trailer.courses import random_course, random_courses
+    from tests.tolerance import assert_floats_close
+
+    seeds = [0, 1, 2, 7]
+    batch_rngs = [np.random.default_rng(s) for s in seeds]
+    batched = random_courses(batch_rngs, steering, 5)
+    for s, c, rng in zip(seeds, batched, batch_rngs, strict=True):
+        one_rng = np.random.default_rng(s)
+        one = random_course(one_rng, steering, 5)
+        assert (c.goal_index, c.n_real, c.ref_states.shape) == (
+            one.goal_index,
+            one.n_real,
+            one.ref_states.shape,
+        )
+        for name in ("ref_states", "ref_inputs", "obstacles", "x0", "corridor"):
+            assert_floats_close(getattr(c, name), getattr(one, name), err_msg=f"{name}, seed {s}")
+        assert rng.random() == one_rng.random()
