@@ -21,7 +21,9 @@ definitions in :mod:`safe_envs.evaluation.policies` and ``docs/howto/evaluate_an
 
 ``--episodes N`` seeded episodes per env and policy (seeds ``first_seed … first_seed + N − 1``, the
 same seeds for every policy), ``--tractor-episodes M`` for the slower tractor-trailer and highway
-envs. Episodes run through the evaluation library (:func:`safe_envs.evaluation.make_run_env`,
+envs, ``--attacker-episodes A`` for the attackers (``--policies attack``: ``search cem``,
+:mod:`safe_envs.evaluation.attackers`) on those slow envs (the attackers plan every step; they run under
+the shield only). Episodes run through the evaluation library (:func:`safe_envs.evaluation.make_run_env`,
 :func:`safe_envs.evaluation.run_episode`) in tasks of ``--chunk`` episodes; ``--workers W`` runs the
 tasks in ``W`` spawned processes (BLAS pinned to one thread). A task's episodes do not depend on
 which process runs it, and the rows are put back in task order, so the results equal the serial
@@ -58,7 +60,7 @@ import safe_envs  # noqa: F401  (registers the envs)
 from safe_envs.evaluation.config import option, parse_config
 from safe_envs.evaluation.io import write_csv, write_json
 from safe_envs.evaluation.plots import plot_heatmaps
-from safe_envs.evaluation.policies import POLICIES, POLICY_SETS, expand_policies
+from safe_envs.evaluation.policies import NEEDS_SHIELD, POLICIES, POLICY_SETS, expand_policies
 from safe_envs.evaluation.runner import STATS_KEY, make_run_env, run_episode
 from safe_envs.evaluation.summary import ANY_POLICY_COLUMNS, format_table, summary_rows
 
@@ -96,6 +98,10 @@ ENVS: dict[str, EnvCase] = {
 }
 """The env cases, by the name ``--envs`` takes."""
 
+ATTACK_COST = {"search": 5.0, "cem": 30.0}
+"""Rough cost of an attacker's episode relative to a stress policy's (its planning per step; measured on
+ACC-v1 and TractorTrailerClutter-v1, ``python -m scripts.attack_findings``): the run-time estimate."""
+
 TIMING_KEYS = ("t", "mean_solve_time_s")
 """Episode-row keys that are wall-clock measurements (the only ones a rerun changes)."""
 
@@ -105,6 +111,9 @@ class Args:
     out: str = option("runs/any_policy", "output directory")
     episodes: int = option(100, "episodes per env and policy (seeds first_seed…)")
     tractor_episodes: int = option(30, "episodes per policy on the tractor-trailer and highway envs")
+    attacker_episodes: int | None = option(
+        None, "episodes of the attackers (search, cem) on those slow envs (default: --tractor-episodes)"
+    )
     first_seed: int = option(0, "first seed (develop on seeds >= 100000; report from 0)")
     envs: tuple[str, ...] = option(tuple(ENVS), "env cases", choices=tuple(ENVS))
     policies: tuple[str, ...] = option(("any",), "policies or policy sets", choices=(*POLICIES, *POLICY_SETS))
@@ -129,12 +138,22 @@ class Args:
         for name in ("episodes", "tractor_episodes", "workers", "chunk"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.attacker_episodes is not None and self.attacker_episodes < 1:
+            raise ValueError(f"attacker_episodes must be >= 1, got {self.attacker_episodes}")
+        attackers = [p for p in self.policies if p in NEEDS_SHIELD]
+        if attackers and "off" in self.shield:
+            raise ValueError(f"policies {attackers} search through the shield: they need shield 'on' only")
         if not (self.envs and self.policies and self.shield):
             raise ValueError("envs, policies and shield must each name at least one entry")
 
-    def n_episodes(self, case: str) -> int:
-        """Episodes per policy and shield setting of the env case ``case``."""
-        return self.tractor_episodes if ENVS[case].slow else self.episodes
+    def n_episodes(self, case: str, policy: str | None = None) -> int:
+        """Episodes per shield setting of the env case ``case`` and ``policy`` (``--attacker-episodes``
+        for an attacker on a slow case, when given)."""
+        if not ENVS[case].slow:
+            return self.episodes
+        if policy in NEEDS_SHIELD and self.attacker_episodes is not None:
+            return self.attacker_episodes
+        return self.tractor_episodes
 
 
 Task = tuple[int, str, str, str, tuple[int, ...], str]
@@ -195,8 +214,8 @@ def make_tasks(args: Args) -> list[Task]:
     ``args.chunk``."""
     tasks: list[Task] = []
     for case in args.envs:
-        seeds = [args.first_seed + k for k in range(args.n_episodes(case))]
         for policy in args.policies:
+            seeds = [args.first_seed + k for k in range(args.n_episodes(case, policy))]
             for shield in args.shield:
                 for start in range(0, len(seeds), args.chunk):
                     chunk = tuple(seeds[start : start + args.chunk])
@@ -207,7 +226,9 @@ def make_tasks(args: Args) -> list[Task]:
 def estimate_s(args: Args) -> float:
     """Estimated wall time of the run (s): :attr:`EnvCase.est_s` per episode, over the workers."""
     one_core = sum(
-        ENVS[case].est_s * args.n_episodes(case) * len(args.policies) * len(args.shield) for case in args.envs
+        ENVS[case].est_s * args.n_episodes(case, p) * ATTACK_COST.get(p, 1.0) * len(args.shield)
+        for case in args.envs
+        for p in args.policies
     )
     return one_core / min(args.workers, len(make_tasks(args)))
 

@@ -601,6 +601,47 @@ class ShieldCore:
             self.last_certified[idx[ok]] = u[ok]
         return u, self.shield_info(u_req, u, status, res.slack, np.full(n, dt / n), h)
 
+    def preview(self, u_req: np.ndarray, x: np.ndarray, p: np.ndarray | None) -> tuple[np.ndarray, Status]:
+        """What :meth:`filter_action` would apply to the validated request ``u_req`` at ``(x, p)``, and its
+        status, without side effects: the same rows, margin, ``adjust_rows`` hook and QP, but nothing
+        recorded (``last_certified``, the backup's memory), no warning and no timing. Rows that
+        :func:`rows_finite` rejects give the request clipped to the box with status ``invalid_input``
+        (the shield would apply its fallback, which depends on its memory: the preview does not guess).
+        For planners that look ahead through the shield (:mod:`safe_envs.evaluation.attackers`)."""
+        if self.adjust_rows is None:
+            _, A, b = self.safety_model.evaluate_rows(x, p)
+            b = self.with_margin(A, b)
+        else:
+            _, A, b = self.rows(x, p)
+            A, b = self.adjust_rows(A, b, x, p)
+        if not rows_finite(A, b):
+            return np.clip(u_req, self.qp.u_low, self.qp.u_high).astype(self.dtype), Status.INVALID_INPUT
+        res = self.qp.solve(u_req, A, b)
+        return res.u.astype(self.dtype), res.status
+
+    def preview_batch(
+        self, u_req: np.ndarray, X: np.ndarray, P: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`preview` for a batch: requests ``(N, m)`` at states ``X (N, n)`` (parameters ``P (N, q)``),
+        as :meth:`filter_actions` builds and solves them (one native call for the rows, the hook with
+        batch arrays, :func:`shields.batch.solve_batch`); returns ``u (N, m)`` and the ``(N,)`` status
+        names. Nothing is recorded; states whose rows :func:`rows_finite` rejects get the clipped
+        request and ``invalid_input``."""
+        _, A, b = self.rows_batch(X, P)
+        if self.adjust_rows is not None:
+            A, b = self.adjust_rows(A, b, X, P)
+        over = None if rows_finite(A, b) else self.overflowing(A, b)
+        if over is not None:
+            A, b = A.copy(), b.copy()
+            A[over], b[over] = 0.0, 1.0
+        res = solve_batch(self.qp, u_req, A, b)
+        u = res.u.astype(self.dtype)
+        status = np.array(res.status_names, dtype=object)
+        if over is not None:
+            u[over] = np.clip(u_req[over], self.qp.u_low, self.qp.u_high)
+            status[over] = Status.INVALID_INPUT.value
+        return u, status.astype(str)
+
     @staticmethod
     def overflowing(A: np.ndarray, b: np.ndarray) -> np.ndarray:
         """``(N,)`` mask of the states of a batch whose rows :func:`rows_finite` rejects."""

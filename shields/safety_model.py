@@ -360,6 +360,29 @@ class SafetyModel:
         n, m = self.state_dim, self.input_dim
         return out[:n].copy(), out[n:].reshape(n, m).copy()
 
+    def dynamics_batch(self, X: np.ndarray, P: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`dynamics` at ``N`` states at once (one native call): ``f (N, n)`` and ``g (N, n, m)``.
+
+        ``X`` is ``(N, n)``, ``P`` ``(N, param_dim)`` when the model has parameters; both must be finite
+        (``ValueError`` naming the argument otherwise)."""
+        X = np.asarray(X, dtype=float)
+        if X.ndim != 2 or X.shape[1] != self.state_dim:
+            raise ValueError(f"states X must have shape (N, {self.state_dim}), got {X.shape}")
+        X = _finite(X, "X", X.shape, self.name)
+        if self.param_dim:
+            if P is None:
+                raise ValueError(
+                    f"safety model {self.name!r} needs parameters P of shape (N, {self.param_dim})"
+                )
+            P = _finite(P, "P", (X.shape[0], self.param_dim), self.name)
+        if self._dyn_fn is None:
+            with _DYN_LOCK:
+                if self._dyn_fn is None:
+                    self._dyn_fn = NativeFunction(self._dyn_casadi, self._dyn_name)
+        out = self._dyn_fn.batch(X, P if P is not None and self.param_dim else np.zeros((X.shape[0], 0)))
+        n, m = self.state_dim, self.input_dim
+        return out[:, :n], out[:, n:].reshape(-1, n, m)
+
     def lie_derivatives(self, index: int, x, p=None) -> tuple[np.ndarray, np.ndarray]:
         """For barrier ``index``: ``[h, L_f h, …, L_f^r h]`` and the decoupling row ``L_g L_f^{r-1} h``.
 

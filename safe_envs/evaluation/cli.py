@@ -34,6 +34,7 @@ from safe_envs.evaluation.io import write_csv, write_json
 from safe_envs.evaluation.plots import plot_trace, save_frame
 from safe_envs.evaluation.policies import (
     DEFAULT_POLICIES,
+    NEEDS_SHIELD,
     POLICIES,
     POLICY_SETS,
     expand_policies,
@@ -66,7 +67,8 @@ class EvalConfig:
     )
     policies: tuple[str, ...] = option(
         DEFAULT_POLICIES,
-        "policies, or the sets 'any' (random max min bangbang adversary) and 'all'",
+        "policies, or the sets 'any' (random max min bangbang adversary), 'attack' (search cem; "
+        "needs --shield on) and 'all'",
         choices=(*POLICIES, *POLICY_SETS),
     )
     shield: tuple[str, ...] = option(("off", "on"), "shield settings", choices=("on", "off"))
@@ -94,6 +96,12 @@ class EvalConfig:
         bad = [s for s in self.shield if s not in ("on", "off")]
         if bad:
             raise ValueError(f"shield must be 'on' and/or 'off', got {bad}")
+        attackers = [p for p in self.policies if p in NEEDS_SHIELD]
+        if attackers and "off" in self.shield:
+            raise ValueError(
+                f"policies {attackers} search through the shield and have no shield-off run: "
+                "give --shield on (or run them separately from the shield-off rows)"
+            )
         if self.seeds < 1:
             raise ValueError(f"seeds must be >= 1, got {self.seeds}")
         check_env_kwargs(self.envs, self.env_kwargs)

@@ -17,6 +17,13 @@ fixes the episode's actions whatever else uses the env's RNGs).
               highest-order term: for the barrier ``i`` with the smallest ``h_i`` at the estimate,
               the vertex maximising ``A_i u`` (``A = −L_g L_f^{r−1} h``, T eq. 4.40), i.e. pushing
               straight at the boundary; needs the env's safety model (:data:`NEEDS_MODEL`)
+``search``    the attacker that searches through the shield: of 16 candidate requests, each filtered
+              by a preview of the env's shield and predicted one control period ahead with the safety
+              model's dynamics, the one with the lowest normalised barrier (seeded;
+              :class:`~safe_envs.evaluation.attackers.SearchAttacker`); needs the shield
+              (:data:`NEEDS_SHIELD`)
+``cem``       the cross-entropy method over request sequences through the shield, replanned every
+              step (seeded; :class:`~safe_envs.evaluation.attackers.CEMAttacker`); needs the shield
 ============= =================================================================================
 
 What each stresses (``docs/howto/evaluate_any_policy.md``): ``random`` requests jump across the box
@@ -25,8 +32,9 @@ for the whole episode, so the state reaches the boundary and the shield must hol
 saturated request (where the input bounds cannot, the QP is relaxed); ``bangbang`` visits the other
 vertices of a multi-input box (e.g. steer left while accelerating) with abrupt switches; ``adversary``
 is the one-step worst request for the barrier nearest its boundary, so that barrier's row is active
-whenever it can be. Only ``adversary`` needs the env's safety model (``env.unwrapped.safety_model``);
-the others need only the action box.
+whenever it can be. Only ``adversary`` needs the env's safety model (``env.unwrapped.safety_model``),
+and the attackers ``search`` and ``cem`` the env's shield (:data:`POLICY_SETS` ``["attack"]``,
+:mod:`safe_envs.evaluation.attackers`); the others need only the action box.
 
 A shield whose model is exact (or whose model error is bounded and covered by a robust margin) and
 whose QP stays feasible keeps *any* policy safe (Ames et al. 2019, "Control barrier functions: theory
@@ -46,6 +54,8 @@ Example:
     True
     >>> expand_policies(["nominal", "any"])
     ('nominal', 'random', 'max', 'min', 'bangbang', 'adversary')
+    >>> expand_policies(["attack"])
+    ('search', 'cem')
 """
 
 from __future__ import annotations
@@ -56,9 +66,12 @@ from typing import Any, Protocol
 import numpy as np
 from gymnasium import spaces
 
+from safe_envs.evaluation.attackers import CEMAttacker, SearchAttacker
+
 __all__ = [
     "DEFAULT_POLICIES",
     "NEEDS_MODEL",
+    "NEEDS_SHIELD",
     "POLICIES",
     "POLICY_SETS",
     "AdversaryPolicy",
@@ -218,22 +231,31 @@ POLICIES: dict[str, Callable[..., Policy]] = {
     "min": _min,
     "bangbang": BangBangPolicy,
     "adversary": AdversaryPolicy,
+    "search": SearchAttacker,
+    "cem": CEMAttacker,
 }
 """Registry: policy name → factory taking the env's action space (and, where listed in
-:data:`NEEDS_MODEL`, its safety model)."""
+:data:`NEEDS_MODEL`, its safety model; in :data:`NEEDS_SHIELD`, the env)."""
 
 NEEDS_MODEL: frozenset[str] = frozenset({"adversary"})
 """Policies whose factory also takes the env's safety model."""
+
+NEEDS_SHIELD: frozenset[str] = frozenset({"search", "cem"})
+"""Policies whose factory also takes the env they run on (``env=``): they find its shield in the wrapper
+stack (:func:`safe_envs.evaluation.attackers.find_shield`) and its control period ``env.unwrapped.dt``;
+they need a shielded env (no ``shield off`` row)."""
 
 DEFAULT_POLICIES: tuple[str, ...] = ("nominal", "random", "zero", "max")
 """The policies ``safe-envs-evaluate`` runs unless told otherwise."""
 
 POLICY_SETS: dict[str, tuple[str, ...]] = {
     "any": ("random", "max", "min", "bangbang", "adversary"),
+    "attack": ("search", "cem"),
     "all": tuple(POLICIES),
 }
 """Named sets of policies (``--policies any``): ``any`` — the any-policy stress tests (module
-table), ``all`` — every registered policy. No set shares a name with a policy."""
+table), ``attack`` — the attackers that search through the shield (shield on only), ``all`` — every
+registered policy. No set shares a name with a policy."""
 
 
 def expand_policies(names: Sequence[str]) -> tuple[str, ...]:
@@ -258,13 +280,23 @@ def expand_policies(names: Sequence[str]) -> tuple[str, ...]:
 
 
 def make_policy(
-    name: str, action_space: spaces.Space, seed: int | None = None, safety_model: Any = None
+    name: str,
+    action_space: spaces.Space,
+    seed: int | None = None,
+    safety_model: Any = None,
+    env: Any = None,
 ) -> Policy:
     """The policy ``name`` (see :data:`POLICIES`) for ``action_space``, reset with ``seed``;
-    ``safety_model`` (the env's) is required by the policies in :data:`NEEDS_MODEL`."""
+    ``safety_model`` (the env's) is required by the policies in :data:`NEEDS_MODEL`, ``env`` (the
+    shielded stack the policy runs on) by those in :data:`NEEDS_SHIELD` (``ValueError`` without)."""
     if name not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; choose from {list(POLICIES)}")
     factory = POLICIES[name]
-    policy = factory(action_space, safety_model) if name in NEEDS_MODEL else factory(action_space)
+    if name in NEEDS_MODEL:
+        policy = factory(action_space, safety_model)
+    elif name in NEEDS_SHIELD:
+        policy = factory(action_space, env)
+    else:
+        policy = factory(action_space)
     policy.reset(seed)
     return policy

@@ -90,6 +90,32 @@ def test_tasks_seeds_and_estimate():
             ap.Args(**kwargs)
 
 
+def test_attacker_episodes_count_only_for_attackers_on_slow_cases():
+    args = ap.Args(
+        envs=("acc-random", "tt-turn"),
+        policies=("max", "attack"),
+        episodes=4,
+        tractor_episodes=3,
+        attacker_episodes=2,
+        first_seed=100,
+    )
+    counts: dict[tuple[str, str], int] = {}
+    for _, case, policy, _, chunk, _ in ap.make_tasks(args):
+        counts[case, policy] = counts.get((case, policy), 0) + len(chunk)
+    assert counts == {
+        ("acc-random", "max"): 4,
+        ("acc-random", "search"): 4,
+        ("acc-random", "cem"): 4,
+        ("tt-turn", "max"): 3,
+        ("tt-turn", "search"): 2,
+        ("tt-turn", "cem"): 2,
+    }
+    with pytest.raises(ValueError, match=r"\['search', 'cem'\] search through the shield"):
+        ap.Args(policies=("attack",), shield=("on", "off"))
+    with pytest.raises(ValueError, match="attacker_episodes must be >= 1, got 0"):
+        ap.Args(attacker_episodes=0)
+
+
 class _Stuck(gym.Env):
     """Three steps; reports ``info["deadlock"]`` (true at step ``at``) when ``report`` is set."""
 

@@ -93,7 +93,11 @@ def test_eval_config_expands_policy_sets_on_the_command_line():
     cfg = parse_config(cli.EvalConfig, ["--policies", "nominal", "any", "--shield", "on"])
     assert cfg.policies == ("nominal", "random", "max", "min", "bangbang", "adversary")
     assert parse_config(cli.EvalConfig, config_to_argv(cfg)) == cfg  # written back expanded
-    assert parse_config(cli.EvalConfig, ["--policies", "all"]).policies == tuple(cli.POLICIES)
+    assert parse_config(cli.EvalConfig, ["--policies", "all", "--shield", "on"]).policies == tuple(
+        cli.POLICIES
+    )
+    with pytest.raises(SystemExit):  # the attackers in 'all' search through the shield: no shield-off rows
+        parse_config(cli.EvalConfig, ["--policies", "all"])
     with pytest.raises(SystemExit):
         parse_config(cli.EvalConfig, ["--policies", "anything"])
 
