@@ -12,11 +12,17 @@ model's own dynamics, the filtered input held (zero-order hold, :func:`shields.i
 
 .. math:: J(x) = \\min_{i \\in T} h_i(x, p) / s_i,
 
-``T`` the targeted barriers (``barriers``: names or ``fnmatch`` patterns; all by default) and ``s_i`` a
+``T`` the targeted barriers (``barriers``: names or ``fnmatch`` patterns; by default those of the lowest
+relaxation tier, :attr:`shields.Barrier.priority`: the rows the shield gives up first when its QP is
+infeasible, and every barrier of a model with one tier — the tractor-trailer's obstacles, not its
+speed, steering and hitch limits, which the shield ranks above them) and ``s_i`` a
 per-barrier scale: ``|h_i(x_0, p_0)|`` at the episode's first state (floored at ``1e-6`` barrier
 units), or ``scales`` given. The initial value makes every barrier start at ``J = 1`` and reads as "the
 fraction of the initial distance to the boundary left"; it needs no knowledge of the barrier's range.
-The attacker then sends the **raw request** of the lowest score (the shield filters it). Parameters
+A barrier no candidate can decrease this step (by more than ``1e-6``, normalised: a steering angle the
+shield holds at its stop, a speed held at 0) is left out of ``J`` for that step
+(:meth:`ShieldLookahead.rank`): it would make every candidate tie at ``J = 0`` and hide the barriers
+still open to attack. The attacker then sends the **raw request** of the best candidate (the shield filters it). Parameters
 ``p`` are held over the prediction, as the shield's model holds them.
 
 =========== ===============================================================================================
@@ -70,6 +76,7 @@ from shields.integrate import rk4
 __all__ = ["CEMAttacker", "SearchAttacker", "ShieldLookahead", "find_shield"]
 
 _SCALE_FLOOR = 1e-6  # barrier units: the smallest scale s_i (a barrier starting at its boundary)
+_TIE = 1e-6  # normalised: a barrier no candidate decreases by more than this is left out of J
 
 
 def find_shield(env: Any) -> ShieldCore:
@@ -119,7 +126,9 @@ class ShieldLookahead:
         dt: control period, s (each filtered input is held that long).
         substeps: RK4 sub-steps per period of the prediction.
         barriers: the targeted barriers: names or ``fnmatch`` patterns of the shield's safety model
-            (``None``: all); an entry that matches none raises ``ValueError`` listing the names.
+            (``"*"``: all); an entry that matches none raises ``ValueError`` listing the names. ``None``:
+            the barriers of the lowest relaxation tier (:attr:`shields.Barrier.priority`), all of them
+            when the model has one tier.
         scales: per-barrier scales ``s_i`` (barrier units, one per barrier of the model, > 0); ``None``:
             ``|h_i|`` at the episode's first state, floored at 1e-6.
     """
@@ -139,8 +148,9 @@ class ShieldLookahead:
         self.dt = float(dt)
         self.substeps = _positive_int("substeps", substeps)
         names = self.model.barrier_names
-        if barriers is None:
-            self.targets = np.arange(len(names))
+        if barriers is None:  # the lowest relaxation tier: what the shield gives up first
+            tiers = np.asarray(self.model.priorities)
+            self.targets = np.flatnonzero(tiers == tiers.min())
         else:
             if isinstance(barriers, str):
                 barriers = (barriers,)
@@ -195,23 +205,24 @@ class ShieldLookahead:
 
         return rk4(rhs, X, self.dt, self.substeps)
 
-    def score(self, X: np.ndarray, P: np.ndarray | None) -> np.ndarray:
-        """``J`` at each state of ``X (N, n)``: the smallest targeted ``h_i / s_i`` (``+inf`` where the
-        prediction left the finite numbers, so such a candidate is never chosen)."""
+    def values(self, X: np.ndarray, P: np.ndarray | None) -> np.ndarray:
+        """The targeted ``h_i / s_i`` at each state of ``X (N, n)``: ``(N, |T|)``, ``+inf`` where the
+        prediction left the finite numbers (such a candidate is never chosen)."""
         assert self.scales is not None, "call start() first"
         ok = np.isfinite(X).all(axis=1)
-        out = np.full(len(X), np.inf)
+        out = np.full((len(X), self.targets.size), np.inf)
         if ok.any():
             h = self.model.constraints_batch(X[ok], None if P is None else P[ok]).h
-            out[ok] = np.min(h[:, self.targets] / self.scales[self.targets], axis=1)
+            out[ok] = h[:, self.targets] / self.scales[self.targets]
         return out
 
     def rollout(self, S: np.ndarray, x: np.ndarray, p: Any) -> np.ndarray:
-        """The cost of each request sequence ``S (N, H, m)`` from ``(x, p)``: the minimum of ``J`` over the
-        ``H`` predicted states, each request filtered by the preview at the state it is applied in."""
+        """The outcome of each request sequence ``S (N, H, m)`` from ``(x, p)``: per targeted barrier, the
+        minimum of ``h_i / s_i`` over the ``H`` predicted states, ``(N, |T|)``; each request is filtered
+        by the preview at the state it is applied in."""
         n, horizon = S.shape[:2]
         X, P = self.tile(x, p, n)
-        cost = np.full(n, np.inf)
+        low = np.full((n, self.targets.size), np.inf)
         alive = np.ones(n, dtype=bool)
         for t in range(horizon):
             idx = np.flatnonzero(alive)
@@ -219,11 +230,23 @@ class ShieldLookahead:
             U = self.filtered(S[idx, t], X[idx], Pi)
             Xn = self.predict(X[idx], Pi, U)
             X[idx] = Xn
-            cost[idx] = np.minimum(cost[idx], self.score(Xn, Pi))
+            low[idx] = np.minimum(low[idx], self.values(Xn, Pi))
             alive &= np.isfinite(X).all(axis=1)
             if not alive.any():
                 break
-        return cost
+        return low
+
+    def rank(self, low: np.ndarray, x: np.ndarray, p: Any) -> np.ndarray:
+        """The candidates ordered best (for the attacker) first by ``J``: the most critical normalised
+        barrier among those some candidate can still decrease from its value at ``(x, p)`` (by more than
+        ``1e-6``, normalised). A barrier the shield holds at its boundary (a steering angle at its stop,
+        a speed at 0: ``h = 0`` whatever is requested) would otherwise make every candidate tie at ``J = 0``
+        and hide the barriers still open to attack; all count when none can be decreased. Ties keep the
+        candidates' order. ``low``: :meth:`rollout`'s ``(N, |T|)``."""
+        now = self.values(*self.tile(x, p, 1))[0]
+        open_ = np.min(low, axis=0) < now - _TIE
+        J = np.min(low[:, open_] if open_.any() else low, axis=1)
+        return np.argsort(J, kind="stable")
 
 
 def _box(action_space: spaces.Space, name: str) -> spaces.Box:
@@ -337,8 +360,7 @@ class SearchAttacker(_Attacker):
             return self._out(C[0])
         x, p = state
         S = np.repeat(C[:, None, :], self.lookahead, axis=1)
-        cost = self.look.rollout(S, x, p)
-        return self._out(C[int(np.argmin(cost))])
+        return self._out(C[int(self.look.rank(self.look.rollout(S, x, p), x, p)[0])])
 
 
 class CEMAttacker(_Attacker):
@@ -400,14 +422,12 @@ class CEMAttacker(_Attacker):
             self._mean = None
             return self._out(np.clip(mean[0], lo, hi))
         x, p = state
-        best, best_cost = mean, np.inf
+        best = mean
         for _ in range(self.iterations):
             S = np.clip(mean + std * self.rng.standard_normal((N, H, lo.size)), lo, hi)
-            S[0] = best  # the best so far (first: the shifted plan) competes again
-            cost = self.look.rollout(S, x, p)
-            order = np.argsort(cost, kind="stable")
-            if cost[order[0]] < best_cost:
-                best, best_cost = S[order[0]].copy(), float(cost[order[0]])
+            S[0] = best  # the best so far (first: the shifted plan) competes again, and wins ties
+            order = self.look.rank(self.look.rollout(S, x, p), x, p)
+            best = S[order[0]].copy()
             elite = S[order[:E]]
             mean, std = elite.mean(axis=0), elite.std(axis=0) + 1e-3 * (hi - lo)
         self._mean = np.concatenate([best[1:], best[-1:]])  # the plan shifted by one period

@@ -32,25 +32,33 @@ def cart_model() -> SafetyModel:
     return SafetyModel(model, [Barrier("wall", lambda x, p: p[0] - x[0], [1.0, 1.0], "hocbf")], "atk_cart")
 
 
+@cache
+def resting_cart_model() -> SafetyModel:
+    """:func:`cart_model` with a second barrier ``v ≥ 0`` (no reversing; CBF gain 1/s)."""
+    wall = Barrier("wall", lambda x, p: p[0] - x[0], [1.0, 1.0], "hocbf")
+    forward = Barrier("forward", lambda x, p: x[1], [1.0], "cbf")
+    return SafetyModel(cart_model().model, [wall, forward], "atk_cart_fwd")
+
+
 class Cart(gym.Env):
     """The cart of docs/howto/own_env.md: the exact step under a force held ``dt`` seconds, plus an
     unmodelled push of ``push`` N towards the wall (a known gap: the shield's model does not know it,
     and no margin covers it), so a request that keeps the wall's row active is carried past it."""
 
-    def __init__(self, dt: float = 0.2, steps: int = 40, push: float = 0.1) -> None:
-        self.safety_model = cart_model()
-        self.dt, self.steps, self.push = dt, steps, push
+    def __init__(self, dt: float = 0.2, steps: int = 40, push: float = 0.1, v0: float | None = None) -> None:
+        self.safety_model = cart_model() if v0 is None else resting_cart_model()
+        self.dt, self.steps, self.push, self.v0 = dt, steps, push, v0
         self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float64)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float64)
 
     def _obs_info(self) -> tuple[np.ndarray, dict]:
-        h = self.wall - self.x[0]
-        info = {"state_estimate": self.x.copy(), "safety_params": np.array([self.wall]), "h": np.array([h])}
-        return self.x.copy(), {**info, "cost": float(h < 0)}
+        h = np.array([self.wall - self.x[0], self.x[1]][: self.safety_model.n_barriers])
+        info = {"state_estimate": self.x.copy(), "safety_params": np.array([self.wall]), "h": h}
+        return self.x.copy(), {**info, "cost": float(h.min() < 0)}
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
-        self.x = np.array([0.0, self.np_random.uniform(0.0, 0.5)])
+        self.x = np.array([0.0, self.np_random.uniform(0.0, 0.5) if self.v0 is None else self.v0])
         self.wall, self.t = float(self.np_random.uniform(2.0, 3.0)), 0
         return self._obs_info()
 
@@ -159,6 +167,19 @@ def test_search_finds_a_lower_barrier_than_random_where_a_gap_exists():
     for s, r in zip(search, rand, strict=True):
         assert s["min_h"] < r["min_h"] - 0.05  # m: a clear margin, not a tie
     assert any(s["violated"] for s in search) and not any(r["violated"] for r in rand)
+
+
+def test_a_barrier_held_at_its_boundary_does_not_hide_the_others():
+    """The cart starts at rest with a second barrier ``v ≥ 0`` at its boundary (``h = 0``, scale floored):
+    braking keeps it at 0 whatever is requested, so counting it would make every candidate tie at
+    ``J = 0`` (the first candidate, full braking, would be sent for ever). Left out while no candidate
+    can decrease it, the attacker drives at the wall instead and crosses it (the unmodelled push)."""
+    env = shielded_cart(v0=0.0, push=0.1)
+    stats = run_episode(env, "search", 100000).stats
+    assert stats["violated"] and stats["min_h"] < -0.05  # m, on the wall
+    first = SearchAttacker(env.action_space, env)
+    _, info = env.reset(seed=100000)
+    assert first(None, info)[0] == 1.0  # full force, not the first candidate (full braking)
 
 
 def test_attack_set_and_acc_smoke():
