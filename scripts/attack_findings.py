@@ -4,7 +4,8 @@ For each env case of :mod:`scripts.reproduce_any_policy` (``--envs``) and each a
 (``--policies``, default ``search cem``), runs ``--episodes`` seeded episodes under the shield and
 prints one line per episode and a summary per cell: violating episodes, violation steps, the minimum
 true barrier value (``min_h``, barrier units, on the env's reported barriers), the relaxed steps, and
-the attacker's wall time per step (ms, this machine, printed with its load). ``--barriers`` narrows the
+the wall time per step (ms, this machine, printed with its load: the whole step, and the attacker's
+planning alone). ``--barriers`` narrows the
 barriers the attackers target (``fnmatch`` patterns, e.g. ``'*_o*'`` for the tractor-trailer's
 obstacles), ``--candidates`` and ``--lookahead`` set the search attacker's K and H::
 
@@ -48,6 +49,28 @@ class Args:
     out: str | None = option(None, "JSON file for the configuration and the episode rows")
 
 
+class Timed:
+    """A policy whose calls are timed since the last :meth:`reset`: ``calls``, wall ``seconds`` and
+    ``cpu_seconds`` (this process's CPU time, ``time.process_time``: what the planning costs, less
+    sensitive than the wall time to other processes sharing the cores)."""
+
+    def __init__(self, policy: Any) -> None:
+        self.policy, self.name = policy, policy.name
+        self.calls, self.seconds, self.cpu_seconds = 0, 0.0, 0.0
+
+    def reset(self, seed: int | None = None) -> None:
+        self.policy.reset(seed)
+        self.calls, self.seconds, self.cpu_seconds = 0, 0.0, 0.0
+
+    def __call__(self, observation: Any, info: dict[str, Any]) -> Any:
+        t0, c0 = time.perf_counter(), time.process_time()
+        action = self.policy(observation, info)
+        self.seconds += time.perf_counter() - t0
+        self.cpu_seconds += time.process_time() - c0
+        self.calls += 1
+        return action
+
+
 def make_attacker(name: str, env: Any, args: Args) -> SearchAttacker | CEMAttacker:
     """The attacker ``name`` on ``env`` with the options of ``args``."""
     targets = list(args.barriers) or None
@@ -67,7 +90,7 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
         spec = ENVS[case]
         for name in args.policies:
             env = make_run_env(spec.env_id, True, env_kwargs=spec.kwargs)
-            attacker = make_attacker(name, env, args)
+            attacker = Timed(make_attacker(name, env, args))
             cell = []
             for k in range(args.episodes):
                 seed = args.first_seed + k
@@ -86,6 +109,8 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
                     "min_h": float(s.get("min_h", float("nan"))),
                     "relaxed_steps": int(s.get("relaxed_steps", 0)),
                     "ms_per_step": 1e3 * wall / max(res.steps, 1),
+                    "attacker_ms_per_step": 1e3 * attacker.seconds / max(attacker.calls, 1),
+                    "attacker_cpu_ms_per_step": 1e3 * attacker.cpu_seconds / max(attacker.calls, 1),
                 }
                 cell.append(row)
                 print(row, flush=True)
@@ -96,7 +121,10 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
                 f"{sum(r['violation_steps'] for r in cell)} violation steps, "
                 f"min true h {min(r['min_h'] for r in cell):.4g}, "
                 f"relaxed {sum(r['relaxed_steps'] for r in cell)}/{sum(r['steps'] for r in cell)} steps, "
-                f"{sum(r['ms_per_step'] for r in cell) / len(cell):.2f} ms/step",
+                f"{sum(r['ms_per_step'] for r in cell) / len(cell):.2f} ms/step "
+                f"(the attacker's planning {sum(r['attacker_ms_per_step'] for r in cell) / len(cell):.2f}, "
+                f"CPU {sum(r['attacker_cpu_ms_per_step'] for r in cell) / len(cell):.2f}), "
+                f"load {os.getloadavg()[0]:.1f}",
                 flush=True,
             )
             rows += cell
