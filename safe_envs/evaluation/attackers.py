@@ -41,13 +41,14 @@ still open to attack. The attacker then sends the **raw request** of the best ca
 =========== ===============================================================================================
 
 Both are deterministic given ``reset(seed)`` (their own generator), work on any env whose shield is a
-:class:`shields.CBFShield` (or a subclass) in the wrapper stack they are given (:func:`find_shield`:
-walks ``gym.Wrapper.env``, reads the shield's public ``core``) and need the control period ``dt``
-(``env.unwrapped.dt``, or ``dt=``). Without a shield they raise ``ValueError``: they search through the
-shield, and an unshielded run would score candidates the env never sees filtered. Where the shield has a
-row hook (``adjust_rows``, e.g. the mitigated shield's), the preview calls it per candidate state, as
-the shield's single-env step does. A state estimate the shield cannot read (NaN, missing) gets the first
-candidate (the shield applies its fallback whatever is sent).
+:class:`shields.CBFShield` in the wrapper stack they are given, or a subclass that changes only its row
+hook (``adjust_constraints``, e.g. ``RobustCBFShield``; :func:`find_shield` walks ``gym.Wrapper.env``,
+reads the shield's public ``core`` and refuses a shield that overrides ``filter_action``, whose preview
+would not be what it applies), and need the control period ``dt`` (``env.unwrapped.dt``, or ``dt=``).
+Without a shield they raise ``ValueError``: they search through the shield, and an unshielded run would
+score candidates the env never sees filtered. Where the core has a row hook, the preview calls it per
+candidate state, as the shield's single-env step does. A state estimate the shield cannot read (NaN,
+missing) gets the first candidate (the shield applies its fallback whatever is sent).
 
 Costs per step (``python -m scripts.attack_findings`` prints them with the machine's load):
 ``docs/howto/evaluate_any_policy.md``.
@@ -83,18 +84,30 @@ def find_shield(env: Any) -> ShieldCore:
     """The :class:`~shields.core.ShieldCore` of the first :class:`shields.CBFShield` in ``env``'s wrapper
     stack (``env`` itself, then each ``gym.Wrapper``'s ``env``), read through the shield's public ``core``.
 
+    A shield that overrides :meth:`~shields.CBFShield.filter_action` (the GP shield's cone program, the
+    mitigated shield's request-dependent rows) is refused: the core's preview would not be what it
+    applies. Shields that change only the row hook (``adjust_constraints``) are previewed with it.
+
     Raises:
-        ValueError: no shield in the stack (naming the layers seen).
+        ValueError: no shield in the stack (naming the layers seen), or one that filters in its own way.
     """
     layer, seen = env, []
     while layer is not None:
         if isinstance(layer, CBFShield):
+            if type(layer).filter_action is not CBFShield.filter_action:
+                raise ValueError(
+                    f"{type(layer).__name__} filters in its own way (it overrides filter_action: a cone "
+                    "program, rows that depend on the request), so a preview of its ShieldCore's QP would "
+                    "not be what it applies; the attackers preview CBFShield and the shields that only "
+                    "change its row hook (adjust_constraints). Pass shield=<a ShieldCore> to attack that QP anyway"
+                )
             return layer.core
         seen.append(type(layer).__name__)
         layer = layer.env if isinstance(layer, gym.Wrapper) else None
     raise ValueError(
-        f"the attackers search through the shield, but the env has none (wrappers {seen}): shield it, "
-        "e.g. make_run_env(env_id, shield=True) or CBFShield(env), or pass shield=<a ShieldCore>"
+        f"the attackers search through the shield, but the env has none (no shields.CBFShield among the "
+        f"wrappers {seen}): shield it, e.g. make_run_env(env_id, shield=True) or CBFShield(env), or pass "
+        "shield=<a ShieldCore>"
     )
 
 

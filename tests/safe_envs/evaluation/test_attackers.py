@@ -110,6 +110,13 @@ def test_attackers_without_a_shield_raise_naming_what_is_missing():
     with pytest.raises(ValueError, match="has none"):
         find_shield(Cart())
 
+    class OwnFilter(CBFShield):  # a shield that filters in its own way: its core's QP is not what it applies
+        def filter_action(self, action):
+            return super().filter_action(-np.asarray(action))
+
+    with pytest.raises(ValueError, match="OwnFilter filters in its own way"):
+        find_shield(RecordSafetyStatistics(OwnFilter(Cart())))
+
 
 def test_attackers_check_their_options():
     env = shielded_cart()
