@@ -46,6 +46,7 @@ class Args:
     barriers: tuple[str, ...] = option((), "targeted barriers (fnmatch patterns; default: all)")
     candidates: int = option(16, "search: candidate requests per step")
     lookahead: int = option(1, "search: periods each candidate is held")
+    duration_s: float | None = option(None, "episode length, s (default: each env case's own)")
     out: str | None = option(None, "JSON file for the configuration and the episode rows")
 
 
@@ -89,7 +90,8 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     for case in args.envs:
         spec = ENVS[case]
         for name in args.policies:
-            env = make_run_env(spec.env_id, True, env_kwargs=spec.kwargs)
+            kwargs = {**spec.kwargs, **({} if args.duration_s is None else {"duration_s": args.duration_s})}
+            env = make_run_env(spec.env_id, True, env_kwargs=kwargs)
             attacker = Timed(make_attacker(name, env, args))
             cell = []
             for k in range(args.episodes):

@@ -98,9 +98,11 @@ ENVS: dict[str, EnvCase] = {
 }
 """The env cases, by the name ``--envs`` takes."""
 
-ATTACK_COST = {"search": 5.0, "cem": 30.0}
-"""Rough cost of an attacker's episode relative to a stress policy's (its planning per step; measured on
-ACC-v1 and TractorTrailerClutter-v1, ``python -m scripts.attack_findings``): the run-time estimate."""
+ATTACK_COST = {"search": 5.0, "cem": 40.0}
+"""Rough cost of an attacker's episode relative to a stress policy's, for the run-time estimate only: the
+attackers' planning CPU time per step (``python -m scripts.attack_findings``: ``search`` 0.9 ms on ACC-v1
+and 1.3 ms on TractorTrailerClutter-v1, ``cem`` 8 ms on ACC-v1) against the stress policies' whole step
+(about 0.15 ms on ACC-v1, 1 ms on the tractor-trailer: :attr:`EnvCase.est_s` over the episode length)."""
 
 TIMING_KEYS = ("t", "mean_solve_time_s")
 """Episode-row keys that are wall-clock measurements (the only ones a rerun changes)."""
