@@ -203,3 +203,21 @@ def test_the_command_refuses_attackers_without_the_shield():
     with pytest.raises(ValueError, match=r"\['search', 'cem'\] search through the shield.*--shield on"):
         EvalConfig(policies=("attack",))  # the default runs shield off and on
     assert EvalConfig(policies=("attack",), shield=("on",)).policies == ("search", "cem")
+
+
+def test_dynamics_batch_equals_dynamics_state_by_state():
+    model = resting_cart_model()
+    rng = np.random.default_rng(100000)
+    X, P = rng.normal(size=(5, 2)), rng.uniform(1.0, 3.0, (5, 1))
+    F, G = model.dynamics_batch(X, P)
+    assert F.shape == (5, 2) and G.shape == (5, 2, 1)
+    for i in range(5):
+        f, g = model.dynamics(X[i], P[i])
+        np.testing.assert_allclose(F[i], f, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(G[i], g, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match=r"states X must have shape \(N, 2\)"):
+        model.dynamics_batch(X[:, :1], P)
+    with pytest.raises(ValueError, match="needs parameters P"):
+        model.dynamics_batch(X)
+    with pytest.raises(ValueError, match="X must be finite"):
+        model.dynamics_batch(np.full((1, 2), np.nan), P[:1])
