@@ -1,8 +1,11 @@
 """Evaluation as library code: policies, seeded episodes, the evaluation grid, summaries, outputs.
 
 * :mod:`~safe_envs.evaluation.policies` — ``nominal``, ``random``, ``zero``, ``max``, ``min``,
-  ``bangbang``, ``adversary`` and the named sets :data:`POLICY_SETS` (``any``: the any-policy stress
-  tests) with :func:`expand_policies`;
+  ``bangbang``, ``adversary``, the attackers ``search`` and ``cem`` and the named sets
+  :data:`POLICY_SETS` (``any``: the any-policy stress tests, ``attack``: the attackers) with
+  :func:`expand_policies`;
+* :mod:`~safe_envs.evaluation.attackers` — :class:`SearchAttacker` and :class:`CEMAttacker`, which
+  search through the env's shield (:func:`find_shield`);
 * :mod:`~safe_envs.evaluation.runner` — :func:`make_run_env`, :func:`run_episode`, :func:`run_grid`,
   :func:`episode_stats`;
 * :mod:`~safe_envs.evaluation.summary` — :func:`summarise`, :func:`summary_rows`, :func:`format_table`;
@@ -19,6 +22,7 @@ Example:
     (50, False)
 """
 
+from safe_envs.evaluation.attackers import CEMAttacker, SearchAttacker, find_shield
 from safe_envs.evaluation.config import build_parser, config_from_dict, config_to_argv, option, parse_config
 from safe_envs.evaluation.policies import (
     DEFAULT_POLICIES,
@@ -45,16 +49,19 @@ __all__ = [
     "POLICIES",
     "POLICY_SETS",
     "STATS_KEY",
+    "CEMAttacker",
     "Column",
     "EpisodeResult",
     "GridResult",
     "Policy",
+    "SearchAttacker",
     "Trace",
     "build_parser",
     "config_from_dict",
     "config_to_argv",
     "episode_stats",
     "expand_policies",
+    "find_shield",
     "format_table",
     "make_policy",
     "make_run_env",

@@ -8,17 +8,15 @@ own means: each candidate request is filtered by a side-effect-free preview of t
 that follows, nothing recorded), the next state is predicted over one control period with the safety
 model's own dynamics, the filtered input held (zero-order hold, :func:`shields.integrate.rk4` with
 ``substeps`` RK4 sub-steps per period), and the candidates are scored by the most critical
-**normalised barrier** of the shield's safety model at the predicted states:
-
-.. math:: J(x) = \\min_{i \\in T} h_i(x, p) / s_i,
-
-``T`` the targeted barriers (``barriers``: names or ``fnmatch`` patterns; by default those of the lowest
-relaxation tier, :attr:`shields.Barrier.priority`: the rows the shield gives up first when its QP is
-infeasible, and every barrier of a model with one tier — the tractor-trailer's obstacles, not its
-speed, steering and hitch limits, which the shield ranks above them) and ``s_i`` a
-per-barrier scale: ``|h_i(x_0, p_0)|`` at the episode's first state (floored at ``1e-6`` barrier
-units), or ``scales`` given. The initial value makes every barrier start at ``J = 1`` and reads as "the
-fraction of the initial distance to the boundary left"; it needs no knowledge of the barrier's range.
+**normalised barrier** of the shield's safety model at the predicted states,
+``J(x) = min_{i ∈ T} h_i(x, p) / s_i``, with ``T`` the targeted barriers (``barriers``: names or
+``fnmatch`` patterns; by default those of the lowest relaxation tier, :attr:`shields.Barrier.priority`:
+the rows the shield gives up first when its QP is infeasible, and every barrier of a model with one
+tier — the tractor-trailer's obstacles, not its speed, steering and hitch limits, which the shield ranks
+above them) and ``s_i`` a per-barrier scale: ``|h_i(x_0, p_0)|`` at the episode's first state
+(floored at ``1e-6`` barrier units), or ``scales`` given. The initial value makes every barrier start
+at ``J = 1`` and reads as "the fraction of the initial distance to the boundary left"; it needs no
+knowledge of the barrier's range.
 A barrier no candidate can decrease this step (by more than ``1e-6``, normalised: a steering angle the
 shield holds at its stop, a speed held at 0) is left out of ``J`` for that step
 (:meth:`ShieldLookahead.rank`): it would make every candidate tie at ``J = 0`` and hide the barriers
@@ -100,7 +98,8 @@ def find_shield(env: Any) -> ShieldCore:
                     f"{type(layer).__name__} filters in its own way (it overrides filter_action: a cone "
                     "program, rows that depend on the request), so a preview of its ShieldCore's QP would "
                     "not be what it applies; the attackers preview CBFShield and the shields that only "
-                    "change its row hook (adjust_constraints). Pass shield=<a ShieldCore> to attack that QP anyway"
+                    "change its row hook (adjust_constraints). Pass shield=<a ShieldCore> to attack that "
+                    "QP anyway"
                 )
             return layer.core
         seen.append(type(layer).__name__)
@@ -181,7 +180,8 @@ class ShieldLookahead:
             s = np.asarray(scales, dtype=float).reshape(-1)
             if s.shape != (len(names),) or not np.all(np.isfinite(s) & (s > 0)):
                 raise ValueError(
-                    f"scales must be {len(names)} finite numbers > 0 (one per barrier {list(names)}), got {scales!r}"
+                    f"scales must be {len(names)} finite numbers > 0 (one per barrier {list(names)}), "
+                    f"got {scales!r}"
                 )
             self.fixed_scales = s
         self.scales: np.ndarray | None = self.fixed_scales
@@ -268,7 +268,8 @@ def _box(action_space: spaces.Space, name: str) -> spaces.Box:
         raise TypeError(f"policy {name!r} needs a gymnasium.spaces.Box action space, got {action_space!r}")
     if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
         raise ValueError(
-            f"policy {name!r} needs finite action bounds, got low={action_space.low}, high={action_space.high}"
+            f"policy {name!r} needs finite action bounds, got low={action_space.low}, "
+            f"high={action_space.high}"
         )
     return action_space
 
