@@ -678,6 +678,29 @@ class ShieldCore:
             sinfo.update(extra)
         return u, sinfo
 
+    def preview_batch(
+        self, u_req: np.ndarray, X: np.ndarray, P: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`preview` for a batch: requests ``(N, m)`` at states ``X (N, n)`` (parameters ``P (N, q)``),
+        as :meth:`filter_actions` builds and solves them (one native call for the rows, the hook with
+        batch arrays, the filter's ``filter_batch``); returns ``u (N, m)`` and the ``(N,)`` status
+        names. Nothing is recorded; states whose rows :func:`rows_finite` rejects get the box point
+        nearest zero and ``invalid_input`` (as :meth:`preview`)."""
+        _, A, b = self.rows_batch(X, P)
+        if self.adjust_rows is not None:
+            A, b = self.adjust_rows(A, b, X, P)
+        over = None if rows_finite(A, b) else self.overflowing(A, b)
+        if over is not None:
+            A, b = A.copy(), b.copy()
+            A[over], b[over] = 0.0, 1.0
+        res = self.filter.filter_batch(u_req, A, b, X, P if self.safety_model.param_dim else None)
+        u = res.u.astype(self.dtype)
+        status = np.array(res.status_names, dtype=object)
+        if over is not None:
+            u[over] = self.last_certified_default
+            status[over] = Status.INVALID_INPUT.value
+        return u, status.astype(str)
+
     @staticmethod
     def overflowing(A: np.ndarray, b: np.ndarray) -> np.ndarray:
         """``(N,)`` mask of the states of a batch whose rows :func:`rows_finite` rejects."""
