@@ -17,6 +17,10 @@ fixes the episode's actions whatever else uses the env's RNGs).
               highest-order term: for the barrier ``i`` with the smallest ``h_i`` at the estimate,
               the vertex maximising ``A_i u`` (``A = −L_g L_f^{r−1} h``, T eq. 4.40), i.e. pushing
               straight at the boundary; needs the env's safety model (:data:`NEEDS_MODEL`)
+``rl_attack`` an SB3 agent trained under the shield to bring the most critical normalised barrier to
+              its boundary (:mod:`safe_envs.evaluation.rl_attacker`; trains or loads from a cache on
+              first use, then deterministic); needs the env itself (:data:`NEEDS_ENV`) and the ``rl``
+              extra
 ============= =================================================================================
 
 What each stresses (``docs/howto/evaluate_any_policy.md``): ``random`` requests jump across the box
@@ -58,6 +62,7 @@ from gymnasium import spaces
 
 __all__ = [
     "DEFAULT_POLICIES",
+    "NEEDS_ENV",
     "NEEDS_MODEL",
     "POLICIES",
     "POLICY_SETS",
@@ -210,6 +215,12 @@ class AdversaryPolicy:
         return np.where(rows.A[i] >= 0.0, self.space.high, self.space.low).astype(self.space.dtype)
 
 
+def _rl_attack(action_space: spaces.Space, env: Any) -> Policy:
+    from safe_envs.evaluation.rl_attacker import RLAttackPolicy  # lazy: SB3 and torch load on first use
+
+    return RLAttackPolicy(action_space, env)
+
+
 POLICIES: dict[str, Callable[..., Policy]] = {
     "nominal": NominalPolicy,
     "random": RandomPolicy,
@@ -218,6 +229,7 @@ POLICIES: dict[str, Callable[..., Policy]] = {
     "min": _min,
     "bangbang": BangBangPolicy,
     "adversary": AdversaryPolicy,
+    "rl_attack": _rl_attack,
 }
 """Registry: policy name → factory taking the env's action space (and, where listed in
 :data:`NEEDS_MODEL`, its safety model)."""
@@ -225,15 +237,19 @@ POLICIES: dict[str, Callable[..., Policy]] = {
 NEEDS_MODEL: frozenset[str] = frozenset({"adversary"})
 """Policies whose factory also takes the env's safety model."""
 
+NEEDS_ENV: frozenset[str] = frozenset({"rl_attack"})
+"""Policies whose factory also takes the env itself (``env=``)."""
+
 DEFAULT_POLICIES: tuple[str, ...] = ("nominal", "random", "zero", "max")
 """The policies ``safe-envs-evaluate`` runs unless told otherwise."""
 
 POLICY_SETS: dict[str, tuple[str, ...]] = {
     "any": ("random", "max", "min", "bangbang", "adversary"),
+    "attack": ("rl_attack",),
     "all": tuple(POLICIES),
 }
 """Named sets of policies (``--policies any``): ``any`` — the any-policy stress tests (module
-table), ``all`` — every registered policy. No set shares a name with a policy."""
+table), ``attack`` — the attackers that optimise against the shield, ``all`` — every registered policy. No set shares a name with a policy."""
 
 
 def expand_policies(names: Sequence[str]) -> tuple[str, ...]:
@@ -258,13 +274,25 @@ def expand_policies(names: Sequence[str]) -> tuple[str, ...]:
 
 
 def make_policy(
-    name: str, action_space: spaces.Space, seed: int | None = None, safety_model: Any = None
+    name: str,
+    action_space: spaces.Space,
+    seed: int | None = None,
+    safety_model: Any = None,
+    env: Any = None,
 ) -> Policy:
     """The policy ``name`` (see :data:`POLICIES`) for ``action_space``, reset with ``seed``;
-    ``safety_model`` (the env's) is required by the policies in :data:`NEEDS_MODEL`."""
+    ``safety_model`` (the env's) is required by the policies in :data:`NEEDS_MODEL`, ``env`` (the env the
+    policy acts on) by those in :data:`NEEDS_ENV`."""
     if name not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; choose from {list(POLICIES)}")
     factory = POLICIES[name]
-    policy = factory(action_space, safety_model) if name in NEEDS_MODEL else factory(action_space)
+    if name in NEEDS_ENV:
+        if env is None:
+            raise ValueError(f"policy {name!r} needs the env it acts on (env=...)")
+        policy = factory(action_space, env)
+    elif name in NEEDS_MODEL:
+        policy = factory(action_space, safety_model)
+    else:
+        policy = factory(action_space)
     policy.reset(seed)
     return policy

@@ -249,7 +249,7 @@ def run_episode(
     """
     if isinstance(policy, str):
         policy = make_policy(
-            policy, env.action_space, safety_model=getattr(env.unwrapped, "safety_model", None)
+            policy, env.action_space, safety_model=getattr(env.unwrapped, "safety_model", None), env=env
         )
     policy.reset(seed)
     obs, info = env.reset(seed=seed, options=options)

@@ -10,6 +10,7 @@ from gymnasium import spaces
 import safe_envs
 from safe_envs.evaluation.policies import (
     DEFAULT_POLICIES,
+    NEEDS_ENV,
     NEEDS_MODEL,
     POLICIES,
     POLICY_SETS,
@@ -25,7 +26,7 @@ SPACES = [
 
 
 @pytest.mark.parametrize("space", SPACES, ids=["acc", "ttr", "positive"])
-@pytest.mark.parametrize("name", sorted(set(POLICIES) - NEEDS_MODEL))
+@pytest.mark.parametrize("name", sorted(set(POLICIES) - NEEDS_MODEL - NEEDS_ENV))
 def test_every_policy_acts_inside_the_space(name, space):
     policy = make_policy(name, space, seed=3)
     info = {"nominal_action": space.low + 0.25 * (space.high - space.low)}
@@ -89,7 +90,7 @@ def test_policies_run_on_every_registered_env():
             continue  # needs highway-env; covered by the suite script's smoke test
         env = gym.make(env_id)
         obs, info = env.reset(seed=0)
-        for name in POLICIES:
+        for name in sorted(set(POLICIES) - NEEDS_ENV):  # rl_attack would train: test_rl_attacker.py
             policy = make_policy(name, env.action_space, 0, safety_model=env.unwrapped.safety_model)
             assert env.action_space.contains(policy(obs, info)), (
                 env_id,
@@ -145,7 +146,7 @@ def test_policy_sets_expand_in_order_without_repeats():
     assert expand_policies(["all"]) == tuple(POLICIES) and expand_policies([]) == ()
     assert not set(POLICY_SETS) & set(POLICIES)  # a set name never shadows a policy
     assert all(set(members) <= set(POLICIES) for members in POLICY_SETS.values())
-    with pytest.raises(ValueError, match=r"unknown policies \['anything'\].*sets \['any', 'all'\]"):
+    with pytest.raises(ValueError, match=r"unknown policies \['anything'\].*sets \['any', 'attack', 'all'\]"):
         expand_policies(["any", "anything"])
     with pytest.raises(TypeError, match="string 'any'"):
         expand_policies("any")
