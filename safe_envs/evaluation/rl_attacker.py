@@ -42,8 +42,8 @@ loaded: without the ``rl`` extra, :func:`train_attacker` raises :class:`ImportEr
 
 **Cache.** A trained attacker is stored in ``cache_dir/<key>/`` (``model.zip``, ``obs_norm.npz``,
 ``meta.json``) where ``key`` hashes the env id, its kwargs, the algorithm, the budget, the seed, the
-reward settings, the library versions and :func:`code_version` (a hash of the ``safe_envs`` and
-``shields`` sources: a change to an env or a shield retrains). ``cache_dir`` defaults to
+reward settings, the library versions and :func:`code_version` (a hash of the env, shield and trainer
+sources: a change to an env, a shield or this module retrains). ``cache_dir`` defaults to
 ``$SAFE_ENVS_ATTACKER_DIR``, else ``$XDG_CACHE_HOME/safe_envs/attackers`` (``~/.cache/…``). Writes are
 atomic (a temporary directory renamed), and a lock file serialises concurrent trainings of one key
 (POSIX), so parallel evaluation workers train once. Loaded models are also kept in memory per process.
@@ -274,11 +274,10 @@ class AttackerConfig:
     def __post_init__(self) -> None:
         import safe_envs
 
-        if self.env_id in safe_envs.SHIELDED_IDS:
-            object.__setattr__(self, "env_id", safe_envs.SHIELDED_IDS[self.env_id])
         kwargs = {k: v for k, v in dict(self.env_kwargs).items() if k != "render_mode"}
-        if self.env_id in safe_envs.SHIELDED_IDS.values():
-            kwargs.pop("shield", None)  # a twin's own shield options: training builds its own shield
+        if self.env_id in safe_envs.SHIELDED_IDS:  # a twin: train on its base, under a shield of our own
+            object.__setattr__(self, "env_id", safe_envs.SHIELDED_IDS[self.env_id])
+            kwargs.pop("shield", None)
             kwargs.pop("stats", None)
         object.__setattr__(self, "env_kwargs", kwargs)
         fam = _family(self.env_id)
@@ -312,18 +311,24 @@ _CODE_VERSION: str | None = None
 
 
 def code_version() -> str:
-    """SHA-256 (16 hex digits) of the ``.py`` sources of the ``safe_envs`` and ``shields`` packages, by
-    relative path: part of the cache key, so a changed env or shield retrains its attacker."""
+    """SHA-256 (16 hex digits) of the sources a trained attacker depends on, by relative path: every
+    ``.py`` file of ``shields`` and ``safe_envs`` except the evaluation library's others than this module
+    and :mod:`~safe_envs.evaluation.runner` (whose :func:`~safe_envs.evaluation.runner.make_run_env`
+    builds the training env). Part of the cache key: a changed env, shield or trainer retrains."""
     global _CODE_VERSION
     if _CODE_VERSION is None:
         import safe_envs
         import shields
 
+        keep = {"rl_attacker.py", "runner.py"}
         digest = hashlib.sha256()
         for pkg in (safe_envs, shields):
             root = Path(str(pkg.__file__)).resolve().parent
             for path in sorted(root.rglob("*.py")):
-                digest.update(str(path.relative_to(root.parent)).encode())
+                rel = path.relative_to(root.parent)
+                if rel.parts[:2] == ("safe_envs", "evaluation") and path.name not in keep:
+                    continue
+                digest.update(str(rel).encode())
                 digest.update(path.read_bytes())
         _CODE_VERSION = digest.hexdigest()[:16]
     return _CODE_VERSION
