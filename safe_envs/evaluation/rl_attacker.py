@@ -14,8 +14,8 @@ each step's reward is
 
 (:func:`normalised_barriers`; ``c = clip`` = 10, ``β = violation_bonus`` = 1 by default, the violation
 read from ``info["violation"]``). The scale is the barrier's value at the episode's first state,
-``s_i = max(|h_i(x_0)|, ε_i)`` with the floor ``ε_i = 10⁻³ · max_j |h_j(x_0)|`` (and at least 10⁻⁹):
-a normalised barrier is 1 where the episode started, 0 on the boundary and negative past it, so barriers
+``s_i = max(|h_i(x_0)|, 10⁻⁶)`` (barrier units; the normalisation of the search attackers,
+:mod:`safe_envs.evaluation.attackers`): a normalised barrier is 1 where the episode started, 0 on the boundary and negative past it, so barriers
 of different units (m, m/s, rad) are compared as the fraction of their initial margin that is left.
 The reward is largest when the most critical barrier sits on its boundary: the agent learns to push there.
 ``barriers`` restricts the minimum to barriers whose names (``safety_model.barrier_names``) match
@@ -133,20 +133,20 @@ def _family(env_id: str) -> _Family:
 
 
 # ---------------------------------------------------------------------------------------------- reward
-def barrier_scales(h0: Any, rel_floor: float = 1e-3) -> np.ndarray:
-    """Scales ``s_i = max(|h_i(x_0)|, ε)`` of the barriers ``h0`` at an episode's first state, with
-    ``ε = max(rel_floor · max_j |h_j(x_0)|, 10⁻⁹)`` (module docstring); same units as ``h``.
+def barrier_scales(h0: Any, floor: float = 1e-6) -> np.ndarray:
+    """Scales ``s_i = max(|h_i(x_0)|, floor)`` of the barriers ``h0`` at an episode's first state
+    (barrier units; ``floor`` = 10⁻⁶ guards a barrier that starts on its boundary). The search
+    attackers (:mod:`safe_envs.evaluation.attackers`) normalise the same way.
 
     Example:
         >>> barrier_scales([2.0, -4.0, 0.0]).tolist()
-        [2.0, 4.0, 0.004]
+        [2.0, 4.0, 1e-06]
     """
     h = np.asarray(h0, dtype=float).reshape(-1)
     if h.size == 0 or not np.all(np.isfinite(h)):
         raise ValueError(f"h0 must be a non-empty vector of finite barrier values, got {h0!r}")
-    if not (math.isfinite(rel_floor) and rel_floor > 0):
-        raise ValueError(f"rel_floor must be finite and > 0, got {rel_floor!r}")
-    floor = max(rel_floor * float(np.max(np.abs(h))), 1e-9)
+    if not (math.isfinite(floor) and floor > 0):
+        raise ValueError(f"floor must be finite and > 0, got {floor!r}")
     return np.maximum(np.abs(h), floor)
 
 
