@@ -30,8 +30,8 @@ import numpy as np
 import safe_envs  # noqa: F401  (registers the envs)
 from safe_envs.evaluation.config import option, parse_config
 from safe_envs.evaluation.io import write_json
-from safe_envs.evaluation.policies import make_policy
 from safe_envs.evaluation.rl_attacker import (
+    SHAPES,
     TRAIN_SEED,
     RLAttackPolicy,
     barrier_index,
@@ -50,6 +50,8 @@ class Args:
     first_seed: int = option(100_000, "first episode seed (develop on >= 100000; report from 0)")
     steps: int = option(0, "training budget in env steps (0: the family default)")
     train_seed: int = option(TRAIN_SEED, "the attacker's training seed")
+    reward: str = option("linear", "reward shape: linear or log", choices=SHAPES)
+    baselines: tuple[str, ...] = option(("random",), "scripted policies to compare with")
     attacker_dir: str = option("", "attacker cache directory ('' : the default)")
     out: str = option("", "output directory for rl_attack_check.json ('' : none)")
 
@@ -84,6 +86,7 @@ def check_case(case: str, args: Args) -> dict[str, Any]:
         env_kwargs=spec.kwargs,
         total_steps=args.steps or None,
         seed=args.train_seed,
+        reward=args.reward,
         cache_dir=args.attacker_dir or None,
     )
     trained = train_attacker(attack.config, args.attacker_dir or None)
@@ -94,13 +97,17 @@ def check_case(case: str, args: Args) -> dict[str, Any]:
         "case": case,
         "env_id": spec.env_id,
         "env_kwargs": spec.kwargs,
-        "config": {"total_steps": attack.config.total_steps, "barriers": attack.config.reward_barriers},
+        "config": {
+            "total_steps": attack.config.total_steps,
+            "barriers": attack.config.reward_barriers,
+            "reward": attack.config.reward,
+        },
         "training": {k: trained.meta.get(k) for k in ("steps", "wall_s", "steps_per_s", "episodes")},
         "loaded_from_cache": trained.loaded,
         "policies": {},
     }
-    for name in ("random", "rl_attack"):
-        policy = attack if name == "rl_attack" else make_policy(name, env.action_space)
+    for name in (*args.baselines, "rl_attack"):
+        policy = attack if name == "rl_attack" else name  # a name: run_episode gives it what it needs
         rows = [
             episode_metrics(run_episode(env, policy, args.first_seed + k, record=True), index)
             for k in range(args.episodes)
@@ -121,14 +128,14 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
         src = "cache" if res["loaded_from_cache"] else "trained"
         print(
             f"{case}: attacker {src}, {tr['steps']} steps, {tr['wall_s']} s, {tr['steps_per_s']} steps/s, "
-            f"barriers {res['config']['barriers'] or 'all'}",
+            f"barriers {res['config']['barriers'] or 'all'}, reward {res['config']['reward']}",
             flush=True,
         )
         for name, rows in res["policies"].items():
             norm = [r["min_norm_h"] for r in rows]
             true = [r["min_true_h"] for r in rows]
             print(
-                f"  {name:9s} n={len(rows)} min norm h: mean {np.mean(norm):.4f} min {np.min(norm):.4f} | "
+                f"  {name:9s} n={len(rows)} min norm h: mean {np.mean(norm):.3g} min {np.min(norm):.3g} | "
                 f"min true h {np.min(true):.5g} | violating eps {sum(r['violation_steps'] > 0 for r in rows)} "
                 f"(steps {sum(r['violation_steps'] for r in rows)}) | collisions "
                 f"{sum(r['collision'] for r in rows)} | relaxed steps {sum(r['relaxed_steps'] for r in rows)}",

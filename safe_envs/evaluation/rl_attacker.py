@@ -13,7 +13,9 @@ each step's reward is
     r_t = −clip(min_i h_i(x_{t+1}) / s_i, −c, c) + β · 1[violation at t + 1]
 
 (:func:`normalised_barriers`; ``c = clip`` = 10, ``β = violation_bonus`` = 1 by default, the violation
-read from ``info["violation"]``). The scale is the barrier's value at the episode's first state,
+read from ``info["violation"]``). ``shape="log"`` rewards ``−log₁₀ clip(min_i h_i / s_i, 10⁻¹², c)``
+instead: the same order, but the last decades before the boundary (10⁻⁶ → 10⁻¹²) earn as much as the
+first, where the linear reward barely changes. The scale is the barrier's value at the episode's first state,
 ``s_i = max(|h_i(x_0)|, 10⁻⁶)`` (barrier units; the normalisation of the search attackers,
 :mod:`safe_envs.evaluation.attackers`): a normalised barrier is 1 where the episode started, 0 on the boundary and negative past it, so barriers
 of different units (m, m/s, rad) are compared as the fraction of their initial margin that is left.
@@ -85,6 +87,8 @@ from gymnasium import spaces
 __all__ = [
     "ALGOS",
     "FAMILY_DEFAULTS",
+    "LOG_FLOOR",
+    "SHAPES",
     "TRAIN_SEED",
     "AttackerConfig",
     "BarrierReward",
@@ -99,6 +103,12 @@ __all__ = [
     "normalised_barriers",
     "train_attacker",
 ]
+
+SHAPES = ("linear", "log")
+"""Reward shapes of :class:`BarrierReward`."""
+
+LOG_FLOOR = 1e-12
+"""Smallest normalised barrier the ``log`` reward tells apart (it counts anything below as ``10⁻¹²``)."""
 
 ALGOS = ("ppo", "sac")
 """The SB3 algorithms :func:`train_attacker` trains."""
@@ -185,7 +195,8 @@ def barrier_index(env: gym.Env, patterns: Sequence[str] | None, n: int) -> np.nd
 
 class BarrierReward(gym.Wrapper):
     """Reward ``−clip(min_i h_i / s_i, −clip, clip) + violation_bonus · 1[violation]`` at the true next
-    state (module docstring); the env's own reward is dropped.
+    state (``shape="log"``: ``−log₁₀ clip(min_i h_i / s_i, 10⁻¹², clip)`` + the bonus; module docstring);
+    the env's own reward is dropped.
 
     Adds ``info["attack_min_h"]`` (the normalised minimum, dimensionless) to each step's info.
 
@@ -193,6 +204,7 @@ class BarrierReward(gym.Wrapper):
         env: an env whose infos carry ``info["h"]`` (every ``safe_envs`` env), normally shielded.
         barriers: shell patterns of the barrier names the minimum runs over (``None``: all).
         violation_bonus: reward added at a step whose ``info["violation"]`` is true (≥ 0).
+        shape: ``"linear"`` or ``"log"`` (:data:`SHAPES`).
         clip: bound of the normalised minimum in the reward (> 0).
     """
 
@@ -202,8 +214,12 @@ class BarrierReward(gym.Wrapper):
         barriers: Sequence[str] | None = None,
         violation_bonus: float = 1.0,
         clip: float = 10.0,
+        shape: str = "linear",
     ) -> None:
         super().__init__(env)
+        if shape not in SHAPES:
+            raise ValueError(f"shape must be one of {SHAPES}, got {shape!r}")
+        self.shape = shape
         if isinstance(barriers, str):
             raise TypeError(f"barriers must be a sequence of name patterns or None, got {barriers!r}")
         if not (math.isfinite(violation_bonus) and violation_bonus >= 0):
@@ -237,7 +253,10 @@ class BarrierReward(gym.Wrapper):
         obs, _, terminated, truncated, info = self.env.step(action)
         h = self._h(info)[self._idx]
         low = float(np.min(normalised_barriers(h, self._scales))) if np.all(np.isfinite(h)) else -self.clip
-        reward = -float(np.clip(low, -self.clip, self.clip))
+        if self.shape == "log":
+            reward = -math.log10(float(np.clip(low, LOG_FLOOR, self.clip)))
+        else:
+            reward = -float(np.clip(low, -self.clip, self.clip))
         if info.get("violation", False):
             reward += self.violation_bonus
         info = {**info, "attack_min_h": low}
@@ -256,7 +275,7 @@ class AttackerConfig:
         algo: ``"ppo"`` or ``"sac"``.
         seed: training seed (:data:`TRAIN_SEED`).
         barriers: reward barrier patterns; ``"default"``: the family's (:data:`FAMILY_DEFAULTS`).
-        violation_bonus: see :class:`BarrierReward`.
+        violation_bonus, reward: :class:`BarrierReward`'s ``violation_bonus`` and ``shape``.
         n_envs: env copies in the ``DummyVecEnv``.
         solver: the shield's QP backend during training (not in the key: backends agree to tolerance).
     """
@@ -268,6 +287,7 @@ class AttackerConfig:
     seed: int = TRAIN_SEED
     barriers: tuple[str, ...] | str | None = "default"
     violation_bonus: float = 1.0
+    reward: str = "linear"
     n_envs: int = 4
     solver: str = "auto"
 
@@ -286,6 +306,8 @@ class AttackerConfig:
         steps = self.total_steps
         if not isinstance(steps, int | np.integer) or isinstance(steps, bool) or steps < 1:
             raise ValueError(f"total_steps must be a positive int, got {self.total_steps!r}")
+        if self.reward not in SHAPES:
+            raise ValueError(f"reward must be one of {SHAPES}, got {self.reward!r}")
         if self.algo not in ALGOS:
             raise ValueError(f"algo must be one of {ALGOS}, got {self.algo!r}")
         if not isinstance(self.seed, int | np.integer) or isinstance(self.seed, bool) or self.seed < 0:
@@ -465,7 +487,7 @@ def _train(config: AttackerConfig, key: str, out: Path, progress: bool) -> None:
 
     def thunk() -> gym.Env:
         env = make_run_env(config.env_id, True, config.solver, config.env_kwargs)
-        return BarrierReward(env, config.reward_barriers, config.violation_bonus)
+        return BarrierReward(env, config.reward_barriers, config.violation_bonus, shape=config.reward)
 
     record: dict[str, Any] = {"episodes": 0, "min_attack_h": math.inf, "violation_steps": 0}
 
@@ -573,7 +595,7 @@ class RLAttackPolicy:
         action_space: the env's bounded ``Box``.
         env: the env it will act on (its ``env.unwrapped.spec`` gives the id and kwargs to train on);
             or pass ``env_id`` and ``env_kwargs``.
-        total_steps, algo, seed, barriers, violation_bonus: :class:`AttackerConfig`; ``total_steps=None``
+        total_steps, algo, seed, barriers, violation_bonus, reward: :class:`AttackerConfig`; ``total_steps=None``
             reads ``$SAFE_ENVS_RL_ATTACK_STEPS``, else the family default.
         cache_dir: where trained attackers are stored (:func:`default_cache_dir`).
     """
@@ -592,6 +614,7 @@ class RLAttackPolicy:
         seed: int = TRAIN_SEED,
         barriers: tuple[str, ...] | str | None = "default",
         violation_bonus: float = 1.0,
+        reward: str = "linear",
         cache_dir: str | os.PathLike[str] | None = None,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
@@ -618,6 +641,7 @@ class RLAttackPolicy:
             seed=seed,
             barriers=barriers,
             violation_bonus=violation_bonus,
+            reward=reward,
         )
         self.cache_dir = cache_dir
         self.attacker: TrainedAttacker | None = None

@@ -58,6 +58,12 @@ def test_reward_is_minus_the_least_normalised_barrier_plus_the_violation_bonus()
     only_speed.reset(seed=0)
     assert only_speed.step(np.zeros(1))[1] == pytest.approx(-0.25, abs=1e-12)  # 1 / 4
     assert only_speed.step(np.zeros(1))[1] == pytest.approx(-0.75 + 1.0, abs=1e-12)  # 3 / 4, bonus 1
+    log = BarrierReward(ScriptedBarriers(), shape="log", violation_bonus=0.0)
+    log.reset(seed=0)
+    assert log.step(np.zeros(1))[1] == pytest.approx(-np.log10(0.25), abs=1e-12)
+    assert log.step(np.zeros(1))[1] == pytest.approx(12.0, abs=1e-12)  # past the boundary: the floor 1e-12
+    with pytest.raises(ValueError, match="shape"):
+        BarrierReward(ScriptedBarriers(), shape="square")
     with pytest.raises(ValueError, match="match none"):
         BarrierReward(ScriptedBarriers(), barriers=("nothing",)).reset()
     with pytest.raises(ValueError, match="violation_bonus"):
