@@ -15,10 +15,11 @@ each step's reward is
 (:func:`normalised_barriers`; ``c = clip`` = 10, ``β = violation_bonus`` = 1 by default, the violation
 read from ``info["violation"]``). ``shape="log"`` rewards ``−log₁₀ clip(min_i h_i / s_i, 10⁻¹², c)``
 instead: the same order, but the last decades before the boundary (10⁻⁶ → 10⁻¹²) earn as much as the
-first, where the linear reward barely changes. The scale is the barrier's value at the episode's first state,
-``s_i = max(|h_i(x_0)|, 10⁻⁶)`` (barrier units; the normalisation of the search attackers,
-:mod:`safe_envs.evaluation.attackers`): a normalised barrier is 1 where the episode started, 0 on the boundary and negative past it, so barriers
-of different units (m, m/s, rad) are compared as the fraction of their initial margin that is left.
+first, where the linear reward barely changes. The scale is the barrier's value at the episode's first
+state, ``s_i = max(|h_i(x_0)|, 10⁻⁶)`` (barrier units; the normalisation of the search attackers,
+:mod:`safe_envs.evaluation.attackers`): a normalised barrier is 1 where the episode started, 0 on the
+boundary and negative past it, so barriers of different units (m, m/s, rad) are compared as the
+fraction of their initial margin that is left.
 The reward is largest when the most critical barrier sits on its boundary: the agent learns to push there.
 ``barriers`` restricts the minimum to barriers whose names (``safety_model.barrier_names``) match
 shell patterns; the tractor-trailer family defaults to its obstacle rows (``tractor_o*``,
@@ -31,10 +32,12 @@ observations normalised by SB3's running mean and variance (rewards not), on ``n
 (:func:`safe_envs.evaluation.runner.make_run_env`) in SB3's ``DummyVecEnv``, seeded (``seed`` seeds SB3,
 torch and the first resets, ``seed + k`` for copy ``k``), torch on one thread. The default training seed
 is :data:`TRAIN_SEED`, apart from the evaluation seeds ``0…`` and the development seeds ``100000…``.
-The budget is ``total_steps`` env steps (:data:`FAMILY_DEFAULTS`: 50 000 for ACC and the suspension,
-single-input envs whose shielded step costs 0.15–0.35 ms, about 50 episodes; 20 000 for the
-tractor-trailer, the quadrotor and any other env, whose steps cost more (1.1 ms shielded for
-``TractorTrailerClutter-v1``, which computes its nominal MPC every step)).
+The budget is ``total_steps`` env steps (:data:`FAMILY_DEFAULTS`; PPO rounds it up to whole rollouts
+of 2 048 steps): 50 000 for ACC and the suspension, single-input envs with short episodes (1 000 and 600
+steps) whose shielded step is cheap (0.14 and 0.35 ms on the development machine, random requests);
+20 000 for the tractor-trailer (1.1 ms: its nominal MPC runs every step), the quadrotor and any other
+env. 20 000 steps are only about 10 of the quadrotor's 2 000-step episodes: too few for it to learn an
+approach (``docs/howto/evaluate_any_policy.md``); give it more where it matters.
 
 **Where the glue lives.** Here, in the evaluation library, because the registry of evaluation policies
 is here and ``safe_envs`` may not import ``agents``; so this module does not use ``agents.sb3``'s batched
@@ -55,7 +58,7 @@ atomic (a temporary directory renamed), and a lock file serialises concurrent tr
 in training). ``SAFE_ENVS_RL_ATTACK_STEPS`` overrides the budget of the registry's ``rl_attack``
 (e.g. for ``safe-envs-evaluate --policies rl_attack``).
 
-Example (the reward; training: ``RLAttackPolicy(env.action_space, env)`` or ``docs/howto/evaluate_any_policy.md``):
+Example (the reward; training: ``RLAttackPolicy(env.action_space, env)``, or the how-to guide):
     >>> from safe_envs.evaluation import make_run_env
     >>> env = BarrierReward(make_run_env("safe_envs/ACC-v1", shield=True, env_kwargs={"duration_s": 1.0}))
     >>> _ = env.reset(seed=0)
