@@ -60,7 +60,7 @@ import safe_envs  # noqa: F401  (registers the envs)
 from safe_envs.evaluation.config import option, parse_config
 from safe_envs.evaluation.io import write_csv, write_json
 from safe_envs.evaluation.plots import plot_heatmaps
-from safe_envs.evaluation.policies import NEEDS_SHIELD, POLICIES, POLICY_SETS, expand_policies
+from safe_envs.evaluation.policies import NEEDS_ENV, NEEDS_SHIELD, POLICIES, POLICY_SETS, expand_policies
 from safe_envs.evaluation.runner import STATS_KEY, make_run_env, run_episode
 from safe_envs.evaluation.summary import ANY_POLICY_COLUMNS, format_table, summary_rows
 
@@ -114,7 +114,7 @@ class Args:
     episodes: int = option(100, "episodes per env and policy (seeds first_seed…)")
     tractor_episodes: int = option(30, "episodes per policy on the tractor-trailer and highway envs")
     attacker_episodes: int | None = option(
-        None, "episodes of the attackers (search, cem) on those slow envs (default: --tractor-episodes)"
+        None, "episodes of the attackers (search, cem, rl_attack) on those slow envs (default: --tractor-episodes)"
     )
     first_seed: int = option(0, "first seed (develop on seeds >= 100000; report from 0)")
     envs: tuple[str, ...] = option(tuple(ENVS), "env cases", choices=tuple(ENVS))
@@ -153,7 +153,7 @@ class Args:
         for an attacker on a slow case, when given)."""
         if not ENVS[case].slow:
             return self.episodes
-        if policy in NEEDS_SHIELD and self.attacker_episodes is not None:
+        if policy in NEEDS_SHIELD | NEEDS_ENV and self.attacker_episodes is not None:
             return self.attacker_episodes
         return self.tractor_episodes
 

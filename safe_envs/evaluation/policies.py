@@ -24,6 +24,10 @@ fixes the episode's actions whatever else uses the env's RNGs).
               (:data:`NEEDS_SHIELD`)
 ``cem``       the cross-entropy method over request sequences through the shield, replanned every
               step (seeded; :class:`~safe_envs.evaluation.attackers.CEMAttacker`); needs the shield
+``rl_attack`` an SB3 agent trained under the shield to bring the most critical normalised barrier to
+              its boundary (:mod:`safe_envs.evaluation.rl_attacker`; trains or loads from a cache on
+              first use, then deterministic); needs the env itself (:data:`NEEDS_ENV`) and the ``rl``
+              extra
 ============= =================================================================================
 
 What each stresses (``docs/howto/evaluate_any_policy.md``): ``random`` requests jump across the box
@@ -55,7 +59,7 @@ Example:
     >>> expand_policies(["nominal", "any"])
     ('nominal', 'random', 'max', 'min', 'bangbang', 'adversary')
     >>> expand_policies(["attack"])
-    ('search', 'cem')
+    ('search', 'cem', 'rl_attack')
 """
 
 from __future__ import annotations
@@ -70,6 +74,7 @@ from safe_envs.evaluation.attackers import CEMAttacker, SearchAttacker
 
 __all__ = [
     "DEFAULT_POLICIES",
+    "NEEDS_ENV",
     "NEEDS_MODEL",
     "NEEDS_SHIELD",
     "POLICIES",
@@ -226,6 +231,12 @@ class AdversaryPolicy:
         return np.where(rows.A[i] >= 0.0, self.space.high, self.space.low).astype(self.space.dtype)
 
 
+def _rl_attack(action_space: spaces.Space, env: Any) -> Policy:
+    from safe_envs.evaluation.rl_attacker import RLAttackPolicy  # lazy: SB3 and torch load on first use
+
+    return RLAttackPolicy(action_space, env)
+
+
 POLICIES: dict[str, Callable[..., Policy]] = {
     "nominal": NominalPolicy,
     "random": RandomPolicy,
@@ -236,6 +247,7 @@ POLICIES: dict[str, Callable[..., Policy]] = {
     "adversary": AdversaryPolicy,
     "search": SearchAttacker,
     "cem": CEMAttacker,
+    "rl_attack": _rl_attack,
 }
 """Registry: policy name → factory taking the env's action space (and, where listed in
 :data:`NEEDS_MODEL`, its safety model; in :data:`NEEDS_SHIELD`, the env)."""
@@ -247,17 +259,19 @@ NEEDS_SHIELD: frozenset[str] = frozenset({"search", "cem"})
 """Policies whose factory also takes the env they run on (``env=``): they find its shield in the wrapper
 stack (:func:`safe_envs.evaluation.attackers.find_shield`) and its control period ``env.unwrapped.dt``;
 they need a shielded env (no ``shield off`` row)."""
+NEEDS_ENV: frozenset[str] = frozenset({"rl_attack"})
+"""Policies whose factory also takes the env itself (``env=``)."""
 
 DEFAULT_POLICIES: tuple[str, ...] = ("nominal", "random", "zero", "max")
 """The policies ``safe-envs-evaluate`` runs unless told otherwise."""
 
 POLICY_SETS: dict[str, tuple[str, ...]] = {
     "any": ("random", "max", "min", "bangbang", "adversary"),
-    "attack": ("search", "cem"),
+    "attack": ("search", "cem", "rl_attack"),
     "all": tuple(POLICIES),
 }
 """Named sets of policies (``--policies any``): ``any`` — the any-policy stress tests (module
-table), ``attack`` — the attackers that search through the shield (shield on only), ``all`` — every
+table), ``attack`` — the attackers that optimise against the shield (shield on only), ``all`` — every
 registered policy. No set shares a name with a policy."""
 
 
@@ -291,11 +305,16 @@ def make_policy(
 ) -> Policy:
     """The policy ``name`` (see :data:`POLICIES`) for ``action_space``, reset with ``seed``;
     ``safety_model`` (the env's) is required by the policies in :data:`NEEDS_MODEL`, ``env`` (the
-    shielded stack the policy runs on) by those in :data:`NEEDS_SHIELD` (``ValueError`` without)."""
+    shielded stack the policy runs on) by those in :data:`NEEDS_SHIELD` and :data:`NEEDS_ENV`
+    (``ValueError`` without)."""
     if name not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; choose from {list(POLICIES)}")
     factory = POLICIES[name]
-    if name in NEEDS_MODEL:
+    if name in NEEDS_ENV:
+        if env is None:
+            raise ValueError(f"policy {name!r} needs the env it acts on (env=...)")
+        policy = factory(action_space, env)
+    elif name in NEEDS_MODEL:
         policy = factory(action_space, safety_model)
     elif name in NEEDS_SHIELD:
         policy = factory(action_space, env)

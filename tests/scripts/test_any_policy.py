@@ -106,9 +106,11 @@ def test_attacker_episodes_count_only_for_attackers_on_slow_cases():
         ("acc-random", "max"): 4,
         ("acc-random", "search"): 4,
         ("acc-random", "cem"): 4,
+        ("acc-random", "rl_attack"): 4,
         ("tt-turn", "max"): 3,
         ("tt-turn", "search"): 2,
         ("tt-turn", "cem"): 2,
+        ("tt-turn", "rl_attack"): 2,
     }
     with pytest.raises(ValueError, match=r"\['search', 'cem'\] search through the shield"):
         ap.Args(policies=("attack",), shield=("on", "off"))

@@ -190,9 +190,9 @@ def test_a_barrier_held_at_its_boundary_does_not_hide_the_others():
 
 
 def test_attack_set_and_acc_smoke():
-    assert expand_policies(["attack"]) == POLICY_SETS["attack"] == ("search", "cem")
+    assert expand_policies(["attack"]) == POLICY_SETS["attack"] == ("search", "cem", "rl_attack")
     env = make_run_env("safe_envs/ACC-v1", shield=True, env_kwargs={"duration_s": 1.0})
-    for name in POLICY_SETS["attack"]:
+    for name in ("search", "cem"):  # rl_attack trains first: tests/safe_envs/evaluation/test_rl_attacker.py
         stats = run_episode(env, name, 100000).stats
         assert stats is not None and stats["l"] == 50 and not stats["violated"]
 
@@ -202,7 +202,7 @@ def test_the_command_refuses_attackers_without_the_shield():
 
     with pytest.raises(ValueError, match=r"\['search', 'cem'\] search through the shield.*--shield on"):
         EvalConfig(policies=("attack",))  # the default runs shield off and on
-    assert EvalConfig(policies=("attack",), shield=("on",)).policies == ("search", "cem")
+    assert EvalConfig(policies=("attack",), shield=("on",)).policies == ("search", "cem", "rl_attack")
 
 
 def test_dynamics_batch_equals_dynamics_state_by_state():

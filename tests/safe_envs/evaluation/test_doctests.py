@@ -8,7 +8,7 @@ import importlib
 
 import pytest
 
-MODULES = ["", ".config", ".policies", ".summary", ".runner", ".attackers"]
+MODULES = ["", ".config", ".policies", ".summary", ".runner", ".attackers", ".rl_attacker"]
 
 
 @pytest.mark.parametrize("suffix", MODULES)

@@ -10,6 +10,7 @@ from gymnasium import spaces
 import safe_envs
 from safe_envs.evaluation.policies import (
     DEFAULT_POLICIES,
+    NEEDS_ENV,
     NEEDS_MODEL,
     NEEDS_SHIELD,
     POLICIES,
@@ -27,7 +28,7 @@ SPACES = [
 
 
 @pytest.mark.parametrize("space", SPACES, ids=["acc", "ttr", "positive"])
-@pytest.mark.parametrize("name", sorted(set(POLICIES) - NEEDS_MODEL - NEEDS_SHIELD))
+@pytest.mark.parametrize("name", sorted(set(POLICIES) - NEEDS_MODEL - NEEDS_SHIELD - NEEDS_ENV))
 def test_every_policy_acts_inside_the_space(name, space):
     policy = make_policy(name, space, seed=3)
     info = {"nominal_action": space.low + 0.25 * (space.high - space.low)}
@@ -91,7 +92,7 @@ def test_policies_run_on_every_registered_env():
             continue  # needs highway-env; covered by the suite script's smoke test
         env = CBFShield(gym.make(env_id))  # the attackers (NEEDS_SHIELD) search through it
         obs, info = env.reset(seed=0)
-        for name in POLICIES:
+        for name in sorted(set(POLICIES) - NEEDS_ENV):  # rl_attack would train: test_rl_attacker.py
             policy = make_policy(name, env.action_space, 0, safety_model=env.unwrapped.safety_model, env=env)
             assert env.action_space.contains(policy(obs, info)), (
                 env_id,
