@@ -114,7 +114,8 @@ class Args:
     episodes: int = option(100, "episodes per env and policy (seeds first_seed…)")
     tractor_episodes: int = option(30, "episodes per policy on the tractor-trailer and highway envs")
     attacker_episodes: int | None = option(
-        None, "episodes of the attackers (search, cem, rl_attack) on those slow envs (default: --tractor-episodes)"
+        None,
+        "episodes of the attackers (search, cem, rl_attack) on those slow envs (default: --tractor-episodes)",
     )
     first_seed: int = option(0, "first seed (develop on seeds >= 100000; report from 0)")
     envs: tuple[str, ...] = option(tuple(ENVS), "env cases", choices=tuple(ENVS))
