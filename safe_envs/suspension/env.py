@@ -29,7 +29,7 @@ from safe_envs.suspension.model import (
 )
 from safe_envs.suspension.render import draw_quarter_car
 from safe_envs.suspension.road import ISO_CLASSES, CosineBump, ISO8608Road, Road
-from safe_envs.suspension.travel import BackupPredictor, backup_safety_params, travel_safety_model
+from safe_envs.suspension.travel import GRIDS, BackupPredictor, backup_safety_params, travel_safety_model
 
 __all__ = ["ActiveSuspensionEnv"]
 
@@ -68,18 +68,25 @@ class ActiveSuspensionEnv(SafeEnv):
     the stated set ``|x1| ≤ z_max`` is not control invariant under ``|u| ≤ u_max`` (the dynamic tyre
     force can exceed what the actuator can oppose near the limit), so the shield defends a smaller
     *backup set*: the states from which full counter-force, held, keeps the travel within the limit at
-    every sample of the next ``backup_horizon`` seconds (Gurriet et al. 2018; Chen et al. 2021). The
-    shield's row per direction is the discrete-time CBF condition (Agrawal & Sreenath 2017) on the next
-    sample, built from the plant's exact one-period map, so the 5 ms zero-order hold is covered without
-    a bound. Assumptions: (i) the shield's model is the plant (nominal masses and damper, exact state:
-    ``sprung_mass_scale = damper_scale = 1``, ``load_variation = state_noise_std = 0``); (ii) a road
-    preview sensor measures the road velocity under the wheel over the next ``backup_horizon`` + one
-    period (0.2 s, i.e. 4 m at 20 m/s; the env samples its own road at the integrator's stage times);
-    (iii) the backup's predicted travel peaks inside the horizon (terminal condition; a step where it
-    does not shows as ``relaxed``). Then, from any start in the backup set (``x = 0`` is), the travel
-    stays within ``±z_max`` at every control sample whatever action is requested; between samples it is
-    not checked. ``travel_barrier="hocbf"`` is the earlier relative-degree-2 HOCBF shield (T ch. 5
-    setting; Xiao & Belta 2019), which makes none of these guarantees.
+    every plant sub-step of the next ``backup_horizon`` seconds (Gurriet et al. 2018; Chen et al. 2021).
+    The shield's row per direction is the discrete-time CBF condition (Agrawal & Sreenath 2017) on the
+    travel at each sub-step of the held period and on the backup set at the next sample, built from the
+    plant's exact sub-step map, so the 5 ms zero-order hold is covered without a bound.
+
+    *Proven* (for every action in the box, up to floating-point rounding) under these assumptions:
+    (i) the shield's model is the plant (nominal masses and damper, exact state: ``sprung_mass_scale =
+    damper_scale = 1``, ``load_variation = state_noise_std = 0``); (ii) a road preview sensor measures
+    the road velocity under the wheel at the integrator's stage times over the next ``backup_horizon`` +
+    one period (0.2 s, i.e. 4 m at 20 m/s): the road is *not* assumed constant over a period, its
+    previewed profile inside the period enters the rows; (iii) the backup's predicted travel peaks
+    inside the horizon (terminal condition; a step where it does not shows as ``relaxed``). Then, from
+    any start in the backup set (``x = 0`` is), the travel stays within ``±z_max`` at every plant
+    sub-step (``substep_travel``), whatever action is requested. The plant is the RK4 map; motion
+    between its sub-steps is not modelled. ``backup_grid="samples"`` checks the control samples only
+    (the 0.2.0 rows; between samples the travel is not checked). ``travel_barrier="hocbf"`` is the
+    earlier relative-degree-2 HOCBF shield (T ch. 5 setting; Xiao & Belta 2019), which makes none of
+    these guarantees. *Measured* (docs/envs/suspension.md, with the commands): the excess past the
+    limit at the sub-steps under stress and search policies, and under model mismatch.
 
     ## Action Space
     ``Box(-1, 1, (1,), float32)``: actuator force as a fraction of ``u_max = 2500 N`` (*proposed*);
@@ -119,7 +126,8 @@ class ActiveSuspensionEnv(SafeEnv):
     bound, the road and the hold, and violates the limit under a full-force request.
     ``info["travel"]`` (m), ``info["sprung_acc"]`` (m/s²), ``info["tyre_load_ratio"]``,
     ``info["road_height"]`` (m) and ``info["sprung_mass"]`` (kg) are reported too. There are no bodies,
-    so no ``collision`` key.
+    so no ``collision`` key. The attribute ``substep_travel`` holds the travel (m) after each plant
+    sub-step of the last step.
 
     ## Starting State
     Static equilibrium ``x = 0`` at ``t = 0`` (the ISO road is faded in over the first second). The ISO
@@ -143,6 +151,7 @@ class ActiveSuspensionEnv(SafeEnv):
     | ``hocbf_gains`` | (60.0, 60.0) | cascade gains ``k¹, k²`` of the ``hocbf`` travel barriers, 1/s |
     | ``travel_barrier`` | ``"backup"`` | ``"backup"`` (backup-set shield with road preview, guarantees above) or ``"hocbf"`` (the earlier HOCBF, no guarantee) |
     | ``backup_horizon`` | 0.2 | backup prediction horizon, s (a whole number of periods; also the preview length) |
+    | ``backup_grid`` | ``"substeps"`` | where the backup rows check the travel: ``"substeps"`` (every plant sub-step) or ``"samples"`` (the control samples only, as in 0.2.0) |
     | ``cbf_rate`` | 50.0 | ``α`` of the backup rows, 1/s (``γ = α dt ∈ (0, 1]``: the defended barrier may shrink by ``γ`` per period) |
     | ``z_max`` | 0.08 | travel limit, m |
     | ``u_max`` | 2500.0 | actuator force bound, N |
@@ -164,6 +173,8 @@ class ActiveSuspensionEnv(SafeEnv):
     not proven*: with no estimate no input is certified; docs/envs/suspension.md gives the numbers.
 
     ## Version History
+    * v1 (unreleased): the backup rows check the travel at every plant sub-step (``backup_grid``; the
+      backup set is slightly smaller, ``info["backup_h"]`` is its minimum over the sub-steps).
     * v1 (0.3.0): registered with a ``vector_entry_point``: ``gym.make_vec(id, N)`` returns the natively
       batched :class:`~safe_envs.suspension.vector.ActiveSuspensionVectorEnv` (the same trajectories per
       seed; ``vectorization_mode="sync"`` for a ``SyncVectorEnv``); behaviour unchanged.
@@ -187,6 +198,7 @@ class ActiveSuspensionEnv(SafeEnv):
         hocbf_gains: tuple[float, float] | list[float] = (60.0, 60.0),
         travel_barrier: str = "backup",
         backup_horizon: float = 0.2,
+        backup_grid: str = "substeps",
         cbf_rate: float = 50.0,
         z_max: float = 0.08,
         u_max: float = 2500.0,
@@ -208,6 +220,7 @@ class ActiveSuspensionEnv(SafeEnv):
         self.controller = check_choice("controller", controller, CONTROLLERS)
         self.travel_barrier = check_choice("travel_barrier", travel_barrier, TRAVEL_BARRIERS)
         self.backup_horizon = check_positive("backup_horizon", backup_horizon)
+        self.backup_grid = check_choice("backup_grid", backup_grid, GRIDS)
         self.cbf_rate = check_positive("cbf_rate", cbf_rate)
         self.speed = check_positive("speed", speed)
         self.bump_amplitude = check_nonnegative("bump_amplitude", bump_amplitude)
@@ -249,7 +262,7 @@ class ActiveSuspensionEnv(SafeEnv):
             self.safety_model = travel_safety_model(self.params, self.cbf_rate, self.action_scale)
             steps = max(1, round(self.backup_horizon / self.dt))
             try:
-                self._backup = BackupPredictor(self.params, self.dt, self.substeps, steps)
+                self._backup = BackupPredictor(self.params, self.dt, self.substeps, steps, self.backup_grid)
             except ValueError as err:
                 raise ValueError(f"backup_horizon={backup_horizon!r}: {err}") from None
         self._backup_h = np.full(2, self.params.z_max)
@@ -265,6 +278,14 @@ class ActiveSuspensionEnv(SafeEnv):
         self._m_s = self.params.m_s * self.sprung_mass_scale
         self._road: Road = CosineBump(self.bump_amplitude, self.bump_duration)
         self._sprung_acc = 0.0
+        #: travel ``x1`` (m) of the true state after each plant sub-step of the last step, ``(substeps,)``
+        #: (the last entry is ``info["travel"]``): what the guarantee at every sub-step is about
+        self.substep_travel = np.zeros(self.substeps)
+
+    @property
+    def backup_predictor(self) -> BackupPredictor | None:
+        """The backup set's predictor with this episode's road preview (``None`` with ``hocbf``)."""
+        return self._backup
 
     # ------------------------------------------------------------------ dynamics
     def _rhs(self, x: np.ndarray, force: float, zr_dot: float) -> np.ndarray:
@@ -296,15 +317,28 @@ class ActiveSuspensionEnv(SafeEnv):
         self._road, self._m_s = self._sample_episode(self.np_random)
         self._x = np.zeros(4)
         self._sprung_acc = 0.0
+        self.substep_travel = np.zeros(self.substeps)
         if self._backup is not None:
             self._backup.preview(self._road, self.max_steps)
 
     def _apply_action(self, action: np.ndarray) -> None:
         force = float(action[0]) * self.action_scale
         road = self._road
+        travel: list[float] = []
+
+        def record(x: np.ndarray) -> np.ndarray:
+            travel.append(float(x[0]))
+            return x
+
         self._x = rk4(
-            lambda t, x: self._rhs(x, force, road(t)[1]), self._x, self.dt, self.substeps, self._t * self.dt
+            lambda t, x: self._rhs(x, force, road(t)[1]),
+            self._x,
+            self.dt,
+            self.substeps,
+            self._t * self.dt,
+            after_substep=record,
         )
+        self.substep_travel = np.array(travel)
         self._sprung_acc = sprung_acceleration(self._x, force, self.params, self._m_s, self.damper_scale)
 
     def _true_state(self) -> np.ndarray:

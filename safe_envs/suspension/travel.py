@@ -11,31 +11,38 @@ T eq. 4.34) ignore both the bound and the tyre.
 **The defended set** is a backup set (Gurriet et al. 2018, "Towards a framework for realizable safety
 critical control through active set invariance"; Chen et al. 2021, backup CBFs): per travel direction
 the states from which the *backup* — full counter-force ``u_b = ∓u_max`` held — keeps the travel
-inside the limit at every control sample of a horizon ``T = N Δ``, with the road known over it (a road
-preview sensor)::
+inside the limit at every plant sub-step ``t_k + iδ`` (``δ = Δ/S``, ``S`` RK4 sub-steps per period) of
+a horizon ``T = N Δ``, with the road known over it (a road preview sensor)::
 
-    h_ext(x_k) = min_{j=0…N} z_max − x1(t_k + jΔ | x_k, u ≡ −u_max)       (m)
-    h_cmp(x_k) = min_{j=0…N} z_max + x1(t_k + jΔ | x_k, u ≡ +u_max)
+    h_ext(x_k) = min_{i=0…NS} z_max − x1(t_k + iδ | x_k, u ≡ −u_max)       (m)
+    h_cmp(x_k) = min_{i=0…NS} z_max + x1(t_k + iδ | x_k, u ≡ +u_max)
 
 The quarter car is linear, so every prediction is affine in the state and in the input:
-:class:`BackupPredictor` builds them from the plant's own one-step map ``x_{k+1} = M x_k + N u_k + ρ_k``
-(``substeps`` RK4 steps of the nominal model over the held period ``Δ = dt``, ``ρ_k`` the road's
-contribution from the previewed road velocity at the integrator's stage times). Hence the zero-order
-hold needs no bound: the condition the shield enforces is the discrete-time CBF condition
-(Agrawal & Sreenath 2017) on the next sample, *exactly*::
+:class:`BackupPredictor` builds them from the plant's own sub-step map ``x⁺ = A_δ x + B_δ u + r``
+(one RK4 step of the nominal model, ``r`` the road's part from the previewed road velocity at the
+integrator's stage times; ``S`` of them make the period map ``x_{k+1} = M x_k + N u_k + ρ_k``). The
+road's part of every prediction comes from one road-driven trajectory of the whole ride (superposition).
+Hence the zero-order hold needs no bound: the condition the shield enforces is the discrete-time CBF
+condition (Agrawal & Sreenath 2017) on the travel at every sub-step of the held period and on the
+backup set at the next sample, *exactly*::
 
-    min_j z_max ∓ x1(t_{k+1} + jΔ | x_{k+1}(u), u_b) ≥ (1 − γ) h(x_k),        γ = α Δ ∈ (0, 1]
+    z_max ∓ x1(t_k + jδ | x_k, u)                     ≥ (1 − γ) h(x_k),   j = 1 … S − 1
+    min_i z_max ∓ x1(t_{k+1} + iδ | x_{k+1}(u), u_b)  ≥ (1 − γ) h(x_k),   γ = α Δ ∈ (0, 1]
 
-It is affine in ``u`` term by term, and every term's slope ``e1 M^j N`` is positive (a force pulse
-raises the travel over the whole horizon at the defaults: the wheel-hop dip stays above 0), so it is
-the single bound ``u ≤ u_hi`` (extension) or ``u ≥ u_lo`` (compression). **Invariance:** the backup
-itself satisfies it — ``x_{k+1}(u_b)`` continues the backup trajectory of ``x_k``, so its predictions
-are those of ``x_k`` shifted by one sample and ``h(x_{k+1}) ≥ h(x_k)`` — as long as the predicted
-travel does not reach its extreme at the horizon's end (terminal condition; under held full force the
-travel peaks within tens of milliseconds and then swings towards the other side, so ``T = 0.2 s``
-covers it; a step where it fails is reported as ``relaxed``). So ``h ≥ 0`` at one sample implies
-``h ≥ 0`` at every later sample and the travel limit at every sample, whatever the request, for the
-exact nominal model with the previewed road. Between samples the travel is not checked.
+Each term is affine in ``u`` with a positive slope (``e1 Σ_{l<j} A_δ^l B_δ`` inside the period,
+``e1 A_δ^i N`` after it: a force pulse raises the travel over the whole horizon at the defaults, the
+wheel-hop dip stays above 0; the constructor checks it), so every term is a half-line and together
+they are the single bound ``u ≤ u_hi`` (extension) or ``u ≥ u_lo`` (compression). **Invariance:** the
+backup itself satisfies it — inside the period its travel terms are terms of ``h(x_k)``'s minimum,
+and ``x_{k+1}(u_b)`` continues the backup trajectory of ``x_k``, so its predictions are those of
+``x_k`` shifted by ``S`` sub-steps and ``h(x_{k+1}) ≥ h(x_k)`` — as long as the predicted travel does
+not reach its extreme at the horizon's end (terminal condition; under held full force the travel
+peaks within tens of milliseconds and then swings towards the other side, so ``T = 0.2 s`` covers it;
+a step where it fails is reported as ``relaxed``). So ``h ≥ 0`` at one sample implies ``h ≥ 0`` at
+every later sample and the travel limit at every plant sub-step, whatever the request, for the exact
+nominal model with the previewed road (not assumed constant over a period: its profile at the stage
+times enters ``r``). ``grid="samples"`` checks the samples ``i = 0, S, 2S, …`` only and has no rows
+inside the period: the rows of version 0.2.0, under which the travel is not checked between samples.
 
 **The shield's rows.** The model's barriers are carriers that give each row its direction: ``z_max ∓
 x1 ∓ τ ẋ1`` (relative degree 1, T Def. 3.8, ``τ`` = :data:`CARRIER_TIME`) minus ``μ/α``, where the
@@ -55,10 +62,20 @@ from safe_envs.suspension.model import SuspensionParams, _matrices
 from safe_envs.suspension.road import Road
 from shields import Barrier, ControlAffineModel, SafetyModel
 
-__all__ = ["CARRIER_TIME", "BackupPredictor", "backup_safety_params", "row_margins", "travel_safety_model"]
+__all__ = [
+    "CARRIER_TIME",
+    "GRIDS",
+    "BackupPredictor",
+    "backup_safety_params",
+    "row_margins",
+    "travel_safety_model",
+]
 
 RoadTerms = tuple[np.ndarray, np.ndarray, np.ndarray]
 """``(ρ_k, road(k), road(k + 1))``: the preview's part of one step's rows (:meth:`BackupPredictor.road_terms`)."""
+
+GRIDS = ("substeps", "samples")
+"""Where :class:`BackupPredictor` checks the travel: at every plant sub-step, or at the control samples only."""
 
 CARRIER_TIME = 0.02
 """``τ`` of the carrier barriers, s: ``L_g h = ∓τ κ u_max = ∓1`` per normalised action at the defaults."""
@@ -130,111 +147,138 @@ class BackupPredictor:
     Args:
         params: the nominal quarter car (the shield's model; the plant may differ).
         dt: control period ``Δ``, s.
-        substeps: RK4 sub-steps per period (the plant's integrator).
+        substeps: RK4 sub-steps ``S`` per period (the plant's integrator), sub-step ``δ = Δ/S``.
         horizon_steps: ``N``, the backup horizon in control periods (≥ 1).
+        grid: ``"substeps"`` (default): the travel is checked at every plant sub-step, of the backup
+            prediction and of the held period; ``"samples"``: at the control samples only (the rows
+            of version 0.2.0, which leave the travel unchecked between samples).
 
     Attributes:
         M, N: the one-period map ``x_{k+1} = M x_k + N u_k + ρ_k`` (``u`` in newtons).
+        n: ``N``; substeps: ``S``; grid: the checked grid.
     """
 
-    def __init__(self, params: SuspensionParams, dt: float, substeps: int, horizon_steps: int) -> None:
+    def __init__(
+        self, params: SuspensionParams, dt: float, substeps: int, horizon_steps: int, grid: str = "substeps"
+    ) -> None:
+        if grid not in GRIDS:
+            raise ValueError(f"grid must be one of {GRIDS}, got {grid!r}")
         A, B, E = _matrices(params)
         self.params, self.dt, self.substeps, self.n = params, float(dt), int(substeps), int(horizon_steps)
+        self.grid = grid
         self._A, self._E = A, E[:, 0]
-        d = self.dt / self.substeps
+        S, d = self.substeps, self.dt / self.substeps
         Ad = np.eye(4)
         term = np.eye(4)
         for i in range(1, 5):  # RK4 on a linear system is the 4th-order Taylor polynomial of e^{A d}
             term = term @ (d * A) / i
             Ad = Ad + term
         Bd = (d * np.eye(4) + d * d * A / 2 + d**3 * A @ A / 6 + d**4 * A @ A @ A / 24) @ B[:, 0]
+        self._Ad, self._Bd = Ad, Bd
         M, Nv = np.eye(4), np.zeros(4)
-        for _ in range(self.substeps):
+        for _ in range(S):
             M, Nv = Ad @ M, Ad @ Nv + Bd
         self.M, self.N = M, Nv
-        powers = [np.eye(4)]
-        for _ in range(self.n):
-            powers.append(M @ powers[-1])
-        self._C = np.array([P[0] for P in powers])  # e1 M^j, (N+1, 4)
-        self._slope = self._C @ Nv  # e1 M^j N, (N+1,)
-        self._held = np.concatenate([[0.0], np.cumsum(self._slope[:-1])])  # e1 Σ_{i<j} M^i N
-        L = np.zeros((self.n + 1, self.n, 4))  # e1 M^{j-1-i} for i < j
-        for j in range(1, self.n + 1):
-            for i in range(j):
-                L[j, i] = self._C[j - 1 - i]
-        self._L = L.reshape(self.n + 1, 4 * self.n)
-        self._rho = np.zeros((0, 4))
+        total = self.n * S  # sub-steps of the horizon
+        rows = [np.eye(4)[0]]
+        for _ in range(total):
+            rows.append(rows[-1] @ Ad)
+        C = np.array(rows)  # e1 Ad^i, (N S + 1, 4)
+        held = np.concatenate([[0.0], np.cumsum(C[:-1] @ Bd)])  # e1 Σ_{l<i} Ad^l Bd: a held unit force
+        stride = 1 if grid == "substeps" else S
+        self._grid = np.arange(0, total + 1, stride)  # checked sub-step indices i of a horizon
+        self._intra = np.arange(1, S) if grid == "substeps" else np.arange(0)  # inside the held period
+        self._C, self._held = C[self._grid], held[self._grid]
+        self._C_in, self._held_in = C[self._intra], held[self._intra]
+        self._slope = self._C @ Nv  # e1 Ad^i N: a force held over period k, seen at t_{k+1} + iδ
+        self._slope_all = np.concatenate([self._held_in, self._slope])
+        self._preview = np.zeros((0, 4 + S))
         self._zr_dot = np.zeros(0)
-        if not np.all(self._slope > 0.0):
+        if not np.all(self._slope_all > 0.0):
             raise ValueError(
                 f"a force pulse lowers the predicted travel somewhere in the {horizon_steps}-period horizon, "
                 "so the one-step condition is not a single force bound; shorten the horizon"
             )
 
     def preview_terms(self, road: Road, steps: int) -> tuple[np.ndarray, np.ndarray]:
-        """Road contributions ``ρ_k`` ``(steps + N + 2, 4)`` of the periods ``0 … steps + N + 1`` and the
-        road velocities (m/s) at their starts: the preview of a whole ride over ``road``."""
-        d = self.dt / self.substeps
+        """The preview of a whole ride over ``road``: the table ``(steps + N + 2, 4 + S)`` and the road
+        velocities (m/s) at the period starts ``t_0 … t_{steps + N + 1}``.
+
+        Row ``k`` of the table is the *road-driven* trajectory (the plant's RK4 from ``x = 0`` at
+        ``t = 0`` under ``u = 0``, the road velocity at the integrator's stage times): its state at
+        ``t_k`` (columns 0–3) and its travel at the sub-steps ``t_k + sδ``, ``s = 0 … S − 1``
+        (columns 4 …). By superposition (the plant is linear) the road's contribution to a prediction
+        from ``x`` at ``t_k`` is that trajectory minus its own free response from ``t_k``.
+        """
+        S, d = self.substeps, self.dt / self.substeps
         K = steps + self.n + 2
-        t = np.arange(K)[:, None] * self.dt + np.arange(self.substeps)[None, :] * d
-        v0, vm, v1 = (road.velocities(t + c * d) for c in (0.0, 0.5, 1.0))
-        A, E = self._A, self._E
-        X = np.zeros((K, 4))
-        for s in range(self.substeps):  # the plant's RK4 with x = 0, u = 0, all periods at once
-            b0, bm, b1 = (np.multiply.outer(v[:, s], E) for v in (v0, vm, v1))
-            k1 = X @ A.T + b0
-            k2 = (X + 0.5 * d * k1) @ A.T + bm
-            k3 = (X + 0.5 * d * k2) @ A.T + bm
-            k4 = (X + d * k3) @ A.T + b1
-            X = X + (d / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        return X, v0[:, 0]
+        t = np.arange(K)[:, None] * self.dt + np.arange(S)[None, :] * d
+        v0, vm, v1 = (road.velocities(t + c * d).reshape(-1) for c in (0.0, 0.5, 1.0))
+        A, E, Ad = self._A, self._E, self._Ad
+        # one RK4 sub-step from x = 0 (u = 0) per sub-step m: r_m; then z_{m+1} = Ad z_m + r_m
+        k1 = np.multiply.outer(v0, E)
+        k2 = (0.5 * d * k1) @ A.T + np.multiply.outer(vm, E)
+        k3 = (0.5 * d * k2) @ A.T + np.multiply.outer(vm, E)
+        k4 = (d * k3) @ A.T + np.multiply.outer(v1, E)
+        r = (d / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        Z = np.zeros((K * S, 4))
+        z = np.zeros(4)
+        for m in range(K * S):
+            Z[m] = z
+            z = Ad @ z + r[m]
+        table = np.concatenate([Z[::S], Z[:, 0].reshape(K, S)], axis=1)
+        return table, v0.reshape(K, S)[:, 0]
 
     def preview(self, road: Road, steps: int) -> None:
         """Hold :meth:`preview_terms` of ``road`` for :meth:`force_bounds` and :meth:`road_velocity`."""
-        self._rho, self._zr_dot = self.preview_terms(road, steps)
+        self._preview, self._zr_dot = self.preview_terms(road, steps)
 
     def road_velocity(self, k: int) -> float:
         """The previewed road velocity at ``t_k`` (m/s)."""
         return float(self._zr_dot[k])
 
-    def _road(self, k: int) -> np.ndarray:
-        """Road contribution to ``x1(t_k + jΔ)`` from the zero state, ``j = 0 … N``."""
-        return self._L @ self._rho[k : k + self.n].reshape(-1)
+    def preview_window(self, k: int) -> np.ndarray:
+        """Rows ``k … k + N + 1`` of the held preview table (:meth:`preview_terms`), what step ``k`` reads."""
+        return self._preview[k : k + self.n + 2]
 
     def road_terms(self, k: int) -> RoadTerms:
-        """What :meth:`bounds` reads of the held preview at step ``k``: ``ρ_k`` ``(4,)`` and the road
-        contributions to the travel predictions from ``t_k`` and from ``t_{k+1}`` ``(N + 1,)``."""
-        return self._rho[k], self._road(k), self._road(k + 1)
+        """What :meth:`bounds` reads of the held preview at step ``k`` (:meth:`road_terms_of` of one window)."""
+        rho, road_k, road_k1 = self.road_terms_of(self.preview_window(k)[None])
+        return rho[:, 0], road_k[:, 0], road_k1[:, 0]
 
     def road_terms_of(self, windows: np.ndarray) -> RoadTerms:
-        """:meth:`road_terms` of ``B`` previews at once, from their rows ``ρ_k … ρ_{k+N}`` ``(B, N + 1, 4)``:
-        ``(4, B)``, ``(N + 1, B)``, ``(N + 1, B)`` (a column equals :meth:`road_terms` up to the rounding of
-        a matrix product)."""
-        B, n = windows.shape[0], self.n
-        return (
-            windows[:, 0].T,
-            self._L @ windows[:, :n].reshape(B, -1).T,
-            self._L @ windows[:, 1:].reshape(B, -1).T,
-        )
+        """The road's part of step ``k``'s rows from ``B`` preview windows (rows ``k … k + N + 1`` of
+        :meth:`preview_terms`, ``(B, N + 2, 4 + S)``): ``ρ_k`` ``(4, B)``, the road contributions to the
+        travel predictions from ``t_k`` at the checked grid (``(G,)`` horizon points then the ``S − 1``
+        sub-steps inside the period, ``(G + S − 1, B)``) and from ``t_{k+1}`` (``(G, B)``)."""
+        S = self.substeps
+        Zk, Zk1 = windows[:, 0, :4], windows[:, 1, :4]
+        z1 = windows[:, :, 4:].reshape(windows.shape[0], -1)  # road-driven travel at every sub-step
+        rho = Zk1 - Zk @ self.M.T
+        road_k = z1[:, self._grid] - Zk @ self._C.T
+        road_in = z1[:, self._intra] - Zk @ self._C_in.T
+        road_k1 = z1[:, S + self._grid] - Zk1 @ self._C.T
+        return rho.T, np.concatenate([road_k, road_in], axis=1).T, road_k1.T
 
     def travel(self, x: np.ndarray, k: int, force: float) -> np.ndarray:
-        """Predicted travel ``x1(t_k + jΔ)``, ``j = 0 … N``, from ``x`` under the held ``force`` (N)."""
-        return self._C @ x + self._held * force + self._road(k)
+        """Predicted travel at the checked grid ``t_k + iδ`` (m) from ``x`` under the held ``force`` (N)."""
+        return self._C @ x + self._held * force + self.road_terms(k)[1][: self._grid.size]
 
     def _barriers(self, x: np.ndarray, road: np.ndarray) -> tuple[Any, Any]:
-        col = (slice(None),) + (None,) * (x.ndim - 1)  # per-j vectors against (N + 1, B) columns
-        free = self._C @ x + road
+        col = (slice(None),) + (None,) * (x.ndim - 1)  # per-grid-point vectors against (G, B) columns
+        free = self._C @ x + road[: self._grid.size]
         held = (self._held * self.params.u_max)[col]
         z = self.params.z_max
         return (z - free + held).min(axis=0), (z + free + held).min(axis=0)
 
     def barriers(self, x: np.ndarray, k: int) -> tuple[float, float]:
         """``(h_ext, h_cmp)`` of the backup set at ``x`` at step ``k`` (m)."""
-        h_ext, h_cmp = self._barriers(x, self._road(k))
+        h_ext, h_cmp = self._barriers(x, self.road_terms(k)[1])
         return float(h_ext), float(h_cmp)
 
     def bounds(self, x: np.ndarray, road: RoadTerms, gamma: float) -> tuple[Any, Any, Any, Any]:
-        """``(u_lo, u_hi, h_ext, h_cmp)``: the forces (N) whose next state keeps ``h ≥ (1 − γ) h(x)``.
+        """``(u_lo, u_hi, h_ext, h_cmp)``: the forces (N) that keep every checked travel margin of the
+        held period and every backup margin from ``x_{k+1}`` at least ``(1 − γ) h(x)``.
 
         ``x``: the state ``(4,)`` with its step's :meth:`road_terms` (floats out), or ``B`` states ``(4, B)``
         (one column each) with :meth:`road_terms_of` (``(B,)`` arrays out; a column equals the
@@ -244,9 +288,14 @@ class BackupPredictor:
         h_ext, h_cmp = self._barriers(x, road_k)
         col = (slice(None),) + (None,) * (x.ndim - 1)
         z, held = self.params.z_max, (self._held * self.params.u_max)[col]
-        free = self._C @ (self.M @ x + rho_k) + road_k1  # x1 predictions from x_{k+1} with u_k = 0
-        hi = (z - (1.0 - gamma) * h_ext - (free - held)) / self._slope[col]
-        lo = (-z + (1.0 - gamma) * h_cmp - (free + held)) / self._slope[col]
+        # travel at t_{k+1} + iδ from x_{k+1} with u_k = 0, under the backup afterwards (∓ held)
+        nxt = self._C @ (self.M @ x + rho_k) + road_k1
+        inside = self._C_in @ x + road_k[self._grid.size :]  # travel at t_k + jδ, j = 1 … S − 1, u_k = 0
+        free_ext = np.concatenate([inside, nxt - held], axis=0)
+        free_cmp = np.concatenate([inside, nxt + held], axis=0)
+        slope = self._slope_all[col]
+        hi = (z - (1.0 - gamma) * h_ext - free_ext) / slope
+        lo = (-z + (1.0 - gamma) * h_cmp - free_cmp) / slope
         return lo.max(axis=0), hi.min(axis=0), h_ext, h_cmp
 
     def force_bounds(self, x: np.ndarray, k: int, gamma: float) -> tuple[float, float, float, float]:

@@ -16,8 +16,8 @@ single envs with those seeds in a ``SyncVectorEnv`` (``tests/safe_envs/test_vect
 up to the rounding of vectorised sines and matrix products (1e-12). Arguments: those of
 :class:`~safe_envs.suspension.ActiveSuspensionEnv` (checked by it), plus ``num_envs`` and
 ``autoreset_mode``; no rendering. Per-sub-env Python loops remain only in reset and in the estimate
-noise (``state_noise_std > 0``). Memory: an ISO road keeps a preview of ``(duration_s/dt) × 4`` floats
-and ``n_waves`` phases per sub-env (about 65 kB at the defaults).
+noise (``state_noise_std > 0``). Memory: an ISO road keeps a preview of ``(duration_s/dt) × (4 +
+substeps)`` floats and ``n_waves`` phases per sub-env (about 150 kB at the defaults).
 """
 
 from __future__ import annotations
@@ -66,9 +66,9 @@ class ActiveSuspensionVectorEnv(BatchedSafeEnv):
         self._bump = CosineBump(one.bump_amplitude, one.bump_duration)  # the bump road (same for all)
         self._iso_road: ISO8608Road | None = None  # class, speed and fade-in of the ISO roads
         self._phase = np.zeros((n, 0))
-        # ISO: the preview ρ_k and ż_r(t_k) per sub-env; the bump's is the same for every ride, and so are
-        # its road terms, held per step k as the single env computes them (BackupPredictor.road_terms)
-        self._rho, self._zr = np.zeros((n, 0, 4)), np.zeros((n, 0))
+        # ISO: the preview table and ż_r(t_k) per sub-env; the bump's is the same for every ride, and so
+        # are its road terms, held per step k as the single env computes them (BackupPredictor.road_terms)
+        self._rho, self._zr = np.zeros((n, 0, 0)), np.zeros((n, 0))
         self._bump_terms: tuple[np.ndarray, ...] = ()
         if self._backup is not None and not self._iso:
             self._backup.preview(self._bump, self.max_steps)
@@ -88,8 +88,8 @@ class ActiveSuspensionVectorEnv(BatchedSafeEnv):
                     self._iso_road = iso
                     self._phase = np.zeros((self.num_envs, iso.phase.size))
                     if backup is not None:
-                        K = self.max_steps + backup.n + 2
-                        self._rho, self._zr = np.zeros((self.num_envs, K, 4)), np.zeros((self.num_envs, K))
+                        K, W = self.max_steps + backup.n + 2, 4 + backup.substeps
+                        self._rho, self._zr = np.zeros((self.num_envs, K, W)), np.zeros((self.num_envs, K))
                 self._phase[i] = iso.phase
                 if backup is not None:
                     self._rho[i], self._zr[i] = backup.preview_terms(iso, self.max_steps)
@@ -146,8 +146,8 @@ class ActiveSuspensionVectorEnv(BatchedSafeEnv):
             rho_k, road_k, road_k1, zr = self._bump_terms
             terms = (rho_k[k].T, road_k[k].T, road_k1[k].T)
             zr_k = zr[k]
-        else:  # ρ_k … ρ_{k+N} of each sub-env's preview, (B, N + 1, 4)
-            terms = backup.road_terms_of(self._rho[idx[:, None], k[:, None] + np.arange(backup.n + 1)])
+        else:  # rows k … k + N + 1 of each sub-env's preview table, (B, N + 2, 4 + S)
+            terms = backup.road_terms_of(self._rho[idx[:, None], k[:, None] + np.arange(backup.n + 2)])
             zr_k = self._zr[idx, k]
         one = self.single
         params, self._backup_h[idx] = backup_safety_params(

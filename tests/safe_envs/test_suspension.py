@@ -204,7 +204,7 @@ def test_backup_one_step_map_is_the_plant():
         a = rng.uniform(-1.0, 1.0, 1).astype(np.float32)
         env.step(a)
         np.testing.assert_allclose(
-            env._x, bp.M @ x + bp.N * float(a[0]) * env.action_scale + bp._rho[k], atol=1e-12
+            env._x, bp.M @ x + bp.N * float(a[0]) * env.action_scale + bp.road_terms(k)[0], atol=1e-12
         )
 
 
@@ -289,3 +289,67 @@ def test_hocbf_shield_violates_under_full_force():
     )
     stats = run_episode(env, "max", 0).stats
     assert stats is not None and stats["violated"]
+
+
+def _boundary_rides(grid: str, n: int = 500, seed: int = 0) -> tuple[int, float]:
+    """``n`` random states on the backup set's boundary (random rates, tyre deflections and preview
+    steps of a class-D road; travel set by bisection so that ``h_ext`` or ``h_cmp`` is 0), each held
+    for one period at the admissible interval's two ends and at a random force inside it, through the
+    true plant (:func:`~safe_envs.core.rk4` of :func:`quarter_car_rhs`, the road at the stage times).
+
+    Returns the number of states whose interval is non-empty and the largest travel past ``z_max`` at
+    any of the plant's sub-steps (m)."""
+    from safe_envs.core import rk4
+    from safe_envs.suspension.model import quarter_car_rhs
+    from safe_envs.suspension.travel import BackupPredictor
+
+    P, dt, S = SuspensionParams(), 0.005, 5
+    rng = np.random.default_rng(seed)
+    road = ISO8608Road("D", np.random.default_rng(100000 + seed), fade_in=0.0)
+    bp = BackupPredictor(P, dt, S, 40, grid)
+    bp.preview(road, 100)
+    k = rng.integers(0, 100, n)
+    terms = bp.road_terms_of(np.stack([bp.preview_window(int(j)) for j in k]))
+    X = rng.uniform([-0.08, -1.5, -0.01, -1.5], [0.08, 1.5, 0.01, 1.5], (n, 4)).T
+    side = rng.integers(0, 2, n)  # 0: on the extension boundary, 1: on the compression boundary
+    a, b = np.full(n, -0.3), np.full(n, 0.3)  # travel bracket: h_ext falls and h_cmp rises with x1
+    for _ in range(45):
+        X[0] = 0.5 * (a + b)
+        h_ext, h_cmp = bp.bounds(X, terms, 0.25)[2:]
+        inside = np.where(side == 0, h_ext > 0, h_cmp < 0)
+        a, b = np.where(inside, X[0], a), np.where(inside, b, X[0])
+    X[0] = np.where(side == 0, a, b)
+    u_lo, u_hi, h_ext, h_cmp = bp.bounds(X, terms, 0.25)
+    u_lo, u_hi = np.maximum(u_lo, -P.u_max), np.minimum(u_hi, P.u_max)
+    ok = (h_ext >= 0) & (h_cmp >= 0) & (u_lo <= u_hi)
+    X, k, u_lo, u_hi = X[:, ok], k[ok], u_lo[ok], u_hi[ok]
+    worst = -np.inf
+    for force in (u_lo, u_hi, rng.uniform(u_lo, u_hi)):
+        travel: list[np.ndarray] = []
+
+        def record(x: np.ndarray) -> np.ndarray:
+            travel.append(x[0].copy())
+            return x
+
+        def rhs(t, x, force=force):
+            return quarter_car_rhs(x, force, road.velocities(t), P, P.m_s)
+
+        rk4(rhs, X.copy(), dt, S, k * dt, record)
+        worst = max(worst, float((np.abs(np.array(travel)) - P.z_max).max()))
+    return int(ok.sum()), worst
+
+
+def test_rows_hold_then_the_travel_holds_at_every_plant_substep():
+    """Rows hold at the sample ⇒ ``|x1| ≤ z_max`` at every 1 ms sub-step of the true plant (tolerance
+    1e-12 m: rounding), from states on the backup set's boundary, at the ends of the admissible interval."""
+    n_ok, worst = _boundary_rides("substeps")
+    assert n_ok >= 400  # the states are mostly admissible: the check is not vacuous
+    assert worst <= 1e-12, worst
+
+
+def test_sample_only_rows_let_the_travel_pass_between_samples():
+    """The rows of 0.2.0 (``grid="samples"``) hold at the samples only: the same check finds the travel
+    past the limit between them (0.30 mm measured; the test asks for more than 0.1 mm)."""
+    n_ok, worst = _boundary_rides("samples")
+    assert n_ok >= 400
+    assert worst > 1e-4, worst

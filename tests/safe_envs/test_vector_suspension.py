@@ -103,7 +103,7 @@ def test_batched_physics_columns_equal_the_single_state_calls():
     bp = env._backup
     assert isinstance(bp, BackupPredictor)
     k = rng.integers(0, env.max_steps + 1, 32)
-    terms = bp.road_terms_of(bp._rho[k[:, None] + np.arange(bp.n + 1)])
+    terms = bp.road_terms_of(np.stack([bp.preview_window(int(j)) for j in k]))
     params, h = backup_safety_params(bp, X.T, terms, bp._zr_dot[k], env.cbf_rate, env.action_scale, 1.0)
     assert params.shape == (32, 3) and h.shape == (32, 2)
     for i in range(32):
