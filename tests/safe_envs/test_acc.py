@@ -392,3 +392,86 @@ def test_shielded_acc_never_violates_under_any_policy(lead, policy):
     for seed in range(3):
         result = run_episode(env, policy, seed=100 + seed)
         assert not result.stats["violated"], (lead, policy, seed, result.stats)
+
+
+SUB = 10  # sub-steps per period at which the motion between samples is checked
+
+
+def _near_boundary_periods(
+    lead: str, n: int, seed: int, sampled_data: bool = True
+) -> tuple[int, float, float]:
+    """``n`` random states near the defended set's boundary (least defended ``h`` in ``[0, 0.5]`` m, a
+    quarter with the ego nearly stopped), each held for one period at the ends of the rows' admissible
+    interval in the box (its vertices where the rows admit them) and at a random admissible input, the
+    lead at its acceleration bounds or at a random one. The sample comes from the env's own plant step
+    (:func:`~safe_envs.acc.plant.plant_step`); the motion between samples from ``SUB`` RK4 sub-steps of the
+    same right-hand side (the speeds clipped at 0, as the plant holds a stopped car).
+
+    Returns the periods checked, the least ``h_{k+1} − (1 − αΔ) h_k`` at the sample and the least
+    ``h(t) − (1 − α t) h_k`` at the sub-steps over the defended barriers, or the least reported ``h``
+    if smaller (m)."""
+    from safe_envs.acc.plant import plant_step
+
+    rng = np.random.default_rng(seed)
+    env = ACCEnv(lead_profile=lead, sampled_data=sampled_data)
+    sm, true, mu, dt, alpha = env.safety_model, env.true_model, env.sampled_data_mu, env.dt, 5.0
+    checked, worst_sample, worst_sub = 0, np.inf, np.inf
+    for k in range(n):
+        v = rng.uniform(0.0, 0.2) if k % 4 == 0 else rng.uniform(0.0, 40.0)
+        v_l = 14.0 if lead == "constant" else rng.uniform(0.0, 30.0)
+        p = np.array([-B_LEAD, mu]) if env.lead_model else np.array([v_l])
+        a_l = 0.0 if lead == "constant" else rng.choice([*LEAD_ACCEL_RANGE, rng.uniform(*LEAD_ACCEL_RANGE)])
+
+        def state(z):
+            return np.array([0.0, v, z, v_l]) if env.lead_model else np.array([0.0, v, z])
+
+        z = rng.uniform(0.0, 0.5) - sm.barrier_values(state(0.0), p).min()  # every barrier is z − g(v, v_L)
+        x0 = state(z)
+        c = sm.constraints(x0, p)
+        lo, hi = float(env.action_space.low[0]), float(env.action_space.high[0])
+        for a_row, b_row in zip(c.A[:, 0], c.b, strict=True):
+            lo, hi = (max(lo, b_row / a_row), hi) if a_row < 0 else (lo, min(hi, b_row / a_row))
+        assert lo <= hi, (lead, x0)  # the rows are feasible near the boundary (full braking meets them)
+        for u in (lo, hi, rng.uniform(lo, hi)):
+            assert np.all(c.A[:, 0] * u <= c.b + 1e-9)
+            force = u * env.action_scale
+            s1 = plant_step((0.0, v, z, v_l), dt, force, a_l, P)
+            x1 = state(0.0)
+            x1[:3] = s1[0], max(s1[1], 0.0), s1[2]
+            if env.lead_model:
+                x1[3] = max(s1[3], 0.0)
+            # defended barriers: the discrete-time property; reported ones (braking ⊇ stopping): h ≥ 0
+            worst_sample = min(
+                worst_sample,
+                float((sm.barrier_values(x1, p) - (1 - alpha * dt) * sm.barrier_values(x0, p)).min()),
+                float(true.barrier_values(x1, p).min()),
+            )
+            y, h0 = np.array([0.0, v, z, v_l]), sm.barrier_values(x0, p)
+            for j in range(1, SUB + 1):
+                y = rk4(lambda t, s, force=force: plant_rhs(s, force, a_l, P), y, dt / SUB)
+                y[1], y[3] = max(y[1], 0.0), max(y[3], 0.0)
+                xj = y if env.lead_model else y[:3]
+                gap = sm.barrier_values(xj, p) - (1 - alpha * j * dt / SUB) * h0
+                worst_sub = min(worst_sub, float(gap.min()), float(true.barrier_values(xj, p).min()))
+            checked += 1
+    return checked, worst_sample, worst_sub
+
+
+@pytest.mark.parametrize("lead", ["constant", "random"])
+def test_rows_hold_then_h_holds_over_the_whole_period(lead):
+    """Rows hold at the sample ⇒ ``h(t) ≥ (1 − α t) h_k ≥ 0`` over the held period (at the next sample
+    and at 10 sub-steps), near the boundary, for the ends of the admissible interval and a random
+    admissible input: the sampled-data margin covers every input in the box (tolerance 1e-9 m)."""
+    checked, worst_sample, worst_sub = _near_boundary_periods(
+        lead, 120, 100000 if lead == "constant" else 100001
+    )
+    assert checked == 360
+    assert worst_sample >= -1e-9 and worst_sub >= -1e-9, (worst_sample, worst_sub)
+
+
+@pytest.mark.parametrize("lead", ["constant", "random"])
+def test_without_the_margin_the_same_check_fails(lead):
+    """``sampled_data=False`` (``μ = 0``, the continuous-time condition at the sample): the same periods
+    end below ``(1 − αΔ) h_k`` (about −1 mm measured): the check above can fail, and the margin is needed."""
+    _, worst_sample, _ = _near_boundary_periods(lead, 120, 100000 if lead == "constant" else 100001, False)
+    assert worst_sample < -1e-4, worst_sample
