@@ -152,7 +152,7 @@ class ACCEnv(SafeEnv):
     |---|---|---|
     | ``lead_profile`` | ``"constant"`` | ``"constant"`` (v0 = 14 m/s) or ``"random"`` (seeded braking/accelerating events) |
     | ``barriers`` | ``("headway", "braking")`` | subset of ``("headway", "braking", "gap")`` |
-    | ``cbf_rate`` | 5.0 | class-K rate of the relative-degree-1 barriers, 1/s |
+    | ``cbf_rate`` | 5.0 | class-K rate of the relative-degree-1 barriers, 1/s (``cbf_rate · dt ≤ 1``) |
     | ``gap_gains`` | (1.0, 1.0) | cascade gains of the gap barrier, 1/s |
     | ``mass_scale`` | 1.0 | plant mass relative to the nominal model (model mismatch) |
     | ``friction_scale`` | 1.0 | plant ``f0, f1, f2`` relative to the nominal model (model mismatch) |
@@ -238,6 +238,11 @@ class ACCEnv(SafeEnv):
         scale = self.params.u_max if self.normalize_action else 1.0
         self.action_scale = scale
         P, rate, gains = self.params, check_positive("cbf_rate", cbf_rate), tuple(float(k) for k in gap_gains)
+        if rate * self.dt > 1.0:  # h_{k+1} ≥ (1 − α dt) h_k keeps h ≥ 0 only for α dt ≤ 1
+            raise ValueError(
+                f"cbf_rate * dt must be at most 1 (the sampled-data guarantee h_k+1 >= (1 - cbf_rate*dt) h_k), "
+                f"got cbf_rate={cbf_rate!r} with dt={dt!r}"
+            )
         #: whether the shield's model has the lead's speed as a state (:func:`~safe_envs.acc.acc_lead_model`)
         self.lead_model = self._uses_lead_model()
         #: lower bound on the lead's acceleration (its braking bound ``b_L``, ≥ 0), m/s²

@@ -167,6 +167,12 @@ class ACCHighwayParams:
         }
         for name, check in real.items():
             object.__setattr__(self, name, check(name, getattr(self, name)))
+        if self.cbf_rate > self.policy_frequency:  # h_{k+1} ≥ (1 − α dt) h_k keeps h ≥ 0 only for α dt ≤ 1
+            raise ValueError(
+                f"cbf_rate * dt must be at most 1 (dt = 1/policy_frequency; the sampled-data guarantee "
+                f"h_k+1 >= (1 - cbf_rate*dt) h_k), got cbf_rate={self.cbf_rate!r} with "
+                f"policy_frequency={self.policy_frequency!r}"
+            )
         for name in ("traffic_lane_changes", "traffic_collisions", "sampled_data", "terminate_on_collision"):
             object.__setattr__(self, name, check_bool(name, getattr(self, name)))
         if self.braking_decel is not None:

@@ -39,6 +39,7 @@ def test_batched_reset_options_must_be_a_dict_or_none(options):
     [
         ({"dt": 100.0}, r"dt must be in \(0, 0.5\] s"),
         ({"dt": 0.6}, r"dt must be in \(0, 0.5\] s"),
+        ({"dt": 0.5}, r"cbf_rate \* dt must be at most 1 .* got cbf_rate=5.0 with dt=0.5"),
         ({"state_noise_std": 1e300}, "state_noise_std must be at most 100"),
         ({"lead_profile": "random", "duration_s": 1e9}, "at most 10,000,000 control periods"),
         ({"duration_s": 0.001}, "at least half a control period"),
@@ -49,8 +50,16 @@ def test_acc_construction_values_are_checked(kwargs, match):
         gym.make(ACC, **kwargs)
 
 
+def test_highway_rate_and_period_are_checked():
+    from safe_envs.acc import ACCHighwayParams
+
+    with pytest.raises(ValueError, match=r"cbf_rate \* dt must be at most 1 .* got cbf_rate=20.0"):
+        ACCHighwayParams(cbf_rate=20.0, policy_frequency=10, simulation_frequency=10)
+    assert ACCHighwayParams(cbf_rate=10.0, policy_frequency=10, simulation_frequency=10).cbf_rate == 10.0
+
+
 def test_acc_ranges_keep_their_ends():
-    env = gym.make(ACC, dt=0.5, duration_s=5.0, state_noise_std=100.0)
+    env = gym.make(ACC, dt=0.5, cbf_rate=2.0, duration_s=5.0, state_noise_std=100.0)
     assert env.unwrapped.max_steps == 10
 
 
