@@ -118,14 +118,18 @@ class ACCEnv(SafeEnv):
     (:func:`~safe_envs.acc.sampled_data_margin` with the continuous plant, ego ``|v̇| ≤ 3.67``
     m/s²): 0.082 m/s (constant), 0.218 m/s (random) at ``dt = 0.02`` s.
 
-    **Guarantee.** Under the CBF-QP shield, from a start in the defended set, every sample has
-    ``h ≥ 0`` for every barrier the shield defends, hence for the reported ``headway`` and
-    ``braking`` (no violation, no collision), whatever the requested action — provided (i) the
-    model is exact (``mass_scale = friction_scale = 1``, ``state_noise_std = 0``), (ii) the lead's
+    **Guarantee (proven).** Under the CBF-QP shield, from a start in the defended set, ``h(t) ≥ (1 −
+    α t) h_k ≥ 0`` over every held period (at every sample and between samples) for every barrier
+    the shield defends, hence for the reported ``headway`` and ``braking`` (no violation, no
+    collision), whatever action in the box is requested and held — provided (i) the model is exact
+    (``mass_scale = friction_scale = 1``, ``state_noise_std = 0``: the true state), (ii) the lead's
     acceleration stays in ``[−b_L, 1.5]`` m/s² and at least ``â_L`` over each period (any jerk with
-    ``â_L = −b_L``), (iii) ``v ≤ 60`` m/s, ``α dt ≤ 1`` and ``α = cbf_rate ≥ 2 b_L/(T_h c_d g − μ)
-    ≈ 1.2/s`` (``b_L = c_d g`` for the constant lead), (iv) ``c_d ≤ u_max_g`` (full braking
-    decelerates at least ``c_d g``). Argument: at full braking every defended barrier's condition
+    ``â_L = −b_L``), (iii) ``v ≤ 60`` m/s, ``α dt ≤ 1`` (refused otherwise) and ``α = cbf_rate ≥
+    2 b_L/(T_h c_d g − μ) ≈ 1.2/s`` (``b_L = c_d g`` for the constant lead), (iv) ``c_d ≤ u_max_g``
+    (full braking decelerates at least ``c_d g``). *Measured, not proven*: that the plant's one RK4
+    step per period stays within the margin's slack of the exact flow (the least slack near the
+    boundary, 0.59 mm constant / 3.2 mm random lead, ``tests/safe_envs/test_acc.py``), and that the
+    ego stays below 60 m/s (28.1 m/s at most under the stress policies; docs/envs/acc.md). Argument: at full braking every defended barrier's condition
     holds on the defended set (``ḣ_stopping ≥ T_h c_d g − μ > 0``, the headway's follows from
     ``stopping ≥ 0``; :func:`~safe_envs.acc.acc_lead_model`, and for the constant lead
     :func:`~safe_envs.acc.acc_safety_model`), so the QP is feasible inside the box; the margin

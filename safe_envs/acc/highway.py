@@ -59,6 +59,10 @@ class ACCHighwayEnv(SafeEnv):
     Not covered: lead changes and cut-ins (``h`` jumps; flagged in ``info``), a crashed lead (it
     brakes beyond 6 m/s²), the lead's own lane changes (heading rate). The same margin and gap
     dynamics serve ``ACC-v1``'s lead model (:func:`~safe_envs.acc.acc_lead_model`).
+    *Proven vs measured:* the model is not exact for highway-env's traffic (cut-ins, lead changes, and
+    an IDM lead that recomputes its command every simulation step, so (ii) is an assumption, not a
+    property of the traffic), so the statement is per period under its assumptions, and the any-policy
+    results (docs/envs/acc.md) are measured, not proven.
 
     ## Action Space
     ``Box(-1, 1, (1,), float32)``: ego acceleration as a fraction of ``accel_bound`` (5 m/s², the
