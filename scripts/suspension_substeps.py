@@ -76,28 +76,46 @@ def ride(road: str, grid: str, policy: str, seed: int) -> dict[str, Any]:
     }
 
 
-def cost(calls: int = 500, repeats: int = 7) -> dict[str, float]:
-    """µs per step's row build for one state, per grid: the preview's road terms and
-    :func:`backup_safety_params` (ISO class D, step 300; the fastest of ``repeats`` runs of ``calls``)."""
-    out = {}
-    for grid in GRIDS:
-        env = ActiveSuspensionEnv(road="iso", backup_grid=grid, duration_s=2.0)
-        env.reset(seed=0)
-        for _ in range(300):
-            env.step(env.action_space.sample())
-        x = np.array([0.03, 0.2, 0.001, -0.1])
-        bp = env.backup_predictor
-        assert bp is not None
-        best = np.inf
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            for _ in range(calls):
-                backup_safety_params(
-                    bp, x, bp.road_terms(300), bp.road_velocity(300), env.cbf_rate, 2500.0, 1.0
-                )
-            best = min(best, time.perf_counter() - t0)
-        out[grid] = 1e6 * best / calls
-    return out
+def _fastest(fn: Any, calls: int, repeats: int) -> float:
+    """µs per call of ``fn()``: the fastest of ``repeats`` runs of ``calls`` calls."""
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        best = min(best, time.perf_counter() - t0)
+    return 1e6 * best / calls
+
+
+def _grid_cost(grid: str, calls: int, repeats: int, batch: int) -> dict[str, float]:
+    env = ActiveSuspensionEnv(road="iso", backup_grid=grid, duration_s=2.0)
+    env.reset(seed=0)
+    bp = env.backup_predictor
+    assert bp is not None
+    rng = np.random.default_rng(0)
+    x = np.array([0.03, 0.2, 0.001, -0.1])
+    k = rng.integers(0, 390, batch)
+    X = rng.normal(0.0, [0.03, 0.5, 0.005, 0.5], (batch, 4)).T
+    windows = np.stack([bp.preview_window(int(j)) for j in k])
+    zr, rate = np.zeros(batch), env.cbf_rate
+
+    def one() -> None:
+        backup_safety_params(bp, x, bp.road_terms(300), bp.road_velocity(300), rate, 2500.0, 1.0)
+
+    def many() -> None:
+        backup_safety_params(bp, X, bp.road_terms_of(windows), zr, rate, 2500.0, 1.0)
+
+    return {
+        "one_state_us": _fastest(one, calls, repeats),
+        f"batch_{batch}_us": _fastest(many, max(1, calls // 20), repeats),
+    }
+
+
+def cost(calls: int = 200, repeats: int = 7, batch: int = 1024) -> dict[str, dict[str, float]]:
+    """µs per step's row build, per grid: the preview's road terms and :func:`backup_safety_params`, for
+    one state (ISO class D, step 300) and for ``batch`` states at once (random states and steps; the
+    vector env's path, ``road_terms_of``); the fastest of ``repeats`` runs."""
+    return {grid: _grid_cost(grid, calls, repeats, batch) for grid in GRIDS}
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -186,12 +186,17 @@ class BackupPredictor:
         C = np.array(rows)  # e1 Ad^i, (N S + 1, 4)
         held = np.concatenate([[0.0], np.cumsum(C[:-1] @ Bd)])  # e1 Σ_{l<i} Ad^l Bd: a held unit force
         stride = 1 if grid == "substeps" else S
-        self._grid = np.arange(0, total + 1, stride)  # checked sub-step indices i of a horizon
-        self._intra = np.arange(1, S) if grid == "substeps" else np.arange(0)  # inside the held period
+        self._grid = slice(0, total + 1, stride)  # checked sub-step indices i of a horizon
+        self._grid_next = slice(S, S + total + 1, stride)  # the same from t_{k+1}
+        self._intra = slice(1, S) if grid == "substeps" else slice(1, 1)  # j inside the held period
         self._C, self._held = C[self._grid], held[self._grid]
+        self._G = self._C.shape[0]
         self._C_in, self._held_in = C[self._intra], held[self._intra]
+        self._C_k = np.vstack([self._C, self._C_in])  # every travel term from x_k: the grid, then inside
         self._slope = self._C @ Nv  # e1 Ad^i N: a force held over period k, seen at t_{k+1} + iδ
         self._slope_all = np.concatenate([self._held_in, self._slope])
+        self._inv_in, self._inv_next = 1.0 / self._held_in, 1.0 / self._slope
+        self._held_max = self._held * params.u_max  # the backup's held full force, per grid point
         self._preview = np.zeros((0, 4 + S))
         self._zr_dot = np.zeros(0)
         if not np.all(self._slope_all > 0.0):
@@ -242,39 +247,40 @@ class BackupPredictor:
         return self._preview[k : k + self.n + 2]
 
     def road_terms(self, k: int) -> RoadTerms:
-        """What :meth:`bounds` reads of the held preview at step ``k`` (:meth:`road_terms_of` of one window)."""
+        """What :meth:`bounds` reads of the held preview at step ``k`` (:meth:`road_terms_of` of one
+        window): ``(4,)``, ``(G + S − 1,)``, ``(G,)``."""
         rho, road_k, road_k1 = self.road_terms_of(self.preview_window(k)[None])
-        return rho[:, 0], road_k[:, 0], road_k1[:, 0]
+        return rho[0], road_k[0], road_k1[0]
 
     def road_terms_of(self, windows: np.ndarray) -> RoadTerms:
         """The road's part of step ``k``'s rows from ``B`` preview windows (rows ``k … k + N + 1`` of
-        :meth:`preview_terms`, ``(B, N + 2, 4 + S)``): ``ρ_k`` ``(4, B)``, the road contributions to the
-        travel predictions from ``t_k`` at the checked grid (``(G,)`` horizon points then the ``S − 1``
-        sub-steps inside the period, ``(G + S − 1, B)``) and from ``t_{k+1}`` (``(G, B)``)."""
-        S = self.substeps
+        :meth:`preview_terms`, ``(B, N + 2, 4 + S)``), one row per window: ``ρ_k`` ``(B, 4)``, the road
+        contributions to the travel predictions from ``t_k`` at the checked grid (``G`` horizon points
+        then the ``S − 1`` sub-steps inside the period, ``(B, G + S − 1)``) and from ``t_{k+1}``
+        (``(B, G)``)."""
         Zk, Zk1 = windows[:, 0, :4], windows[:, 1, :4]
         z1 = windows[:, :, 4:].reshape(windows.shape[0], -1)  # road-driven travel at every sub-step
         rho = Zk1 - Zk @ self.M.T
-        road_k = z1[:, self._grid] - Zk @ self._C.T
-        road_in = z1[:, self._intra] - Zk @ self._C_in.T
-        road_k1 = z1[:, S + self._grid] - Zk1 @ self._C.T
-        return rho.T, np.concatenate([road_k, road_in], axis=1).T, road_k1.T
+        road_k = np.concatenate([z1[:, self._grid], z1[:, self._intra]], axis=1) - Zk @ self._C_k.T
+        road_k1 = z1[:, self._grid_next] - Zk1 @ self._C.T
+        return rho, road_k, road_k1
 
     def travel(self, x: np.ndarray, k: int, force: float) -> np.ndarray:
         """Predicted travel at the checked grid ``t_k + iδ`` (m) from ``x`` under the held ``force`` (N)."""
-        return self._C @ x + self._held * force + self.road_terms(k)[1][: self._grid.size]
+        return self._C @ x + self._held * force + self.road_terms(k)[1][: self._G]
 
-    def _barriers(self, x: np.ndarray, road: np.ndarray) -> tuple[Any, Any]:
-        col = (slice(None),) + (None,) * (x.ndim - 1)  # per-grid-point vectors against (G, B) columns
-        free = self._C @ x + road[: self._grid.size]
-        held = (self._held * self.params.u_max)[col]
+    def _barriers(self, X: np.ndarray, road: np.ndarray) -> tuple[Any, Any]:
+        """``(h_ext, h_cmp)`` with a trailing axis of length 1, at ``X`` (``(4,)`` or ``(B, 4)``)."""
+        free = X @ self._C.T + road[..., : self._G]  # (..., G)
         z = self.params.z_max
-        return (z - free + held).min(axis=0), (z + free + held).min(axis=0)
+        h_ext = (self._held_max - free).min(axis=-1, keepdims=True) + z
+        h_cmp = (self._held_max + free).min(axis=-1, keepdims=True) + z
+        return h_ext, h_cmp
 
     def barriers(self, x: np.ndarray, k: int) -> tuple[float, float]:
         """``(h_ext, h_cmp)`` of the backup set at ``x`` at step ``k`` (m)."""
         h_ext, h_cmp = self._barriers(x, self.road_terms(k)[1])
-        return float(h_ext), float(h_cmp)
+        return float(h_ext[0]), float(h_cmp[0])
 
     def bounds(self, x: np.ndarray, road: RoadTerms, gamma: float) -> tuple[Any, Any, Any, Any]:
         """``(u_lo, u_hi, h_ext, h_cmp)``: the forces (N) that keep every checked travel margin of the
@@ -285,18 +291,20 @@ class BackupPredictor:
         single-state call up to the rounding of a matrix product).
         """
         rho_k, road_k, road_k1 = road
-        h_ext, h_cmp = self._barriers(x, road_k)
-        col = (slice(None),) + (None,) * (x.ndim - 1)
-        z, held = self.params.z_max, (self._held * self.params.u_max)[col]
+        X = x.T  # one state per row
+        h_ext, h_cmp = self._barriers(X, road_k)
+        z, held = self.params.z_max, self._held_max
+        c_ext = z - (1.0 - gamma) * h_ext  # travel each term may reach (extension), (..., 1)
+        c_cmp = -z + (1.0 - gamma) * h_cmp  # and the least it may reach (compression)
         # travel at t_{k+1} + iδ from x_{k+1} with u_k = 0, under the backup afterwards (∓ held)
-        nxt = self._C @ (self.M @ x + rho_k) + road_k1
-        inside = self._C_in @ x + road_k[self._grid.size :]  # travel at t_k + jδ, j = 1 … S − 1, u_k = 0
-        free_ext = np.concatenate([inside, nxt - held], axis=0)
-        free_cmp = np.concatenate([inside, nxt + held], axis=0)
-        slope = self._slope_all[col]
-        hi = (z - (1.0 - gamma) * h_ext - free_ext) / slope
-        lo = (-z + (1.0 - gamma) * h_cmp - free_cmp) / slope
-        return lo.max(axis=0), hi.min(axis=0), h_ext, h_cmp
+        nxt = (X @ self.M.T + rho_k) @ self._C.T + road_k1
+        hi = ((c_ext - nxt + held) * self._inv_next).min(axis=-1)
+        lo = ((c_cmp - nxt - held) * self._inv_next).max(axis=-1)
+        if self._inv_in.size:  # travel at t_k + jδ, j = 1 … S − 1, from x_k with u_k = 0
+            inside = X @ self._C_in.T + road_k[..., self._G :]
+            hi = np.minimum(hi, ((c_ext - inside) * self._inv_in).min(axis=-1))
+            lo = np.maximum(lo, ((c_cmp - inside) * self._inv_in).max(axis=-1))
+        return lo, hi, h_ext[..., 0], h_cmp[..., 0]
 
     def force_bounds(self, x: np.ndarray, k: int, gamma: float) -> tuple[float, float, float, float]:
         """:meth:`bounds` at ``x`` at step ``k`` of the held preview (floats)."""

@@ -7,7 +7,7 @@ env's array-capable functions (a batch column equals the single-state call): the
 :func:`~safe_envs.suspension.model.quarter_car_rhs` under :func:`~safe_envs.core.rk4` (the road velocity
 at each sub-env's own stage times), :func:`~safe_envs.suspension.model.nominal_force`,
 :func:`~safe_envs.suspension.model.ride_reward` and :func:`~safe_envs.suspension.backup_safety_params`
-(the exact one-period rows of :class:`~safe_envs.suspension.BackupPredictor`, docs/envs/suspension.md).
+(the exact sub-step rows of :class:`~safe_envs.suspension.BackupPredictor`, docs/envs/suspension.md).
 Each sub-env's episode is drawn at reset from its own generator by the single env's
 ``_sample_episode`` (ISO road phases, then the load), and its road preview is pre-computed there as the
 single env does (:meth:`~safe_envs.suspension.BackupPredictor.preview_terms`); the cosine bump is the
@@ -144,7 +144,7 @@ class ActiveSuspensionVectorEnv(BatchedSafeEnv):
         k = self._t[idx]
         if self._bump_terms:
             rho_k, road_k, road_k1, zr = self._bump_terms
-            terms = (rho_k[k].T, road_k[k].T, road_k1[k].T)
+            terms = (rho_k[k], road_k[k], road_k1[k])
             zr_k = zr[k]
         else:  # rows k … k + N + 1 of each sub-env's preview table, (B, N + 2, 4 + S)
             terms = backup.road_terms_of(self._rho[idx[:, None], k[:, None] + np.arange(backup.n + 2)])
