@@ -263,6 +263,7 @@ def test_worst_case_full_force_from_the_boundary_keeps_the_limit(rate):
         _, _, _, _, info = env.step(u)
         x = info["state_estimate"]
         assert np.all(info["h"] >= -1e-9) and np.all(info["backup_h"] >= -1e-9)
+        assert np.max(np.abs(env.substep_travel)) <= env.params.z_max + 1e-9  # at every plant sub-step
 
 
 @pytest.mark.parametrize("road", ["bump", "iso"])
