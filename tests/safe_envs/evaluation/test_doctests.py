@@ -8,7 +8,7 @@ import importlib
 
 import pytest
 
-MODULES = ["", ".config", ".policies", ".summary", ".runner"]
+MODULES = ["", ".config", ".policies", ".summary", ".runner", ".rl_stats"]
 
 
 @pytest.mark.parametrize("suffix", MODULES)
