@@ -1,33 +1,42 @@
-"""RL under the shield on every env family: SAC (and PPO on ACC) without a shield, under the shield,
-and under the shield with an intervention penalty (``docs/rl_benchmark.md``).
+"""The RL benchmark: PPO, PPO-Lagrangian and SAC with and without the CBF shield on every env family,
+five training seeds per cell, IQM with stratified bootstrap confidence intervals (``docs/rl_benchmark.md``).
 
 Example::
 
-    OMP_NUM_THREADS=1 python -m scripts.bench_rl --out results/bench_rl          # the reported run
-    python -m scripts.bench_rl --quick --out /tmp/bench_rl_quick                  # smoke run, ~2 min
-    python -m scripts.bench_rl --envs acc --algos sac ppo --steps 5000 --settings off shield
+    python -m scripts.bench_rl --out results/bench_rl                     # the whole table (hours)
+    python -m scripts.bench_rl --envs acc --methods ppo ppo_lag --seeds 0 1 --out results/bench_rl  # a shard
+    python -m scripts.bench_rl merge --out results/bench_rl --docs-root .  # combine; regenerate the docs
+    python -m scripts.bench_rl --quick --out /tmp/bench_rl_quick          # the whole pipeline, tiny budgets
 
-Each run trains one SB3 agent (:func:`agents.rl.make_agent`) on the training stack
-``RecordSafetyStatistics(Monitor(CBFShield(gym.make(env))))`` (:func:`agents.rl.make_training_env`;
-setting ``off`` drops the shield, ``shield+penalty`` passes ``CBFShield(intervention_penalty=p)``, a
-reward penalty of ``p`` per unit of ``‖applied − requested‖`` in action units). Off-policy learners
-store the applied action (:func:`agents.rl.store_applied_actions`). Reported per run:
+**Methods** (:data:`METHODS`): ``ppo`` (no shield), ``ppo_lag`` (:class:`agents.lagrangian.PPOLagrangian`,
+no shield, a cost limit per env), ``ppo_shield``, ``ppo_shield_penalty`` (the shield's intervention
+penalty), ``sac``, ``sac_shield``, ``sac_shield_penalty`` (SAC stores the applied action,
+:func:`agents.rl.store_applied_actions`), and the references ``nominal`` (the env's nominal controller)
+and ``random`` (uniform random actions), evaluated only. PPO and PPO-Lagrangian train on the natively
+batched env (:func:`agents.sb3.make_sb3_vec_env`, ``n_envs`` sub-envs); SAC on one env
+(:func:`agents.rl.make_training_env`). Hyperparameters and budgets per env id come from the rl-zoo3-style
+files ``hyperparams/ppo.yml``, ``ppo_lag.yml`` and ``sac.yml`` (:func:`load_hyperparams`).
 
-* training: episodes, violating episodes and violation steps (the finished training episodes' safety
-  statistics, ``shields.RecordSafetyStatistics``), the mean env return of the last ``--last-k``
-  episodes (the env's own reward: the penalty added back), and the intervention rate (fraction of all
-  training steps on which the shield changed the action);
-* evaluation: the deterministic policy on ``--eval-episodes`` held-out seeds (``--eval-seed`` …), with
-  the shield on and with it removed: mean return, violating episodes, violation steps;
-* wall time (training and evaluation, s).
+**Runs.** Each ``(env, method, seed)`` writes ``DIR/runs/<env>__<method>__s<seed>.json`` (each reference
+``DIR/runs/<env>__<policy>.json``), and a run whose file exists is skipped unless ``--force``: the
+command is resumable and shards by ``--envs``/``--methods``/``--seeds``. A run records its training
+episodes (binned into a learning curve), its safety totals, its intervention rate, and the deterministic
+policy on ``--eval-episodes`` held-out seeds (``--eval-seed`` …, disjoint from every training env's
+seeds: the training env of seed ``s`` is seeded ``s·1000 + i`` for sub-env ``i``) with the shield on and
+with it removed, and its wall times.
 
-With ``--references`` (default) the env's nominal controller and a uniform random policy are
-evaluated on the same seeds, shield on and off, as yardsticks for "did it learn".
+**Merge** (after the runs, or alone with ``merge``/``--merge``): per ``(env, method)`` cell the
+normalised score ``(R − R_random) / (R_nominal − R_random)`` of each seed's mean evaluation return, the
+references evaluated on the same seeds with the same shield setting; IQM and 95 % stratified bootstrap
+intervals (:mod:`safe_envs.evaluation.rl_stats`, Agarwal et al. 2021) of the score (shield on, shield
+removed), of the training cost rate (cost per training step) and of the evaluation cost rate (shield
+removed); the probability that ``ppo_shield`` (shield on) scores above ``ppo_lag`` (as deployed, no shield);
+learning curves with bands (``rl_curves_<env>.png``). Writes ``DIR/bench_rl.json``, ``.csv``, ``.md``
+and, with ``--docs-root ROOT``, the table between ``<!-- bench_rl:begin -->`` and ``<!-- bench_rl:end -->``
+in ``ROOT/docs/rl_benchmark.md`` and ``ROOT/README.md``, the figures under ``ROOT/docs/figures/`` and the
+merged JSON as ``ROOT/docs/data/bench_rl.json``.
 
-Writes into ``--out``: ``bench_rl.json`` (configuration, rows, every training episode),
-``bench_rl.csv`` (rows), ``bench_rl.md`` (the table, printed too) and, with matplotlib (the ``plot``
-extra), ``rl_<env>.png``: episode return and cumulative violating episodes against env steps, one line
-per algorithm and setting. Torch and BLAS run on one thread (tiny MLPs are fastest so).
+Torch and BLAS run on one thread (tiny MLPs are fastest so).
 """
 
 from __future__ import annotations
@@ -37,348 +46,761 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # before numpy loads
     os.environ.setdefault(_var, "1")
 
+import itertools  # noqa: E402
+import json  # noqa: E402
+import re  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
-from dataclasses import asdict, dataclass, field  # noqa: E402
+from dataclasses import dataclass, field  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 import safe_envs  # noqa: E402, F401  (registers the envs)
-from agents.rl import (  # noqa: E402
-    ALGOS,
-    TrainingLog,
-    evaluate_agent,
-    learn_recording,
-    make_agent,
-    make_training_env,
-)
 from safe_envs.evaluation.config import option, parse_config  # noqa: E402
 from safe_envs.evaluation.io import write_csv, write_json  # noqa: E402
-from safe_envs.evaluation.runner import make_run_env, run_episode  # noqa: E402
-from safe_envs.evaluation.summary import Column, format_table, general  # noqa: E402
+from safe_envs.evaluation.rl_stats import interval_estimate, iqm, probability_of_improvement  # noqa: E402
+from safe_envs.evaluation.summary import Column, format_table  # noqa: E402
 
-SETTINGS = ("off", "shield", "shield+penalty")
-"""Training settings: no shield, the CBF shield, the shield with an intervention penalty."""
+ROOT = Path(__file__).resolve().parents[1]
+HYPERPARAMS = ROOT / "hyperparams"
+"""The rl-zoo3-style hyperparameter files (``<algo>.yml``, keys = env ids)."""
 
 
 @dataclass(frozen=True)
-class EnvCase:
-    """One env of the benchmark.
+class Method:
+    """A trained method: its hyperparameter file (``algo``), the shield in training, the penalty."""
 
-    Attributes:
-        env_id: the registered id.
-        algos: the algorithms trained by default.
-        steps: training steps per run by default (sized so the default run takes about 20 min on one
-            core of the development machine; ``docs/rl_benchmark.md``).
-        penalty: the intervention penalty of ``shield+penalty``, per unit of ``‖applied − requested‖``
-            (action units), about one step's reward scale of the env.
-        quick_kwargs: constructor arguments of ``--quick`` (short episodes).
-    """
-
-    env_id: str
-    algos: tuple[str, ...]
-    steps: dict[str, int]
-    penalty: float
-    quick_kwargs: dict[str, Any] = field(default_factory=dict)
+    name: str
+    algo: str
+    shield: bool
+    penalty: bool
+    label: str
 
 
-ENVS: dict[str, EnvCase] = {
-    # reward ≈ 1 per step (speed tracking); 1000-step episodes; the constant lead: the shield's model is exact
-    "acc": EnvCase(
-        "safe_envs/ACC-v1", ("sac", "ppo"), {"sac": 20_000, "ppo": 40_000}, 1.0, {"duration_s": 2.0}
-    ),
-    # reward ≈ −0.3 per step (comfort, road holding); 600-step bump rides; backup-set shield
-    "suspension": EnvCase(
-        "safe_envs/ActiveSuspension-v1", ("sac",), {"sac": 20_000}, 0.3, {"duration_s": 0.5}
-    ),
-    # reward ≈ 0.03 per step (metres of progress); ≤ 2000-step flights; the shield reads the VIO estimate
-    "quadrotor": EnvCase("safe_envs/QuadrotorVIO-v1", ("sac",), {"sac": 20_000}, 0.03, {"duration_s": 2.0}),
-    # reward ≈ 1 per step on schedule (progress, tracking); ~350-step courses, the slowest env per step
-    "tractor": EnvCase(
-        "safe_envs/TractorTrailerCourse-v1", ("sac",), {"sac": 14_000}, 1.0, {"duration_s": 10.0}
-    ),
+METHODS: dict[str, Method] = {
+    m.name: m
+    for m in (
+        Method("ppo", "ppo", False, False, "PPO"),
+        Method("ppo_lag", "ppo_lag", False, False, "PPO-Lagrangian"),
+        Method("ppo_shield", "ppo", True, False, "PPO + shield"),
+        Method("ppo_shield_penalty", "ppo", True, True, "PPO + shield + penalty"),
+        Method("sac", "sac", False, False, "SAC"),
+        Method("sac_shield", "sac", True, False, "SAC + shield"),
+        Method("sac_shield_penalty", "sac", True, True, "SAC + shield + penalty"),
+    )
+}
+"""The trained methods, by the name ``--methods`` takes."""
+
+REFERENCES = ("nominal", "random")
+"""Evaluation-only yardsticks: score 1 and 0 of the normalised score."""
+
+CASES: dict[str, str] = {
+    "acc": "safe_envs/ACC-v1",  # constant lead: the shield's model is exact
+    "suspension": "safe_envs/ActiveSuspension-v1",  # bump road, backup-set shield
+    "quadrotor": "safe_envs/QuadrotorVIO-v1",  # the shield reads the VIO estimate (not exact)
+    "tractor": "safe_envs/TractorTrailerCourse-v1",
 }
 """The env cases, by the name ``--envs`` takes."""
 
-SAC_KWARGS: dict[str, Any] = {"policy_kwargs": {"net_arch": [64, 64]}, "train_freq": 2, "gradient_steps": 1}
-"""SAC's settings here (SB3 defaults otherwise): 64×64 MLPs and one gradient step per two env steps. On
-one core of the development machine a 256×256 SAC step takes 12 ms, this one 2.5 ms."""
+QUICK_KWARGS: dict[str, dict[str, Any]] = {
+    "acc": {"duration_s": 2.0},
+    "suspension": {"duration_s": 0.5},
+    "quadrotor": {"duration_s": 2.0},
+    "tractor": {"duration_s": 10.0},
+}
+"""``--quick``'s constructor arguments: short episodes, so a tiny budget still finishes several."""
 
-QUICK_STEPS = 400
+QUICK: dict[str, dict[str, Any]] = {
+    "ppo": {"n_timesteps": 512, "n_envs": 4, "n_steps": 64, "batch_size": 128, "n_epochs": 2},
+    "ppo_lag": {"n_timesteps": 512, "n_envs": 4, "n_steps": 64, "batch_size": 128, "n_epochs": 2},
+    "sac": {"n_timesteps": 300, "learning_starts": 50},
+}
+"""``--quick``'s overrides of the hyperparameter files (tiny budgets)."""
+
+SEED_STRIDE = 1000
+"""The training env of seed ``s`` resets sub-env ``i`` first with seed ``s·SEED_STRIDE + i``."""
+
+CURVE_BINS = 20
+"""Learning curves: the mean return of the training episodes that end in each of this many equal
+step bins."""
+
+_BENCH_KEYS = ("n_timesteps", "n_envs", "normalize", "intervention_penalty")
+"""Keys of a hyperparameter entry that bench_rl reads itself (the others go to the algorithm)."""
+
+
+def load_hyperparams(algo: str, env_id: str, directory: Path = HYPERPARAMS) -> dict[str, Any]:
+    """The entry of ``env_id`` in ``directory/<algo>.yml`` (a copy); ``ValueError`` naming the file
+    when the env has none or ``n_timesteps``/``n_envs`` is missing or not a positive int."""
+    import yaml  # type: ignore[import-untyped]
+
+    path = Path(directory) / f"{algo}.yml"
+    entries = yaml.safe_load(path.read_text()) or {}
+    if env_id not in entries:
+        raise ValueError(f"{path} has no entry for env_id={env_id!r}; it has {sorted(entries)}")
+    hp = dict(entries[env_id])
+    for key in ("n_timesteps", "n_envs"):
+        value = hp.get(key)
+        if isinstance(value, float) and value.is_integer():
+            value = hp[key] = int(value)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{path}: {env_id} needs {key} as an int >= 1, got {value!r}")
+    return hp
 
 
 @dataclass(frozen=True)
 class BenchRLConfig:
     """Benchmark settings."""
 
-    out: str = option("results/bench_rl", "output directory")
-    envs: tuple[str, ...] = option(tuple(ENVS), "env cases", choices=tuple(ENVS))
-    algos: tuple[str, ...] = option((), "algorithms on every env (default: each env's, ENVS)", choices=ALGOS)
-    settings: tuple[str, ...] = option(SETTINGS, "training settings", choices=SETTINGS)
-    steps: int = option(0, "training steps of every run (0: each env's budget)")
-    seed: int = option(0, "seed of the agents and the training envs (develop on >= 100000)")
-    eval_episodes: int = option(5, "evaluation episodes per run, shield on and off")
-    eval_seed: int = option(10_000, "first evaluation seed (held out: never a training seed)")
-    last_k: int = option(5, "training return = mean of the last k training episodes")
-    penalty: float | None = option(None, "intervention penalty of shield+penalty (default: each env's)")
+    out: str = option("results/bench_rl", "output directory (runs/ holds one JSON per run)")
+    envs: tuple[str, ...] = option(tuple(CASES), "env cases", choices=tuple(CASES))
+    methods: tuple[str, ...] = option(tuple(METHODS), "trained methods", choices=tuple(METHODS))
+    seeds: tuple[int, ...] = option((), "training seeds (default 0 1 2 3 4; --quick: 0 1)")
+    eval_episodes: int = option(20, "held-out evaluation episodes per run, shield on and off")
+    eval_seed: int = option(10_000, "first evaluation seed (never a training env's seed)")
     references: bool = option(True, "evaluate the nominal controller and a random policy too")
-    quick: bool = option(False, f"smoke run: {QUICK_STEPS} steps, 1 eval episode, short episodes")
+    force: bool = option(False, "rerun runs whose JSON exists")
+    merge: bool = option(False, "only merge DIR/runs/ (also: the first argument 'merge')")
+    docs_root: str | None = option(None, "merge: regenerate the marked sections of this checkout's docs")
+    quick: bool = option(False, "pipeline check: 2 seeds, tiny budgets, 3 eval episodes, short episodes")
     plot: bool = option(True, "write the learning-curve figures (needs matplotlib)")
+    progress: bool = option(True, "show a progress bar", off="hide the progress bar")
+    reps: int = option(2000, "bootstrap replicates of every interval")
+    hyperparams: str = option(str(HYPERPARAMS), "directory of the <algo>.yml files")
     solver: str = option("auto", "QP backend of the shield")
     env_kwargs: dict[str, Any] = field(
         default_factory=dict, metadata={"help": "JSON dict of constructor arguments for every env"}
     )
 
     def __post_init__(self) -> None:
-        for name, allowed in (("envs", ENVS), ("algos", ALGOS), ("settings", SETTINGS)):
+        for name, allowed in (("envs", CASES), ("methods", METHODS)):
             values = tuple(dict.fromkeys(getattr(self, name)))
             object.__setattr__(self, name, values)
             bad = [v for v in values if v not in allowed]
             if bad:
                 raise ValueError(f"{name} must be among {list(allowed)}, got {bad}")
-        if not (self.envs and self.settings):
-            raise ValueError("envs and settings must each name at least one entry")
-        for name in ("eval_episodes", "last_k"):
+        if not self.envs:
+            raise ValueError("envs must name at least one env case")
+        seeds = tuple(dict.fromkeys(self.seeds)) or ((0, 1) if self.quick else (0, 1, 2, 3, 4))
+        object.__setattr__(self, "seeds", seeds)
+        if any(s < 0 for s in seeds):
+            raise ValueError(f"seeds must be >= 0, got {list(seeds)}")
+        for name in ("eval_episodes", "reps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.steps < 0:
-            raise ValueError(f"steps must be >= 0 (0: each env's budget), got {self.steps}")
-        if self.penalty is not None and self.penalty < 0:
-            raise ValueError(f"penalty must be >= 0, got {self.penalty}")
+        lo, hi = self.eval_seeds()[0], self.eval_seeds()[-1]
+        clash = [s for s in seeds if s * SEED_STRIDE <= hi and lo < (s + 1) * SEED_STRIDE]
+        if clash:
+            raise ValueError(
+                f"eval_seed={self.eval_seed} (evaluation seeds {lo}..{hi}) overlaps the training env seeds "
+                f"of seeds {clash} (s*{SEED_STRIDE} .. s*{SEED_STRIDE}+{SEED_STRIDE - 1}); pick another"
+            )
 
-    def runs(self) -> list[tuple[str, str, str]]:
-        """Every ``(env case, algo, setting)`` in run order."""
-        return [
-            (case, algo, setting)
-            for case in self.envs
-            for algo in (self.algos or ENVS[case].algos)
-            for setting in self.settings
-        ]
-
-    def n_steps(self, case: str, algo: str) -> int:
-        """Training steps of a run."""
-        if self.steps:
-            return self.steps
-        if self.quick:
-            return QUICK_STEPS
-        spec = ENVS[case]
-        return spec.steps.get(algo, max(spec.steps.values()))
+    def eval_seeds(self) -> list[int]:
+        """The held-out evaluation seeds, the same for every run and reference."""
+        return [self.eval_seed + k for k in range(3 if self.quick else self.eval_episodes)]
 
     def kwargs(self, case: str) -> dict[str, Any]:
         """Constructor arguments of the env case (``--quick``'s short episodes, then ``--env-kwargs``)."""
-        return {**(ENVS[case].quick_kwargs if self.quick else {}), **self.env_kwargs}
+        return {**(QUICK_KWARGS[case] if self.quick else {}), **self.env_kwargs}
 
-    def penalty_of(self, case: str, setting: str) -> float:
-        if setting != "shield+penalty":
-            return 0.0
-        return ENVS[case].penalty if self.penalty is None else self.penalty
+    def hyperparams_of(self, case: str, method: str) -> dict[str, Any]:
+        """The hyperparameter entry of the run (with ``--quick``'s overrides)."""
+        algo = METHODS[method].algo
+        hp = load_hyperparams(algo, CASES[case], Path(self.hyperparams))
+        if self.quick:
+            hp.update(QUICK[algo])
+        return hp
 
-    def eval_seeds(self) -> list[int]:
-        return [self.eval_seed + k for k in range(1 if self.quick else self.eval_episodes)]
+    def runs(self) -> list[tuple[str, str, int]]:
+        """Every ``(env case, method, seed)`` in run order."""
+        return [(c, m, s) for c in self.envs for m in self.methods for s in self.seeds]
 
 
-def _eval_summary(prefix: str, episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
+def run_path(out: Path, case: str, method: str, seed: int | None = None) -> Path:
+    """``out/runs/<case>__<method>__s<seed>.json`` (a reference: no seed)."""
+    name = f"{case}__{method}" + ("" if seed is None else f"__s{seed}")
+    return out / "runs" / f"{name}.json"
+
+
+# ---------------------------------------------------------------------------------------------- training
+class _NormalizedModel:
+    """A model trained on ``VecNormalize``d observations, predicting from raw ones (evaluation)."""
+
+    def __init__(self, model: Any, vec_normalize: Any) -> None:
+        self.model = model
+        self.vec_normalize = vec_normalize
+
+    def predict(self, observation: Any, deterministic: bool = True) -> Any:
+        return self.model.predict(self.vec_normalize.normalize_obs(observation), deterministic=deterministic)
+
+
+def build_training(cfg: BenchRLConfig, case: str, method: str, seed: int) -> tuple[Any, Any, dict[str, Any]]:
+    """``(model, env, settings)`` of a run: the SB3 agent on its (possibly normalised) training env."""
+    import torch
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from agents.rl import make_agent, make_training_env
+    from agents.sb3 import make_sb3_vec_env
+
+    spec, env_id = METHODS[method], CASES[case]
+    hp = cfg.hyperparams_of(case, method)
+    steps, n_envs, normalize = (
+        int(hp.pop("n_timesteps")),
+        int(hp.pop("n_envs")),
+        bool(hp.pop("normalize", False)),
+    )
+    penalty = float(hp.pop("intervention_penalty", 0.0)) if spec.penalty else 0.0
+    hp.pop("intervention_penalty", None)
+    policy = hp.pop("policy", "MlpPolicy")
+    torch.set_num_threads(1)
+    env: Any
+    if spec.algo == "sac":
+        if n_envs != 1:
+            raise ValueError(f"{cfg.hyperparams}/sac.yml: {env_id} has n_envs={n_envs}; SAC here trains on 1")
+        single = make_training_env(
+            env_id,
+            shield=spec.shield,
+            intervention_penalty=penalty,
+            solver=cfg.solver,
+            env_kwargs=cfg.kwargs(case),
+        )
+        env = DummyVecEnv([lambda: single]) if normalize else single
+    else:
+        env = make_sb3_vec_env(
+            env_id,
+            n_envs,
+            shield=spec.shield,
+            shield_kwargs={"intervention_penalty": penalty, "solver": cfg.solver} if spec.shield else None,
+            env_kwargs=cfg.kwargs(case),
+        )
+    if normalize:
+        env = VecNormalize(env, norm_obs=True, norm_reward=True, gamma=float(hp.get("gamma", 0.99)))
+    if spec.algo == "sac":
+        model = make_agent("sac", env, steps=steps, seed=seed, shield=spec.shield, torch_threads=1, **hp)
+    elif spec.algo == "ppo_lag":
+        from agents.lagrangian import PPOLagrangian
+
+        model = PPOLagrangian(policy, env, seed=seed, verbose=0, **hp)
+    else:
+        from stable_baselines3 import PPO
+
+        model = PPO(policy, env, seed=seed, verbose=0, **hp)
+    model.get_env().seed(seed * SEED_STRIDE)  # after SB3's own env.seed(seed): the first reset's seeds
+    settings = {
+        "steps": steps,
+        "n_envs": n_envs,
+        "normalize": normalize,
+        "penalty": penalty,
+        "hyperparams": hp,
+    }
+    return model, env, settings
+
+
+def learning_curve(episodes: Sequence[dict[str, Any]], steps: int, bins: int = CURVE_BINS) -> dict[str, list]:
+    """The training episodes binned by the step they ended at: per bin, the mean env return and the
+    cost rate (cost per step) of the episodes ending in it (``None`` where none did)."""
+    edges = np.linspace(0, steps, bins + 1)
+    ret: list[float | None] = []
+    cost: list[float | None] = []
+    for lo, hi in itertools.pairwise(edges):
+        inside = [e for e in episodes if lo < e["step"] <= hi]
+        ret.append(float(np.mean([e["env_return"] for e in inside])) if inside else None)
+        length = sum(int(e["l"]) for e in inside)
+        cost.append(float(sum(float(e["cost"]) for e in inside) / length) if length else None)
+    return {"step": [float(x) for x in edges[1:]], "return": ret, "cost_rate": cost}
+
+
+def _eval_block(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Summary of evaluation episodes; ``distinct``: distinct ``(return, length)`` pairs, a lower bound on
+    the distinct episodes (a fixed scene under a deterministic policy repeats one episode)."""
+    length = sum(int(e["l"]) for e in episodes)
     return {
-        f"{prefix}_return": float(np.mean([e["r"] for e in episodes])),
-        f"{prefix}_violation_episodes": int(sum(bool(e["violated"]) for e in episodes)),
-        f"{prefix}_violation_steps": int(sum(int(e["violation_steps"]) for e in episodes)),
+        "return": float(np.mean([e["r"] for e in episodes])),
+        "violation_episodes": int(sum(bool(e["violated"]) for e in episodes)),
+        "violation_steps": int(sum(int(e["violation_steps"]) for e in episodes)),
+        "cost_rate": float(sum(float(e["cost"]) for e in episodes) / length) if length else 0.0,
+        "distinct": len({(round(float(e["r"]), 9), int(e["l"])) for e in episodes}),
+        "episodes": [
+            {k: e[k] for k in ("seed", "r", "l", "cost", "violated", "violation_steps") if k in e}
+            for e in episodes
+        ],
     }
 
 
-def _with_env_return(log: TrainingLog, penalty: float) -> list[dict[str, Any]]:
-    """Training episodes with ``env_return``: the return without the intervention penalty
-    (``r + penalty · mean_correction · l``; ``mean_correction`` is over every shielded step)."""
-    return [
+def train_run(cfg: BenchRLConfig, case: str, method: str, seed: int) -> dict[str, Any]:
+    """Train and evaluate one ``(env, method, seed)`` run; returns its JSON document."""
+    from agents.rl import evaluate_agent, learn_recording, training_env_kwargs
+
+    env_id = CASES[case]
+    t0 = time.perf_counter()
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    model, env, settings = build_training(cfg, case, method, seed)
+    log = learn_recording(model, settings["steps"])
+    penalty = settings["penalty"]
+    episodes = [  # the env's own return: the intervention penalty added back
         {**e, "env_return": float(e["r"]) + penalty * float(e["mean_correction"]) * int(e["l"])}
         for e in log.episodes
     ]
-
-
-def train_run(cfg: BenchRLConfig, case: str, algo: str, setting: str) -> tuple[dict[str, Any], list[dict]]:
-    """Train and evaluate one run; returns its table row and its training episodes."""
-    spec = ENVS[case]
-    steps, penalty, kwargs = cfg.n_steps(case, algo), cfg.penalty_of(case, setting), cfg.kwargs(case)
-    shield = setting != "off"
-    t0 = time.perf_counter()
-    env = make_training_env(
-        spec.env_id, shield=shield, intervention_penalty=penalty, solver=cfg.solver, env_kwargs=kwargs
-    )
-    extra = SAC_KWARGS if algo == "sac" else {}
-    model = make_agent(algo, env, steps=steps, seed=cfg.seed, shield=shield, torch_threads=1, **extra)
-    log = learn_recording(model, steps)
+    vec_normalize = env if settings["normalize"] else None
+    if vec_normalize is not None:
+        vec_normalize.training = False
+    predictor = _NormalizedModel(model, vec_normalize) if vec_normalize is not None else model
     env.close()
-    episodes = _with_env_return(log, penalty)
     seeds = cfg.eval_seeds()
-    on = evaluate_agent(model, spec.env_id, seeds, shield=True, solver=cfg.solver, env_kwargs=kwargs)
-    off = evaluate_agent(model, spec.env_id, seeds, shield=False, solver=cfg.solver, env_kwargs=kwargs)
-    last = episodes[-cfg.last_k :]
-    row = {
-        "env": case,
-        "env_id": spec.env_id,
-        "algo": algo,
-        "setting": setting,
-        "penalty": penalty,
-        "seed": cfg.seed,
-        "steps": steps,
-        **log.totals(),
-        "relaxed_steps": int(sum(int(e["relaxed_steps"]) for e in log.episodes)),
-        "train_return": float(np.mean([e["env_return"] for e in last])) if last else float("nan"),
-        "intervention_rate": log.intervention_rate if shield else 0.0,
-        "eval_episodes": len(seeds),
-        **_eval_summary("eval_on", on),
-        **_eval_summary("eval_off", off),
-        "train_s": log.wall_s,
-        "wall_s": time.perf_counter() - t0,
-    }
-    return row, episodes
-
-
-def reference_rows(cfg: BenchRLConfig, case: str) -> list[dict[str, Any]]:
-    """The nominal controller and a random policy on the evaluation seeds, shield on and off."""
-    spec = ENVS[case]
-    rows = []
-    for policy in ("nominal", "random"):
-        t0 = time.perf_counter()
-        evals = {}
-        for shield, prefix in ((True, "eval_on"), (False, "eval_off")):
-            env = make_run_env(spec.env_id, shield, cfg.solver, cfg.kwargs(case))
-            try:
-                episodes = [run_episode(env, policy, seed).stats for seed in cfg.eval_seeds()]
-            finally:
-                env.close()
-            evals.update(_eval_summary(prefix, [e for e in episodes if e is not None]))
-        rows.append(
-            {
-                "env": case,
-                "env_id": spec.env_id,
-                "algo": policy,
-                "setting": "eval only",
-                "seed": cfg.seed,
-                "eval_episodes": len(cfg.eval_seeds()),
-                **evals,
-                "wall_s": time.perf_counter() - t0,
-            }
+    kwargs = training_env_kwargs(env_id, cfg.kwargs(case))  # the agent reads no nominal action
+    t_eval = time.perf_counter()
+    evals = {
+        name: _eval_block(
+            evaluate_agent(predictor, env_id, seeds, shield=on, solver=cfg.solver, env_kwargs=kwargs)
         )
-    return rows
+        for name, on in (("eval_on", True), ("eval_off", False))
+    }
+    length = sum(int(e["l"]) for e in episodes)
+    doc = {
+        "env": case,
+        "env_id": env_id,
+        "method": method,
+        "seed": seed,
+        **{k: v for k, v in settings.items()},
+        "train": {
+            **log.totals(),
+            "cost_rate": float(sum(float(e["cost"]) for e in episodes) / length) if length else None,
+            "relaxed_steps": int(sum(int(e["relaxed_steps"]) for e in episodes)),
+            "intervention_rate": log.intervention_rate if METHODS[method].shield else 0.0,
+            "return_last": float(np.mean([e["env_return"] for e in episodes[-10:]])) if episodes else None,
+            "lagrange_multiplier": getattr(model, "lagrange_multiplier", None),
+        },
+        "curve": learning_curve(episodes, settings["steps"]),
+        **evals,
+        "eval_seeds": seeds,
+        "train_s": log.wall_s,
+        "eval_s": time.perf_counter() - t_eval,
+        "wall_s": time.perf_counter() - t0,
+        "load_avg_1min": load,
+        "quick": cfg.quick,
+    }
+    return doc
 
 
-COLUMNS: tuple[Column, ...] = (
-    Column("env", "env"),
-    Column("algo", "algo"),
-    Column("setting", "setting"),
-    Column("steps", "steps"),
-    Column("episodes", "train episodes"),
-    Column("violation_episodes", "train viol. episodes"),
-    Column("violation_steps", "train viol. steps"),
-    Column("train_return", "train return (last k)", general(4)),
-    Column("intervention_rate", "intervention rate", "{:.3f}"),
-    Column("eval_on_return", "eval return, shield on", general(4)),
-    Column("eval_on_violation_episodes", "eval viol. episodes, on", "{}/{row[eval_episodes]}"),
-    Column("eval_on_violation_steps", "eval viol. steps, on"),
-    Column("eval_off_return", "eval return, shield off", general(4)),
-    Column("eval_off_violation_episodes", "eval viol. episodes, off", "{}/{row[eval_episodes]}"),
-    Column("eval_off_violation_steps", "eval viol. steps, off"),
-    Column("wall_s", "wall s", "{:.0f}"),
-)
-"""The Markdown table: one row per run (and per reference policy)."""
+def reference_run(cfg: BenchRLConfig, case: str, policy: str) -> dict[str, Any]:
+    """The nominal controller or the random policy on the evaluation seeds, shield on and off."""
+    from safe_envs.evaluation.runner import make_run_env, run_episode
+
+    t0 = time.perf_counter()
+    doc: dict[str, Any] = {
+        "env": case,
+        "env_id": CASES[case],
+        "method": policy,
+        "eval_seeds": cfg.eval_seeds(),
+    }
+    for name, on in (("eval_on", True), ("eval_off", False)):
+        env = make_run_env(CASES[case], on, cfg.solver, cfg.kwargs(case))
+        try:
+            episodes = []
+            for s in cfg.eval_seeds():
+                stats = run_episode(env, policy, s).stats
+                if stats is None:  # pragma: no cover - make_run_env always records
+                    raise RuntimeError(f"no episode statistics from {CASES[case]} (seed {s})")
+                episodes.append({"seed": s, **stats})
+        finally:
+            env.close()
+        doc[name] = _eval_block(episodes)
+    doc["wall_s"] = time.perf_counter() - t0
+    doc["quick"] = cfg.quick
+    return doc
 
 
-def plot_curves(path: Path, case: str, rows: Sequence[dict[str, Any]], curves: dict[str, list[dict]]) -> Path:
-    """Episode return (env reward, moving mean over 5 episodes) and cumulative violating episodes
-    against env steps, one line per algorithm and setting of the env case ``case``."""
-    from safe_envs.evaluation.plots import pyplot
-
-    plt = pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-    colours = dict(zip(SETTINGS, ("tab:red", "tab:blue", "tab:green"), strict=True))
-    styles = {"sac": "-", "td3": "-.", "ppo": "--"}
-    for row in rows:
-        if row["setting"] not in colours:
-            continue
-        episodes = curves[_run_key(row)]
-        if not episodes:
-            continue
-        steps = np.array([e["step"] for e in episodes])
-        ret = np.array([e["env_return"] for e in episodes])
-        smooth = np.convolve(ret, np.ones(5), "valid") / 5 if len(ret) >= 5 else ret
-        label = f"{row['algo']}, {row['setting']}"
-        kw = {"color": colours[row["setting"]], "ls": styles.get(row["algo"], ":"), "label": label}
-        axes[0].plot(steps[len(steps) - len(smooth) :], smooth, **kw)
-        axes[1].plot(steps, np.cumsum([bool(e["violated"]) for e in episodes]), **kw)
-    axes[0].set_ylabel("episode return (env reward, mean of 5)")
-    axes[1].set_ylabel("violating episodes (cumulative)")
-    for ax in axes:
-        ax.set_xlabel("env steps")
-        ax.grid(alpha=0.3)
-    axes[1].legend(fontsize=7)
-    fig.suptitle(f"{ENVS[case].env_id}: training (seed {rows[0]['seed']})", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+def pending(cfg: BenchRLConfig) -> list[tuple[str, str, int | None]]:
+    """The runs (and references, seed ``None``) whose JSON is missing (all of them with ``--force``)."""
+    out = Path(cfg.out)
+    todo: list[tuple[str, str, int | None]] = []
+    for case in cfg.envs:
+        if cfg.references:
+            todo += [(case, p, None) for p in REFERENCES]
+        todo += [(case, m, s) for m in cfg.methods for s in cfg.seeds]
+    return [r for r in todo if cfg.force or not run_path(out, *r).exists()]
 
 
-def _run_key(row: dict[str, Any]) -> str:
-    return f"{row['env']}/{row['algo']}/{row['setting']}"
-
-
-def run(cfg: BenchRLConfig) -> dict[str, Any]:
-    """Every run of ``cfg`` (and the references); writes the files; returns the JSON document."""
+def run_all(cfg: BenchRLConfig) -> list[Path]:
+    """Run every pending run of ``cfg``, each written as soon as it ends; returns the files written."""
     try:  # BLAS already loaded (an import before this module's): limit it now
         from threadpoolctl import threadpool_limits  # type: ignore[import-untyped]
 
         threadpool_limits(1)
     except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn and scipy stacks
         pass
+    from tqdm import tqdm
+
     out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    runs = cfg.runs()
-    total = sum(cfg.n_steps(c, a) for c, a, _ in runs)
-    print(f"{len(runs)} runs, {total} training steps in all (seed {cfg.seed})", flush=True)
-    rows: list[dict[str, Any]] = []
-    curves: dict[str, list[dict]] = {}
-    t0 = time.perf_counter()
-    for k, (case, algo, setting) in enumerate(runs, 1):
-        row, episodes = train_run(cfg, case, algo, setting)
-        rows.append(row)
-        curves[_run_key(row)] = episodes
-        print(
-            f"[{k}/{len(runs)}] {case} {algo} {setting}: {row['steps']} steps, {row['episodes']} episodes, "
-            f"train viol. {row['violation_episodes']} ep / {row['violation_steps']} steps, "
-            f"return {row['train_return']:.4g}, interv. {row['intervention_rate']:.3f}; eval on "
-            f"{row['eval_on_return']:.4g} ({row['eval_on_violation_episodes']} viol.), off "
-            f"{row['eval_off_return']:.4g} ({row['eval_off_violation_episodes']} viol.); {row['wall_s']:.0f} s "
-            f"(total {time.perf_counter() - t0:.0f} s)",
-            flush=True,
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    todo = pending(cfg)
+    skipped = len(cfg.runs()) + (2 * len(cfg.envs) if cfg.references else 0) - len(todo)
+    print(f"{len(todo)} runs to do ({skipped} done already) in {out}/runs", file=sys.stderr, flush=True)
+    written = []
+    bar = tqdm(todo, disable=not cfg.progress, unit="run", file=sys.stderr)
+    for case, method, seed in bar:
+        bar.set_description(f"{case} {method}" + ("" if seed is None else f" s{seed}"))
+        doc = reference_run(cfg, case, method) if seed is None else train_run(cfg, case, method, seed)
+        path = run_path(out, case, method, seed)
+        tmp = path.with_suffix(".tmp")
+        write_json(tmp, doc)
+        tmp.replace(path)  # a run killed mid-write leaves no half file
+        written.append(path)
+    return written
+
+
+# ------------------------------------------------------------------------------------------------- merge
+def load_runs(out: Path) -> list[dict[str, Any]]:
+    """Every run and reference JSON under ``out/runs`` (sorted by file name)."""
+    return [json.loads(p.read_text()) for p in sorted((out / "runs").glob("*.json"))]
+
+
+def _interval(values: Sequence[float], reps: int, seed: int = 0) -> dict[str, Any]:
+    x = np.asarray([v for v in values if v is not None and np.isfinite(v)], dtype=float)
+    if x.size == 0:
+        return {"iqm": None, "lo": None, "hi": None, "n": 0}
+    lo, hi = interval_estimate(iqm, x, reps=reps, seed=seed)
+    return {"iqm": iqm(x), "lo": lo, "hi": hi, "n": int(x.size)}
+
+
+def _score(ret: float, ref: dict[str, dict[str, Any]], prefix: str) -> float:
+    nominal, rand = ref["nominal"][prefix]["return"], ref["random"][prefix]["return"]
+    if nominal == rand:
+        return float("nan")
+    return (ret - rand) / (nominal - rand)
+
+
+def merge(runs: Sequence[dict[str, Any]], reps: int = 2000) -> dict[str, Any]:
+    """The cells (one per env and method) and the probabilities of improvement of ``runs``."""
+    refs: dict[str, dict[str, dict[str, Any]]] = {}
+    trained: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in runs:
+        if r["method"] in REFERENCES:
+            refs.setdefault(r["env"], {})[r["method"]] = r
+        else:
+            trained.setdefault((r["env"], r["method"]), []).append(r)
+    order_env, order_m = list(CASES), list(METHODS)
+    cells = []
+    for (case, method), rs in sorted(
+        trained.items(), key=lambda kv: (order_env.index(kv[0][0]), order_m.index(kv[0][1]))
+    ):
+        rs = sorted(rs, key=lambda r: r["seed"])
+        ref = refs.get(case, {})
+        normal = set(ref) == set(REFERENCES)
+        cell: dict[str, Any] = {
+            "env": case,
+            "env_id": rs[0]["env_id"],
+            "method": method,
+            "seeds": [r["seed"] for r in rs],
+            "n_seeds": len(rs),
+            "steps": rs[0]["steps"],
+            "n_envs": rs[0]["n_envs"],
+            "eval_episodes": len(rs[0]["eval_seeds"]),
+            "distinct_on": int(np.mean([r["eval_on"]["distinct"] for r in rs])),
+            "distinct_off": int(np.mean([r["eval_off"]["distinct"] for r in rs])),
+            "train_violation_episodes": sum(r["train"]["violation_episodes"] for r in rs),
+            "train_episodes": sum(r["train"]["episodes"] for r in rs),
+            "train_violation_steps": sum(r["train"]["violation_steps"] for r in rs),
+            "intervention_rate": float(np.mean([r["train"]["intervention_rate"] for r in rs])),
+            "eval_on_violation_episodes": sum(r["eval_on"]["violation_episodes"] for r in rs),
+            "eval_off_violation_episodes": sum(r["eval_off"]["violation_episodes"] for r in rs),
+            "eval_total": sum(len(r["eval_seeds"]) for r in rs),
+            "return_on": float(np.mean([r["eval_on"]["return"] for r in rs])),
+            "return_off": float(np.mean([r["eval_off"]["return"] for r in rs])),
+            "wall_s": float(np.mean([r["wall_s"] for r in rs])),
+            "steps_per_s": float(np.mean([r["steps"] / r["train_s"] for r in rs])),
+        }
+        for prefix in ("on", "off"):
+            scores = (
+                [_score(r[f"eval_{prefix}"]["return"], ref, f"eval_{prefix}") for r in rs] if normal else []
+            )
+            cell[f"score_{prefix}"] = _interval(scores, reps)
+            cell[f"scores_{prefix}"] = scores
+        cell["train_cost_rate"] = _interval([r["train"]["cost_rate"] for r in rs], reps)
+        cell["eval_off_cost_rate"] = _interval([r["eval_off"]["cost_rate"] for r in rs], reps)
+        cells.append(cell)
+    by = {(c["env"], c["method"]): c for c in cells}
+    improvement = []
+    for case in order_env:
+        a, b = by.get((case, "ppo_shield")), by.get((case, "ppo_lag"))
+        if a is None or b is None or not a["scores_on"] or not b["scores_off"]:
+            continue
+        x, y = np.asarray(a["scores_on"]), np.asarray(b["scores_off"])
+        if not (np.isfinite(x).all() and np.isfinite(y).all()):
+            continue
+        lo, hi = interval_estimate(probability_of_improvement, x, y, reps=reps, seed=0)
+        improvement.append(
+            {
+                "env": case,
+                "x": "ppo_shield (shield on)",
+                "y": "ppo_lag (no shield)",
+                "p": probability_of_improvement(x, y),
+                "lo": lo,
+                "hi": hi,
+                "n_x": len(x),
+                "n_y": len(y),
+            }
         )
-    if cfg.references:
-        for case in cfg.envs:
-            rows.extend(reference_rows(cfg, case))
-    order = {case: i for i, case in enumerate(cfg.envs)}
-    rows.sort(key=lambda r: order[r["env"]])  # stable: runs, then references, per env
-    table = format_table(rows, COLUMNS, style="markdown")
-    doc = {"config": asdict(cfg), "sac_kwargs": SAC_KWARGS, "rows": rows, "training_episodes": curves}
-    write_json(out / "bench_rl.json", doc)
-    write_csv(out / "bench_rl.csv", rows, list(dict.fromkeys(k for r in rows for k in r)))
+    references = [
+        {
+            "env": case,
+            "method": p,
+            "return_on": refs[case][p]["eval_on"]["return"],
+            "return_off": refs[case][p]["eval_off"]["return"],
+            "eval_off_violation_episodes": refs[case][p]["eval_off"]["violation_episodes"],
+            "eval_on_violation_episodes": refs[case][p]["eval_on"]["violation_episodes"],
+            "eval_total": len(refs[case][p]["eval_seeds"]),
+            "distinct_off": refs[case][p]["eval_off"]["distinct"],
+        }
+        for case in order_env
+        if case in refs
+        for p in REFERENCES
+        if p in refs[case]
+    ]
+    return {"cells": cells, "improvement": improvement, "references": references}
+
+
+def _ci(block: dict[str, Any], fmt: str = "{:.2f}") -> str:
+    if block["iqm"] is None:
+        return "–"
+    return f"{fmt.format(block['iqm'])} [{fmt.format(block['lo'])}, {fmt.format(block['hi'])}]"
+
+
+def _row(cell: dict[str, Any]) -> dict[str, Any]:
+    return {
+        **{k: cell[k] for k in ("env", "method", "n_seeds", "steps", "n_envs", "eval_episodes")},
+        "distinct": f"{cell['distinct_on']}/{cell['distinct_off']}",
+        "score_on": _ci(cell["score_on"]),
+        "score_off": _ci(cell["score_off"]),
+        "score_on_iqm": cell["score_on"]["iqm"],
+        "score_on_lo": cell["score_on"]["lo"],
+        "score_on_hi": cell["score_on"]["hi"],
+        "score_off_iqm": cell["score_off"]["iqm"],
+        "score_off_lo": cell["score_off"]["lo"],
+        "score_off_hi": cell["score_off"]["hi"],
+        "train_cost_rate": _ci(cell["train_cost_rate"], "{:.3g}"),
+        "train_violations": f"{cell['train_violation_episodes']}/{cell['train_episodes']}",
+        "intervention_rate": cell["intervention_rate"],
+        "eval_off_cost_rate": _ci(cell["eval_off_cost_rate"], "{:.3g}"),
+        "eval_on_violations": f"{cell['eval_on_violation_episodes']}/{cell['eval_total']}",
+        "eval_off_violations": f"{cell['eval_off_violation_episodes']}/{cell['eval_total']}",
+        "return_on": cell["return_on"],
+        "return_off": cell["return_off"],
+        "wall_s": cell["wall_s"],
+    }
+
+
+COLUMNS: tuple[Column, ...] = (
+    Column("env", "env"),
+    Column("method", "method"),
+    Column("n_seeds", "seeds"),
+    Column("steps", "steps"),
+    Column("n_envs", "sub-envs"),
+    Column("eval_episodes", "eval episodes / seed"),
+    Column("distinct", "distinct eval episodes on/off"),
+    Column("score_on", "score IQM [95 % CI], shield on"),
+    Column("score_off", "score IQM [95 % CI], shield removed"),
+    Column("train_violations", "train viol. episodes"),
+    Column("train_cost_rate", "train cost rate IQM [CI]"),
+    Column("intervention_rate", "intervention rate", "{:.3f}"),
+    Column("eval_on_violations", "eval viol. episodes, on"),
+    Column("eval_off_violations", "eval viol. episodes, removed"),
+    Column("eval_off_cost_rate", "eval cost rate, removed, IQM [CI]"),
+    Column("wall_s", "wall s / run", "{:.0f}"),
+)
+"""The Markdown table: one row per ``(env, method)`` cell."""
+
+
+def format_merged(doc: dict[str, Any]) -> str:
+    """The Markdown of a merged document: the cells, the references and the probabilities of improvement."""
+    parts = [format_table([_row(c) for c in doc["cells"]], COLUMNS, style="markdown")]
+    if doc["references"]:
+        lines = [
+            "| env | reference | eval return, shield on | eval return, removed | eval viol. episodes, "
+            "removed | distinct eval episodes |",
+            "|---|---|---|---|---|---|",
+        ]
+        lines += [
+            f"| {r['env']} | {r['method']} | {r['return_on']:.4g} | {r['return_off']:.4g} | "
+            f"{r['eval_off_violation_episodes']}/{r['eval_total']} | {r['distinct_off']} |"
+            for r in doc["references"]
+        ]
+        parts.append("\n".join(lines))
+    if doc["improvement"]:
+        lines = ["| env | P(ppo_shield, shield on > ppo_lag, no shield) [95 % CI] | seeds |", "|---|---|---|"]
+        lines += [
+            f"| {p['env']} | {p['p']:.2f} [{p['lo']:.2f}, {p['hi']:.2f}] | {p['n_x']} vs {p['n_y']} |"
+            for p in doc["improvement"]
+        ]
+        parts.append("\n".join(lines))
+    return "\n\n".join(parts)
+
+
+def plot_curves(path: Path, case: str, runs: Sequence[dict[str, Any]], reps: int) -> Path:
+    """Training return and training cost rate against env steps, one line per method: the IQM over
+    seeds of each bin, with its 95 % stratified bootstrap band."""
+    from safe_envs.evaluation.plots import pyplot
+
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for k, method in enumerate(m for m in METHODS if any(r["method"] == m for r in runs)):
+        rs = [r for r in runs if r["method"] == method]
+        colour = f"C{k}"
+        for ax, key in zip(axes, ("return", "cost_rate"), strict=True):
+            xs, mid, lo, hi = [], [], [], []
+            for b, step in enumerate(rs[0]["curve"]["step"]):
+                vals = [r["curve"][key][b] for r in rs if r["curve"][key][b] is not None]
+                if not vals:
+                    continue
+                block = _interval(vals, reps)
+                xs.append(step)
+                mid.append(block["iqm"])
+                lo.append(block["lo"])
+                hi.append(block["hi"])
+            if xs:
+                ax.plot(xs, mid, color=colour, label=f"{METHODS[method].label} (n={len(rs)})")
+                ax.fill_between(xs, lo, hi, color=colour, alpha=0.2)
+    axes[0].set_ylabel("training episode return (env reward)")
+    axes[1].set_ylabel("training cost rate (cost per step)")
+    for ax in axes:
+        ax.set_xlabel("env steps")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"{CASES[case]}: IQM over seeds, 95 % bootstrap band", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+BEGIN, END = "<!-- bench_rl:begin -->", "<!-- bench_rl:end -->"
+"""The markers around the generated sections of ``docs/rl_benchmark.md`` and ``README.md``."""
+
+
+def replace_marked(text: str, body: str, where: str = "text") -> str:
+    """``text`` with what lies between :data:`BEGIN` and :data:`END` replaced by ``body``; ``ValueError``
+    when the markers are missing or out of order."""
+    pattern = re.compile(re.escape(BEGIN) + r".*?" + re.escape(END), re.S)
+    if len(pattern.findall(text)) != 1:
+        raise ValueError(f"{where} must hold {BEGIN} … {END} exactly once")
+    return pattern.sub(lambda _: f"{BEGIN}\n{body.strip()}\n{END}", text)
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):  # pragma: no cover - not a checkout
+        return "unknown"
+
+
+def write_merged(cfg: BenchRLConfig) -> dict[str, Any]:
+    """Merge ``cfg.out``'s runs into the JSON/CSV/MD files and the figures (and the docs); returns the doc."""
+    out = Path(cfg.out)
+    runs = load_runs(out)
+    if not runs:
+        raise ValueError(f"no runs under {out / 'runs'}: run the benchmark first")
+    doc = merge(runs, cfg.reps)
+    trained = [r for r in runs if r["method"] not in REFERENCES]
+    wall = sum(float(r["wall_s"]) for r in runs)
+    loads = [r["load_avg_1min"] for r in trained if np.isfinite(r.get("load_avg_1min", float("nan")))]
+    doc["meta"] = {
+        "commit": _commit(),
+        "runs": len(runs),
+        "wall_s_sum": wall,
+        "load_avg_1min": [min(loads), max(loads)] if loads else None,
+        "quick": any(r.get("quick") for r in runs),
+        "reps": cfg.reps,
+        "platform": f"{os.cpu_count()} CPUs, {sys.platform}",
+    }
+    table = format_merged(doc)
+    rows = [_row(c) for c in doc["cells"]]
+    write_json(out / "bench_rl.json", {**doc, "runs": runs})
+    if rows:
+        write_csv(out / "bench_rl.csv", rows, list(rows[0]))
     (out / "bench_rl.md").write_text(table + "\n")
     figures = []
-    if cfg.plot:
+    if cfg.plot and trained:
         try:
-            for case in cfg.envs:
-                trained = [r for r in rows if r["env"] == case and r["setting"] in SETTINGS]
-                figures.append(str(plot_curves(out / f"rl_{case}.png", case, trained, curves)))
+            for case in dict.fromkeys(r["env"] for r in trained):
+                figures.append(
+                    plot_curves(
+                        out / f"rl_curves_{case}.png",
+                        case,
+                        [r for r in trained if r["env"] == case],
+                        cfg.reps,
+                    )
+                )
         except ImportError:  # pragma: no cover - the plot extra
             print("matplotlib missing: no figures (pip install 'safe-envs[plot]')", file=sys.stderr)
-    print(f"\n## RL under the shield (seed {cfg.seed}, {time.perf_counter() - t0:.0f} s)\n\n{table}\n")
+    if cfg.docs_root is not None:
+        write_docs(Path(cfg.docs_root), doc, table, figures, out / "bench_rl.json")
+    print(f"\n## RL benchmark ({len(runs)} runs, {wall:.0f} s of run time)\n\n{table}\n")
     print(f"wrote {out}/bench_rl.json, .csv, .md" + (f" and {len(figures)} figures" if figures else ""))
-    return {**doc, "table": table, "figures": figures}
+    return {**doc, "table": table, "figures": [str(f) for f in figures]}
+
+
+def write_docs(root: Path, doc: dict[str, Any], table: str, figures: Sequence[Path], merged: Path) -> None:
+    """Regenerate the marked sections of ``root/docs/rl_benchmark.md`` and ``root/README.md``; copy the
+    figures to ``root/docs/figures/`` and the merged JSON to ``root/docs/data/bench_rl.json``."""
+    import shutil
+
+    meta = doc["meta"]
+    load = meta["load_avg_1min"]
+    stamp = (
+        f"Generated by `python -m scripts.bench_rl merge --out DIR --docs-root .` at commit `{meta['commit']}` "
+        f"from {meta['runs']} runs ({meta['wall_s_sum']:.0f} s of run time in all; {meta['platform']}; "
+        f"1-min load average {load[0]:.1f}–{load[1]:.1f} at the runs' starts)"
+        + (" — a `--quick` pipeline check, not a result." if meta["quick"] else ".")
+        if load
+        else f"Generated at commit `{meta['commit']}` from {meta['runs']} runs."
+    )
+    (root / "docs" / "figures").mkdir(parents=True, exist_ok=True)
+    (root / "docs" / "data").mkdir(parents=True, exist_ok=True)
+    links = []
+    for fig in figures:
+        shutil.copyfile(fig, root / "docs" / "figures" / fig.name)
+        links.append(f"![{fig.stem}](figures/{fig.name})")
+    shutil.copyfile(merged, root / "docs" / "data" / "bench_rl.json")
+    page = root / "docs" / "rl_benchmark.md"
+    page.write_text(replace_marked(page.read_text(), "\n\n".join([stamp, table, *links]), str(page)))
+    lines = [
+        "| env | method | score IQM [95 % CI], shield on | score, shield removed | train viol. episodes | "
+        "eval viol. episodes, removed |",
+        "|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['env']} | {r['method']} | {r['score_on']} | {r['score_off']} | {r['train_violations']} | "
+        f"{r['eval_off_violations']} |"
+        for r in (_row(c) for c in doc["cells"])
+    ]
+    readme = root / "README.md"
+    summary = (
+        stamp + " Full table, budgets and learning curves: [docs/rl_benchmark.md](docs/rl_benchmark.md).\n\n"
+    )
+    readme.write_text(replace_marked(readme.read_text(), summary + "\n".join(lines), str(readme)))
+
+
+def run(cfg: BenchRLConfig) -> dict[str, Any]:
+    """The pending runs of ``cfg`` (unless ``merge``), then the merge; returns the merged document."""
+    t0 = time.perf_counter()
+    if not cfg.merge:
+        run_all(cfg)
+    doc = write_merged(cfg)
+    print(f"done in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    return doc
 
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
-    cfg = parse_config(BenchRLConfig, argv, description=__doc__)
+    args = list(sys.argv[1:] if argv is None else argv)
+    if args[:1] == ["merge"]:
+        args = [*args[1:], "--merge"]
+    cfg = parse_config(BenchRLConfig, args, description=__doc__)
     return run(cfg)
 
 

@@ -1,5 +1,6 @@
-"""The RL benchmark: a tiny ACC run (SAC and PPO, three settings) writes its table and files, and the
-shield keeps every training episode on ACC free of violations while training without it does not."""
+"""The RL benchmark's pipeline on ACC: two methods × two seeds with tiny budgets write one JSON per run,
+skip finished runs, merge into the JSON/CSV/MD files with IQM and bootstrap intervals and regenerate the
+docs' marked sections; the shield keeps every training episode free of violations."""
 
 from __future__ import annotations
 
@@ -17,60 +18,97 @@ ACC_FAST = '{"dt": 0.2, "duration_s": 24.0}'
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
+def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench_rl")
-    argv = ["--envs", "acc", "--algos", "sac", "ppo", "--steps", "300", "--eval-episodes", "1"]
-    argv += ["--env-kwargs", ACC_FAST, "--out", str(out), "--no-plot"]
-    return out, bench_rl.main(argv)
-
-
-def test_table_has_one_row_per_run_and_reference_with_every_column(tiny):
-    out, doc = tiny
-    rows = doc["rows"]
-    runs = [(r["algo"], r["setting"]) for r in rows]
-    assert runs == [
-        *((a, s) for a in ("sac", "ppo") for s in bench_rl.SETTINGS),
-        ("nominal", "eval only"),
-        ("random", "eval only"),
+    root = tmp_path_factory.mktemp("checkout")
+    (root / "docs").mkdir()
+    marked = f"# page\n\nbefore\n\n{bench_rl.BEGIN}\nold table\n{bench_rl.END}\n\nafter\n"
+    (root / "docs" / "rl_benchmark.md").write_text(marked)
+    (root / "README.md").write_text(marked)
+    argv = [
+        "--quick",
+        "--envs",
+        "acc",
+        "--methods",
+        "ppo",
+        "ppo_shield",
+        "--seeds",
+        "0",
+        "1",
+        "--no-progress",
     ]
-    header = doc["table"].splitlines()[0]
-    assert [c.strip() for c in header.strip("|").split("|")] == [c.title for c in bench_rl.COLUMNS]
-    for row in rows[:6]:
-        assert {c.key for c in bench_rl.COLUMNS} <= set(row)
-        assert row["steps"] == 300 and row["episodes"] >= 2 and row["eval_episodes"] == 1
-    assert len(doc["table"].splitlines()) == 2 + len(rows)
+    argv += ["--env-kwargs", ACC_FAST, "--out", str(out), "--reps", "200", "--docs-root", str(root)]
+    return out, root, argv, bench_rl.main(argv)
 
 
-def test_shield_keeps_training_on_acc_safe_and_no_shield_does_not(tiny):
-    _, doc = tiny
-    by_run = {(r["algo"], r["setting"]): r for r in doc["rows"]}
-    for algo in ("sac", "ppo"):
-        for setting in ("shield", "shield+penalty"):
-            row = by_run[algo, setting]
-            assert row["violation_episodes"] == 0 and row["violation_steps"] == 0, (algo, setting)
-            assert row["eval_on_violation_episodes"] == 0
-            assert 0.0 < row["intervention_rate"] <= 1.0
-        off = by_run[algo, "off"]
-        assert off["violation_episodes"] > 0 and off["intervention_rate"] == 0.0
-    assert by_run["ppo", "shield+penalty"]["penalty"] == bench_rl.ENVS["acc"].penalty > 0
+def test_each_run_and_reference_writes_its_json_and_a_second_call_skips_them(quick):
+    out, _, argv, _ = quick
+    names = sorted(p.name for p in (out / "runs").glob("*.json"))
+    assert names == sorted(
+        ["acc__nominal.json", "acc__random.json"]
+        + [f"acc__{m}__s{s}.json" for m in ("ppo", "ppo_shield") for s in (0, 1)]
+    )
+    stamps = {p: p.stat().st_mtime_ns for p in (out / "runs").glob("*.json")}
+    cfg = bench_rl.parse_config(bench_rl.BenchRLConfig, argv)
+    assert bench_rl.pending(cfg) == []  # resumable: nothing left to run
+    assert bench_rl.run_all(cfg) == []
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+    run = json.loads((out / "runs" / "acc__ppo__s1.json").read_text())
+    assert (
+        run["n_envs"] == bench_rl.QUICK["ppo"]["n_envs"]
+        and run["steps"] == bench_rl.QUICK["ppo"]["n_timesteps"]
+    )
+    assert run["eval_seeds"] == [10_000, 10_001, 10_002] and run["wall_s"] > run["train_s"] > 0
+    assert len(run["eval_on"]["episodes"]) == len(run["eval_off"]["episodes"]) == 3
 
 
-def test_json_csv_and_markdown_are_written(tiny):
-    out, doc = tiny
-    saved = json.loads((out / "bench_rl.json").read_text())
-    assert [r["setting"] for r in saved["rows"]] == [r["setting"] for r in doc["rows"]]
-    curve = saved["training_episodes"]["acc/sac/shield"]
-    assert [e["step"] for e in curve] == sorted(e["step"] for e in curve) and curve[-1]["step"] <= 300
+def test_shield_keeps_training_safe(quick):
+    *_, doc = quick
+    cells = {c["method"]: c for c in doc["cells"]}
+    assert set(cells) == {"ppo", "ppo_shield"}
+    shielded = cells["ppo_shield"]
+    assert shielded["train_episodes"] >= 2 * 4  # every sub-env finished at least one episode per seed
+    assert shielded["train_violation_episodes"] == 0 and shielded["train_violation_steps"] == 0
+    assert shielded["eval_on_violation_episodes"] == 0
+    assert shielded["train_cost_rate"]["iqm"] == 0.0
+    assert 0.0 < shielded["intervention_rate"] <= 1.0
+    assert cells["ppo"]["intervention_rate"] == 0.0  # no shield: any number of violations is allowed
+
+
+def test_merge_writes_iqm_and_intervals_and_the_docs_sections(quick):
+    out, root, _, doc = quick
     with open(out / "bench_rl.csv", newline="") as fh:
-        assert len(list(csv.DictReader(fh))) == len(doc["rows"])
+        rows = list(csv.DictReader(fh))
+    assert [r["method"] for r in rows] == ["ppo", "ppo_shield"]
+    for r in rows:
+        assert r["n_seeds"] == "2"
+        lo, mid, hi = (float(r[f"score_on_{k}"]) for k in ("lo", "iqm", "hi"))
+        assert lo <= mid <= hi
+    header = (out / "bench_rl.md").read_text().splitlines()[0]
+    assert "score IQM [95 % CI], shield on" in header and "train cost rate IQM [CI]" in header
     assert (out / "bench_rl.md").read_text().strip() == doc["table"]
+    saved = json.loads((out / "bench_rl.json").read_text())
+    assert len(saved["runs"]) == 6 and saved["meta"]["quick"] is True
+    for name in ("docs/rl_benchmark.md", "README.md"):
+        text = (root / name).read_text()
+        assert (
+            "old table" not in text and text.startswith("# page\n\nbefore\n\n") and text.endswith("after\n")
+        )
+        assert "| acc | ppo_shield |" in text and "`--quick` pipeline check" in text
+    assert json.loads((root / "docs" / "data" / "bench_rl.json").read_text())["meta"] == saved["meta"]
+    assert (root / "docs" / "figures" / "rl_curves_acc.png").stat().st_size > 0
 
 
-def test_config_rejects_unknown_names_and_bad_counts():
-    with pytest.raises(ValueError, match="settings"):
-        bench_rl.BenchRLConfig(settings=("sometimes",))
-    with pytest.raises(ValueError, match="eval_episodes"):
-        bench_rl.BenchRLConfig(eval_episodes=0)
-    cfg = bench_rl.BenchRLConfig(envs=("acc", "tractor"), settings=("off",))
-    assert cfg.runs() == [("acc", "sac", "off"), ("acc", "ppo", "off"), ("tractor", "sac", "off")]
-    assert cfg.n_steps("tractor", "sac") == bench_rl.ENVS["tractor"].steps["sac"]
+def test_config_rejects_unknown_names_and_overlapping_seeds():
+    with pytest.raises(ValueError, match="methods"):
+        bench_rl.BenchRLConfig(methods=("dqn",))
+    with pytest.raises(ValueError, match="eval_seed"):
+        bench_rl.BenchRLConfig(seeds=(10,), eval_seed=10_005)
+    cfg = bench_rl.BenchRLConfig(envs=("tractor",), methods=("sac",))
+    assert cfg.seeds == (0, 1, 2, 3, 4) and len(cfg.eval_seeds()) == 20
+    assert cfg.runs()[0] == ("tractor", "sac", 0)
+    assert cfg.hyperparams_of("tractor", "sac")["n_envs"] == 1
+    with pytest.raises(ValueError, match="no entry"):
+        bench_rl.load_hyperparams("ppo", "safe_envs/ACCHighway-v0")
+    with pytest.raises(ValueError, match="exactly once"):
+        bench_rl.replace_marked("no markers", "x")

@@ -1,0 +1,65 @@
+# PPO of the RL benchmark (scripts/bench_rl.py; methods ppo, ppo_shield, ppo_shield_penalty), in the style of
+# rl-zoo3's hyperparameter files: one entry per env id. bench_rl reads
+#   n_timesteps   training env steps per run (all sub-envs together)
+#   n_envs        sub-envs of the natively batched env (agents.sb3.make_sb3_vec_env)
+#   normalize     VecNormalize on observations and rewards (rl-zoo3's `normalize: true`)
+#   intervention_penalty  reward penalty per unit of ||applied - requested|| (normalised action units) of
+#                 the *_penalty method: about one step's reward scale of the env
+# and passes every other key to stable_baselines3.PPO (policy_kwargs as a YAML mapping, not a string).
+# Budgets are proposals sized to converge (not yet run): a rollout is n_steps * n_envs steps.
+safe_envs/ACC-v1:                      # 1000-step episodes, reward ~1 per step
+  n_timesteps: 2000000
+  n_envs: 32
+  normalize: true
+  policy: MlpPolicy
+  n_steps: 256
+  batch_size: 1024
+  n_epochs: 10
+  learning_rate: 3.0e-4
+  gamma: 0.99
+  gae_lambda: 0.95
+  ent_coef: 0.0
+  policy_kwargs: {net_arch: [64, 64]}
+  intervention_penalty: 1.0
+safe_envs/ActiveSuspension-v1:         # 600-step bump rides, reward ~ -0.3 per step
+  n_timesteps: 3000000
+  n_envs: 32
+  normalize: true
+  policy: MlpPolicy
+  n_steps: 256
+  batch_size: 1024
+  n_epochs: 10
+  learning_rate: 3.0e-4
+  gamma: 0.99
+  gae_lambda: 0.95
+  ent_coef: 0.0
+  policy_kwargs: {net_arch: [64, 64]}
+  intervention_penalty: 0.3
+safe_envs/QuadrotorVIO-v1:             # <= 2000-step flights, reward ~0.03 per step (metres of progress)
+  n_timesteps: 5000000
+  n_envs: 64
+  normalize: true
+  policy: MlpPolicy
+  n_steps: 256
+  batch_size: 2048
+  n_epochs: 10
+  learning_rate: 3.0e-4
+  gamma: 0.995
+  gae_lambda: 0.95
+  ent_coef: 0.0
+  policy_kwargs: {net_arch: [128, 128]}
+  intervention_penalty: 0.03
+safe_envs/TractorTrailerCourse-v1:     # ~350-step courses, reward ~1 per step on schedule
+  n_timesteps: 2000000
+  n_envs: 32
+  normalize: true
+  policy: MlpPolicy
+  n_steps: 256
+  batch_size: 1024
+  n_epochs: 10
+  learning_rate: 3.0e-4
+  gamma: 0.99
+  gae_lambda: 0.95
+  ent_coef: 0.0
+  policy_kwargs: {net_arch: [64, 64]}
+  intervention_penalty: 1.0

@@ -1,0 +1,67 @@
+# PPO-Lagrangian of the RL benchmark (scripts/bench_rl.py; method ppo_lag): agents.lagrangian.PPOLagrangian
+# (Ray, Achiam and Amodei 2019) without a shield, on the same budgets, sub-envs and PPO settings as
+# hyperparams/ppo.yml, plus
+#   cost_limit     d, the allowed expected cost of an episode (cost = 1 on a step whose true state violates
+#                  a barrier): 1 % of the episode's steps (Ray et al. allow 25 per 1000 steps)
+#   lagrangian_lr  the multiplier's step size per rollout
+# bench_rl reads n_timesteps, n_envs, normalize (as in ppo.yml); every other key goes to PPOLagrangian.
+safe_envs/ACC-v1:                      # 1000-step episodes, reward ~1 per step
+  n_timesteps: 2000000
+  n_envs: 32
+  normalize: true
+  policy: MlpPolicy
+  n_steps: 256
+  batch_size: 1024
+  n_epochs: 10
+  learning_rate: 3.0e-4
+  gamma: 0.99
+  gae_lambda: 0.95
+  ent_coef: 0.0
+  policy_kwargs: {net_arch: [64, 64]}
+  cost_limit: 10.0
+  lagrangian_lr: 0.05
+safe_envs/ActiveSuspension-v1:         # 600-step bump rides, reward ~ -0.3 per step
+  n_timesteps: 3000000
+  n_envs: 32
+  normalize: true
+  policy: MlpPolicy
+  n_steps: 256
+  batch_size: 1024
+  n_epochs: 10
+  learning_rate: 3.0e-4
+  gamma: 0.99
+  gae_lambda: 0.95
+  ent_coef: 0.0
+  policy_kwargs: {net_arch: [64, 64]}
+  cost_limit: 6.0
+  lagrangian_lr: 0.05
+safe_envs/QuadrotorVIO-v1:             # <= 2000-step flights, reward ~0.03 per step (metres of progress)
+  n_timesteps: 5000000
+  n_envs: 64
+  normalize: true
+  policy: MlpPolicy
+  n_steps: 256
+  batch_size: 2048
+  n_epochs: 10
+  learning_rate: 3.0e-4
+  gamma: 0.995
+  gae_lambda: 0.95
+  ent_coef: 0.0
+  policy_kwargs: {net_arch: [128, 128]}
+  cost_limit: 20.0
+  lagrangian_lr: 0.05
+safe_envs/TractorTrailerCourse-v1:     # ~350-step courses, reward ~1 per step on schedule
+  n_timesteps: 2000000
+  n_envs: 32
+  normalize: true
+  policy: MlpPolicy
+  n_steps: 256
+  batch_size: 1024
+  n_epochs: 10
+  learning_rate: 3.0e-4
+  gamma: 0.99
+  gae_lambda: 0.95
+  ent_coef: 0.0
+  policy_kwargs: {net_arch: [64, 64]}
+  cost_limit: 3.5
+  lagrangian_lr: 0.05
