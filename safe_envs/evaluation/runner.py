@@ -16,6 +16,7 @@
 
 from __future__ import annotations
 
+import importlib
 import inspect
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -63,6 +64,16 @@ def episode_stats(info: dict[str, Any]) -> dict[str, Any] | None:
     return dict(stats) if isinstance(stats, dict) else None
 
 
+def registered_id(env_id: str) -> str:
+    """``env_id`` without Gymnasium's ``"module:"`` prefix, the module imported (importing it registers
+    the id, as ``gym.make("module:Id")`` does): ``"my_envs:Cart-v0"`` → ``"Cart-v0"``."""
+    if ":" not in env_id:
+        return env_id
+    module, name = env_id.split(":", 1)
+    importlib.import_module(module)
+    return name
+
+
 def check_env_ids(env_ids: Sequence[str], name: str = "envs") -> tuple[str, ...]:
     """``env_ids`` as a tuple if each is a registered env id the commands can shield themselves.
 
@@ -84,7 +95,7 @@ def check_env_ids(env_ids: Sequence[str], name: str = "envs") -> tuple[str, ...]
         raise ValueError(
             f"{name}: {which} (this command wraps the env in the shield itself, so the twin would be shielded twice)"
         )
-    unknown = [e for e in ids if e not in gym.registry]
+    unknown = [e for e in ids if registered_id(e) not in gym.registry]
     if unknown:
         raise ValueError(f"{name}: unknown env ids {unknown}; registered: {sorted(safe_envs.ENV_IDS)}")
     return ids
@@ -92,8 +103,9 @@ def check_env_ids(env_ids: Sequence[str], name: str = "envs") -> tuple[str, ...]
 
 def env_arguments(env_id: str) -> tuple[str, ...] | None:
     """The constructor arguments of ``env_id``'s entry point, sorted (``None`` when it takes ``**kwargs``
-    or is not inspectable, so the names cannot be listed)."""
-    entry = gym.spec(env_id).entry_point
+    or is not inspectable, so the names cannot be listed). ``"module:Id"`` imports ``module`` first (which
+    registers ``Id``), as ``gym.make`` does."""
+    entry = gym.spec(registered_id(env_id)).entry_point
     creator = load_env_creator(entry) if isinstance(entry, str) else entry
     if creator is None:  # pragma: no cover - a spec without an entry point
         return None

@@ -77,3 +77,24 @@ def test_grid_order_rows_and_records():
     assert all("violated" in r and "min_h" in r for r in grid.rows)
     with pytest.raises(ValueError, match="'on' and/or 'off'"):
         run_grid([ACC], ["max"], ("yes",), (0,), progress=False)
+
+
+def test_module_prefixed_ids_import_their_module_as_gym_make_does(tmp_path, monkeypatch):
+    """``--env my_module:Id`` (scripts/train.py): the module registers the id when imported."""
+    import gymnasium as gym
+
+    from safe_envs.evaluation.runner import check_env_ids, env_arguments, registered_id
+
+    (tmp_path / "my_bench_envs.py").write_text(
+        "import gymnasium as gym\n"
+        "gym.register('MyShortACC-v0', entry_point='safe_envs.acc:ACCEnv', kwargs={'duration_s': 2.0})\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        assert registered_id("my_bench_envs:MyShortACC-v0") == "MyShortACC-v0"
+        assert check_env_ids(["my_bench_envs:MyShortACC-v0"]) == ("my_bench_envs:MyShortACC-v0",)
+        assert "nominal_info" in env_arguments("my_bench_envs:MyShortACC-v0")
+        with pytest.raises(ValueError, match="unknown env ids"):
+            check_env_ids(["my_bench_envs:Nope-v0"])
+    finally:
+        gym.registry.pop("MyShortACC-v0", None)
