@@ -112,3 +112,31 @@ def test_config_rejects_unknown_names_and_overlapping_seeds():
         bench_rl.load_hyperparams("ppo", "safe_envs/ACCHighway-v0")
     with pytest.raises(ValueError, match="exactly once"):
         bench_rl.replace_marked("no markers", "x")
+
+
+def _fake(method, seed, ret_on, ret_off, cost_rate=0.0):
+    block = lambda r: {"return": r, "violation_episodes": 0, "distinct": 1, "cost_rate": cost_rate}  # noqa: E731
+    doc = {"env": "acc", "env_id": "safe_envs/ACC-v1", "method": method, "eval_seeds": [1, 2]}
+    doc |= {"eval_on": block(ret_on), "eval_off": block(ret_off)}
+    if seed is None:
+        return doc
+    train = {"episodes": 4, "violation_episodes": 0, "violation_steps": 0, "intervention_rate": 0.5}
+    return doc | {"seed": seed, "steps": 100, "n_envs": 4, "wall_s": 2.0, "train_s": 1.0,
+                  "train": train | {"cost_rate": cost_rate}}  # fmt: skip
+
+
+def test_merge_normalises_by_the_references_of_the_same_shield_setting():
+    runs = [_fake("nominal", None, 10.0, 20.0), _fake("random", None, 0.0, 10.0)]
+    runs += [_fake("ppo_shield", s, r, r + 10.0) for s, r in enumerate((2.0, 4.0, 6.0, 8.0))]
+    runs += [_fake("ppo_lag", s, 0.0, r, cost_rate=0.1 * s) for s, r in enumerate((11.0, 12.0, 13.0, 14.0))]
+    doc = bench_rl.merge(runs, reps=100)
+    cells = {c["method"]: c for c in doc["cells"]}
+    shield = cells["ppo_shield"]
+    assert shield["scores_on"] == pytest.approx([0.2, 0.4, 0.6, 0.8], abs=1e-12)
+    assert shield["scores_off"] == pytest.approx([0.2, 0.4, 0.6, 0.8], abs=1e-12)  # (R+10-10)/(20-10)
+    assert shield["score_on"]["iqm"] == pytest.approx(0.5, abs=1e-12)  # middle two of four
+    assert shield["score_on"]["lo"] <= 0.5 <= shield["score_on"]["hi"]
+    assert cells["ppo_lag"]["train_cost_rate"]["iqm"] == pytest.approx(0.15, abs=1e-12)
+    # ppo_shield on (0.2, 0.4, 0.6, 0.8) vs ppo_lag off (0.1, 0.2, 0.3, 0.4): 1.5 + 3.5 + 4 + 4 of 16 pairs
+    (poi,) = doc["improvement"]
+    assert poi["p"] == pytest.approx(13 / 16, abs=1e-12)
