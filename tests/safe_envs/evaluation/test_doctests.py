@@ -8,7 +8,7 @@ import importlib
 
 import pytest
 
-MODULES = ["", ".config", ".policies", ".summary", ".runner", ".attackers", ".rl_attacker"]
+MODULES = ["", ".config", ".policies", ".summary", ".runner", ".attackers", ".rl_attacker", ".rl_stats"]
 
 
 @pytest.mark.parametrize("suffix", MODULES)
