@@ -16,6 +16,7 @@ these three definitions and nothing else; see :mod:`shields.safety_model`.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -23,7 +24,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-BarrierForm = Literal["cbf", "hocbf", "ecbf"]
+BarrierForm = Literal["cbf", "hocbf", "ecbf", "sampled"]
 
 __all__ = ["Barrier", "BarrierForm", "ControlAffineModel", "ecbf_gains_from_cascade"]
 
@@ -149,7 +150,18 @@ class Barrier:
             * ``"ecbf"`` — gain vector ``K = [K_0 … K_{r-1}]`` acting on ``[h, ḣ, …, h⁽ʳ⁻¹⁾]``
               (T eq. 3.34, Q eq. 1); its poles must be real and negative (checked).
 
-        form: ``"cbf"``, ``"hocbf"`` or ``"ecbf"``.
+            * ``"sampled"`` — a sampled-data row, not a continuous-time condition: ``gains`` are the
+              times ``0 < t_1 < … < t_N`` (s) within one zero-order hold at which the Taylor lower
+              bound of ``h`` along the held input must be ``≥ 0``:
+              ``h(t) ≥ Σ_{i<r} tⁱ/i! L_fⁱh + tʳ/r! (L_fʳh + L_g L_fʳ⁻¹h u) − tʳ⁺¹/(r+1)! M(x, p)``
+              with ``M`` = ``remainder`` (a bound on ``|h⁽ʳ⁺¹⁾|`` along every trajectory of one hold
+              from ``x``, every input of the box). All ``N`` bounds share the direction
+              ``L_g L_fʳ⁻¹h``, so they are one row, ``A = −c L_g L_fʳ⁻¹h``,
+              ``b = c min_j [L_fʳh + Σ_{i<r} r!/(i! t_jʳ⁻ⁱ) L_fⁱh − t_j M/(r+1)]`` with
+              ``c = t_Nʳ/r!`` (the row in the units of ``h``): the row holding at ``x`` implies
+              ``h ≥ 0`` at every ``t_j`` (Taylor's theorem with the Lagrange remainder).
+
+        form: ``"cbf"``, ``"hocbf"``, ``"ecbf"`` or ``"sampled"``.
         relative_degree: expected relative degree; ``None`` finds it automatically. If given, it is
             checked against the derived one.
         units: unit of ``h`` (e.g. ``"m"`` or ``"m^2"``), for tables.
@@ -157,6 +169,9 @@ class Barrier:
             first). Only used when the QP is infeasible: the least violation of the highest tier is
             found first, the next tier's with it fixed, and so on (:mod:`shields.qp`). Barriers of
             equal priority share one least-squares violation, as with a single tier.
+        remainder: ``form="sampled"`` only: callable ``(x, p) -> expression``, the bound ``M ≥ 0`` on
+            ``|h⁽ʳ⁺¹⁾|`` over one hold (units of ``h`` per sˡ, ``l = r + 1``); evaluated in the row,
+            never differentiated. ``None``: ``M = 0`` (exact when ``h⁽ʳ⁺¹⁾ ≡ 0``, e.g. ``v̈ = J`` held).
     """
 
     name: str
@@ -166,12 +181,18 @@ class Barrier:
     relative_degree: int | None = None
     units: str = ""
     priority: int = 0
+    remainder: Callable[[Any, Any], Any] | None = None
     _ecbf: tuple[float, ...] = field(default=(), init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        if self.form not in ("cbf", "hocbf", "ecbf"):
+        if self.form not in ("cbf", "hocbf", "ecbf", "sampled"):
             raise ValueError(
-                f"barrier {self.name!r}: form must be 'cbf', 'hocbf' or 'ecbf', got {self.form!r}"
+                f"barrier {self.name!r}: form must be 'cbf', 'hocbf', 'ecbf' or 'sampled', got {self.form!r}"
+            )
+        if self.remainder is not None and (self.form != "sampled" or not callable(self.remainder)):
+            raise TypeError(
+                f"barrier {self.name!r}: remainder must be None or a callable (x, p) -> expression, and "
+                f"only with form='sampled'; got {self.remainder!r} with form={self.form!r}"
             )
         if isinstance(self.priority, bool) or not isinstance(self.priority, int | np.integer):
             raise TypeError(f"barrier {self.name!r}: priority must be an int, got {self.priority!r}")
@@ -187,6 +208,14 @@ class Barrier:
                 f"barrier {self.name!r}: form='cbf' takes one gain alpha, got {len(gains)}: {gains}; "
                 "use form='hocbf' or 'ecbf' for relative degree > 1"
             )
+        if self.form == "sampled":
+            if not all(k > 0 for k in gains) or any(b <= a for a, b in itertools.pairwise(gains)):
+                raise ValueError(
+                    f"barrier {self.name!r}: form='sampled' takes increasing sample times > 0 (s) as gains, "
+                    f"got {list(gains)}"
+                )
+            object.__setattr__(self, "gains", gains)
+            return
         if self.form in ("cbf", "hocbf"):
             if any(k <= 0 for k in gains):
                 raise ValueError(
@@ -204,9 +233,10 @@ class Barrier:
         object.__setattr__(self, "_ecbf", ecbf)
 
     @property
-    def order(self) -> int:
-        """Number of gains, i.e. the relative degree the gains are written for."""
-        return len(self.gains)
+    def order(self) -> int | None:
+        """Number of gains, i.e. the relative degree the gains are written for (``None`` for
+        ``form="sampled"``, whose gains are sample times and fit any relative degree)."""
+        return None if self.form == "sampled" else len(self.gains)
 
     @property
     def ecbf_gains(self) -> tuple[float, ...]:

@@ -218,7 +218,7 @@ class SafetyModel:
                     f"barrier {bar.name!r}: declared relative_degree={bar.relative_degree} but the "
                     f"input first appears in derivative {r}"
                 )
-            if bar.order != r:
+            if bar.order is not None and bar.order != r:
                 raise ValueError(
                     f"barrier {bar.name!r} has relative degree {r} w.r.t. model {model.name!r} but "
                     f"{bar.order} gains were given ({list(bar.gains)}); give {r} gains"
@@ -234,11 +234,14 @@ class SafetyModel:
             degrees.append(r)
             self._lie.append(lie)
             self._rows.append(row)
-            K = bar.ecbf_gains
-            xi = sum(K[j] * lie[j] for j in range(r))
             h_all.append(h)
-            a_rows.append(-row)
-            b_all.append(lie[r] + xi)
+            if bar.form == "sampled":  # scaled by t_N^r / r!: the row in h's units (the Taylor bound at t_N)
+                scale = bar.gains[-1] ** r / math.factorial(r)
+                a_rows.append(-scale * row)
+                b_all.append(scale * _sampled_rhs(bar, lie, r, model, x, p))
+            else:
+                a_rows.append(-row)
+                b_all.append(_rhs(bar, lie, r))
         self.relative_degrees = tuple(degrees)
         self.n_barriers = len(barriers)
         A = ca.vertcat(*a_rows)
@@ -374,6 +377,31 @@ class SafetyModel:
             f"{n}(r={r})" for n, r in zip(self.barrier_names, self.relative_degrees, strict=True)
         )
         return f"SafetyModel({self.name!r}, n={self.state_dim}, m={self.input_dim}, barriers=[{bars}])"
+
+
+def _rhs(bar: Barrier, lie: list[ca.SX], r: int) -> ca.SX:
+    """``b = L_fʳ h + K·[h, …, L_fʳ⁻¹ h]`` of a continuous-time barrier (T eq. 4.40)."""
+    K = bar.ecbf_gains
+    return lie[r] + sum(K[j] * lie[j] for j in range(r))
+
+
+def _sampled_rhs(
+    bar: Barrier, lie: list[ca.SX], r: int, model: ControlAffineModel, x: ca.SX, p: ca.SX
+) -> ca.SX:
+    """``b`` of a ``form="sampled"`` barrier (:class:`~shields.model.Barrier`): the tightest of the
+    Taylor rows ``L_fʳh + Σ_{i<r} r!/(i! tʳ⁻ⁱ) L_fⁱh − t M/(r+1)`` over the sample times ``t``."""
+    if bar.remainder is None:
+        M: ca.SX | float = 0.0
+    else:
+        M = _to_sx_vector(_call(bar.remainder, model, f"barrier {bar.name!r}: remainder", x, p), 1, "M")
+    rows = []
+    for t in bar.gains:
+        xi = sum(math.factorial(r) / (math.factorial(i) * t ** (r - i)) * lie[i] for i in range(r))
+        rows.append(lie[r] + xi - t * M / (r + 1))
+    b = rows[0]
+    for row in rows[1:]:
+        b = ca.fmin(b, row)
+    return b
 
 
 def _structurally_nonzero(expr: ca.SX) -> bool:
