@@ -92,6 +92,7 @@ from typing import Any, Literal
 import casadi as ca
 
 from safe_envs.tractor_trailer.kinematics import STEERING_STOP, trailer_point, ttr_rhs, ttr_spec
+from safe_envs.tractor_trailer.sampled_data import SAMPLE_TIMES, hitch_remainder, obstacle_remainder
 from shields import Barrier, ControlAffineModel, SafetyModel
 from shields import symbolic as s
 
@@ -116,6 +117,7 @@ __all__ = [
     "SHAPES",
     "SPEED_GAINS",
     "V_MAX",
+    "sampled_barriers",
     "state_set_barriers",
     "ttr_safety_model",
 ]
@@ -140,7 +142,7 @@ PRIORITY_BOX = 2  # relaxation tier of the speed, acceleration and steering rows
 PRIORITY_HITCH = 1  # relaxation tier of the hitch rows; the obstacle rows have tier 0
 QP_WEIGHTS = ("thesis", "steer")
 #: The options of the MSTTR env's default shield model (the any-policy shield of the module docstring).
-ANY_POLICY: dict[str, Any] = {"shape": "distance", "state_set": True, "qp_weights": "steer"}
+ANY_POLICY: dict[str, Any] = {"shape": "distance", "state_set": True, "qp_weights": "steer", "sampled": True}
 JERK_WEIGHT = 16.0  # "steer" QP weights: the jerk counts 16 times more than in T eq. 4.38 (physical units)
 
 
@@ -177,6 +179,85 @@ def state_set_barriers(v_max: float = V_MAX, margins: bool = True) -> list[Barri
     ]
 
 
+def sampled_barriers(n_obstacles: int, bodies: str = "both", d1: float = D1, d2: float = D2) -> list[Barrier]:
+    """The derived sampled-data rows of the MSTTR model (``form="sampled"``, module docstring).
+
+    Order: ``tractor_o{k}_sd`` (``(‖p1 − po_k‖² − d1²) / (2 d1)``, m, relative degree 3; the squared
+    distance scaled to metres at the circle), ``trailer_o{k}_sd`` (``(‖p2 − po_k‖² − d2²) / (2 d2)``,
+    relative degree 2; ``bodies="both"``), ``speed_lo_sd`` (``v``),
+    ``speed_hi_sd`` (``V_MAX − v``), ``hitch_lo_sd``, ``hitch_hi_sd`` (``0.784 ± ψ``). Each enforces the
+    Taylor lower bound of its barrier at the plant's sub-step times
+    :data:`~safe_envs.tractor_trailer.sampled_data.SAMPLE_TIMES` with the remainder bound of
+    :mod:`safe_envs.tractor_trailer.sampled_data` (the speed rows are exact, ``v⃛ = 0``). Priorities:
+    those of the barrier each row protects.
+    """
+    stop = STEERING_STOP
+
+    def squared(point: Callable[[Any], tuple[Any, Any]], k: int, d: float) -> Callable[[Any, Any], Any]:
+        def h(x: Any, p: Any) -> Any:
+            px, py = point(x)
+            return ((px - p[2 * k]) ** 2 + (py - p[2 * k + 1]) ** 2 - d * d) / (2 * d)
+
+        return h
+
+    def remainder(
+        point: Callable[[Any], tuple[Any, Any]], k: int, body: str, d: float
+    ) -> Callable[[Any, Any], Any]:
+        def m(x: Any, p: Any) -> Any:
+            px, py = point(x)
+            q = s.sqrt((px - p[2 * k]) ** 2 + (py - p[2 * k + 1]) ** 2)
+            return obstacle_remainder(x, q, body, s) / (2 * d)
+
+        return m
+
+    def tractor(x: Any) -> tuple[Any, Any]:
+        return x[0], x[1]
+
+    def trailer(x: Any) -> tuple[Any, Any]:
+        return trailer_point(x, "multi", s)
+
+    times = list(SAMPLE_TIMES)
+    bodies_list = [("tractor", tractor, d1)] + ([("trailer", trailer, d2)] if bodies == "both" else [])
+    bars = [
+        Barrier(
+            f"{body}_o{k}_sd",
+            squared(pt, k, d),
+            times,
+            "sampled",
+            units="m",
+            remainder=remainder(pt, k, body, d),
+        )
+        for body, pt, d in bodies_list
+        for k in range(n_obstacles)
+    ]
+    psi_m: Callable[[Any, Any], Any] = lambda x, p: hitch_remainder(x, s)  # noqa: E731
+    bars += [
+        Barrier("speed_lo_sd", lambda x, p: x[2], times, "sampled", units="m/s", priority=PRIORITY_BOX),
+        Barrier(
+            "speed_hi_sd", lambda x, p: V_MAX - x[2], times, "sampled", units="m/s", priority=PRIORITY_BOX
+        ),
+        Barrier(
+            "hitch_lo_sd",
+            lambda x, p: stop + x[5],
+            times,
+            "sampled",
+            units="rad",
+            priority=PRIORITY_HITCH,
+            remainder=psi_m,
+        ),
+        Barrier(
+            "hitch_hi_sd",
+            lambda x, p: stop - x[5],
+            times,
+            "sampled",
+            units="rad",
+            priority=PRIORITY_HITCH,
+            remainder=psi_m,
+        ),
+    ]
+    return bars
+
+
 def _weights(qp_weights: str, scale: list[float], normalized: bool) -> list[float] | None:
     """Diagonal QP weights in the model's input units (``None``: identity), module docstring."""
     physical = [JERK_WEIGHT, 1.0, 1.0] if qp_weights == "steer" else [1.0] * len(scale)
@@ -200,6 +281,7 @@ def ttr_safety_model(
     state_set: bool | None = None,
     margins: bool = True,
     qp_weights: str | None = None,
+    sampled: bool = False,
 ) -> SafetyModel:
     """The shield's :class:`~shields.SafetyModel` for the tractor-trailer (T eq. 4.41, 4.44–4.46).
 
@@ -232,6 +314,11 @@ def ttr_safety_model(
             ``"thesis"`` — identity in physical units (T eq. 4.38); ``"steer"`` — the jerk weighted
             ``JERK_WEIGHT = 16`` times more (MSTTR only), so the shield steers around an obstacle
             rather than braking in front of it; ``None``: thesis.
+        sampled: append the derived sampled-data rows (:func:`sampled_barriers`; distance shape,
+            state set and ``margins=True`` only): ``tractor_o{k}_sd``, ``trailer_o{k}_sd``,
+            ``speed_lo_sd, speed_hi_sd, hitch_lo_sd, hitch_hi_sd``, each holding at the sample ⇒ its
+            barrier ``≥ 0`` at every plant sub-step of the hold (module docstring). The report model
+            (``margins=False``) has none of them, so ``info["h"]`` keeps its ``2K + 10`` entries.
 
     The defaults are the thesis's model (T eq. 4.44–4.46 and 4.38); the MSTTR env's shield is
     ``ttr_safety_model("multi", K, normalized=True, **ANY_POLICY)``.
@@ -324,7 +411,15 @@ def ttr_safety_model(
         ]
     if state_set:
         bars += state_set_barriers(margins=margins)
+    if not isinstance(sampled, bool) or (sampled and not (state_set and shape == "distance")):
+        raise ValueError(
+            f"sampled must be a bool (True only with state_set=True and shape='distance'), got {sampled!r}"
+        )
+    sampled = sampled and margins
+    if sampled:
+        bars += sampled_barriers(n_obstacles, bodies, d1, d2)
     tag = f"ttr_{steering}_{bodies}_{form}_n{n_obstacles}" + ("_norm" if normalized else "")
     if multi:
         tag += f"_{shape[:4]}" + ("_x" if state_set else "") + ("" if margins else "_true")
+        tag += "_sd" if sampled else ""
     return SafetyModel(model, bars, name=tag)

@@ -30,7 +30,7 @@ from safe_envs.tractor_trailer import (
     ttr_spec,
     turn_course,
 )
-from safe_envs.tractor_trailer.safety_model import ANY_POLICY, state_set_barriers
+from safe_envs.tractor_trailer.safety_model import ANY_POLICY, sampled_barriers, state_set_barriers
 from shields import CBFShield, RecordSafetyStatistics
 
 
@@ -85,8 +85,10 @@ def test_decoupling_matrix_structure_multi():
     """T §4.5: tractor rows see J and ω1 only, trailer rows see ω2 only (rank 2)."""
     assert ttr_safety_model("multi", 8).relative_degrees == (3,) * 8 + (2,) * 8  # the thesis's model
     sm = ttr_safety_model("multi", 8, **ANY_POLICY)  # the env's
-    assert sm.relative_degrees == (3,) * 8 + (2,) * 8 + (2, 2) + (1,) * 6 + (2, 2)
-    assert sm.barrier_names[16:] == tuple(b.name for b in state_set_barriers())
+    base = (3,) * 8 + (2,) * 8 + (2, 2) + (1,) * 6 + (2, 2)
+    assert sm.relative_degrees == base + (3,) * 8 + (2,) * 8 + (2,) * 4  # then the sampled-data rows
+    assert sm.barrier_names[16:26] == tuple(b.name for b in state_set_barriers())
+    assert sm.barrier_names[26:] == tuple(b.name for b in sampled_barriers(8))
     rng = np.random.default_rng(5)
     for _ in range(20):
         x = _random_state(rng)
@@ -99,7 +101,10 @@ def test_decoupling_matrix_structure_multi():
         assert np.all(np.abs(E[8:16, 2]) > 0)
         assert np.all(E[16:20, 1:] == 0.0)  # speed and acceleration rows: J only
         assert np.all(E[20:22] * [1, 0, 1] == 0.0) and np.all(E[22:24] * [1, 1, 0] == 0.0)
-        assert np.all(np.abs(E[24:, 1:]).min(axis=1) > 0)  # hitch rows: both steering rates (and J)
+        assert np.all(np.abs(E[24:26, 1:]).min(axis=1) > 0)  # hitch rows: both steering rates (and J)
+        # the sampled-data rows share their barrier's decoupling structure
+        assert np.all(E[26:34, 2] == 0.0) and np.all(E[34:42, :2] == 0.0)
+        assert np.all(E[42:44, 1:] == 0.0) and np.all(np.abs(E[44:46, 1:]).min(axis=1) > 0)
         assert np.linalg.matrix_rank(E[[0, 8]]) == 2
 
 
@@ -420,7 +425,7 @@ def test_relaxation_tiers_and_braking_to_rest_without_reverse_creep():
     """State rows first, hitch next, obstacles last; a rig braked to rest (hitch rows without input,
     ``speed_lo`` at ``v = 0`` exactly, no creep allowed) is never relaxed and never reverses."""
     sm = ttr_safety_model("multi", 2, **ANY_POLICY)
-    assert sm.priorities == (0,) * 4 + (2,) * 8 + (1, 1)
+    assert sm.priorities == (0,) * 4 + (2,) * 8 + (1, 1) + (0,) * 4 + (2, 2, 1, 1)  # then the sampled rows
     env = _shielded("safe_envs/TractorTrailerTurn-v1", duration_s=20.0)
     _, info = env.reset(seed=0)
     brake = env.action_space.low.copy()
@@ -445,5 +450,6 @@ def test_hitch_rows_at_rest_on_their_boundary_hold():
     for psi in (STEERING_STOP - MARGIN_HITCH + 1e-13, -(STEERING_STOP - MARGIN_HITCH + 1e-13)):
         x = np.array([0.0, 0.0, 0.0, 0.0, 0.3, psi, 0.1, -0.2])
         c = sm.constraints(x, np.array([40.0, 40.0]))
-        assert np.linalg.norm(c.A[-2:], axis=1).max() < 1e-12 and c.b[-2:].min() < 0
+        hitch = [sm.barrier_names.index(n) for n in ("hitch_lo", "hitch_hi")]
+        assert np.linalg.norm(c.A[hitch], axis=1).max() < 1e-12 and c.b[hitch].min() < 0
         assert flt.solve(np.zeros(3), c.A, c.b).status == "optimal"
