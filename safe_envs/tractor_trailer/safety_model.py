@@ -116,6 +116,7 @@ __all__ = [
     "QP_WEIGHTS",
     "SHAPES",
     "SPEED_GAINS",
+    "TRAILER_SPEED_MARGIN",
     "V_MAX",
     "sampled_barriers",
     "state_set_barriers",
@@ -138,6 +139,7 @@ HITCH_GAINS = (2.0, 4.0)  # cascade coefficients of the hitch-angle barriers, 1/
 MARGIN_OBSTACLE = 0.05  # sampled-data margin of the distance barriers, m
 MARGIN_SPEED = 0.02  # sampled-data margin of speed_hi and the report tolerance of speed_lo, m/s
 MARGIN_HITCH = 0.02  # sampled-data margin of the hitch barriers, rad
+TRAILER_SPEED_MARGIN = 0.1  # trailer barrier's speed term c in ‖p2 − po‖ − d2 − c v², s²/m (module docstring)
 PRIORITY_BOX = 2  # relaxation tier of the speed, acceleration and steering rows (module docstring)
 PRIORITY_HITCH = 1  # relaxation tier of the hitch rows; the obstacle rows have tier 0
 QP_WEIGHTS = ("thesis", "steer")
@@ -383,13 +385,17 @@ def ttr_safety_model(
 
     c_obs = MARGIN_OBSTACLE if margins else 0.0
 
+    c_speed = TRAILER_SPEED_MARGIN if (margins and sampled and multi) else 0.0
+
     def position_barrier(
-        point: Callable[[Any], tuple[Any, Any]], k: int, d: float
+        point: Callable[[Any], tuple[Any, Any]], k: int, d: float, speed: float = 0.0
     ) -> Callable[[Any, Any], Any]:
         def h(x: Any, p: Any) -> Any:
             px, py = point(x)
             sq = (px - p[2 * k]) ** 2 + (py - p[2 * k + 1]) ** 2
-            return sq - d**2 if shape == "squared" else s.sqrt(sq) - (d + c_obs)
+            if shape == "squared":
+                return sq - d**2
+            return s.sqrt(sq) - (d + c_obs) - (speed * x[2] * x[2] if speed else 0.0)
 
         return h
 
@@ -406,7 +412,13 @@ def ttr_safety_model(
     ]
     if bodies == "both":
         bars += [
-            Barrier(f"trailer_o{k}", position_barrier(trailer, k, d2), list(trailer_gains), kind, units=units)
+            Barrier(
+                f"trailer_o{k}",
+                position_barrier(trailer, k, d2, c_speed),
+                list(trailer_gains),
+                kind,
+                units=units,
+            )
             for k in range(n_obstacles)
         ]
     if state_set:
