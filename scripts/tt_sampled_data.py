@@ -16,9 +16,11 @@ hold with the plant's kinematics (:func:`~safe_envs.tractor_trailer.kinematics.p
 candidate with the smallest normalised obstacle barrier ``min_k (‖p − po_k‖ − d)/d`` over both bodies
 sent. Prints one Markdown row per (model, policy): episodes, goal rate, intervention rate, relaxed %
 of steps, violating episodes and steps, min true ``h`` (obstacle barriers, m; all barriers, barrier
-units) and the mean shield time per step (µs)::
+units) and the mean shield time per step (µs; ``info["shield_solve_time_s"]``). ``--bench`` times the
+rows + QP of both models on one episode's states instead::
 
     OMP_NUM_THREADS=1 python -m scripts.tt_sampled_data --episodes 10 --first-seed 0
+    OMP_NUM_THREADS=1 python -m scripts.tt_sampled_data --bench --first-seed 0
 """
 
 from __future__ import annotations
@@ -80,19 +82,7 @@ def run(env_id: str, model: str, policy: str, seeds: list[int]) -> dict[str, Any
     un = base.unwrapped
     sm = un.safety_model
     if model == "old":
-        sm = ttr_safety_model(
-            "multi",
-            un.n_obstacles,
-            "both",
-            "hocbf",
-            None,
-            None,
-            normalized=True,
-            shape="distance",
-            state_set=True,
-            qp_weights="steer",
-            sampled=False,
-        )
+        sm = _old_model(un.n_obstacles)
     env = CBFShield(base, safety_model=sm, record_time=True)
     k2 = 2 * un.n_obstacles
     out = {
@@ -138,6 +128,57 @@ def run(env_id: str, model: str, policy: str, seeds: list[int]) -> dict[str, Any
     return out
 
 
+def _old_model(n_obstacles: int) -> Any:
+    return ttr_safety_model(
+        "multi",
+        n_obstacles,
+        "both",
+        "hocbf",
+        None,
+        None,
+        normalized=True,
+        shape="distance",
+        state_set=True,
+        qp_weights="steer",
+        sampled=False,
+    )
+
+
+def bench(env_id: str, seed: int, repeats: int = 5) -> None:
+    """Cost of one shield step (rows + QP, µs) of the old and the new model on the states and requests
+    of one episode of the ``max`` policy under the new shield (median over the states of the best of
+    ``repeats`` passes)."""
+    base = gym.make(env_id)
+    un = base.unwrapped
+    env = CBFShield(base)
+    pol = make_policy("max", env.action_space)
+    pol.reset(seed)
+    obs, info = env.reset(seed=seed)
+    samples = []
+    while True:
+        a = pol(obs, info)
+        samples.append(
+            (np.array(info["state_estimate"]), np.array(info["safety_params"]), np.asarray(a, float))
+        )
+        obs, _, term, trunc, info = env.step(a)
+        if term or trunc:
+            break
+    for name, sm in (("old", _old_model(un.n_obstacles)), ("new", un.safety_model)):
+        shield = CBFShield(gym.make(env_id), safety_model=sm)
+        qp = shield.core.qp
+        best = np.full(len(samples), np.inf)
+        for _ in range(repeats):
+            for i, (x, p, u) in enumerate(samples):
+                t0 = time.perf_counter()
+                _, A, b = sm.evaluate_rows(x, p)
+                qp.solve(u, A, b)
+                best[i] = min(best[i], time.perf_counter() - t0)
+        print(
+            f"{name}: {sm.n_barriers} rows, rows + QP per step: median {1e6 * np.median(best):.1f} µs, "
+            f"p90 {1e6 * np.quantile(best, 0.9):.1f} µs over {len(samples)} states"
+        )
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--env", default="safe_envs/TractorTrailerClutter-v1")
@@ -145,7 +186,11 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--policies", nargs="+", default=["nominal", "max", "adversary", "search"])
     ap.add_argument("--episodes", type=int, default=3)
     ap.add_argument("--first-seed", type=int, default=100000)
+    ap.add_argument("--bench", action="store_true", help="time the rows + QP of both models instead")
     a = ap.parse_args(argv)
+    if a.bench:
+        bench(a.env, a.first_seed)
+        return
     seeds = list(range(a.first_seed, a.first_seed + a.episodes))
     print(f"{a.env}, seeds {seeds[0]}..{seeds[-1]}")
     print(

@@ -97,7 +97,8 @@ def test_decoupling_matrix_structure_multi():
         E = -c.A
         assert np.all(E[:8, 2] == 0.0)  # tractor rows: no ω2
         assert np.all(np.abs(E[:8, :2]).max(axis=1) > 0)
-        assert np.all(E[8:16, :2] == 0.0)  # trailer rows: only ω2
+        assert np.all(E[8:16, 1] == 0.0)  # trailer rows: ω2, and J through the speed term c v² (no ω1)
+        assert np.all(np.abs(E[8:16, 0]) > 0) or x[2] == 0.0
         assert np.all(np.abs(E[8:16, 2]) > 0)
         assert np.all(E[16:20, 1:] == 0.0)  # speed and acceleration rows: J only
         assert np.all(E[20:22] * [1, 0, 1] == 0.0) and np.all(E[22:24] * [1, 1, 0] == 0.0)
