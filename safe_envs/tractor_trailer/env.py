@@ -131,8 +131,11 @@ class TractorTrailerEnv(SafeEnv):
     set the shield defends — every body outside its safety circle and the state in
     ``X_s = {0 ≤ v ≤ 5, |a| ≤ 1, |δ1|, |δ2|, |ψ| ≤ 0.784} ⊂ X`` (T eq. 4.51) — is forward invariant as
     long as the QP is feasible (T Theorem 4.1; Xiao & Belta 2019), whatever the requested action.
-    Assumptions: exact state and obstacle positions; the shield's margins cover the 0.2 s zero-order
-    hold. The state rows alone are always jointly feasible; the obstacle and hitch rows are not proved
+    Assumptions: exact state and obstacle positions. Sampled data (proven for the exact model, the input
+    held inside the box): the shield's derived sampled-data rows (``*_sd``,
+    :mod:`~safe_envs.tractor_trailer.sampled_data`) holding at a step imply that every obstacle, speed and
+    hitch barrier is ``≥ 0`` at every plant sub-step (0.05 s) of the 0.2 s hold, the next sample
+    included; between sub-steps the dip is bounded by ``sup|ḧ|·(0.05 s)²/8``. The state rows alone are always jointly feasible; the obstacle and hitch rows are not proved
     feasible everywhere in ``X_s`` under the input bounds (input-constrained CBFs, Ames et al. 2019),
     so the shield can report ``shield_status = "relaxed"``; docs/envs/tractor_trailer.md gives the
     measured rates per policy. Collisions are excluded while ``h ≥ 0`` (geometry, not the QP).
@@ -175,6 +178,9 @@ class TractorTrailerEnv(SafeEnv):
     docs/envs/tractor_trailer.md gives the dropout numbers.
 
     ## Version History
+    * v1 (unreleased): MSTTR shield model: derived sampled-data rows (``sampled=True`` in
+      ``ANY_POLICY``; the shield's model has ``2K + 10 + 2K + 4`` rows, ``info["h"]`` unchanged) and a
+      speed-dependent trailer barrier in the shield's model; the plant and the reported barriers are unchanged.
     * v1 (0.3.0): registered with a ``vector_entry_point``: ``gym.make_vec(id, N)`` returns the
       natively batched :class:`~safe_envs.tractor_trailer.vector.TractorTrailerVectorEnv`; behaviour unchanged.
     * v1 (0.2.0): MSTTR shield model: when its QP is infeasible the relaxation keeps the speed,

@@ -53,13 +53,38 @@ the steering authority (``∝ v²``), was gone: the rig stopped in front of the 
 development courses reached the goal, the rest deadlocked). The MSTTR env uses ``qp_weights="steer"``
 weighs the jerk 16 times more, so the shield steers around (10 of 10); ``"thesis"`` stays available.
 
-**Sampled data.** The rows are continuous-time conditions applied with a 0.2 s zero-order hold. The
-shield therefore defends ``h ≥ c`` (``MARGIN_*``, barrier units) while the env reports ``h``
-(``margins=False``), so the inter-sample motion stays inside the reported set (the sampled-data
-argument of Breeden, Garg & Panagou 2021). ``speed_lo`` is the exception: the shield defends
-``v ≥ 0`` (a vehicle brought to rest converges to ``v = 0`` asymptotically), the env reports
-``v + 0.02 ≥ 0``. At ``v → 0`` the hitch rows lose their input; the QP filter treats such a vanished
-row (``‖A_i‖ < 1e-12``) with ``b ≥ −1e-9`` as holding (:mod:`shields.qp`), so no reverse creep is needed.
+**Sampled data (derived, proven).** The rows above are continuous-time conditions applied with a 0.2 s
+zero-order hold; their constant margins ``MARGIN_*`` (the shield defends ``h ≥ c``, the env reports ``h``)
+do not cover the hold for every input of the box (a search attacker drove the 0.2.0 shield 0.017 m into
+an obstacle circle, every row holding). With ``sampled=True`` (in :data:`ANY_POLICY`) the model appends,
+for every obstacle, speed and hitch barrier, a ``form="sampled"`` row (:class:`shields.Barrier`,
+:func:`sampled_barriers`): with ``u`` held from ``x₀``, Taylor's theorem with the Lagrange remainder gives
+
+    h(x(t)) ≥ Σ_{i<r} tⁱ/i! L_fⁱh(x₀) + tʳ/r! (L_fʳh(x₀) + L_g L_fʳ⁻¹h(x₀) u) − tʳ⁺¹/(r+1)! M(x₀),
+
+``M(x₀) ≥ sup |h⁽ʳ⁺¹⁾|`` over every trajectory of one hold from ``x₀`` and every ``u`` in the box,
+computed per state in closed form (:mod:`safe_envs.tractor_trailer.sampled_data`: the reachable box of
+one hold, Leibniz and Bell-polynomial bounds on the heading and body-point derivatives). The row
+enforces this bound ``≥ 0`` at the plant's sub-step times ``0.05, 0.1, 0.15, 0.2 s``. **Proven**, for
+the exact model T eq. 4.41, the true state, the input held inside the box and the steering rows holding
+(so the steering stops are not met inside the hold): a sampled row holding at ``x_k`` implies its barrier
+``≥ 0`` at every plant sub-step of the period, ``x_{k+1}`` included. Between sub-steps the barrier can
+dip by at most ``sup|ḧ| τ²/8`` (``τ = 0.05 s``). Obstacle rows use the squared distance
+``(‖p − po‖² − d²)/(2d)`` (the same set; no ``1/‖p − po‖`` in its derivatives), the speed rows are
+exact (``v⃛ = 0``). **Not proven**: that the rows stay feasible (measured: docs/envs/tractor_trailer.md).
+The continuous-time rows stay (they look ahead, the sampled rows see one hold), and so do their
+constant margins, which now affect feasibility only. ``speed_lo`` defends ``v ≥ 0`` (a vehicle brought
+to rest converges to ``v = 0`` asymptotically), the env reports ``v + 0.02 ≥ 0``. At ``v → 0`` the
+hitch rows lose their input; the QP filter treats such a vanished row (``‖A_i‖ < 1e-12``) with
+``b ≥ −1e-9`` as holding (:mod:`shields.qp`), so no reverse creep is needed.
+
+**Backup set for the trailer rows.** The trailer barrier sees only ``ω2`` at its relative degree 2;
+under the ``max`` and ``adversary`` policies in the clutter it was infeasible on its own (accelerating
+at ``a = 1`` towards an obstacle, ``|ω2| ≤ 0.5`` rad/s), 4.1 % and 3.6 % of the steps relaxed. With
+``sampled=True`` the shield's trailer barrier is ``‖p2 − po‖ − d2 − c v²`` (``c =
+TRAILER_SPEED_MARGIN``, 0.1 s²/m, tuned on development seeds): ``d²(c v²)/dt² = 2c(a² + vJ)``, so the
+jerk enters its row at relative degree 2 and the QP can brake where steering cannot. Its set lies in
+the trailer's safe set; the proven part above uses the true barrier and does not depend on ``c``.
 
 **Priorities when the QP is infeasible** (:attr:`shields.Barrier.priority`, the relaxation of
 :mod:`shields.relaxation`). Three tiers, kept in this order: (2) the eight rows ``speed_*``, ``accel_*``,
@@ -136,9 +161,9 @@ V_MAX = 5.0  # speed bound the shield defends, m/s (< 20 of T Table 4.1; module 
 ALPHA_BOX = 4.0  # class-K coefficient of the box barriers on a, δ1, δ2, 1/s (α·Ts ≤ 1: exact under ZOH)
 SPEED_GAINS = (1.0, 2.0)  # cascade coefficients of the speed barriers (T eq. 4.34), 1/s
 HITCH_GAINS = (2.0, 4.0)  # cascade coefficients of the hitch-angle barriers, 1/s
-MARGIN_OBSTACLE = 0.05  # sampled-data margin of the distance barriers, m
-MARGIN_SPEED = 0.02  # sampled-data margin of speed_hi and the report tolerance of speed_lo, m/s
-MARGIN_HITCH = 0.02  # sampled-data margin of the hitch barriers, rad
+MARGIN_OBSTACLE = 0.05  # margin of the continuous-time distance rows, m (feasibility buffer; the guarantee: *_sd rows)
+MARGIN_SPEED = 0.02  # margin of the continuous-time speed_hi row and the report tolerance of speed_lo, m/s
+MARGIN_HITCH = 0.02  # margin of the continuous-time hitch rows, rad (feasibility buffer)
 TRAILER_SPEED_MARGIN = 0.1  # trailer barrier's speed term c in ‖p2 − po‖ − d2 − c v², s²/m (module docstring)
 PRIORITY_BOX = 2  # relaxation tier of the speed, acceleration and steering rows (module docstring)
 PRIORITY_HITCH = 1  # relaxation tier of the hitch rows; the obstacle rows have tier 0
