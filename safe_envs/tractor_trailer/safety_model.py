@@ -117,7 +117,7 @@ from typing import Any, Literal
 import casadi as ca
 
 from safe_envs.tractor_trailer.kinematics import STEERING_STOP, trailer_point, ttr_rhs, ttr_spec
-from safe_envs.tractor_trailer.sampled_data import SAMPLE_TIMES, hitch_remainder, obstacle_remainder
+from safe_envs.tractor_trailer.sampled_data import HOLD, SAMPLE_TIMES, hitch_remainder, obstacle_remainder
 from shields import Barrier, ControlAffineModel, SafetyModel
 from shields import symbolic as s
 
@@ -138,6 +138,7 @@ __all__ = [
     "MARGIN_SPEED",
     "PRIORITY_BOX",
     "PRIORITY_HITCH",
+    "PRIORITY_LOOKAHEAD",
     "QP_WEIGHTS",
     "SHAPES",
     "SPEED_GAINS",
@@ -161,12 +162,15 @@ V_MAX = 5.0  # speed bound the shield defends, m/s (< 20 of T Table 4.1; module 
 ALPHA_BOX = 4.0  # class-K coefficient of the box barriers on a, δ1, δ2, 1/s (α·Ts ≤ 1: exact under ZOH)
 SPEED_GAINS = (1.0, 2.0)  # cascade coefficients of the speed barriers (T eq. 4.34), 1/s
 HITCH_GAINS = (2.0, 4.0)  # cascade coefficients of the hitch-angle barriers, 1/s
-MARGIN_OBSTACLE = 0.05  # margin of the continuous-time distance rows, m (feasibility buffer; the guarantee: *_sd rows)
+MARGIN_OBSTACLE = (
+    0.05  # margin of the continuous-time distance rows, m (feasibility buffer; the guarantee: *_sd rows)
+)
 MARGIN_SPEED = 0.02  # margin of the continuous-time speed_hi row and the report tolerance of speed_lo, m/s
 MARGIN_HITCH = 0.02  # margin of the continuous-time hitch rows, rad (feasibility buffer)
 TRAILER_SPEED_MARGIN = 0.1  # trailer barrier's speed term c in ‖p2 − po‖ − d2 − c v², s²/m (module docstring)
 PRIORITY_BOX = 2  # relaxation tier of the speed, acceleration and steering rows (module docstring)
 PRIORITY_HITCH = 1  # relaxation tier of the hitch rows; the obstacle rows have tier 0
+PRIORITY_LOOKAHEAD = -1  # relaxation tier of the tractor's two-period look-ahead rows (sampled_barriers)
 QP_WEIGHTS = ("thesis", "steer")
 #: The options of the MSTTR env's default shield model (the any-policy shield of the module docstring).
 ANY_POLICY: dict[str, Any] = {"shape": "distance", "state_set": True, "qp_weights": "steer", "sampled": True}
@@ -228,12 +232,12 @@ def sampled_barriers(n_obstacles: int, bodies: str = "both", d1: float = D1, d2:
         return h
 
     def remainder(
-        point: Callable[[Any], tuple[Any, Any]], k: int, body: str, d: float
+        point: Callable[[Any], tuple[Any, Any]], k: int, body: str, d: float, hold: float = HOLD
     ) -> Callable[[Any, Any], Any]:
         def m(x: Any, p: Any) -> Any:
             px, py = point(x)
             q = s.sqrt((px - p[2 * k]) ** 2 + (py - p[2 * k + 1]) ** 2)
-            return obstacle_remainder(x, q, body, s) / (2 * d)
+            return obstacle_remainder(x, q, body, s, hold) / (2 * d)
 
         return m
 
@@ -255,6 +259,21 @@ def sampled_barriers(n_obstacles: int, bodies: str = "both", d1: float = D1, d2:
             remainder=remainder(pt, k, body, d),
         )
         for body, pt, d in bodies_list
+        for k in range(n_obstacles)
+    ]
+    # look-ahead rows (tractor): the same bound with the input held for two periods, at 0.3 and 0.4 s, in a
+    # tier below the obstacles' (dropped first when infeasible); not part of the guarantee (module docstring)
+    ahead = [HOLD * 1.5]
+    bars += [
+        Barrier(
+            f"tractor_o{k}_sd2",
+            squared(tractor, k, d1),
+            ahead,
+            "sampled",
+            units="m",
+            priority=PRIORITY_LOOKAHEAD,
+            remainder=remainder(tractor, k, "tractor", d1, 1.5 * HOLD),
+        )
         for k in range(n_obstacles)
     ]
     psi_m: Callable[[Any, Any], Any] = lambda x, p: hitch_remainder(x, s)  # noqa: E731

@@ -86,7 +86,7 @@ def test_decoupling_matrix_structure_multi():
     assert ttr_safety_model("multi", 8).relative_degrees == (3,) * 8 + (2,) * 8  # the thesis's model
     sm = ttr_safety_model("multi", 8, **ANY_POLICY)  # the env's
     base = (3,) * 8 + (2,) * 8 + (2, 2) + (1,) * 6 + (2, 2)
-    assert sm.relative_degrees == base + (3,) * 8 + (2,) * 8 + (2,) * 4  # then the sampled-data rows
+    assert sm.relative_degrees == base + (3,) * 8 + (2,) * 8 + (3,) * 8 + (2,) * 4  # then the sampled rows
     assert sm.barrier_names[16:26] == tuple(b.name for b in state_set_barriers())
     assert sm.barrier_names[26:] == tuple(b.name for b in sampled_barriers(8))
     rng = np.random.default_rng(5)
@@ -104,8 +104,8 @@ def test_decoupling_matrix_structure_multi():
         assert np.all(E[20:22] * [1, 0, 1] == 0.0) and np.all(E[22:24] * [1, 1, 0] == 0.0)
         assert np.all(np.abs(E[24:26, 1:]).min(axis=1) > 0)  # hitch rows: both steering rates (and J)
         # the sampled-data rows share their barrier's decoupling structure
-        assert np.all(E[26:34, 2] == 0.0) and np.all(E[34:42, :2] == 0.0)
-        assert np.all(E[42:44, 1:] == 0.0) and np.all(np.abs(E[44:46, 1:]).min(axis=1) > 0)
+        assert np.all(E[26:34, 2] == 0.0) and np.all(E[34:42, :2] == 0.0) and np.all(E[42:50, 2] == 0.0)
+        assert np.all(E[50:52, 1:] == 0.0) and np.all(np.abs(E[52:54, 1:]).min(axis=1) > 0)
         assert np.linalg.matrix_rank(E[[0, 8]]) == 2
 
 
@@ -426,7 +426,7 @@ def test_relaxation_tiers_and_braking_to_rest_without_reverse_creep():
     """State rows first, hitch next, obstacles last; a rig braked to rest (hitch rows without input,
     ``speed_lo`` at ``v = 0`` exactly, no creep allowed) is never relaxed and never reverses."""
     sm = ttr_safety_model("multi", 2, **ANY_POLICY)
-    assert sm.priorities == (0,) * 4 + (2,) * 8 + (1, 1) + (0,) * 4 + (2, 2, 1, 1)  # then the sampled rows
+    assert sm.priorities == (0,) * 4 + (2,) * 8 + (1, 1) + (0,) * 4 + (-1,) * 2 + (2, 2, 1, 1)  # sampled rows
     env = _shielded("safe_envs/TractorTrailerTurn-v1", duration_s=20.0)
     _, info = env.reset(seed=0)
     brake = env.action_space.low.copy()
