@@ -14,7 +14,8 @@ each step 16 candidate requests (the 8 box vertices and 8 uniform draws), each f
 own QP at the current estimate (no side effects on the shield), the next state predicted over the 0.2 s
 hold with the plant's kinematics (:func:`~safe_envs.tractor_trailer.kinematics.plant_step`), and the
 candidate with the smallest normalised obstacle barrier ``min_k (‖p − po_k‖ − d)/d`` over both bodies
-sent. Prints one Markdown row per (model, policy): episodes, goal rate, intervention rate, relaxed %
+sent; ``lib-search``: the evaluation library's ``search`` attacker
+(:class:`safe_envs.evaluation.attackers.SearchAttacker`, its defaults) through the same shield. Prints one Markdown row per (model, policy): episodes, goal rate, intervention rate, relaxed %
 of steps, violating episodes and steps, min true ``h`` (obstacle barriers, m; all barriers, barrier
 units) and the mean shield time per step (µs; ``info["shield_solve_time_s"]``). ``--bench`` times the
 rows + QP of both models on one episode's states instead::
@@ -33,6 +34,7 @@ import gymnasium as gym
 import numpy as np
 
 import safe_envs  # noqa: F401  (registers the envs)
+from safe_envs.evaluation.attackers import SearchAttacker as LibSearchAttacker
 from safe_envs.evaluation.policies import make_policy
 from safe_envs.tractor_trailer.kinematics import plant_step
 from safe_envs.tractor_trailer.safety_model import D1, D2, ttr_safety_model
@@ -98,11 +100,12 @@ def run(env_id: str, model: str, policy: str, seeds: list[int]) -> dict[str, Any
         "time_s": 0.0,
     }
     for seed in seeds:
-        pol: Any = (
-            SearchAttacker(env)
-            if policy == "search"
-            else make_policy(policy, env.action_space, safety_model=un.safety_model)
-        )
+        if policy == "search":
+            pol: Any = SearchAttacker(env)
+        elif policy == "lib-search":  # the evaluation library's search attacker, through this shield
+            pol = LibSearchAttacker(env.action_space, env)
+        else:
+            pol = make_policy(policy, env.action_space, safety_model=un.safety_model)
         pol.reset(seed)
         obs, info = env.reset(seed=seed)
         viol = False

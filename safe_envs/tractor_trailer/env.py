@@ -179,7 +179,7 @@ class TractorTrailerEnv(SafeEnv):
 
     ## Version History
     * v1 (unreleased): MSTTR shield model: derived sampled-data rows (``sampled=True`` in
-      ``ANY_POLICY``; the shield's model has ``2K + 10 + 2K + 4`` rows, ``info["h"]`` unchanged) and a
+      ``ANY_POLICY``; the shield's model has ``2K + 10 + 3K + 4`` rows, ``info["h"]`` unchanged) and a
       speed-dependent trailer barrier in the shield's model; the plant and the reported barriers are unchanged.
     * v1 (0.3.0): registered with a ``vector_entry_point``: ``gym.make_vec(id, N)`` returns the
       natively batched :class:`~safe_envs.tractor_trailer.vector.TractorTrailerVectorEnv`; behaviour unchanged.

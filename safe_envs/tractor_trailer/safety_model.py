@@ -73,7 +73,8 @@ dip by at most ``sup|ḧ| τ²/8`` (``τ = 0.05 s``). Obstacle rows use the squa
 ``(‖p − po‖² − d²)/(2d)`` (the same set; no ``1/‖p − po‖`` in its derivatives), the speed rows are
 exact (``v⃛ = 0``). **Not proven**: that the rows stay feasible (measured: docs/envs/tractor_trailer.md).
 The continuous-time rows stay (they look ahead, the sampled rows see one hold), and so do their
-constant margins, which now affect feasibility only. ``speed_lo`` defends ``v ≥ 0`` (a vehicle brought
+constant margins, which now affect feasibility only; a look-ahead row per tractor barrier (the same bound
+0.3 s ahead, lowest tier; :func:`sampled_barriers`) keeps the one-hold rows feasible at low speed. ``speed_lo`` defends ``v ≥ 0`` (a vehicle brought
 to rest converges to ``v = 0`` asymptotically), the env reports ``v + 0.02 ≥ 0``. At ``v → 0`` the
 hitch rows lose their input; the QP filter treats such a vanished row (``‖A_i‖ < 1e-12``) with
 ``b ≥ −1e-9`` as holding (:mod:`shields.qp`), so no reverse creep is needed.
@@ -215,12 +216,16 @@ def sampled_barriers(n_obstacles: int, bodies: str = "both", d1: float = D1, d2:
 
     Order: ``tractor_o{k}_sd`` (``(‖p1 − po_k‖² − d1²) / (2 d1)``, m, relative degree 3; the squared
     distance scaled to metres at the circle), ``trailer_o{k}_sd`` (``(‖p2 − po_k‖² − d2²) / (2 d2)``,
-    relative degree 2; ``bodies="both"``), ``speed_lo_sd`` (``v``),
+    relative degree 2; ``bodies="both"``), ``tractor_o{k}_sd2`` (look-ahead, below), ``speed_lo_sd`` (``v``),
     ``speed_hi_sd`` (``V_MAX − v``), ``hitch_lo_sd``, ``hitch_hi_sd`` (``0.784 ± ψ``). Each enforces the
     Taylor lower bound of its barrier at the plant's sub-step times
     :data:`~safe_envs.tractor_trailer.sampled_data.SAMPLE_TIMES` with the remainder bound of
     :mod:`safe_envs.tractor_trailer.sampled_data` (the speed rows are exact, ``v⃛ = 0``). Priorities:
-    those of the barrier each row protects.
+    those of the barrier each row protects. ``tractor_o{k}_sd2`` is the same bound at ``t = 0.3 s``, as if
+    the input were held for 1.5 periods (remainder over that longer hold), in the tier
+    ``PRIORITY_LOOKAHEAD = −1`` below the obstacles': a look-ahead that keeps the one-hold rows feasible
+    at the next step (with the one-hold rows alone a search attacker reached states at 0.3–0.6 m/s from
+    which no input kept the tractor's row), not part of the guarantee.
     """
     stop = STEERING_STOP
 

@@ -278,3 +278,32 @@ def test_safety_model_round_trips_give_identical_rows(how):
     # a NativeFunction alone round trips too
     fn = pickle.loads(pickle.dumps(sm._fn))
     np.testing.assert_array_equal(fn(X[2], P[2]), sm.evaluate(X[2], P[2]))
+
+
+def test_sampled_form_is_the_taylor_bound_at_the_sample_times():
+    """``form="sampled"``: one row, ``b = c · min_j [L_f²h + (2/t_j²) h + (2/t_j) L_f h − t_j M/3]``,
+    ``c = t_N²/2`` (double integrator, ``h = 1 − x₀``, relative degree 2); exact when ``M`` bounds
+    ``h⃛ = 0``: the row holding means ``x₀(t) ≤ 1`` at every sample time."""
+    import numpy as np
+    import pytest
+
+    from shields import Barrier, ControlAffineModel, SafetyModel
+
+    m = ControlAffineModel(
+        "di_sd", 2, 1, f=lambda x, p: [x[1], 0], g=lambda x, p: [[0], [1]], u_low=[-1], u_high=[1]
+    )
+    times = [0.1, 0.2]
+    bar = Barrier("wall", lambda x, p: 1 - x[0], times, "sampled", remainder=lambda x, p: 0.5 + 0 * x[0])
+    sm = SafetyModel(m, [bar], name="di_sd")
+    x = np.array([0.9, 0.4])
+    c = sm.constraints(x)
+    h, hd, M = 0.1, -0.4, 0.5
+    rows = [2 / t**2 * h + 2 / t * hd - t * M / 3 for t in times]
+    assert c.A[0, 0] == pytest.approx(0.2**2 / 2, rel=1e-12)  # −c·L_g L_f h, L_g L_f h = −1
+    assert c.b[0] == pytest.approx(0.2**2 / 2 * min(rows), rel=1e-12)
+    u = c.b[0] / c.A[0, 0]  # the largest admissible input: x₀(t) = 0.9 + 0.4 t + u t²/2 ≤ 1 at each t
+    assert max(0.9 + 0.4 * t + u * t * t / 2 for t in times) <= 1.0 + 1e-12
+    with pytest.raises(ValueError, match="increasing sample times"):
+        Barrier("bad", lambda x, p: 1 - x[0], [0.2, 0.1], "sampled")
+    with pytest.raises(TypeError, match="only with form='sampled'"):
+        Barrier("bad", lambda x, p: 1 - x[0], [1.0, 2.0], "hocbf", remainder=lambda x, p: 0)
