@@ -76,8 +76,10 @@ def ttr16_model() -> SafetyModel:
 
 def ttr26_model() -> SafetyModel:
     """The env's any-policy MSTTR safety model with 8 obstacles (16 obstacle and 10 state-set barriers,
-    normalised actions; :data:`~safe_envs.tractor_trailer.safety_model.ANY_POLICY`)."""
-    return ttr_safety_model("multi", n_obstacles=8, normalized=True, **ANY_POLICY)
+    normalised actions; :data:`~safe_envs.tractor_trailer.safety_model.ANY_POLICY`) without its 28
+    derived sampled-data rows (``sampled=False``, the 0.2.0 model; the full model's cost:
+    ``python -m scripts.tt_sampled_data --bench``)."""
+    return ttr_safety_model("multi", n_obstacles=8, normalized=True, **{**ANY_POLICY, "sampled": False})
 
 
 class _StateEnv(gym.Env):
