@@ -112,7 +112,10 @@ class TractorTrailerEnv(SafeEnv):
     ``‖p1 − po_k‖ − d1`` for every obstacle ``k`` (m, ``d1 = 4.6 m``), then ``‖p2 − po_k‖ − d2`` (m,
     ``d2 = 3 m``), then the ten state-set barriers ``speed_lo, speed_hi, accel_lo, accel_hi,
     steer1_lo, steer1_hi, steer2_lo, steer2_hi, hitch_lo, hitch_hi`` (``0 ≤ v ≤ 5 m/s``, ``|a| ≤ 1``,
-    ``|δ1|, |δ2|, |ψ| ≤ 0.784``; :mod:`~safe_envs.tractor_trailer.safety_model`). The env reports them
+    ``|δ1|, |δ2|, |ψ| ≤ 0.784``; :mod:`~safe_envs.tractor_trailer.safety_model`), then the barriers of the
+    shield's sampled-data rows (``tractor_o{k}_sd``, ``trailer_o{k}_sd``: ``(‖p − po_k‖² − d²)/(2d)``, m;
+    ``tractor_o{k}_sd2``, the same; ``speed_lo_sd`` ``v + 0.02``, ``speed_hi_sd``, ``hitch_lo_sd``,
+    ``hitch_hi_sd`` as ``speed_hi``, ``hitch_*``): ``5K + 14`` entries. The env reports them
     *without* the shield's sampled-data margins (``env.report_model``; the shield defends ``h ≥ c``).
     SSTTR: ``‖p1 − po_k‖² − d1²`` (m², T eq. 4.44), then the trailer's with ``shielded_bodies="both"``.
     ``info["h_tractor"]`` and ``info["h_trailer"]`` always hold both bodies' obstacle barriers (same
@@ -179,8 +182,9 @@ class TractorTrailerEnv(SafeEnv):
 
     ## Version History
     * v1 (unreleased): MSTTR shield model: derived sampled-data rows (``sampled=True`` in
-      ``ANY_POLICY``; the shield's model has ``2K + 10 + 3K + 4`` rows, ``info["h"]`` unchanged) and a
-      speed-dependent trailer barrier in the shield's model; the plant and the reported barriers are unchanged.
+      ``ANY_POLICY``; the model and ``info["h"]`` have ``5K + 14`` entries, was ``2K + 10``) and a
+      speed-dependent trailer barrier in the shield's model; the plant and the first ``2K + 10`` reported
+      barriers are unchanged.
     * v1 (0.3.0): registered with a ``vector_entry_point``: ``gym.make_vec(id, N)`` returns the
       natively batched :class:`~safe_envs.tractor_trailer.vector.TractorTrailerVectorEnv`; behaviour unchanged.
     * v1 (0.2.0): MSTTR shield model: when its QP is infeasible the relaxation keeps the speed,

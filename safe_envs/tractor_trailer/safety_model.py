@@ -211,7 +211,9 @@ def state_set_barriers(v_max: float = V_MAX, margins: bool = True) -> list[Barri
     ]
 
 
-def sampled_barriers(n_obstacles: int, bodies: str = "both", d1: float = D1, d2: float = D2) -> list[Barrier]:
+def sampled_barriers(
+    n_obstacles: int, bodies: str = "both", d1: float = D1, d2: float = D2, margins: bool = True
+) -> list[Barrier]:
     """The derived sampled-data rows of the MSTTR model (``form="sampled"``, module docstring).
 
     Order: ``tractor_o{k}_sd`` (``(‖p1 − po_k‖² − d1²) / (2 d1)``, m, relative degree 3; the squared
@@ -221,13 +223,15 @@ def sampled_barriers(n_obstacles: int, bodies: str = "both", d1: float = D1, d2:
     Taylor lower bound of its barrier at the plant's sub-step times
     :data:`~safe_envs.tractor_trailer.sampled_data.SAMPLE_TIMES` with the remainder bound of
     :mod:`safe_envs.tractor_trailer.sampled_data` (the speed rows are exact, ``v⃛ = 0``). Priorities:
-    those of the barrier each row protects. ``tractor_o{k}_sd2`` is the same bound at ``t = 0.3 s``, as if
+    those of the barrier each row protects. ``margins=False`` (the env's report model): the same barriers,
+    ``speed_lo_sd`` reported as ``v + 0.02`` like ``speed_lo``; the rows are the shield's only. ``tractor_o{k}_sd2`` is the same bound at ``t = 0.3 s``, as if
     the input were held for 1.5 periods (remainder over that longer hold), in the tier
     ``PRIORITY_LOOKAHEAD = −1`` below the obstacles': a look-ahead that keeps the one-hold rows feasible
     at the next step (with the one-hold rows alone a search attacker reached states at 0.3–0.6 m/s from
     which no input kept the tractor's row), not part of the guarantee.
     """
     stop = STEERING_STOP
+    lo = 0.0 if margins else MARGIN_SPEED  # the env reports speed_lo_sd with speed_lo's tolerance
 
     def squared(point: Callable[[Any], tuple[Any, Any]], k: int, d: float) -> Callable[[Any, Any], Any]:
         def h(x: Any, p: Any) -> Any:
@@ -283,7 +287,7 @@ def sampled_barriers(n_obstacles: int, bodies: str = "both", d1: float = D1, d2:
     ]
     psi_m: Callable[[Any, Any], Any] = lambda x, p: hitch_remainder(x, s)  # noqa: E731
     bars += [
-        Barrier("speed_lo_sd", lambda x, p: x[2], times, "sampled", units="m/s", priority=PRIORITY_BOX),
+        Barrier("speed_lo_sd", lambda x, p: x[2] + lo, times, "sampled", units="m/s", priority=PRIORITY_BOX),
         Barrier(
             "speed_hi_sd", lambda x, p: V_MAX - x[2], times, "sampled", units="m/s", priority=PRIORITY_BOX
         ),
@@ -368,8 +372,9 @@ def ttr_safety_model(
         sampled: append the derived sampled-data rows (:func:`sampled_barriers`; distance shape,
             state set and ``margins=True`` only): ``tractor_o{k}_sd``, ``trailer_o{k}_sd``,
             ``speed_lo_sd, speed_hi_sd, hitch_lo_sd, hitch_hi_sd``, each holding at the sample ⇒ its
-            barrier ``≥ 0`` at every plant sub-step of the hold (module docstring). The report model
-            (``margins=False``) has none of them, so ``info["h"]`` keeps its ``2K + 10`` entries.
+            barrier ``≥ 0`` at every plant sub-step of the hold (module docstring), and
+            ``tractor_o{k}_sd2`` (look-ahead). The report model (``margins=False``) has them too (the
+            true values of the same barriers), so ``info["h"]`` has ``5K + 14`` entries in this order.
 
     The defaults are the thesis's model (T eq. 4.44–4.46 and 4.38); the MSTTR env's shield is
     ``ttr_safety_model("multi", K, normalized=True, **ANY_POLICY)``.
@@ -476,9 +481,8 @@ def ttr_safety_model(
         raise ValueError(
             f"sampled must be a bool (True only with state_set=True and shape='distance'), got {sampled!r}"
         )
-    sampled = sampled and margins
     if sampled:
-        bars += sampled_barriers(n_obstacles, bodies, d1, d2)
+        bars += sampled_barriers(n_obstacles, bodies, d1, d2, margins)
     tag = f"ttr_{steering}_{bodies}_{form}_n{n_obstacles}" + ("_norm" if normalized else "")
     if multi:
         tag += f"_{shape[:4]}" + ("_x" if state_set else "") + ("" if margins else "_true")

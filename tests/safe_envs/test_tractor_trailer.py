@@ -227,7 +227,7 @@ def test_info_has_both_bodies_and_every_obstacle():
     _, info = env.reset(seed=0)
     bodies = np.concatenate([info["h_tractor"], info["h_trailer"]])
     np.testing.assert_allclose(info["h"][:16], bodies, rtol=1e-9)  # then the ten state-set barriers
-    assert info["h"].shape == (26,) and info["deadlock"] is False
+    assert info["h"].shape == (54,) and info["deadlock"] is False  # 16 + 10 + the 28 sampled-data barriers
 
 
 def test_bad_arguments_raise():

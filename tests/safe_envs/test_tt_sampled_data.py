@@ -169,5 +169,12 @@ def test_sampled_model_options() -> None:
         sampled=True,
         margins=False,
     )
-    assert not any(n.endswith("_sd") for n in report.barrier_names)
-    assert report.n_barriers == 2 * 2 * 1 + 10
+    shield = ttr_safety_model(
+        "multi", 2, normalized=True, shape="distance", state_set=True, qp_weights="steer", sampled=True
+    )
+    assert report.barrier_names == shield.barrier_names  # info["h"] holds every barrier of the shield's model
+    assert report.n_barriers == 5 * 2 + 14
+    x = np.array([0.0, 0.0, 0.0, 0.0, 0.3, 0.1, 0.1, -0.2])  # at rest: speed_lo_sd reported as v + 0.02
+    i = report.barrier_names.index("speed_lo_sd")
+    assert report.barrier_values(x, np.full(4, 40.0))[i] == pytest.approx(0.02, abs=1e-15)
+    assert shield.barrier_values(x, np.full(4, 40.0))[i] == 0.0
