@@ -53,13 +53,39 @@ the steering authority (``∝ v²``), was gone: the rig stopped in front of the 
 development courses reached the goal, the rest deadlocked). The MSTTR env uses ``qp_weights="steer"``
 weighs the jerk 16 times more, so the shield steers around (10 of 10); ``"thesis"`` stays available.
 
-**Sampled data.** The rows are continuous-time conditions applied with a 0.2 s zero-order hold. The
-shield therefore defends ``h ≥ c`` (``MARGIN_*``, barrier units) while the env reports ``h``
-(``margins=False``), so the inter-sample motion stays inside the reported set (the sampled-data
-argument of Breeden, Garg & Panagou 2021). ``speed_lo`` is the exception: the shield defends
-``v ≥ 0`` (a vehicle brought to rest converges to ``v = 0`` asymptotically), the env reports
-``v + 0.02 ≥ 0``. At ``v → 0`` the hitch rows lose their input; the QP filter treats such a vanished
-row (``‖A_i‖ < 1e-12``) with ``b ≥ −1e-9`` as holding (:mod:`shields.qp`), so no reverse creep is needed.
+**Sampled data (derived, proven).** The rows above are continuous-time conditions applied with a 0.2 s
+zero-order hold; their constant margins ``MARGIN_*`` (the shield defends ``h ≥ c``, the env reports ``h``)
+do not cover the hold for every input of the box (a search attacker drove the 0.2.0 shield 0.017 m into
+an obstacle circle, every row holding). With ``sampled=True`` (in :data:`ANY_POLICY`) the model appends,
+for every obstacle, speed and hitch barrier, a ``form="sampled"`` row (:class:`shields.Barrier`,
+:func:`sampled_barriers`): with ``u`` held from ``x₀``, Taylor's theorem with the Lagrange remainder gives
+
+    h(x(t)) ≥ Σ_{i<r} tⁱ/i! L_fⁱh(x₀) + tʳ/r! (L_fʳh(x₀) + L_g L_fʳ⁻¹h(x₀) u) − tʳ⁺¹/(r+1)! M(x₀),
+
+``M(x₀) ≥ sup |h⁽ʳ⁺¹⁾|`` over every trajectory of one hold from ``x₀`` and every ``u`` in the box,
+computed per state in closed form (:mod:`safe_envs.tractor_trailer.sampled_data`: the reachable box of
+one hold, Leibniz and Bell-polynomial bounds on the heading and body-point derivatives). The row
+enforces this bound ``≥ 0`` at the plant's sub-step times ``0.05, 0.1, 0.15, 0.2 s``. **Proven**, for
+the exact model T eq. 4.41, the true state, the input held inside the box and the steering rows holding
+(so the steering stops are not met inside the hold): a sampled row holding at ``x_k`` implies its barrier
+``≥ 0`` at every plant sub-step of the period, ``x_{k+1}`` included. Between sub-steps the barrier can
+dip by at most ``sup|ḧ| τ²/8`` (``τ = 0.05 s``). Obstacle rows use the squared distance
+``(‖p − po‖² − d²)/(2d)`` (the same set; no ``1/‖p − po‖`` in its derivatives), the speed rows are
+exact (``v⃛ = 0``). **Not proven**: that the rows stay feasible (measured: docs/envs/tractor_trailer.md).
+The continuous-time rows stay (they look ahead, the sampled rows see one hold), and so do their
+constant margins, which now affect feasibility only; a look-ahead row per tractor barrier (the same bound
+0.3 s ahead, lowest tier; :func:`sampled_barriers`) keeps the one-hold rows feasible at low speed. ``speed_lo`` defends ``v ≥ 0`` (a vehicle brought
+to rest converges to ``v = 0`` asymptotically), the env reports ``v + 0.02 ≥ 0``. At ``v → 0`` the
+hitch rows lose their input; the QP filter treats such a vanished row (``‖A_i‖ < 1e-12``) with
+``b ≥ −1e-9`` as holding (:mod:`shields.qp`), so no reverse creep is needed.
+
+**Backup set for the trailer rows.** The trailer barrier sees only ``ω2`` at its relative degree 2;
+under the ``max`` and ``adversary`` policies in the clutter it was infeasible on its own (accelerating
+at ``a = 1`` towards an obstacle, ``|ω2| ≤ 0.5`` rad/s), 4.1 % and 3.6 % of the steps relaxed. With
+``sampled=True`` the shield's trailer barrier is ``‖p2 − po‖ − d2 − c v²`` (``c =
+TRAILER_SPEED_MARGIN``, 0.1 s²/m, tuned on development seeds): ``d²(c v²)/dt² = 2c(a² + vJ)``, so the
+jerk enters its row at relative degree 2 and the QP can brake where steering cannot. Its set lies in
+the trailer's safe set; the proven part above uses the true barrier and does not depend on ``c``.
 
 **Priorities when the QP is infeasible** (:attr:`shields.Barrier.priority`, the relaxation of
 :mod:`shields.relaxation`). Three tiers, kept in this order: (2) the eight rows ``speed_*``, ``accel_*``,
@@ -92,6 +118,7 @@ from typing import Any, Literal
 import casadi as ca
 
 from safe_envs.tractor_trailer.kinematics import STEERING_STOP, trailer_point, ttr_rhs, ttr_spec
+from safe_envs.tractor_trailer.sampled_data import HOLD, SAMPLE_TIMES, hitch_remainder, obstacle_remainder
 from shields import Barrier, ControlAffineModel, SafetyModel
 from shields import symbolic as s
 
@@ -112,10 +139,13 @@ __all__ = [
     "MARGIN_SPEED",
     "PRIORITY_BOX",
     "PRIORITY_HITCH",
+    "PRIORITY_LOOKAHEAD",
     "QP_WEIGHTS",
     "SHAPES",
     "SPEED_GAINS",
+    "TRAILER_SPEED_MARGIN",
     "V_MAX",
+    "sampled_barriers",
     "state_set_barriers",
     "ttr_safety_model",
 ]
@@ -133,14 +163,18 @@ V_MAX = 5.0  # speed bound the shield defends, m/s (< 20 of T Table 4.1; module 
 ALPHA_BOX = 4.0  # class-K coefficient of the box barriers on a, δ1, δ2, 1/s (α·Ts ≤ 1: exact under ZOH)
 SPEED_GAINS = (1.0, 2.0)  # cascade coefficients of the speed barriers (T eq. 4.34), 1/s
 HITCH_GAINS = (2.0, 4.0)  # cascade coefficients of the hitch-angle barriers, 1/s
-MARGIN_OBSTACLE = 0.05  # sampled-data margin of the distance barriers, m
-MARGIN_SPEED = 0.02  # sampled-data margin of speed_hi and the report tolerance of speed_lo, m/s
-MARGIN_HITCH = 0.02  # sampled-data margin of the hitch barriers, rad
+MARGIN_OBSTACLE = (
+    0.05  # margin of the continuous-time distance rows, m (feasibility buffer; the guarantee: *_sd rows)
+)
+MARGIN_SPEED = 0.02  # margin of the continuous-time speed_hi row and the report tolerance of speed_lo, m/s
+MARGIN_HITCH = 0.02  # margin of the continuous-time hitch rows, rad (feasibility buffer)
+TRAILER_SPEED_MARGIN = 0.1  # trailer barrier's speed term c in ‖p2 − po‖ − d2 − c v², s²/m (module docstring)
 PRIORITY_BOX = 2  # relaxation tier of the speed, acceleration and steering rows (module docstring)
 PRIORITY_HITCH = 1  # relaxation tier of the hitch rows; the obstacle rows have tier 0
+PRIORITY_LOOKAHEAD = -1  # relaxation tier of the tractor's two-period look-ahead rows (sampled_barriers)
 QP_WEIGHTS = ("thesis", "steer")
 #: The options of the MSTTR env's default shield model (the any-policy shield of the module docstring).
-ANY_POLICY: dict[str, Any] = {"shape": "distance", "state_set": True, "qp_weights": "steer"}
+ANY_POLICY: dict[str, Any] = {"shape": "distance", "state_set": True, "qp_weights": "steer", "sampled": True}
 JERK_WEIGHT = 16.0  # "steer" QP weights: the jerk counts 16 times more than in T eq. 4.38 (physical units)
 
 
@@ -177,6 +211,108 @@ def state_set_barriers(v_max: float = V_MAX, margins: bool = True) -> list[Barri
     ]
 
 
+def sampled_barriers(
+    n_obstacles: int, bodies: str = "both", d1: float = D1, d2: float = D2, margins: bool = True
+) -> list[Barrier]:
+    """The derived sampled-data rows of the MSTTR model (``form="sampled"``, module docstring).
+
+    Order: ``tractor_o{k}_sd`` (``(‖p1 − po_k‖² − d1²) / (2 d1)``, m, relative degree 3; the squared
+    distance scaled to metres at the circle), ``trailer_o{k}_sd`` (``(‖p2 − po_k‖² − d2²) / (2 d2)``,
+    relative degree 2; ``bodies="both"``), ``tractor_o{k}_sd2`` (look-ahead, below), ``speed_lo_sd`` (``v``),
+    ``speed_hi_sd`` (``V_MAX − v``), ``hitch_lo_sd``, ``hitch_hi_sd`` (``0.784 ± ψ``). Each enforces the
+    Taylor lower bound of its barrier at the plant's sub-step times
+    :data:`~safe_envs.tractor_trailer.sampled_data.SAMPLE_TIMES` with the remainder bound of
+    :mod:`safe_envs.tractor_trailer.sampled_data` (the speed rows are exact, ``v⃛ = 0``). Priorities:
+    those of the barrier each row protects. ``margins=False`` (the env's report model): the same barriers,
+    ``speed_lo_sd`` reported as ``v + 0.02`` like ``speed_lo``; the rows are the shield's only. ``tractor_o{k}_sd2`` is the same bound at ``t = 0.3 s``, as if
+    the input were held for 1.5 periods (remainder over that longer hold), in the tier
+    ``PRIORITY_LOOKAHEAD = −1`` below the obstacles': a look-ahead that keeps the one-hold rows feasible
+    at the next step (with the one-hold rows alone a search attacker reached states at 0.3–0.6 m/s from
+    which no input kept the tractor's row), not part of the guarantee.
+    """
+    stop = STEERING_STOP
+    lo = 0.0 if margins else MARGIN_SPEED  # the env reports speed_lo_sd with speed_lo's tolerance
+
+    def squared(point: Callable[[Any], tuple[Any, Any]], k: int, d: float) -> Callable[[Any, Any], Any]:
+        def h(x: Any, p: Any) -> Any:
+            px, py = point(x)
+            return ((px - p[2 * k]) ** 2 + (py - p[2 * k + 1]) ** 2 - d * d) / (2 * d)
+
+        return h
+
+    def remainder(
+        point: Callable[[Any], tuple[Any, Any]], k: int, body: str, d: float, hold: float = HOLD
+    ) -> Callable[[Any, Any], Any]:
+        def m(x: Any, p: Any) -> Any:
+            px, py = point(x)
+            q = s.sqrt((px - p[2 * k]) ** 2 + (py - p[2 * k + 1]) ** 2)
+            return obstacle_remainder(x, q, body, s, hold) / (2 * d)
+
+        return m
+
+    def tractor(x: Any) -> tuple[Any, Any]:
+        return x[0], x[1]
+
+    def trailer(x: Any) -> tuple[Any, Any]:
+        return trailer_point(x, "multi", s)
+
+    times = list(SAMPLE_TIMES)
+    bodies_list = [("tractor", tractor, d1)] + ([("trailer", trailer, d2)] if bodies == "both" else [])
+    bars = [
+        Barrier(
+            f"{body}_o{k}_sd",
+            squared(pt, k, d),
+            times,
+            "sampled",
+            units="m",
+            remainder=remainder(pt, k, body, d),
+        )
+        for body, pt, d in bodies_list
+        for k in range(n_obstacles)
+    ]
+    # look-ahead rows (tractor): the same bound with the input held for two periods, at 0.3 and 0.4 s, in a
+    # tier below the obstacles' (dropped first when infeasible); not part of the guarantee (module docstring)
+    ahead = [HOLD * 1.5]
+    bars += [
+        Barrier(
+            f"tractor_o{k}_sd2",
+            squared(tractor, k, d1),
+            ahead,
+            "sampled",
+            units="m",
+            priority=PRIORITY_LOOKAHEAD,
+            remainder=remainder(tractor, k, "tractor", d1, 1.5 * HOLD),
+        )
+        for k in range(n_obstacles)
+    ]
+    psi_m: Callable[[Any, Any], Any] = lambda x, p: hitch_remainder(x, s)  # noqa: E731
+    bars += [
+        Barrier("speed_lo_sd", lambda x, p: x[2] + lo, times, "sampled", units="m/s", priority=PRIORITY_BOX),
+        Barrier(
+            "speed_hi_sd", lambda x, p: V_MAX - x[2], times, "sampled", units="m/s", priority=PRIORITY_BOX
+        ),
+        Barrier(
+            "hitch_lo_sd",
+            lambda x, p: stop + x[5],
+            times,
+            "sampled",
+            units="rad",
+            priority=PRIORITY_HITCH,
+            remainder=psi_m,
+        ),
+        Barrier(
+            "hitch_hi_sd",
+            lambda x, p: stop - x[5],
+            times,
+            "sampled",
+            units="rad",
+            priority=PRIORITY_HITCH,
+            remainder=psi_m,
+        ),
+    ]
+    return bars
+
+
 def _weights(qp_weights: str, scale: list[float], normalized: bool) -> list[float] | None:
     """Diagonal QP weights in the model's input units (``None``: identity), module docstring."""
     physical = [JERK_WEIGHT, 1.0, 1.0] if qp_weights == "steer" else [1.0] * len(scale)
@@ -200,6 +336,7 @@ def ttr_safety_model(
     state_set: bool | None = None,
     margins: bool = True,
     qp_weights: str | None = None,
+    sampled: bool = False,
 ) -> SafetyModel:
     """The shield's :class:`~shields.SafetyModel` for the tractor-trailer (T eq. 4.41, 4.44–4.46).
 
@@ -232,6 +369,12 @@ def ttr_safety_model(
             ``"thesis"`` — identity in physical units (T eq. 4.38); ``"steer"`` — the jerk weighted
             ``JERK_WEIGHT = 16`` times more (MSTTR only), so the shield steers around an obstacle
             rather than braking in front of it; ``None``: thesis.
+        sampled: append the derived sampled-data rows (:func:`sampled_barriers`; distance shape,
+            state set and ``margins=True`` only): ``tractor_o{k}_sd``, ``trailer_o{k}_sd``,
+            ``speed_lo_sd, speed_hi_sd, hitch_lo_sd, hitch_hi_sd``, each holding at the sample ⇒ its
+            barrier ``≥ 0`` at every plant sub-step of the hold (module docstring), and
+            ``tractor_o{k}_sd2`` (look-ahead). The report model (``margins=False``) has them too (the
+            true values of the same barriers), so ``info["h"]`` has ``5K + 14`` entries in this order.
 
     The defaults are the thesis's model (T eq. 4.44–4.46 and 4.38); the MSTTR env's shield is
     ``ttr_safety_model("multi", K, normalized=True, **ANY_POLICY)``.
@@ -296,13 +439,17 @@ def ttr_safety_model(
 
     c_obs = MARGIN_OBSTACLE if margins else 0.0
 
+    c_speed = TRAILER_SPEED_MARGIN if (margins and sampled and multi) else 0.0
+
     def position_barrier(
-        point: Callable[[Any], tuple[Any, Any]], k: int, d: float
+        point: Callable[[Any], tuple[Any, Any]], k: int, d: float, speed: float = 0.0
     ) -> Callable[[Any, Any], Any]:
         def h(x: Any, p: Any) -> Any:
             px, py = point(x)
             sq = (px - p[2 * k]) ** 2 + (py - p[2 * k + 1]) ** 2
-            return sq - d**2 if shape == "squared" else s.sqrt(sq) - (d + c_obs)
+            if shape == "squared":
+                return sq - d**2
+            return s.sqrt(sq) - (d + c_obs) - (speed * x[2] * x[2] if speed else 0.0)
 
         return h
 
@@ -319,12 +466,25 @@ def ttr_safety_model(
     ]
     if bodies == "both":
         bars += [
-            Barrier(f"trailer_o{k}", position_barrier(trailer, k, d2), list(trailer_gains), kind, units=units)
+            Barrier(
+                f"trailer_o{k}",
+                position_barrier(trailer, k, d2, c_speed),
+                list(trailer_gains),
+                kind,
+                units=units,
+            )
             for k in range(n_obstacles)
         ]
     if state_set:
         bars += state_set_barriers(margins=margins)
+    if not isinstance(sampled, bool) or (sampled and not (state_set and shape == "distance")):
+        raise ValueError(
+            f"sampled must be a bool (True only with state_set=True and shape='distance'), got {sampled!r}"
+        )
+    if sampled:
+        bars += sampled_barriers(n_obstacles, bodies, d1, d2, margins)
     tag = f"ttr_{steering}_{bodies}_{form}_n{n_obstacles}" + ("_norm" if normalized else "")
     if multi:
         tag += f"_{shape[:4]}" + ("_x" if state_set else "") + ("" if margins else "_true")
+        tag += "_sd" if sampled else ""
     return SafetyModel(model, bars, name=tag)
