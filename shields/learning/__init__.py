@@ -9,6 +9,8 @@ uncertainty; the filter enforces the chance constraint as a second-order cone (:
   protocol it follows (``predict(x, params) -> (mean, L)``, ``fit(dataset)``);
 * :class:`ResidualRecorder`, :func:`residual_targets`: residual data from logged episodes;
 * :class:`AffineGP`: the GP with the affine dot-product kernel (Castañeda et al. 2021);
+* :func:`coverage`, :func:`conformal_beta`, :class:`Calibration`: the held-out coverage of a residual
+  model's bound ``Δ ≥ μ − βσ`` and the split-conformal ``β`` (every model's ``fit(..., holdout=)``);
 * :class:`GPCBFShield`: the GP-HOCBF shield (an SOCP per step; ``β`` presets, feasibility margin), and
   :class:`VectorGPCBFShield` for a ``gymnasium.vector`` env;
 * :class:`RobustCBFShield`, :func:`vertex_models`: the worst-case robust CBF-QP over a parameter box;
@@ -19,6 +21,7 @@ uncertainty; the filter enforces the chance constraint as a second-order cone (:
 """
 
 from shields.learning.baselines import RobustCBFShield, box_vertices, vertex_models
+from shields.learning.calibration import Calibration, Coverage, conformal_beta, coverage, split_holdout
 from shields.learning.cone import ConeConstraint, ConeSolution, ConicFilter, feasibility, solve_cone_filter
 from shields.learning.data import ResidualRecorder, residual_targets
 from shields.learning.dataset import ResidualDataset, ResidualPredictor
@@ -33,9 +36,11 @@ __all__ = [
     "BETA_PRESETS",
     "AffineGP",
     "BatchAffineGP",
+    "Calibration",
     "ConeConstraint",
     "ConeSolution",
     "ConicFilter",
+    "Coverage",
     "GPCBFShield",
     "MVGPPredictor",
     "MatrixVariateGP",
@@ -49,9 +54,12 @@ __all__ = [
     "beta_cantelli",
     "beta_gaussian",
     "box_vertices",
+    "conformal_beta",
+    "coverage",
     "feasibility",
     "pin_blas_threads",
     "residual_targets",
     "solve_cone_filter",
+    "split_holdout",
     "vertex_models",
 ]

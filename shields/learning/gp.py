@@ -42,6 +42,7 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.optimize import minimize
 
+from shields.learning.calibration import Calibration, fit_with_holdout
 from shields.learning.dataset import ResidualDataset
 
 __all__ = ["AffineGP", "farthest_point_subset"]
@@ -107,6 +108,8 @@ class AffineGP:
         self.maxiter = int(maxiter)
         self.theta: list[np.ndarray | None] = [None] * self.n_outputs
         self.fitted = False
+        #: held-out calibration of the last fit with ``holdout`` (None otherwise)
+        self.calibration: Calibration | None = None
 
     # ----------------------------------------------------------------- features
     def _feat(self, x: np.ndarray, p: np.ndarray | None) -> np.ndarray:
@@ -178,9 +181,21 @@ class AffineGP:
         return b
 
     # ----------------------------------------------------------------- fit
-    def fit(self, dataset: ResidualDataset) -> None:
+    def fit(
+        self, dataset: ResidualDataset, *, holdout: float | None = None, seed: int = 0, delta: float = 0.01
+    ) -> None:
         """Select at most ``max_points`` points per barrier, fit hyperparameters (L-BFGS-B on the
-        marginal likelihood, warm-started from the previous fit) and cache the posterior factors."""
+        marginal likelihood, warm-started from the previous fit) and cache the posterior factors.
+
+        ``holdout`` (a fraction in (0, 1)): fit on the rest of a seeded split
+        (:func:`~shields.learning.calibration.split_holdout`, whole episodes where there are several)
+        and measure the held-out coverage of ``Δ ≥ μ − βσ`` and the split-conformal ``β`` at risk
+        ``delta``: stored as :attr:`calibration` (:class:`~shields.learning.calibration.Calibration`)
+        and logged on the ``shields.learning`` logger. Without it :attr:`calibration` is ``None``.
+        """
+        self.calibration = fit_with_holdout(self, self._fit, dataset, holdout, seed, delta)
+
+    def _fit(self, dataset: ResidualDataset) -> None:
         if dataset.targets.shape[1] != self.n_outputs:
             raise ValueError(f"dataset has {dataset.targets.shape[1]} outputs, the GP {self.n_outputs}")
         if dataset.inputs.shape[1] != self.m:
@@ -293,6 +308,38 @@ class AffineGP:
             w, Q = np.linalg.eigh(0.5 * (cov + cov.transpose(0, 2, 1)))  # negative eigenvalues: rounding
             L = Q * np.sqrt(np.maximum(w, 0.0))[:, None, :]
         return mean, L
+
+    def residual_batch(
+        self, states: np.ndarray, params: np.ndarray | None, inputs: np.ndarray, chunk: int = 256
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`residual` at many points at once: ``states (N, n)``, ``params (N, p)`` or ``None``,
+        ``inputs (N, m)`` → mean and standard deviation ``(N, n_outputs)`` each (same formulas as
+        :meth:`predict`, vectorised over the points in chunks of ``chunk``; for calibration)."""
+        X = np.asarray(states, dtype=float)
+        U = np.asarray(inputs, dtype=float).reshape(len(X), self.m)
+        N, nb = len(X), self.n_outputs
+        if not self.fitted:
+            return np.zeros((N, nb)), np.zeros((N, nb))
+        F = np.array(
+            [
+                self._feat(x, None if params is None or not np.size(params[j]) else params[j])
+                for j, x in enumerate(X)
+            ]
+        ).reshape(N, -1)
+        Fs = (F - self.f_mean) / self.f_std
+        Ub = np.hstack([np.ones((N, 1)), U])
+        mu, sd = np.empty((N, nb)), np.empty((N, nb))
+        for s in range(0, N, chunk):
+            f, ub = Fs[s : s + chunk], Ub[s : s + chunk]  # (k, d), (k, c)
+            # ‖(f − x_j)/ℓ‖² as in predict, laid out (nb, c, n, k) so the products are matmuls
+            sq = (self._inv_ell2 @ (f * f).T)[:, :, None, :] - 2.0 * (self._Xs @ f.T) + self._Xsq[..., None]
+            w = np.einsum("bcnk,kc->bnk", self._W[..., None] * np.exp(-0.5 * sq), ub)  # B ū: (nb, n, k)
+            v = self._Linv @ w  # L_K⁻¹ B ū
+            prior = (ub * ub) @ self._s2.T  # ūᵀ diag(s²) ū: (k, nb)
+            var = (prior - np.einsum("bnk,bnk->kb", v, v)) * self._yscale**2
+            mu[s : s + chunk] = np.einsum("bn,bnk->kb", self._alpha_s, w)
+            sd[s : s + chunk] = np.sqrt(np.maximum(var, 0.0))
+        return mu, sd
 
     def prior(self) -> np.ndarray:
         """Prior covariance of ``[φ0, φ]`` per output, ``(n_outputs, m + 1, m + 1)`` (after a fit)."""

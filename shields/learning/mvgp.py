@@ -45,6 +45,7 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import minimize
 
+from shields.learning.calibration import Calibration, fit_with_holdout
 from shields.learning.dataset import ResidualDataset
 from shields.safety_model import SafetyModel
 
@@ -378,6 +379,8 @@ class MVGPPredictor:
             fit_points=fit_points,
         )
         self.fitted = False
+        #: held-out calibration of the last fit with ``holdout`` (None otherwise)
+        self.calibration: Calibration | None = None
 
     def fit_transitions(self, X, U, X_next, P, dt: float) -> None:
         """Fit on logged transitions directly (see :func:`dynamics_targets`)."""
@@ -385,8 +388,18 @@ class MVGPPredictor:
         self.gp.fit(X, U, Y)
         self.fitted = True
 
-    def fit(self, dataset: ResidualDataset) -> None:
-        """Fit on the successive rows of each episode of ``dataset`` (see the class docstring)."""
+    def fit(
+        self, dataset: ResidualDataset, *, holdout: float | None = None, seed: int = 0, delta: float = 0.01
+    ) -> None:
+        """Fit on the successive rows of each episode of ``dataset`` (see the class docstring).
+
+        ``holdout``, ``seed``, ``delta``: as :meth:`AffineGP.fit <shields.learning.AffineGP.fit>` (the
+        coverage is that of the barrier-condition residual targets of ``dataset``, the quantity the
+        cone bounds; whole episodes or blocks are held out, so the fitted transitions stay successive).
+        """
+        self.calibration = fit_with_holdout(self, self._fit, dataset, holdout, seed, delta)
+
+    def _fit(self, dataset: ResidualDataset) -> None:
         ep = dataset.episode
         nxt = np.flatnonzero((ep[:-1] == ep[1:]) & dataset.valid[:-1].any(axis=1))
         if nxt.size < 2:

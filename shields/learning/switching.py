@@ -33,6 +33,7 @@ from scipy.linalg import solve_triangular
 from scipy.linalg.lapack import dpotri
 from scipy.optimize import minimize
 
+from shields.learning.calibration import Calibration, fit_with_holdout
 from shields.learning.dataset import ResidualDataset
 
 __all__ = ["BatchAffineGP", "SwitchingResidualGP"]
@@ -317,6 +318,8 @@ class SwitchingResidualGP:
             raise ValueError("features must name at least one entry of [x; p]")
         self.gp = BatchAffineGP(input_dim, len(self.features), max_points=max_points)
         self.fitted = False
+        #: held-out calibration of the last fit with ``holdout`` (None otherwise)
+        self.calibration: Calibration | None = None
 
     def regions_of(self, states: np.ndarray, params: np.ndarray) -> np.ndarray:
         """``region(x_j, p_j)`` for every row, checked to lie in ``range(n_regions)``."""
@@ -325,8 +328,17 @@ class SwitchingResidualGP:
             raise ValueError(f"region(x, p) must be in range({self.R}), got values {np.unique(q)}")
         return q
 
-    def fit(self, dataset: ResidualDataset) -> None:
-        """Fit every (region, output) GP to the rows of ``dataset`` in that region, as one batch."""
+    def fit(
+        self, dataset: ResidualDataset, *, holdout: float | None = None, seed: int = 0, delta: float = 0.01
+    ) -> None:
+        """Fit every (region, output) GP to the rows of ``dataset`` in that region, as one batch.
+
+        ``holdout``, ``seed``, ``delta``: as :meth:`AffineGP.fit <shields.learning.AffineGP.fit>`
+        (held-out coverage per row, all regions together, in :attr:`calibration`).
+        """
+        self.calibration = fit_with_holdout(self, self._fit, dataset, holdout, seed, delta)
+
+    def _fit(self, dataset: ResidualDataset) -> None:
         if dataset.targets.shape[1] != self.O:
             raise ValueError(f"dataset has {dataset.targets.shape[1]} outputs, the predictor {self.O}")
         q = self.regions_of(dataset.states, dataset.params)

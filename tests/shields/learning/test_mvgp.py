@@ -169,3 +169,26 @@ def test_predictor_fits_from_a_residual_dataset_and_checks_inputs():
         MatrixVariateGP(2, 1, features=[5])
     with pytest.raises(RuntimeError, match="fit"):
         MatrixVariateGP(2, 1).mean(np.zeros(2))
+
+
+def test_predictor_fit_with_holdout_keeps_transitions_within_blocks():
+    """One episode: blocks of 50 rows are held out whole, so every fitted transition is a real step."""
+    sm = _double_integrator("mvgp_di_h")
+    rng = np.random.default_rng(3)
+    dt, x, rows = 0.01, np.array([0.0, 0.0]), []
+    for _ in range(200):
+        u = rng.uniform(-1, 1, 1)
+        rows.append((x.copy(), u))
+        x = x + dt * np.array([x[1], 0.5 * u[0]])
+    X, U = np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
+    N = len(X)
+    z = 0.5 * U  # the condition's residual targets the coverage is measured on
+    ds = ResidualDataset(
+        X, np.zeros((N, 0)), U, z, np.ones((N, 1), bool), np.zeros((N, 1)), np.zeros(N, int), ("wall",), dt
+    )
+    pred = MVGPPredictor(sm, fit_points=40)
+    pred.fit(ds, holdout=0.25, seed=1)
+    cal = pred.calibration
+    assert cal is not None and cal.split == "blocks" and cal.n_held == 50 and cal.n_train == 150
+    assert pred.gp.n_points == 147  # 3 fitted blocks of 50 rows, 49 transitions each
+    assert cal.coverage_gaussian.n.tolist() == [50]
