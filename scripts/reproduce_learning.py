@@ -69,10 +69,26 @@ class Args:
     figures: bool = option(True, "save the figures")
     bench: bool = option(False, "only time the shield step (GP prediction, cone build, solve) and exit")
     duration_s: float = option(0.0, "episode length override, s (0: the setting's)")
+    margin_free_targets: bool = option(
+        True,
+        "residual targets against the env's model without its sampled-data margin (the shield adds it back)",
+        off="residual targets against the shield's own model, margin included (the behaviour before 0.3)",
+    )
+    holdout: float = option(
+        0.0, "fraction of the data episodes held out at every GP fit (0: none) for the held-out coverage"
+    )
+    conformal: bool = option(
+        False, "set the learned shields' beta to the split-conformal one (needs --holdout)"
+    )
+    delta: float = option(0.01, "risk delta of the held-out coverage and of the conformal beta")
 
     def __post_init__(self) -> None:
         if self.episodes < 1 or self.data_episodes < 1 or self.curve_episodes < 0:
             raise ValueError("--episodes and --data-episodes must be >= 1, --curve-episodes >= 0")
+        if not 0.0 <= self.holdout < 1.0:
+            raise ValueError(f"--holdout must be in [0, 1), got {self.holdout!r}")
+        if self.conformal and not self.holdout:
+            raise ValueError("--conformal needs held-out data: give --holdout, e.g. 0.2")
 
 
 # ----------------------------------------------------------------------------- settings
@@ -87,6 +103,10 @@ class Setting:
     features: Callable[[np.ndarray, Any], np.ndarray]
     kernels: tuple[str, ...]
     notes: str = ""
+    #: env kwargs whose safety model the residual targets are measured against (``--margin-free-targets``):
+    #: the env's model without its sampled-data margin, so the GP learns the plant's mismatch and not the
+    #: margin (the learned shields wrap the env's own model, margin included, and add the residual to it)
+    target_kwargs: dict[str, Any] = field(default_factory=dict)
 
 
 def _acc_model(env: gym.Env, mass: float = 1.0, friction: float = 1.0) -> SafetyModel:
@@ -125,6 +145,7 @@ SETTINGS: dict[str, Setting] = {
         ),
         features=lambda x, p: np.array([x[1], x[2], p[0]]),
         kernels=("rbf", "rbf"),
+        target_kwargs={"sampled_data": False},
     ),
     "suspension": Setting(
         "safe_envs/ActiveSuspension-v1",
@@ -148,18 +169,45 @@ class Learned:
     gp: AffineGP | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
+    def predictor(self, key: str) -> Any:
+        """The fitted model of ``key``: ``"gp"`` (the affine-kernel GP) or an entry of :attr:`extra`."""
+        return self.gp if key == "gp" else self.extra.get(key)
+
+    def beta(self, key: str, args: Args) -> float:
+        """The multiplier of the shield on model ``key``: ``args.beta``, or with ``--conformal`` the
+        split-conformal one of its last fit (:func:`shields.learning.calibration.conformal_beta`)."""
+        pred = self.predictor(key)
+        cal = getattr(pred, "calibration", None)
+        if not args.conformal or cal is None:
+            return args.beta
+        if not np.isfinite(cal.conformal_beta):
+            raise ValueError(
+                f"{key}: {cal.n_held} held-out rows are too few for a conformal beta at delta={args.delta}"
+            )
+        return float(cal.conformal_beta)
+
+
+def target_model(setting: Setting, args: Args) -> SafetyModel | None:
+    """The model the residual targets are measured against (``None``: the shield's own, see
+    :attr:`Setting.target_kwargs`)."""
+    if not args.margin_free_targets or not setting.target_kwargs:
+        return None
+    return gym.make(setting.env_id, **{**setting.env_kwargs, **setting.target_kwargs}).unwrapped.safety_model
+
 
 Factory = Callable[[gym.Env, Setting, Learned, Args], gym.Env]
 
 METHODS: dict[str, Factory] = {
     "nominal": lambda env, s, learned, args: CBFShield(env),
     "robust": lambda env, s, learned, args: RobustCBFShield(env, s.vertices(env)),
-    "gp_socp": lambda env, s, learned, args: GPCBFShield(env, learned.gp, beta=args.beta),
+    "gp_socp": lambda env, s, learned, args: GPCBFShield(env, learned.gp, beta=learned.beta("gp", args)),
     "oracle": lambda env, s, learned, args: CBFShield(env, safety_model=s.oracle(env)),
     # ---- other learned models (matrix-variate GP, switching multi-output GP): add one entry each here
-    "mvgp": lambda env, s, learned, args: GPCBFShield(env, _mvgp(s, learned, args), beta=args.beta),
+    "mvgp": lambda env, s, learned, args: GPCBFShield(
+        env, _mvgp(s, learned, args), beta=learned.beta("mvgp", args)
+    ),
     "mvgp_margin": lambda env, s, learned, args: GPCBFShield(
-        env, _mvgp(s, learned, args), beta=args.beta, margin=MVGP_MARGIN
+        env, _mvgp(s, learned, args), beta=learned.beta("mvgp", args), margin=MVGP_MARGIN
     ),
     "mogp": lambda env, s, learned, args: _mogp(env, s, learned, args, learn=True),
     "layout_nominal": lambda env, s, learned, args: _mogp(env, s, learned, args, learn=False),
@@ -211,23 +259,50 @@ def _mvgp(setting: Setting, learned: Learned, args: Args) -> MVGPPredictor:
         return pred
     episodes: list = []
     policies = _policies(args)
+    tm = target_model(setting, args)
     for k in range(args.data_episodes):
         env = gym.make(setting.env_id, **setting.env_kwargs)
-        shield = CBFShield(env) if pred is None else GPCBFShield(env, pred, beta=args.beta)
-        rec = ResidualRecorder(shield)
+        shield = CBFShield(env) if pred is None else GPCBFShield(env, pred, beta=_fit_beta(pred, args))
+        rec = ResidualRecorder(shield, safety_model=tm)
         rec.episodes = episodes
         run_episode(
             RecordSafetyStatistics(rec), policies[k % len(policies)], args.first_seed + DATA_SEED_OFFSET + k
         )
         new = MVGPPredictor(
-            env.unwrapped.safety_model, features=MVGP_FEATURES.get(setting.env_id), max_points=args.max_points
+            tm or env.unwrapped.safety_model,
+            features=MVGP_FEATURES.get(setting.env_id),
+            max_points=args.max_points,
         )
         if pred is not None:
             new.gp.hyperparameters = pred.gp.hyperparameters  # warm start
-        new.fit(rec.dataset())
+        _fit(new, rec.dataset(), args)
         pred = new
     learned.extra["mvgp"] = pred
+    _report_fit("mvgp", pred)
     return pred
+
+
+def _fit(pred: Any, data: Any, args: Args) -> None:
+    """``pred.fit(data)``, with ``--holdout`` (whole data episodes held out where there are >= 2)."""
+    n_ep = int(np.unique(data.episode).size)
+    if args.holdout and n_ep >= 2:
+        pred.fit(data, holdout=args.holdout, seed=args.first_seed + DATA_SEED_OFFSET, delta=args.delta)
+    else:  # one data episode: nothing to hold out yet (a block split would hold out most of the boundary)
+        pred.fit(data)
+
+
+def _fit_beta(pred: Any, args: Args) -> float:
+    """The multiplier of a data-collection shield on ``pred`` (conformal if asked and available)."""
+    cal = getattr(pred, "calibration", None)
+    if args.conformal and cal is not None and np.isfinite(cal.conformal_beta):
+        return float(cal.conformal_beta)
+    return args.beta
+
+
+def _report_fit(name: str, pred: Any) -> None:
+    cal = getattr(pred, "calibration", None)
+    if cal is not None:
+        print(f"  {name}: {cal.summary()}", flush=True)
 
 
 def _mogp(env: gym.Env, setting: Setting, learned: Learned, args: Args, learn: bool) -> gym.Env:
@@ -339,10 +414,15 @@ def learn(setting: Setting, args: Args, policies: list[str], curve: dict[str, li
     """Collect → fit → shield → collect more, over ``args.data_episodes`` data episodes."""
     learned = Learned()
     recorder: ResidualRecorder | None = None
+    tm = target_model(setting, args)
     for k in range(args.data_episodes):
         env = gym.make(setting.env_id, **setting.env_kwargs)
-        shield = CBFShield(env) if learned.gp is None else GPCBFShield(env, learned.gp, beta=args.beta)
-        rec = ResidualRecorder(shield)
+        shield = (
+            CBFShield(env)
+            if learned.gp is None
+            else GPCBFShield(env, learned.gp, beta=_fit_beta(learned.gp, args))
+        )
+        rec = ResidualRecorder(shield, safety_model=tm)
         if recorder is not None:
             rec.episodes = recorder.episodes
         recorder = rec
@@ -351,13 +431,15 @@ def learn(setting: Setting, args: Args, policies: list[str], curve: dict[str, li
         gp = make_gp(setting, env, args)
         if learned.gp is not None:
             gp.theta = list(learned.gp.theta)  # warm start
-        gp.fit(rec.dataset())
+        _fit(gp, rec.dataset(), args)
         learned.gp = gp
         if args.curve_episodes:
             stats = [
                 run_episode(
                     RecordSafetyStatistics(
-                        GPCBFShield(gym.make(setting.env_id, **setting.env_kwargs), gp, beta=args.beta)
+                        GPCBFShield(
+                            gym.make(setting.env_id, **setting.env_kwargs), gp, beta=_fit_beta(gp, args)
+                        )
                     ),
                     "max",
                     args.first_seed + i,
@@ -366,6 +448,7 @@ def learn(setting: Setting, args: Args, policies: list[str], curve: dict[str, li
             ]
             curve["data_episodes"].append(k + 1)
             curve["violating_episodes"].append(sum(bool(s["violated"]) for s in stats))
+    _report_fit("gp", learned.gp)
     return learned
 
 
@@ -509,14 +592,21 @@ def main(argv: list[str] | None = None) -> dict:
         curves[env_name] = curve
         summary[env_name] = {}
         traces: dict[str, dict] = {}
+        tm = target_model(setting, args)
         for m in methods:
             by_policy = {}
+            key = LEARNED_KEY.get(m)
             for pol in policies:
                 stats = []
+                logged: list = []  # the evaluation episodes' residual data (learned methods)
                 for i in range(args.episodes):
                     seed = args.first_seed + i
                     base = gym.make(setting.env_id, **setting.env_kwargs)
-                    env = RecordSafetyStatistics(METHODS[m](base, setting, learned, args))
+                    shielded = METHODS[m](base, setting, learned, args)
+                    if key is not None:
+                        shielded = ResidualRecorder(shielded, safety_model=tm)
+                        shielded.episodes = logged
+                    env = RecordSafetyStatistics(shielded)
                     ref = None if m == "oracle" else ShieldCore(setting.oracle(base), base.action_space)
                     want = i == 0 and pol == "max"
                     s = run_episode(env, pol, seed, trace=want, reference=ref)
@@ -524,8 +614,13 @@ def main(argv: list[str] | None = None) -> dict:
                         traces[m] = s.pop("trace")
                     stats.append(s)
                 by_policy[pol] = aggregate(stats)
+                if key is not None:
+                    by_policy[pol].update(eval_coverage(learned, key, logged, shielded, args))
             row = _combine(by_policy)
             row["by_policy"] = by_policy
+            cal = getattr(learned.predictor(key), "calibration", None) if key else None
+            if cal is not None:
+                row["calibration"] = cal.as_dict()
             summary[env_name][m] = row
             print(
                 f"  {m:10s} "
@@ -533,6 +628,12 @@ def main(argv: list[str] | None = None) -> dict:
                     f"{p}: {v['violating_episodes']}/{v['episodes']} viol, min h {v['min_h']:.3g}, interv "
                     f"{v['mean_intervention']:.4g}, excess {v['mean_excess_intervention']:.3g}, "
                     f"{1e3 * v['mean_solve_time_s']:.2f} ms"
+                    + (
+                        f", coverage {v['coverage']:.4f} (worst row {v['coverage_worst_row']:.4f}, "
+                        f"beta {v['beta']:.3f})"
+                        if "coverage" in v
+                        else ""
+                    )
                     for p, v in by_policy.items()
                 ),
                 flush=True,
@@ -549,11 +650,42 @@ def main(argv: list[str] | None = None) -> dict:
     return summary
 
 
+#: the learned methods and the key of their residual model in :class:`Learned` (coverage column)
+LEARNED_KEY = {"gp_socp": "gp", "mvgp": "mvgp", "mvgp_margin": "mvgp"}
+
+
+def eval_coverage(learned: Learned, key: str, logged: list, rec: ResidualRecorder, args: Args) -> dict:
+    """Coverage of the shield's bound ``Δ ≥ μ − βσ`` on the evaluation episodes (held out by
+    construction: nothing of them was fitted), at the applied inputs and the β the shield used; targets
+    against the same model as the fit's (:func:`target_model`)."""
+    from shields.learning.calibration import coverage
+
+    rec.episodes = logged
+    data = rec.dataset()
+    beta = learned.beta(key, args)
+    c = coverage(learned.predictor(key), data, beta)
+    return {
+        "coverage": c.overall,
+        "coverage_worst_row": c.worst,
+        "coverage_rows": int(c.n.sum()),
+        "beta": beta,
+    }
+
+
 def _combine(by_policy: dict[str, dict]) -> dict[str, Any]:
-    """The summary fields over all policies (episode-weighted means)."""
+    """The summary fields over all policies (episode-weighted means; coverage weighted by its rows)."""
     rows = list(by_policy.values())
     n = sum(r["episodes"] for r in rows)
-    return {
+    extra: dict[str, Any] = {}
+    if rows and all("coverage" in r for r in rows):
+        nc = sum(r["coverage_rows"] for r in rows)
+        extra = {
+            "coverage": sum(r["coverage"] * r["coverage_rows"] for r in rows) / max(nc, 1),
+            "coverage_worst_row": min(r["coverage_worst_row"] for r in rows),
+            "coverage_rows": nc,
+            "beta": rows[0]["beta"],
+        }
+    return extra | {
         "episodes": n,
         "violating_episodes": sum(r["violating_episodes"] for r in rows),
         "violation_steps": sum(r["violation_steps"] for r in rows),

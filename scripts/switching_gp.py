@@ -186,18 +186,50 @@ def run_episode(env: gym.Env, seed: int, policy: str = "nominal") -> EpisodeResu
 
 
 def learn(
-    shield: SwitchingGPShield, data_seeds: list[int], policies: tuple[str, ...] = ("nominal",)
+    shield: SwitchingGPShield,
+    data_seeds: list[int],
+    policies: tuple[str, ...] = ("nominal",),
+    *,
+    holdout: float = 0.0,
+    delta: float = 0.01,
 ) -> list[EpisodeResult]:
     """Episodic learning: one episode per seed (policies cycled), each under the shield fitted on the
-    data so far (the first on the nominal rows alone), then refit the predictor on all data."""
+    data so far (the first on the nominal rows alone), then refit the predictor on all data.
+
+    ``holdout`` (a fraction, from the second episode on): each fit holds out that share of the data
+    episodes (seeded by the first data seed) and stores the held-out coverage and the conformal ``β``
+    at ``delta`` on ``shield.predictor.calibration`` (:mod:`shields.learning.calibration`)."""
     out = []
     shield.record = True
     for k, s in enumerate(data_seeds):
         out.append(run_episode(shield, s, policies[k % len(policies)]))
         if shield.predictor is not None:
-            shield.predictor.fit(shield.dataset())
+            if holdout and k >= 1:
+                shield.predictor.fit(shield.dataset(), holdout=holdout, seed=data_seeds[0], delta=delta)
+            else:
+                shield.predictor.fit(shield.dataset())
     shield.record = False
     return out
+
+
+def eval_coverage(
+    shield: SwitchingGPShield, seeds: list[int], policy: str
+) -> tuple[list[EpisodeResult], Any]:
+    """:func:`run_episode` on ``seeds`` with the shield recording, then the coverage of its bound
+    ``Δ ≥ μ − βσ`` on those evaluation transitions (never fitted on) at its ``β``
+    (:func:`shields.learning.calibration.coverage`); the recorded data are cleared before and after."""
+    from shields.learning.calibration import coverage
+
+    assert shield.predictor is not None
+    shield.clear_data()
+    shield.record = True
+    try:
+        res = [run_episode(shield, s, policy) for s in seeds]
+        cov = coverage(shield.predictor, shield.dataset(), shield.beta)
+    finally:
+        shield.record = False
+        shield.clear_data()
+    return res, cov
 
 
 def summarize(res: list[EpisodeResult]) -> dict[str, float]:
@@ -224,16 +256,28 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--policies", default="nominal,max", help="evaluation policies")
     ap.add_argument("--methods", default="nominal,oracle_preview,layout_nominal,mogp")
     ap.add_argument("--json", default="", help="write the table as JSON here")
+    ap.add_argument("--holdout", type=float, default=0.0, help="fraction of data episodes held out per fit")
+    ap.add_argument(
+        "--conformal", action="store_true", help="mogp: beta = the split-conformal one (needs --holdout)"
+    )
+    ap.add_argument(
+        "--delta", type=float, default=0.01, help="risk of the held-out coverage / conformal beta"
+    )
     args = ap.parse_args(argv)
     seeds = list(range(args.seed0, args.seed0 + args.seeds))
     data_seeds = list(range(args.data_seed0, args.data_seed0 + args.data))
     if set(seeds) & set(data_seeds):
         raise SystemExit("data and evaluation seeds must be disjoint")
+    if args.conformal and not args.holdout:
+        raise SystemExit("--conformal needs --holdout (e.g. 0.2)")
     from shields import CBFShield
 
     table: dict[str, dict] = {}
-    cols = "violating | min h (m) | intervention rate | mean correction | relaxed steps | shield µs/step"
-    print(f"| method | policy | episodes | {cols} |\n|---|---|---|---|---|---|---|---|---|", flush=True)
+    cols = (
+        "violating | min h (m) | intervention rate | mean correction | relaxed steps | shield µs/step | "
+        "coverage (hard rows)"
+    )
+    print(f"| method | policy | episodes | {cols} |\n|---|---|---|---|---|---|---|---|---|---|", flush=True)
     for method in args.methods.split(","):
         t0 = time.perf_counter()
         if method in ("nominal", "oracle_preview"):
@@ -243,18 +287,35 @@ def main(argv: list[str] | None = None) -> None:
             env = make_mogp_shield(gym.make("safe_envs/ACCSwitching-v0"), learn=method == "mogp")
             if method == "mogp":
                 pols = tuple(args.data_policies.split(","))
-                data = learn(env, data_seeds, pols)  # type: ignore[arg-type]
+                data = learn(env, data_seeds, pols, holdout=args.holdout, delta=args.delta)  # type: ignore[arg-type]
                 table["mogp_data"] = {"seeds": data_seeds, "policies": pols, **summarize(data)}
                 print(f"<!-- data episodes {data_seeds} ({pols}): {summarize(data)} -->", flush=True)
+                cal = env.predictor.calibration  # type: ignore[attr-defined]
+                if cal is not None:
+                    table["mogp_calibration"] = cal.as_dict()
+                    print(f"<!-- {cal.summary()} -->", flush=True)
+                    if args.conformal:
+                        env.beta = cal.conformal_beta  # type: ignore[attr-defined]
         else:
             raise SystemExit(f"unknown method {method!r}")
         for pol in args.policies.split(","):
-            row = summarize([run_episode(env, s, pol) for s in seeds])
+            cov_col = "—"
+            if method == "mogp":
+                res, cov = eval_coverage(env, seeds, pol)  # type: ignore[arg-type]
+                row = summarize(res)
+                hard = [i for i, n in enumerate(cov.output_names) if n != "clf" and cov.n[i] > 0]
+                hard_cov = float(
+                    sum(cov.per_row[i] * cov.n[i] for i in hard) / max(sum(cov.n[i] for i in hard), 1)
+                )
+                row |= {"coverage_hard_rows": hard_cov, "coverage": cov.as_dict()}
+                cov_col = f"{hard_cov:.4f} (β {cov.beta:.3f})"
+            else:
+                row = summarize([run_episode(env, s, pol) for s in seeds])
             table[f"{method}/{pol}"] = row
             print(
                 f"| {method} | {pol} | {row['episodes']} | {row['violating']} | {row['min_h']:.4f} | "
                 f"{row['intervention_rate']:.3f} | {row['mean_correction']:.3f} | {row['relaxed_steps']} | "
-                f"{row['shield_us_per_step']:.0f} |",
+                f"{row['shield_us_per_step']:.0f} | {cov_col} |",
                 f"<!-- {time.perf_counter() - t0:.0f} s -->",
                 flush=True,
             )

@@ -198,6 +198,31 @@ def test_reproduce_learning_runs_every_method_on_a_short_budget(tmp_path):
     saved = json.loads((tmp_path / "summary.json").read_text())
     assert saved["ACC-v1"]["gp_socp"]["by_policy"]["max"]["episodes"] == 1
     assert (tmp_path / "ACC-v1_h.png").stat().st_size > 0 and (tmp_path / "ACC-v1_residual.png").exists()
+    # the coverage column: the learned shield's bound on its own 200 evaluation steps, both rows
+    cov = saved["ACC-v1"]["gp_socp"]["by_policy"]["max"]
+    assert 0.0 <= cov["coverage"] <= 1.0 and cov["coverage_rows"] == 2 * 200 and cov["beta"] == 2.326
+    assert "coverage" not in saved["ACC-v1"]["oracle"]
+
+
+def test_reproduce_learning_residual_targets_leave_the_sampled_data_margin_to_the_shield():
+    """The GP's residual targets are measured against the env's model without its margin μ (so the GP
+    cannot learn μ away as residual), while the shield keeps the env's model with μ; the model of
+    ``--no-margin-free-targets`` is the shield's own."""
+    import gymnasium as gym
+    import numpy as np
+
+    from scripts import reproduce_learning as rl
+
+    setting = rl.SETTINGS["acc"]
+    base = gym.make(setting.env_id, **setting.env_kwargs).unwrapped
+    free = rl.target_model(setting, rl.Args())
+    assert free is not None and rl.target_model(setting, rl.Args(margin_free_targets=False)) is None
+    assert rl.target_model(rl.SETTINGS["suspension"], rl.Args()) is None  # no margin in that model
+    x, p = np.array([0.0, 22.0, 60.0]), np.array([14.0])
+    f_free, g_free = free.dynamics(x, p)
+    f_env, g_env = base.safety_model.dynamics(x, p)
+    np.testing.assert_allclose(f_free - f_env, [0.0, 0.0, base.sampled_data_mu], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(g_free, g_env)
 
 
 @pytest.mark.parametrize("missing", ["ray", "ray.tune"])
