@@ -24,7 +24,13 @@ ISO 8608 road) — it
    serves only this figure).
 
 On ACC the oracle and the robust vertex models carry the env's sampled-data margin, as the env's own
-model (wrapped by the nominal and learned shields) does, so every method defends the same margin.
+model (wrapped by the nominal and learned shields) does, so every method defends the same margin. The
+learned models' residual targets are measured against the env's model *without* the margin
+(``Setting.target_kwargs``: ``sampled_data=False``), so they learn the plant's mismatch and not ``μ``;
+``--no-margin-free-targets`` measures them against the shield's own model (as up to 0.3.0). The learned
+methods' rows carry ``coverage`` (the fraction of their evaluation steps where the true residual target
+lay above ``μ − βσ`` at the applied input, :func:`shields.learning.calibration.coverage`), with
+``--holdout`` the fit's held-out ``calibration``, with ``--conformal`` the split-conformal ``β``.
 Nothing is tuned on the evaluation seeds. Methods are a table name → factory; the block marked
 "other learned models" is where further methods (matrix-variate GP, switching multi-output GP) go.
 """
@@ -72,7 +78,7 @@ class Args:
     margin_free_targets: bool = option(
         True,
         "residual targets against the env's model without its sampled-data margin (the shield adds it back)",
-        off="residual targets against the shield's own model, margin included (the behaviour before 0.3)",
+        off="residual targets against the shield's own model, margin included (as up to 0.3.0)",
     )
     holdout: float = option(
         0.0, "fraction of the data episodes held out at every GP fit (0: none) for the held-out coverage"

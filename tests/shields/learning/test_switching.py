@@ -103,3 +103,24 @@ def test_one_input_solve_without_soft_rows_projects_on_the_hard_interval():
         u, status, slack, soft_slack = SwitchingGPShield._solve_1d(stub, np.array([req]), [hard], -1.0, 1.0)
         assert status is Status.OPTIMAL and u[0] == pytest.approx(want) and slack == 0.0
         assert soft_slack.tolist() == [0.0]
+
+
+def test_switching_residual_gp_fit_with_holdout_reports_per_row_coverage():
+    """Two regions by the sign of x0, two rows, four episodes: one held out whole, its coverage per row."""
+    from shields.learning import ResidualDataset, SwitchingResidualGP
+
+    rng = np.random.default_rng(100001)
+    N = 160
+    X, U = rng.uniform(-2, 2, (N, 1)), rng.uniform(-1, 1, (N, 1))
+    z = np.c_[np.sin(X[:, 0]) + U[:, 0], np.where(X[:, 0] > 0, 0.5, -0.5) * U[:, 0]]
+    ds = ResidualDataset(
+        X, np.zeros((N, 0)), U, z, np.ones_like(z, bool), z, np.repeat(np.arange(4), 40), ("a", "b"), 0.1
+    )
+    pred = SwitchingResidualGP(lambda x, p: int(x[0] > 0), 2, 2, 1, (0,), max_points=60)
+    pred.fit(ds, holdout=0.25, seed=3)
+    cal = pred.calibration
+    assert cal is not None and cal.split == "episodes" and cal.n_held == 40 and cal.n_train == 120
+    assert cal.coverage_gaussian.n.tolist() == [40, 40] and cal.output_names == ("a", "b")
+    assert 0.0 <= cal.coverage_gaussian.worst <= cal.coverage_gaussian.overall <= 1.0
+    pred.fit(ds)
+    assert pred.calibration is None
