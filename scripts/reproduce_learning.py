@@ -673,6 +673,7 @@ def eval_coverage(learned: Learned, key: str, logged: list, rec: ResidualRecorde
     return {
         "coverage": c.overall,
         "coverage_worst_row": c.worst,
+        "coverage_per_row": c.as_dict()["per_row"],
         "coverage_rows": int(c.n.sum()),
         "beta": beta,
     }
