@@ -28,11 +28,13 @@ which process runs it, and the rows are put back in task order, so the results e
 run's (except wall and solve times).
 
 Prints the estimated run time, a progress bar and the Markdown table (env, policy, shield, episodes,
-violating episodes, violation steps, collision episodes, max penetration, relaxed % of all steps,
-intervention rate, success rate, deadlock episodes where the env reports ``info["deadlock"]``), and
-writes ``DIR/any_policy.json`` (configuration, summary and episode rows), ``any_policy.csv``
-(summary), ``any_policy_episodes.csv``, ``any_policy.md`` (the table) and ``any_policy.png`` (heat
-maps of the violating-episode fraction and the relaxed fraction per env × policy)::
+violating episodes and the one-sided ``--confidence`` (95 %) Clopper–Pearson upper bound on the
+per-episode violation probability, violation steps, collision episodes and their bound, max
+penetration, relaxed % of all steps, intervention rate, success rate, deadlock episodes where the env
+reports ``info["deadlock"]``), and writes ``DIR/any_policy.json`` (configuration, summary and
+episode rows), ``any_policy.csv`` (summary), ``any_policy_episodes.csv``, ``any_policy.md`` (the
+table) and ``any_policy.png`` (heat maps of the violating-episode fraction and the relaxed fraction
+per env × policy)::
 
     OMP_NUM_THREADS=1 .venv/bin/python -m scripts.reproduce_any_policy --out runs/any_policy --workers 2
     .venv/bin/python -m scripts.reproduce_any_policy --out /tmp/ap --episodes 5 --tractor-episodes 3 \\
@@ -60,6 +62,7 @@ from safe_envs.evaluation.io import write_csv, write_json
 from safe_envs.evaluation.plots import plot_heatmaps
 from safe_envs.evaluation.policies import POLICIES, POLICY_SETS, expand_policies
 from safe_envs.evaluation.runner import STATS_KEY, make_run_env, run_episode
+from safe_envs.evaluation.stats import DEFAULT_CONFIDENCE, check_confidence
 from safe_envs.evaluation.summary import ANY_POLICY_COLUMNS, format_table, summary_rows
 
 BLAS_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -115,6 +118,9 @@ class Args:
     workers: int = option(1, "processes (BLAS pinned to one thread each); 1 runs in this process")
     chunk: int = option(10, "episodes per task (one env built per task); does not change the results")
     progress: bool = option(True, "show a progress bar")
+    confidence: float = option(
+        DEFAULT_CONFIDENCE, "confidence of the upper bounds on the violation and collision probabilities"
+    )
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "envs", tuple(dict.fromkeys(self.envs)))
@@ -129,6 +135,7 @@ class Args:
         for name in ("episodes", "tractor_episodes", "workers", "chunk"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        check_confidence(self.confidence)
         if not (self.envs and self.policies and self.shield):
             raise ValueError("envs, policies and shield must each name at least one entry")
 
@@ -261,9 +268,12 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
         flush=True,
     )
     episodes = run_tasks(tasks, args.workers, args.progress)
-    summary = summary_rows(episodes, ("env", "policy", "shield"))
+    summary = summary_rows(episodes, ("env", "policy", "shield"), args.confidence)
     table = format_table(summary, ANY_POLICY_COLUMNS, style="markdown")
     print(f"\n## Any-policy evaluation (seeds {args.first_seed}…)\n\n{table}")
+    print(
+        f"\np ≤: one-sided {args.confidence:.0%} Clopper–Pearson upper bounds on the per-episode probability"
+    )
     config = {
         **asdict(args),
         "env_cases": {c: {"env_id": ENVS[c].env_id, "kwargs": ENVS[c].kwargs} for c in args.envs},

@@ -28,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from safe_envs.evaluation.stats import DEFAULT_CONFIDENCE, check_confidence, upper_bound
+
 __all__ = [
     "ANY_POLICY_COLUMNS",
     "EVALUATE_COLUMNS",
@@ -41,7 +43,7 @@ __all__ = [
 STYLES = ("fixed", "markdown", "grid")
 
 
-def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+def summarise(rows: Sequence[Mapping[str, Any]], confidence: float = DEFAULT_CONFIDENCE) -> dict[str, Any]:
     """Aggregate per-episode statistics into one summary row.
 
     Counts over episodes: ``episodes``, ``violating_episodes`` (episodes with any true ``h < 0``),
@@ -59,6 +61,11 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     seed: ``episodes`` seeds are then ``distinct_episodes = 1`` sample, and a rate over them is one
     outcome, not a frequency.
 
+    Confidence bounds (:mod:`safe_envs.evaluation.stats`): ``violation_ub`` and ``collision_ub``, the
+    one-sided Clopper–Pearson upper bounds at ``confidence`` (stored as ``confidence``) on the
+    per-episode probability of a violating and of a collision episode, from the counts above
+    (``1 − α^{1/n}`` ≈ ``3/n`` at 95 % when there are none: "0 of n" reads as "≤ 3/n").
+
     Means over episodes: ``violation_rate``, ``collision_rate``, ``intervention_rate``,
     ``mean_correction``, ``success_rate``, ``return``, ``length`` and ``shield_us`` (mean QP solve
     time per shielded step, µs); ``min_h`` is the minimum and ``max_penetration`` the maximum over
@@ -66,6 +73,7 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """
     if not rows:
         raise ValueError("rows must hold at least one episode")
+    confidence = check_confidence(confidence)
 
     def mean(key: str) -> float:
         return float(np.mean([float(r[key]) for r in rows]))
@@ -81,6 +89,9 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         "violating_episodes": total("violated"),
         "violation_steps": total("violation_steps"),
         "collision_episodes": total("collision"),
+        "confidence": confidence,
+        "violation_ub": upper_bound(total("violated"), len(rows), confidence),
+        "collision_ub": upper_bound(total("collision"), len(rows), confidence),
         "violation_rate": mean("violated"),
         "collision_rate": mean("collision"),
         "min_h": float(np.min([r["min_h"] for r in rows])),
@@ -103,13 +114,16 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 
 
 def summary_rows(
-    rows: Sequence[Mapping[str, Any]], keys: Sequence[str] = ("env", "policy", "shield")
+    rows: Sequence[Mapping[str, Any]],
+    keys: Sequence[str] = ("env", "policy", "shield"),
+    confidence: float = DEFAULT_CONFIDENCE,
 ) -> list[dict[str, Any]]:
-    """One :func:`summarise` row per distinct value of ``keys``, in order of first appearance."""
+    """One :func:`summarise` row (bounds at ``confidence``) per distinct value of ``keys``, in order of
+    first appearance."""
     groups: dict[tuple, list[Mapping[str, Any]]] = {}
     for r in rows:
         groups.setdefault(tuple(r[k] for k in keys), []).append(r)
-    return [{**dict(zip(keys, g, strict=True)), **summarise(sel)} for g, sel in groups.items()]
+    return [{**dict(zip(keys, g, strict=True)), **summarise(sel, confidence)} for g, sel in groups.items()]
 
 
 def general(digits: int) -> Callable[[Any], str]:
@@ -194,7 +208,9 @@ EVALUATE_COLUMNS: tuple[Column, ...] = (
     Column("episodes", "n", "{:>4}"),
     Column("distinct_episodes", "dist", "{:>4}"),
     Column("violation_rate", "viol", "{:>6.2f}"),
+    Column("violation_ub", "viol≤", "{:>6.3f}"),
     Column("collision_rate", "coll", "{:>6.2f}"),
+    Column("collision_ub", "coll≤", "{:>6.3f}"),
     Column("min_h", "min h", "{:>9.3g}"),
     Column("max_penetration", "max pen", "{:>8.3g}"),
     Column("intervention_rate", "interv", "{:>6.2f}"),
@@ -207,7 +223,8 @@ EVALUATE_COLUMNS: tuple[Column, ...] = (
     Column("shield_us", "µs/step", "{:>7.1f}"),
 )
 """The columns of the ``safe-envs-evaluate`` table (a :func:`summarise` row plus env/policy/shield;
-``dist``: the distinct episodes among the ``n``, see :func:`summarise`)."""
+``dist``: the distinct episodes among the ``n``, see :func:`summarise`; ``viol≤``, ``coll≤``: the
+upper confidence bounds ``violation_ub``, ``collision_ub`` on the per-episode probabilities)."""
 
 ANY_POLICY_COLUMNS: tuple[Column, ...] = (
     Column("env", "env"),
@@ -216,8 +233,10 @@ ANY_POLICY_COLUMNS: tuple[Column, ...] = (
     Column("episodes", "episodes"),
     Column("distinct_episodes", "distinct"),
     Column("violating_episodes", "violating episodes"),
+    Column("violation_ub", "p(violation) ≤", general(3)),
     Column("violation_steps", "violation steps"),
     Column("collision_episodes", "collisions"),
+    Column("collision_ub", "p(collision) ≤", general(3)),
     Column("max_penetration", "max penetration", general(3)),
     Column("relaxed_fraction", "relaxed %", "{:.1%}"),
     Column("intervention_rate", "intervention", "{:.2f}"),
@@ -227,4 +246,6 @@ ANY_POLICY_COLUMNS: tuple[Column, ...] = (
 """The Markdown table of the any-policy evaluation (``scripts/reproduce_any_policy.py``): a
 :func:`summarise` row plus env/policy/shield; ``distinct`` counts the different episodes among them
 (one for a fixed scene under a deterministic policy), ``collisions`` and ``deadlocks`` count
-episodes, the deadlock cell is blank where the env reports no ``info["deadlock"]``."""
+episodes, the deadlock cell is blank where the env reports no ``info["deadlock"]``;
+``p(violation) ≤`` and ``p(collision) ≤`` are the one-sided upper confidence bounds on the per-episode
+probabilities (``violation_ub``, ``collision_ub`` at the row's ``confidence``, 95 % by default)."""

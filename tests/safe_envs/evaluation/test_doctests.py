@@ -8,7 +8,7 @@ import importlib
 
 import pytest
 
-MODULES = ["", ".config", ".policies", ".summary", ".runner"]
+MODULES = ["", ".config", ".policies", ".summary", ".runner", ".stats"]
 
 
 @pytest.mark.parametrize("suffix", MODULES)

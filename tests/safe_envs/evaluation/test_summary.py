@@ -112,8 +112,12 @@ def test_any_policy_table_shows_counts_percentages_and_a_blank_deadlock_cell():
     row = {"env": "acc", "policy": "max", "shield": "on", **summarise(rows)}
     flagged = {**row, "env": "tt", **summarise([{**rows[0], "deadlock": True}])}
     lines = format_table([row, flagged], ANY_POLICY_COLUMNS, style="markdown").split("\n")
-    assert lines[0].startswith("| env | policy | shield | episodes | distinct | violating episodes |")
-    assert lines[2] == "| acc | max | on | 1 | 1 | 1 | 7 | 1 | 0.5 | 2.5% | 0.25 | 0.00 |  |"
+    assert lines[0].startswith(
+        "| env | policy | shield | episodes | distinct | violating episodes | p(violation) ≤ | violation steps "
+        "| collisions | p(collision) ≤ |"
+    )
+    # 1 violating and 1 collision episode of 1: both bounds are 1
+    assert lines[2] == "| acc | max | on | 1 | 1 | 1 | 1 | 7 | 1 | 1 | 0.5 | 2.5% | 0.25 | 0.00 |  |"
     assert lines[3].endswith("| 0.25 | 0.00 | 1 |")
 
 
