@@ -1,8 +1,9 @@
 """Console entry points: ``safe-envs-evaluate`` and ``safe-envs-bench``.
 
 ``safe-envs-evaluate`` runs env id × policy × shield (off/on) × seeds (:func:`evaluate`) and prints
-a table of violation rate (episodes with any true ``h < 0``), collision rate, min h, max
-penetration, intervention rate, mean correction, relaxed steps and their fraction of all steps,
+a table of violation rate (episodes with any true ``h < 0``) and collision rate, each with its
+one-sided upper confidence bound (``--confidence``, default 95 %; :mod:`safe_envs.evaluation.stats`),
+min h, max penetration, intervention rate, mean correction, relaxed steps and their fraction of all steps,
 infeasible steps, success rate, return and shield time (the summary files also hold violating and
 collision episode counts, violation steps and, where the episode rows carry a ``deadlock`` flag,
 deadlock episodes: :func:`~safe_envs.evaluation.summary.summarise`). ``--out DIR`` writes ``episodes.csv``,
@@ -11,9 +12,14 @@ deadlock episodes: :func:`~safe_envs.evaluation.summary.summarise`). ``--out DIR
 Policies: :mod:`safe_envs.evaluation.policies`; ``--policies any`` runs the any-policy stress set
 (``random max min bangbang adversary``; ``docs/howto/evaluate_any_policy.md``).
 
+``--certify P`` runs each cell until the upper bound on its per-episode violation probability is below
+``P`` or a violation refutes it (:mod:`safe_envs.evaluation.certify`; batched where the env is), and
+prints one Markdown line per cell (``--out``: ``certify.json``, ``certify.md``).
+
 Example::
 
     safe-envs-evaluate --envs safe_envs/ACC-v1 --seeds 10 --out results/acc
+    safe-envs-evaluate --policies random --shield on --certify 0.001 --env-kwargs '{"lead_profile": "random"}'
     safe-envs-evaluate --envs safe_envs/ActiveSuspension-v1 --policies any --shield on
     safe-envs-evaluate --seeds 100 --backend ray          # Ray tasks (docs/howto/ray.md)
 """
@@ -29,6 +35,7 @@ import gymnasium as gym
 
 import safe_envs
 from safe_envs.evaluation import bench
+from safe_envs.evaluation.certify import DEFAULT_MAX_EPISODES, CertifyResult, certify
 from safe_envs.evaluation.config import option, parse_config
 from safe_envs.evaluation.io import write_csv, write_json
 from safe_envs.evaluation.plots import plot_trace, save_frame
@@ -47,10 +54,11 @@ from safe_envs.evaluation.runner import (
     make_run_env,
     run_grid,
 )
+from safe_envs.evaluation.stats import DEFAULT_CONFIDENCE, check_confidence
 from safe_envs.evaluation.summary import EVALUATE_COLUMNS, format_table, summary_rows
 from shields import get_safety_model
 
-__all__ = ["EvalConfig", "bench_main", "evaluate", "evaluate_main"]
+__all__ = ["EvalConfig", "bench_main", "evaluate", "evaluate_main", "run_certify"]
 
 BENCH_DESCRIPTION = "CBF shield speed benchmark (ours vs cvxpy reference)"
 DESCRIPTION = "Evaluate policies with and without the CBF shield over seeded episodes."
@@ -78,6 +86,20 @@ class EvalConfig:
     )
     out: str | None = option(None, "directory for CSV/JSON and plots")
     progress: bool = option(True, "show a progress bar", off="hide the progress bar")
+    confidence: float = option(
+        DEFAULT_CONFIDENCE, "confidence of the upper bounds on the violation and collision probabilities"
+    )
+    # certify mode (safe_envs.evaluation.certify): run each cell until its bound is below P
+    certify: float | None = option(
+        None,
+        "certify mode: run each env × policy × shield cell on seeds seed0, seed0+1, … until the upper "
+        "bound on the per-episode violation probability is below P (certified) or a violation happens "
+        "(refuted); --seeds is not used",
+    )
+    max_episodes: int = option(DEFAULT_MAX_EPISODES, "certify mode: episodes per cell at most")
+    batch_size: int = option(
+        1000, "certify mode: sub-envs per batch where the env is natively batched (1: every episode serially)"
+    )
     # distributed evaluation (docs/howto/ray.md): one block, read by evaluate()'s run_grid call
     backend: str = option("serial", "where episodes run: this process, or Ray tasks", choices=BACKENDS)
     ray_address: str | None = option(
@@ -98,6 +120,22 @@ class EvalConfig:
             raise ValueError(f"seeds must be >= 1, got {self.seeds}")
         check_env_kwargs(self.envs, self.env_kwargs)
         check_solver(self.solver)
+        check_confidence(self.confidence)
+        if self.certify is not None:
+            if isinstance(self.certify, bool) or not isinstance(self.certify, int | float):
+                raise TypeError(f"certify must be a probability in (0, 1), got {self.certify!r}")
+            if not 0.0 < self.certify < 1.0:
+                raise ValueError(
+                    f"certify must be a per-episode violation probability in (0, 1) (e.g. 0.01), "
+                    f"got {self.certify!r}"
+                )
+            if self.backend != "serial":
+                raise ValueError(
+                    f"certify runs in this process: backend must be 'serial', got {self.backend!r}"
+                )
+        for name in ("max_episodes", "batch_size"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         if self.ray_address is not None and self.backend != "ray":
@@ -121,7 +159,7 @@ def evaluate(cfg: EvalConfig) -> tuple[list[dict[str, Any]], list[dict[str, Any]
         backend=cfg.backend,
         ray_address=cfg.ray_address,
     )
-    summary = summary_rows(grid.rows, ("env", "policy", "shield"))
+    summary = summary_rows(grid.rows, ("env", "policy", "shield"), cfg.confidence)
     if cfg.out is not None:
         out = Path(cfg.out)
         out.mkdir(parents=True, exist_ok=True)
@@ -143,6 +181,38 @@ def evaluate(cfg: EvalConfig) -> tuple[list[dict[str, Any]], list[dict[str, Any]
             if frame is not None:
                 save_frame(out / f"{slug}_frame.png", frame)
     return grid.rows, summary
+
+
+def run_certify(cfg: EvalConfig) -> list[CertifyResult]:
+    """Certify mode: :func:`~safe_envs.evaluation.certify.certify` for every env × policy × shield cell of
+    ``cfg`` (target ``cfg.certify``); write ``cfg.out/certify.json`` (config and results) and
+    ``certify.md`` (one line per cell)."""
+    if cfg.certify is None:
+        raise ValueError("run_certify needs cfg.certify, the probability to certify, got None")
+    results = [
+        certify(
+            env_id,
+            policy,
+            cfg.certify,
+            shield=shield == "on",
+            confidence=cfg.confidence,
+            first_seed=cfg.seed0,
+            max_episodes=cfg.max_episodes,
+            solver=cfg.solver,
+            env_kwargs=cfg.env_kwargs,
+            batch_size=cfg.batch_size,
+            progress=cfg.progress,
+        )
+        for env_id in cfg.envs
+        for policy in cfg.policies
+        for shield in cfg.shield
+    ]
+    if cfg.out is not None:
+        out = Path(cfg.out)
+        out.mkdir(parents=True, exist_ok=True)
+        write_json(out / "certify.json", {"config": asdict(cfg), "results": [r.to_dict() for r in results]})
+        (out / "certify.md").write_text("".join(r.markdown() + "\n" for r in results))
+    return results
 
 
 def render_frame(env_id: str, cfg: EvalConfig, steps: int = 20) -> Any:
@@ -181,6 +251,12 @@ def evaluate_main(argv: Sequence[str] | None = None) -> None:
     cfg = parse_config(
         EvalConfig, argv, description=DESCRIPTION, check=lambda c: check_envs_build(c.envs, c.env_kwargs)
     )
+    if cfg.certify is not None:
+        for result in run_certify(cfg):
+            print(result.markdown())
+        if cfg.out:
+            print(f"\nwrote {cfg.out}/certify.json and certify.md")
+        return
     _, summary = evaluate(cfg)
     print(format_table(summary, EVALUATE_COLUMNS))
     if cfg.out:

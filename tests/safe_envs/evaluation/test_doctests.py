@@ -8,7 +8,7 @@ import importlib
 
 import pytest
 
-MODULES = ["", ".config", ".policies", ".summary", ".runner", ".stats"]
+MODULES = ["", ".config", ".policies", ".summary", ".runner", ".stats", ".certify"]
 
 
 @pytest.mark.parametrize("suffix", MODULES)
