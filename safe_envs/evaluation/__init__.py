@@ -6,6 +6,10 @@
 * :mod:`~safe_envs.evaluation.runner` — :func:`make_run_env`, :func:`run_episode`, :func:`run_grid`,
   :func:`episode_stats`;
 * :mod:`~safe_envs.evaluation.summary` — :func:`summarise`, :func:`summary_rows`, :func:`format_table`;
+* :mod:`~safe_envs.evaluation.stats` — :func:`upper_bound` (one-sided Clopper–Pearson bound on a
+  per-episode probability), :func:`episodes_to_certify`;
+* :mod:`~safe_envs.evaluation.certify` — :func:`certify`: episodes until the violation probability is
+  certified below a target or a violation refutes it (``safe-envs-evaluate --certify P``);
 * :mod:`~safe_envs.evaluation.io`, :mod:`~safe_envs.evaluation.plots` — CSV/JSON, figures;
 * :mod:`~safe_envs.evaluation.config` — frozen config dataclasses ⇄ argparse;
 * :mod:`~safe_envs.evaluation.cli` — ``safe-envs-evaluate`` and ``safe-envs-bench``
@@ -19,6 +23,7 @@ Example:
     (50, False)
 """
 
+from safe_envs.evaluation.certify import CertifyResult, certify
 from safe_envs.evaluation.config import build_parser, config_from_dict, config_to_argv, option, parse_config
 from safe_envs.evaluation.policies import (
     DEFAULT_POLICIES,
@@ -38,6 +43,7 @@ from safe_envs.evaluation.runner import (
     run_episode,
     run_grid,
 )
+from safe_envs.evaluation.stats import episodes_to_certify, upper_bound
 from safe_envs.evaluation.summary import Column, format_table, summarise, summary_rows
 
 __all__ = [
@@ -45,15 +51,18 @@ __all__ = [
     "POLICIES",
     "POLICY_SETS",
     "STATS_KEY",
+    "CertifyResult",
     "Column",
     "EpisodeResult",
     "GridResult",
     "Policy",
     "Trace",
     "build_parser",
+    "certify",
     "config_from_dict",
     "config_to_argv",
     "episode_stats",
+    "episodes_to_certify",
     "expand_policies",
     "format_table",
     "make_policy",
@@ -64,4 +73,5 @@ __all__ = [
     "run_grid",
     "summarise",
     "summary_rows",
+    "upper_bound",
 ]
