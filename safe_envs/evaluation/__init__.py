@@ -8,8 +8,8 @@
 * :mod:`~safe_envs.evaluation.summary` — :func:`summarise`, :func:`summary_rows`, :func:`format_table`;
 * :mod:`~safe_envs.evaluation.stats` — :func:`upper_bound` (one-sided Clopper–Pearson bound on a
   per-episode probability), :func:`episodes_to_certify`;
-* :mod:`~safe_envs.evaluation.certify` — :func:`certify`: episodes until the violation probability is
-  certified below a target or a violation refutes it (``safe-envs-evaluate --certify P``);
+* :mod:`~safe_envs.evaluation.certification` — :func:`certify`: episodes until the violation
+  probability is certified below a target or a violation refutes it (``safe-envs-evaluate --certify P``);
 * :mod:`~safe_envs.evaluation.io`, :mod:`~safe_envs.evaluation.plots` — CSV/JSON, figures;
 * :mod:`~safe_envs.evaluation.config` — frozen config dataclasses ⇄ argparse;
 * :mod:`~safe_envs.evaluation.cli` — ``safe-envs-evaluate`` and ``safe-envs-bench``
@@ -23,7 +23,7 @@ Example:
     (50, False)
 """
 
-from safe_envs.evaluation.certify import CertifyResult, certify
+from safe_envs.evaluation.certification import CertifyResult, certify
 from safe_envs.evaluation.config import build_parser, config_from_dict, config_to_argv, option, parse_config
 from safe_envs.evaluation.policies import (
     DEFAULT_POLICIES,

@@ -13,8 +13,8 @@ Policies: :mod:`safe_envs.evaluation.policies`; ``--policies any`` runs the any-
 (``random max min bangbang adversary``; ``docs/howto/evaluate_any_policy.md``).
 
 ``--certify P`` runs each cell until the upper bound on its per-episode violation probability is below
-``P`` or a violation refutes it (:mod:`safe_envs.evaluation.certify`; batched where the env is), and
-prints one Markdown line per cell (``--out``: ``certify.json``, ``certify.md``).
+``P`` or a violation refutes it (:mod:`safe_envs.evaluation.certification`; batched where the env
+is), and prints one Markdown line per cell (``--out``: ``certify.json``, ``certify.md``).
 
 Example::
 
@@ -35,7 +35,7 @@ import gymnasium as gym
 
 import safe_envs
 from safe_envs.evaluation import bench
-from safe_envs.evaluation.certify import DEFAULT_MAX_EPISODES, CertifyResult, certify
+from safe_envs.evaluation.certification import DEFAULT_MAX_EPISODES, CertifyResult, certify
 from safe_envs.evaluation.config import option, parse_config
 from safe_envs.evaluation.io import write_csv, write_json
 from safe_envs.evaluation.plots import plot_trace, save_frame
@@ -89,7 +89,7 @@ class EvalConfig:
     confidence: float = option(
         DEFAULT_CONFIDENCE, "confidence of the upper bounds on the violation and collision probabilities"
     )
-    # certify mode (safe_envs.evaluation.certify): run each cell until its bound is below P
+    # certify mode (safe_envs.evaluation.certification): run each cell until its bound is below P
     certify: float | None = option(
         None,
         "certify mode: run each env × policy × shield cell on seeds seed0, seed0+1, … until the upper "
@@ -184,9 +184,9 @@ def evaluate(cfg: EvalConfig) -> tuple[list[dict[str, Any]], list[dict[str, Any]
 
 
 def run_certify(cfg: EvalConfig) -> list[CertifyResult]:
-    """Certify mode: :func:`~safe_envs.evaluation.certify.certify` for every env × policy × shield cell of
-    ``cfg`` (target ``cfg.certify``); write ``cfg.out/certify.json`` (config and results) and
-    ``certify.md`` (one line per cell)."""
+    """Certify mode: :func:`~safe_envs.evaluation.certification.certify` for every env × policy ×
+    shield cell of ``cfg`` (target ``cfg.certify``); write ``cfg.out/certify.json`` (config and
+    results) and ``certify.md`` (one line per cell)."""
     if cfg.certify is None:
         raise ValueError("run_certify needs cfg.certify, the probability to certify, got None")
     results = [

@@ -8,10 +8,11 @@ import re
 import numpy as np
 import pytest
 
-from safe_envs.evaluation import certify as certify_mod
+from safe_envs.evaluation import certification as certify_mod
 from safe_envs.evaluation import cli
-from safe_envs.evaluation.certify import certify
+from safe_envs.evaluation.certification import certify
 from safe_envs.evaluation.stats import upper_bound
+from tests.compat import requires_gymnasium_1
 
 ACC = "safe_envs/ACC-v1"
 
@@ -36,6 +37,7 @@ def test_certify_stops_at_the_first_violation(monkeypatch):
     assert r.bound == upper_bound(1, 4) and r.collision_episodes == 1
 
 
+@requires_gymnasium_1
 def test_certify_stops_at_the_first_violation_of_a_batch(monkeypatch):
     batches = []
 
@@ -54,9 +56,10 @@ def test_certify_stops_at_the_first_violation_of_a_batch(monkeypatch):
 
 def test_certify_refutes_the_unshielded_env_and_certifies_the_shielded_one():
     kw = {"duration_s": 8.0}  # full throttle hits the constant-speed lead within 8 s without the shield
-    for batch in (1, 3):
+    for batch in (1, 3):  # serial, and batched where gymnasium has the vector API
         off = certify(ACC, "max", 0.3, shield=False, env_kwargs=kw, batch_size=batch, progress=False)
         assert (off.verdict, off.violating_seed, off.episodes) == ("refuted", 0, 1)
+        assert off.batched == (batch > 1 and certify_mod.has_batched_env(ACC))
     on = certify(ACC, "max", 0.3, env_kwargs={"duration_s": 1.0}, progress=False)
     assert (on.verdict, on.episodes, on.distinct_episodes) == ("certified", 9, 1)
     assert on.bound == upper_bound(0, 9) < 0.3 <= upper_bound(0, 8)
@@ -69,6 +72,7 @@ def test_certify_with_a_cap_reports_not_certified():
     assert "not certified" in r.markdown()
 
 
+@requires_gymnasium_1
 def test_batched_episodes_equal_the_serial_ones():
     kw = {"duration_s": 2.0, "lead_profile": "random", "randomize_start": True}
     serial = [

@@ -8,7 +8,7 @@ import importlib
 
 import pytest
 
-MODULES = ["", ".config", ".policies", ".summary", ".runner", ".stats", ".certify"]
+MODULES = ["", ".config", ".policies", ".summary", ".runner", ".stats", ".certification"]
 
 
 @pytest.mark.parametrize("suffix", MODULES)

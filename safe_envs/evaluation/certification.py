@@ -126,12 +126,10 @@ class CertifyResult:
         how = f"batched ×{self.batch_size}" if self.batched else "serial"
         if self.verdict == "refuted":
             what = f"**refuted** at seed {self.violating_seed} (episode {self.episodes})"
+        elif self.verdict == "certified":
+            what = f"**certified** p < {self.target:g}"
         else:
-            what = (
-                f"**{self.verdict}** p < {self.target:g}"
-                if self.verdict == "certified"
-                else (f"**not certified** p < {self.target:g} (cap {self.episodes} of {self.needed} needed)")
-            )
+            what = f"**not certified** p < {self.target:g} (cap {self.episodes} of {self.needed} needed)"
         return (
             f"- {cell}: {what}: {self.violating_episodes} violating of {self.episodes} episodes "
             f"(seeds {self.first_seed}…, {self.distinct_episodes} distinct), p ≤ {self.bound:.3g} at "
