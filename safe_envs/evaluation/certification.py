@@ -132,7 +132,7 @@ class CertifyResult:
             what = f"**not certified** p < {self.target:g} (cap {self.episodes} of {self.needed} needed)"
         return (
             f"- {cell}: {what}: {self.violating_episodes} violating of {self.episodes} episodes "
-            f"(seeds {self.first_seed}…, {self.distinct_episodes} distinct), p ≤ {self.bound:.3g} at "
+            f"(seeds {self.first_seed}…, {self.distinct_episodes} distinct), p ≤ {self.bound:.4g} at "
             f"{self.confidence:.0%}; {self.collision_episodes} collisions, relaxed "
             f"{self.relaxed_steps / self.steps if self.steps else float('nan'):.2%} of steps; "
             f"{self.wall_s:.0f} s {how}"
