@@ -8,7 +8,7 @@ import importlib
 
 import pytest
 
-MODULES = ["", ".config", ".policies", ".summary", ".runner", ".stats", ".certification"]
+MODULES = ["", ".config", ".policies", ".summary", ".runner", ".attackers", ".stats", ".certification"]
 
 
 @pytest.mark.parametrize("suffix", MODULES)
