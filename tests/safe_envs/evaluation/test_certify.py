@@ -129,3 +129,9 @@ def test_cli_argument_errors_are_one_line(argv, match, capsys):
     assert "Traceback" not in err
     (line,) = [x for x in err.splitlines() if "error:" in x]
     assert re.search(match, line), line
+
+
+def test_certify_runs_an_attacker_episode_by_episode():
+    r = certify(ACC, "search", 0.5, env_kwargs={"duration_s": 0.5}, batch_size=1000, progress=False)
+    assert (r.verdict, r.episodes, r.batched, r.batch_size) == ("certified", 5, False, 1)
+    assert "serial" in r.markdown()
