@@ -8,7 +8,18 @@ import importlib
 
 import pytest
 
-MODULES = ["", ".config", ".policies", ".summary", ".runner", ".attackers", ".rl_attacker", ".rl_stats"]
+MODULES = [
+    "",
+    ".config",
+    ".policies",
+    ".summary",
+    ".runner",
+    ".attackers",
+    ".rl_attacker",
+    ".rl_stats",
+    ".stats",
+    ".certification",
+]
 
 
 @pytest.mark.parametrize("suffix", MODULES)
