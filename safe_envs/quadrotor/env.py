@@ -14,11 +14,11 @@ from safe_envs.core.backup import BrakeToRest
 from safe_envs.quadrotor.disturbances import VIOErrors, Wind
 from safe_envs.quadrotor.model import (
     GRAVITY,
-    SAMPLED_DATA_MARGIN,
     TILT_MAX_DEG,
     TRIALS,
     U_MAX,
     advance_plant,
+    detour_velocity,
     quad_safety_model,
     random_pair,
     signed_distance_superellipse,
@@ -141,7 +141,7 @@ class QuadrotorVIOEnv(SafeEnv):
     limit: the id is registered without ``max_episode_steps``).
 
     ## Arguments
-    The physical and controller parameters (from ``delay_s`` to ``nominal_u_max``) are the fields of
+    The physical and controller parameters (from ``delay_s`` to ``nominal_detour_speed``) are the fields of
     :class:`QuadrotorVIOParams`; each defaults to ``None``, which means the value in ``params`` (the
     defaults below when ``params`` is not given), and a value given overrides that field.
 
@@ -174,6 +174,7 @@ class QuadrotorVIOEnv(SafeEnv):
     | ``nominal_gains`` | (-0.8, -1.5) | ``K_n``: ``v_d = K_n0 (p − goal)``, ``u = K_n1 (v − v_d)`` |
     | ``nominal_v_max`` | 1.5 | cap on ``|v_d|``, m/s |
     | ``nominal_u_max`` | 1.0 | cap on ``|u_nom|``, m/s² (Q §II) |
+    | ``nominal_detour_speed`` | 0.5 | tangential detour round the obstacle while the goal is behind it, m/s (0: off) |
     | ``goal_radius`` | 0.5 | goal tolerance, m |
     | ``buffer_m`` | 0.35 | part of the safe-set buffer that is the vehicle body (collision), m |
     | ``terminate_on_collision`` | False | end the episode on collision |
@@ -235,6 +236,7 @@ class QuadrotorVIOEnv(SafeEnv):
         nominal_gains: tuple[float, float] | None = None,
         nominal_v_max: float | None = None,
         nominal_u_max: float | None = None,
+        nominal_detour_speed: float | None = None,
         goal_radius: float = 0.5,
         buffer_m: float | None = None,
         terminate_on_collision: bool = False,
@@ -244,7 +246,7 @@ class QuadrotorVIOEnv(SafeEnv):
         strict_actions: bool = False,
         render_mode: str | None = None,
         params: QuadrotorVIOParams | None = None,
-        sampled_data_margin: float | None = None,
+        sampled_data_margin: float | str | None = None,
     ) -> None:
         args = dict(locals())  # first statement: the keyword arguments exactly as given
         overrides = {name: args[name] for name in FLAT_PARAMS if args[name] is not None}
@@ -274,11 +276,23 @@ class QuadrotorVIOEnv(SafeEnv):
         self.u_max = U_MAX
         self.action_scale = self.u_max if self.normalize_action else 1.0
         if sampled_data_margin is None:
-            sampled_data_margin = SAMPLED_DATA_MARGIN if self.ideal else 0.0
-        #: the shield model's sampled-data margin μ on ψ (1/s², :data:`~safe_envs.quadrotor.model.SAMPLED_DATA_MARGIN`)
-        self.sampled_data_margin = check_nonnegative("sampled_data_margin", sampled_data_margin)
+            sampled_data_margin = "derived" if self.ideal else 0.0
+        #: the shield model's sampled-data margin on ψ: ``"derived"`` (the per-state margin of
+        #: :func:`~safe_envs.quadrotor.model.hold_margin` over one control period) or a constant μ (1/s²)
+        self.sampled_data_margin: str | float
+        if isinstance(sampled_data_margin, str):
+            if sampled_data_margin != "derived":
+                raise ValueError(
+                    f"sampled_data_margin must be 'derived', a number >= 0 (1/s²) or None, "
+                    f"got {sampled_data_margin!r}"
+                )
+            self.sampled_data_margin = "derived"
+            constant, hold = 0.0, self.dt
+        else:
+            self.sampled_data_margin = check_nonnegative("sampled_data_margin", sampled_data_margin)
+            constant, hold = self.sampled_data_margin, None
         self.safety_model = quad_safety_model(
-            S.a1, S.a2, S.d_s, S.ecbf_gains, self.u_max, self.action_scale, self.sampled_data_margin
+            S.a1, S.a2, S.d_s, S.ecbf_gains, self.u_max, self.action_scale, constant, hold
         )
         bound = self.u_max / self.action_scale
         self.action_space = spaces.Box(-bound, bound, (2,), np.float32)
@@ -322,12 +336,19 @@ class QuadrotorVIOEnv(SafeEnv):
     def nominal_policy(self, estimate: np.ndarray) -> np.ndarray:
         """Goal-seeking PD on the estimate, in action units (Q §II; :class:`NominalParams`).
 
-        ``v_d = K_n0 (p − goal)`` capped at ``nominal_v_max``; ``u = K_n1 (v − v_d)`` capped at
-        ``nominal_u_max`` m/s².
+        ``v_d = K_n0 (p − goal) + v_detour`` capped at ``nominal_v_max``; ``u = K_n1 (v − v_d)``
+        capped at ``nominal_u_max`` m/s². ``v_detour``
+        (:func:`~safe_envs.quadrotor.model.detour_velocity`, speed ``nominal_detour_speed``) breaks the
+        CBF-QP's equilibria on the obstacle's flat faces (Reis et al. 2021).
         """
         N = self.params.nominal
         k0, k1 = N.nominal_gains
         vd = k0 * (estimate[:2] - self._goal)
+        if N.nominal_detour_speed > 0.0:
+            S = self.params.safe_set
+            vd = vd + detour_velocity(
+                estimate[:2], self._goal, self.obstacle, S.a1, S.a2, S.d_s, N.nominal_detour_speed
+            )
         nv = float(np.linalg.norm(vd))
         if nv > N.nominal_v_max:
             vd *= N.nominal_v_max / nv

@@ -11,19 +11,24 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
 from shields import Barrier, ControlAffineModel, SafetyModel
+from shields import symbolic as sym
 
 __all__ = [
     "GRAVITY",
+    "QP_TOLERANCE",
     "SAMPLED_DATA_MARGIN",
     "TILT_MAX_DEG",
     "TRIALS",
     "U_MAX",
     "advance_plant",
+    "detour_velocity",
     "hold_drop_bound",
+    "hold_margin",
     "quad_safety_model",
     "random_pair",
     "signed_distance_superellipse",
@@ -35,27 +40,109 @@ U_MAX = GRAVITY * math.tan(math.radians(TILT_MAX_DEG))
 """The largest horizontal acceleration the tilt cap allows, ``g tan 30° ≈ 5.66 m/s²`` per axis."""
 
 SAMPLED_DATA_MARGIN = 0.1
-"""The shield's sampled-data margin ``μ`` on ``ψ = ḧ + K1 ḣ + K0 h`` in ``ideal`` mode (1/s², *measured*).
-
-The ECBF condition ``ψ ≥ 0`` (Q eq. 1) keeps ``h ≥ 0`` when it holds at every instant; the shield
-enforces it at the samples only and the input is held for one period ``Δ``, so ``ψ`` can fall below
-0 between samples (the sampled-data effect handled for ACC by :func:`safe_envs.acc.sampled_data_margin`;
-ECBF background: Q eqs. 1–2, Ames et al. 2019, "Control barrier functions: theory and applications").
-If ``ψ ≥ −ε`` along the whole trajectory, the comparison system ``ḧ + K1 ḣ + K0 h = ψ`` (real
-negative roots for ``K = (3, 4)``: ``s = −1, −3``) keeps ``h ≥ −ε/K0``; so enforcing ``ψ(t_k) ≥ μ``
-with ``μ ≥`` the largest fall of ``ψ`` over one hold keeps ``h ≥ 0`` at the samples and in between.
-:func:`hold_drop_bound` is that fall's worst case (exact model, true state, ``|u_i| ≤ u_max``, speed
-bound ``|v_i| ≤ v_max``, ``h ≤ h_max``): about 40 at ``v_max = 1.5`` m/s, ``h_max = 1``,
-``Δ = 0.02`` s, which would keep the vehicle at ``h ≳ 13`` and is useless. The fall *at the samples
-where the QP is active* is far smaller (the held input is the one that zeroes ``ψ``): with
-``μ = 0`` the adversary reaches ``h ≈ −0.013``, i.e. ``ε ≈ 0.04``; ``μ = 0.1`` (2.5×) is chosen on
-seeds ≥ 100000 (``min h = 0.020`` over 20 adversary episodes) and costs the nominal policy nothing
-measurable: goal rate 0.95 with ``μ = 0.1`` and 0.95 with ``μ = 0`` on seeds 20000–20099 (100 distinct
-random start/goal pairs, not used for the choice; ``safe-envs-evaluate --envs
-safe_envs/QuadrotorVIO-v1 --env-kwargs '{"ideal": true, "sampled_data_margin": 0.1}' --policies
-nominal --shield on --seeds 100 --seed0 20000``, then ``0.0``). It is therefore a measured margin, not
-a bound.
+"""The former constant sampled-data margin ``μ`` of ``ideal`` mode (1/s², *measured*, 0.2.0; still accepted
+as ``sampled_data_margin=0.1``). ``ideal`` mode now uses the derived per-state margin of
+:func:`hold_margin` instead: the constant was chosen on adversary runs, proved nothing, and left the vehicle
+at rest at ``h = μ/K0 ≈ 0.033`` on a flat face of the superellipse (a CBF-QP equilibrium).
 """
+
+QP_TOLERANCE = 1e-6
+"""Added to the derived margin (1/s², the units of ``ψ``): covers the QP solver's tolerance on a row
+(rows hold to about 1e-8 in the shield's own checks), so that a solution on the row's boundary still
+satisfies the strict inequality of :func:`hold_margin`'s proof."""
+
+
+def hold_margin(
+    x,
+    o,
+    a1: float,
+    a2: float,
+    d_s: float,
+    gains: tuple[float, float],
+    u_max: float,
+    hold_s: float,
+    ops: Any = None,
+) -> Any:
+    """Derived per-state sampled-data margin ``μ(x)`` (1/s²): ``ψ(t_k) ≥ μ(x_k)`` keeps ``ψ ≥ 0`` over the hold.
+
+    Works on numbers (numpy, the default ``ops``) and on CasADi expressions (``ops =``
+    :mod:`shields.symbolic`): ``x = [p_x, p_y, v_x, v_y]`` (m, m/s), ``o`` the obstacle centre (m).
+
+    **Setting.** The shield's model is exact (``ideal`` mode: true state, no wind, drag, lag or delay): the
+    plant is the double integrator ``p̈ = u`` with ``u`` held over ``[t_k, t_k + Δ]``, ``Δ = hold_s``, and
+    ``|u_i| ≤ u_max`` per axis. ``ψ = ḧ + K1 ḣ + K0 h`` (Q eq. 1) with the superellipsoid
+    ``h = Σ_i ξ_i⁴ − d_s``, ``ξ_i = Δ_i/a_i`` (Q eq. 3; ``Δ = p − o``), ``ν_i = v_i/a_i``, ``ω_i = u_i/a_i``.
+
+    **Why ψ ≥ 0 on the whole hold suffices** (ECBF, Q eqs. 1–2; Nguyen & Sreenath 2016; Ames et al. 2019):
+    the gains factor as ``s² + K1 s + K0 = (s + λ1)(s + λ2)`` with real ``λ1, λ2 > 0`` (checked by the
+    shield's ``Barrier``). With ``h1 = ḣ + λ1 h``, ``ψ = ḣ1 + λ2 h1``; ``ψ ≥ 0`` on an interval gives
+    ``h1(t) ≥ e^{−λ2 (t−t_k)} h1(t_k)`` and then ``h(t) ≥ e^{−λ1 (t−t_k)} h(t_k)`` (comparison lemma), so
+    the set ``C = {h ≥ 0, h1 ≥ 0}`` is invariant *in continuous time*: at the next sample and at every
+    instant in between, the plant's sub-steps included.
+
+    **The bound.** Over the hold ``ψ(t_k + τ) = ψ0 + τ ψ̇0 + ∫_0^τ (τ − s) ψ̈ ds`` (Taylor with integral
+    remainder), where, per axis (``h_i = ξ_i⁴``, ``ω`` constant):
+
+    * ``ψ0 = e0 + ∇h·u``, ``e0 = vᵀ∇²h v + K1 ḣ + K0 h`` — the ECBF row itself;
+    * ``ψ̇0 = d0 + cᵀu``, ``d0 = Σ 24 ξ ν³ + K1 vᵀ∇²h v + K0 ḣ``, ``c_i = 36 ξ_i² ν_i / a_i + K1 ∂h/∂p_i``
+      (``h⃛_i = 24 ξν³ + 36 ξ²νω``) — affine in ``u``, computed exactly;
+    * ``ψ̈ = h⁗ + K1 h⃛ + K0 ḧ ≥ −M`` on the reachable set of one hold, with ``h⁗_i = 24ν⁴ + 144 ξν²ω +
+      36 ξ²ω² ≥ −min(144 ξ̄ν̄²ω̄, 120 ν̄⁴)`` (the second form: ``36(ξω + 2ν²)² − 120ν⁴``),
+      ``|h⃛_i| ≤ 24 ξ̄ν̄³ + 36 ξ̄²ν̄ω̄``, ``ḧ_i ≥ −4 ξ̄³ω̄``; ``ξ̄_i = |ξ_i| + |ν_i| Δ + ω̄_i Δ²/2``,
+      ``ν̄_i = |ν_i| + ω̄_i Δ``, ``ω̄_i = u_max/a_i`` bound ``|ξ|, |ν|, |ω|`` over the hold for every input
+      in the box.
+
+    So ``ψ ≥ L(τ) = ψ0 + τ ψ̇0 − τ² M/2``, concave in ``τ``: ``L ≥ 0`` on ``[0, Δ]`` iff ``L(0) = ψ0 ≥ 0``
+    and ``L(Δ) ≥ 0``. To make one linear row of it, split ``c = β ∇h + c'`` for any ``β`` with
+    ``1 + βΔ > 0``: then ``cᵀu = β (ψ0 − e0) + c'ᵀu`` and ``c'ᵀu ≥ −u_max ‖c'‖₁`` on the box, so
+    ``L(Δ) ≥ (1 + βΔ) ψ0 + Δ (d0 − β e0 − u_max ‖c'‖₁) − Δ² M/2``. Hence
+
+        ``ψ0 ≥ μ(x) = max(0, [Δ² M/2 − Δ (d0 − β e0 − u_max ‖c'‖₁)] / (1 + βΔ))``
+
+    implies ``L ≥ 0`` on the hold for **every** ``u`` in the box that satisfies the row. ``β`` is the
+    projection ``cᵀ∇h / |∇h|²`` (so ``c' ⟂ ∇h`` and only the tangential part of ``c`` is taken at its
+    worst over the box), floored at ``−1/(2Δ)`` to keep ``1 + βΔ ≥ 1/2``; any ``β`` is valid, this one is
+    the tightest of the family in the direction the row controls. At rest near a face ``μ ≈ Δ² M/2 ≈
+    0.03`` (``Δ = 0.02`` s, defaults); ``μ`` grows with the speed towards the obstacle (tests compare it
+    against sampled trajectories).
+
+    Assumptions (the proof holds only under them): exact model and true state (``ideal=True``), the
+    start in ``C`` (at rest with ``h > 0``: ``h1 = λ1 h > 0``), and every step's QP solved with the row
+    satisfied (status ``optimal``); a ``relaxed`` step carries no guarantee. The margin covers the
+    QP's tolerance through :data:`QP_TOLERANCE`.
+
+    Returns ``μ(x)`` without :data:`QP_TOLERANCE` (a number or an expression).
+    """
+    if ops is None:
+        abs_, max_, min_ = np.abs, np.maximum, np.minimum
+    else:
+        abs_, max_, min_ = ops.fabs, ops.fmax, ops.fmin
+    k0, k1 = float(gains[0]), float(gains[1])
+    dt = float(hold_s)
+    e0: Any = -k0 * float(d_s)
+    d0: Any = 0.0
+    M: Any = 0.0
+    grads, cs = [], []
+    for i, a in enumerate((float(a1), float(a2))):
+        xi = (x[i] - o[i]) / a
+        nu = x[2 + i] / a
+        om = float(u_max) / a
+        hdot_i = 4 * xi**3 * nu
+        vhv_i = 12 * xi**2 * nu**2  # v_i² ∂²h/∂p_i²
+        e0 = e0 + vhv_i + k1 * hdot_i + k0 * xi**4
+        d0 = d0 + 24 * xi * nu**3 + k1 * vhv_i + k0 * hdot_i
+        grad = 4 * xi**3 / a  # ∂h/∂p_i
+        grads.append(grad)
+        cs.append(36 * xi**2 * nu / a + k1 * grad)
+        xb = abs_(xi) + abs_(nu) * dt + 0.5 * om * dt * dt
+        nb = abs_(nu) + om * dt
+        M = M + min_(144 * xb * nb**2 * om, 120 * nb**4)
+        M = M + k1 * (24 * xb * nb**3 + 36 * xb**2 * nb * om) + 4 * k0 * xb**3 * om
+    g2 = grads[0] ** 2 + grads[1] ** 2
+    beta = max_((cs[0] * grads[0] + cs[1] * grads[1]) / max_(g2, 1e-300), -0.5 / dt)
+    l1 = abs_(cs[0] - beta * grads[0]) + abs_(cs[1] - beta * grads[1])
+    num = 0.5 * dt * dt * M - dt * (d0 - beta * e0 - float(u_max) * l1)
+    return max_(num / (1.0 + beta * dt), 0.0)
 
 
 def _make_trials() -> tuple[tuple[tuple[float, float], tuple[float, float]], ...]:
@@ -92,6 +179,7 @@ def quad_safety_model(
     u_max: float = U_MAX,
     action_scale: float = 1.0,
     margin: float = 0.0,
+    hold_s: float | None = None,
 ) -> SafetyModel:
     """Shield model: planar double integrator and the n = 4 superellipsoid ECBF (Q eqs. 1–3).
 
@@ -110,6 +198,9 @@ def quad_safety_model(
     ``w = −μ ∇h / |∇h|²`` (``∇h`` with respect to position), which lowers the model's ``ḧ`` by exactly
     ``μ`` and leaves ``h`` and ``ḣ``: the shield enforces ``ψ(x_k, u) ≥ μ`` at the samples while the
     reported ``h`` stays the true barrier. ``μ = 0``: the plain double integrator (Q §II).
+    ``hold_s`` (s, the control period, or ``None``): add the derived per-state margin
+    :func:`hold_margin` over a zero-order hold of that length (plus :data:`QP_TOLERANCE`) to ``μ``, carried
+    the same way (``w = −μ(x) ∇h / |∇h|²``, exact wherever ``∇h ≠ 0``, i.e. away from the centre).
     Cached: one compiled function per distinct argument set.
     """
     sc = float(action_scale)
@@ -117,12 +208,18 @@ def quad_safety_model(
     mu = float(margin)
     if not (math.isfinite(mu) and mu >= 0.0):
         raise ValueError(f"margin must be a finite number >= 0, got {margin!r}")
+    if hold_s is not None and not (isinstance(hold_s, int | float) and math.isfinite(hold_s) and hold_s > 0):
+        raise ValueError(f"hold_s must be a finite number > 0 (s) or None, got {hold_s!r}")
 
     def f(x, p):
-        if mu == 0.0:
-            return [x[2], x[3], 0.0, 0.0]
         gx = 4.0 * (x[0] - p[0]) ** 3 / a1**4
         gy = 4.0 * (x[1] - p[1]) ** 3 / a2**4
+        if hold_s is not None:
+            mu_x = mu + QP_TOLERANCE + hold_margin(x, p, a1, a2, d_s, gains, u_max, hold_s, ops=sym)
+            n2 = sym.fmax(gx * gx + gy * gy, 1e-300)
+            return [x[2], x[3], -mu_x * gx / n2, -mu_x * gy / n2]
+        if mu == 0.0:
+            return [x[2], x[3], 0.0, 0.0]
         n2 = gx * gx + gy * gy + 1e-12
         return [x[2], x[3], -mu * gx / n2, -mu * gy / n2]
 
@@ -179,6 +276,49 @@ def hold_drop_bound(
         total += 24 * r * nu**3 + 36 * r * r * nu * om + k1 * (12 * r * r * nu * nu + 4 * r**3 * om)
         total += 4 * k0 * r**3 * nu
     return dt * total
+
+
+def detour_velocity(
+    p: np.ndarray,
+    goal: np.ndarray,
+    centre: np.ndarray,
+    a1: float,
+    a2: float,
+    d_s: float,
+    speed: float,
+    h_near: float = 1.0,
+) -> np.ndarray:
+    """Tangential velocity (m/s) that takes the nominal controller round the obstacle when the goal is behind it.
+
+    The CBF-QP with a goal-seeking nominal controller has equilibria on the boundary where the nominal
+    pull is anti-parallel to ``∇h`` (Reis, Aguiar & Tabuada 2021, "Control barrier function-based
+    quadratic programs introduce undesirable asymptotically stable equilibria"); on the flat faces of
+    the ``n = 4`` superellipse they are stable and the vehicle stops at rest there. This term breaks the
+    tie in the *nominal* controller (the shield is unchanged): ``v = speed · w_near · w_block · s · t̂``
+    with ``t̂ = ∇h/|∇h|`` turned by +90°, ``w_near = clip((h_near − h)/h_near, 0, 1)`` (only close to the
+    boundary; ``h`` of Q eq. 3), ``w_block = clip(−n̂ · ê, 0, 1)`` (``ê`` the unit vector to the goal:
+    only while the goal lies behind the boundary's tangent), and the sense ``s = sign((p − o) × (goal − o))``
+    (+1 on the line): the side of the obstacle the vehicle is already on, which keeps its sign as the
+    vehicle moves that way, so the term does not chatter.
+
+    Works on one position ``(2,)`` or a batch ``(N, 2)`` (``goal`` alike; ``centre`` ``(2,)``).
+    """
+    p, goal = np.asarray(p, dtype=float), np.asarray(goal, dtype=float)
+    a = np.array([a1, a2], dtype=float)
+    r = p - centre
+    grad = 4.0 * r**3 / a**4
+    gn = np.sqrt(np.sum(grad * grad, axis=-1, keepdims=True))
+    n = grad / np.maximum(gn, 1e-300)
+    t = np.stack([-n[..., 1], n[..., 0]], axis=-1)
+    e = goal - p
+    en = np.sqrt(np.sum(e * e, axis=-1, keepdims=True))
+    e_hat = e / np.maximum(en, 1e-300)
+    h = np.sum((r / a) ** 4, axis=-1) - d_s
+    w_near = np.clip((h_near - h) / h_near, 0.0, 1.0)
+    w_block = np.clip(-np.sum(n * e_hat, axis=-1), 0.0, 1.0)
+    q = goal - centre
+    side = np.where(r[..., 0] * q[..., 1] - r[..., 1] * q[..., 0] >= 0.0, 1.0, -1.0)
+    return (speed * w_near * w_block * side)[..., None] * t
 
 
 def random_pair(rng: np.random.Generator, obstacle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

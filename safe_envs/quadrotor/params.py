@@ -187,24 +187,30 @@ class SafeSetParams:
 class NominalParams:
     """The goal-seeking nominal controller (Q §II; docs/envs/quadrotor.md).
 
-    ``v_d = K_n0 (p − goal)`` capped at ``nominal_v_max``; ``u = K_n1 (v − v_d)`` capped at
-    ``nominal_u_max``. The default gains are stronger than the flight code's ``K_n = [−0.1, −0.2]``:
+    ``v_d = K_n0 (p − goal) + v_detour`` capped at ``nominal_v_max``; ``u = K_n1 (v − v_d)`` capped at
+    ``nominal_u_max``; ``v_detour`` is :func:`~safe_envs.quadrotor.model.detour_velocity` with
+    ``nominal_detour_speed``. The default gains are stronger than the flight code's ``K_n = [−0.1, −0.2]``:
     with this plant's drag and wind, those never bring the vehicle within ``goal_radius`` of the goal.
 
     Attributes:
         nominal_gains: ``(K_n0, K_n1)``, 1/s (finite; negative for a stable loop).
         nominal_v_max: cap on ``|v_d|``, m/s (> 0).
         nominal_u_max: cap on ``|u|``, m/s² (> 0; Q §II: 1 m/s²).
+        nominal_detour_speed: speed of the tangential term that takes the vehicle round the obstacle
+            while the goal is behind it (:func:`~safe_envs.quadrotor.model.detour_velocity`), m/s
+            (≥ 0; 0: Q's plain controller, which stops at rest on a flat face for some goals).
     """
 
     nominal_gains: tuple[float, float] = (-0.8, -1.5)
     nominal_v_max: float = 1.5
     nominal_u_max: float = 1.0
+    nominal_detour_speed: float = 0.5
 
     def __post_init__(self) -> None:
         _set(self, "nominal_gains", _pair(check_finite))
         _set(self, "nominal_v_max", check_positive)
         _set(self, "nominal_u_max", check_positive)
+        _set(self, "nominal_detour_speed", check_nonnegative)
 
 
 _GROUPS: dict[str, type] = {

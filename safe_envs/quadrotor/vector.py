@@ -24,7 +24,7 @@ import numpy as np
 from safe_envs.core.vector import BatchedSafeEnv, Info
 from safe_envs.quadrotor.disturbances import KMH
 from safe_envs.quadrotor.env import SUBSTEPS, QuadrotorVIOEnv
-from safe_envs.quadrotor.model import GRAVITY, TILT_MAX_DEG, advance_plant, random_pair
+from safe_envs.quadrotor.model import GRAVITY, TILT_MAX_DEG, advance_plant, detour_velocity, random_pair
 
 __all__ = ["QuadrotorVIOVectorEnv", "signed_distance_superellipse_batch"]
 
@@ -220,6 +220,11 @@ class QuadrotorVIOVectorEnv(BatchedSafeEnv):
         N = self.params.nominal
         k0, k1 = N.nominal_gains
         vd = k0 * (estimate[:, :2] - self._goal[idx])
+        if N.nominal_detour_speed > 0.0:
+            S = self.params.safe_set
+            vd = vd + detour_velocity(
+                estimate[:, :2], self._goal[idx], self.obstacle, S.a1, S.a2, S.d_s, N.nominal_detour_speed
+            )
         nv = _norm_rows(vd)
         over = nv > N.nominal_v_max
         vd[over] *= (N.nominal_v_max / nv[over])[:, None]

@@ -325,9 +325,12 @@ def _adversary_min_h(monkeypatch, margin, seed=100012, steps=800):
 
 def test_sampled_data_margin_keeps_adversary_safe_between_samples(monkeypatch):
     """Ideal plant: without the margin the adversary (seed 100012, 3 m/s at the boundary) enters the
-    obstacle's safe set by ~0.013 in h; with the default ideal margin h ≥ −1e-9 at samples and sub-steps."""
-    assert QuadrotorVIOEnv(ideal=True).sampled_data_margin == SAMPLED_DATA_MARGIN > 0
+    obstacle's safe set by ~0.013 in h; with the default ideal margin (derived) h ≥ −1e-9 at samples and
+    sub-steps."""
+    assert QuadrotorVIOEnv(ideal=True).sampled_data_margin == "derived"
     assert QuadrotorVIOEnv().sampled_data_margin == 0.0
+    with pytest.raises(ValueError, match="sampled_data_margin"):
+        QuadrotorVIOEnv(sampled_data_margin="proven")
     at_samples, at_substeps = _adversary_min_h(monkeypatch, 0.0)
     assert at_samples < -1e-3 and at_substeps < -1e-3
     at_samples, at_substeps = _adversary_min_h(monkeypatch, None)
@@ -370,3 +373,89 @@ def test_hold_drop_bound_against_brute_force():
         worst = max(worst, psi[0] - psi.min())
     assert 0.0 < worst <= bound
     assert worst > 0.1 * bound  # the bound is not vacuous (a fall of ~6 is reached)
+
+
+def _near_boundary_cases(rng, n, scale):
+    """``n`` states of ``C = {h ≥ 0, h1 = ḣ + h ≥ 0}`` (poles 1, 3 of K = (3, 4)) with ``h`` and ``h1`` in
+    ``[0, scale]``, a tangential speed up to 2 m/s, and one input per state on the box."""
+    out = []
+    for _ in range(n):
+        th = rng.uniform(0, 2 * np.pi)
+        d = np.array([np.cos(th), np.sin(th)])
+        h0 = rng.uniform(0, scale)
+        d *= ((1.0 + h0) / np.sum(d**4)) ** 0.25  # h(p) = h0
+        grad = 4 * d**3
+        n_hat = grad / np.linalg.norm(grad)
+        t_hat = np.array([-n_hat[1], n_hat[0]])
+        v = rng.uniform(-2.0, 2.0) * t_hat
+        v += ((rng.uniform(0, scale) - h0) - grad @ v) / (grad @ n_hat) * n_hat  # h1 in [0, scale]
+        out.append((np.concatenate([d, v]), rng.uniform(-U_MAX, U_MAX, 2)))
+    return out
+
+
+def _on_row(A, b, u):
+    """Move ``u`` along the row's normal onto ``A u = b`` (the row's boundary) and clip it to the box;
+    ``None`` if the clipped input leaves the row."""
+    a = A[0]
+    u = np.clip(u + (b[0] - a @ u) / (a @ a) * a, -U_MAX, U_MAX)
+    return u if a @ u <= b[0] + 1e-12 else None
+
+
+def _hold_minima(x, u, dt=0.02, n=81):
+    """min over one exact hold (``n`` instants, 4 sub-steps among them) of ``h``, ``h1 = ḣ + h`` and ψ."""
+    t = np.linspace(0.0, dt, n)[:, None]
+    d, v = x[:2] + x[2:] * t + 0.5 * u * t * t, x[2:] + u * t
+    h = np.sum(d**4, axis=1) - 1.0
+    hd = np.sum(4 * d**3 * v, axis=1)
+    psi = np.sum(12 * d**2 * v**2 + 4 * d**3 * u, axis=1) + 4.0 * hd + 3.0 * h
+    return h.min(), (hd + h).min(), psi.min()
+
+
+@pytest.mark.parametrize("margin", [0.0, SAMPLED_DATA_MARGIN])
+@pytest.mark.parametrize("scale", [1e-7, 0.05])
+def test_derived_hold_margin_keeps_h_nonnegative_over_the_hold(scale, margin):
+    """The derived condition ψ(t_k) ≥ μ(x_k) (:func:`hold_margin`) keeps h ≥ 0, h1 ≥ 0 and ψ ≥ 0 at
+    every instant of the exact hold (sub-steps and the next sample included) for inputs on the row's
+    boundary, the worst the shield may send; with μ = 0, and with the former constant μ = 0.1, the same
+    construction leaves C (h < 0 near C's corner, ψ < 0 everywhere)."""
+    derived = quad_safety_model(hold_s=0.02)
+    plain = quad_safety_model(margin=margin)
+    rng = np.random.default_rng(7)
+    o = np.zeros(2)
+    worst_derived, worst_plain, checked = np.inf, np.inf, 0
+    for x, u0 in _near_boundary_cases(rng, 300, scale):
+        for model, is_derived in ((derived, True), (plain, False)):
+            c = model.constraints(x, o)
+            u = _on_row(c.A, c.b, u0)
+            if u is None:
+                continue
+            h, h1, psi = _hold_minima(x, u)
+            if is_derived:
+                checked += 1
+                worst_derived = min(worst_derived, h, h1, psi)
+            else:
+                worst_plain = min(worst_plain, h if scale < 1e-3 else psi)
+    assert checked > 200
+    assert worst_derived >= -1e-12
+    assert worst_plain < -1e-6  # h itself goes negative (near C's corner), or ψ does
+
+
+def test_hold_margin_matches_the_models_row_shift_and_its_size():
+    """The model with ``hold_s`` lowers the row's b by exactly μ(x) + QP_TOLERANCE (A and h unchanged);
+    μ at rest on the boundary is about Δ²M/2 (a few 1e-2), far below the old 0.1 constant's cost there."""
+    from safe_envs.quadrotor.model import QP_TOLERANCE, hold_margin
+
+    plain, derived = quad_safety_model(), quad_safety_model(hold_s=0.02)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        x, o = rng.uniform(-2, 2, 4), rng.uniform(-0.5, 0.5, 2)
+        c0, c1 = plain.constraints(x, o), derived.constraints(x, o)
+        mu = hold_margin(x, o, 1.0, 1.0, 1.0, (3.0, 4.0), U_MAX, 0.02)
+        assert mu >= 0.0
+        np.testing.assert_allclose(c1.A, c0.A, rtol=1e-12)
+        np.testing.assert_allclose(c1.h, c0.h, rtol=1e-12)
+        np.testing.assert_allclose(c1.b, c0.b - mu - QP_TOLERANCE, rtol=1e-9, atol=1e-9)
+    at_rest = hold_margin(np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(2), 1.0, 1.0, 1.0, (3.0, 4.0), U_MAX, 0.02)
+    assert 0.01 < at_rest < 0.05
+    with pytest.raises(ValueError, match="hold_s"):
+        quad_safety_model(hold_s=0.0)
