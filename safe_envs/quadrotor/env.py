@@ -75,18 +75,28 @@ class QuadrotorVIOEnv(SafeEnv):
     drag, wind, noise, drift, jumps): the plant is then exactly the shield's model, a double
     integrator under zero-order hold.
 
-    **Sampled-data margin.** The shield enforces the ECBF condition ``ψ = ḧ + K1 ḣ + K0 h ≥ 0``
-    (Q eq. 1) at the samples only; the held input lets ``ψ`` fall below 0 between them, and with the
-    exact model the adversary policy then reaches ``h ≈ −0.013`` (7 of 100 episodes violated, QP
-    ``optimal`` throughout). With ``ideal=True`` the shield's model therefore enforces ``ψ(t_k) ≥ μ``,
-    ``μ = sampled_data_margin`` (:data:`~safe_envs.quadrotor.model.SAMPLED_DATA_MARGIN`, 0.1 1/s²):
-    a fall of ``ψ`` by at most ``μ`` per hold keeps ``h ≥ 0`` at the samples and between them (the
-    argument and its limits are with that constant; the worst-case fall
-    :func:`~safe_envs.quadrotor.model.hold_drop_bound` (about 40 1/s²) is far too loose to use, so ``μ`` is
-    measured, not a bound; the tests check the adversary from near the boundary at every sub-step).
-    Without ``ideal`` the margin defaults to 0 and the shield carries **no** guarantee anyway:
-    estimate jumps, wind, drag, attitude lag and delay are outside its model, and the mitigations of
-    :mod:`shields.mitigations` reduce but do not bound their effect.
+    **Sampled-data guarantee (ideal mode: proven).** The shield enforces the ECBF condition
+    ``ψ = ḧ + K1 ḣ + K0 h ≥ 0`` (Q eq. 1) at the samples only and the input is held for one period, so
+    ``ψ`` can fall below 0 between them (with the plain condition the adversary policy reaches
+    ``h ≈ −0.013``). With ``ideal=True`` the shield's model enforces ``ψ(t_k) ≥ μ(x_k)`` with the
+    per-state margin :func:`~safe_envs.quadrotor.model.hold_margin` (``sampled_data_margin="derived"``,
+    the ideal default): a second-order Taylor bound of ``ψ`` over one exact zero-order hold, with the
+    first-order term computed exactly for the held input and the second bounded over the hold's
+    reachable set for every input in the box. It implies ``ψ ≥ 0`` at every instant of the hold, hence
+    ``h ≥ 0`` at the next sample and at every plant sub-step, for every input in the box the shield may
+    send — under the assumptions stated there: exact model and true state (no wind, drag, lag, delay or
+    estimate error), a start in the set ``{h ≥ 0, ḣ + λ1 h ≥ 0}``, and every step ``optimal`` (a
+    ``relaxed`` step carries no guarantee). A number (1/s²) gives the constant margin of 0.2.0 instead
+    (``0.1``: *measured*, not a bound). Without ``ideal`` the margin defaults to 0 and the shield
+    carries **no** guarantee: estimate jumps, wind, drag, attitude lag and delay are outside its model,
+    and the mitigations of :mod:`shields.mitigations` reduce but do not bound their effect (measured).
+
+    **Flat-face equilibria.** The CBF-QP with a goal-seeking nominal has equilibria on the boundary
+    where the nominal pull is anti-parallel to ``∇h`` (Reis et al. 2021); on the flat faces of the
+    ``n = 4`` superellipse they are stable, and the plain nominal stopped at rest on a face in 5 of 200
+    tuning pairs. The nominal therefore adds a tangential detour while the goal lies behind the
+    obstacle (:func:`~safe_envs.quadrotor.model.detour_velocity`, ``nominal_detour_speed``); the shield
+    is unchanged.
 
     ## Action Space
     Commanded acceleration ``[a_x, a_y]`` with ``u_max = g tan 30° ≈ 5.66 m/s²`` per axis (the largest
@@ -184,7 +194,7 @@ class QuadrotorVIOEnv(SafeEnv):
     | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
     | ``render_mode`` | None | ``"rgb_array"`` (600×600 top-down frame, headless) or ``"human"`` (a window); ``None``: no frames |
     | ``params`` | None | a :class:`QuadrotorVIOParams` (None: the defaults above) |
-    | ``sampled_data_margin`` | None | shield margin ``μ`` on ``ψ``, 1/s² (None: 0.1 with ``ideal``, else 0) |
+    | ``sampled_data_margin`` | None | shield margin on ``ψ``: ``"derived"`` (per-state, :func:`~safe_envs.quadrotor.model.hold_margin`) or a constant ``μ``, 1/s² (None: ``"derived"`` with ``ideal``, else 0) |
 
     The nominal gains are stronger than the flight code's ``K_n = [−0.1, −0.2]`` (Q §II, public code):
     with this plant's drag and wind, those never bring the vehicle within ``goal_radius`` of the goal.
@@ -195,6 +205,10 @@ class QuadrotorVIOEnv(SafeEnv):
     ECBF set is not built around braking); docs/envs/quadrotor.md gives the dropout numbers.
 
     ## Version History
+    * v1 (unreleased change, id kept): with ``ideal=True`` the shield's model carries the derived
+      per-state sampled-data margin (``sampled_data_margin="derived"``) instead of the constant 0.1;
+      the nominal controller gains the detour term (``nominal_detour_speed = 0.5`` m/s, 0 restores
+      Q's plain controller), in every mode.
     * v1 (0.2.0): with ``ideal=True`` the shield's model carries the sampled-data margin
       ``μ = 0.1`` on the ECBF condition (argument ``sampled_data_margin``); the default (VIO) mode
       is unchanged. Registered with a ``vector_entry_point``: ``gym.make_vec(id, num_envs=N)``

@@ -151,7 +151,8 @@ def _make_trials() -> tuple[tuple[tuple[float, float], tuple[float, float]], ...
     Starts on a circle of radius 5 m around the obstacle, every 22.5° (from 10°); the goal lies on the
     opposite side with a lateral offset of ±0.5 m or ±0.8 m, so the straight start→goal path crosses
     the obstacle's safe-set boundary (half-width 1 m, 0.84 m on the diagonals) in every trial. Goals
-    almost on the normal of a flat face of the n = 4 superellipse are avoided: there the CBF-QP has a
+    almost on the normal of a flat face of the n = 4 superellipse are avoided: there the CBF-QP with Q's
+    plain nominal (``nominal_detour_speed=0``; the default detours, :func:`detour_velocity`) has a
     stable equilibrium on the face (the nominal pull is parallel to ∇h) and the vehicle never arrives.
     """
     trials = []
@@ -265,7 +266,8 @@ def hold_drop_bound(
     ``ḧ_i = 12ξ²ν² + 4ξ³ω`` and, ``ω`` being constant over the hold, ``h⃛_i = 24ξν³ + 36ξ²νω``. Over the
     hold ``|ξ| ≤ r = (h_max + d_s)^{1/4} + (v_max dt + u_max dt²/2)/a`` and ``|ν| ≤ (v_max + u_max dt)/a``,
     so ``|ψ̇| ≤ Σ_i 24rν³ + 36r²νω + K1(12r²ν² + 4r³ω) + 4K0 r³ν`` and the fall is at most ``dt`` times
-    that. Provable and loose: see :data:`SAMPLED_DATA_MARGIN` for why the shield does not use it.
+    that. Provable and loose (about 40 at ``v_max = 1.5`` m/s, ``h_max = 1``, ``Δ = 0.02`` s): the shield
+    uses the per-state :func:`hold_margin` instead.
     """
     k0, k1 = gains
     total = 0.0
@@ -325,7 +327,7 @@ def random_pair(rng: np.random.Generator, obstacle: np.ndarray) -> tuple[np.ndar
     """A seeded start/goal pair whose straight path crosses the obstacle (m; four draws from ``rng``).
 
     Start at 4–6 m from the obstacle centre in a uniform direction, goal opposite at 4–6 m with a lateral
-    offset of 0.3–0.9 m to either side (keeps most pairs out of the flat-face deadlock of :data:`TRIALS`).
+    offset of 0.3–0.9 m to either side (keeps most pairs out of the flat-face deadlock of :data:`TRIALS`, which the plain nominal meets).
     Shared by the single env and the batched one (:mod:`safe_envs.quadrotor.vector`).
     """
     th = rng.uniform(0.0, 2 * math.pi)

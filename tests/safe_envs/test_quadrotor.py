@@ -459,3 +459,47 @@ def test_hold_margin_matches_the_models_row_shift_and_its_size():
     assert 0.01 < at_rest < 0.05
     with pytest.raises(ValueError, match="hold_s"):
         quad_safety_model(hold_s=0.0)
+
+
+def test_detour_velocity_is_tangential_only_when_the_goal_is_behind():
+    """Tangential to the boundary (⟂ ∇h), on the side the vehicle is on, zero far away or with a free
+    path; works on a batch."""
+    from safe_envs.quadrotor.model import detour_velocity
+
+    o = np.zeros(2)
+    v = detour_velocity(np.array([1.05, 0.2]), np.array([-5.0, 0.0]), o, 1.0, 1.0, 1.0, 0.5)
+    grad = 4 * np.array([1.05, 0.2]) ** 3
+    assert abs(v @ grad) <= 1e-12 * np.linalg.norm(grad)
+    assert v[1] > 0.0 and 0.0 < np.linalg.norm(v) <= 0.5  # goes round the top, the side it is on
+    below = detour_velocity(np.array([1.05, -0.2]), np.array([-5.0, 0.0]), o, 1.0, 1.0, 1.0, 0.5)
+    assert below[1] < 0.0
+    on_line = detour_velocity(np.array([1.0, 0.0]), np.array([-5.0, 0.0]), o, 1.0, 1.0, 1.0, 0.5)
+    # on h = 0, head-on: the tie is broken, full speed
+    assert np.linalg.norm(on_line) == pytest.approx(0.5, rel=1e-9)
+    np.testing.assert_array_equal(
+        detour_velocity(np.array([3.0, 0.0]), np.array([-5.0, 0.0]), o, 1, 1, 1, 0.5), 0
+    )
+    np.testing.assert_array_equal(
+        detour_velocity(np.array([1.05, 0.0]), np.array([5.0, 0.0]), o, 1, 1, 1, 0.5), 0
+    )
+    P = np.array([[1.05, 0.2], [1.05, -0.2]])
+    batch = detour_velocity(P, np.array([[-5.0, 0.0], [-5.0, 0.0]]), o, 1.0, 1.0, 1.0, 0.5)
+    np.testing.assert_allclose(batch, np.stack([v, below]), rtol=1e-15, atol=0)
+
+
+@pytest.mark.parametrize("detour, arrives", [(0.0, False), (0.5, True)])
+def test_plain_nominal_stops_on_a_flat_face_and_the_detour_arrives(detour, arrives):
+    """Goal on the normal of a flat face (ideal plant, derived margin): Q's plain nominal rests on the
+    face (a CBF-QP equilibrium); the detour term takes the vehicle round and to the goal (in about 11 s)."""
+    base = QuadrotorVIOEnv(ideal=True, nominal_detour_speed=detour, duration_s=14.0)
+    env = CBFShield(base)
+    _, info = env.reset(seed=0, options={"start": (1.6, 0.05), "goal": (-2.0, 0.05)})
+    min_h = info["h"][0]
+    while True:
+        _, _, terminated, truncated, info = env.step(base.nominal_policy(info["state_estimate"]))
+        min_h = min(min_h, info["h"][0])
+        if terminated or truncated:
+            break
+    assert info["success"] is arrives and min_h >= 0.0
+    if not arrives:
+        assert abs(info["true_state"][0] - 1.0) < 0.01 and np.all(np.abs(info["true_state"][2:]) < 1e-3)
