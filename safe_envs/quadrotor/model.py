@@ -19,6 +19,7 @@ from shields import Barrier, ControlAffineModel, SafetyModel
 from shields import symbolic as sym
 
 __all__ = [
+    "ACTION_ROUNDING",
     "GRAVITY",
     "QP_TOLERANCE",
     "SAMPLED_DATA_MARGIN",
@@ -49,7 +50,13 @@ at rest at ``h = μ/K0 ≈ 0.033`` on a flat face of the superellipse (a CBF-QP 
 QP_TOLERANCE = 1e-6
 """Added to the derived margin (1/s², the units of ``ψ``): covers the QP solver's tolerance on a row
 (rows hold to about 1e-8 in the shield's own checks), so that a solution on the row's boundary still
-satisfies the strict inequality of :func:`hold_margin`'s proof."""
+satisfies the inequality of :func:`hold_margin`'s proof."""
+
+ACTION_ROUNDING = 2.0**-23
+"""The float32 action the shield hands to the env differs from the QP's solution by at most this times
+``u_max`` per axis (m/s²; half a float32 ulp is ``≤ 2^-25`` on ``[-1, 1]`` and ``≤ 2^-22`` on
+``[-u_max, u_max]`` m/s²), which moves ``ψ0`` by at most ``ACTION_ROUNDING · u_max · ‖∇h‖₁``: the
+derived model adds that too."""
 
 
 def hold_margin(
@@ -108,8 +115,9 @@ def hold_margin(
 
     Assumptions (the proof holds only under them): exact model and true state (``ideal=True``), the
     start in ``C`` (at rest with ``h > 0``: ``h1 = λ1 h > 0``), and every step's QP solved with the row
-    satisfied (status ``optimal``); a ``relaxed`` step carries no guarantee. The margin covers the
-    QP's tolerance through :data:`QP_TOLERANCE`.
+    satisfied (status ``optimal``); a ``relaxed`` step carries no guarantee. The shield's model adds
+    the QP's tolerance (:data:`QP_TOLERANCE`) and the float32 rounding of the action
+    (:data:`ACTION_ROUNDING`).
 
     Returns ``μ(x)`` without :data:`QP_TOLERANCE` (a number or an expression).
     """
@@ -200,7 +208,8 @@ def quad_safety_model(
     ``μ`` and leaves ``h`` and ``ḣ``: the shield enforces ``ψ(x_k, u) ≥ μ`` at the samples while the
     reported ``h`` stays the true barrier. ``μ = 0``: the plain double integrator (Q §II).
     ``hold_s`` (s, the control period, or ``None``): add the derived per-state margin
-    :func:`hold_margin` over a zero-order hold of that length (plus :data:`QP_TOLERANCE`) to ``μ``, carried
+    :func:`hold_margin` over a zero-order hold of that length (plus :data:`QP_TOLERANCE` and the float32
+    rounding of the action, :data:`ACTION_ROUNDING`) to ``μ``, carried
     the same way (``w = −μ(x) ∇h / |∇h|²``, exact wherever ``∇h ≠ 0``, i.e. away from the centre).
     Cached: one compiled function per distinct argument set.
     """
@@ -216,7 +225,10 @@ def quad_safety_model(
         gx = 4.0 * (x[0] - p[0]) ** 3 / a1**4
         gy = 4.0 * (x[1] - p[1]) ** 3 / a2**4
         if hold_s is not None:
-            mu_x = mu + QP_TOLERANCE + hold_margin(x, p, a1, a2, d_s, gains, u_max, hold_s, ops=sym)
+            rounding = ACTION_ROUNDING * u_max * (sym.fabs(gx) + sym.fabs(gy))
+            mu_x = (
+                mu + QP_TOLERANCE + rounding + hold_margin(x, p, a1, a2, d_s, gains, u_max, hold_s, ops=sym)
+            )
             n2 = sym.fmax(gx * gx + gy * gy, 1e-300)
             return [x[2], x[3], -mu_x * gx / n2, -mu_x * gy / n2]
         if mu == 0.0:

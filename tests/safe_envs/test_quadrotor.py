@@ -441,9 +441,10 @@ def test_derived_hold_margin_keeps_h_nonnegative_over_the_hold(scale, margin):
 
 
 def test_hold_margin_matches_the_models_row_shift_and_its_size():
-    """The model with ``hold_s`` lowers the row's b by exactly μ(x) + QP_TOLERANCE (A and h unchanged);
+    """The model with ``hold_s`` lowers the row's b by exactly μ(x) + QP_TOLERANCE + the action's float32
+    rounding (A and h unchanged);
     μ at rest on the boundary is about Δ²M/2 (a few 1e-2), far below the old 0.1 constant's cost there."""
-    from safe_envs.quadrotor.model import QP_TOLERANCE, hold_margin
+    from safe_envs.quadrotor.model import ACTION_ROUNDING, QP_TOLERANCE, hold_margin
 
     plain, derived = quad_safety_model(), quad_safety_model(hold_s=0.02)
     rng = np.random.default_rng(3)
@@ -454,7 +455,8 @@ def test_hold_margin_matches_the_models_row_shift_and_its_size():
         assert mu >= 0.0
         np.testing.assert_allclose(c1.A, c0.A, rtol=1e-12)
         np.testing.assert_allclose(c1.h, c0.h, rtol=1e-12)
-        np.testing.assert_allclose(c1.b, c0.b - mu - QP_TOLERANCE, rtol=1e-9, atol=1e-9)
+        rounding = ACTION_ROUNDING * U_MAX * np.sum(np.abs(4 * (x[:2] - o) ** 3))
+        np.testing.assert_allclose(c1.b, c0.b - mu - QP_TOLERANCE - rounding, rtol=1e-12, atol=1e-12)
     at_rest = hold_margin(np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(2), 1.0, 1.0, 1.0, (3.0, 4.0), U_MAX, 0.02)
     assert 0.01 < at_rest < 0.05
     with pytest.raises(ValueError, match="hold_s"):
