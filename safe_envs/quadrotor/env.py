@@ -93,8 +93,8 @@ class QuadrotorVIOEnv(SafeEnv):
 
     **Flat-face equilibria.** The CBF-QP with a goal-seeking nominal has equilibria on the boundary
     where the nominal pull is anti-parallel to ``∇h`` (Reis et al. 2021); on the flat faces of the
-    ``n = 4`` superellipse they are stable, and the plain nominal stopped at rest on a face in 5 of 200
-    tuning pairs. The nominal therefore adds a tangential detour while the goal lies behind the
+    ``n = 4`` superellipse they are stable, and Q's plain nominal stops at rest on a face in a few per
+    cent of the random pairs (docs/envs/quadrotor.md gives the rates). The nominal therefore adds a tangential detour while the goal lies behind the
     obstacle (:func:`~safe_envs.quadrotor.model.detour_velocity`, ``nominal_detour_speed``); the shield
     is unchanged.
 
