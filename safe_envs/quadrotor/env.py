@@ -14,11 +14,11 @@ from safe_envs.core.backup import BrakeToRest
 from safe_envs.quadrotor.disturbances import VIOErrors, Wind
 from safe_envs.quadrotor.model import (
     GRAVITY,
-    SAMPLED_DATA_MARGIN,
     TILT_MAX_DEG,
     TRIALS,
     U_MAX,
     advance_plant,
+    detour_velocity,
     quad_safety_model,
     random_pair,
     signed_distance_superellipse,
@@ -75,18 +75,28 @@ class QuadrotorVIOEnv(SafeEnv):
     drag, wind, noise, drift, jumps): the plant is then exactly the shield's model, a double
     integrator under zero-order hold.
 
-    **Sampled-data margin.** The shield enforces the ECBF condition ``ψ = ḧ + K1 ḣ + K0 h ≥ 0``
-    (Q eq. 1) at the samples only; the held input lets ``ψ`` fall below 0 between them, and with the
-    exact model the adversary policy then reaches ``h ≈ −0.013`` (7 of 100 episodes violated, QP
-    ``optimal`` throughout). With ``ideal=True`` the shield's model therefore enforces ``ψ(t_k) ≥ μ``,
-    ``μ = sampled_data_margin`` (:data:`~safe_envs.quadrotor.model.SAMPLED_DATA_MARGIN`, 0.1 1/s²):
-    a fall of ``ψ`` by at most ``μ`` per hold keeps ``h ≥ 0`` at the samples and between them (the
-    argument and its limits are with that constant; the worst-case fall
-    :func:`~safe_envs.quadrotor.model.hold_drop_bound` (about 40 1/s²) is far too loose to use, so ``μ`` is
-    measured, not a bound; the tests check the adversary from near the boundary at every sub-step).
-    Without ``ideal`` the margin defaults to 0 and the shield carries **no** guarantee anyway:
-    estimate jumps, wind, drag, attitude lag and delay are outside its model, and the mitigations of
-    :mod:`shields.mitigations` reduce but do not bound their effect.
+    **Sampled-data guarantee (ideal mode: proven).** The shield enforces the ECBF condition
+    ``ψ = ḧ + K1 ḣ + K0 h ≥ 0`` (Q eq. 1) at the samples only and the input is held for one period, so
+    ``ψ`` can fall below 0 between them (with the plain condition the adversary policy reaches
+    ``h ≈ −0.013``). With ``ideal=True`` the shield's model enforces ``ψ(t_k) ≥ μ(x_k)`` with the
+    per-state margin :func:`~safe_envs.quadrotor.model.hold_margin` (``sampled_data_margin="derived"``,
+    the ideal default): a second-order Taylor bound of ``ψ`` over one exact zero-order hold, with the
+    first-order term computed exactly for the held input and the second bounded over the hold's
+    reachable set for every input in the box. It implies ``ψ ≥ 0`` at every instant of the hold, hence
+    ``h ≥ 0`` at the next sample and at every plant sub-step, for every input in the box the shield may
+    send — under the assumptions stated there: exact model and true state (no wind, drag, lag, delay or
+    estimate error), a start in the set ``{h ≥ 0, ḣ + λ1 h ≥ 0}``, and every step ``optimal`` (a
+    ``relaxed`` step carries no guarantee). A number (1/s²) gives the constant margin of 0.2.0 instead
+    (``0.1``: *measured*, not a bound). Without ``ideal`` the margin defaults to 0 and the shield
+    carries **no** guarantee: estimate jumps, wind, drag, attitude lag and delay are outside its model,
+    and the mitigations of :mod:`shields.mitigations` reduce but do not bound their effect (measured).
+
+    **Flat-face equilibria.** The CBF-QP with a goal-seeking nominal has equilibria on the boundary
+    where the nominal pull is anti-parallel to ``∇h`` (Reis et al. 2021); on the flat faces of the
+    ``n = 4`` superellipse they are stable, and Q's plain nominal stops at rest on a face in a few per
+    cent of the random pairs (docs/envs/quadrotor.md gives the rates). The nominal therefore adds a tangential detour while the goal lies behind the
+    obstacle (:func:`~safe_envs.quadrotor.model.detour_velocity`, ``nominal_detour_speed``); the shield
+    is unchanged.
 
     ## Action Space
     Commanded acceleration ``[a_x, a_y]`` with ``u_max = g tan 30° ≈ 5.66 m/s²`` per axis (the largest
@@ -141,7 +151,7 @@ class QuadrotorVIOEnv(SafeEnv):
     limit: the id is registered without ``max_episode_steps``).
 
     ## Arguments
-    The physical and controller parameters (from ``delay_s`` to ``nominal_u_max``) are the fields of
+    The physical and controller parameters (from ``delay_s`` to ``nominal_detour_speed``) are the fields of
     :class:`QuadrotorVIOParams`; each defaults to ``None``, which means the value in ``params`` (the
     defaults below when ``params`` is not given), and a value given overrides that field.
 
@@ -174,6 +184,7 @@ class QuadrotorVIOEnv(SafeEnv):
     | ``nominal_gains`` | (-0.8, -1.5) | ``K_n``: ``v_d = K_n0 (p − goal)``, ``u = K_n1 (v − v_d)`` |
     | ``nominal_v_max`` | 1.5 | cap on ``|v_d|``, m/s |
     | ``nominal_u_max`` | 1.0 | cap on ``|u_nom|``, m/s² (Q §II) |
+    | ``nominal_detour_speed`` | 0.5 | tangential detour round the obstacle while the goal is behind it, m/s (0: off) |
     | ``goal_radius`` | 0.5 | goal tolerance, m |
     | ``buffer_m`` | 0.35 | part of the safe-set buffer that is the vehicle body (collision), m |
     | ``terminate_on_collision`` | False | end the episode on collision |
@@ -184,7 +195,7 @@ class QuadrotorVIOEnv(SafeEnv):
     | ``nominal_info`` | True | put the nominal controller's action in ``info["nominal_action"]`` on every reset and step; ``False``: only :meth:`nominal_action` computes it (RL training that never reads it) |
     | ``render_mode`` | None | ``"rgb_array"`` (600×600 top-down frame, headless) or ``"human"`` (a window); ``None``: no frames |
     | ``params`` | None | a :class:`QuadrotorVIOParams` (None: the defaults above) |
-    | ``sampled_data_margin`` | None | shield margin ``μ`` on ``ψ``, 1/s² (None: 0.1 with ``ideal``, else 0) |
+    | ``sampled_data_margin`` | None | shield margin on ``ψ``: ``"derived"`` (per-state, :func:`~safe_envs.quadrotor.model.hold_margin`) or a constant ``μ``, 1/s² (None: ``"derived"`` with ``ideal``, else 0) |
 
     The nominal gains are stronger than the flight code's ``K_n = [−0.1, −0.2]`` (Q §II, public code):
     with this plant's drag and wind, those never bring the vehicle within ``goal_radius`` of the goal.
@@ -195,6 +206,10 @@ class QuadrotorVIOEnv(SafeEnv):
     ECBF set is not built around braking); docs/envs/quadrotor.md gives the dropout numbers.
 
     ## Version History
+    * v1 (unreleased change, id kept): with ``ideal=True`` the shield's model carries the derived
+      per-state sampled-data margin (``sampled_data_margin="derived"``) instead of the constant 0.1;
+      the nominal controller gains the detour term (``nominal_detour_speed = 0.5`` m/s, 0 restores
+      Q's plain controller), in every mode.
     * v1 (0.2.0): with ``ideal=True`` the shield's model carries the sampled-data margin
       ``μ = 0.1`` on the ECBF condition (argument ``sampled_data_margin``); the default (VIO) mode
       is unchanged. Registered with a ``vector_entry_point``: ``gym.make_vec(id, num_envs=N)``
@@ -236,6 +251,7 @@ class QuadrotorVIOEnv(SafeEnv):
         nominal_gains: tuple[float, float] | None = None,
         nominal_v_max: float | None = None,
         nominal_u_max: float | None = None,
+        nominal_detour_speed: float | None = None,
         goal_radius: float = 0.5,
         buffer_m: float | None = None,
         terminate_on_collision: bool = False,
@@ -246,7 +262,7 @@ class QuadrotorVIOEnv(SafeEnv):
         nominal_info: bool = True,
         render_mode: str | None = None,
         params: QuadrotorVIOParams | None = None,
-        sampled_data_margin: float | None = None,
+        sampled_data_margin: float | str | None = None,
     ) -> None:
         args = dict(locals())  # first statement: the keyword arguments exactly as given
         overrides = {name: args[name] for name in FLAT_PARAMS if args[name] is not None}
@@ -277,11 +293,23 @@ class QuadrotorVIOEnv(SafeEnv):
         self.u_max = U_MAX
         self.action_scale = self.u_max if self.normalize_action else 1.0
         if sampled_data_margin is None:
-            sampled_data_margin = SAMPLED_DATA_MARGIN if self.ideal else 0.0
-        #: the shield model's sampled-data margin μ on ψ (1/s², :data:`~safe_envs.quadrotor.model.SAMPLED_DATA_MARGIN`)
-        self.sampled_data_margin = check_nonnegative("sampled_data_margin", sampled_data_margin)
+            sampled_data_margin = "derived" if self.ideal else 0.0
+        #: the shield model's sampled-data margin on ψ: ``"derived"`` (the per-state margin of
+        #: :func:`~safe_envs.quadrotor.model.hold_margin` over one control period) or a constant μ (1/s²)
+        self.sampled_data_margin: str | float
+        if isinstance(sampled_data_margin, str):
+            if sampled_data_margin != "derived":
+                raise ValueError(
+                    f"sampled_data_margin must be 'derived', a number >= 0 (1/s²) or None, "
+                    f"got {sampled_data_margin!r}"
+                )
+            self.sampled_data_margin = "derived"
+            constant, hold = 0.0, self.dt
+        else:
+            self.sampled_data_margin = check_nonnegative("sampled_data_margin", sampled_data_margin)
+            constant, hold = self.sampled_data_margin, None
         self.safety_model = quad_safety_model(
-            S.a1, S.a2, S.d_s, S.ecbf_gains, self.u_max, self.action_scale, self.sampled_data_margin
+            S.a1, S.a2, S.d_s, S.ecbf_gains, self.u_max, self.action_scale, constant, hold
         )
         bound = self.u_max / self.action_scale
         self.action_space = spaces.Box(-bound, bound, (2,), np.float32)
@@ -325,12 +353,19 @@ class QuadrotorVIOEnv(SafeEnv):
     def nominal_policy(self, estimate: np.ndarray) -> np.ndarray:
         """Goal-seeking PD on the estimate, in action units (Q §II; :class:`NominalParams`).
 
-        ``v_d = K_n0 (p − goal)`` capped at ``nominal_v_max``; ``u = K_n1 (v − v_d)`` capped at
-        ``nominal_u_max`` m/s².
+        ``v_d = K_n0 (p − goal) + v_detour`` capped at ``nominal_v_max``; ``u = K_n1 (v − v_d)``
+        capped at ``nominal_u_max`` m/s². ``v_detour``
+        (:func:`~safe_envs.quadrotor.model.detour_velocity`, speed ``nominal_detour_speed``) breaks the
+        CBF-QP's equilibria on the obstacle's flat faces (Reis et al. 2021).
         """
         N = self.params.nominal
         k0, k1 = N.nominal_gains
         vd = k0 * (estimate[:2] - self._goal)
+        if N.nominal_detour_speed > 0.0:
+            S = self.params.safe_set
+            vd = vd + detour_velocity(
+                estimate[:2], self._goal, self.obstacle, S.a1, S.a2, S.d_s, N.nominal_detour_speed
+            )
         nv = float(np.linalg.norm(vd))
         if nv > N.nominal_v_max:
             vd *= N.nominal_v_max / nv
