@@ -219,9 +219,9 @@ def test_params_dataclass_and_flat_keywords_agree():
     made = gym.make("safe_envs/ACCHighway-v0", params=params).unwrapped
     assert flat.params == made.params == params and made.max_steps == 80
     signature = inspect.signature(ACCHighwayEnv.__init__).parameters
-    # the flat keywords are the dataclass's fields, in order, followed by params, strict_actions, render_mode
-    assert [f.name for f in dataclasses.fields(ACCHighwayParams)] == list(signature)[1:-3]
-    assert list(signature)[-3:] == ["params", "strict_actions", "render_mode"]
+    # the flat keywords are the dataclass's fields, in order, followed by params and the template's knobs
+    assert [f.name for f in dataclasses.fields(ACCHighwayParams)] == list(signature)[1:-4]
+    assert list(signature)[-4:] == ["params", "strict_actions", "nominal_info", "render_mode"]
     for name, value in dataclasses.asdict(ACCHighwayParams()).items():
         assert signature[name].default == value
     a, b = flat, made

@@ -10,7 +10,7 @@ if not hasattr(gym.vector, "AutoresetMode"):  # pragma: no cover - gymnasium 0.2
     pytest.skip("natively batched envs need gymnasium >= 1.0", allow_module_level=True)
 
 import safe_envs  # noqa: F401
-import shields.core
+import shields.filters
 from safe_envs.acc import ACCParams, clf_action, clf_force, plant_rhs
 from safe_envs.acc.vector import ACCVectorEnv
 from safe_envs.quadrotor.vector import QuadrotorVIOVectorEnv
@@ -78,8 +78,8 @@ def test_composes_with_the_vector_shield_and_statistics_one_batched_solve_per_st
     )
     assert isinstance(native.unwrapped, QuadrotorVIOVectorEnv)
     calls = []
-    solve = shields.core.solve_batch
-    monkeypatch.setattr(shields.core, "solve_batch", lambda *a, **k: calls.append(1) or solve(*a, **k))
+    solve = shields.filters.solve_batch  # the QP filter's batch solve (shields.filters.QPFilter)
+    monkeypatch.setattr(shields.filters, "solve_batch", lambda *a, **k: calls.append(1) or solve(*a, **k))
     native.reset(seed=SEEDS)
     sync.reset(seed=SEEDS)
     toward = np.array([[-1.0, 0.0]], np.float32)  # full acceleration along -x, through some obstacles
