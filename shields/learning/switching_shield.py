@@ -429,23 +429,18 @@ class SwitchingGPShield(_SwitchingAccess, CBFShield):
             fallback_action=fallback_action,
             record_time=record_time,
         )
-        qp = self.core.qp
-        self.core.use_filter(
-            SwitchingConeFilter(
-                qp.u_low,
-                qp.u_high,
-                qp.W,
-                model,
-                predictor,
-                region=region_fn,
-                step_regions=step_regions,
-                soft=soft,
-                active=active,
-                boxes=boxes,
-                beta=beta,
-                soft_penalty=soft_penalty,
-                margin=margin,
-            )
+        _use_switching_filter(
+            self.core,
+            model,
+            predictor,
+            region_fn,
+            step_regions,
+            soft,
+            active,
+            boxes,
+            beta,
+            soft_penalty,
+            margin,
         )
         self._alpha = np.array([bar.ecbf_gains[0] for bar in model.barriers or ()])
         self.record = bool(record)
@@ -574,21 +569,51 @@ class VectorSwitchingGPShield(_SwitchingAccess, VectorCBFShield):
             fallback_action=fallback_action,
             record_time=record_time,
         )
-        qp = self.core.qp
-        self.core.use_filter(
-            SwitchingConeFilter(
-                qp.u_low,
-                qp.u_high,
-                qp.W,
-                model,
-                predictor,
-                region=region_fn,
-                step_regions=step_regions,
-                soft=soft,
-                active=active,
-                boxes=boxes,
-                beta=beta,
-                soft_penalty=soft_penalty,
-                margin=margin,
-            )
+        _use_switching_filter(
+            self.core,
+            model,
+            predictor,
+            region_fn,
+            step_regions,
+            soft,
+            active,
+            boxes,
+            beta,
+            soft_penalty,
+            margin,
         )
+
+
+def _use_switching_filter(
+    core: Any,
+    model: SafetyModel,
+    predictor: Any,
+    region_fn: Any,
+    step_regions: Any,
+    soft: Any,
+    active: Any,
+    boxes: Any,
+    beta: Any,
+    soft_penalty: Any,
+    margin: Any,
+) -> None:
+    """Give the shield core ``core`` its :class:`SwitchingConeFilter`, built from the core's box and
+    weights (the single and the vector switching shield share it)."""
+    qp = core.qp
+    core.use_filter(
+        SwitchingConeFilter(
+            qp.u_low,
+            qp.u_high,
+            qp.W,
+            model,
+            predictor,
+            region=region_fn,
+            step_regions=step_regions,
+            soft=soft,
+            active=active,
+            boxes=boxes,
+            beta=beta,
+            soft_penalty=soft_penalty,
+            margin=margin,
+        )
+    )
