@@ -43,7 +43,7 @@ from safe_envs.evaluation.plots import pyplot
 from safe_envs.evaluation.runner import run_episode
 from safe_envs.evaluation.summary import Column, format_table
 from safe_envs.quadrotor import TRIALS, QuadrotorVIOEnv
-from shields.mitigations import MitigatedCBFShield
+from shields import MitigatedCBFShield
 
 # Mitigation settings that describe *this* env's estimator and actuator (what a user would read
 # off the sensor and autopilot data sheets); the shield itself is env-agnostic.

@@ -342,9 +342,11 @@ class Mitigations:
 
 
 def __getattr__(name: str) -> Any:
-    # the wrapper moved to shields.wrappers; `from shields.mitigations import MitigatedCBFShield` still works
+    # the wrapper moved to shields.wrappers in 0.2.0; its old path here imported it back from there (an
+    # import circle: the wrapper imports this module), so the old path now only says where it went
     if name == "MitigatedCBFShield":
-        from shields.wrappers.mitigated import MitigatedCBFShield
-
-        return MitigatedCBFShield
+        raise AttributeError(
+            "shields.mitigations.MitigatedCBFShield moved: import it as `from shields import "
+            "MitigatedCBFShield` (defined in shields.wrappers.mitigated)"
+        )
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -25,12 +25,10 @@ def check_action_path(env: gym.Env, shield: str) -> None:
     ``env.unwrapped``: an ``ActionWrapper`` (other than another shield) in between, or an action space
     that differs from the base env's. The safety model's rows are in the base env's units (its inputs),
     so a shield above a transformation would filter in the wrong units."""
-    from shields.wrappers.single import CBFShield
-
     base = env.unwrapped
     layer: Any = env
     while layer is not base:
-        if isinstance(layer, gym.ActionWrapper) and not isinstance(layer, CBFShield):
+        if isinstance(layer, gym.ActionWrapper) and not isinstance(layer, ShieldAccess):  # another shield
             raise ValueError(
                 f"{shield}: {type(layer).__name__} sits between the shield and {env_name(env)} and "
                 "transforms the actions, but the safety model's constraints are in the base env's action "

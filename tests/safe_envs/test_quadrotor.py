@@ -154,7 +154,7 @@ def test_gym_make_ideal_and_bad_arguments():
 
 def test_injected_jump_into_obstacle_gives_huge_unclipped_demand():
     """Q F1: an estimate jump to near the obstacle centre makes the ECBF ask for ≫ u_max."""
-    from shields.mitigations import MitigatedCBFShield
+    from shields import MitigatedCBFShield
 
     env = MitigatedCBFShield(QuadrotorVIOEnv(ideal=True, trial=0, normalize_action=False))
     _, info = env.reset(seed=0, options={"inject_jumps": [(0.5, 0.3, -0.2)]})

@@ -120,10 +120,11 @@ def test_bad_arguments_raise(probe):
         MitigatedCBFShield(di(probe), not_an_option=1)
 
 
-def test_old_import_path_and_subclass_hook_run_after_the_mitigations(probe):
-    from shields.mitigations import MitigatedCBFShield as Old
+def test_old_import_path_names_the_new_one_and_subclass_hook_run_after_the_mitigations(probe):
+    import shields.mitigations as old
 
-    assert Old is MitigatedCBFShield
+    with pytest.raises(AttributeError, match="from shields import MitigatedCBFShield"):
+        old.MitigatedCBFShield  # the pre-0.2 path: gone, the error names the new one
     seen = []
 
     class Capped(MitigatedCBFShield):
