@@ -5,7 +5,7 @@ Example::
     OMP_NUM_THREADS=1 python -m scripts.bench_ray --seeds 100 --num-cpus 2
 
 Runs ``run_grid`` over ``envs × policies × shield off/on × seeds`` once in this process and once as Ray
-tasks on a local instance of ``num_cpus`` CPUs (:func:`safe_envs.evaluation.distributed.compare_backends`),
+tasks on a local instance of ``num_cpus`` CPUs (:func:`safe_envs.evaluation.bench.compare_backends`),
 and prints both wall times (the Ray one without and with the start-up of the local instance: ``ray.init``
 and the workers' first import of ``safe_envs``), their ratio and whether the episode rows agree (all entries but the wall-clock ``t`` and ``mean_solve_time_s``).
 ``safe-envs-bench`` prints the same comparison as its last table.
@@ -16,8 +16,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import safe_envs  # noqa: F401
+from safe_envs.evaluation.bench import compare_backends
 from safe_envs.evaluation.config import option, parse_config
-from safe_envs.evaluation.distributed import compare_backends
 
 
 @dataclass(frozen=True)

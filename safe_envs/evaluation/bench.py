@@ -29,7 +29,7 @@ Then (sections ``throughput`` and ``ray``, :mod:`safe_envs.evaluation.throughput
 table — a single step bare and shielded next to Pendulum-v1, and env-steps/s of the ``SyncVectorEnv``
 and the natively batched env, bare and shielded — and the Ray speed-up of an evaluation grid of
 ``4 × ray_seeds`` ACC-v1 episodes (policies nominal and max, shield off/on) on a local instance, with the
-check that its rows equal the serial ones (:func:`~safe_envs.evaluation.distributed.compare_backends`).
+check that its rows equal the serial ones (:func:`compare_backends`).
 
 Run: ``safe-envs-bench`` (``--sections``, ``--steps``, ``--quick``, ``--json PATH``; docs/howto/benchmarks.md).
 The shield section needs the ``bench`` extra (cvxpy), the Ray section the ``ray`` extra (skipped, with a
@@ -39,7 +39,7 @@ note, without it).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -445,10 +445,68 @@ def run_throughput(cfg: BenchConfig) -> dict[str, Any]:
     return {"single": single, "vector": vector}
 
 
+TIMING_KEYS = ("t", "mean_solve_time_s")
+"""Episode-record entries that are wall-clock measurements (they differ between any two runs)."""
+
+
+def compare_backends(
+    envs: Sequence[str],
+    policies: Sequence[str],
+    seeds: Sequence[int],
+    *,
+    num_cpus: int = 2,
+    chunk_size: int | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Wall time of one grid (``envs × policies × shield off/on × seeds``) run serially in this process
+    and as Ray tasks on a local instance of ``num_cpus`` CPUs started here, and whether the episode
+    records agree (all entries but :data:`TIMING_KEYS`). Ray must not be initialised already.
+
+    Returns ``episodes``, ``serial_s``, ``ray_s`` (the grid on the started instance), ``ray_init_s``
+    (the start-up: ``ray.init`` and :func:`~safe_envs.evaluation.distributed.warm_up`, the workers' start and first import of
+    :mod:`safe_envs`, paid once per instance, not per grid), ``speedup`` (``serial_s / ray_s``),
+    ``speedup_with_init`` (``serial_s / (ray_s + ray_init_s)``) and ``identical``.
+    """
+    from safe_envs.evaluation.distributed import import_ray, init_ray, warm_up
+    from safe_envs.evaluation.runner import run_grid
+
+    ray = import_ray()
+    if ray.is_initialized():
+        raise ValueError("compare_backends starts its own local Ray instance: call ray.shutdown() first")
+    grid: dict[str, Any] = dict(
+        envs=list(envs), policies=list(policies), shields=("off", "on"), seeds=list(seeds), progress=False
+    )
+    t0 = time.perf_counter()
+    serial = run_grid(**grid, env_kwargs=env_kwargs)
+    t_serial = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    init_ray(ray, None, num_cpus)
+    warm_up(ray, num_cpus)
+    t_init = time.perf_counter() - t0
+    try:
+        t0 = time.perf_counter()
+        dist = run_grid(**grid, env_kwargs=env_kwargs, backend="ray", chunk_size=chunk_size)
+        t_ray = time.perf_counter() - t0
+    finally:
+        ray.shutdown()
+
+    def strip(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        return [{k: v for k, v in r.items() if k not in TIMING_KEYS} for r in rows]
+
+    return {
+        "episodes": len(serial.rows),
+        "num_cpus": num_cpus,
+        "serial_s": t_serial,
+        "ray_s": t_ray,
+        "ray_init_s": t_init,
+        "speedup": t_serial / t_ray,
+        "speedup_with_init": t_serial / (t_ray + t_init),
+        "identical": strip(serial.rows) == strip(dist.rows),
+    }
+
+
 def run_ray(cfg: BenchConfig) -> dict[str, Any] | None:
     """Serial vs Ray wall time of an ACC-v1 grid; ``None`` (with a note) without the ``ray`` extra."""
-    from safe_envs.evaluation.distributed import compare_backends
-
     try:
         import ray  # noqa: F401
     except ImportError:

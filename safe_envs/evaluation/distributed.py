@@ -2,7 +2,8 @@
 
 The grid's runs (:func:`~safe_envs.evaluation.runner.grid_runs`) are cut into chunks of at most
 ``chunk_size`` consecutive episodes of one cell ``(env, policy, shield)``; each chunk is one Ray task that
-calls :func:`~safe_envs.evaluation.runner.run_episodes`, exactly the serial code. Every episode is reset
+calls the serial code it is handed, :func:`~safe_envs.evaluation.runner.run_episodes` (this module is the
+executor below the runner: it imports nothing of it, the runner passes its function in). Every episode is reset
 with its own seed (env and policy), so the rows are those of the serial backend, in the same order
 (``tests/safe_envs/evaluation/test_distributed.py`` compares them); only the wall-clock entries ``t``
 and ``mean_solve_time_s`` differ.
@@ -27,16 +28,20 @@ from __future__ import annotations
 import logging
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from tqdm.auto import tqdm
 
 from safe_envs.core.validation import check_positive_int
-from safe_envs.evaluation.runner import EpisodeResult, Run, run_episodes
 
-__all__ = ["THREAD_VARS", "chunk_runs", "compare_backends", "import_ray", "run_grid_ray", "warm_up"]
+if TYPE_CHECKING:
+    from safe_envs.evaluation.runner import EpisodeResult, Run
+
+    RunEpisodes = Callable[..., list[tuple[dict[str, Any], EpisodeResult | None]]]
+
+__all__ = ["THREAD_VARS", "chunk_runs", "import_ray", "init_ray", "run_grid_ray", "warm_up"]
 
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 """Environment variables set to ``"1"`` in every worker (one BLAS/OpenMP thread per task)."""
@@ -75,7 +80,11 @@ def chunk_runs(runs: Sequence[Run], chunk_size: int) -> list[list[Run]]:
 
 
 def _run_chunk(
-    runs: list[Run], solver: str, env_kwargs: dict[str, Any] | None, record: list[Run]
+    run_episodes: RunEpisodes,
+    runs: list[Run],
+    solver: str,
+    env_kwargs: dict[str, Any] | None,
+    record: list[Run],
 ) -> list[tuple[dict[str, Any], EpisodeResult | None]]:
     """The body of one Ray task: register the envs in this worker, then the serial runner."""
     import safe_envs  # noqa: F401  (registers the safe_envs/... ids in this worker's Gymnasium registry)
@@ -83,8 +92,10 @@ def _run_chunk(
     return run_episodes(runs, solver, env_kwargs, record, progress=False)
 
 
-def _init(ray: Any, address: str | None, num_cpus: int | None) -> bool:
-    """Connect or start Ray; ``True`` when this call started (and so must stop) a local instance."""
+def init_ray(ray: Any, address: str | None, num_cpus: int | None) -> bool:
+    """Connect or start Ray (module docstring: an initialised Ray as it is, else ``address``, else
+    ``RAY_ADDRESS``, else a local instance of ``num_cpus`` CPUs); ``True`` when this call started (and so
+    must stop) a local instance."""
     if ray.is_initialized():
         return False
     if address is None and not os.environ.get("RAY_ADDRESS"):
@@ -116,6 +127,7 @@ def _task_runtime_env(ray: Any) -> dict[str, Any]:
 
 
 def run_grid_ray(
+    run_episodes: RunEpisodes,
     runs: Sequence[Run],
     solver: str = "auto",
     env_kwargs: dict[str, Any] | None = None,
@@ -125,9 +137,12 @@ def run_grid_ray(
     chunk_size: int | None = None,
     num_cpus: int | None = None,
 ) -> list[tuple[dict[str, Any], EpisodeResult | None]]:
-    """:func:`~safe_envs.evaluation.runner.run_episodes` of ``runs``, as Ray tasks; same output, same order.
+    """``run_episodes`` of ``runs``, as Ray tasks; same output, same order.
 
     Args:
+        run_episodes: the serial runner each task calls on its chunk,
+            :func:`~safe_envs.evaluation.runner.run_episodes` (a module-level function: Ray ships it to
+            the workers by reference).
         runs: ``(env, policy, shield, seed)`` tuples (:func:`~safe_envs.evaluation.runner.grid_runs`).
         solver, env_kwargs, record: as in :func:`~safe_envs.evaluation.runner.run_grid`.
         progress: a tqdm bar over finished episodes.
@@ -136,7 +151,7 @@ def run_grid_ray(
         num_cpus: CPUs of a local instance started here (``None``: all); ignored when connecting.
     """
     ray = import_ray()
-    started = _init(ray, address, num_cpus)
+    started = init_ray(ray, address, num_cpus)
     try:
         if chunk_size is None:
             cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
@@ -144,7 +159,7 @@ def run_grid_ray(
         chunks = chunk_runs(runs, chunk_size)
         task = ray.remote(num_cpus=1, **_task_runtime_env(ray))(_run_chunk)
         keep = set(record)
-        refs = [task.remote(c, solver, env_kwargs, [r for r in c if r in keep]) for c in chunks]
+        refs = [task.remote(run_episodes, c, solver, env_kwargs, [r for r in c if r in keep]) for c in chunks]
         sizes = {ref: len(c) for ref, c in zip(refs, chunks, strict=True)}
         with tqdm(total=len(runs), desc="episodes", disable=not progress) as bar:
             pending = list(refs)
@@ -170,64 +185,3 @@ def warm_up(ray: Any, num_cpus: int) -> int:
     returns how many distinct worker processes answered."""
     task = ray.remote(num_cpus=1, **_task_runtime_env(ray))(_warm)
     return len(set(ray.get([task.remote() for _ in range(num_cpus)])))
-
-
-TIMING_KEYS = ("t", "mean_solve_time_s")
-"""Episode-record entries that are wall-clock measurements (they differ between any two runs)."""
-
-
-def compare_backends(
-    envs: Sequence[str],
-    policies: Sequence[str],
-    seeds: Sequence[int],
-    *,
-    num_cpus: int = 2,
-    chunk_size: int | None = None,
-    env_kwargs: dict[str, Any] | None = None,
-) -> dict[str, Any]:
-    """Wall time of one grid (``envs × policies × shield off/on × seeds``) run serially in this process
-    and as Ray tasks on a local instance of ``num_cpus`` CPUs started here, and whether the episode
-    records agree (all entries but :data:`TIMING_KEYS`). Ray must not be initialised already.
-
-    Returns ``episodes``, ``serial_s``, ``ray_s`` (the grid on the started instance), ``ray_init_s``
-    (the start-up: ``ray.init`` and :func:`warm_up`, the workers' start and first import of
-    :mod:`safe_envs`, paid once per instance, not per grid), ``speedup`` (``serial_s / ray_s``),
-    ``speedup_with_init`` (``serial_s / (ray_s + ray_init_s)``) and ``identical``.
-    """
-    import time
-
-    from safe_envs.evaluation.runner import run_grid
-
-    ray = import_ray()
-    if ray.is_initialized():
-        raise ValueError("compare_backends starts its own local Ray instance: call ray.shutdown() first")
-    grid: dict[str, Any] = dict(
-        envs=list(envs), policies=list(policies), shields=("off", "on"), seeds=list(seeds), progress=False
-    )
-    t0 = time.perf_counter()
-    serial = run_grid(**grid, env_kwargs=env_kwargs)
-    t_serial = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    _init(ray, None, num_cpus)
-    warm_up(ray, num_cpus)
-    t_init = time.perf_counter() - t0
-    try:
-        t0 = time.perf_counter()
-        dist = run_grid(**grid, env_kwargs=env_kwargs, backend="ray", chunk_size=chunk_size)
-        t_ray = time.perf_counter() - t0
-    finally:
-        ray.shutdown()
-
-    def strip(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-        return [{k: v for k, v in r.items() if k not in TIMING_KEYS} for r in rows]
-
-    return {
-        "episodes": len(serial.rows),
-        "num_cpus": num_cpus,
-        "serial_s": t_serial,
-        "ray_s": t_ray,
-        "ray_init_s": t_init,
-        "speedup": t_serial / t_ray,
-        "speedup_with_init": t_serial / (t_ray + t_init),
-        "identical": strip(serial.rows) == strip(dist.rows),
-    }

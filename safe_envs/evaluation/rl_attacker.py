@@ -29,7 +29,7 @@ the obstacles (:data:`FAMILY_DEFAULTS`).
 **Training** (:func:`train_attacker`): PPO (default) or SAC of stable-baselines3, ``MlpPolicy``,
 observations normalised by SB3's running mean and variance (rewards not), on ``n_envs`` = 4 copies of
 ``BarrierReward(RecordSafetyStatistics(CBFShield(gym.make(env_id, **env_kwargs))))``
-(:func:`safe_envs.evaluation.runner.make_run_env`) in SB3's ``DummyVecEnv``, seeded (``seed`` seeds SB3,
+(:func:`safe_envs.evaluation.envs.make_run_env`) in SB3's ``DummyVecEnv``, seeded (``seed`` seeds SB3,
 torch and the first resets, ``seed + k`` for copy ``k``), torch on one thread. The default training seed
 is :data:`TRAIN_SEED`, apart from the evaluation seeds ``0…`` and the development seeds ``100000…``.
 The budget is ``total_steps`` env steps (:data:`FAMILY_DEFAULTS`; PPO rounds it up to whole rollouts
@@ -338,14 +338,14 @@ _CODE_VERSION: str | None = None
 def code_version() -> str:
     """SHA-256 (16 hex digits) of the sources a trained attacker depends on, by relative path: every
     ``.py`` file of ``shields`` and ``safe_envs`` except the evaluation library's others than this module
-    and :mod:`~safe_envs.evaluation.runner` (whose :func:`~safe_envs.evaluation.runner.make_run_env`
+    and :mod:`~safe_envs.evaluation.envs` (whose :func:`~safe_envs.evaluation.envs.make_run_env`
     builds the training env). Part of the cache key: a changed env, shield or trainer retrains."""
     global _CODE_VERSION
     if _CODE_VERSION is None:
         import safe_envs
         import shields
 
-        keep = {"rl_attacker.py", "runner.py"}
+        keep = {"rl_attacker.py", "envs.py"}
         digest = hashlib.sha256()
         for pkg in (safe_envs, shields):
             root = Path(str(pkg.__file__)).resolve().parent
@@ -486,7 +486,7 @@ def _train(config: AttackerConfig, key: str, out: Path, progress: bool) -> None:
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    from safe_envs.evaluation.runner import make_run_env
+    from safe_envs.evaluation.envs import make_run_env
 
     def thunk() -> gym.Env:
         env = make_run_env(config.env_id, True, config.solver, config.env_kwargs)
