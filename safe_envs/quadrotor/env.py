@@ -285,9 +285,12 @@ class QuadrotorVIOEnv(SafeEnv):
         p = self.params
         self.delay_steps = round(p.vehicle.delay_s / self.dt)
         self.drag = p.vehicle.drag
-        self._h = self.dt / SUBSTEPS
+        #: the plant's integration step, ``dt / SUBSTEPS`` (s), and the attitude lag's per-substep decay
+        #: ``exp(−substep_s / τ)`` (0 without a lag), the arguments of ``advance_plant`` (public: the
+        #: batched env runs the same plant)
+        self.substep_s = self.dt / SUBSTEPS
         tau = p.vehicle.attitude_tau_s
-        self._lag = math.exp(-self._h / tau) if tau > 0 else 0.0
+        self.attitude_lag = math.exp(-self.substep_s / tau) if tau > 0 else 0.0
         S = p.safe_set
         self.obstacle = np.array(S.obstacle, dtype=float)
         self.u_max = U_MAX
@@ -377,10 +380,13 @@ class QuadrotorVIOEnv(SafeEnv):
         return np.clip(u, self.action_space.low, self.action_space.high).astype(np.float32)
 
     # ------------------------------------------------------------------ template hooks
-    def _reset_options(self, options: dict[str, Any]) -> tuple[np.ndarray | None, np.ndarray | None, Any]:
+    def parse_reset_options(
+        self, options: dict[str, Any]
+    ) -> tuple[np.ndarray | None, np.ndarray | None, Any]:
         """``(start, goal, injected jumps)`` from the reset options (:data:`RESET_OPTIONS`); start and
-        goal are ``None`` when neither ``start`` + ``goal`` nor a ``trial`` is given (a seeded pair then;
-        shared by the batched env)."""
+        goal are ``None`` when neither ``start`` + ``goal`` nor a ``trial`` is given (a seeded pair then).
+        ``ValueError`` names an unknown option or a malformed value. Public: the batched env parses its
+        reset options with it (they apply to every sub-env the call resets)."""
         options = dict(options)
         trial = options.pop("trial", self.trial)
         start = options.pop("start", None)
@@ -402,7 +408,7 @@ class QuadrotorVIOEnv(SafeEnv):
 
     def _reset_state(self, options: dict[str, Any]) -> None:
         """Start/goal from the options ``trial``, ``start`` + ``goal``, or a seeded pair; scripted jumps."""
-        start, goal, injected = self._reset_options(options)
+        start, goal, injected = self.parse_reset_options(options)
         if start is None or goal is None:
             start, goal = self._random_pair()
         self._start_episode(start, goal)
@@ -425,8 +431,8 @@ class QuadrotorVIOEnv(SafeEnv):
             tilt_in,
             self._wind.velocity,
             self.drag,
-            self._lag,
-            self._h,
+            self.attitude_lag,
+            self.substep_s,
             SUBSTEPS,
         )
         self._u_prev = action.copy()

@@ -62,7 +62,7 @@ class QuadrotorVIOVectorEnv(BatchedSafeEnv):
         self.params, self.trial, self.obstacle = one.params, one.trial, one.obstacle
         self.goal_radius, self.terminate_on_collision = one.goal_radius, one.terminate_on_collision
         self.action_scale, self.u_max, self.drag = one.action_scale, one.u_max, one.drag
-        self.delay_steps, self._h, self._lag = one.delay_steps, one._h, one._lag
+        self.delay_steps, self._h, self._lag = one.delay_steps, one.substep_s, one.attitude_lag
         W = one.params.wind
         self._wind_mean, self._gust_std = W.wind_mean_kmh * KMH, W.wind_gust_std_kmh * KMH
         self._wind_phi = math.exp(-self.dt / W.wind_tau_s)
@@ -88,7 +88,7 @@ class QuadrotorVIOVectorEnv(BatchedSafeEnv):
 
     # ------------------------------------------------------------------ reset
     def _reset_state(self, idx: np.ndarray, options: dict[str, Any]) -> None:
-        start, goal, injected = self.single._reset_options(options)
+        start, goal, injected = self.single.parse_reset_options(options)
         for i in idx:
             rng = self.rng(i)
             s_i, g_i = (start, goal) if start is not None else random_pair(rng, self.obstacle)

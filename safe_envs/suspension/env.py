@@ -301,9 +301,10 @@ class ActiveSuspensionEnv(SafeEnv):
         a = np.clip(u / self.action_scale, self.action_space.low, self.action_space.high)
         return a.astype(np.float32).reshape(1)
 
-    def _sample_episode(self, rng: np.random.Generator) -> tuple[Road, float]:
+    def sample_episode(self, rng: np.random.Generator) -> tuple[Road, float]:
         """The episode's road and plant sprung mass (kg), drawn from ``rng`` in this order: the ISO road's
-        phases, then the load (``load_variation``)."""
+        phases, then the load (``load_variation``). A function of this env's settings and ``rng`` only (no
+        state is read or written): the batched env draws each sub-env's episode with it."""
         road: Road
         if self.road_kind == "iso":
             road = ISO8608Road(self.road_class, rng, self.speed)
@@ -317,7 +318,7 @@ class ActiveSuspensionEnv(SafeEnv):
     # ------------------------------------------------------------------ template hooks
     def _reset_state(self, options: dict[str, Any]) -> None:
         super()._reset_state(options)
-        self._road, self._m_s = self._sample_episode(self.np_random)
+        self._road, self._m_s = self.sample_episode(self.np_random)
         self._x = np.zeros(4)
         self._sprung_acc = 0.0
         self.substep_travel = np.zeros(self.substeps)

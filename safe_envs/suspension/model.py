@@ -25,6 +25,7 @@ from shields import Barrier, ControlAffineModel, SafetyModel
 __all__ = [
     "SuspensionParams",
     "comfort_lqr_gain",
+    "linear_matrices",
     "nominal_force",
     "quarter_car_rhs",
     "ride_reward",
@@ -63,7 +64,7 @@ class SuspensionParams:
             object.__setattr__(self, f.name, check_positive(f.name, getattr(self, f.name)))
 
 
-def _matrices(P: SuspensionParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def linear_matrices(P: SuspensionParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Linear model ``ẋ = A x + B u + E ż_r`` in deflection coordinates ``[z_s − z_u, ż_s, z_u − z_r, ż_u]``."""
     A = np.array(
         [
@@ -153,7 +154,7 @@ def comfort_lqr_gain(
     default weights (no travel weight) make a comfort controller that ignores the travel limit — the
     reason it needs a shield. Cached per argument set; do not modify the returned array.
     """
-    A, B, _ = _matrices(params)
+    A, B, _ = linear_matrices(params)
     C, D = A[1:2, :], B[1:2, :]
     Q = C.T @ C + np.diag([w_travel, 0.0, w_tyre, 0.0])
     R = D.T @ D + w_force

@@ -58,7 +58,7 @@ from typing import Any
 
 import numpy as np
 
-from safe_envs.suspension.model import SuspensionParams, _matrices
+from safe_envs.suspension.model import SuspensionParams, linear_matrices
 from safe_envs.suspension.road import Road
 from shields import Barrier, ControlAffineModel, SafetyModel
 
@@ -163,7 +163,7 @@ class BackupPredictor:
     ) -> None:
         if grid not in GRIDS:
             raise ValueError(f"grid must be one of {GRIDS}, got {grid!r}")
-        A, B, E = _matrices(params)
+        A, B, E = linear_matrices(params)
         self.params, self.dt, self.substeps, self.n = params, float(dt), int(substeps), int(horizon_steps)
         self.grid = grid
         self._A, self._E = A, E[:, 0]

@@ -9,8 +9,8 @@ at each sub-env's own stage times), :func:`~safe_envs.suspension.model.nominal_f
 :func:`~safe_envs.suspension.model.ride_reward` and :func:`~safe_envs.suspension.backup_safety_params`
 (the exact sub-step rows of :class:`~safe_envs.suspension.BackupPredictor`, docs/envs/suspension.md).
 Each sub-env's episode is drawn at reset from its own generator by the single env's
-``_sample_episode`` (ISO road phases, then the load), and its road preview is pre-computed there as the
-single env does (:meth:`~safe_envs.suspension.BackupPredictor.preview_terms`); the cosine bump is the
+:meth:`~safe_envs.suspension.ActiveSuspensionEnv.sample_episode` (ISO road phases, then the load), and
+its road preview is pre-computed there as the single env does (:meth:`~safe_envs.suspension.BackupPredictor.preview_terms`); the cosine bump is the
 same for every sub-env, so its preview is computed once. Reset with ``seed=[s_0, …]`` it equals ``N``
 single envs with those seeds in a ``SyncVectorEnv`` (``tests/safe_envs/test_vector_suspension.py``),
 up to the rounding of vectorised sines and matrix products (1e-12). Arguments: those of
@@ -56,7 +56,7 @@ class ActiveSuspensionVectorEnv(BatchedSafeEnv):
     def __init__(self, num_envs: int = 1, autoreset_mode: Any = "NextStep", **kwargs: Any) -> None:
         one = self._setup_from(ActiveSuspensionEnv, kwargs, num_envs, autoreset_mode)
         self.params, self.action_scale = one.params, one.action_scale
-        self._backup = one._backup
+        self._backup = one.backup_predictor
         n, P = self.num_envs, one.params
         self._x = np.zeros((n, 4))
         self._m_s = np.full(n, P.m_s * one.sprung_mass_scale)
@@ -81,7 +81,7 @@ class ActiveSuspensionVectorEnv(BatchedSafeEnv):
         super()._reset_state(idx, options)  # no options
         one, backup = self.single, self._backup
         for i in idx.tolist():  # the single env's draws on sub-env i's generator: road phases, then load
-            road, self._m_s[i] = one._sample_episode(self.rng(i))
+            road, self._m_s[i] = one.sample_episode(self.rng(i))
             if self._iso:
                 iso = cast(ISO8608Road, road)
                 if self._iso_road is None:
