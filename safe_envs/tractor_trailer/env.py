@@ -27,13 +27,15 @@ from safe_envs.tractor_trailer.params import TractorTrailerParams
 from safe_envs.tractor_trailer.render import draw_tractor_trailer
 from safe_envs.tractor_trailer.safety_model import ANY_POLICY, ttr_safety_model
 
-__all__ = ["TractorTrailerEnv", "tracking_reward"]
+__all__ = ["DEADLOCK_SAMPLES", "TractorTrailerEnv", "episode_steps", "kinematic_names", "tracking_reward"]
 
 OBS_NEAREST = 4  # obstacles in the observation
 PREVIEW = (5, 10, 15, 20, 25)  # reference preview, steps ahead
 GOAL_RADIUS = 3.0  # m
 DEADLOCK_WINDOW_S = 10.0  # s without progress that count as a deadlock
 DEADLOCK_PROGRESS_M = 1.0  # m of progress along the reference path within that window
+DEADLOCK_SAMPLES = round(DEADLOCK_WINDOW_S / TS) + 1
+"""Arc-length samples in the deadlock window: one per control period over ``DEADLOCK_WINDOW_S``, both ends."""
 _DEFAULTS = TractorTrailerParams()
 
 
@@ -57,6 +59,24 @@ def _backup(
         return JerkBrakeToRest(2, 3, 0, float(scale[0]), float(bound[0]), accel_max, TS, 3)
     hold = (1,) if steering == "single" else ()
     return BrakeToRest((2,), (0,), (float(scale[0]),), (float(bound[0]),), TS, len(bound), hold)
+
+
+def episode_steps(params: TractorTrailerParams, course: Course) -> int:
+    """Control periods of an episode on ``course``: ``params.duration_s``, else the course's goal time
+    plus ``params.extra_time_s`` (both in periods of ``TS``)."""
+    if params.duration_s is not None:
+        return round(params.duration_s / TS)
+    return course.goal_index + round(params.extra_time_s / TS)
+
+
+def kinematic_names(steering: str) -> tuple[str, ...]:
+    """The state entries at the head of the observation, by steering mode (``"single"`` then appends the
+    applied steering angle, which is not a state entry)."""
+    return {
+        "multi": ("v", "a", "psi", "delta1", "delta2"),
+        "single": ("v", "psi"),
+        "single_rate": ("v", "psi", "delta1"),
+    }[steering]
 
 
 class TractorTrailerEnv(SafeEnv):
@@ -289,11 +309,7 @@ class TractorTrailerEnv(SafeEnv):
         #: invalid-state backup: brake to rest, steering angle held (measured, docs/envs/tractor_trailer.md)
         a_max = float(spec.x_max[3]) if P.steering == "multi" else float(spec.u_max[0])
         self.backup_policy = _backup(P.steering, self.action_scale, bound, a_max)
-        kin_names = {
-            "multi": ("v", "a", "psi", "delta1", "delta2"),
-            "single": ("v", "psi"),  # then the applied steering angle (_observation)
-            "single_rate": ("v", "psi", "delta1"),
-        }[P.steering]
+        kin_names = kinematic_names(P.steering)  # "single": then the applied steering angle (_observation)
         kin = [{"v": 20.0, "a": 5.0}.get(k, math.pi) for k in kin_names]
         kin += [math.pi] if P.steering == "single" else []  # applied steering angle, rad
         hi = np.array(kin + [50, 50, math.pi, 20] + [100] * 10 + [50] * 16, dtype=np.float32)
@@ -302,7 +318,7 @@ class TractorTrailerEnv(SafeEnv):
         self.course: Course | None = None
         if scenario != "course":
             self.course = turn_course(P.steering) if scenario == "turn" else clutter_course(P.steering)
-            self.max_steps = self._time_limit(self.course)
+            self.max_steps = episode_steps(P, self.course)
         self._x = np.zeros(spec.n)
         self._s_arc = np.zeros(0)
         self._proj_idx = 0
@@ -311,9 +327,7 @@ class TractorTrailerEnv(SafeEnv):
         self._v_ref = 1.0
         self._done_goal = False
         self._delta = 0.0  # "single": the steering angle applied over the last period, rad
-        self._s_history: collections.deque[float] = collections.deque(
-            maxlen=round(DEADLOCK_WINDOW_S / TS) + 1
-        )
+        self._s_history: collections.deque[float] = collections.deque(maxlen=DEADLOCK_SAMPLES)
 
     # ------------------------------------------------------------------ reference access
     @property
@@ -374,12 +388,6 @@ class TractorTrailerEnv(SafeEnv):
         return self._mpc_last
 
     # ------------------------------------------------------------------ helpers
-    def _time_limit(self, course: Course) -> int:
-        """Control periods of an episode on ``course``: ``duration_s``, else goal time + ``extra_time_s``."""
-        if self.params.duration_s is not None:
-            return round(self.params.duration_s / TS)
-        return course.goal_index + round(self.params.extra_time_s / TS)
-
     def _body_h(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Both bodies' obstacle barriers, in the safety model's shape (distance m, or squared m²)."""
         return body_barriers(
@@ -432,7 +440,7 @@ class TractorTrailerEnv(SafeEnv):
         self._s_history.append(self._s)
         self._v_ref = max(float(c.ref_states[0, self.state_spec.idx["v"]]), 0.1)
         self._delta = steering_angle(c.ref_inputs[0]) if self.steering == "single" else 0.0
-        self.max_steps = self._time_limit(c)
+        self.max_steps = episode_steps(self.params, c)
 
     def _apply_action(self, action: np.ndarray) -> None:
         u = action * self.action_scale

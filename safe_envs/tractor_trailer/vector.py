@@ -42,9 +42,12 @@ from safe_envs.core.vector import BatchedSafeEnv, Info, batched_barriers
 from safe_envs.tractor_trailer.courses import Course, random_courses
 from safe_envs.tractor_trailer.env import (
     DEADLOCK_PROGRESS_M,
+    DEADLOCK_SAMPLES,
     OBS_NEAREST,
     PREVIEW,
     TractorTrailerEnv,
+    episode_steps,
+    kinematic_names,
     tracking_reward,
 )
 from safe_envs.tractor_trailer.geometry import body_barriers, obstacle_clearances
@@ -122,8 +125,7 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
         self._progress = np.zeros(n)
         self._done_goal = np.zeros(n, dtype=bool)
         self._delta = np.zeros(n)
-        width = one._s_history.maxlen or 1
-        self._hist = np.zeros((n, width))
+        self._hist = np.zeros((n, DEADLOCK_SAMPLES))
         self._n_hist = np.zeros(n, dtype=np.int64)
         self._status = np.full(n, "none", dtype=object)
         # the MPC's box-QP binding bounds per sub-env (a warm start: it changes no result)
@@ -133,6 +135,7 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
         self._bounded = np.flatnonzero(np.isfinite(xm))
         self._x_bound = xm[self._bounded]
         self._idx = spec.idx
+        self._kin_idx = [spec.idx[k] for k in kinematic_names(self.steering)]
 
     # ------------------------------------------------------------------ courses
     def _load_course(self, slot: int, c: Course) -> None:
@@ -190,7 +193,8 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
         return best_s
 
     def _push_history(self, idx: np.ndarray, s: np.ndarray) -> None:
-        """Append to the deadlock window (``TractorTrailerEnv._s_history``, a ring of its length)."""
+        """Append to the deadlock window (the single env's arc-length history, a ring of
+        :data:`~safe_envs.tractor_trailer.env.DEADLOCK_SAMPLES`)."""
         width = self._hist.shape[1]
         self._hist[idx, self._n_hist[idx] % width] = s
         self._n_hist[idx] += 1
@@ -211,7 +215,7 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
             courses = random_courses([self.rng(i) for i in rows], self.steering, one.n_obstacles)
             for i, c in zip(rows, courses, strict=True):
                 self._load_course(i, c)
-                self._limit[i] = one._time_limit(c)
+                self._limit[i] = episode_steps(self.params, c)
         if self._shared:
             self._x[idx] = self._course(0).x0
         else:
@@ -341,7 +345,7 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
         rel2[:, :k] = np.stack(
             [c2 * q2[..., 0] + s2 * q2[..., 1], -s2 * q2[..., 0] + c2 * q2[..., 1]], axis=2
         )
-        kin = x[:, self.single._kin_idx]
+        kin = x[:, self._kin_idx]
         if self.steering == "single":
             kin = np.column_stack([kin, self._delta[idx]])
         B = len(idx)
@@ -382,8 +386,8 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
 
     # ------------------------------------------------------------------ per-sub-env limits
     def _step_limits(self, idx: np.ndarray) -> int | np.ndarray:
-        """Each sub-env's course's limit (``TractorTrailerEnv._time_limit``) with ``"course"`` and no
-        ``duration_s``; else the one limit."""
+        """Each sub-env's course's limit (:func:`~safe_envs.tractor_trailer.env.episode_steps`) with
+        ``"course"`` and no ``duration_s``; else the one limit."""
         return self._limit[idx] if self._per_env_limit else self.max_steps
 
     def close_extras(self, **kwargs: Any) -> None:
