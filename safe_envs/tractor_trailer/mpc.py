@@ -28,7 +28,16 @@ from safe_envs.tractor_trailer.kinematics import (
     ttr_spec,
 )
 
-__all__ = ["LTVMPC", "MPCResult", "mpc_weights", "to_model_input", "to_mpc_input"]
+__all__ = [
+    "LTVMPC",
+    "MPCResult",
+    "angle_input",
+    "daqp_qp",
+    "linearisation_point",
+    "mpc_weights",
+    "to_model_input",
+    "to_mpc_input",
+]
 
 
 def mpc_weights(steering: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -55,7 +64,7 @@ def mpc_weights(steering: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return q, q.copy(), r
 
 
-def _angle_input(steering: str) -> bool:
+def angle_input(steering: str) -> bool:
     """Whether the MPC decides the steering *angle* ``δ1`` where the model takes ``tan δ1`` (single)."""
     return steering == "single"
 
@@ -63,7 +72,7 @@ def _angle_input(steering: str) -> bool:
 def to_mpc_input(u: np.ndarray, steering: str) -> np.ndarray:
     """Model inputs ``(…, m)`` to the MPC's decision variables: ``tan δ1 → δ1`` for ``"single"``."""
     out = np.array(u, dtype=float)
-    if _angle_input(steering):
+    if angle_input(steering):
         out[..., 1] = np.arctan(out[..., 1])
     return out
 
@@ -71,13 +80,13 @@ def to_mpc_input(u: np.ndarray, steering: str) -> np.ndarray:
 def to_model_input(u: np.ndarray, steering: str) -> np.ndarray:
     """The MPC's decision variables ``(…, m)`` to model inputs: ``δ1 → tan δ1`` for ``"single"``."""
     out = np.array(u, dtype=float)
-    if _angle_input(steering):
+    if angle_input(steering):
         out[..., 1] = np.tan(out[..., 1])
     return out
 
 
 @lru_cache(maxsize=8)
-def _linearisation_point(steering: str) -> ca.Function:
+def linearisation_point(steering: str) -> ca.Function:
     """CasADi function ``(x, u) -> (F, F_x, F_u)`` at one point.
 
     ``u`` are the MPC's decision variables (:func:`to_mpc_input`): for ``"single"`` the Jacobian is
@@ -86,17 +95,17 @@ def _linearisation_point(steering: str) -> ca.Function:
     spec = ttr_spec(steering)
     x = ca.SX.sym("x", spec.n)
     u = ca.SX.sym("u", spec.m)
-    u_model = ca.vertcat(u[0], ca.tan(u[1])) if _angle_input(steering) else u
+    u_model = ca.vertcat(u[0], ca.tan(u[1])) if angle_input(steering) else u
     F = ca.vertcat(*ttr_rhs(x, u_model, steering, CASADI_MATH))
     return ca.Function("ttr_lin", [x, u], [F, ca.jacobian(F, x), ca.jacobian(F, u)])
 
 
 @lru_cache(maxsize=8)
 def _linearisation(steering: str, horizon: int) -> ca.Function:
-    """:func:`_linearisation_point` mapped over ``horizon`` columns: ``(Xr (n×N), Ur (m×N)) -> (F (n×N),
+    """:func:`linearisation_point` mapped over ``horizon`` columns: ``(Xr (n×N), Ur (m×N)) -> (F (n×N),
     Fx (n×nN), Fu (n×mN))`` (one call per solve; :mod:`~safe_envs.tractor_trailer.mpc_batch` compiles
     the point function for the batch)."""
-    return _linearisation_point(steering).map(horizon)
+    return linearisation_point(steering).map(horizon)
 
 
 @dataclass
@@ -178,16 +187,19 @@ class LTVMPC:
         self._lin = _linearisation(steering, self.N)
         self.u_max = np.array(self.spec.u_max)  # bounds of the decision variables
         self._rate_step: float | None = None  # |Δδ1| per period (single)
-        if _angle_input(steering):
+        if angle_input(steering):
             self.u_max[1] = STEERING_STOP
             if steering_rate is not None:
                 self._rate_step = check_positive("steering_rate", steering_rate) * self.dt
         xm = np.array(self.spec.x_max)
-        self._bounded = np.flatnonzero(np.isfinite(xm))
-        self._x_max = xm[self._bounded]
+        #: indices of the state entries with a finite bound (T eq. 4.51) and those bounds ``|x_i| ≤ b_i``
+        self.bounded_states = np.flatnonzero(np.isfinite(xm))
+        self.state_bound = xm[self.bounded_states]
         N = self.N
-        self._Qbar = np.concatenate([np.tile(self.Q, N - 1), self.P])  # weights of x_1..x_N
-        self._Rbar = np.tile(self.R, N)
+        #: the condensed QP's diagonal weights stacked over the horizon (T eq. 4.50): ``Q, …, Q, P`` on
+        #: ``x_1 … x_N`` and ``R`` on ``u_0 … u_{N−1}`` (public: the batched MPC builds the same QP)
+        self.Q_bar = np.concatenate([np.tile(self.Q, N - 1), self.P])
+        self.R_bar = np.tile(self.R, N)
 
     @staticmethod
     def _diag(name: str, w: Any, size: int) -> np.ndarray:
@@ -219,7 +231,7 @@ class LTVMPC:
                 f"expected x0 ({n},), x_ref ({N + 1}, {n}), u_ref ({N}, {m}); got "
                 f"{x0.shape}, {x_ref.shape}, {u_ref.shape}"
             )
-        angle = _angle_input(self.steering)
+        angle = angle_input(self.steering)
         if angle:
             u_ref = to_mpc_input(u_ref, self.steering)
         F, Fx, Fu = self._lin(x_ref[:N].T, u_ref.T)
@@ -243,28 +255,28 @@ class LTVMPC:
         Su2 = Su.reshape(N * n, N * m)
         free = (Sx @ x0 + Sc).reshape(N * n)
         err0 = free - x_ref[1:].reshape(N * n)
-        WSu = Su2 * self._Qbar[:, None]
-        H = Su2.T @ WSu + np.diag(self._Rbar)
+        WSu = Su2 * self.Q_bar[:, None]
+        H = Su2.T @ WSu + np.diag(self.R_bar)
         H = 0.5 * (H + H.T)
-        f = WSu.T @ err0 - self._Rbar * u_ref.reshape(N * m)
+        f = WSu.T @ err0 - self.R_bar * u_ref.reshape(N * m)
         ub_u = np.tile(self.u_max, N)
-        Gr, gr_hi, gr_lo = self._rate_rows(steering_prev)
+        Gr, gr_hi, gr_lo = self.rate_rows(steering_prev)
         status = "optimal"
         U = None
-        if self.state_bounds and self._bounded.size:
-            rows = (np.arange(N)[:, None] * n + self._bounded[None, :]).reshape(-1)
+        if self.state_bounds and self.bounded_states.size:
+            rows = (np.arange(N)[:, None] * n + self.bounded_states[None, :]).reshape(-1)
             G = Su2[rows]
             g0 = free[rows]
-            xm = np.tile(self._x_max, N)
+            xm = np.tile(self.state_bound, N)
             bu = np.concatenate([ub_u, xm - g0])
             bl = np.concatenate([-ub_u, -xm - g0])
             if Gr.shape[0]:
                 G, bu, bl = np.vstack([G, Gr]), np.concatenate([bu, gr_hi]), np.concatenate([bl, gr_lo])
-            U, ok = self._qp(H, f, G, bu, bl)
+            U, ok = daqp_qp(H, f, G, bu, bl)
             if not ok:
                 U, status = None, "relaxed"
         if U is None:
-            U, ok = self._qp(H, f, Gr, np.concatenate([ub_u, gr_hi]), np.concatenate([-ub_u, gr_lo]))
+            U, ok = daqp_qp(H, f, Gr, np.concatenate([ub_u, gr_hi]), np.concatenate([-ub_u, gr_lo]))
             if not ok:
                 U, status = np.clip(u_ref.reshape(-1), -ub_u, ub_u), "failed"
         U = np.clip(U, -ub_u, ub_u)
@@ -274,8 +286,10 @@ class LTVMPC:
             Um = to_model_input(Um, self.steering)
         return MPCResult(Um[0].copy(), status, time.perf_counter() - t0, X, Um)
 
-    def _rate_rows(self, steering_prev: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Rows ``G`` and bounds of ``|δ1,k − δ1,k−1| ≤ rate·Ts`` in the stacked ``U`` (``"single"``)."""
+    def rate_rows(self, steering_prev: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rows ``G`` and bounds ``(G, hi, lo)`` of ``|δ1,k − δ1,k−1| ≤ rate·Ts`` in the stacked ``U``
+        (``"single"`` with a rate bound; empty otherwise); without ``steering_prev`` the first row is
+        dropped."""
         N, m = self.N, self.spec.m
         if self._rate_step is None:
             return np.zeros((0, N * m)), np.zeros(0), np.zeros(0)
@@ -293,11 +307,13 @@ class LTVMPC:
         hi[0] += float(steering_prev)
         return G, hi, lo
 
-    @staticmethod
-    def _qp(
-        H: np.ndarray, f: np.ndarray, G: np.ndarray, bu: np.ndarray, bl: np.ndarray
-    ) -> tuple[np.ndarray, bool]:
-        """DAQP on ``min ½ zᵀHz + fᵀz`` s.t. ``bl ≤ z ≤ bu`` (first ``N·m`` rows) and ``bl ≤ Gz ≤ bu``."""
-        sense = np.zeros(bu.shape[0], dtype=np.int32)
-        z, _, flag, _ = daqp.solve(H, f, G, bu, bl, sense)
-        return np.asarray(z, dtype=float), flag == 1
+
+def daqp_qp(
+    H: np.ndarray, f: np.ndarray, G: np.ndarray, bu: np.ndarray, bl: np.ndarray
+) -> tuple[np.ndarray, bool]:
+    """DAQP on ``min ½ zᵀHz + fᵀz`` s.t. ``bl ≤ z ≤ bu`` (first ``N·m`` rows) and ``bl ≤ Gz ≤ bu``;
+    ``(z, solved)``. The one QP call of :meth:`LTVMPC.solve` and of the batched MPC's per-row rest
+    (:func:`~safe_envs.tractor_trailer.mpc_batch.solve_batch`)."""
+    sense = np.zeros(bu.shape[0], dtype=np.int32)
+    z, _, flag, _ = daqp.solve(H, f, G, bu, bl, sense)
+    return np.asarray(z, dtype=float), flag == 1

@@ -16,7 +16,7 @@ the variables outside their box at the bound, release the bound ones whose multi
 sign, solve the reduced KKT system, repeat; warm-started from the last period's binding bounds), with
 the KKT conditions checked at the end; rows that do not settle within ``PIVOT_ITERATIONS`` sweeps go to
 DAQP. Its minimiser is also step 1's wherever it meets the state bounds (a feasible minimiser of a
-relaxation is the minimiser). Step 1 runs DAQP row by row (:meth:`LTVMPC._qp`, the same call) on the
+relaxation is the minimiser). Step 1 runs DAQP row by row (:func:`~safe_envs.tractor_trailer.mpc.daqp_qp`, the same call) on the
 other rows, except where one state row alone cannot meet its bounds inside the input box —
 ``max_{|z| ≤ u_max} |g·z|`` short of the bound by more than ten times DAQP's primal tolerance scaled
 by ``‖g‖₁`` (a Farkas certificate, so DAQP reports that QP infeasible too): those are ``"relaxed"``
@@ -34,8 +34,9 @@ import numpy as np
 from safe_envs.tractor_trailer.kinematics import ttr_spec
 from safe_envs.tractor_trailer.mpc import (
     LTVMPC,
-    _angle_input,
-    _linearisation_point,
+    angle_input,
+    daqp_qp,
+    linearisation_point,
     to_model_input,
     to_mpc_input,
 )
@@ -50,11 +51,11 @@ _PRIMAL_TOL = 1e-6  # DAQP's primal feasibility tolerance (daqp.solve's default)
 
 @lru_cache(maxsize=8)
 def _native_linearisation(steering: str) -> tuple[NativeFunction, tuple[np.ndarray, ...]]:
-    """``(x, u) -> [F; nz(F_x); nz(F_u)]`` of :func:`~safe_envs.tractor_trailer.mpc._linearisation_point`,
+    """``(x, u) -> [F; nz(F_x); nz(F_u)]`` of :func:`~safe_envs.tractor_trailer.mpc.linearisation_point`,
     compiled, and the (row, column) indices of the Jacobians' structural non-zeros."""
     spec = ttr_spec(steering)
     x, u = ca.SX.sym("x", spec.n), ca.SX.sym("u", spec.m)
-    F, Fx, Fu = _linearisation_point(steering)(x, u)
+    F, Fx, Fu = linearisation_point(steering)(x, u)
     nzx = [Fx.nz[k] for k in range(Fx.nnz())]
     nzu = [Fu.nz[k] for k in range(Fu.nnz())]
     fn = ca.Function(f"ttr_lin_{steering}", [x, u], [ca.vertcat(F, *nzx, *nzu)])
@@ -161,7 +162,7 @@ def solve_batch(
             f"expected x0 (B, {n}), x_ref (B, {N + 1}, {n}), u_ref (B, {N}, {m}); got "
             f"{x0.shape}, {x_ref.shape}, {u_ref.shape}"
         )
-    angle = _angle_input(mpc.steering)
+    angle = angle_input(mpc.steering)
     if angle:
         u_ref = to_mpc_input(u_ref, mpc.steering)
     F, Fx, Fu = _linearise(mpc.steering, x_ref[:, :N].reshape(nb * N, n), u_ref.reshape(nb * N, m))
@@ -190,18 +191,18 @@ def solve_batch(
     err0 = free_k - x_ref[:, 1:].transpose(1, 0, 2)
     q = [mpc.Q] * (N - 1) + [mpc.P]  # weights of x_1 … x_N
     H = np.zeros((nb, N * m, N * m))
-    f = -mpc._Rbar * u_ref.reshape(nb, N * m)
+    f = -mpc.R_bar * u_ref.reshape(nb, N * m)
     for k in range(N):  # H = Σ_k Su_kᵀ Q_k Su_k + R, f = Σ_k Su_kᵀ Q_k e_k − R u_ref (weighted rows)
         w, c = np.flatnonzero(q[k]), (k + 1) * m
         S = Su[k][:, w]
         WSt = np.ascontiguousarray(np.swapaxes(S * q[k][w][:, None], 1, 2))
         H[:, :c, :c] += WSt @ S
         f[:, :c] += (WSt @ err0[k][:, w, None])[..., 0]
-    H += np.diag(mpc._Rbar)
+    H += np.diag(mpc.R_bar)
     H = 0.5 * (H + np.swapaxes(H, 1, 2))
     ub_u = np.tile(mpc.u_max, N)
-    # the steering-rate rows (LTVMPC._rate_rows): one matrix, bounds per row of the batch
-    Gr, hi0, lo0 = mpc._rate_rows(None if steering_prev is None else 0.0)
+    # the steering-rate rows (LTVMPC.rate_rows): one matrix, bounds per row of the batch
+    Gr, hi0, lo0 = mpc.rate_rows(None if steering_prev is None else 0.0)
     gr_hi, gr_lo = np.tile(hi0, (nb, 1)), np.tile(lo0, (nb, 1))
     if steering_prev is not None and Gr.shape[0]:
         prev = np.asarray(steering_prev, dtype=float)
@@ -214,13 +215,13 @@ def solve_batch(
     box = not Gr.shape[0]  # the QP with input bounds only is a box QP
     if box:  # its minimiser: the relaxed solution, and the full one where it meets the state bounds
         zb, okb, act = box_qp_batch(H, f, ub_u, active)
-    if mpc.state_bounds and mpc._bounded.size:
-        nbd = len(mpc._bounded)
+    if mpc.state_bounds and mpc.bounded_states.size:
+        nbd = len(mpc.bounded_states)
         G = np.zeros((nb, N * nbd, N * m))
         for k in range(N):
-            G[:, k * nbd : (k + 1) * nbd, : (k + 1) * m] = Su[k][:, mpc._bounded]
-        g0 = free_k[:, :, mpc._bounded].transpose(1, 0, 2).reshape(nb, N * nbd)
-        xm = np.tile(mpc._x_max, N)
+            G[:, k * nbd : (k + 1) * nbd, : (k + 1) * m] = Su[k][:, mpc.bounded_states]
+        g0 = free_k[:, :, mpc.bounded_states].transpose(1, 0, 2).reshape(nb, N * nbd)
+        xm = np.tile(mpc.state_bound, N)
         absG = np.abs(G)
         reach = absG @ ub_u  # max |g·z| over the input box, per state row
         margin = _PRIMAL_TOL * (absG.sum(axis=2) + 1.0) * 10.0
@@ -237,7 +238,7 @@ def solve_batch(
         if Gr.shape[0]:
             G = np.concatenate([G, np.broadcast_to(Gr, (nb, *Gr.shape))], axis=1)
         for b in np.flatnonzero(todo).tolist():  # DAQP with the state bounds, as solve
-            z, ok = mpc._qp(H[b], f[b], G[b], BU[b], BL[b])
+            z, ok = daqp_qp(H[b], f[b], G[b], BU[b], BL[b])
             if ok:
                 U[b] = z
             relaxed[b] = not ok
@@ -248,7 +249,7 @@ def solve_batch(
         U[good] = zb[good]
         rest = rest[~okb[rest]]
     for b in rest.tolist():  # DAQP with the input bounds (and rate rows), as solve
-        z, ok = mpc._qp(H[b], f[b], Gr, np.concatenate([ub_u, gr_hi[b]]), np.concatenate([-ub_u, gr_lo[b]]))
+        z, ok = daqp_qp(H[b], f[b], Gr, np.concatenate([ub_u, gr_hi[b]]), np.concatenate([-ub_u, gr_lo[b]]))
         if ok:
             U[b] = z
         else:
