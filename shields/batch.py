@@ -30,7 +30,7 @@ import numpy as np
 
 from shields.backends import STATUS_NAMES, Status
 from shields.backends.base import request_box
-from shields.qp import _ZERO_TOL, QPFilter, _real, drop_vanished
+from shields.qp import ZERO_TOL, QPFilter, drop_vanished, real_array
 
 __all__ = ["STATUS_NAMES", "BatchResult", "solve_batch"]
 
@@ -115,7 +115,7 @@ def _normalise(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _check(flt: QPFilter, u_req: Any, A: Any, b: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Real float arrays of shapes ``(N, m)``, ``(N, k, m)``, ``(N, k)``, all finite, or raise."""
-    u_req, A, b = _real(u_req, "u_req"), _real(A, "A"), _real(b, "b")
+    u_req, A, b = real_array(u_req, "u_req"), real_array(A, "A"), real_array(b, "b")
     if A.ndim != 3 or A.shape[2] != flt.m or u_req.shape != (A.shape[0], flt.m) or b.shape != A.shape[:2]:
         raise ValueError(
             f"expected u_req (N, {flt.m}), A (N, k, {flt.m}), b (N, k); got {u_req.shape}, {A.shape}, {b.shape}"
@@ -137,7 +137,7 @@ def _batched(flt: QPFilter):
         X, ok = sol.x, sol.status == _OPTIMAL
         redo = np.flatnonzero(~ok)  # these problems are feasible by construction: any failure is numerical
         if redo.size:
-            X[redo], ok[redo], _ = flt._solve_each(H, U[redo], A[redo], b[redo], lb, ub)
+            X[redo], ok[redo], _ = flt.solve_each(H, U[redo], A[redo], b[redo], lb, ub)
         return X, ok, -1
 
     return solve
@@ -175,7 +175,7 @@ def solve_batch(
         proved = np.flatnonzero(~ok & sol.certified)
         if proved.size:  # a vanished row with -1e-9 <= b < 0 holds (the C path says no): one by one
             tiny = np.sqrt(np.einsum("ijk,ijk->ij", A[proved], A[proved])) < 1e-12
-            proved = proved[~np.any(tiny & (b[proved] < 0) & (b[proved] >= -_ZERO_TOL), axis=1)]
+            proved = proved[~np.any(tiny & (b[proved] < 0) & (b[proved] >= -ZERO_TOL), axis=1)]
         if proved.size:  # the relaxation of the single-env filter, batched
             An, bn = _normalise(A[proved], b[proved])
             R = np.clip(u_req[proved], *request_box(lo, hi, bn))

@@ -58,6 +58,7 @@ import threading
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -365,9 +366,13 @@ class NativeFunction:
         self.np = int(function.size1_in(1))
         self.nout = int(function.size1_out(0))
         self._function = function
-        self._sz_w = max(int(function.sz_w()), 1)
+        #: floats of the work vector one evaluation needs (CasADi ``sz_w``, at least 1)
+        self.work_size = max(int(function.sz_w()), 1)
         self._local = threading.local()
         self._lib: ctypes.CDLL | None = None
+        #: the compiled batch entry point ``(n, x, p, out, w) -> int`` (ctypes, argtypes set), ``None``
+        #: when ``backend == "casadi"`` (callers that pass ready ctypes values may call it directly)
+        self.c_function: Any = None
         self.backend = "casadi"
         symbol = f"{function.name()}_batch"
         lib = load_library(self._source(), name, symbols=(symbol,))
@@ -376,7 +381,7 @@ class NativeFunction:
             fn.restype = ctypes.c_int
             fn.argtypes = [ctypes.c_longlong] + [ctypes.c_void_p] * 4
             self._lib = lib
-            self._fn = fn
+            self.c_function = fn
             self.backend = "native"
         else:
             _warn(
@@ -393,7 +398,7 @@ class NativeFunction:
     def _buffers(self) -> tuple:
         """This thread's ``(x, p, out, x_ptr, p_ptr, out_ptr, w_ptr, w)`` (views of exact length)."""
         x, p = np.zeros(max(self.nx, 1)), np.zeros(max(self.np, 1))
-        out, w = np.zeros(max(self.nout, 1)), np.zeros(self._sz_w)
+        out, w = np.zeros(max(self.nout, 1)), np.zeros(self.work_size)
         views = (x[: self.nx], p[: self.np], out[: self.nout])
         self._local.buf = (*views, x.ctypes.data, p.ctypes.data, out.ctypes.data, w.ctypes.data, w)
         return self._local.buf
@@ -427,7 +432,7 @@ class NativeFunction:
                 raise ValueError(f"{self.name}: p must have {self.np} entries, got {len(p)}")
             bp[...] = p
         if self._lib is not None:
-            self._fn(1, xp, pp, op, wp)
+            self.c_function(1, xp, pp, op, wp)
             return out
         res = self._function(bx, bp if self.np else np.zeros(0))
         out[...] = np.asarray(res).reshape(-1)
@@ -445,7 +450,7 @@ class NativeFunction:
                     w = self._local.buf[7]
                 except AttributeError:
                     w = self._buffers()[7]
-                self._fn(n, x.ctypes.data, p.ctypes.data, out.ctypes.data, w.ctypes.data)
+                self.c_function(n, x.ctypes.data, p.ctypes.data, out.ctypes.data, w.ctypes.data)
             return out
         mapped = self._function.map(n, "serial")
         res = mapped(x.T, p.T if self.np else np.zeros((0, n)))

@@ -67,13 +67,13 @@ from shields.backends import (
 )
 from shields.backends.base import request_box
 from shields.relaxation import (
-    _RETRY,
-    _ROUND,
+    RETRY_ROOM,
+    ROUND_ROOM,
     RelaxedQP,
-    _iterations,
     relaxed_problem,
     tier_rows,
     tiered_least_violation,
+    total_iterations,
 )
 
 __all__ = [
@@ -120,8 +120,9 @@ class FilterResult:
     slacks: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
-def _real(x: Any, name: str) -> np.ndarray:
-    """``x`` as a float array; bool, str, complex, object, datetime data raise ``TypeError``."""
+def real_array(x: Any, name: str) -> np.ndarray:
+    """``x`` as a float array; bool, str, complex, object, datetime data raise ``TypeError`` naming
+    ``name`` (the single and the batched filter's input check)."""
     a = np.asarray(x)
     if a.dtype.kind not in "fiu":
         raise TypeError(f"{name} must be real numbers (int or float), got dtype {a.dtype}: {x!r}")
@@ -139,7 +140,8 @@ def _scale(r: np.ndarray) -> float:
 
 
 _ZERO_ROW = 1e-12  # a row of norm below this is a vanished row (the input does not act on it)
-_ZERO_TOL = 1e-9  # absolute tolerance on b of a vanished row: b >= -_ZERO_TOL holds (module docstring)
+ZERO_TOL = 1e-9
+"""Absolute tolerance on ``b`` of a vanished row: ``b ≥ −ZERO_TOL`` holds (module docstring)."""
 _TOL = 1e-9  # row tolerance (input units, relative to max(1, |b|)) of a certified violation
 _BIG = 2.0**26  # the native batch entry point's bound for an unscaled request (shields/c/se_qp.c)
 _ERROR = Status.SOLVER_ERROR
@@ -187,8 +189,8 @@ class QPFilter:
         solver_options: dict[str, Any] | None = None,
         priorities: Sequence[int] | None = None,
     ) -> None:
-        self.u_low = _real(u_low, "u_low").reshape(-1)
-        self.u_high = _real(u_high, "u_high").reshape(-1)
+        self.u_low = real_array(u_low, "u_low").reshape(-1)
+        self.u_high = real_array(u_high, "u_high").reshape(-1)
         m = self.u_low.size
         if self.u_high.shape != (m,):
             raise ValueError(f"u_high must have shape ({m},), got {self.u_high.shape}")
@@ -200,7 +202,7 @@ class QPFilter:
         if weights is None:
             W = np.eye(m)
         else:
-            W = _real(weights, "weights")
+            W = real_array(weights, "weights")
             if W.shape == (m,):
                 W = np.diag(W)
             if W.shape != (m, m):
@@ -291,11 +293,11 @@ class QPFilter:
     def check(self, u_req: Any, A: Any, b: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(u_req, A, b)`` as float arrays of shapes ``(m,)``, ``(k, m)``, ``(k,)``, all finite, or raise."""
         if not (type(u_req) is np.ndarray and u_req.dtype is _F8):
-            u_req = _real(u_req, "u_req")
+            u_req = real_array(u_req, "u_req")
         if not (type(A) is np.ndarray and A.dtype is _F8):
-            A = _real(A, "A")
+            A = real_array(A, "A")
         if not (type(b) is np.ndarray and b.dtype is _F8):
-            b = _real(b, "b")
+            b = real_array(b, "b")
         if u_req.shape != self._shape or A.ndim != 2 or A.shape[1] != self.m or b.shape != A.shape[:1]:
             raise ValueError(
                 f"expected u_req ({self.m},), A (k, {self.m}), b (k,); got {u_req.shape}, {A.shape}, {b.shape}"
@@ -318,7 +320,7 @@ class QPFilter:
         scale = 1.0 / np.maximum(norms, _ZERO_ROW)
         An = A * scale[:, None]
         bn = b * scale
-        if norms.min(initial=1.0) < _ZERO_ROW:  # vanished rows: 0 ≤ b holds within _ZERO_TOL (dropped)
+        if norms.min(initial=1.0) < _ZERO_ROW:  # vanished rows: 0 ≤ b holds within ZERO_TOL (dropped)
             An, bn = drop_vanished(norms, b, An, bn)
         lo, hi = self.u_low, self.u_high
         rlo, rhi = self._request_box or request_box(lo, hi, bn)
@@ -341,7 +343,7 @@ class QPFilter:
         its = sol.iterations
         if sol.status is not _OPTIMAL and (feasible or not sol.certified) and self.fallback is not None:
             sol = self.fallback.solve(*problem)
-            its = _iterations(its, sol.iterations)
+            its = total_iterations(its, sol.iterations)
         return sol, its
 
     def _solve_rows(self, r, An, bn, lo, hi) -> tuple[np.ndarray, Status, np.ndarray, int]:
@@ -353,17 +355,19 @@ class QPFilter:
         x0 = sol.x if sol.x.shape == r.shape else np.clip(r, lo, hi)
         certified = np.array([sol.certified])
         u, codes, slacks, its_r = self.relax(
-            r[None], An[None], bn[None], x0[None], certified, lo, hi, self._solve_each
+            r[None], An[None], bn[None], x0[None], certified, lo, hi, self.solve_each
         )
-        return u[0], Status.from_code(int(codes[0])), slacks[0], _iterations(its, its_r)
+        return u[0], Status.from_code(int(codes[0])), slacks[0], total_iterations(its, its_r)
 
-    def _solve_each(self, H, U, A, b, lb, ub) -> tuple[np.ndarray, np.ndarray, int]:
+    def solve_each(self, H, U, A, b, lb, ub) -> tuple[np.ndarray, np.ndarray, int]:
         """``N`` feasible backend problems ``min ½ (z − U_i)ᵀH(z − U_i)`` (the relaxation's), one by one:
-        ``(X, optimal, iterations)``; an "infeasible" answer is a solver failure here (fallback asked)."""
+        ``(X, optimal, iterations)``; an "infeasible" answer is a solver failure here (fallback asked).
+        Public: the batched solve (:func:`shields.batch.solve_batch`) re-solves its uncertified rows with
+        it."""
         X, ok, its = np.zeros(U.shape), np.zeros(U.shape[0], dtype=bool), -1
         for i in range(U.shape[0]):
             sol, it = self._backend_solve(H, -(H @ U[i]), A[i], b[i], lb, ub, feasible=True)
-            ok[i], its = sol.status is _OPTIMAL, _iterations(its, it)
+            ok[i], its = sol.status is _OPTIMAL, total_iterations(its, it)
             if sol.x.shape == X[i].shape:
                 X[i] = sol.x
         return X, ok, its
@@ -412,16 +416,16 @@ class QPFilter:
             prox[:, :m] = np.where(ok1[:, None], X1[:, :m], prox[:, :m])
             X1p, ok1p, its1p = solve(rel.H, prox, rel.A, bn, rel.lb, rel.ub)
             X1 = np.where((ok1 & ok1p)[:, None], X1p, X1)
-            its1 = _iterations(its1, its1p)
+            its1 = total_iterations(its1, its1p)
             u1 = np.clip(X1[:, :m], lo, hi)
             s1 = np.maximum(np.einsum("nkm,nm->nk", An, u1) - bn, 0.0)
         # infeasible: proved by the backend, or by a certified least violation above the row tolerance
         proved = certified | np.any(s1 > _TOL * np.maximum(1.0, np.abs(bn)), axis=1)
         room = np.maximum(1.0, np.abs(bn) + s1)
-        X2, ok2, its2 = solve(W, R, An, bn + s1 + _ROUND * room, lo, hi)  # u1 satisfies these rows
+        X2, ok2, its2 = solve(W, R, An, bn + s1 + ROUND_ROOM * room, lo, hi)  # u1 satisfies these rows
         redo = np.flatnonzero(ok1 & ~ok2)  # e.g. a degenerate vertex: retry with room for the solver
         if redo.size:
-            X2[redo], ok2[redo], _ = solve(W, R[redo], An[redo], (bn + s1 + _RETRY * room)[redo], lo, hi)
+            X2[redo], ok2[redo], _ = solve(W, R[redo], An[redo], (bn + s1 + RETRY_ROOM * room)[redo], lo, hi)
         u = np.where(ok2[:, None], np.clip(X2, lo, hi), u1)  # the box is hard: no solver tolerance on it
         status = np.where(ok1 & ok2 & proved, _RELAXED.code, _ERROR.code).astype(np.int8)
         for i in np.flatnonzero(~ok1):  # numerical failure only: the box always contains a point
@@ -429,7 +433,7 @@ class QPFilter:
             worst = [float(np.max(An[i] @ c - bn[i], initial=0.0)) for c in cands]
             u[i] = cands[int(np.argmin(worst))]
         slacks = np.maximum(np.einsum("nkm,nm->nk", An, u) - bn, 0.0)
-        return u, status, slacks, _iterations(its1, its2)
+        return u, status, slacks, total_iterations(its1, its2)
 
 
 def drop_vanished(
@@ -441,5 +445,5 @@ def drop_vanished(
     units) it holds and becomes ``0 ≤ 1`` (never active, violation 0); with ``b < −1e-9`` it is left
     as scaled before (``1e12 b``: infeasible, relaxed). Works on one ``(k, m)`` or a batch ``(N, k, m)``.
     """
-    drop = (norms < _ZERO_ROW) & (b >= -_ZERO_TOL)
+    drop = (norms < _ZERO_ROW) & (b >= -ZERO_TOL)
     return np.where(drop[..., None], 0.0, An), np.where(drop, 1.0, bn)

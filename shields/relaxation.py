@@ -22,17 +22,28 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["RelaxedQP", "relaxed_problem", "tier_rows", "tiered_least_violation"]
+__all__ = [
+    "RETRY_ROOM",
+    "ROUND_ROOM",
+    "RelaxedQP",
+    "relaxed_problem",
+    "tier_rows",
+    "tiered_least_violation",
+    "total_iterations",
+]
 
-_ROUND = 8 * np.finfo(float).eps  # a later stage: room for the rounding of bn + s of the stages before
-_RETRY = 1e-11  # a later stage again, when a solver found no point in the thin set of least violation
+ROUND_ROOM = 8 * np.finfo(float).eps
+"""A later stage's room (relative to the row's scale) for the rounding of ``bn + s`` of the stages before."""
+RETRY_ROOM = 1e-11
+"""A later stage's room again, when a solver found no point in the thin set of least violation."""
 
 #: ``solve(H, U, A, b, lb, ub) -> (X, optimal, iterations)``: ``N`` feasible backend problems
 #: ``min ½ (z − U_i)ᵀ H (z − U_i)  s.t.  A_i z ≤ b_i, lb ≤ z ≤ ub`` (:meth:`shields.qp.QPFilter.relax`)
 SolveMany = Callable[..., tuple[np.ndarray, np.ndarray, int]]
 
 
-def _iterations(*counts: int) -> int:
+def total_iterations(*counts: int) -> int:
+    """The sum of the known iteration counts (``-1``: a backend that reports none); ``-1`` if none is known."""
     known = [c for c in counts if c >= 0]
     return sum(known) if known else -1
 
@@ -140,7 +151,7 @@ def tiered_least_violation(
             room = np.maximum(1.0, np.abs(bn[:, above]) + s_up)
             b_up = bn[:, above] + s_up
             A_f = np.concatenate([An[:, above, :], A_f], axis=-2)
-            b_f = np.concatenate([b_up + _ROUND * room, b_f], axis=-1)
+            b_f = np.concatenate([b_up + ROUND_ROOM * room, b_f], axis=-1)
             if t == len(tiers) - 1:  # where the tiers above are met, this is the infeasible QP itself
                 try_f = np.any(s_up > 1e-9 * np.maximum(1.0, np.abs(bn[:, above])), axis=1)
         # the tier met exactly where it can be (the least-squares stage leaves an O(1/ρ²) bias)
@@ -158,8 +169,8 @@ def tiered_least_violation(
                 n_up = above.size
                 hard = np.concatenate([An[sel][:, above, :], np.zeros((sel.size, n_up, rows.size))], axis=-1)
                 A_t = np.concatenate([hard, A_t], axis=-2)
-                bt = np.concatenate([(b_up + _ROUND * room)[sel], bt], axis=-1)
-                br = np.concatenate([(b_up + _RETRY * room)[sel], br], axis=-1)
+                bt = np.concatenate([(b_up + ROUND_ROOM * room)[sel], bt], axis=-1)
+                br = np.concatenate([(b_up + RETRY_ROOM * room)[sel], br], axis=-1)
             center = np.broadcast_to(rel.center, (sel.size, rel.center.size))
             X, ok_s, it = solve(rel.H, center, A_t, bt, rel.lb, rel.ub)
             redo = np.flatnonzero(~ok_s) if above.size else np.zeros(0, dtype=int)
@@ -170,8 +181,8 @@ def tiered_least_violation(
             Xp, ok_p, it_p = solve(rel.H, prox, A_t, br if redo.size else bt, rel.lb, rel.ub)
             X = np.where((ok_s & ok_p)[:, None], Xp, X)
             u_t[sel], ok_t[sel] = np.clip(X[:, :m], lo, hi), ok_s
-            it_f = _iterations(it_f, it, it_p)
-        its = _iterations(its, it_f)
+            it_f = total_iterations(it_f, it, it_p)
+        its = total_iterations(its, it_f)
         if t == 0:
             u, ok = u_t, ok_t
         else:  # a failed later stage keeps the answer before it: the tiers above keep their violations

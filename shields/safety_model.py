@@ -80,7 +80,7 @@ class _PreparedCall:
         self._fn = fn
         self.nx, self.np = fn.nx, fn.np
         bx, bp = np.zeros(max(fn.nx, 1)), np.zeros(max(fn.np, 1))
-        out, w = np.zeros(max(fn.nout, 1)), np.zeros(max(int(getattr(fn, "_sz_w", 1)), 1))
+        out, w = np.zeros(max(fn.nout, 1)), np.zeros(fn.work_size)
         self.x, self.p, self.out = bx[: fn.nx], bp[: fn.np], out[: fn.nout]
         self.h, self.A, self.b = (
             out[:nb],
@@ -89,7 +89,7 @@ class _PreparedCall:
         )
         self._keep = (bx, bp, out, w)
         self._call = None
-        lib_fn = getattr(fn, "_fn", None) if fn.backend == "native" else None
+        lib_fn = fn.c_function
         if lib_fn is not None:  # the same C function without argtypes, called with ready ctypes values
             address = ctypes.cast(lib_fn, ctypes.c_void_p).value
             self._call = type(lib_fn)(address)
@@ -260,6 +260,16 @@ class SafetyModel:
         ]
         self._nb = self.n_barriers
         self._local = threading.local()  # this thread's _PreparedCall (SafetyModel.evaluate)
+
+    def lie_expressions(self) -> tuple[ca.SX, ca.SX, list[list[ca.SX]]] | None:
+        """The symbolic state ``x``, parameters ``p`` and each barrier's Lie derivatives
+        ``[h_i, L_f h_i, …, L_f^{r_i − 1} h_i]`` (CasADi ``SX``), for code that differentiates them
+        further (:func:`shields.learning.mvgp.lie_gradients`); ``None`` on an unpickled model, which
+        carries no symbolic expressions."""
+        lie = self.__dict__.get("_lie")
+        if lie is None:
+            return None
+        return self._x, self._p, lie
 
     # ------------------------------------------------------------------ pickling
     # CasADi functions serialise; ctypes handles and the user's Python callables (often lambdas) do

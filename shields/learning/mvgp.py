@@ -333,13 +333,13 @@ def lie_gradients(safety_model: SafetyModel) -> ca.Function:
     The direction through which a dynamics residual enters barrier ``i``'s condition (see the module
     docstring). Needs the symbolic expressions, so not available on an unpickled model.
     """
-    lie = getattr(safety_model, "_lie", None)
-    if lie is None:
+    symbolic = safety_model.lie_expressions()
+    if symbolic is None:
         raise ValueError(
             f"safety model {safety_model.name!r} carries no symbolic expressions (unpickled?); "
             "build the matrix-variate GP's predictor from the original model"
         )
-    x, p = safety_model._x, safety_model._p
+    x, p, lie = symbolic
     rows = [ca.jacobian(lie_i[r - 1], x) for lie_i, r in zip(lie, safety_model.relative_degrees, strict=True)]
     return ca.Function(f"{safety_model.name}_lie_grad", [x, p], [ca.densify(ca.vertcat(*rows))])
 
