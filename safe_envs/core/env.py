@@ -50,11 +50,6 @@ from shields import SafetyModel
 
 __all__ = ["MAX_EPISODE_STEPS", "RENDER_MODES", "VIOLATION_TOL", "SafeEnv", "is_violation", "true_barriers"]
 
-try:  # the ufunc np.clip ends in (NumPy 2); np.clip itself adds ~1 µs of Python dispatch per call
-    from numpy._core.umath import clip as _clip  # type: ignore[attr-defined]
-except ImportError:  # pragma: no cover - NumPy 1.x
-    _clip = np.clip
-
 RENDER_MODES = ["human", "rgb_array"]
 """The render modes of an env that implements ``_render_frame`` (``metadata["render_modes"]``)."""
 
@@ -285,7 +280,9 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
     def _observe(self, estimate: np.ndarray) -> np.ndarray:
         obs = np.asarray(self._observation(estimate), dtype=np.float32)
         space = self.observation_space
-        return _clip(obs, space.low, space.high)  # np.clip's own ufunc, without its Python layers
+        # np.clip's value (NaN propagates through both ufuncs) without np.clip's Python dispatch layers;
+        # public ufuncs only (np.clip's own ufunc lives in NumPy's private numpy._core.umath)
+        return np.minimum(np.maximum(obs, space.low), space.high)
 
     def _build_info(
         self, estimate: np.ndarray, h: np.ndarray, violation: bool, clipped: bool = False
