@@ -43,9 +43,9 @@ from typing import Any
 
 import numpy as np
 
-from agents.rl import _sb3
+from agents.rl import import_sb3
 
-_sb3()  # a clear ImportError naming the extra when stable-baselines3 is missing
+import_sb3()  # a clear ImportError naming the extra when stable-baselines3 is missing
 
 import torch as th  # noqa: E402
 from gymnasium import spaces  # noqa: E402

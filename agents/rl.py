@@ -72,7 +72,8 @@ LOGGED_STATS = (
 """Per-episode aggregates that :class:`SafetyLoggerCallback` logs as ``safety/<name>`` (episode means)."""
 
 
-def _sb3():
+def import_sb3():
+    """The ``stable_baselines3`` module, or an ``ImportError`` naming the ``rl`` extra to install."""
     try:
         import stable_baselines3
     except ImportError as exc:  # pragma: no cover - depends on the extra
@@ -80,6 +81,9 @@ def _sb3():
             "RL training needs stable-baselines3 and torch: pip install 'safe-envs[rl]'"
         ) from exc
     return stable_baselines3
+
+
+_sb3 = import_sb3  # this module's calls
 
 
 def training_env_kwargs(env_id: str, env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:

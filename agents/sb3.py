@@ -79,9 +79,10 @@ except ImportError as exc:  # pragma: no cover - depends on the extra
     raise ImportError("agents.sb3 needs stable-baselines3: pip install 'safe-envs[rl]'") from exc
 
 from safe_envs.registration import SHIELDED_IDS
-from shields._compat import GYMNASIUM_1
 
 __all__ = ["SB3VecEnv", "make_sb3_vec_env", "split_infos"]
+
+GYMNASIUM_1 = hasattr(gym.vector, "VectorWrapper")  # Gymnasium 1.x (0.29 has no vector wrappers)
 
 NEXT_STEP, SAME_STEP = "next_step", "same_step"
 
