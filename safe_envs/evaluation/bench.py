@@ -83,18 +83,36 @@ def ttr26_model() -> SafetyModel:
 
 
 class _StateEnv(gym.Env):
-    """Minimal env carrying a safety model, so the real CBFShield code path is timed."""
+    """Minimal env carrying a safety model, so the real CBFShield code path is timed. Its reset info is
+    :attr:`info`, one dict the bench rewrites before each timed call: the shield reads the state and
+    parameters from the info its env gave it last (the agreement check with the reference would show a
+    shield that did not see the new state)."""
 
     def __init__(self, model: SafetyModel) -> None:
         self.safety_model = model
         self.action_space = gym.spaces.Box(model.u_low, model.u_high, dtype=np.float64)
         self.observation_space = gym.spaces.Box(-1.0, 1.0, (1,))
+        self.info: dict[str, Any] = {}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
-        return np.zeros(1, np.float32), {}
+        return np.zeros(1, np.float32), self.info
 
     def step(self, action: Any) -> Any:  # pragma: no cover - not used
         raise NotImplementedError
+
+
+class _StatesAtReset(gym.vector.VectorWrapper):
+    """A vector env whose reset infos are the given states and parameters (the vector shield reads the
+    batch's states from the infos of the last reset or step), so a timed ``filter_actions`` filters at
+    those states."""
+
+    def __init__(self, env: gym.vector.VectorEnv, infos: dict[str, Any]) -> None:
+        super().__init__(env)
+        self._states = infos
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        obs, _ = self.env.reset(**kwargs)
+        return obs, dict(self._states)
 
 
 def ttr16_states(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -198,13 +216,16 @@ def bench_problem(
     """Time the whole shield step, the constraint construction, the cvxpy reference and each QP
     backend on the states ``X``, parameters ``P`` and requests ``U``; check agreement with the
     reference (both infeasible, or ``max |Δu|``)."""
-    env = CBFShield(_StateEnv(model))
+    base = _StateEnv(model)
+    env = CBFShield(base)
+    env.reset()  # the shield now reads its states from base.info
     nb, m = model.n_barriers, model.input_dim
     lo, hi = env.filter.u_low, env.filter.u_high
     ref = cvxpy_reference(m, nb, lo, hi, model.input_weights)
+    state = base.info
 
     def ours(i: int) -> tuple[np.ndarray, dict[str, Any]]:
-        env._info = {"state_estimate": X[i], "safety_params": P[i]}
+        state["state_estimate"], state["safety_params"] = X[i], P[i]
         return env.filter_action(U[i])
 
     def build(i: int) -> object:
@@ -289,10 +310,9 @@ def bench_vector(
         idx = np.arange(n) % X.shape[0]
         Xn, Pn, Un = X[idx], P[idx], U[idx]
         if use_env:
-            venv = VectorCBFShield(
-                gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v1")] * n),
-            )
-            venv._infos = {"state_estimate": Xn, "safety_params": Pn}
+            sync = gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v1")] * n)
+            venv = VectorCBFShield(_StatesAtReset(sync, {"state_estimate": Xn, "safety_params": Pn}))
+            venv.reset(seed=0)  # the shield now filters at the states Xn, Pn
 
             def shield_step(_i: int, venv: VectorCBFShield = venv, Un: np.ndarray = Un) -> object:
                 return venv.filter_actions(Un.astype(np.float32))
