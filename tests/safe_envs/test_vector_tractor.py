@@ -12,7 +12,7 @@ if not hasattr(gym.vector, "AutoresetMode"):  # pragma: no cover - gymnasium 0.2
 import safe_envs  # noqa: F401
 from safe_envs.tractor_trailer import obstacle_clearances, rate_limit
 from safe_envs.tractor_trailer.kinematics import rate_limit_batch
-from safe_envs.tractor_trailer.mpc import LTVMPC
+from safe_envs.tractor_trailer.mpc import LTVMPC, daqp_qp
 from safe_envs.tractor_trailer.mpc_batch import box_qp_batch, solve_batch
 from safe_envs.tractor_trailer.vector import TractorTrailerVectorEnv
 from shields import VectorCBFShield, VectorRecordSafetyStatistics
@@ -186,7 +186,7 @@ def test_batched_pieces_equal_the_single_calls():
     assert ok2.all() and np.array_equal(active2, active)
     np.testing.assert_allclose(z2, z, atol=1e-12, rtol=0)
     for i in range(64):
-        zi, good = LTVMPC._qp(H[i], f[i], np.zeros((0, 6)), np.ones(6), -np.ones(6))
+        zi, good = daqp_qp(H[i], f[i], np.zeros((0, 6)), np.ones(6), -np.ones(6))
         assert good
         np.testing.assert_allclose(z[i], zi, atol=1e-9, rtol=0)
 
