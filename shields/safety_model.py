@@ -250,6 +250,7 @@ class SafetyModel:
         self._cbf_casadi = ca.Function(f"{name}_cbf", [x, p], [out])
         self._fn_name = f"{name}_cbf_{tag}"
         self._fn = NativeFunction(self._cbf_casadi, self._fn_name)
+        self._h_fn: NativeFunction | None = None  # h alone, compiled on first use (barrier_values_batch)
         dyn = ca.densify(ca.vertcat(f, ca.reshape(g.T, -1, 1)))
         self._dyn_casadi = ca.Function(f"{name}_dyn", [x, p], [dyn])
         self._dyn_name = f"{name}_dyn_{hashlib.sha1(str(dyn).encode()).hexdigest()[:8]}"
@@ -275,7 +276,20 @@ class SafetyModel:
     # CasADi functions serialise; ctypes handles and the user's Python callables (often lambdas) do
     # not. An unpickled model (e.g. sent from an AsyncVectorEnv worker) evaluates, differentiates and
     # compiles exactly like the original; only `model.f/g` and `barriers[i].h` are not carried.
-    _UNPICKLED = ("_fn", "_dyn_fn", "_x", "_p", "_f", "_g", "_lie", "_rows", "model", "barriers", "_local")
+    _UNPICKLED = (
+        "_fn",
+        "_dyn_fn",
+        "_h_fn",
+        "_x",
+        "_p",
+        "_f",
+        "_g",
+        "_lie",
+        "_rows",
+        "model",
+        "barriers",
+        "_local",
+    )
 
     def __getstate__(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if k not in self._UNPICKLED}
@@ -286,6 +300,7 @@ class SafetyModel:
         self.model = None
         self.barriers = None
         self._dyn_fn = None
+        self._h_fn = None
         self._fn = NativeFunction(self._cbf_casadi, self._fn_name)
         self._local = threading.local()
 
@@ -343,6 +358,33 @@ class SafetyModel:
         """``h_i(x, p)`` for every barrier (new array)."""
         x, p = self._check_x_p(x, p)
         return self._fn(x, p)[: self._nb].copy()
+
+    def barrier_values_batch(self, X: np.ndarray, P: np.ndarray | None = None) -> np.ndarray:
+        """``h_i`` at ``N`` states at once, ``(N, nb)`` (the ``h`` of :meth:`constraints_batch`, the same
+        expressions, without the Lie derivatives and rows: a separate compiled function, built on first
+        use; an order of magnitude cheaper for barriers of relative degree 2–3). Checks as
+        :meth:`constraints_batch`."""
+        X, P = self._check_batch(X, P)
+        if self._h_fn is None:
+            x = ca.SX.sym("x", self.state_dim)
+            p = ca.SX.sym("p", self.param_dim)
+            h = self._cbf_casadi(x, p)[: self._nb]
+            self._h_fn = NativeFunction(ca.Function(f"{self.name}_h", [x, p], [h]), f"{self._fn_name}_h")
+        return self._h_fn.batch(X, P)
+
+    def _check_batch(self, X: np.ndarray, P: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """``(X, P)`` checked for :meth:`constraints_batch` (``P`` an ``(N, 0)`` array without parameters)."""
+        X = np.asarray(X, dtype=float)
+        if X.ndim != 2 or X.shape[1] != self.state_dim:
+            raise ValueError(f"states X must have shape (N, {self.state_dim}), got {X.shape}")
+        X = _finite(X, "X", X.shape, self.name)
+        if self.param_dim:
+            if P is None:
+                raise ValueError(
+                    f"safety model {self.name!r} needs parameters P of shape (N, {self.param_dim})"
+                )
+            return X, _finite(P, "P", (X.shape[0], self.param_dim), self.name)
+        return X, np.zeros((X.shape[0], 0))
 
     def constraints_batch(self, X: np.ndarray, P: np.ndarray | None = None) -> Constraints:
         """Constraints at ``N`` states at once: ``h (N, nb)``, ``A (N, nb, m)``, ``b (N, nb)``."""

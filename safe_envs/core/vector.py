@@ -66,7 +66,7 @@ Info = dict[str, np.ndarray]
 
 def batched_barriers(model: SafetyModel, X: np.ndarray, P: np.ndarray | None) -> np.ndarray:
     """``h_i(x, p)`` at ``N`` states, shape ``(N, n_barriers)``: one native call
-    (:meth:`shields.SafetyModel.constraints_batch`); rows with a non-finite state or parameter give NaN
+    (:meth:`shields.SafetyModel.barrier_values_batch`, the barriers without their rows); rows with a non-finite state or parameter give NaN
     through :func:`~safe_envs.core.env.true_barriers`, as the single env (a violation, never hidden)."""
     finite = np.all(np.isfinite(X), axis=1)
     if P is not None:
@@ -74,7 +74,7 @@ def batched_barriers(model: SafetyModel, X: np.ndarray, P: np.ndarray | None) ->
     h = np.empty((X.shape[0], model.n_barriers))
     if finite.any():
         rows = np.flatnonzero(finite)
-        h[rows] = model.constraints_batch(X[rows], None if P is None else P[rows]).h
+        h[rows] = model.barrier_values_batch(X[rows], None if P is None else P[rows])
     for i in np.flatnonzero(~finite):
         h[i] = true_barriers(model, X[i], None if P is None else P[i])
     return h
