@@ -110,6 +110,7 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
         self._slot = np.zeros(N, dtype=np.int64) if self._shared else np.arange(N)
         self._cap = 0
         self._ref_x = np.zeros((slots, 0, spec.n))
+        self._ref_xy = np.zeros((2, slots, 0))  # the reference positions x, y: (2, slots, cap), contiguous
         self._ref_u = np.zeros((slots, 0, spec.m))
         self._arc = np.zeros((slots, 0))
         self._len = np.ones(slots, dtype=np.int64)
@@ -146,8 +147,11 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
             self._ref_x = _grow(self._ref_x, cap)
             self._ref_u = _grow(self._ref_u, cap - 1)
             self._arc = _grow(self._arc, cap)
+            self._ref_xy = np.zeros((2, self._ref_x.shape[0], cap))
+            self._ref_xy[:] = np.moveaxis(self._ref_x[:, :, :2], 2, 0)
             self._cap = cap
         self._ref_x[slot, :T], self._ref_x[slot, T:] = c.ref_states, c.ref_states[-1]
+        self._ref_xy[:, slot] = self._ref_x[slot, :, :2].T
         self._ref_u[slot, : T - 1], self._ref_u[slot, T - 1 :] = c.ref_inputs, c.ref_inputs[-1]
         arc = c.arc_length()
         self._arc[slot, :T], self._arc[slot, T:] = arc, arc[-1]
@@ -162,34 +166,42 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
         return self.state_spec.idx["v"]
 
     def _project(self, idx: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """``TractorTrailerEnv._project`` over the batch: arc length of the projection of ``p (B, 2)``."""
+        """``TractorTrailerEnv._project`` over the batch: arc length of the projection of ``p (B, 2)``.
+
+        The same arithmetic on the same numbers; the reference points are gathered from the flat
+        per-coordinate tables (one ``take`` each: a fancy index into the ``(slots, T, n)`` table costs
+        ten times as much at ``N = 1024``)."""
         s = self._slot[idx]
         L = self._len[s]
         lo = np.maximum(self._proj[idx] - 10, 0)
         hi = np.minimum(self._proj[idx] + 60, L - 1)
         win = lo[:, None] + _WINDOW
-        pts = self._ref_x[s[:, None], np.minimum(win, hi[:, None]), :2]
-        d = pts - p[:, None, :]
-        dist = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])
+        base = s * self._cap
+        flat = base[:, None] + np.minimum(win, hi[:, None])
+        ref_x, ref_y = self._ref_xy[0].reshape(-1), self._ref_xy[1].reshape(-1)
+        px, py = p[:, 0], p[:, 1]
+        dx = ref_x.take(flat) - px[:, None]
+        dy = ref_y.take(flat) - py[:, None]
+        dist = np.sqrt(dx * dx + dy * dy)
         dist[win > hi[:, None]] = np.inf
         k = lo + np.argmin(dist, axis=1)
         self._proj[idx] = k
+        arc = self._arc.reshape(-1)
         best_d = np.full(len(idx), np.inf)
-        best_s = self._arc[s, k]
+        best_s = arc.take(base + k)
         for j in (k - 1, k):
             ok = (j >= 0) & (j < L - 1)
-            jj = np.clip(j, 0, np.maximum(L - 2, 0))
-            a, b = self._ref_x[s, jj, :2], self._ref_x[s, jj + 1, :2]
-            seg = b - a
-            L2 = seg[:, 0] * seg[:, 0] + seg[:, 1] * seg[:, 1]
-            q = p - a
-            dot = q[:, 0] * seg[:, 0] + q[:, 1] * seg[:, 1]
+            jj = base + np.clip(j, 0, np.maximum(L - 2, 0))
+            ax, ay = ref_x.take(jj), ref_y.take(jj)
+            sx, sy = ref_x.take(jj + 1) - ax, ref_y.take(jj + 1) - ay
+            L2 = sx * sx + sy * sy
+            qx, qy = px - ax, py - ay
+            dot = qx * sx + qy * sy
             tau = np.where(L2 > 1e-12, np.clip(dot / np.where(L2 > 1e-12, L2, 1.0), 0.0, 1.0), 0.0)
-            foot = a + tau[:, None] * seg - p
-            dj = np.hypot(foot[:, 0], foot[:, 1])
+            dj = np.hypot(ax + tau * sx - px, ay + tau * sy - py)
             better = ok & (dj < best_d)
             best_d = np.where(better, dj, best_d)
-            best_s = np.where(better, self._arc[s, jj] + tau * np.sqrt(L2), best_s)
+            best_s = np.where(better, arc.take(jj) + tau * np.sqrt(L2), best_s)
         return best_s
 
     def _push_history(self, idx: np.ndarray, s: np.ndarray) -> None:
