@@ -31,6 +31,10 @@ and the natively batched env, bare and shielded — and the Ray speed-up of an e
 ``4 × ray_seeds`` ACC-v1 episodes (policies nominal and max, shield off/on) on a local instance, with the
 check that its rows equal the serial ones (:func:`compare_backends`).
 
+Section ``tractor``: the natively batched tractor-trailer (``TractorTrailerTurn-v1``, N = 1024, random
+actions, bare) in env-steps/s by CPU and wall time, with the nominal MPC off (``nominal_info=False``) and
+on (:func:`bench_tractor`).
+
 Run: ``safe-envs-bench`` (``--sections``, ``--steps``, ``--quick``, ``--json PATH``; docs/howto/benchmarks.md).
 The shield section needs the ``bench`` extra (cvxpy), the Ray section the ``ray`` extra (skipped, with a
 note, without it).
@@ -334,7 +338,7 @@ def bench_vector(
     return out
 
 
-SECTIONS = ("shield", "throughput", "ray")
+SECTIONS = ("shield", "throughput", "ray", "tractor")
 
 
 @dataclass(frozen=True)
@@ -404,6 +408,8 @@ def run(cfg: BenchConfig | None = None) -> dict[str, Any]:
         results["throughput"] = run_throughput(cfg)
     if "ray" in cfg.sections:
         results["ray"] = run_ray(cfg)
+    if "tractor" in cfg.sections:
+        results["tractor"] = run_tractor(cfg)
     if cfg.json:
         write_json(cfg.json, results, indent=2, default=float)
     return results
@@ -550,3 +556,67 @@ def run_ray(cfg: BenchConfig) -> dict[str, Any] | None:
         f"{r['identical']}"
     )
     return r
+
+
+TRACTOR_ID = "safe_envs/TractorTrailerTurn-v1"
+TRACTOR_TARGET = 100_000.0
+"""env-steps/s the batched tractor-trailer (Turn, N = 1024, nominal off) is to reach (CPU time)."""
+
+
+def bench_tractor(
+    n: int = 1024, steps: int = 30, warmup: int = 3, seed: int = 100000
+) -> list[dict[str, Any]]:
+    """The natively batched tractor-trailer (``TractorTrailerTurn-v1``, ``n`` rigs, random actions, bare):
+    env-steps/s by wall clock and by this process's CPU time, without (``nominal_info=False``, what an RL
+    agent runs) and with the nominal MPC in the infos. CPU time is the figure to compare across machines
+    of different load (wall time counts the time other processes hold the cores)."""
+    check_positive_int("steps", steps)
+    rows = []
+    for nominal in (False, True):
+        env = throughput.make_vector(TRACTOR_ID, n, True, False, nominal_info=nominal)
+        rng = np.random.default_rng(seed)
+        space = env.single_action_space
+        actions = rng.uniform(space.low, space.high, (warmup + steps, n, *space.shape)).astype(space.dtype)
+        env.reset(seed=seed)
+        for k in range(warmup):
+            env.step(actions[k])
+        t0, c0 = time.perf_counter(), time.process_time()
+        for k in range(warmup, warmup + steps):
+            env.step(actions[k])
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        env.close()
+        rows.append(
+            {
+                "env": TRACTOR_ID.removeprefix("safe_envs/"),
+                "N": n,
+                "nominal_info": nominal,
+                "steps": steps,
+                "wall_steps_per_s": n * steps / wall,
+                "cpu_steps_per_s": n * steps / cpu,
+                "ms_per_step_cpu": 1e3 * cpu / steps,
+                "target_steps_per_s": TRACTOR_TARGET if not nominal else None,
+            }
+        )
+    return rows
+
+
+TRACTOR_COLUMNS = (
+    Column("env", "env", "{:<22}"),
+    Column("N", "N", "{:>5}"),
+    Column("nominal_info", "nominal", "{!s:>7}"),
+    Column("cpu_steps_per_s", "CPU env-steps/s", "{:>15,.0f}"),
+    Column("wall_steps_per_s", "wall env-steps/s", "{:>16,.0f}"),
+    Column("ms_per_step_cpu", "CPU ms/step", "{:>11.2f}"),
+)
+
+
+def run_tractor(cfg: BenchConfig) -> list[dict[str, Any]]:
+    """The batched tractor-trailer rows (:func:`bench_tractor`), N = 1024 (16 with ``--quick``)."""
+    rows = bench_tractor(
+        16 if cfg.quick else 1024, steps=2 if cfg.quick else 30, warmup=1 if cfg.quick else 3
+    )
+    print(
+        "\nbatched tractor-trailer, random actions, bare (target: >= 100,000 CPU env-steps/s, nominal off):"
+    )
+    print(format_table(rows, TRACTOR_COLUMNS, indent="  "))
+    return rows
