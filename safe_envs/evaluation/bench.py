@@ -29,7 +29,11 @@ Then (sections ``throughput`` and ``ray``, :mod:`safe_envs.evaluation.throughput
 table — a single step bare and shielded next to Pendulum-v1, and env-steps/s of the ``SyncVectorEnv``
 and the natively batched env, bare and shielded — and the Ray speed-up of an evaluation grid of
 ``4 × ray_seeds`` ACC-v1 episodes (policies nominal and max, shield off/on) on a local instance, with the
-check that its rows equal the serial ones (:func:`~safe_envs.evaluation.distributed.compare_backends`).
+check that its rows equal the serial ones (:func:`compare_backends`).
+
+Section ``tractor``: the natively batched tractor-trailer (``TractorTrailerTurn-v1``, N = 1024, random
+actions, bare) in env-steps/s by CPU and wall time, with the nominal MPC off (``nominal_info=False``) and
+on (:func:`bench_tractor`).
 
 Run: ``safe-envs-bench`` (``--sections``, ``--steps``, ``--quick``, ``--json PATH``; docs/howto/benchmarks.md).
 The shield section needs the ``bench`` extra (cvxpy), the Ray section the ``ray`` extra (skipped, with a
@@ -39,7 +43,7 @@ note, without it).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -83,18 +87,36 @@ def ttr26_model() -> SafetyModel:
 
 
 class _StateEnv(gym.Env):
-    """Minimal env carrying a safety model, so the real CBFShield code path is timed."""
+    """Minimal env carrying a safety model, so the real CBFShield code path is timed. Its reset info is
+    :attr:`info`, one dict the bench rewrites before each timed call: the shield reads the state and
+    parameters from the info its env gave it last (the agreement check with the reference would show a
+    shield that did not see the new state)."""
 
     def __init__(self, model: SafetyModel) -> None:
         self.safety_model = model
         self.action_space = gym.spaces.Box(model.u_low, model.u_high, dtype=np.float64)
         self.observation_space = gym.spaces.Box(-1.0, 1.0, (1,))
+        self.info: dict[str, Any] = {}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
-        return np.zeros(1, np.float32), {}
+        return np.zeros(1, np.float32), self.info
 
     def step(self, action: Any) -> Any:  # pragma: no cover - not used
         raise NotImplementedError
+
+
+class _StatesAtReset(gym.vector.VectorWrapper):
+    """A vector env whose reset infos are the given states and parameters (the vector shield reads the
+    batch's states from the infos of the last reset or step), so a timed ``filter_actions`` filters at
+    those states."""
+
+    def __init__(self, env: gym.vector.VectorEnv, infos: dict[str, Any]) -> None:
+        super().__init__(env)
+        self._states = infos
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        obs, _ = self.env.reset(**kwargs)
+        return obs, dict(self._states)
 
 
 def ttr16_states(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -198,13 +220,16 @@ def bench_problem(
     """Time the whole shield step, the constraint construction, the cvxpy reference and each QP
     backend on the states ``X``, parameters ``P`` and requests ``U``; check agreement with the
     reference (both infeasible, or ``max |Δu|``)."""
-    env = CBFShield(_StateEnv(model))
+    base = _StateEnv(model)
+    env = CBFShield(base)
+    env.reset()  # the shield now reads its states from base.info
     nb, m = model.n_barriers, model.input_dim
     lo, hi = env.filter.u_low, env.filter.u_high
     ref = cvxpy_reference(m, nb, lo, hi, model.input_weights)
+    state = base.info
 
     def ours(i: int) -> tuple[np.ndarray, dict[str, Any]]:
-        env._info = {"state_estimate": X[i], "safety_params": P[i]}
+        state["state_estimate"], state["safety_params"] = X[i], P[i]
         return env.filter_action(U[i])
 
     def build(i: int) -> object:
@@ -289,10 +314,9 @@ def bench_vector(
         idx = np.arange(n) % X.shape[0]
         Xn, Pn, Un = X[idx], P[idx], U[idx]
         if use_env:
-            venv = VectorCBFShield(
-                gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v1")] * n),
-            )
-            venv._infos = {"state_estimate": Xn, "safety_params": Pn}
+            sync = gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v1")] * n)
+            venv = VectorCBFShield(_StatesAtReset(sync, {"state_estimate": Xn, "safety_params": Pn}))
+            venv.reset(seed=0)  # the shield now filters at the states Xn, Pn
 
             def shield_step(_i: int, venv: VectorCBFShield = venv, Un: np.ndarray = Un) -> object:
                 return venv.filter_actions(Un.astype(np.float32))
@@ -314,7 +338,7 @@ def bench_vector(
     return out
 
 
-SECTIONS = ("shield", "throughput", "ray")
+SECTIONS = ("shield", "throughput", "ray", "tractor")
 
 
 @dataclass(frozen=True)
@@ -384,6 +408,8 @@ def run(cfg: BenchConfig | None = None) -> dict[str, Any]:
         results["throughput"] = run_throughput(cfg)
     if "ray" in cfg.sections:
         results["ray"] = run_ray(cfg)
+    if "tractor" in cfg.sections:
+        results["tractor"] = run_tractor(cfg)
     if cfg.json:
         write_json(cfg.json, results, indent=2, default=float)
     return results
@@ -445,10 +471,68 @@ def run_throughput(cfg: BenchConfig) -> dict[str, Any]:
     return {"single": single, "vector": vector}
 
 
+TIMING_KEYS = ("t", "mean_solve_time_s")
+"""Episode-record entries that are wall-clock measurements (they differ between any two runs)."""
+
+
+def compare_backends(
+    envs: Sequence[str],
+    policies: Sequence[str],
+    seeds: Sequence[int],
+    *,
+    num_cpus: int = 2,
+    chunk_size: int | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Wall time of one grid (``envs × policies × shield off/on × seeds``) run serially in this process
+    and as Ray tasks on a local instance of ``num_cpus`` CPUs started here, and whether the episode
+    records agree (all entries but :data:`TIMING_KEYS`). Ray must not be initialised already.
+
+    Returns ``episodes``, ``serial_s``, ``ray_s`` (the grid on the started instance), ``ray_init_s``
+    (the start-up: ``ray.init`` and :func:`~safe_envs.evaluation.distributed.warm_up`, the workers' start and first import of
+    :mod:`safe_envs`, paid once per instance, not per grid), ``speedup`` (``serial_s / ray_s``),
+    ``speedup_with_init`` (``serial_s / (ray_s + ray_init_s)``) and ``identical``.
+    """
+    from safe_envs.evaluation.distributed import import_ray, init_ray, warm_up
+    from safe_envs.evaluation.runner import run_grid
+
+    ray = import_ray()
+    if ray.is_initialized():
+        raise ValueError("compare_backends starts its own local Ray instance: call ray.shutdown() first")
+    grid: dict[str, Any] = dict(
+        envs=list(envs), policies=list(policies), shields=("off", "on"), seeds=list(seeds), progress=False
+    )
+    t0 = time.perf_counter()
+    serial = run_grid(**grid, env_kwargs=env_kwargs)
+    t_serial = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    init_ray(ray, None, num_cpus)
+    warm_up(ray, num_cpus)
+    t_init = time.perf_counter() - t0
+    try:
+        t0 = time.perf_counter()
+        dist = run_grid(**grid, env_kwargs=env_kwargs, backend="ray", chunk_size=chunk_size)
+        t_ray = time.perf_counter() - t0
+    finally:
+        ray.shutdown()
+
+    def strip(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        return [{k: v for k, v in r.items() if k not in TIMING_KEYS} for r in rows]
+
+    return {
+        "episodes": len(serial.rows),
+        "num_cpus": num_cpus,
+        "serial_s": t_serial,
+        "ray_s": t_ray,
+        "ray_init_s": t_init,
+        "speedup": t_serial / t_ray,
+        "speedup_with_init": t_serial / (t_ray + t_init),
+        "identical": strip(serial.rows) == strip(dist.rows),
+    }
+
+
 def run_ray(cfg: BenchConfig) -> dict[str, Any] | None:
     """Serial vs Ray wall time of an ACC-v1 grid; ``None`` (with a note) without the ``ray`` extra."""
-    from safe_envs.evaluation.distributed import compare_backends
-
     try:
         import ray  # noqa: F401
     except ImportError:
@@ -472,3 +556,67 @@ def run_ray(cfg: BenchConfig) -> dict[str, Any] | None:
         f"{r['identical']}"
     )
     return r
+
+
+TRACTOR_ID = "safe_envs/TractorTrailerTurn-v1"
+TRACTOR_TARGET = 100_000.0
+"""env-steps/s the batched tractor-trailer (Turn, N = 1024, nominal off) is to reach (CPU time)."""
+
+
+def bench_tractor(
+    n: int = 1024, steps: int = 30, warmup: int = 3, seed: int = 100000
+) -> list[dict[str, Any]]:
+    """The natively batched tractor-trailer (``TractorTrailerTurn-v1``, ``n`` rigs, random actions, bare):
+    env-steps/s by wall clock and by this process's CPU time, without (``nominal_info=False``, what an RL
+    agent runs) and with the nominal MPC in the infos. CPU time is the figure to compare across machines
+    of different load (wall time counts the time other processes hold the cores)."""
+    check_positive_int("steps", steps)
+    rows = []
+    for nominal in (False, True):
+        env = throughput.make_vector(TRACTOR_ID, n, True, False, nominal_info=nominal)
+        rng = np.random.default_rng(seed)
+        space = env.single_action_space
+        actions = rng.uniform(space.low, space.high, (warmup + steps, n, *space.shape)).astype(space.dtype)
+        env.reset(seed=seed)
+        for k in range(warmup):
+            env.step(actions[k])
+        t0, c0 = time.perf_counter(), time.process_time()
+        for k in range(warmup, warmup + steps):
+            env.step(actions[k])
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        env.close()
+        rows.append(
+            {
+                "env": TRACTOR_ID.removeprefix("safe_envs/"),
+                "N": n,
+                "nominal_info": nominal,
+                "steps": steps,
+                "wall_steps_per_s": n * steps / wall,
+                "cpu_steps_per_s": n * steps / cpu,
+                "ms_per_step_cpu": 1e3 * cpu / steps,
+                "target_steps_per_s": TRACTOR_TARGET if not nominal else None,
+            }
+        )
+    return rows
+
+
+TRACTOR_COLUMNS = (
+    Column("env", "env", "{:<22}"),
+    Column("N", "N", "{:>5}"),
+    Column("nominal_info", "nominal", "{!s:>7}"),
+    Column("cpu_steps_per_s", "CPU env-steps/s", "{:>15,.0f}"),
+    Column("wall_steps_per_s", "wall env-steps/s", "{:>16,.0f}"),
+    Column("ms_per_step_cpu", "CPU ms/step", "{:>11.2f}"),
+)
+
+
+def run_tractor(cfg: BenchConfig) -> list[dict[str, Any]]:
+    """The batched tractor-trailer rows (:func:`bench_tractor`), N = 1024 (16 with ``--quick``)."""
+    rows = bench_tractor(
+        16 if cfg.quick else 1024, steps=2 if cfg.quick else 30, warmup=1 if cfg.quick else 3
+    )
+    print(
+        "\nbatched tractor-trailer, random actions, bare (target: >= 100,000 CPU env-steps/s, nominal off):"
+    )
+    print(format_table(rows, TRACTOR_COLUMNS, indent="  "))
+    return rows
