@@ -94,9 +94,9 @@ INLINE_COMMAND = re.compile(
     r"`((?:[A-Z_]+=\S+ +)*(?:python -m scripts\.\w+|safe-envs-(?:evaluate|bench|fuzz))(?:\s[^`]*)?)`"
 )
 ENTRY_POINTS = {
-    "safe-envs-evaluate": ("safe_envs.evaluation.cli", "evaluate_main"),
-    "safe-envs-bench": ("safe_envs.evaluation.cli", "bench_main"),
-    "safe-envs-fuzz": ("safe_envs.evaluation.fuzz", "fuzz_main"),
+    "safe-envs-evaluate": ("safe_envs.tools.cli", "evaluate_main"),
+    "safe-envs-bench": ("safe_envs.tools.cli", "bench_main"),
+    "safe-envs-fuzz": ("safe_envs.tools.fuzz", "fuzz_main"),
 }
 
 

@@ -69,9 +69,9 @@ def test_console_entry_points_are_library_code_and_scripts_is_not_installed():
     tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())
     assert project["project"]["scripts"] == {
-        "safe-envs-evaluate": "safe_envs.evaluation.cli:evaluate_main",
-        "safe-envs-bench": "safe_envs.evaluation.cli:bench_main",
-        "safe-envs-fuzz": "safe_envs.evaluation.fuzz:fuzz_main",
+        "safe-envs-evaluate": "safe_envs.tools.cli:evaluate_main",
+        "safe-envs-bench": "safe_envs.tools.cli:bench_main",
+        "safe-envs-fuzz": "safe_envs.tools.fuzz:fuzz_main",
     }
     include = project["tool"]["setuptools"]["packages"]["find"]["include"]
     assert not any(p.startswith("scripts") for p in include)

@@ -34,7 +34,6 @@ from typing import Any
 import gymnasium as gym
 
 import safe_envs
-from safe_envs.evaluation import bench
 from safe_envs.evaluation.certification import DEFAULT_MAX_EPISODES, CertifyResult, certify
 from safe_envs.evaluation.config import option, parse_config
 from safe_envs.evaluation.io import write_csv, write_json
@@ -57,6 +56,7 @@ from safe_envs.evaluation.runner import (
 )
 from safe_envs.evaluation.stats import DEFAULT_CONFIDENCE, check_confidence
 from safe_envs.evaluation.summary import EVALUATE_COLUMNS, format_table, summary_rows
+from safe_envs.tools import bench
 from shields import get_safety_model
 
 __all__ = ["EvalConfig", "bench_main", "evaluate", "evaluate_main", "run_certify"]
@@ -272,5 +272,5 @@ def evaluate_main(argv: Sequence[str] | None = None) -> None:
 
 
 def bench_main(argv: Sequence[str] | None = None) -> None:
-    """``safe-envs-bench``: the shield speed benchmark (:mod:`safe_envs.evaluation.bench`)."""
+    """``safe-envs-bench``: the shield speed benchmark (:mod:`safe_envs.tools.bench`)."""
     bench.run(parse_config(bench.BenchConfig, argv, description=BENCH_DESCRIPTION))

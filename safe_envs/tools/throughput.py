@@ -5,7 +5,7 @@ What ``safe-envs-bench`` prints after the shield tables (``docs/howto/benchmarks
 * **single step** — µs per ``env.step`` of ``gym.make(id)`` and of ``CBFShield(gym.make(id))``, next to
   ``gym.make("Pendulum-v1")`` (Gymnasium's cheapest classic-control env, the same wrappers from
   ``gym.make``) timed in the same process, alternating, several repeats, medians
-  (:func:`~safe_envs.evaluation.step_bench.step_times`);
+  (:func:`~safe_envs.tools.step_bench.step_times`);
 * **vector** — env-steps/s (``N`` × vector steps / wall time) of ``gym.make_vec(id, N, "sync")`` (``N``
   single envs) and of the natively batched env (``vectorization_mode="vector_entry_point"``, where the id
   registers one; :mod:`safe_envs.core.vector`), each bare and under :class:`shields.VectorCBFShield`
@@ -27,8 +27,8 @@ import numpy as np
 
 import safe_envs  # noqa: F401  (registers the envs)
 from safe_envs.core.validation import check_positive_int
-from safe_envs.evaluation.step_bench import BASELINE, step_times
 from safe_envs.evaluation.summary import Column, format_table
+from safe_envs.tools.step_bench import BASELINE, step_times
 from shields import VectorCBFShield
 
 __all__ = [
@@ -69,7 +69,7 @@ def single_step_table(
     env_ids: Sequence[str], *, steps: int = 2000, repeats: int = 7, seed: int = 100000
 ) -> list[dict[str, Any]]:
     """Per env: median µs per step bare and shielded, Pendulum-v1's, and the ratios to it, from
-    :func:`~safe_envs.evaluation.step_bench.step_times` (alternating blocks of ``steps`` steps,
+    :func:`~safe_envs.tools.step_bench.step_times` (alternating blocks of ``steps`` steps,
     ``repeats`` rounds after a warm-up round, medians)."""
     check_positive_int("steps", steps)
     check_positive_int("repeats", repeats)

@@ -25,7 +25,7 @@ actions must agree within 1e-6.
 Also: the raw QP backends on the same problems (why ``daqp`` is the default), and the vector shield's
 cost per env at N = 1, 64, 1024.
 
-Then (sections ``throughput`` and ``ray``, :mod:`safe_envs.evaluation.throughput`): the env throughput
+Then (sections ``throughput`` and ``ray``, :mod:`safe_envs.tools.throughput`): the env throughput
 table — a single step bare and shielded next to Pendulum-v1, and env-steps/s of the ``SyncVectorEnv``
 and the natively batched env, bare and shielded — and the Ray speed-up of an evaluation grid of
 ``4 × ray_seeds`` ACC-v1 episodes (policies nominal and max, shield off/on) on a local instance, with the
@@ -48,11 +48,11 @@ import numpy as np
 
 import safe_envs  # noqa: F401  (registers the envs)
 from safe_envs.core.validation import check_positive_int
-from safe_envs.evaluation import throughput
 from safe_envs.evaluation.config import option
 from safe_envs.evaluation.io import write_json
 from safe_envs.evaluation.runner import check_env_ids
 from safe_envs.evaluation.summary import Column, format_table
+from safe_envs.tools import throughput
 from safe_envs.tractor_trailer import ttr_safety_model
 from safe_envs.tractor_trailer.safety_model import ANY_POLICY
 from shields import CBFShield, QPFilter, SafetyModel, VectorCBFShield, available_solvers, get_safety_model
@@ -428,7 +428,7 @@ def run_shield(cfg: BenchConfig) -> dict[str, Any]:
 
 
 def run_throughput(cfg: BenchConfig) -> dict[str, Any]:
-    """The single-step and vector throughput tables (:mod:`safe_envs.evaluation.throughput`)."""
+    """The single-step and vector throughput tables (:mod:`safe_envs.tools.throughput`)."""
     single = throughput.single_step_table(
         cfg.envs, steps=100 if cfg.quick else 2000, repeats=2 if cfg.quick else cfg.step_repeats
     )

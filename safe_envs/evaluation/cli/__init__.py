@@ -1,0 +1,12 @@
+"""Moved to :mod:`safe_envs.tools.cli`; this import path stays as an alias of that module.
+
+The alias is the same module object (``sys.modules`` entry), so attributes read or patched through
+either path are one.
+"""
+
+import sys
+
+from safe_envs.tools import cli as _moved
+from safe_envs.tools.cli import *  # noqa: F403  (the public names, for static checkers)
+
+sys.modules[__name__] = _moved
