@@ -10,7 +10,7 @@ For each env and ``N``: the batched env (the id's ``vector_entry_point``, :mod:`
 and ``gym.make_vec(..., vectorization_mode="sync")`` (``N`` single envs), each bare and under
 :class:`shields.VectorCBFShield` (one batched QP solve per step for both), stepped with random actions
 after a reset and ``warmup`` steps; prints steps/s (``N`` × vector steps / wall time) and the ratio
-(:func:`safe_envs.evaluation.throughput.vector_table`; ``safe-envs-bench`` prints the same table).
+(:func:`safe_envs.tools.throughput.vector_table`; ``safe-envs-bench`` prints the same table).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import gymnasium as gym
 import safe_envs  # noqa: F401
 from safe_envs.evaluation.config import option, parse_config
 from safe_envs.evaluation.summary import format_table
-from safe_envs.evaluation.throughput import VECTOR_COLUMNS, has_native_vector, vector_table
+from safe_envs.tools.throughput import VECTOR_COLUMNS, has_native_vector, vector_table
 
 
 def batched_ids() -> tuple[str, ...]:

@@ -15,8 +15,12 @@
   probability is certified below a target or a violation refutes it (``safe-envs-evaluate --certify P``);
 * :mod:`~safe_envs.evaluation.io`, :mod:`~safe_envs.evaluation.plots` — CSV/JSON, figures;
 * :mod:`~safe_envs.evaluation.config` — frozen config dataclasses ⇄ argparse;
-* :mod:`~safe_envs.evaluation.cli` — ``safe-envs-evaluate`` and ``safe-envs-bench``
-  (:mod:`~safe_envs.evaluation.bench`).
+* :mod:`~safe_envs.evaluation.distributed` — the episodes of a grid run in parallel (Ray).
+
+The tools built on it — the command-line entry points ``safe-envs-evaluate``, ``safe-envs-bench`` and
+``safe-envs-fuzz``, the benchmarks and the fuzzer — are :mod:`safe_envs.tools`; nothing here imports
+them (the old paths ``safe_envs.evaluation.cli``, ``.bench``, ``.step_bench``, ``.throughput`` and
+``.fuzz`` are aliases of those modules).
 
 Example:
     >>> from safe_envs.evaluation import make_run_env, run_episode

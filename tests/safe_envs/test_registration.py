@@ -107,7 +107,7 @@ def test_registering_again_changes_nothing(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "first", ["import safe_envs", "import safe_envs.evaluation.cli", "import shields", "import gymnasium"]
+    "first", ["import safe_envs", "import safe_envs.tools.cli", "import shields", "import gymnasium"]
 )
 def test_every_import_order_registers_silently(tmp_path, first):
     """Whichever module a program imports first (``safe_envs`` imports gymnasium itself, ``shields``

@@ -14,7 +14,7 @@ from safe_envs.acc import ACCEnv, ACCParams, ACCSwitchingEnv, plant_rhs
 from safe_envs.acc.plant import lead_acceleration, plant_step
 from safe_envs.core import check_action, clip_action, rk4
 from safe_envs.core.validation import ActionCheck
-from safe_envs.evaluation.step_bench import step_times
+from safe_envs.tools.step_bench import step_times
 from shields import CBFShield
 
 SEED = 100000

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from safe_envs.evaluation import bench, cli
+from safe_envs.tools import bench, cli
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -130,7 +130,7 @@ def test_step_index_counts_resets_and_steps():
 
 
 def test_switching_shield_refuses_a_corrupted_info_before_stepping_the_env():
-    from safe_envs.evaluation.fuzz import CorruptInfo
+    from safe_envs.tools.fuzz import CorruptInfo
 
     inner = CorruptInfo(gym.make(ACC, **KW))
     env = SwitchingGPShield(inner, inner.unwrapped.safety_model, region=lambda x, p: 0, record=True)

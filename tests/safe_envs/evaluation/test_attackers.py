@@ -198,7 +198,7 @@ def test_attack_set_and_acc_smoke():
 
 
 def test_the_command_refuses_attackers_without_the_shield():
-    from safe_envs.evaluation.cli import EvalConfig
+    from safe_envs.tools.cli import EvalConfig
 
     with pytest.raises(ValueError, match=r"\['search', 'cem'\] search through the shield.*--shield on"):
         EvalConfig(policies=("attack",))  # the default runs shield off and on

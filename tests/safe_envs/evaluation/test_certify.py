@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from safe_envs.evaluation import certification as certify_mod
-from safe_envs.evaluation import cli
 from safe_envs.evaluation.certification import certify
 from safe_envs.evaluation.stats import upper_bound
+from safe_envs.tools import cli
 from tests.compat import requires_gymnasium_1
 
 ACC = "safe_envs/ACC-v1"

@@ -9,8 +9,8 @@ from typing import Any
 
 import pytest
 
-from safe_envs.evaluation import cli
 from safe_envs.evaluation.config import build_parser, config_from_dict, config_to_argv, option, parse_config
+from safe_envs.tools import cli
 
 
 @dataclass(frozen=True)
@@ -158,7 +158,7 @@ def test_evaluate_lists_the_solvers_for_an_unknown_one(capsys):
 
 
 def test_bench_and_fuzz_check_their_ids_and_solver_alike(capsys):
-    from safe_envs.evaluation.fuzz import fuzz_main
+    from safe_envs.tools.fuzz import fuzz_main
 
     line = _run_cli(cli.bench_main, ["--envs", "safe_envs/QuadrotorVIOShielded-v1"], capsys)
     assert "pass its base id safe_envs/QuadrotorVIO-v1" in line

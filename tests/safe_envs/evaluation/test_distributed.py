@@ -6,9 +6,9 @@ import sys
 
 import pytest
 
-from safe_envs.evaluation.cli import EvalConfig
 from safe_envs.evaluation.distributed import chunk_runs, import_ray
 from safe_envs.evaluation.runner import grid_runs, run_grid
+from safe_envs.tools.cli import EvalConfig
 from tests.tolerance import assert_floats_close, assert_records_close
 
 ACC = "safe_envs/ACC-v1"

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from safe_envs.evaluation.fuzz import COUNTS, FuzzConfig, _check, fuzz, fuzz_main
+from safe_envs.tools.fuzz import COUNTS, FuzzConfig, _check, fuzz, fuzz_main
 
 
 def test_fuzz_smoke_every_env(tmp_path, capsys):
