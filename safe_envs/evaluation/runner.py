@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import importlib
 import inspect
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -36,6 +36,7 @@ __all__ = [
     "EpisodeResult",
     "GridResult",
     "Run",
+    "StepCallback",
     "Trace",
     "check_env_ids",
     "check_env_kwargs",
@@ -204,6 +205,7 @@ class EpisodeResult:
         stats: :func:`episode_stats` of the last info (``None`` without the statistics wrapper).
         infos: with ``record=True``: the reset info then every step's info (arrays copied).
         actions: with ``record=True``: the policy's (requested) action of every step.
+        stopped: ``True`` when :func:`run_episode`'s ``on_step`` ended the episode before the env did.
     """
 
     seed: int
@@ -212,6 +214,7 @@ class EpisodeResult:
     stats: dict[str, Any] | None
     infos: list[dict[str, Any]] = field(default_factory=list, repr=False)
     actions: list[np.ndarray] = field(default_factory=list, repr=False)
+    stopped: bool = False
 
     @property
     def final_info(self) -> dict[str, Any]:
@@ -247,18 +250,40 @@ def _snapshot(info: dict[str, Any]) -> dict[str, Any]:
     return {k: v.copy() if isinstance(v, np.ndarray) else v for k, v in info.items()}
 
 
+StepCallback = Callable[[int, Any, np.ndarray, float, dict[str, Any]], bool | None]
+"""``on_step(t, observation, action, reward, info)`` of :func:`run_episode`: called after step ``t``
+(``0, 1, …``) with what ``env.step(action)`` returned; a true return value ends the episode there."""
+
+
 def run_episode(
     env: gym.Env,
     policy: str | Policy,
     seed: int,
     record: bool = False,
     options: dict[str, Any] | None = None,
+    on_step: StepCallback | None = None,
 ) -> EpisodeResult:
     """Run one episode of ``policy`` on ``env`` from ``env.reset(seed=seed, options=options)``.
 
     ``policy`` is a name of :data:`safe_envs.evaluation.policies.POLICIES` or a :class:`Policy`;
     it is reset with ``seed``. ``record=True`` keeps every info and requested action in the result.
+
+    ``on_step`` (a :data:`StepCallback`) sees every step as it happens — ``on_step(t, obs, action,
+    reward, info)`` after step ``t`` with the step's new observation, the action the policy asked for,
+    the reward and the info — so a script can measure what it needs without its own loop; when it
+    returns ``True`` the episode ends after that step (``EpisodeResult.stopped``; ``stats`` is then
+    ``None`` unless the statistics wrapper already wrote them). The reset's ``(obs, info)`` is what the
+    policy sees first (wrap the policy to record it).
+
+    Example:
+        >>> env = make_run_env("safe_envs/ACC-v1", shield=True, env_kwargs={"duration_s": 1.0})
+        >>> seen = []
+        >>> result = run_episode(env, "max", seed=0, on_step=lambda t, *_: seen.append(t) or t == 9)
+        >>> result.steps, result.stopped, seen[-1]
+        (10, True, 9)
     """
+    if on_step is not None and not callable(on_step):
+        raise TypeError(f"on_step must be a callable (t, obs, action, reward, info) or None, got {on_step!r}")
     if isinstance(policy, str):
         policy = make_policy(
             policy, env.action_space, safety_model=getattr(env.unwrapped, "safety_model", None), env=env
@@ -276,8 +301,10 @@ def run_episode(
         if record:
             infos.append(_snapshot(info))
             actions.append(action)
-        if terminated or truncated:
-            return EpisodeResult(seed, steps, ret, episode_stats(info), infos, actions)
+        stop = on_step is not None and bool(on_step(steps - 1, obs, action, float(reward), info))
+        if terminated or truncated or stop:
+            ended = bool(terminated or truncated)
+            return EpisodeResult(seed, steps, ret, episode_stats(info), infos, actions, stopped=not ended)
 
 
 @dataclass(frozen=True)

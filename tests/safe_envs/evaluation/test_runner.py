@@ -45,6 +45,56 @@ def test_run_episode_matches_a_hand_rollout():
     env.close()
 
 
+def test_on_step_sees_every_step_as_recorded():
+    """The callback gets (t, obs, action, reward, info) of each step in order; the rewards sum to the
+    return and the infos and actions are the recorded ones."""
+    env = make_run_env(ACC, shield=True, env_kwargs=SHORT)
+    seen = []
+    res = run_episode(
+        env, "max", seed=4, record=True, on_step=lambda t, o, a, r, i: seen.append((t, o, a, r, dict(i)))
+    )
+    assert [t for t, *_ in seen] == list(range(res.steps)) and res.steps == 120 and not res.stopped
+    assert sum(r for *_, r, _ in seen) == pytest.approx(res.episode_return, abs=1e-9)
+    for (_, _, a, _, info), recorded_a, recorded in zip(seen, res.actions, res.infos[1:], strict=True):
+        np.testing.assert_array_equal(a, recorded_a)
+        np.testing.assert_array_equal(info["h"], recorded["h"])
+    env.close()
+
+
+class _Watched:
+    """The max policy, keeping every observation it is given."""
+
+    name = "watched"
+
+    def __init__(self, high):
+        self.high, self.observed = high, []
+
+    def reset(self, seed=None):
+        self.observed.clear()
+
+    def __call__(self, observation, info):
+        self.observed.append(np.array(observation, copy=True))
+        return self.high.copy()
+
+
+def test_on_step_observation_is_the_next_one_the_policy_sees():
+    env = make_run_env(ACC, shield=True, env_kwargs=SHORT)
+    policy, after = _Watched(env.action_space.high), []
+    res = run_episode(env, policy, seed=4, on_step=lambda t, o, *_: after.append(np.array(o, copy=True)))
+    assert len(after) == len(policy.observed) == res.steps
+    np.testing.assert_array_equal(np.array(after[:-1]), np.array(policy.observed[1:]))
+    env.close()
+
+
+def test_on_step_returning_true_stops_the_episode():
+    env = make_run_env(ACC, shield=True, env_kwargs=SHORT)
+    res = run_episode(env, "max", seed=4, record=True, on_step=lambda t, *_: t == 4)
+    assert res.steps == 5 and res.stopped and len(res.infos) == 6
+    with pytest.raises(TypeError, match="on_step must be a callable"):
+        run_episode(env, "max", seed=4, on_step=3)  # type: ignore[arg-type]
+    env.close()
+
+
 def test_unrecorded_episode_keeps_no_infos():
     env = make_run_env(ACC, shield=False, env_kwargs={"duration_s": 0.2})
     res = run_episode(env, "zero", seed=0)
