@@ -29,6 +29,7 @@ import numpy as np
 
 import safe_envs  # noqa: F401
 from safe_envs.core.render import require_pygame
+from safe_envs.evaluation.runner import run_episode
 from shields import CBFShield, get_safety_model
 
 # (env id, nominal steps before the frame, file name)
@@ -44,11 +45,10 @@ def shielded_frame(env_id: str, steps: int, seed: int = 0) -> np.ndarray:
     """The ``rgb_array`` frame (``(H, W, 3)`` uint8) of ``env_id`` under the shield after ``steps``
     nominal steps (fewer if the episode ends first)."""
     env = CBFShield(gym.make(env_id, render_mode="rgb_array"))
-    _, info = env.reset(seed=seed)
-    for _ in range(steps):
-        _, _, term, trunc, info = env.step(info["nominal_action"])
-        if term or trunc:
-            break
+    if steps > 0:
+        run_episode(env, "nominal", seed, on_step=lambda t, *_: t + 1 >= steps)
+    else:
+        env.reset(seed=seed)
     frame = np.asarray(env.render())
     env.close()
     return frame

@@ -20,33 +20,52 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from typing import Any
 
 import numpy as np
 
+from safe_envs.evaluation.policies import make_policy
+from safe_envs.evaluation.runner import run_episode
 from safe_envs.quadrotor import QuadrotorVIOEnv, quad_safety_model
 from safe_envs.quadrotor.model import SAMPLED_DATA_MARGIN, U_MAX, hold_margin
+from scripts.timing import StepClock
 from shields import CBFShield
+
+
+class _Watched:
+    """The env's nominal policy (:mod:`safe_envs.evaluation.policies`), keeping the state estimate it
+    acted on (the state at which the step's shield row was built)."""
+
+    name = "nominal"
+
+    def __init__(self, env: Any) -> None:
+        self.policy = make_policy("nominal", env.action_space)
+        self.x = np.zeros(0)
+
+    def reset(self, seed: int | None = None) -> None:
+        self.policy.reset(seed)
+
+    def __call__(self, observation: Any, info: dict[str, Any]) -> np.ndarray:
+        self.x = np.asarray(info["state_estimate"], dtype=float)
+        return self.policy(observation, info)
 
 
 def _fly(seed: int, margin: float | str) -> tuple[list[np.ndarray], list[float], float, int]:
     """States at the active steps, their μ, wall time of the episode's steps (s) and the step count."""
     base = QuadrotorVIOEnv(ideal=True, sampled_data_margin=margin)
-    env = CBFShield(base)
-    _, info = env.reset(seed=seed)
+    env = StepClock(CBFShield(base))
     S = base.params.safe_set
-    states, mus, wall, steps = [], [], 0.0, 0
-    while True:
-        x = np.asarray(info["state_estimate"], dtype=float)
-        action = base.nominal_policy(x)
-        t0 = time.perf_counter()
-        _, _, terminated, truncated, info = env.step(action)
-        wall += time.perf_counter() - t0
-        steps += 1
+    policy = _Watched(env)
+    states, mus = [], []
+
+    def on_step(t: int, obs: Any, action: Any, reward: float, info: dict[str, Any]) -> None:
         if info["shield_intervened"]:
+            x = policy.x
             states.append(x)
             mus.append(float(hold_margin(x, base.obstacle, S.a1, S.a2, S.d_s, S.ecbf_gains, U_MAX, base.dt)))
-        if terminated or truncated:
-            return states, mus, wall, steps
+
+    result = run_episode(env, policy, seed, on_step=on_step)
+    return states, mus, env.seconds, result.steps
 
 
 def _row_cost_us(model, states: np.ndarray, repeats: int) -> float:

@@ -20,7 +20,6 @@ attackers that need the shield (``search``) are given the shielded stack.
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import time
 from typing import Any
@@ -28,51 +27,38 @@ from typing import Any
 import numpy as np
 
 import safe_envs  # noqa: F401  (registers the ids)
-from safe_envs.evaluation.policies import make_policy
-from safe_envs.evaluation.runner import episode_stats, make_run_env
+from safe_envs.evaluation.runner import make_run_env, run_episode
 from safe_envs.suspension import ActiveSuspensionEnv
 from safe_envs.suspension.travel import GRIDS, backup_safety_params
+from scripts.timing import StepClock
 
 ENV_ID = "safe_envs/ActiveSuspension-v1"
 TOL = 1e-9  # m: the env's rounding tolerance on the travel limit
 
 
-def _policy(name: str, env: Any, seed: int) -> Any:
-    kwargs: dict[str, Any] = {"safety_model": env.unwrapped.safety_model}
-    if "env" in inspect.signature(make_policy).parameters:
-        kwargs["env"] = env
-    return make_policy(name, env.action_space, seed, **kwargs)
-
-
 def ride(road: str, grid: str, policy: str, seed: int) -> dict[str, Any]:
     """One shielded ride: travel excess at the sub-steps (m), stats, return, RMS body acceleration."""
     env = make_run_env(ENV_ID, True, env_kwargs={"road": road, "backup_grid": grid})
-    pol = _policy(policy, env, seed)
-    obs, info = env.reset(seed=seed)
-    excess, acc, ret, shield_s, steps = -np.inf, [], 0.0, 0.0, 0
     plant = env.unwrapped
     assert isinstance(plant, ActiveSuspensionEnv)
     z_max = plant.params.z_max
-    while True:
-        action = pol(obs, info)
-        t0 = time.perf_counter()
-        obs, reward, term, trunc, info = env.step(action)
-        shield_s += time.perf_counter() - t0
-        steps += 1
-        excess = max(excess, float(np.max(np.abs(plant.substep_travel))) - z_max)
+    excess, acc = [-np.inf], []
+
+    def on_step(t: int, obs: Any, action: Any, reward: float, info: dict[str, Any]) -> None:
+        excess[0] = max(excess[0], float(np.max(np.abs(plant.substep_travel))) - z_max)
         acc.append(info["sprung_acc"])
-        ret += float(reward)
-        if term or trunc:
-            break
-    stats = episode_stats(info) or {}
+
+    clock = StepClock(env)
+    result = run_episode(clock, policy, seed, on_step=on_step)
+    stats = result.stats or {}
     env.close()
     return {
-        "excess": excess,
+        "excess": excess[0],
         "relaxed": int(stats.get("relaxed_steps", 0)),
         "intervention": float(stats.get("intervention_rate", np.nan)),
-        "return": ret,
+        "return": result.episode_return,
         "rms_acc": float(np.sqrt(np.mean(np.square(acc)))),
-        "step_us": 1e6 * shield_s / steps,
+        "step_us": 1e6 * clock.seconds / result.steps,
     }
 
 
