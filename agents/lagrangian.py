@@ -39,7 +39,7 @@ Requires the ``rl`` extra (stable-baselines3, torch).
 from __future__ import annotations
 
 import collections
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -223,7 +223,7 @@ class PPOLagrangian(PPO):
         """The cost critic ``V_c`` at a batch of observations ``(B, *obs_shape)`` → ``(B,)``."""
         with th.no_grad():
             t = th.as_tensor(obs, device=self.device)
-            t = preprocess_obs(t, self.observation_space).float().reshape(len(obs), -1)
+            t = cast(th.Tensor, preprocess_obs(t, self.observation_space)).float().reshape(len(obs), -1)
             return self.cost_critic(t).squeeze(-1).cpu().numpy().astype(np.float64)
 
     def _record(self, locals_: dict[str, Any]) -> None:
@@ -294,7 +294,8 @@ class PPOLagrangian(PPO):
         self._train_cost_critic(obs.reshape(T * N, *obs.shape[2:]), cost_ret.reshape(-1))
 
     def _train_cost_critic(self, obs: np.ndarray, returns: np.ndarray) -> None:
-        x = preprocess_obs(th.as_tensor(obs, device=self.device), self.observation_space)
+        # a Box observation space: a tensor (a Dict space would give a dict of them)
+        x = cast(th.Tensor, preprocess_obs(th.as_tensor(obs, device=self.device), self.observation_space))
         x = x.float().reshape(len(obs), -1)
         y = th.as_tensor(returns, dtype=th.float32, device=self.device)
         n = len(obs)
