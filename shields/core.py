@@ -40,6 +40,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from shields import info_keys as K
 from shields.backends import Status
 from shields.filters import Filter, QPFilter
 from shields.inputs import (
@@ -72,16 +73,7 @@ __all__ = [
 _OPTIMAL = Status.OPTIMAL
 
 #: The keys :meth:`ShieldCore.shield_info` adds to ``info`` (scalars for one env, ``(N,)`` arrays for N).
-SHIELD_INFO_KEYS = (
-    "shield_requested",
-    "shield_applied",
-    "shield_intervened",
-    "shield_intervention",
-    "shield_status",
-    "shield_slack",
-    "shield_solve_time_s",
-    "shield_h",
-)
+SHIELD_INFO_KEYS = tuple(key.name for key in K.SHIELD_KEYS)
 
 #: ``adjust_rows(A, b, x, p) -> (A, b)``: the rows to enforce, given those built at ``(x, p)``.
 RowHook = Callable[[np.ndarray, np.ndarray, np.ndarray, Any], tuple[np.ndarray, np.ndarray]]
@@ -745,14 +737,14 @@ class ShieldCore:
         if not self.record_time:
             solve_time_s = 0.0 if u.ndim == 1 else np.zeros(u.shape[0])
         return {
-            "shield_requested": u_req,
-            "shield_applied": u.copy(),
-            "shield_intervened": corr > self.intervention_tol,
-            "shield_intervention": corr,
-            "shield_status": status,
-            "shield_slack": slack,
-            "shield_solve_time_s": solve_time_s,
-            "shield_h": h,
+            K.SHIELD_REQUESTED: u_req,
+            K.SHIELD_APPLIED: u.copy(),
+            K.SHIELD_INTERVENED: corr > self.intervention_tol,
+            K.SHIELD_INTERVENTION: corr,
+            K.SHIELD_STATUS: status,
+            K.SHIELD_SLACK: slack,
+            K.SHIELD_SOLVE_TIME_S: solve_time_s,
+            K.SHIELD_H: h,
         }
 
     def penalised(self, reward: Any, correction: Any) -> Any:

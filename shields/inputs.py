@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from shields import info_keys as K
 from shields.safety_model import SafetyModel
 
 __all__ = [
@@ -125,7 +126,7 @@ def _sub_info(infos: dict[str, Any], i: int) -> dict[str, Any]:
     """The ``state_estimate`` and ``safety_params`` of sub-env ``i`` of a vector env's ``infos``
     (absent where Gymnasium's ``_key`` mask is false or the value cannot be indexed)."""
     out: dict[str, Any] = {}
-    for key in ("state_estimate", "safety_params"):
+    for key in (K.STATE_ESTIMATE, K.SAFETY_PARAMS):
         if key not in infos:
             continue
         mask = np.asarray(infos.get(f"_{key}", True))
@@ -164,7 +165,7 @@ def read_state(info: dict[str, Any], model: SafetyModel, source: str) -> tuple[n
     # the common case in one test: float64 arrays of the model's shapes whose entries sum to a finite
     # number, so every entry is finite (a NaN or ±inf anywhere makes the sum non-finite; an overflow
     # only sends valid data to the entry-wise tests below)
-    raw, p, npar = info.get("state_estimate"), info.get("safety_params"), model.param_dim
+    raw, p, npar = info.get(K.STATE_ESTIMATE), info.get(K.SAFETY_PARAMS), model.param_dim
     if type(raw) is np.ndarray and raw.dtype is _F8 and raw.shape == (model.state_dim,):
         if not npar:
             if math.isfinite(sum(raw.tolist())):
@@ -172,25 +173,25 @@ def read_state(info: dict[str, Any], model: SafetyModel, source: str) -> tuple[n
         elif type(p) is np.ndarray and p.dtype is _F8 and p.shape == (npar,):
             if math.isfinite(sum(raw.tolist()) + sum(p.tolist())):
                 return raw, p
-    if "state_estimate" not in info:
+    if K.STATE_ESTIMATE not in info:
         raise InvalidStateError(
             f"{source}: info has no 'state_estimate'; a shielded env must put it in the info of reset() "
             "and step()"
         )
-    raw = info["state_estimate"]
+    raw = info[K.STATE_ESTIMATE]
     x = finite_real(raw, (model.state_dim,))
     if x is None:
         raise InvalidStateError(
             f"{source}: info['state_estimate'] must be {model.state_dim} finite real numbers, got {raw!r}"
         )
-    p = info.get("safety_params")
+    p = info.get(K.SAFETY_PARAMS)
     if model.param_dim:
         pa = None if p is None else finite_real(p, (model.param_dim,))
         if pa is None:
             raise InvalidStateError(
                 f"{source}: info['safety_params'] must be {model.param_dim} finite real numbers "
                 f"(safety model {model.name!r} has parameters), got "
-                + ("no such key" if "safety_params" not in info else repr(p))
+                + ("no such key" if K.SAFETY_PARAMS not in info else repr(p))
             )
         return x, pa
     return x, p
@@ -205,10 +206,10 @@ def read_states(
     arrays), else the ``(n,)`` mask of the sub-envs whose state or parameters are invalid (their rows
     of ``X``/``P`` are zeros) and ``errors`` the :func:`read_state` message of each.
     """
-    raw_x, raw_p = infos.get("state_estimate"), infos.get("safety_params")
-    x_ok = _present(infos, "state_estimate") and finite_real(raw_x, (n, model.state_dim)) is not None
+    raw_x, raw_p = infos.get(K.STATE_ESTIMATE), infos.get(K.SAFETY_PARAMS)
+    x_ok = _present(infos, K.STATE_ESTIMATE) and finite_real(raw_x, (n, model.state_dim)) is not None
     p_ok = not model.param_dim or (
-        _present(infos, "safety_params") and finite_real(raw_p, (n, model.param_dim)) is not None
+        _present(infos, K.SAFETY_PARAMS) and finite_real(raw_p, (n, model.param_dim)) is not None
     )
     if x_ok and p_ok:
         return np.asarray(raw_x, dtype=float), raw_p, None, []

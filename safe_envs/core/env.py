@@ -47,6 +47,7 @@ from gymnasium import spaces
 
 from safe_envs.core.validation import ActionCheck, check_bool, check_options, check_positive
 from shields import SafetyModel
+from shields import info_keys as K
 
 __all__ = ["MAX_EPISODE_STEPS", "RENDER_MODES", "VIOLATION_TOL", "SafeEnv", "is_violation", "true_barriers"]
 
@@ -256,7 +257,7 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
     def _nominal_info(self, estimate: np.ndarray) -> dict[str, Any]:
         """The info keys of the nominal controller (``nominal_action``; an env may add its solver's
         status); called once per reset/step when ``nominal_info`` is ``True``."""
-        return {"nominal_action": self.nominal_policy(estimate)}
+        return {K.NOMINAL_ACTION: self.nominal_policy(estimate)}
 
     def nominal_action(self) -> np.ndarray:
         """The nominal action at the current state estimate, computed now (what ``info["nominal_action"]``
@@ -291,21 +292,21 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
         self, estimate: np.ndarray, h: np.ndarray, violation: bool, clipped: bool = False
     ) -> dict[str, Any]:
         info: dict[str, Any] = {
-            "h": h.copy()
+            K.H: h.copy()
             if type(h) is np.ndarray and h.dtype == np.float64
             else np.array(h, dtype=np.float64),
-            "cost": float(violation),
-            "violation": violation,
-            "success": False,
-            "state_estimate": estimate,
+            K.COST: float(violation),
+            K.VIOLATION: violation,
+            K.SUCCESS: False,
+            K.STATE_ESTIMATE: estimate,
         }
         if self.nominal_info:
             info.update(self._nominal_info(estimate))
-        info["action_clipped"] = clipped
+        info[K.ACTION_CLIPPED] = clipped
         if self.safety_model.param_dim:
-            info["safety_params"] = self._shield_params(estimate)
+            info[K.SAFETY_PARAMS] = self._shield_params(estimate)
         if self.has_bodies:
-            info["collision"] = bool(self._collision())
+            info[K.COLLISION] = bool(self._collision())
         info.update(self._extra_info(estimate, h))
         return info
 

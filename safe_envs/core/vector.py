@@ -55,6 +55,7 @@ from gymnasium.vector.utils import batch_space
 from safe_envs.core.env import VIOLATION_TOL, SafeEnv, render_fps, time_limit, true_barriers
 from safe_envs.core.validation import action_tolerance, check_bool, check_options, check_positive_int
 from shields import SafetyModel
+from shields import info_keys as K
 
 __all__ = ["BatchedSafeEnv", "batched_barriers"]
 
@@ -259,7 +260,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
     # ------------------------------------------------------------------ bookkeeping
     def _nominal_info(self, idx: np.ndarray, estimate: np.ndarray) -> dict[str, Any]:
         """The info keys of the nominal controller for ``idx`` (``nominal_action``), when ``nominal_info``."""
-        return {"nominal_action": self.nominal_policy(idx, estimate)}
+        return {K.NOMINAL_ACTION: self.nominal_policy(idx, estimate)}
 
     def nominal_actions(self) -> np.ndarray:
         """The nominal actions of every sub-env at its current estimate ``(num_envs, m)``, computed now
@@ -302,27 +303,27 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         violation = ~np.all(h >= -VIOLATION_TOL, axis=1)
         self._violated[idx] |= violation
         info: Info = {
-            "h": np.array(h, dtype=np.float64),
-            "cost": violation.astype(np.float64),
-            "violation": violation,
-            "success": np.zeros(len(idx), dtype=bool),
-            "state_estimate": estimate,
+            K.H: np.array(h, dtype=np.float64),
+            K.COST: violation.astype(np.float64),
+            K.VIOLATION: violation,
+            K.SUCCESS: np.zeros(len(idx), dtype=bool),
+            K.STATE_ESTIMATE: estimate,
         }
         if self.nominal_info:
             info.update(self._nominal_info(idx, estimate))
         if self._estimate_all is None or self._estimate_all.shape[1:] != estimate.shape[1:]:
             self._estimate_all = np.full((self.num_envs, *estimate.shape[1:]), np.nan)
         self._estimate_all[idx] = estimate  # for nominal_actions(), the controller on demand
-        info["action_clipped"] = np.zeros(len(idx), dtype=bool) if clipped is None else clipped
+        info[K.ACTION_CLIPPED] = np.zeros(len(idx), dtype=bool) if clipped is None else clipped
         if self.safety_model.param_dim:
             params = self._shield_params(idx, estimate)
             if params is None:
                 raise TypeError(
                     f"{type(self).__name__}._shield_params returned None for a model with parameters"
                 )
-            info["safety_params"] = params
+            info[K.SAFETY_PARAMS] = params
         if self.has_bodies:
-            info["collision"] = np.asarray(self._collision(idx), dtype=bool)
+            info[K.COLLISION] = np.asarray(self._collision(idx), dtype=bool)
         info.update(self._extra_info(idx, estimate, h))
         space = self.single_observation_space
         obs = np.clip(np.asarray(self._observation(idx, estimate), np.float32), space.low, space.high)
@@ -413,7 +414,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             obs_l, info_l, _ = self._observe(live, clipped[live])
             term = np.asarray(self._is_terminated(live, info_l), dtype=bool)
             trunc = (self._t[live] >= self._step_limits(live)) & ~term
-            info_l["success"] = np.asarray(self._is_success(live, info_l, term, trunc), dtype=bool)
+            info_l[K.SUCCESS] = np.asarray(self._is_success(live, info_l, term, trunc), dtype=bool)
             rewards[live] = self._reward(live, a[live], info_l)
             terminated[live], truncated[live] = term, trunc
             self._obs[live] = obs_l
