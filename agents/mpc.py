@@ -26,6 +26,7 @@ import gymnasium as gym
 import numpy as np
 
 from safe_envs.tractor_trailer import LTVMPC, MPCResult, TractorTrailerEnv
+from safe_envs.typing import ArrayLike
 
 __all__ = ["LTVMPC", "MPCResult", "TractorTrailerMPC"]
 
@@ -74,7 +75,7 @@ class TractorTrailerMPC:
         self.last = self.mpc.solve(state, xr, ur, steering_prev=prev)
         return self.last
 
-    def __call__(self, obs: Any, info: dict[str, Any]) -> np.ndarray:
+    def __call__(self, obs: ArrayLike, info: dict[str, Any]) -> np.ndarray:
         """The action for the last ``info`` (uses ``state_estimate`` and ``time_index``)."""
         res = self.solve(np.asarray(info["state_estimate"], dtype=float), int(info["time_index"]))
         space = self.env.action_space

@@ -38,6 +38,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from safe_envs.typing import ArrayLike
 from shields import DEFAULT_STATS_KEY, CBFShield, RecordSafetyStatistics
 
 __all__ = [  # noqa: F822 (SafetyLoggerCallback is built lazily)
@@ -260,7 +261,7 @@ class AgentPolicy:
     def reset(self, seed: int | None = None) -> None:
         """Nothing to reset (deterministic)."""
 
-    def __call__(self, observation: Any, info: dict[str, Any]) -> np.ndarray:
+    def __call__(self, observation: ArrayLike, info: dict[str, Any]) -> np.ndarray:
         return self.model.predict(observation, deterministic=True)[0]
 
 

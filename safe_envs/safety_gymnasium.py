@@ -24,6 +24,8 @@ from typing import Any
 
 import gymnasium as gym
 
+from safe_envs.typing import ArrayLike
+
 __all__ = ["SafetyGymnasiumStep"]
 
 
@@ -44,7 +46,7 @@ class SafetyGymnasiumStep:
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
         return self.env.reset(seed=seed, options=options)
 
-    def step(self, action: Any) -> tuple[Any, float, float, bool, bool, dict[str, Any]]:
+    def step(self, action: ArrayLike) -> tuple[Any, float, float, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
         if "cost" not in info:
             raise KeyError("the env's info has no 'cost'; SafetyGymnasiumStep needs info['cost'] every step")

@@ -34,7 +34,7 @@ import operator
 import time
 import warnings
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -54,6 +54,7 @@ from shields.inputs import (
     read_states,
 )
 from shields.safety_model import SafetyModel
+from shields.typing import ArrayLike, FloatArray
 
 __all__ = [
     "INVALID_STATE_MODES",
@@ -334,7 +335,7 @@ class ShieldCore:
         return SHIELD_INFO_KEYS + self._extra
 
     # ----------------------------------------------------------------- inputs
-    def validate_action(self, action: Any) -> np.ndarray:
+    def validate_action(self, action: ArrayLike) -> np.ndarray:
         """The request as a float array of shape ``(m,)``; ``TypeError`` for a non-numeric or
         non-real dtype (:func:`shields.inputs.check_action_dtype`), ``ValueError`` for NaN/inf or a wrong shape."""
         u = check_action_dtype(action).astype(float, copy=False)
@@ -348,7 +349,7 @@ class ShieldCore:
             raise ValueError(f"action must be finite, got {action!r}")
         return u
 
-    def validate_actions(self, actions: Any, n: int) -> np.ndarray:
+    def validate_actions(self, actions: ArrayLike, n: int) -> np.ndarray:
         """A batch of requests as a float array ``(n, m)``; ``ValueError`` for NaN/inf or a wrong shape."""
         m = self.safety_model.input_dim
         u = check_action_dtype(actions, "actions").astype(float, copy=False)
@@ -476,13 +477,15 @@ class ShieldCore:
         idx = _sub_envs(rows, n)
         self._since[idx] += 1
 
-    def record(self, x: np.ndarray, p: Any, u: np.ndarray) -> None:
+    def record(self, x: np.ndarray, p: FloatArray | None, u: np.ndarray) -> None:
         """Record a filtered step at the valid state ``(x, p)`` that applied ``u`` (fallback mode only):
         what the backup policy may use later. Shields that bypass :meth:`filter_action` call it."""
         if self._track:
             self._last_x, self._last_p, self._last_u, self._since = x, p, u, 0
 
-    def record_batch(self, rows: np.ndarray | None, X: np.ndarray, P: Any, u: np.ndarray, n: int) -> None:
+    def record_batch(
+        self, rows: np.ndarray | None, X: np.ndarray, P: FloatArray | None, u: np.ndarray, n: int
+    ) -> None:
         """:meth:`record` for the sub-envs ``rows`` (all ``n`` when ``None``) of a batch."""
         if not self._track:
             return
@@ -496,7 +499,7 @@ class ShieldCore:
         self._since[idx] = 0
 
     def invalid_rows(
-        self, x: np.ndarray, p: Any, A: np.ndarray, b: np.ndarray, sub_envs: Any = None
+        self, x: np.ndarray, p: FloatArray | None, A: np.ndarray, b: np.ndarray, sub_envs: Any = None
     ) -> InvalidStateError:
         """The error for rows :func:`rows_finite` rejects: names the env, the barriers and the state."""
         names = self.safety_model.barrier_names
@@ -555,7 +558,7 @@ class ShieldCore:
                 )
 
     # ----------------------------------------------------------------- the filter
-    def _step_rows(self, x: np.ndarray, p: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _step_rows(self, x: np.ndarray, p: FloatArray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(h, A, b)`` at one state after the margin and the row hook (``A``, ``b`` may be views of
         the model's buffers when there is no hook: the filter only reads them)."""
         if self.adjust_rows is None:
@@ -591,7 +594,7 @@ class ShieldCore:
             sinfo.update(self.filter.step_info(res, None))
         return u, sinfo
 
-    def preview(self, u_req: np.ndarray, x: np.ndarray, p: Any) -> tuple[np.ndarray, Status]:
+    def preview(self, u_req: np.ndarray, x: np.ndarray, p: FloatArray | None) -> tuple[np.ndarray, Status]:
         """What :meth:`filter_action` would apply to ``u_req`` at ``(x, p)`` and its status, without
         side effects: no record of certified actions, no backup memory, no warning, no info.
 
@@ -701,14 +704,14 @@ class ShieldCore:
         return ~np.isfinite(s)
 
     def filter_actions_masked(
-        self, u_req: np.ndarray, X: np.ndarray, P: Any, bad: np.ndarray, infos: Any
+        self, u_req: np.ndarray, X: np.ndarray, P: FloatArray | None, bad: np.ndarray, infos: Any
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """:meth:`filter_actions` on the valid rows (``~bad``) and :meth:`on_invalid` on the others
         (``"fallback"`` mode); actions and info arrays are merged row by row."""
         ok = ~bad
         parts = [(bad, self.on_invalid(u_req[bad], infos, InvalidStateError("invalid sub-env rows"), bad))]
         if ok.any():
-            P_ok = P[ok] if self.safety_model.param_dim else P
+            P_ok = cast(FloatArray, P)[ok] if self.safety_model.param_dim else P
             parts.append((ok, self.filter_actions(u_req[ok], X[ok], P_ok, rows=ok)))
         u = np.empty(u_req.shape, dtype=self.dtype)
         info: dict[str, Any] = {}

@@ -44,6 +44,7 @@ from shields.backends import Status
 from shields.batch import BatchResult, solve_batch
 from shields.qp import FilterResult
 from shields.qp import QPFilter as _QPSolver
+from shields.typing import FloatArray
 
 __all__ = ["BatchStep", "Filter", "FilterStep", "QPFilter"]
 
@@ -88,13 +89,15 @@ class Filter(Protocol):
     #: the info keys :meth:`step_info` and :meth:`invalid_info` add (besides the core's ``shield_*``)
     info_keys: tuple[str, ...]
 
-    def filter(self, u_req: np.ndarray, A: np.ndarray, b: np.ndarray, x: np.ndarray, p: Any) -> FilterStep:
+    def filter(
+        self, u_req: np.ndarray, A: np.ndarray, b: np.ndarray, x: np.ndarray, p: FloatArray | None
+    ) -> FilterStep:
         """The filtered action for the request ``u_req (m,)`` at rows ``A (k, m)``, ``b (k,)`` built at
         the valid state ``(x, p)``."""
         ...
 
     def filter_batch(
-        self, u_req: np.ndarray, A: np.ndarray, b: np.ndarray, X: np.ndarray, P: Any
+        self, u_req: np.ndarray, A: np.ndarray, b: np.ndarray, X: np.ndarray, P: FloatArray | None
     ) -> BatchStep:
         """:meth:`filter` for ``N`` states: ``u_req (N, m)``, ``A (N, k, m)``, ``b (N, k)``, ``X (N, n)``,
         ``P (N, q)`` or ``None``."""
@@ -119,12 +122,14 @@ class QPFilter(_QPSolver):
 
     info_keys: tuple[str, ...] = ()
 
-    def filter(self, u_req: np.ndarray, A: np.ndarray, b: np.ndarray, x: np.ndarray, p: Any) -> FilterResult:
+    def filter(
+        self, u_req: np.ndarray, A: np.ndarray, b: np.ndarray, x: np.ndarray, p: FloatArray | None
+    ) -> FilterResult:
         """:meth:`shields.qp.QPFilter.solve` (the state is not needed: the rows carry it)."""
         return self.solve(u_req, A, b)
 
     def filter_batch(
-        self, u_req: np.ndarray, A: np.ndarray, b: np.ndarray, X: np.ndarray, P: Any
+        self, u_req: np.ndarray, A: np.ndarray, b: np.ndarray, X: np.ndarray, P: FloatArray | None
     ) -> BatchResult:
         """:func:`shields.batch.solve_batch` of the ``N`` QPs."""
         return solve_batch(self, u_req, A, b)

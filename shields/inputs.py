@@ -25,6 +25,7 @@ import numpy as np
 
 from shields import info_keys as K
 from shields.safety_model import SafetyModel
+from shields.typing import ArrayLike
 
 __all__ = [
     "INVALID_STATE_MODES",
@@ -93,7 +94,7 @@ def no_vanished_row(A: np.ndarray) -> bool:
     return least >= 1e-12
 
 
-def check_action_dtype(action: Any, what: str = "action") -> np.ndarray:
+def check_action_dtype(action: ArrayLike, what: str = "action") -> np.ndarray:
     """``action`` as an array; ``TypeError`` unless it is numeric and real (integers or floats).
 
     Rejects bool, complex, str, bytes, object and datetime values, which ``np.asarray(.., float)``

@@ -75,6 +75,7 @@ from shields.relaxation import (
     tier_rows,
     tiered_least_violation,
 )
+from shields.typing import ArrayLike, FloatArray
 
 __all__ = [
     "SOLVERS",
@@ -276,7 +277,7 @@ class QPFilter:
                 return FilterResult(z.copy(), _OPTIMAL, 0.0, time.perf_counter() - t0, -1, _NO_SLACKS)
         return self.solve_general(u_req, A, b, t0)
 
-    def _prepare(self, u_req: Any, A: Any, b: Any) -> PreparedSolve | None:
+    def _prepare(self, u_req: FloatArray, A: FloatArray, b: FloatArray) -> PreparedSolve | None:
         """The backend's prepared solver for ``A``'s shape (cached), or ``None`` (general path)."""
         shape: tuple[int, ...] = tuple(getattr(A, "shape", ()))
         if len(shape) != 2 or shape[1] != self.m:
@@ -288,7 +289,9 @@ class QPFilter:
             return None
         return fast
 
-    def check(self, u_req: Any, A: Any, b: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def check(
+        self, u_req: ArrayLike, A: ArrayLike, b: ArrayLike
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(u_req, A, b)`` as float arrays of shapes ``(m,)``, ``(k, m)``, ``(k,)``, all finite, or raise."""
         if not (type(u_req) is np.ndarray and u_req.dtype is _F8):
             u_req = _real(u_req, "u_req")
@@ -309,7 +312,9 @@ class QPFilter:
                 raise ValueError(f"{name} must be finite, got non-finite entries at {where}: {v!r}")
         return u_req, A, b
 
-    def solve_general(self, u_req: Any, A: Any, b: Any, t0: float | None = None) -> FilterResult:
+    def solve_general(
+        self, u_req: ArrayLike, A: ArrayLike, b: ArrayLike, t0: float | None = None
+    ) -> FilterResult:
         """:meth:`solve` without the prepared fast path (rows scaled here, relaxation when infeasible)."""
         if t0 is None:
             t0 = time.perf_counter()

@@ -37,13 +37,13 @@ import threading
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from shields.codegen import NativeFunction
 from shields.model import Barrier, ControlAffineModel
+from shields.typing import FloatArray
 
 __all__ = ["MAX_RELATIVE_DEGREE", "Constraints", "SafetyModel"]
 
@@ -96,7 +96,7 @@ class _PreparedCall:
             self._call.restype = ctypes.c_int
             self._args = (ctypes.c_longlong(1), *(ctypes.c_void_p(a.ctypes.data) for a in self._keep))
 
-    def __call__(self, x: Any, p: Any) -> np.ndarray:
+    def __call__(self, x: FloatArray, p: FloatArray) -> np.ndarray:
         """The packed output at ``(x, p)`` in :attr:`out` (lengths checked as ``NativeFunction``)."""
         if self._call is None:  # CasADi's interpreter (no C compiler)
             self.out[...] = self._fn(x, p)
@@ -311,7 +311,9 @@ class SafetyModel:
         """
         return self._prepared()(x, _NO_PARAMS if p is None else p)
 
-    def evaluate_rows(self, x: Any, p: Any = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def evaluate_rows(
+        self, x: FloatArray, p: FloatArray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`evaluate` as ``(h (nb,), A (nb, m), b (nb,))``: views of this thread's reused
         buffer (overwritten by its next :meth:`evaluate`); ``x``, ``p`` arrays or sequences of floats."""
         call = self._prepared()

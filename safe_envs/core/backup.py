@@ -16,9 +16,9 @@ stopping barriers are built around full braking), measured elsewhere.
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
+
+from safe_envs.typing import ArrayLike, FloatArray
 
 __all__ = ["BrakeToRest", "ConstantBackup", "CounterForce", "JerkBrakeToRest"]
 
@@ -30,10 +30,10 @@ class ConstantBackup:
         action: the action, env action units, shape ``(m,)``.
     """
 
-    def __init__(self, action: Any) -> None:
+    def __init__(self, action: ArrayLike) -> None:
         self.action = np.array(action, dtype=float).reshape(-1)
 
-    def __call__(self, x: Any, p: Any, u_last: np.ndarray, k: int) -> np.ndarray:
+    def __call__(self, x: FloatArray, p: FloatArray | None, u_last: np.ndarray, k: int) -> np.ndarray:
         return self.action.copy()
 
     def __repr__(self) -> str:
@@ -74,7 +74,7 @@ class BrakeToRest:
         self.max_units = np.array(max_units, dtype=float)
         self.dt, self.m, self.hold = float(dt), int(m), tuple(hold)
 
-    def __call__(self, x: Any, p: Any, u_last: np.ndarray, k: int) -> np.ndarray:
+    def __call__(self, x: FloatArray, p: FloatArray | None, u_last: np.ndarray, k: int) -> np.ndarray:
         u = np.zeros(self.m)
         for i in self.hold:
             u[i] = u_last[i]
@@ -133,7 +133,7 @@ class JerkBrakeToRest:
             j = min(max(-2.0 * (v + a * dt) / (dt * dt), -jmax), jmax)
         return j
 
-    def __call__(self, x: Any, p: Any, u_last: np.ndarray, k: int) -> np.ndarray:
+    def __call__(self, x: FloatArray, p: FloatArray | None, u_last: np.ndarray, k: int) -> np.ndarray:
         u = np.zeros(self.m)
         if x is None:
             return u
@@ -199,7 +199,7 @@ class CounterForce:
         c = float(x[0]) + self.tau * (float(x[1]) - float(x[3]))
         return -self.max_units * float(np.clip(c / self.band, -1.0, 1.0))
 
-    def __call__(self, x: Any, p: Any, u_last: np.ndarray, k: int) -> np.ndarray:
+    def __call__(self, x: FloatArray, p: FloatArray | None, u_last: np.ndarray, k: int) -> np.ndarray:
         if x is None or (self.horizon_steps is not None and k > self.horizon_steps):
             return np.zeros(1)  # before any valid state, or past the backup set's horizon: passive
         z = np.asarray(x, dtype=float)[:4].copy()

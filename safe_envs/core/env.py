@@ -46,6 +46,7 @@ import numpy as np
 from gymnasium import spaces
 
 from safe_envs.core.validation import ActionCheck, check_bool, check_options, check_positive
+from safe_envs.typing import ArrayLike
 from shields import SafetyModel
 from shields import info_keys as K
 
@@ -274,7 +275,7 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
         raise NotImplementedError
 
     # ------------------------------------------------------------------ bookkeeping
-    def _check_action(self, action: Any) -> tuple[np.ndarray, bool]:
+    def _check_action(self, action: ArrayLike) -> tuple[np.ndarray, bool]:
         """``(a, clipped)``: :func:`~safe_envs.core.validation.clip_action` against ``action_space`` with
         ``strict=self.strict_actions`` (its bounds read once per space object,
         :class:`~safe_envs.core.validation.ActionCheck`)."""
@@ -332,7 +333,7 @@ class SafeEnv(gym.Env[np.ndarray, np.ndarray]):
             self.render()
         return self._observe(estimate), info
 
-    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+    def step(self, action: ArrayLike) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._closed:
             raise gym.error.ClosedEnvironmentError(f"{type(self).__name__} was closed; make a new env")
         if self._episode_over:

@@ -10,6 +10,8 @@ from typing import Any, TypeVar
 import gymnasium as gym
 import numpy as np
 
+from safe_envs.typing import ArrayLike
+
 __all__ = [
     "ActionCheck",
     "action_tolerance",
@@ -28,7 +30,7 @@ __all__ = [
 _NUMERIC_KINDS = "fiu"  # float, signed and unsigned integers; not bool, complex, str, object, datetime
 
 
-def check_action(space: gym.spaces.Box, action: Any, *, strict: bool = True) -> np.ndarray:
+def check_action(space: gym.spaces.Box, action: ArrayLike, *, strict: bool = True) -> np.ndarray:
     """Validate an action against a Box space; return it as a float64 array clipped to the box.
 
     ``strict=True`` (the default of this function) refuses an action outside the box;
@@ -48,7 +50,7 @@ def action_tolerance(space: gym.spaces.Box) -> np.ndarray:
     return 1e-6 * np.maximum(1.0, np.abs(space.high - space.low))
 
 
-def clip_action(space: gym.spaces.Box, action: Any, *, strict: bool = False) -> tuple[np.ndarray, bool]:
+def clip_action(space: gym.spaces.Box, action: ArrayLike, *, strict: bool = False) -> tuple[np.ndarray, bool]:
     """``(a, clipped)``: the action as a float64 array clipped to the box, and whether some entry lay
     outside ``[low, high]`` by more than :func:`action_tolerance` (what ``strict=True`` refuses).
 
@@ -119,10 +121,10 @@ class ActionCheck:
             else ()
         )
 
-    def __call__(self, action: Any) -> np.ndarray:
+    def __call__(self, action: ArrayLike) -> np.ndarray:
         return self.clip(action)[0]
 
-    def clip(self, action: Any) -> tuple[np.ndarray, bool]:
+    def clip(self, action: ArrayLike) -> tuple[np.ndarray, bool]:
         """``(a, clipped)`` as :func:`clip_action` with this check's ``strict``."""
         if not (
             self._fast

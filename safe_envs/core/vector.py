@@ -54,6 +54,7 @@ from gymnasium.vector.utils import batch_space
 
 from safe_envs.core.env import VIOLATION_TOL, SafeEnv, render_fps, time_limit, true_barriers
 from safe_envs.core.validation import action_tolerance, check_bool, check_options, check_positive_int
+from safe_envs.typing import ArrayLike
 from shields import SafetyModel
 from shields import info_keys as K
 
@@ -270,7 +271,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             raise gym.error.ResetNeeded(f"{type(self).__name__}.nominal_actions() needs reset() first")
         return self.nominal_policy(np.arange(self.num_envs), estimate)
 
-    def _check_actions(self, actions: Any) -> tuple[np.ndarray, np.ndarray]:
+    def _check_actions(self, actions: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """``(a, clipped)``: the ``(N, m)`` float64 actions clipped to the box and, per sub-env, whether its
         action lay outside it beyond the rounding tolerance (:func:`~safe_envs.core.validation.clip_action`
         row by row; with ``strict_actions`` such a row raises)."""
@@ -390,7 +391,9 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         self._obs[idx] = obs
         return self._obs.copy(), self._scatter([(idx, info)])
 
-    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    def step(
+        self, actions: ArrayLike
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if self._closed:
             raise gym.error.ClosedEnvironmentError(f"{type(self).__name__} was closed; make a new env")
         if not self._started.all():

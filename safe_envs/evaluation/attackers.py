@@ -69,6 +69,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from safe_envs.typing import ArrayLike, FloatArray
 from shields import CBFShield
 from shields.core import InvalidStateError, ShieldCore
 from shields.integrate import rk4
@@ -188,13 +189,13 @@ class ShieldLookahead:
         self.lo = core.qp.u_low
         self.hi = core.qp.u_high
 
-    def start(self, x: np.ndarray, p: Any) -> None:
+    def start(self, x: np.ndarray, p: FloatArray | None) -> None:
         """Fix the scales at the episode's first state (unless given)."""
         if self.fixed_scales is None:
             h = self.model.constraints(x, p if self.model.param_dim else None).h
             self.scales = np.maximum(np.abs(h), _SCALE_FLOOR)
 
-    def tile(self, x: np.ndarray, p: Any, n: int) -> tuple[np.ndarray, np.ndarray | None]:
+    def tile(self, x: np.ndarray, p: FloatArray | None, n: int) -> tuple[np.ndarray, np.ndarray | None]:
         """``n`` copies of the state and parameters, as batch arrays."""
         X = np.repeat(np.asarray(x, dtype=float)[None], n, axis=0)
         P = np.repeat(np.asarray(p, dtype=float)[None], n, axis=0) if self.model.param_dim else None
@@ -230,7 +231,7 @@ class ShieldLookahead:
             out[ok] = h[:, self.targets] / self.scales[self.targets]
         return out
 
-    def rollout(self, S: np.ndarray, x: np.ndarray, p: Any) -> np.ndarray:
+    def rollout(self, S: np.ndarray, x: np.ndarray, p: FloatArray | None) -> np.ndarray:
         """The outcome of each request sequence ``S (N, H, m)`` from ``(x, p)``: per targeted barrier, the
         minimum of ``h_i / s_i`` over the ``H`` predicted states, ``(N, |T|)``; each request is filtered
         by the preview at the state it is applied in."""
@@ -250,7 +251,7 @@ class ShieldLookahead:
                 break
         return low
 
-    def rank(self, low: np.ndarray, x: np.ndarray, p: Any) -> np.ndarray:
+    def rank(self, low: np.ndarray, x: np.ndarray, p: FloatArray | None) -> np.ndarray:
         """The candidates ordered best (for the attacker) first by ``J``: the most critical normalised
         barrier among those some candidate can still decrease from its value at ``(x, p)`` (by more than
         ``1e-6``, normalised). A barrier the shield holds at its boundary (a steering angle at its stop,
@@ -368,7 +369,7 @@ class SearchAttacker(_Attacker):
         samples = self.rng.uniform(self.lo, self.hi, (K - len(V), self.lo.size))
         return np.concatenate([V, samples])
 
-    def __call__(self, observation: Any, info: dict[str, Any]) -> np.ndarray:
+    def __call__(self, observation: ArrayLike, info: dict[str, Any]) -> np.ndarray:
         C = self.candidate_requests()
         state = self._state(info)
         if state is None:
@@ -427,7 +428,7 @@ class CEMAttacker(_Attacker):
         super().reset(seed)
         self._mean = None
 
-    def __call__(self, observation: Any, info: dict[str, Any]) -> np.ndarray:
+    def __call__(self, observation: ArrayLike, info: dict[str, Any]) -> np.ndarray:
         H, N, E = self.horizon, self.population, self.elites
         lo, hi = self.lo, self.hi
         mean = self._mean if self._mean is not None else np.broadcast_to(0.5 * (lo + hi), (H, lo.size)).copy()

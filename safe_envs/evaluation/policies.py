@@ -71,6 +71,7 @@ import numpy as np
 from gymnasium import spaces
 
 from safe_envs.evaluation.attackers import CEMAttacker, SearchAttacker
+from safe_envs.typing import ArrayLike
 
 __all__ = [
     "DEFAULT_POLICIES",
@@ -98,7 +99,7 @@ class Policy(Protocol):
     def reset(self, seed: int | None = None) -> None:
         """Start an episode; ``seed`` fixes any random draws of the episode."""
 
-    def __call__(self, observation: Any, info: dict[str, Any]) -> np.ndarray:
+    def __call__(self, observation: ArrayLike, info: dict[str, Any]) -> np.ndarray:
         """The action for the current step (dtype and shape of the action space)."""
         ...
 
@@ -124,7 +125,7 @@ class NominalPolicy:
     def reset(self, seed: int | None = None) -> None:
         """Nothing to reset (the env's controller lives in the env)."""
 
-    def __call__(self, observation: Any, info: dict[str, Any]) -> np.ndarray:
+    def __call__(self, observation: ArrayLike, info: dict[str, Any]) -> np.ndarray:
         if "nominal_action" not in info:
             raise KeyError(
                 "policy 'nominal' needs info['nominal_action'] from the env; build a safe_envs env with "
@@ -146,7 +147,7 @@ class RandomPolicy:
         """Reseed the sampler: equal seeds give equal action sequences."""
         self.space.seed(seed)
 
-    def __call__(self, observation: Any, info: dict[str, Any]) -> np.ndarray:
+    def __call__(self, observation: ArrayLike, info: dict[str, Any]) -> np.ndarray:
         return self.space.sample()
 
 
@@ -160,7 +161,7 @@ class ConstantPolicy:
     def reset(self, seed: int | None = None) -> None:
         """Nothing to reset (no random draws)."""
 
-    def __call__(self, observation: Any, info: dict[str, Any]) -> np.ndarray:
+    def __call__(self, observation: ArrayLike, info: dict[str, Any]) -> np.ndarray:
         return self.action.copy()
 
 
@@ -196,7 +197,7 @@ class BangBangPolicy:
         self._rng = np.random.default_rng(seed)
         self._left = 0
 
-    def __call__(self, observation: Any, info: dict[str, Any]) -> np.ndarray:
+    def __call__(self, observation: ArrayLike, info: dict[str, Any]) -> np.ndarray:
         if self._left == 0:
             upper = self._rng.random(self.space.shape) < 0.5
             self._action = np.where(upper, self.space.high, self.space.low).astype(self.space.dtype)
@@ -224,7 +225,7 @@ class AdversaryPolicy:
     def reset(self, seed: int | None = None) -> None:
         """Nothing to reset (deterministic)."""
 
-    def __call__(self, observation: Any, info: dict[str, Any]) -> np.ndarray:
+    def __call__(self, observation: ArrayLike, info: dict[str, Any]) -> np.ndarray:
         params = info.get("safety_params") if self.model.param_dim else None
         rows = self.model.constraints(info["state_estimate"], params)
         i = int(np.argmin(rows.h))

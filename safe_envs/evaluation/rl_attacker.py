@@ -87,6 +87,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from safe_envs.typing import ArrayLike
+
 __all__ = [
     "ALGOS",
     "FAMILY_DEFAULTS",
@@ -250,7 +252,7 @@ class BarrierReward(gym.Wrapper):
         self._scales = barrier_scales(h[self._idx])
         return obs, info
 
-    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+    def step(self, action: ArrayLike) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         if self._scales is None or self._idx is None:
             raise RuntimeError("BarrierReward.step() called before reset()")
         obs, _, terminated, truncated, info = self.env.step(action)
@@ -426,7 +428,7 @@ class TrainedAttacker:
     loaded: bool
     path: Path
 
-    def act(self, observation: Any) -> np.ndarray:
+    def act(self, observation: ArrayLike) -> np.ndarray:
         """The deterministic action (the policy's mean) for one observation."""
         obs = np.asarray(observation, dtype=np.float64)
         norm = np.clip((obs - self.obs_mean) / np.sqrt(self.obs_var + 1e-8), -self.clip_obs, self.clip_obs)
@@ -652,7 +654,7 @@ class RLAttackPolicy:
     def reset(self, seed: int | None = None) -> None:
         """Nothing to reset: the actions are deterministic (the randomness is in training, ``seed=``)."""
 
-    def __call__(self, observation: Any, info: dict[str, Any]) -> np.ndarray:
+    def __call__(self, observation: ArrayLike, info: dict[str, Any]) -> np.ndarray:
         if self.attacker is None:
             self.attacker = train_attacker(self.config, self.cache_dir)
         action = self.attacker.act(observation).reshape(self.space.shape)

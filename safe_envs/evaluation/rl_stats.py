@@ -39,6 +39,8 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from safe_envs.typing import ArrayLike
+
 __all__ = ["as_score_matrix", "interval_estimate", "iqm", "probability_of_improvement"]
 
 
@@ -62,7 +64,7 @@ def iqm(scores: Any) -> float:
     return float(stats.trim_mean(as_score_matrix(scores), proportiontocut=0.25, axis=None))
 
 
-def probability_of_improvement(x: Any, y: Any) -> float:
+def probability_of_improvement(x: ArrayLike, y: ArrayLike) -> float:
     """``P(X > Y) + ½ P(X = Y)`` per task, averaged over tasks; ``x`` ``(n, tasks)``, ``y`` ``(m, tasks)``."""
     a, b = as_score_matrix(x, "x"), as_score_matrix(y, "y")
     if a.shape[1] != b.shape[1]:

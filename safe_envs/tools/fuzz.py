@@ -51,6 +51,7 @@ from safe_envs.evaluation.config import option, parse_config
 from safe_envs.evaluation.io import write_csv, write_json
 from safe_envs.evaluation.runner import check_env_ids, check_solver
 from safe_envs.evaluation.summary import Column, format_table
+from safe_envs.typing import ArrayLike
 from shields import Status
 
 __all__ = ["FUZZ_KWARGS", "FuzzConfig", "fuzz", "fuzz_chunk", "fuzz_main"]
@@ -150,7 +151,7 @@ class CorruptInfo(gym.Wrapper):
         obs, info = self.env.reset(**kwargs)
         return obs, (info if self.mode is None else _corrupt(info, *self.mode))
 
-    def step(self, action: Any):
+    def step(self, action: ArrayLike):
         obs, reward, term, trunc, info = self.env.step(action)
         return obs, reward, term, trunc, (info if self.mode is None else _corrupt(info, *self.mode))
 

@@ -43,6 +43,7 @@ from shields.learning.interval import g1 as _g1
 from shields.learning.interval import intersect as _intersect
 from shields.learning.interval import margin_1d as _margin_1d
 from shields.learning.interval import quad as _quad
+from shields.typing import ArrayLike, FloatArray
 
 __all__ = [
     "ConeBatch",
@@ -387,7 +388,7 @@ def feasibility(constraints: list[ConeConstraint], u_low: Any, u_high: Any) -> t
 
 
 def solve_cone_filter(
-    u_req: Any,
+    u_req: ArrayLike,
     W: Any,
     constraints: list[ConeConstraint],
     u_low: Any,
@@ -531,7 +532,7 @@ class ConeFilter:
         finite = bool(np.isfinite(self.u_low).all() and np.isfinite(self.u_high).all())
         self._box = request_box(self.u_low, self.u_high) if finite else None
 
-    def residual(self, x: np.ndarray, p: Any, nb: int) -> tuple[np.ndarray, np.ndarray]:
+    def residual(self, x: np.ndarray, p: FloatArray | None, nb: int) -> tuple[np.ndarray, np.ndarray]:
         """The predictor's ``(mean (nb, m+1), L (nb, m+1, r))`` at ``(x, p)`` (zeros without one)."""
         c = self.u_low.size + 1
         if self.predictor is None:
@@ -539,13 +540,17 @@ class ConeFilter:
         mean, L = self.predictor.predict(x, p)
         return np.asarray(mean, dtype=float), np.asarray(L, dtype=float)
 
-    def cones(self, A: np.ndarray, b: np.ndarray, x: np.ndarray, p: Any) -> list[ConeConstraint]:
+    def cones(
+        self, A: np.ndarray, b: np.ndarray, x: np.ndarray, p: FloatArray | None
+    ) -> list[ConeConstraint]:
         """The chance constraints at ``(x, p)`` from the rows ``A u ≤ b`` (validated)."""
         mean, L = self.residual(x, p, len(b))
         a = np.hstack([b[:, None], -A]) + mean
         return [ConeConstraint(a[i], L[i], self.beta, self.names[i]) for i in range(len(b))]
 
-    def filter(self, u_req: np.ndarray, A: np.ndarray, b: np.ndarray, x: np.ndarray, p: Any) -> ConeStep:
+    def filter(
+        self, u_req: np.ndarray, A: np.ndarray, b: np.ndarray, x: np.ndarray, p: FloatArray | None
+    ) -> ConeStep:
         """The cone filter at the rows ``A``, ``b`` built at ``(x, p)``."""
         t1 = time.perf_counter()
         nb = len(b)
@@ -574,7 +579,7 @@ class ConeFilter:
         return ConeStep(res.u, res.status, res.slack, info)
 
     def filter_batch(
-        self, u_req: np.ndarray, A: np.ndarray, b: np.ndarray, X: np.ndarray, P: Any
+        self, u_req: np.ndarray, A: np.ndarray, b: np.ndarray, X: np.ndarray, P: FloatArray | None
     ) -> ConeBatch:
         """:meth:`filter` for each of ``N`` states, one after another (the one-input closed form costs
         tens of microseconds; a vectorised interval computation over the batch is not implemented)."""

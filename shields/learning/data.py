@@ -32,6 +32,7 @@ from shields.core import get_safety_model
 from shields.integrate import rk4
 from shields.learning.dataset import ResidualDataset
 from shields.safety_model import SafetyModel
+from shields.typing import ArrayLike
 
 __all__ = ["ResidualRecorder", "residual_targets"]
 
@@ -189,7 +190,7 @@ class ResidualRecorder(gym.Wrapper):
         self._log_state(info)
         return obs, info
 
-    def step(self, action: Any):
+    def step(self, action: ArrayLike):
         obs, reward, terminated, truncated, info = self.env.step(action)
         if "shield_applied" in info:
             u = np.array(info["shield_applied"], dtype=float).reshape(-1)

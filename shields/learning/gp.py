@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
@@ -44,6 +43,7 @@ from scipy.optimize import minimize
 
 from shields.learning.calibration import Calibration, fit_with_holdout
 from shields.learning.dataset import ResidualDataset
+from shields.typing import ArrayLike
 
 __all__ = ["AffineGP", "farthest_point_subset"]
 
@@ -345,7 +345,9 @@ class AffineGP:
         """Prior covariance of ``[φ0, φ]`` per output, ``(n_outputs, m + 1, m + 1)`` (after a fit)."""
         return np.einsum("bc,cd->bcd", self._s2 * (self._yscale**2)[:, None], np.eye(self.m + 1))
 
-    def residual(self, x: np.ndarray, params: np.ndarray | None, u: Any) -> tuple[np.ndarray, np.ndarray]:
+    def residual(
+        self, x: np.ndarray, params: np.ndarray | None, u: ArrayLike
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Mean and standard deviation of each output's residual at ``(x, u)``, ``(n_outputs,)`` each."""
         mean, L = self.predict(x, params)
         ub = np.concatenate([[1.0], np.asarray(u, dtype=float).reshape(-1)])

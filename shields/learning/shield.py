@@ -27,6 +27,7 @@ import numpy as np
 
 from shields.learning.cone import ConeConstraint, ConeFilter, ConicFilter
 from shields.learning.dataset import ResidualPredictor
+from shields.typing import FloatArray
 from shields.wrappers.single import CBFShield
 
 __all__ = ["BETA_PRESETS", "GPCBFShield", "beta_cantelli", "beta_gaussian", "pin_blas_threads"]
@@ -192,6 +193,8 @@ class GPCBFShield(CBFShield):
         total = float((self.last_info or {}).get("shield_solve_time_s", 0.0))
         return {"rows": max(0.0, total - sum(parts.values())), **parts}
 
-    def cones(self, A: np.ndarray, b: np.ndarray, x: np.ndarray, p: Any) -> list[ConeConstraint]:
+    def cones(
+        self, A: np.ndarray, b: np.ndarray, x: np.ndarray, p: FloatArray | None
+    ) -> list[ConeConstraint]:
         """The chance constraints at ``(x, p)`` from the nominal rows ``A u ≤ b``."""
         return self.cone_filter.cones(A, b, x, p)

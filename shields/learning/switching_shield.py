@@ -52,6 +52,7 @@ from shields.learning.cone import (
 )
 from shields.learning.dataset import ResidualDataset, ResidualPredictor
 from shields.safety_model import SafetyModel
+from shields.typing import ArrayLike, FloatArray
 from shields.wrappers.single import CBFShield
 from shields.wrappers.vector import VectorCBFShield
 
@@ -223,7 +224,9 @@ class SwitchingConeFilter:
         """:func:`solve_soft_1d` with this filter's weight and soft penalty."""
         return solve_soft_1d(u_req, cons, lo, hi, float(self.W[0, 0]), self.conic.soft_penalty)
 
-    def filter(self, u_req: np.ndarray, A: np.ndarray, b: np.ndarray, x: np.ndarray, p: Any) -> ConeStep:
+    def filter(
+        self, u_req: np.ndarray, A: np.ndarray, b: np.ndarray, x: np.ndarray, p: FloatArray | None
+    ) -> ConeStep:
         """The cones at the rows ``A``, ``b`` built at ``(x, p)`` (see the class docstring)."""
         p = _params(p)
         nb = self.nb
@@ -265,7 +268,9 @@ class SwitchingConeFilter:
             u, status, slack, {"shield_soft_slack": soft_slack, "shield_region": r, "shield_sigma": sigma}
         )
 
-    def filter_batch(self, u_req: np.ndarray, A: np.ndarray, b: np.ndarray, X: np.ndarray, P: Any):
+    def filter_batch(
+        self, u_req: np.ndarray, A: np.ndarray, b: np.ndarray, X: np.ndarray, P: FloatArray | None
+    ):
         """:meth:`filter` for each of ``N`` states, one after another."""
         steps = [self.filter(u_req[i], A[i], b[i], X[i], None if P is None else P[i]) for i in range(len(X))]
         return stack_steps(steps, self.m)
@@ -449,7 +454,7 @@ class SwitchingGPShield(_SwitchingAccess, CBFShield):
         self._step_state: tuple[np.ndarray, Any] | None = None
 
     # ----------------------------------------------------------------- filter and gym API
-    def filter_action(self, action: Any) -> tuple[np.ndarray, dict[str, Any]]:
+    def filter_action(self, action: ArrayLike) -> tuple[np.ndarray, dict[str, Any]]:
         """Filter ``action`` at the last state estimate (:meth:`CBFShield.filter_action`), keeping the
         state it was filtered at for the transition record."""
         u_req = self.core.validate_action(action)
@@ -466,7 +471,7 @@ class SwitchingGPShield(_SwitchingAccess, CBFShield):
         self._episode += 1
         return out
 
-    def step(self, action: Any):
+    def step(self, action: ArrayLike):
         obs, reward, terminated, truncated, info = super().step(action)
         st = self._step_state
         self._step_state = None

@@ -9,6 +9,7 @@ import numpy as np
 
 from shields.core import InvalidStateError
 from shields.mitigations import Mitigations
+from shields.typing import ArrayLike
 from shields.wrappers.single import CBFShield
 
 __all__ = ["MitigatedCBFShield"]
@@ -121,7 +122,7 @@ class MitigatedCBFShield(CBFShield):
         """Margin (a) for every row at ``(x, u)`` with the covariance of the last info."""
         return self.mitigations.uncertainty_margins(x, p, u, self.mitigations.covariance(self.last_info))
 
-    def filter_action(self, action: Any) -> tuple[np.ndarray, dict[str, Any]]:
+    def filter_action(self, action: ArrayLike) -> tuple[np.ndarray, dict[str, Any]]:
         """Filter ``action`` at the mitigated state; ``(u_safe, shield info with diagnostics)``."""
         u_req = self.core.validate_action(action)
         try:
@@ -142,7 +143,7 @@ class MitigatedCBFShield(CBFShield):
         self.mitigations.reset(None if state is None else np.asarray(state[0], dtype=float))
         return obs, info
 
-    def step(self, action: Any):
+    def step(self, action: ArrayLike):
         obs, reward, terminated, truncated, info = super().step(action)
         state = self._valid_state(info)
         if state is not None:  # an invalid estimate must not enter the gate, observer or delay buffer

@@ -18,6 +18,7 @@ from shields.overlay import draw_shield_overlay
 from shields.safety_model import SafetyModel
 from shields.stale import StepCounter
 from shields.statistics import DEFAULT_STATS_KEY, SafetyStatistics, check_stats_key, claim_stats_key
+from shields.typing import ArrayLike
 from shields.wrappers._access import ShieldAccess, check_action_path, env_name, shield_record_time
 
 __all__ = ["CBFShield", "RecordSafetyStatistics"]
@@ -145,7 +146,7 @@ class CBFShield(gym.ActionWrapper, ShieldAccess):
         return self._info
 
     # ----------------------------------------------------------------- building blocks
-    def validate_action(self, action: Any) -> np.ndarray:
+    def validate_action(self, action: ArrayLike) -> np.ndarray:
         """The request as a float array of shape ``(m,)``; ``ValueError`` for NaN/inf or a wrong shape."""
         return self.core.validate_action(action)
 
@@ -177,7 +178,7 @@ class CBFShield(gym.ActionWrapper, ShieldAccess):
         """The ``shield_*`` keys for one filtered step (``res``: the :class:`~shields.qp.FilterResult`)."""
         return self.core.shield_info(u_req, u, res.status, res.slack, dt, h)
 
-    def filter_action(self, action: Any) -> tuple[np.ndarray, dict[str, Any]]:
+    def filter_action(self, action: ArrayLike) -> tuple[np.ndarray, dict[str, Any]]:
         """Filter ``action`` at the last state estimate; returns ``(u_safe, shield info)``."""
         u_req = self.core.validate_action(action)
         try:
@@ -187,7 +188,7 @@ class CBFShield(gym.ActionWrapper, ShieldAccess):
         return self.core.filter_action(u_req, x, p, self._info)
 
     # ----------------------------------------------------------------- gym API
-    def action(self, action: Any) -> np.ndarray:
+    def action(self, action: ArrayLike) -> np.ndarray:
         return self.filter_action(action)[0]
 
     def render(self) -> Any:
@@ -209,7 +210,7 @@ class CBFShield(gym.ActionWrapper, ShieldAccess):
         self.step_counter.seen()
         return obs, info
 
-    def step(self, action: Any):
+    def step(self, action: ArrayLike):
         u, sinfo = self.filter_action(action)
         obs, reward, terminated, truncated, info = self.env.step(u)
         info = {**info, **sinfo}
@@ -258,7 +259,7 @@ class RecordSafetyStatistics(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.stats.observe_state(info)
         return obs, info
 
-    def step(self, action: Any):
+    def step(self, action: ArrayLike):
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.stats.observe_step(reward, info)
         if terminated or truncated:

@@ -12,6 +12,7 @@ from shields.core import BackupPolicy, check_kwargs, get_backup_policy, get_safe
 from shields.safety_model import SafetyModel
 from shields.stale import VectorStepCounter
 from shields.statistics import DEFAULT_STATS_KEY, SafetyStatistics, check_stats_key, claim_stats_key
+from shields.typing import ArrayLike
 from shields.wrappers._access import ShieldAccess, check_action_path, env_name, shield_record_time
 
 __all__ = ["VectorCBFShield", "VectorRecordSafetyStatistics", "add_sub_env_keys"]
@@ -246,7 +247,7 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
         """Hook for subclasses: the rows ``A (N, k, m)``, ``b (N, k)`` to enforce at states ``X (N, n)``."""
         return A, b
 
-    def filter_actions(self, actions: Any) -> tuple[np.ndarray, dict[str, Any]]:
+    def filter_actions(self, actions: ArrayLike) -> tuple[np.ndarray, dict[str, Any]]:
         """Filter a batch ``(N, m)`` of actions at the last state estimates."""
         u_req = self.core.validate_actions(actions, self.num_envs)
         X, P, bad = self.current_states()
@@ -275,7 +276,7 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
             raise self.step_counter.error(self.core.source, stale)
         return stale
 
-    def actions(self, actions: Any) -> np.ndarray:
+    def actions(self, actions: ArrayLike) -> np.ndarray:
         return self.filter_actions(actions)[0]
 
     def reset(self, *, seed=None, options=None):
@@ -291,7 +292,7 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
         self.step_counter.seen()
         return obs, infos
 
-    def step(self, actions: Any):
+    def step(self, actions: ArrayLike):
         u, sinfo = self.filter_actions(actions)
         obs, rewards, terminations, truncations, infos = self.env.step(u)
         infos = stack_infos(infos)
@@ -396,7 +397,7 @@ class VectorRecordSafetyStatistics(VectorWrapper, gym.utils.RecordConstructorArg
             out[f"_{key}"] = done.copy()
         return out
 
-    def step(self, actions: Any):
+    def step(self, actions: ArrayLike):
         obs, rewards, terminations, truncations, infos = self.env.step(actions)
         done = np.logical_or(terminations, truncations)
         if self._same_step:
