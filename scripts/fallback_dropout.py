@@ -28,6 +28,7 @@ import gymnasium as gym
 import numpy as np
 
 import safe_envs  # noqa: F401  (registers the ids)
+from safe_envs.evaluation.runner import run_episode
 from shields import CBFShield
 
 DEFAULT_ENVS = (
@@ -63,7 +64,14 @@ def run(env_id: str, episodes: int, seed: int, start: int, fallback: str, kwargs
     """One cell: ``episodes`` episodes from seeds ``seed, seed + 1, …``; counts and the least ``h``."""
     fa: Any = {"default": None, "zero": np.zeros(1)}.get(fallback, fallback)
     violating = colliding = 0
-    min_h = np.inf
+    seen = {"min_h": np.inf, "violated": False, "collided": False}
+
+    def on_step(t: int, obs: Any, action: Any, reward: float, info: dict[str, Any]) -> None:
+        seen["violated"] |= bool(info.get("violation", False))
+        seen["collided"] |= bool(info.get("collision", False))
+        if t + 1 >= start:
+            seen["min_h"] = min(seen["min_h"], float(np.min(info["h"])))
+
     for e in range(episodes):
         base = gym.make(env_id, **kwargs)
         if fallback == "zero":
@@ -71,22 +79,14 @@ def run(env_id: str, episodes: int, seed: int, start: int, fallback: str, kwargs
         env = CBFShield(
             DropEstimate(base, start), on_invalid_state="fallback", fallback_action=fa, record_time=False
         )
-        env.reset(seed=seed + e)
-        violated = collided = False
-        done, t = False, 0
+        seen.update(violated=False, collided=False)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # the one-time fallback warning
-            while not done:
-                _, _, term, trunc, info = env.step(env.action_space.high)
-                t += 1
-                violated |= bool(info.get("violation", False))
-                collided |= bool(info.get("collision", False))
-                if t >= start:
-                    min_h = min(min_h, float(np.min(info["h"])))
-                done = term or trunc
+            run_episode(env, "max", seed + e, on_step=on_step)
         env.close()
-        violating += violated
-        colliding += collided
+        violating += seen["violated"]
+        colliding += seen["collided"]
+    min_h = seen["min_h"]
     return {
         "env": env_id,
         "fallback": fallback,

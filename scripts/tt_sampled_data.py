@@ -36,6 +36,7 @@ import numpy as np
 import safe_envs  # noqa: F401  (registers the envs)
 from safe_envs.evaluation.attackers import SearchAttacker as LibSearchAttacker
 from safe_envs.evaluation.policies import make_policy
+from safe_envs.evaluation.runner import run_episode
 from safe_envs.tractor_trailer.kinematics import plant_step
 from safe_envs.tractor_trailer.safety_model import D1, D2, ttr_safety_model
 from shields import CBFShield
@@ -99,6 +100,21 @@ def run(env_id: str, model: str, policy: str, seeds: list[int]) -> dict[str, Any
         "min_h_all": np.inf,
         "time_s": 0.0,
     }
+    episode: dict[str, Any] = {}
+
+    def on_step(t: int, obs: Any, action: Any, reward: float, info: dict[str, Any]) -> None:
+        h = np.asarray(info["h"], float)
+        out["steps"] += 1
+        out["interv"] += bool(info.get("shield_intervened", False))
+        out["relaxed"] += info["shield_status"] == "relaxed"
+        out["time_s"] += float(info.get("shield_solve_time_s", 0.0))
+        out["min_h_obs"] = min(out["min_h_obs"], float(h[:k2].min()))
+        out["min_h_all"] = min(out["min_h_all"], float(h.min()))
+        if h.min() < -1e-9:
+            out["viol_steps"] += 1
+            episode["viol"] = True
+        episode["info"] = info
+
     for seed in seeds:
         if policy == "search":
             pol: Any = SearchAttacker(env)
@@ -106,27 +122,11 @@ def run(env_id: str, model: str, policy: str, seeds: list[int]) -> dict[str, Any
             pol = LibSearchAttacker(env.action_space, env)
         else:
             pol = make_policy(policy, env.action_space, safety_model=un.safety_model)
-        pol.reset(seed)
-        obs, info = env.reset(seed=seed)
-        viol = False
-        while True:
-            a = un.nominal_policy(info["state_estimate"]) if policy == "nominal" else pol(obs, info)
-            obs, _, term, trunc, info = env.step(a)
-            h = np.asarray(info["h"], float)
-            out["steps"] += 1
-            out["interv"] += bool(info.get("shield_intervened", False))
-            out["relaxed"] += info["shield_status"] == "relaxed"
-            out["time_s"] += float(info.get("shield_solve_time_s", 0.0))
-            out["min_h_obs"] = min(out["min_h_obs"], float(h[:k2].min()))
-            out["min_h_all"] = min(out["min_h_all"], float(h.min()))
-            if h.min() < -1e-9:
-                out["viol_steps"] += 1
-                viol = True
-            if term or trunc:
-                break
+        episode.update(viol=False, info={})
+        run_episode(env, pol, seed, on_step=on_step)
         out["episodes"] += 1
-        out["goal"] += bool(info.get("goal_reached", False))
-        out["viol_ep"] += viol
+        out["goal"] += bool(episode["info"].get("goal_reached", False))
+        out["viol_ep"] += episode["viol"]
     env.close()
     return out
 
