@@ -5,7 +5,8 @@ switching road) and for a lead that brakes (shared with the highway model), one 
 thesis T's ch. 6 (its constants are not T's: :data:`~safe_envs.acc.ROAD_MODES`), the highway traffic is highway-env's (Leurent 2018). See ``docs/envs/acc.md``.
 
 Modules: :mod:`~safe_envs.acc.params` (constants, parameter sets), :mod:`~safe_envs.acc.model`
-(safety models), :mod:`~safe_envs.acc.plant` (plant right-hand side, lead profile),
+(safety models), :mod:`~safe_envs.acc.plant` (plant right-hand side), :mod:`~safe_envs.acc.state`
+(the explicit state, start sampling, the lead's manoeuvres),
 :mod:`~safe_envs.acc.control` (CLF), :mod:`~safe_envs.acc.env` (``ACC-v1``),
 :mod:`~safe_envs.acc.switching` (``ACCSwitching-v0``), :mod:`~safe_envs.acc.highway` (``ACCHighway-v0``;
 imports highway-env when constructed).
@@ -25,7 +26,8 @@ from safe_envs.acc.model import (
     switching_oracle_model,
 )
 from safe_envs.acc.params import ACC_BARRIERS, LEAD_BARRIERS, ROAD_MODES, ACCHighwayParams, ACCParams
-from safe_envs.acc.plant import LEAD_ACCEL_RANGE, lead_acceleration_profile, plant_rhs
+from safe_envs.acc.plant import LEAD_ACCEL_RANGE, plant_rhs
+from safe_envs.acc.state import ACCState, LeadEvents, lead_acceleration_profile
 from safe_envs.acc.switching import SHIELD_MODELS, ACCSwitchingEnv
 
 __all__ = [
@@ -41,7 +43,9 @@ __all__ = [
     "ACCHighwayEnv",
     "ACCHighwayParams",
     "ACCParams",
+    "ACCState",
     "ACCSwitchingEnv",
+    "LeadEvents",
     "acc_lead_model",
     "acc_safety_model",
     "clf_action",

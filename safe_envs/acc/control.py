@@ -13,7 +13,7 @@ from typing import overload
 import numpy as np
 
 from safe_envs.acc.params import ACCParams
-from safe_envs.acc.plant import _clip, _select
+from safe_envs.acc.plant import clip_value, select
 
 __all__ = ["CLF_RATE", "clf_action", "clf_force"]
 
@@ -44,7 +44,7 @@ def clf_force(v: float | np.ndarray, road: ACCParams, rate: float = CLF_RATE) ->
     k = 0.5 * rate
     u = fr - k * road.mass * e
     # e < 0: max(0, u); e > 0: min(0, u); e = 0: 0 (the comparisons as Python's max/min make them)
-    return _select(e < 0, _select(u > 0.0, u, 0.0), _select((e > 0) & (u < 0.0), u, 0.0))
+    return select(e < 0, select(u > 0.0, u, 0.0), select((e > 0) & (u < 0.0), u, 0.0))
 
 
 def clf_action(
@@ -55,7 +55,7 @@ def clf_action(
     array of ``N`` speeds the ``(N, 1)`` actions."""
     u = clf_force(v, road, rate)
     bound = min(road.u_max / action_scale, action_bound)
-    a = _clip(u / action_scale, -bound, bound)
+    a = clip_value(u / action_scale, -bound, bound)
     if isinstance(a, np.ndarray):
         return np.asarray(a, dtype=np.float32)[..., None]
     return np.array([a], dtype=np.float32)

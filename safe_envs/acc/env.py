@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
@@ -10,13 +10,18 @@ from gymnasium import spaces
 from safe_envs.acc.control import CLF_RATE, clf_action
 from safe_envs.acc.model import acc_lead_model, acc_safety_model, ego_accel_bound, sampled_data_margin
 from safe_envs.acc.params import ACCParams
-from safe_envs.acc.plant import (
-    LEAD_ACCEL_RANGE,
-    lead_acceleration,
-    lead_acceleration_profile,
-    plant_step,
-)
+from safe_envs.acc.plant import LEAD_ACCEL_RANGE, lead_acceleration, plant_step
 from safe_envs.acc.render import draw_acc
+from safe_envs.acc.state import (
+    NO_EVENT,
+    ACCState,
+    LeadEvents,
+    draw_lead_events,
+    lead_accel_lower_bound,
+    lead_command,
+    noisy_estimate,
+    sample_start,
+)
 from safe_envs.core import (
     RENDER_MODES,
     SafeEnv,
@@ -30,8 +35,6 @@ from safe_envs.core.backup import ConstantBackup
 
 __all__ = ["ACCEnv"]
 
-
-_MAX_START_DRAWS = 1000
 
 ACC_MAX_DT = 0.5
 """The longest control period ACC accepts, s: the plant takes one RK4 step per period and the speed is
@@ -280,15 +283,83 @@ class ACCEnv(SafeEnv):
             np.array([60.0, 2000.0, 60.0], np.float32),
             dtype=np.float32,
         )
+        # the state (ACCState, the batch of one) unpacked for the step's speed: [p, v, z], the lead's speed
+        # and last acceleration, and its events as lists (one NO_EVENT slot after the last) with the
+        # index of the current one
         self._x = np.zeros(3)
         self._v_lead = self.params.v0
         self._a_lead = 0.0
-        self._profile = np.zeros(0)
+        self._lead_start: list[int] = [NO_EVENT]
+        self._lead_end: list[int] = [NO_EVENT]
+        self._lead_accel: list[float] = [0.0]
+        self._event = 0
         self._action_high = float(self.action_space.high[0])
-        # the road and lead bound hooks are ACCEnv's own (one surface, an unbounded lead): the RK4
-        # stages need not ask them (a subclass that overrides either is asked at every stage)
-        cls = type(self)
-        self._plain_road = cls._road_at is ACCEnv._road_at and cls._lead_accel_max is ACCEnv._lead_accel_max
+
+    uniform_road: ClassVar[bool] = True
+    """Whether the road and the lead's bound are ACCEnv's own (one surface, an unbounded lead), so the RK4
+    stages need not ask them; ``False`` for a subclass that overrides ``_road_at`` or
+    ``_lead_accel_max`` (asked at every stage)."""
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "_road_at" in vars(cls) or "_lead_accel_max" in vars(cls):
+            cls.uniform_road = False
+
+    # ------------------------------------------------------------------ explicit state
+    @property
+    def state(self) -> ACCState:
+        """The current state as an :class:`~safe_envs.acc.state.ACCState` of one sub-env (a copy)."""
+        lead = None
+        if self.lead_profile != "constant":
+            lead = LeadEvents(
+                np.array([self._lead_start], np.int32),
+                np.array([self._lead_end], np.int32),
+                np.array([self._lead_accel]),
+                np.array([self._event], np.int32),
+            )
+        return ACCState(
+            self._x[None].copy(),
+            np.array([self._v_lead]),
+            np.array([self._a_lead]),
+            np.array([self.lead_accel_lower_bound()]),
+            lead,
+        )
+
+    @state.setter
+    def state(self, state: ACCState) -> None:
+        if state.x.shape != (1, 3):
+            raise ValueError(
+                f"state must be an ACCState of one sub-env (x of shape (1, 3)), got {state.x.shape}"
+            )
+        self._x = np.array(state.x[0], dtype=float)
+        self._v_lead, self._a_lead = float(state.v_lead[0]), float(state.a_lead[0])
+        if state.lead is None:
+            self._load_events(np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros(0))
+        else:
+            keep = state.lead.start[0] != NO_EVENT
+            self._load_events(state.lead.start[0][keep], state.lead.end[0][keep], state.lead.accel[0][keep])
+            self._event = int(state.lead.current[0])
+
+    def _load_events(self, start: np.ndarray, end: np.ndarray, accel: np.ndarray) -> None:
+        self._lead_start = [*start.tolist(), NO_EVENT]
+        self._lead_end = [*end.tolist(), NO_EVENT]
+        self._lead_accel = [*accel.tolist(), 0.0]
+        self._event = 0
+
+    def start_is_safe(self, x: np.ndarray) -> bool:
+        """Whether the start ``x = [p, v, z]`` (lead at ``v0``, no acceleration yet) has every reported
+        barrier and every barrier the shield defends ``≥ 0`` (:func:`~safe_envs.acc.state.sample_start`)."""
+        a_lower = lead_accel_lower_bound(0.0, self.lead_brake, self.lead_jerk_bound, self.dt)
+        return self.start_barriers_nonnegative(x, self.params.v0, a_lower)
+
+    def start_barriers_nonnegative(self, x: np.ndarray, v_lead: float, a_lower: float) -> bool:
+        """Every reported and defended barrier ``≥ 0`` at ``x = [p, v, z]``, lead speed ``v_lead`` (m/s)
+        and ``â_L = a_lower`` (m/s²)."""
+        if self.lead_model:
+            xm, p = np.array([*x.tolist(), v_lead]), np.array([a_lower, self.sampled_data_mu])
+            safe = bool(np.all(true_barriers(self.true_model, xm, p) >= 0.0))
+            return safe and bool(np.all(true_barriers(self.safety_model, xm, p) >= 0))
+        return bool(np.all(true_barriers(self.true_model, x, np.array([v_lead])) >= 0.0))
 
     # ------------------------------------------------------------------ road and controller
     def _uses_lead_model(self) -> bool:
@@ -327,21 +398,15 @@ class ACCEnv(SafeEnv):
         super()._reset_state(options)
         self._v_lead = self.params.v0
         self._a_lead = 0.0
-        if not self.randomize_start:
-            self._x = np.array([0.0, 20.0, 100.0])
-        else:  # rejection sampling: a start outside the safe set would count as violated whatever the shield does
-            for _ in range(_MAX_START_DRAWS):
-                v, z = self.np_random.uniform(15.0, 25.0), self.np_random.uniform(60.0, 120.0)
-                self._x = np.array([0.0, v, z])
-                if self._start_is_safe():
-                    break
-            else:  # pragma: no cover - about 0.5 % of draws are rejected
-                raise RuntimeError(f"no safe start in {_MAX_START_DRAWS} draws; check the start ranges")
-        self._profile = lead_acceleration_profile(self.np_random, self.max_steps, self.lead_profile)
+        rng = self.np_random  # the start, then the lead's events (safe_envs.acc.state)
+        self._x = sample_start(rng, self.randomize_start, self.start_is_safe)
+        self._load_events(*draw_lead_events(rng, self.max_steps, self.lead_profile))
 
     def _apply_action(self, action: np.ndarray) -> None:
         force = self._applied_force(float(action[0]) * self.action_scale)
-        a_lead = float(self._profile[self._t])
+        k = self._event
+        a_lead, over = lead_command(self._lead_start[k], self._lead_end[k], self._lead_accel[k], self._t)
+        self._event = k + over
         p, v, z = self._x.tolist()
         p, v, z, v_lead = plant_step(  # RK4 (shields.integrate.rk4's arithmetic) on the plant floats
             (p, v, z, self._v_lead),
@@ -352,7 +417,7 @@ class ACCEnv(SafeEnv):
             None,
             self.mass_scale,
             self.friction_scale,
-            None if self._plain_road else self._stage_road,
+            None if self.uniform_road else self._stage_road,
         )
         s = (p, max(v, 0.0), z, max(v_lead, 0.0))
         self._x, self._v_lead = np.array(s[:3]), s[3]
@@ -363,20 +428,10 @@ class ACCEnv(SafeEnv):
         """The road under the ego and the lead's bound at an RK4 stage's plant state ``y``."""
         return self._road_at(float(y[0])), self._lead_accel_max(y)
 
-    def _start_is_safe(self) -> bool:
-        """Every reported barrier, and every barrier the shield defends, ``≥ 0`` at the current state."""
-        safe = bool(np.all(self._barriers() >= 0.0))
-        if self.lead_model:
-            safe &= bool(
-                np.all(true_barriers(self.safety_model, self._true_state(), self._true_params()) >= 0)
-            )
-        return safe
-
-    def _lead_accel_lower_bound(self) -> float:
-        """``â_L`` (m/s²): the lead's braking bound, or ``a_L − J dt`` (at least that) for a jerk bound ``J``."""
-        if self.lead_jerk_bound is None:
-            return -self.lead_brake
-        return max(self._a_lead - self.lead_jerk_bound * self.dt, -self.lead_brake)
+    def lead_accel_lower_bound(self) -> float:
+        """``â_L`` (m/s²) now: the lead's braking bound, or ``a_L − J dt`` (at least that) for a jerk bound ``J``
+        (:func:`~safe_envs.acc.state.lead_accel_lower_bound`)."""
+        return float(lead_accel_lower_bound(self._a_lead, self.lead_brake, self.lead_jerk_bound, self.dt))
 
     def _true_state(self) -> np.ndarray:
         if self.lead_model:
@@ -385,7 +440,7 @@ class ACCEnv(SafeEnv):
 
     def _true_params(self) -> np.ndarray:
         if self.lead_model:
-            return np.array([self._lead_accel_lower_bound(), self.sampled_data_mu])
+            return np.array([self.lead_accel_lower_bound(), self.sampled_data_mu])
         return np.array([self._v_lead])
 
     def _barriers(self) -> np.ndarray:
@@ -394,8 +449,7 @@ class ACCEnv(SafeEnv):
     def _estimate(self) -> np.ndarray:
         x = self._true_state()
         if self.state_noise_std > 0:
-            noise = self.np_random.normal(0.0, self.state_noise_std, 3)
-            return x + np.concatenate([noise, np.zeros(x.size - 3)])
+            return noisy_estimate(x, self.np_random, self.state_noise_std)
         return x.copy() if x is self._x else x
 
     def _collision(self) -> bool:

@@ -1,4 +1,4 @@
-"""The ACC plant: one right-hand side for every road, and the seeded lead-car profile.
+"""The ACC plant: one right-hand side for every road (the lead's seeded manoeuvres: :mod:`safe_envs.acc.state`).
 
 The plant state is ``s = [p, v, z, v_lead]`` (m, m/s, m, m/s): the safety model's ``[p, v, z]``
 (Ames et al. 2014) plus the lead's speed, which the plant integrates from the lead's acceleration.
@@ -18,11 +18,12 @@ from safe_envs.acc.params import ACCParams
 
 __all__ = [
     "LEAD_ACCEL_RANGE",
+    "clip_value",
     "lead_acceleration",
-    "lead_acceleration_profile",
     "plant_derivatives",
     "plant_rhs",
     "plant_step",
+    "select",
 ]
 
 LEAD_ACCEL_RANGE = (-3.0, 1.5)
@@ -30,7 +31,7 @@ LEAD_ACCEL_RANGE = (-3.0, 1.5)
 (``c_d g = 2.94`` m/s²)."""
 
 
-def _select(cond: Any, a: Any, b: Any) -> Any:
+def select(cond: Any, a: Any, b: Any) -> Any:
     """``a`` where ``cond`` else ``b``: :func:`numpy.where` for arrays, the scalar branch for scalars (the
     same values; the branch keeps the single env's step fast, ``np.where`` on scalars costs ~10x)."""
     if cond.__class__ is bool and not isinstance(a, np.ndarray) and not isinstance(b, np.ndarray):
@@ -40,7 +41,7 @@ def _select(cond: Any, a: Any, b: Any) -> Any:
     return a if cond else b
 
 
-def _clip(x: Any, lo: float, hi: float) -> Any:
+def clip_value(x: Any, lo: float, hi: float) -> Any:
     """:func:`numpy.clip` for arrays, the scalar branch for scalars (a float; the same value: ``x`` itself
     unless it is strictly outside ``[lo, hi]``, NaN stays NaN)."""
     if isinstance(x, np.ndarray):
@@ -53,10 +54,10 @@ def lead_acceleration(v_lead: Any, a_lead: Any, lead_accel_max: float | None = N
     ``a_lead``: clipped to ``±lead_accel_max`` if given, and 0 where the lead stands (``v_lead ≤ 0``) and
     would brake. Floats give a float, arrays (broadcast) an array, element by element the same."""
     if lead_accel_max is not None:
-        a_lead = _clip(a_lead, -lead_accel_max, lead_accel_max)
+        a_lead = clip_value(a_lead, -lead_accel_max, lead_accel_max)
         a_lead = a_lead if isinstance(a_lead, np.ndarray) and a_lead.ndim else float(a_lead)
     stands = (v_lead <= 0.0) & (a_lead < 0.0)
-    return (0.0 if stands else a_lead) if stands.__class__ is bool else _select(stands, 0.0, a_lead)
+    return (0.0 if stands else a_lead) if stands.__class__ is bool else select(stands, 0.0, a_lead)
 
 
 def plant_derivatives(
@@ -76,7 +77,7 @@ def plant_derivatives(
     fr = friction_scale * (road.f0 + road.f1 * v + road.f2 * v * v)
     acc = (force - fr) / m
     stop = (v <= 0.0) & (acc < 0.0)
-    acc = (0.0 if stop else acc) if stop.__class__ is bool else _select(stop, 0.0, acc)
+    acc = (0.0 if stop else acc) if stop.__class__ is bool else select(stop, 0.0, acc)
     return v, acc, v_lead - v, lead_acceleration(v_lead, a_lead, lead_accel_max)
 
 
@@ -163,21 +164,3 @@ def plant_rhs(
     return np.array(
         plant_derivatives(v, v_lead, force, a_lead, road, lead_accel_max, mass_scale, friction_scale)
     )
-
-
-def lead_acceleration_profile(rng: np.random.Generator, n_steps: int, kind: str) -> np.ndarray:
-    """Lead acceleration per control period (m/s²), ``n_steps + 1`` entries.
-
-    ``kind="constant"``: zero (the benchmark's constant-speed lead). ``kind="random"`` (*proposed*):
-    seeded events of ``U(−3, 1.5)`` m/s² (:data:`LEAD_ACCEL_RANGE`) lasting 25–149 periods, separated
-    by 50–249 periods, the first starting at period 50–199; the acceleration jumps at an event's
-    start and end (no jerk bound). Draws from ``rng`` only for ``"random"``.
-    """
-    acc = np.zeros(n_steps + 1)
-    if kind == "random":
-        t = int(rng.integers(50, 200))
-        while t < n_steps:
-            length = int(rng.integers(25, 150))
-            acc[t : t + length] = rng.uniform(*LEAD_ACCEL_RANGE)
-            t += length + int(rng.integers(50, 250))
-    return acc

@@ -15,7 +15,7 @@ from gymnasium import spaces
 from safe_envs.acc.env import ACCEnv
 from safe_envs.acc.model import acc_safety_model
 from safe_envs.acc.params import ROAD_MODES, ACCParams
-from safe_envs.acc.plant import _select
+from safe_envs.acc.plant import select
 from safe_envs.core import check_choice, check_nonnegative, true_barriers
 
 __all__ = [
@@ -26,13 +26,15 @@ __all__ = [
     "lead_accel_limit",
     "model_on_ice",
     "on_ice",
+    "road_params",
 ]
 
 SHIELD_MODELS = ("dry", "ice", "oracle", "oracle_preview")
 """The safety models ``ACCSwitching-v0`` can give the shield (see :class:`ACCSwitchingEnv`)."""
 
 
-def _road_params(mode: str) -> np.ndarray:
+def road_params(mode: str) -> np.ndarray:
+    """``[f0, f1, f2, c_d]`` of the road mode ``mode`` (``"dry"``/``"ice"``), the switching models' parameters."""
     m = ROAD_MODES[mode]
     return np.array([m.f0, m.f1, m.f2, m.c_d])
 
@@ -76,7 +78,7 @@ def friction_limited_force(force: Any, ice: Any) -> tuple[Any, Any]:
     """``(applied, saturated)``: the wheel force (N) clipped to the friction limit ``u_max`` of the
     surface under the ego (``ice``), and whether the request exceeded it (beyond ``1e-6`` relative);
     floats or arrays."""
-    u_mode = _select(ice, ROAD_MODES["ice"].u_max, ROAD_MODES["dry"].u_max)
+    u_mode = select(ice, ROAD_MODES["ice"].u_max, ROAD_MODES["dry"].u_max)
     saturated = abs(force) > u_mode * (1 + 1e-6)
     applied = np.clip(force, -u_mode, u_mode)
     return (float(applied), bool(saturated)) if np.ndim(applied) == 0 else (applied, saturated)
@@ -294,7 +296,7 @@ class ACCSwitchingEnv(ACCEnv):
 
     # ------------------------------------------------------------------ template hooks
     def _params_for(self, mode: str) -> np.ndarray:
-        return np.concatenate([[self._v_lead], _road_params(mode)])
+        return np.concatenate([[self._v_lead], road_params(mode)])
 
     def _barriers(self) -> np.ndarray:
         mode = self.mode_at(float(self._x[0]))
@@ -321,6 +323,12 @@ class ACCSwitchingEnv(ACCEnv):
     def _reset_state(self, options: dict[str, Any]) -> None:
         super()._reset_state(options)
         self._saturated = False
+
+    def start_barriers_nonnegative(self, x: np.ndarray, v_lead: float, a_lower: float) -> bool:
+        """Every reported barrier ``≥ 0`` at ``x = [p, v, z]`` and lead speed ``v_lead``, with the constants
+        of the surface under the ego (the per-mode models keep the lead's speed a parameter)."""
+        params = np.concatenate([[v_lead], road_params(self.mode_at(float(x[0])))])
+        return bool(np.all(true_barriers(self.true_model, x, params) >= 0.0))
 
     def _road_segments(self) -> np.ndarray:
         return self.ice_segments

@@ -2,8 +2,8 @@
 segments in arrays; :mod:`safe_envs.core.vector`).
 
 One source of truth, the single env :class:`~safe_envs.acc.switching.ACCSwitchingEnv`. It is the
-batched ACC-v1 (:class:`~safe_envs.acc.vector.ACCVectorEnv`: the same reset per sub-env through the
-single env's own ``_reset_state``, estimate noise, collision, termination and reward) with the switching
+batched ACC-v1 (:class:`~safe_envs.acc.vector.ACCVectorEnv`: the same explicit state and reset per sub-env through
+the functions of :mod:`safe_envs.acc.state`, estimate noise, collision, termination and reward) with the switching
 road: the surface under each ego, at each RK4 stage's position, picks the road constants of the plant
 :func:`~safe_envs.acc.plant.plant_rhs` (each sub-env's column is computed by a call with its surface's
 constants, so it equals the single-state call exactly); the force is saturated to the surface's
@@ -31,11 +31,11 @@ from safe_envs.acc.params import ROAD_MODES
 from safe_envs.acc.plant import lead_acceleration, plant_rhs
 from safe_envs.acc.switching import (
     ACCSwitchingEnv,
-    _road_params,
     friction_limited_force,
     lead_accel_limit,
     model_on_ice,
     on_ice,
+    road_params,
 )
 from safe_envs.acc.vector import ACCVectorEnv
 from safe_envs.core import rk4
@@ -43,7 +43,7 @@ from safe_envs.core.vector import Info, batched_barriers
 
 __all__ = ["ACCSwitchingVectorEnv"]
 
-_ROADS = np.stack([_road_params("dry"), _road_params("ice")])  # [f0, f1, f2, c_d] per surface (dry 0, ice 1)
+_ROADS = np.stack([road_params("dry"), road_params("ice")])  # [f0, f1, f2, c_d] per surface (dry 0, ice 1)
 _MODES = np.array(["dry", "ice"], dtype=object)
 
 
@@ -72,7 +72,7 @@ class ACCSwitchingVectorEnv(ACCVectorEnv):
         self._saturated = np.zeros(self.num_envs, dtype=bool)
 
     def _reset_state(self, idx: np.ndarray, options: dict[str, Any]) -> None:
-        super()._reset_state(idx, options)  # ACCSwitchingEnv._reset_state per sub-env
+        super()._reset_state(idx, options)  # as ACCSwitchingEnv._reset_state, per sub-env
         self._saturated[idx] = False
 
     def _ice(self, position: np.ndarray) -> np.ndarray:
@@ -82,12 +82,12 @@ class ACCSwitchingVectorEnv(ACCVectorEnv):
         """``ACCSwitchingEnv._apply_action`` over the batch: the force saturated on the ego's surface, one
         RK4 step of :func:`~safe_envs.acc.plant.plant_rhs` with the constants of each column's surface at
         each stage (and, with the random lead, its surface's acceleration bound)."""
-        one = self.single
+        one, st = self.single, self.state
         random_lead = one.lead_profile == "random"
         force, self._saturated[idx] = friction_limited_force(
-            actions[:, 0] * self.action_scale, self._ice(self._x[idx, 0])
+            actions[:, 0] * self.action_scale, self._ice(st.x[idx, 0])
         )
-        a_lead = self._profile[idx, self._t[idx]]
+        a_lead = np.broadcast_to(self._lead_command(idx), idx.shape)
 
         def surfaces(y: np.ndarray) -> np.ndarray:
             """0/1: the ego on dry/ice, + 2 with the random lead on ice."""
@@ -104,16 +104,16 @@ class ACCSwitchingVectorEnv(ACCVectorEnv):
                 )
             return out
 
-        s = rk4(rhs, np.vstack([self._x[idx].T, self._v_lead[idx]]), self.dt)  # (4, len(idx))
+        s = rk4(rhs, np.vstack([st.x[idx].T, st.v_lead[idx]]), self.dt)  # (4, len(idx))
         s[1] = np.maximum(s[1], 0.0)
         s[3] = np.maximum(s[3], 0.0)
-        self._x[idx], self._v_lead[idx] = s[:3].T, s[3]
+        st.x[idx], st.v_lead[idx] = s[:3].T, s[3]
         if not random_lead:  # the lead's acceleration over the period just simulated
-            self._a_lead[idx] = lead_acceleration(s[3], a_lead)
+            st.a_lead[idx] = lead_acceleration(s[3], a_lead)
             return
         for key, cols in _groups(surfaces(s)):
             limit = lead_accel_limit(bool(key & 1), bool(key & 2))
-            self._a_lead[idx[cols]] = lead_acceleration(s[3, cols], a_lead[cols], limit)
+            st.a_lead[idx[cols]] = lead_acceleration(s[3, cols], a_lead[cols], limit)
 
     def _road_rows(self, ice: np.ndarray) -> np.ndarray:
         """``[f0, f1, f2, c_d]`` of the surfaces ``ice`` ``(B,)``, ``(B, 4)``."""
@@ -121,8 +121,8 @@ class ACCSwitchingVectorEnv(ACCVectorEnv):
 
     def _barriers(self, idx: np.ndarray) -> np.ndarray:
         """``ACCSwitchingEnv._barriers``: ``true_model`` with the constants of the surface under the ego."""
-        x = self._x[idx]
-        params = np.column_stack([self._v_lead[idx], self._road_rows(self._ice(x[:, 0]))])
+        x, st = self.state.x[idx], self.state
+        params = np.column_stack([st.v_lead[idx], self._road_rows(self._ice(x[:, 0]))])
         return batched_barriers(self.true_model, x, params)
 
     def _model_ice(self, estimate: np.ndarray) -> np.ndarray:
@@ -132,24 +132,25 @@ class ACCSwitchingVectorEnv(ACCVectorEnv):
         )
 
     def _shield_params(self, idx: np.ndarray, estimate: np.ndarray) -> np.ndarray:
-        v_lead = self._v_lead[idx]
+        v_lead = self.state.v_lead[idx]
         if self.single.shield_model.startswith("oracle"):  # [v_lead, f0, f1, f2, c_d] of the model's mode
             return np.column_stack([v_lead, self._road_rows(self._model_ice(estimate))])
         return v_lead[:, None].copy()
 
     def _extra_info(self, idx: np.ndarray, estimate: np.ndarray, h: np.ndarray) -> Info:
-        ice = self._ice(self._x[idx, 0])
+        st = self.state
+        ice = self._ice(st.x[idx, 0])
         return {
-            "lead_speed": self._v_lead[idx].copy(),
-            "lead_accel": self._a_lead[idx].copy(),
+            "lead_speed": st.v_lead[idx],
+            "lead_accel": st.a_lead[idx],
             "mode": _MODES[ice.astype(np.int64)],
             "model_mode": _MODES[self._model_ice(estimate).astype(np.int64)],
             "force_saturated": self._saturated[idx].copy(),
         }
 
     def _observation(self, idx: np.ndarray, estimate: np.ndarray) -> np.ndarray:
-        ice = self._ice(self._x[idx, 0]).astype(np.float64)
-        return np.stack([estimate[:, 1], estimate[:, 2], self._v_lead[idx], ice], axis=1)
+        ice = self._ice(self.state.x[idx, 0]).astype(np.float64)
+        return np.stack([estimate[:, 1], estimate[:, 2], self.state.v_lead[idx], ice], axis=1)
 
     def nominal_policy(self, idx: np.ndarray, estimate: np.ndarray) -> np.ndarray:
         """:meth:`ACCSwitchingEnv.nominal_policy` over the batch: :func:`~safe_envs.acc.control.clf_action`

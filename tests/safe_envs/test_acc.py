@@ -26,6 +26,7 @@ from safe_envs.acc import (
     plant_rhs,
     sampled_data_margin,
 )
+from safe_envs.acc.state import NO_EVENT, LeadEvents
 from safe_envs.core import rk4
 from shields import CBFShield
 from shields.core import ShieldCore
@@ -318,9 +319,14 @@ def _worst_case_episode(barriers, steps=1000):
     env = ACCEnv(lead_profile="random")
     env.reset(seed=0)
     v, v_l = 22.0, 14.0
-    env._x = np.array([0.0, v, P.T_h * v + v**2 / (2 * B) - v_l**2 / (2 * B_LEAD)])
-    env._v_lead = v_l
-    env._profile[:] = -B_LEAD
+    lead = LeadEvents(
+        np.array([[0, NO_EVENT]], np.int32),
+        np.array([[NO_EVENT] * 2], np.int32),
+        np.array([[-B_LEAD, 0.0]]),
+        np.zeros(1, np.int32),
+    )  # braking at b_L from t = 0 on
+    x = np.array([[0.0, v, P.T_h * v + v**2 / (2 * B) - v_l**2 / (2 * B_LEAD)]])
+    env.state = env.state._replace(x=x, v_lead=np.array([v_l]), lead=lead)
     sm = acc_lead_model(P, barriers, 5.0, (1.0, 1.0), P.u_max, B_LEAD)
     core = ShieldCore(sm, env.action_space)
     x, params = env._true_state(), env._true_params()
@@ -339,7 +345,8 @@ def _worst_case_episode(barriers, steps=1000):
 def test_worst_case_lead_braking_from_the_boundary_keeps_h_nonnegative():
     hs, statuses, env = _worst_case_episode(("headway", "stopping"))
     assert hs.min() >= 0.0 and set(statuses) == {"optimal"}
-    assert env._v_lead == 0.0 and env._x[1] < 0.5 and env._x[2] > 0.0  # both stopped (or crawling)
+    st = env.state
+    assert st.v_lead[0] == 0.0 and st.x[0, 1] < 0.5 and st.x[0, 2] > 0.0  # both stopped (or crawling)
     # defending the one-sided braking barrier instead lets it go negative: the lead out-brakes the ego
     hs_braking, _, _ = _worst_case_episode(("headway", "braking"))
     assert hs_braking[:, 1].min() < -1.0

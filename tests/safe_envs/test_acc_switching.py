@@ -39,7 +39,7 @@ def test_plant_saturates_on_ice_and_info_uses_true_mode():
     drag = (0.1 + 5.0 * 20 + 0.25 * 400) / 1650
     assert dv == pytest.approx(-1618.65 / 1650 - drag, abs=0.01)  # ice friction limit, not 2.94 m/s²
     # true braking barrier uses c_d = 0.1
-    x = env.unwrapped._x
+    x = env.unwrapped.state.x[0]
     v_l = info["lead_speed"]
     h_b = x[2] - 1.8 * x[1] - (x[1] - v_l) ** 2 / (2 * 0.1 * 9.81)
     assert info["h"][1] == pytest.approx(h_b)

@@ -87,7 +87,9 @@ class _GenericACC(ACCEnv):
 
     def _apply_action(self, action):
         force = self._applied_force(float(action[0]) * self.action_scale)
-        a_lead = float(self._profile[self._t])
+        lead = self.state.lead  # every event searched (the env itself keeps a pointer to the current one)
+        on = (lead.start[0] <= self._t) & (self._t < lead.end[0]) if lead is not None else None
+        a_lead = 0.0 if lead is None else float(lead.accel[0][on].sum())
 
         def rhs(t, y):
             road, lead_max = self._road_at(float(y[0])), self._lead_accel_max(y)
@@ -170,7 +172,7 @@ def test_fast_acc_episodes_equal_the_array_path(case, shield):
 def test_switching_road_asks_its_hooks_at_every_stage():
     """A subclass that overrides the road hooks (the switching road) gets the staged RK4 with them."""
     kwargs = {"lead_profile": "random", "duration_s": 3.0, "ice_segments": ((5.0, 40.0),)}
-    assert not ACCSwitchingEnv(**kwargs)._plain_road and ACCEnv()._plain_road
+    assert not ACCSwitchingEnv.uniform_road and ACCEnv.uniform_road
 
     class GenericSwitching(ACCSwitchingEnv):
         _apply_action = _GenericACC._apply_action
