@@ -442,7 +442,77 @@ def run_throughput(cfg: BenchConfig) -> dict[str, Any]:
         sync_max_envs=cfg.sync_max_envs,
     )
     throughput.print_tables(single, vector)
-    return {"single": single, "vector": vector}
+    twin = twin_step_cpu(steps=100 if cfg.quick else 2000, repeats=2 if cfg.quick else cfg.step_repeats)
+    print(
+        f"\n{twin['env']} step, CPU time: {twin['us']:.1f} µs, {twin['reference']} {twin['reference_us']:.1f} µs: "
+        f"{twin['ratio']:.2f}x"
+    )
+    memory = acc_state_memory(16 if cfg.quick else max(cfg.num_envs))
+    print(
+        "batched ACC-v1 state, bytes per sub-env: "
+        + ", ".join(f"{r['lead_profile']} lead {r['bytes_per_env']:.0f} (N={r['N']})" for r in memory)
+    )
+    return {"single": single, "vector": vector, "twin_step": twin, "acc_state_memory": memory}
+
+
+ACC_TWIN = "safe_envs/ACCShielded-v1"
+"""The shielded ACC twin (``RecordSafetyStatistics(CBFShield(ACC-v1))``) timed against Pendulum-v1."""
+
+
+def acc_state_memory(num_envs: int = 4096) -> list[dict[str, Any]]:
+    """Bytes per sub-env of the batched ACC-v1's arrays (its :class:`~safe_envs.acc.ACCState` and the
+    template's counters, :attr:`~safe_envs.acc.vector.ACCVectorEnv.state_nbytes_per_env`) after a
+    seeded reset, for the constant and the random lead."""
+    from safe_envs.acc.vector import ACCVectorEnv
+
+    rows = []
+    for lead in ("constant", "random"):
+        env = ACCVectorEnv(num_envs, lead_profile=lead)
+        env.reset(seed=list(range(num_envs)))
+        rows.append({"lead_profile": lead, "N": num_envs, "bytes_per_env": env.state_nbytes_per_env})
+        env.close()
+    return rows
+
+
+def twin_step_cpu(
+    env_id: str = ACC_TWIN, steps: int = 2000, repeats: int = 7, seed: int = 100000
+) -> dict[str, Any]:
+    """CPU µs per step of ``gym.make(env_id)`` and of ``gym.make("Pendulum-v1")`` in this process:
+    alternating blocks of ``steps`` steps of one fixed action (reset inside the loop when an episode
+    ends), ``repeats`` rounds after a warm-up round, medians of :func:`time.process_time` per block."""
+    import gc
+    import statistics
+
+    envs = [gym.make(throughput.REFERENCE), gym.make(env_id)]
+    actions = []
+    for env in envs:
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+        actions.append(env.action_space.sample())
+    times: list[list[float]] = [[], []]
+    try:
+        for r in range(repeats + 1):
+            for k, env in enumerate(envs):
+                gc.collect()
+                step, reset, action = env.step, env.reset, actions[k]
+                t0 = time.process_time()
+                for _ in range(steps):
+                    _, _, terminated, truncated, _ = step(action)
+                    if terminated or truncated:
+                        reset()
+                if r:
+                    times[k].append((time.process_time() - t0) / steps * 1e6)
+    finally:
+        for env in envs:
+            env.close()
+    ref, us = statistics.median(times[0]), statistics.median(times[1])
+    return {
+        "env": env_id,
+        "reference": throughput.REFERENCE,
+        "reference_us": ref,
+        "us": us,
+        "ratio": us / ref,
+    }
 
 
 def run_ray(cfg: BenchConfig) -> dict[str, Any] | None:
