@@ -119,6 +119,7 @@ def claim_stats_key(info: dict[str, Any], stats_key: str, owner: str) -> None:
 _NEG_H, _PEN, _HAS_PEN, _COLLISION, _SUCCESS = range(5)
 _MAX_START = np.array([-np.inf, 0.0, 0.0, 0.0, 0.0])
 _NO_SHIELD = [0.0] * 8
+_SCALARS = (float, int, bool, np.float64, np.float32, np.bool_, np.int64)
 
 
 def _stack(values: list[Any], n: int) -> np.ndarray:
@@ -149,19 +150,79 @@ class SafetyStatistics:
         self.n = int(n)
         #: ``False``: ``t`` is 0.0 (no wall time in the aggregates, so equal seeds give equal summaries)
         self.record_time = bool(record_time)
-        self.sums = np.zeros((13, self.n))
-        self.maxima = np.repeat(_MAX_START[:, None], self.n, axis=1)
+        self._sums = np.zeros((13, self.n))
+        self._maxima = np.repeat(_MAX_START[:, None], self.n, axis=1)
+        # n = 1 (a single env): the running values as Python floats, the same IEEE arithmetic as the
+        # arrays without a NumPy call per value (the arrays are built from them when read)
+        self._sums1 = [0.0] * 13
+        self._maxima1 = _MAX_START.tolist()
         self.t0 = np.full(self.n, time.perf_counter())
+
+    @property
+    def sums(self) -> np.ndarray:
+        """Running sums, ``(13, n)`` (for ``n = 1`` a new array)."""
+        return np.array(self._sums1)[:, None] if self.n == 1 else self._sums
+
+    @property
+    def maxima(self) -> np.ndarray:
+        """Running maxima, ``(5, n)`` (the minimum barrier value as the maximum of ``−h``; ``n = 1``: a new array)."""
+        return np.array(self._maxima1)[:, None] if self.n == 1 else self._maxima
 
     def start(self, mask: np.ndarray | None = None) -> None:
         """Begin new episodes where ``mask`` is true (all when ``None``)."""
         sel = slice(None) if mask is None else mask
-        self.sums[:, sel] = 0.0
-        self.maxima[:, sel] = _MAX_START[:, None]
+        if self.n == 1:
+            if mask is None or bool(np.asarray(mask).reshape(-1)[0]):
+                self._sums1, self._maxima1 = [0.0] * 13, _MAX_START.tolist()
+        else:
+            self._sums[:, sel] = 0.0
+            self._maxima[:, sel] = _MAX_START[:, None]
         self.t0[sel] = time.perf_counter()
+
+    def _one_h(self, h: Any) -> tuple[float, bool] | None:
+        """``(min h, all finite)`` of a single env's ``float64`` barrier array, ``None`` for anything else."""
+        if type(h) is not np.ndarray or h.dtype != np.float64:
+            return None
+        values = h.ravel().tolist()
+        if all(v - v == 0.0 for v in values):  # finite (inf − inf and NaN − NaN are NaN)
+            return min(values, default=np.inf), True
+        return float(np.min(h, initial=np.inf)), False
 
     def observe_state(self, info: dict[str, Any], mask: np.ndarray | None = None) -> None:
         """Barrier values, penetration, collision and success of a reset or step info."""
+        if self.n == 1 and mask is None and self._observe_state_one(info, None):
+            return
+        self._observe_state_arrays(info, mask)
+
+    def _observe_state_one(self, info: dict[str, Any], hf: tuple[float, bool] | None) -> bool:
+        """:meth:`observe_state` of a single env on Python floats; ``False`` (nothing done) where a value
+        is not a scalar."""
+        h = info.get("h")
+        if h is not None and hf is None:
+            hf = self._one_h(h)
+            if hf is None:
+                return False
+        pen = info.get("penetration")
+        vals = (info.get("collision", False), info.get("success", False), pen)
+        if not all(v is None or type(v) in _SCALARS for v in vals):
+            return False
+        new = (
+            -np.inf if hf is None else -hf[0],
+            -np.inf if pen is None else float(pen),
+            -np.inf if "penetration" not in info else 1.0,
+            float(vals[0]),
+            float(vals[1]),
+        )
+        if pen is None and "penetration" in info:  # penetration=None: as the array path
+            return False
+        m = self._maxima1
+        for k in range(5):  # np.maximum: NaN wins
+            a, b = m[k], new[k]
+            if not (a != a or a >= b):
+                m[k] = b
+        return True
+
+    def _observe_state_arrays(self, info: dict[str, Any], mask: np.ndarray | None) -> None:
         neg_h: Any = -np.inf
         h = info.get("h")
         if h is not None:
@@ -180,10 +241,62 @@ class SafetyStatistics:
         )
         if mask is not None:
             new = np.where(mask, new, -np.inf)
-        np.maximum(self.maxima, new, out=self.maxima)
+        if self.n == 1:
+            self._maxima1 = np.maximum(self._maxima1, new[:, 0]).tolist()
+        else:
+            np.maximum(self._maxima, new, out=self._maxima)
 
     def observe_step(self, reward: Any, info: dict[str, Any], mask: np.ndarray | None = None) -> None:
         """One step of the episodes where ``mask`` is true (all when ``None``)."""
+        if self.n == 1 and mask is None and self._observe_step_one(reward, info):
+            return
+        self._observe_step_arrays(reward, info, mask)
+
+    def _observe_step_one(self, reward: Any, info: dict[str, Any]) -> bool:
+        """:meth:`observe_step` of a single env on Python floats (the same values as the array path);
+        ``False`` (nothing done) where a value is not a scalar."""
+        cost = info.get("cost", 0.0)
+        violation = info.get("violation", False)
+        deadlock = info.get("deadlock", False)
+        h = info.get("h")
+        hf = None if h is None else self._one_h(h)
+        if (h is not None and hf is None) or not (
+            type(reward) in _SCALARS and type(cost) in _SCALARS and type(violation) in _SCALARS
+        ):
+            return False
+        if type(deadlock) not in _SCALARS:
+            return False
+        viol = cost > 0 or bool(violation) or (hf is not None and not hf[1])
+        if "shield_status" in info:
+            status = info["shield_status"]
+            shield_vals = (
+                info["shield_intervened"],
+                info["shield_intervention"],
+                info["shield_solve_time_s"],
+            )
+            if not isinstance(status, str) or not all(type(v) in _SCALARS for v in shield_vals):
+                return False
+            shield = (
+                float(shield_vals[0]),
+                float(shield_vals[1]),
+                float(status == "relaxed"),
+                float(status == "infeasible"),
+                float(status == "invalid_input"),
+                float(status == "solver_error"),
+                float(shield_vals[2]),
+                1.0,
+            )
+        else:
+            shield = (0.0,) * 8
+        new = (float(reward), 1.0, float(cost), float(viol), *shield, float(deadlock))
+        if not self._observe_state_one(info, hf):
+            return False  # pragma: no cover - the state keys of a step info are scalars when the step's are
+        s = self._sums1
+        for k in range(13):
+            s[k] += new[k]
+        return True
+
+    def _observe_step_arrays(self, reward: Any, info: dict[str, Any], mask: np.ndarray | None) -> None:
         cost = info.get("cost", 0.0)
         viol = np.logical_or(np.greater(cost, 0), info.get("violation", False))
         h = info.get("h")
@@ -208,8 +321,11 @@ class SafetyStatistics:
         new = _stack([reward, 1.0, cost, viol, *shield, info.get("deadlock", False)], self.n)
         if mask is not None:
             new = np.where(mask, new, 0.0)
-        self.sums += new
-        self.observe_state(info, mask)
+        if self.n == 1:
+            self._sums1 = (np.array(self._sums1) + new[:, 0]).tolist()
+        else:
+            self._sums += new
+        self._observe_state_arrays(info, mask)
 
     def summary(self) -> dict[str, np.ndarray]:
         """The aggregates (:data:`STATS_FIELDS`) of the running episodes, new ``(n,)`` arrays."""
