@@ -119,7 +119,7 @@ def claim_stats_key(info: dict[str, Any], stats_key: str, owner: str) -> None:
 _NEG_H, _PEN, _HAS_PEN, _COLLISION, _SUCCESS = range(5)
 _MAX_START = np.array([-np.inf, 0.0, 0.0, 0.0, 0.0])
 _NO_SHIELD = [0.0] * 8
-_SCALARS = (float, int, bool, np.float64, np.float32, np.bool_, np.int64)
+_SCALARS = frozenset((float, int, bool, np.float64, np.float32, np.bool_, np.int64))
 
 
 def _stack(values: list[Any], n: int) -> np.ndarray:
@@ -184,7 +184,8 @@ class SafetyStatistics:
         if type(h) is not np.ndarray or h.dtype != np.float64:
             return None
         values = h.ravel().tolist()
-        if all(v - v == 0.0 for v in values):  # finite (inf − inf and NaN − NaN are NaN)
+        total = sum(values)  # finite when the sum is (inf − inf and NaN − NaN are NaN); else entry by entry
+        if total - total == 0.0 or all(v - v == 0.0 for v in values):
             return min(values, default=np.inf), True
         return float(np.min(h, initial=np.inf)), False
 
@@ -215,11 +216,8 @@ class SafetyStatistics:
         )
         if pen is None and "penetration" in info:  # penetration=None: as the array path
             return False
-        m = self._maxima1
-        for k in range(5):  # np.maximum: NaN wins
-            a, b = m[k], new[k]
-            if not (a != a or a >= b):
-                m[k] = b
+        # np.maximum: NaN wins
+        self._maxima1 = [a if (a != a or a >= b) else b for a, b in zip(self._maxima1, new, strict=True)]
         return True
 
     def _observe_state_arrays(self, info: dict[str, Any], mask: np.ndarray | None) -> None:
@@ -291,9 +289,7 @@ class SafetyStatistics:
         new = (float(reward), 1.0, float(cost), float(viol), *shield, float(deadlock))
         if not self._observe_state_one(info, hf):
             return False  # pragma: no cover - the state keys of a step info are scalars when the step's are
-        s = self._sums1
-        for k in range(13):
-            s[k] += new[k]
+        self._sums1 = [a + b for a, b in zip(self._sums1, new, strict=True)]
         return True
 
     def _observe_step_arrays(self, reward: Any, info: dict[str, Any], mask: np.ndarray | None) -> None:
