@@ -105,11 +105,8 @@ def plant_step(
     h = dt
     c = 0.5 * h
     ms, fs, f = mass_scale, friction_scale, plant_derivatives
-    if road_at is None:  # the stage's speeds are all plant_derivatives reads
-        k1 = f(v, w, force, a_lead, road, lead_accel_max, ms, fs)
-        k2 = f(v + c * k1[1], w + c * k1[3], force, a_lead, road, lead_accel_max, ms, fs)
-        k3 = f(v + c * k2[1], w + c * k2[3], force, a_lead, road, lead_accel_max, ms, fs)
-        k4 = f(v + h * k3[1], w + h * k3[3], force, a_lead, road, lead_accel_max, ms, fs)
+    if road_at is None:  # one road: plant_derivatives' arithmetic inlined, stage by stage
+        return _plain_step(p, v, z, w, h, force, a_lead, road, lead_accel_max, ms, fs)
     else:
 
         def rhs(y: tuple[float, float, float, float]) -> tuple[Any, Any, Any, Any]:
@@ -126,6 +123,51 @@ def plant_step(
         v + k * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]),
         z + k * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2]),
         w + k * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3]),
+    )
+
+
+def _plain_step(
+    p: float,
+    v: float,
+    z: float,
+    w: float,
+    h: float,
+    force: float,
+    a_lead: float,
+    road: ACCParams,
+    lead_accel_max: float | None,
+    ms: float,
+    fs: float,
+) -> tuple[float, float, float, float]:
+    """:func:`plant_step` on one road: the four :func:`plant_derivatives` stages written out on floats
+    (the same operations in the same order: bit-identical, ``tests/safe_envs/test_step_fast.py``)."""
+    m = road.mass * ms
+    f0, f1, f2 = road.f0, road.f1, road.f2
+    if lead_accel_max is not None:  # lead_acceleration's clip (the same at every stage)
+        a_lead = clip_value(a_lead, -lead_accel_max, lead_accel_max)
+    brakes = a_lead < 0.0  # a standing lead (v_lead ≤ 0) does not brake further
+    c = 0.5 * h
+    a1 = (force - fs * (f0 + f1 * v + f2 * v * v)) / m
+    a1 = 0.0 if v <= 0.0 and a1 < 0.0 else a1
+    l1 = 0.0 if brakes and w <= 0.0 else a_lead
+    v2, w2 = v + c * a1, w + c * l1
+    a2 = (force - fs * (f0 + f1 * v2 + f2 * v2 * v2)) / m
+    a2 = 0.0 if v2 <= 0.0 and a2 < 0.0 else a2
+    l2 = 0.0 if brakes and w2 <= 0.0 else a_lead
+    v3, w3 = v + c * a2, w + c * l2
+    a3 = (force - fs * (f0 + f1 * v3 + f2 * v3 * v3)) / m
+    a3 = 0.0 if v3 <= 0.0 and a3 < 0.0 else a3
+    l3 = 0.0 if brakes and w3 <= 0.0 else a_lead
+    v4, w4 = v + h * a3, w + h * l3
+    a4 = (force - fs * (f0 + f1 * v4 + f2 * v4 * v4)) / m
+    a4 = 0.0 if v4 <= 0.0 and a4 < 0.0 else a4
+    l4 = 0.0 if brakes and w4 <= 0.0 else a_lead
+    k = h / 6.0
+    return (
+        p + k * (v + 2 * v2 + 2 * v3 + v4),
+        v + k * (a1 + 2 * a2 + 2 * a3 + a4),
+        z + k * ((w - v) + 2 * (w2 - v2) + 2 * (w3 - v3) + (w4 - v4)),
+        w + k * (l1 + 2 * l2 + 2 * l3 + l4),
     )
 
 
