@@ -45,7 +45,11 @@ from safe_envs.acc.state import (
 from safe_envs.core import rk4
 from safe_envs.core.vector import BatchedSafeEnv, Info, batched_barriers
 
-__all__ = ["ACCVectorEnv"]
+__all__ = ["MAX_LEAD_EVENT_SLOTS", "ACCVectorEnv"]
+
+MAX_LEAD_EVENT_SLOTS = 50_000_000
+"""The most random-lead event slots (sub-envs × (events per episode + 1), 16 bytes each: at most 800 MB)
+a batched ACC env holds; the constant lead holds none."""
 
 
 class ACCVectorEnv(BatchedSafeEnv):
@@ -71,6 +75,12 @@ class ACCVectorEnv(BatchedSafeEnv):
         self.true_model = one.true_model
         # the random lead's events: at most max_lead_events per episode, and one NO_EVENT slot after them
         slots = None if one.lead_profile == "constant" else max_lead_events(self.max_steps) + 1
+        if slots is not None and self.num_envs * slots > MAX_LEAD_EVENT_SLOTS:
+            raise ValueError(
+                f"num_envs × (lead events per episode + 1) must be at most {MAX_LEAD_EVENT_SLOTS:,} with "
+                f'lead_profile="random" (16 bytes each), got num_envs={self.num_envs} with '
+                f"duration_s={self.duration_s!r}, dt={self.dt!r} ({slots:,} slots each)"
+            )
         self.state = ACCState.zeros(self.num_envs, slots)
 
     @property

@@ -106,5 +106,11 @@ def test_suspension_substeps_are_bounded(substeps):
 
 @pytest.mark.skipif(not GYM1, reason="batched envs need gymnasium >= 1.0")
 def test_batched_acc_lead_profiles_are_memory_bounded():
-    with pytest.raises(ValueError, match=r"num_envs × \(duration_s/dt \+ 1\) must be at most 100,000,000"):
-        gym.make_vec(ACC, num_envs=21, vectorization_mode="vector_entry_point", duration_s=1e5)
+    # the random lead keeps its events (one slot per 75 periods at most); the constant lead none
+    with pytest.raises(ValueError, match=r"lead events per episode \+ 1\) must be at most 50,000,000"):
+        gym.make_vec(
+            ACC, num_envs=800, vectorization_mode="vector_entry_point", duration_s=1e5, lead_profile="random"
+        )
+    env = gym.make_vec(ACC, num_envs=21, vectorization_mode="vector_entry_point", duration_s=1e5)
+    assert env.unwrapped.state.lead is None
+    env.close()
