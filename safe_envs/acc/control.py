@@ -53,8 +53,14 @@ def clf_action(
     """:func:`clf_force` as an action ``(1,)`` float32: ``u / action_scale``, clipped to the tighter of
     the road's force bound ``u_max / action_scale`` and ``action_bound`` (the action space's); for an
     array of ``N`` speeds the ``(N, 1)`` actions."""
-    u = clf_force(v, road, rate)
     bound = min(road.u_max / action_scale, action_bound)
+    if v.__class__ is float:  # the single env: clf_force's arithmetic on floats, without its select calls
+        e = v - road.vd
+        u = road.f0 + road.f1 * v + road.f2 * v * v - 0.5 * rate * road.mass * e
+        u = (u if u > 0.0 else 0.0) if e < 0 else (u if e > 0 and u < 0.0 else 0.0)
+        a = u / action_scale
+        return np.array([-bound if a < -bound else bound if a > bound else a], dtype=np.float32)
+    u = clf_force(v, road, rate)
     a = clip_value(u / action_scale, -bound, bound)
     if isinstance(a, np.ndarray):
         return np.asarray(a, dtype=np.float32)[..., None]
