@@ -28,7 +28,7 @@ from safe_envs.core import (
 )
 from safe_envs.core.backup import ConstantBackup
 
-__all__ = ["ACCEnv"]
+__all__ = ["ACC_REWARDS", "ACCEnv", "tracking_reward"]
 
 
 _MAX_START_DRAWS = 1000
@@ -43,11 +43,38 @@ ACC_MAX_NOISE_STD = 100.0
 on the headway (a few metres) the shield defends."""
 
 
-def tracking_reward(v: Any, action: Any, action_scale: float, params: ACCParams) -> Any:
-    """``1 − ((v − v_d)/v_d)² − 0.01 (u/u_max)²`` for speed ``v`` (m/s) and action ``action`` (``u =
-    action · action_scale`` N); floats or arrays (the batched env), element by element the same."""
+ACC_REWARDS = ("follow", "source")
+"""The reward forms of ACC (``reward=``): ``"follow"`` (default, the RL task) and ``"source"`` (the
+benchmark's speed tracking), :func:`tracking_reward`."""
+
+
+def tracking_reward(
+    v: Any, action: Any, action_scale: float, params: ACCParams, z: Any = None, reward: str = "follow"
+) -> Any:
+    """The per-step reward for speed ``v`` (m/s), gap ``z`` (m) and action ``action`` (``u = action ·
+    action_scale`` N); floats or arrays (the batched env), element by element the same.
+
+    ``reward="source"``: ``1 − ((v − v_d)/v_d)² − 0.01 (u/u_max)²``, speed tracking with a small effort
+    cost (the CLF objective ``V = (v − v_d)²`` of Ames et al. 2014, normalised).
+
+    ``reward="follow"`` (this project's task design): ``(1 − s)(1 − g) − 0.01 (u/u_max)²`` with the
+    speed error ``s = min(1, ((v − v_d)/v_d)²)`` and the following error ``g = min(1, max(0, z/max(v, 1
+    m/s) − T_h)/T_h)``, the time gap beyond the headway ``T_h`` in units of ``T_h`` (0 at the headway,
+    1 from ``2 T_h`` on). The source reward is maximised by spending the gap slowly (a random policy that
+    keeps its start speed scores as well as the nominal controller under the shield); ``g`` rewards
+    closing up to the safe headway and following there, the time-headway objective of ACC (Ames et
+    al. 2014 §II; a headway-shaped efficiency term as in Zhu et al. 2020, *Safe, efficient, and
+    comfortable velocity control based on reinforcement learning for autonomous driving*). Both lie in
+    ``[−0.01, 1]`` per step, so ending an episode early (a crash) never pays.
+    """
     a_frac = action * action_scale / params.u_max
-    return 1.0 - ((v - params.vd) / params.vd) ** 2 - 0.01 * a_frac**2
+    if reward == "source":
+        return 1.0 - ((v - params.vd) / params.vd) ** 2 - 0.01 * a_frac**2
+    if z is None:
+        raise ValueError("tracking_reward(reward='follow') needs the gap z (m), got z=None")
+    s = np.minimum(1.0, ((v - params.vd) / params.vd) ** 2)
+    g = np.minimum(1.0, np.maximum(0.0, z / np.maximum(v, 1.0) - params.T_h) / params.T_h)
+    return (1.0 - s) * (1.0 - g) - 0.01 * a_frac**2
 
 
 class ACCEnv(SafeEnv):
@@ -82,8 +109,14 @@ class ACCEnv(SafeEnv):
     Values are clipped to these ranges.
 
     ## Rewards
-    ``r = 1 − ((v − v_d)/v_d)² − 0.01 (u/u_max)²`` per step: speed tracking with a small effort cost;
-    positive per step so that ending the episode early (a crash) never pays.
+    Default (``reward="follow"``, the RL task): ``r = (1 − s)(1 − g) − 0.01 (u/u_max)²`` per step with
+    the speed error ``s = min(1, ((v − v_d)/v_d)²)`` and the following error ``g = min(1, max(0,
+    z/max(v, 1 m/s) − T_h)/T_h)`` (the time gap beyond the headway, in units of ``T_h``): cruise at
+    ``v_d`` and, behind a slower lead, close up to the safe headway and follow there. ``reward="source"``:
+    the benchmark's ``r = 1 − ((v − v_d)/v_d)² − 0.01 (u/u_max)²`` (speed tracking with a small effort
+    cost), which a random policy that keeps its start speed maximises as well as the nominal controller
+    (:func:`tracking_reward`; the audit in docs/rl_benchmark.md). Both lie in ``[−0.01, 1]`` per step, so
+    ending the episode early (a crash) never pays.
 
     ## Cost and Barriers
     ``info["h"]`` holds the selected barriers on the true state (default ``("headway", "braking")``,
@@ -140,11 +173,12 @@ class ACCEnv(SafeEnv):
     lead: the model assumes the lead may brake at any moment).
 
     ## Starting State
-    ``x0 = [p, v, z] = [0, 20, 100]`` (benchmark), lead at ``v0 = 14`` m/s. With ``randomize_start=True``,
-    ``v ~ U(15, 25)`` and ``z ~ U(60, 120)``, seeded, redrawn until every reported and every defended
+    Lead at ``v0 = 14`` m/s. By default (``randomize_start=True``) ``v ~ U(15, 25)`` and ``z ~ U(60,
+    120)``, seeded, so that evaluation episodes differ, redrawn until every reported and every defended
     barrier is ``≥ 0`` (rejection sampling: with the constant lead about 0.5 % of draws start with a
     negative braking-distance barrier, which no shield could make safe; with the random lead the
-    stopping barrier rejects more of the fast, close starts).
+    stopping barrier rejects more of the fast, close starts). ``randomize_start=False``: the
+    benchmark's fixed ``x0 = [p, v, z] = [0, 20, 100]`` whatever the seed.
 
     ## Episode End
     Terminated on collision (``z ≤ 0``, if ``terminate_on_collision``); truncated after ``duration_s``
@@ -161,7 +195,7 @@ class ACCEnv(SafeEnv):
     | ``mass_scale`` | 1.0 | plant mass relative to the nominal model (model mismatch) |
     | ``friction_scale`` | 1.0 | plant ``f0, f1, f2`` relative to the nominal model (model mismatch) |
     | ``normalize_action`` | True | action as a fraction of the force bound, else newtons |
-    | ``randomize_start`` | False | seeded initial speed and gap |
+    | ``randomize_start`` | True | seeded initial speed and gap (``False``: the benchmark's ``[0, 20, 100]``) |
     | ``state_noise_std`` | 0.0 | std of Gaussian noise on ``[p, v, z]`` in the state estimate (m, m/s, m), in ``[0, 100]`` |
     | ``terminate_on_collision`` | True | end the episode when ``z ≤ 0`` |
     | ``duration_s`` | 20.0 | episode length, s: at least ``dt/2`` and at most ``1e7 dt`` (:data:`~safe_envs.core.env.MAX_EPISODE_STEPS` periods) |
@@ -171,6 +205,7 @@ class ACCEnv(SafeEnv):
     | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
     | ``nominal_info`` | True | put the nominal controller's action in ``info["nominal_action"]`` on every reset and step; ``False``: only :meth:`nominal_action` computes it (RL training that never reads it) |
     | ``render_mode`` | None | ``"rgb_array"`` (600×200 side view, headless) or ``"human"`` (a window); ``None``: no frames |
+    | ``reward`` | ``"follow"`` | ``"follow"`` (the RL task) or ``"source"`` (the benchmark's speed tracking); see Rewards |
 
     ## Invalid-state backup
     ``backup_policy`` (what ``CBFShield(on_invalid_state="fallback")`` applies while the estimate is
@@ -206,7 +241,7 @@ class ACCEnv(SafeEnv):
         mass_scale: float = 1.0,
         friction_scale: float = 1.0,
         normalize_action: bool = True,
-        randomize_start: bool = False,
+        randomize_start: bool = True,
         state_noise_std: float = 0.0,
         terminate_on_collision: bool = True,
         duration_s: float = 20.0,
@@ -216,8 +251,11 @@ class ACCEnv(SafeEnv):
         strict_actions: bool = False,
         nominal_info: bool = True,
         render_mode: str | None = None,
+        reward: str = "follow",
     ) -> None:
         self._check_render_mode(render_mode)
+        #: the reward form (:data:`ACC_REWARDS`, :func:`tracking_reward`)
+        self.reward = check_choice("reward", reward, ACC_REWARDS)
         self._set_strict_actions(strict_actions)
         self._set_nominal_info(nominal_info)
         self.params = ACCParams()
@@ -408,7 +446,8 @@ class ACCEnv(SafeEnv):
         return bool(info["collision"] and self.terminate_on_collision)
 
     def _reward(self, action: np.ndarray, info: dict[str, Any]) -> float:
-        return float(tracking_reward(float(self._x[1]), float(action[0]), self.action_scale, self.params))
+        v, z = float(self._x[1]), float(self._x[2])
+        return float(tracking_reward(v, float(action[0]), self.action_scale, self.params, z, self.reward))
 
     def _observation(self, estimate: np.ndarray) -> np.ndarray:
         e = estimate.tolist()

@@ -185,6 +185,7 @@ class ACCSwitchingEnv(ACCEnv):
     | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
     | ``nominal_info`` | True | put the nominal controller's action in ``info["nominal_action"]`` on every reset and step; ``False``: only :meth:`nominal_action` computes it (RL training that never reads it) |
     | ``render_mode`` | None | ``"rgb_array"`` (600×200 side view with the ice segments, headless) or ``"human"`` (a window); ``None``: no frames |
+    | ``reward`` | ``"follow"`` | ``"follow"`` (the RL task) or ``"source"`` (speed tracking), as ACC-v1 |
 
     ## Version History
     * v0 (0.3.0): registered with a ``vector_entry_point``: ``gym.make_vec(id, N)`` returns the natively
@@ -210,6 +211,7 @@ class ACCSwitchingEnv(ACCEnv):
         strict_actions: bool = False,
         nominal_info: bool = True,
         render_mode: str | None = None,
+        reward: str = "follow",
     ) -> None:
         check_choice("shield_model", shield_model, SHIELD_MODELS)
         try:
@@ -234,6 +236,7 @@ class ACCSwitchingEnv(ACCEnv):
             strict_actions=strict_actions,
             nominal_info=nominal_info,
             render_mode=render_mode,
+            reward=reward,
         )
         self.params = ROAD_MODES["dry"]  # mass, T_h, v0, vd as ACC-v1; u_max = dry bound
         self.shield_model = shield_model

@@ -156,7 +156,10 @@ class ACCVectorEnv(BatchedSafeEnv):
         return info["collision"] & self.single.terminate_on_collision
 
     def _reward(self, idx: np.ndarray, actions: np.ndarray, info: Info) -> np.ndarray:
-        return tracking_reward(self._x[idx, 1], actions[:, 0], self.action_scale, self.params)
+        x = self._x[idx]
+        return tracking_reward(
+            x[:, 1], actions[:, 0], self.action_scale, self.params, x[:, 2], self.single.reward
+        )
 
     def _observation(self, idx: np.ndarray, estimate: np.ndarray) -> np.ndarray:
         return np.stack([estimate[:, 1], estimate[:, 2], self._v_lead[idx]], axis=1)

@@ -271,7 +271,7 @@ def test_lead_model_rows_are_the_lie_derivatives_of_one_definition(seed):
 
 
 def test_random_lead_env_defends_stopping_and_reports_braking():
-    env = gym.make("safe_envs/ACC-v1", lead_profile="random").unwrapped
+    env = gym.make("safe_envs/ACC-v1", lead_profile="random", randomize_start=False).unwrapped
     _, info = env.reset(seed=0)
     assert env.safety_model.barrier_names == ("headway", "stopping")
     assert env.true_model.barrier_names == ("headway", "braking")

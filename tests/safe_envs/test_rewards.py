@@ -1,0 +1,65 @@
+"""The RL-ready task defaults: rewards (formulas, the ``reward=`` options) and seed-varying starts."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import safe_envs  # noqa: F401
+from safe_envs.acc import ACCParams
+from safe_envs.acc.env import tracking_reward
+
+P = ACCParams()
+T_H, VD = P.T_h, P.vd
+
+
+@pytest.mark.parametrize(
+    ("v", "z", "action", "expected"),
+    [
+        (VD, T_H * VD, 0.0, 1.0),  # cruising at v_d at the headway: the best step
+        (VD, 1.5 * T_H * VD, 0.0, 0.5),  # time gap 1.5 T_h: g = 0.5
+        (VD, 3.0 * T_H * VD, 0.0, 0.0),  # time gap beyond 2 T_h: g = 1
+        (VD / 2, T_H * VD / 2, 0.0, 0.75),  # half speed at the headway: s = 0.25
+        (VD, 0.5 * T_H * VD, 1.0, 0.99),  # inside the headway: no following error; full force costs 0.01
+        (0.0, 50.0, 0.0, 0.0),  # standstill: s = 1 (the time gap uses max(v, 1 m/s))
+    ],
+)
+def test_follow_reward_formula(v, z, action, expected):
+    r = tracking_reward(v, action, P.u_max, P, z)
+    assert float(r) == pytest.approx(expected, abs=1e-12)
+
+
+def test_source_reward_is_the_benchmark_speed_tracking():
+    assert tracking_reward(VD / 2, 0.5, P.u_max, P, None, "source") == pytest.approx(
+        1.0 - 0.25 - 0.01 * 0.25, abs=1e-12
+    )
+    with pytest.raises(ValueError, match="needs the gap z"):
+        tracking_reward(VD, 0.0, P.u_max, P)
+
+
+@pytest.mark.parametrize("env_id", ["safe_envs/ACC-v1", "safe_envs/ACCSwitching-v0"])
+def test_acc_reward_option_is_checked_and_used(env_id):
+    with pytest.raises(ValueError, match="reward"):
+        gym.make(env_id, reward="speed")
+    rewards = {}
+    for form in ("follow", "source"):
+        env = gym.make(env_id, reward=form, randomize_start=False)
+        env.reset(seed=0)
+        _, rewards[form], *_ = env.step(np.zeros(1, np.float32))
+        env.close()
+    # start v = 20 m/s, z = 100 m: time gap 5 s > 2 T_h, so the following reward is 0 and the source's
+    # is the speed term (the step changes v by about 0.01 m/s)
+    assert rewards["follow"] == pytest.approx(0.0, abs=1e-12)
+    assert rewards["source"] == pytest.approx(1.0 - ((20.0 - VD) / VD) ** 2, abs=1e-3)
+
+
+def test_acc_start_varies_with_the_seed_and_the_fixed_start_stays_reachable():
+    env = gym.make("safe_envs/ACC-v1")
+    starts = {tuple(env.reset(seed=s)[1]["state_estimate"].tolist()) for s in range(5)}
+    assert len(starts) == 5
+    for v, z in ((s[1], s[2]) for s in starts):
+        assert 15.0 <= v <= 25.0 and 60.0 <= z <= 120.0
+    fixed = gym.make("safe_envs/ACC-v1", randomize_start=False)
+    for s in range(3):
+        np.testing.assert_array_equal(fixed.reset(seed=s)[1]["state_estimate"], [0.0, 20.0, 100.0])
