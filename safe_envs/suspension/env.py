@@ -31,7 +31,15 @@ from safe_envs.suspension.render import draw_quarter_car
 from safe_envs.suspension.road import ISO_CLASSES, CosineBump, ISO8608Road, Road
 from safe_envs.suspension.travel import GRIDS, BackupPredictor, backup_safety_params, travel_safety_model
 
-__all__ = ["ActiveSuspensionEnv"]
+__all__ = ["BUMP_RANGES", "ActiveSuspensionEnv"]
+
+BUMP_RANGES = {"amplitude": (1.0, 1.2), "duration": (0.9, 1.1), "t0": (0.25, 1.0)}
+"""The seeded bump of ``randomize_bump=True``: its peak as a multiple of ``bump_amplitude``, its length as a
+multiple of ``bump_duration`` and the time the wheel reaches it, s, each drawn uniformly in the range (the
+source's bump, T ch. 5: ``bump_amplitude`` over ``bump_duration`` at 0.5 s). Never a lower bump than the
+stated one: every ride takes the nominal controller past its travel limit without the shield, as the
+stated bump does (measured on seeds 100000–100007: 10 to 24 violating steps per ride; under the shield 0,
+with no relaxed step, for the nominal, random and max policies)."""
 
 ROADS = ("bump", "iso")
 CONTROLLERS = ("lqr", "skyhook", "passive")
@@ -58,7 +66,8 @@ class ActiveSuspensionEnv(SafeEnv):
         ẋ3 = x4 − ż_r(t)
         ẋ4 = ( k_s x1 + b_s (x2 − x4) − k_t x3 − u) / m_u
 
-    The road ``z_r(t)`` is a cosine bump (peak 0.1 m, 0.5 s) or a seeded ISO 8608 random road. The
+    The road ``z_r(t)`` is a cosine bump (peak 0.1–0.12 m over 0.45–0.55 s, seeded) or a seeded ISO 8608
+    random road. The
     nominal controller is a comfort LQR (or skyhook) that minimises sprung acceleration and has no
     travel weight, so on large inputs it uses more travel than the suspension has: it needs a shield.
     The plant is integrated with :func:`safe_envs.core.rk4` (``substeps`` per control period, the road
@@ -108,7 +117,10 @@ class ActiveSuspensionEnv(SafeEnv):
 
     ## Rewards
     ``r = −(a_s/g)² − (k_t x3 / ((m_s + m_u) g))²`` per step: ride comfort (sprung acceleration
-    ``a_s = ẋ2`` relative to ``g``) and road holding (dynamic tyre load relative to the static load).
+    ``a_s = ẋ2`` relative to ``g``) and road holding (dynamic tyre load relative to the static load),
+    the two objectives of the comfort LQR (:func:`~safe_envs.suspension.comfort_lqr_gain`). It ranks the
+    nominal controller far above a random policy with and without the shield (bump: about −3 against
+    −230 per ride; the audit in docs/rl_benchmark.md), so it is the RL task's reward too.
 
     ## Cost and Barriers
     ``info["h"] = [z_max − x1, z_max + x1]`` (m, ``z_max = 0.08 m`` *proposed*): the travel margins on
@@ -131,8 +143,11 @@ class ActiveSuspensionEnv(SafeEnv):
 
     ## Starting State
     Static equilibrium ``x = 0`` at ``t = 0`` (the ISO road is faded in over the first second). The ISO
-    road's phases, then the episode's load (``load_variation``), then the estimate noise are drawn from
-    the seed.
+    road's phases or the bump (``randomize_bump``, default: peak ``U(1, 1.2)·bump_amplitude``, length
+    ``U(0.9, 1.1)·bump_duration``, reached at ``t0 ~ U(0.25, 1)`` s, :data:`BUMP_RANGES`, so that evaluation
+    rides differ), then the episode's load (``load_variation``), then the estimate noise are drawn from
+    the seed. ``randomize_bump=False``: the source's bump (``bump_amplitude`` over ``bump_duration`` at
+    ``t0 = 0.5`` s) on every ride.
 
     ## Episode End
     Never terminated; truncated after ``duration_s`` (3 s on the bump, 10 s on ISO roads, by default).
@@ -146,6 +161,7 @@ class ActiveSuspensionEnv(SafeEnv):
     | ``speed`` | 20.0 | driving speed over the ISO road, m/s |
     | ``bump_amplitude`` | 0.1 | bump peak height, m |
     | ``bump_duration`` | 0.5 | bump duration, s |
+    | ``randomize_bump`` | True | seeded bump peak, length and time (see Starting State); ``False``: the stated bump at 0.5 s |
     | ``controller`` | ``"lqr"`` | nominal: ``"lqr"`` (comfort LQR), ``"skyhook"`` (``u = −c_sky ż_s``) or ``"passive"`` (``u = 0``) |
     | ``skyhook_damping`` | 2500.0 | ``c_sky``, N s/m |
     | ``hocbf_gains`` | (60.0, 60.0) | cascade gains ``k¹, k²`` of the ``hocbf`` travel barriers, 1/s |
@@ -194,6 +210,7 @@ class ActiveSuspensionEnv(SafeEnv):
         speed: float = 20.0,
         bump_amplitude: float = 0.1,
         bump_duration: float = 0.5,
+        randomize_bump: bool = True,
         controller: str = "lqr",
         skyhook_damping: float = 2500.0,
         hocbf_gains: tuple[float, float] | list[float] = (60.0, 60.0),
@@ -228,6 +245,7 @@ class ActiveSuspensionEnv(SafeEnv):
         self.speed = check_positive("speed", speed)
         self.bump_amplitude = check_nonnegative("bump_amplitude", bump_amplitude)
         self.bump_duration = check_positive("bump_duration", bump_duration)
+        self.randomize_bump = check_bool("randomize_bump", randomize_bump)
         self.skyhook_damping = check_nonnegative("skyhook_damping", skyhook_damping)
         self.sprung_mass_scale = check_positive("sprung_mass_scale", sprung_mass_scale)
         self.load_variation = check_nonnegative("load_variation", load_variation)
@@ -286,6 +304,11 @@ class ActiveSuspensionEnv(SafeEnv):
         self.substep_travel = np.zeros(self.substeps)
 
     @property
+    def road(self) -> Road:
+        """The episode's road (drawn at reset: the seeded bump or ISO road, or the stated bump)."""
+        return self._road
+
+    @property
     def backup_predictor(self) -> BackupPredictor | None:
         """The backup set's predictor with this episode's road preview (``None`` with ``hocbf``)."""
         return self._backup
@@ -303,10 +326,15 @@ class ActiveSuspensionEnv(SafeEnv):
 
     def _sample_episode(self, rng: np.random.Generator) -> tuple[Road, float]:
         """The episode's road and plant sprung mass (kg), drawn from ``rng`` in this order: the ISO road's
-        phases, then the load (``load_variation``)."""
+        phases or the bump's peak, length and time (``randomize_bump``), then the load (``load_variation``)."""
         road: Road
         if self.road_kind == "iso":
             road = ISO8608Road(self.road_class, rng, self.speed)
+        elif self.randomize_bump:
+            R = BUMP_RANGES
+            amplitude = self.bump_amplitude * rng.uniform(*R["amplitude"])
+            duration = self.bump_duration * rng.uniform(*R["duration"])
+            road = CosineBump(amplitude, duration, rng.uniform(*R["t0"]))
         else:
             road = CosineBump(self.bump_amplitude, self.bump_duration)
         scale = self.sprung_mass_scale

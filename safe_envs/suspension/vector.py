@@ -10,8 +10,8 @@ at each sub-env's own stage times), :func:`~safe_envs.suspension.model.nominal_f
 (the exact sub-step rows of :class:`~safe_envs.suspension.BackupPredictor`, docs/envs/suspension.md).
 Each sub-env's episode is drawn at reset from its own generator by the single env's
 ``_sample_episode`` (ISO road phases, then the load), and its road preview is pre-computed there as the
-single env does (:meth:`~safe_envs.suspension.BackupPredictor.preview_terms`); the cosine bump is the
-same for every sub-env, so its preview is computed once. Reset with ``seed=[s_0, …]`` it equals ``N``
+single env does (:meth:`~safe_envs.suspension.BackupPredictor.preview_terms`); the fixed cosine bump
+(``randomize_bump=False``) is the same for every sub-env, so its preview is computed once. Reset with ``seed=[s_0, …]`` it equals ``N``
 single envs with those seeds in a ``SyncVectorEnv`` (``tests/safe_envs/test_vector_suspension.py``),
 up to the rounding of vectorised sines and matrix products (1e-12). Arguments: those of
 :class:`~safe_envs.suspension.ActiveSuspensionEnv` (checked by it), plus ``num_envs`` and
@@ -42,6 +42,27 @@ from safe_envs.suspension.travel import backup_safety_params
 __all__ = ["ActiveSuspensionVectorEnv"]
 
 
+class _Bumps:
+    """One :class:`~safe_envs.suspension.road.CosineBump` per row: peaks ``amplitude`` (m), lengths
+    ``duration`` (s) and times ``t0`` (s), ``(B,)`` each, evaluated at one time per row (``(B,)`` s) by
+    the single bump's arithmetic."""
+
+    def __init__(self, amplitude: np.ndarray, duration: np.ndarray, t0: np.ndarray) -> None:
+        self.amplitude, self.duration, self.t0 = amplitude, duration, t0
+
+    def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        tau = np.asarray(t, dtype=float) - self.t0
+        w = 2.0 * np.pi / self.duration
+        inside = (tau >= 0.0) & (tau <= self.duration)
+        return np.where(inside, 0.5 * self.amplitude * (1.0 - np.cos(w * tau)), 0.0), self.velocities(t)
+
+    def velocities(self, t: np.ndarray) -> np.ndarray:
+        tau = np.asarray(t, dtype=float) - self.t0
+        w = 2.0 * np.pi / self.duration
+        inside = (tau >= 0.0) & (tau <= self.duration)
+        return np.where(inside, 0.5 * self.amplitude * w * np.sin(w * tau), 0.0)
+
+
 class ActiveSuspensionVectorEnv(BatchedSafeEnv):
     """``N`` ActiveSuspension-v1 quarter cars (module docstring; the physics: :class:`ActiveSuspensionEnv`).
 
@@ -63,14 +84,20 @@ class ActiveSuspensionVectorEnv(BatchedSafeEnv):
         self._sprung_acc = np.zeros(n)
         self._backup_h = np.full((n, 2), P.z_max)
         self._iso = one.road_kind == "iso"
-        self._bump = CosineBump(one.bump_amplitude, one.bump_duration)  # the bump road (same for all)
+        #: seeded bumps (one per sub-env, previewed per sub-env as the ISO roads) or the fixed bump
+        self._bumps = not self._iso and one.randomize_bump
+        self._bump = CosineBump(one.bump_amplitude, one.bump_duration)  # the fixed bump road (same for all)
+        self._bump_par = np.zeros((3, n))  # the seeded bumps' peaks (m), lengths (s) and times (s)
         self._iso_road: ISO8608Road | None = None  # class, speed and fade-in of the ISO roads
         self._phase = np.zeros((n, 0))
         # ISO: the preview table and ż_r(t_k) per sub-env; the bump's is the same for every ride, and so
         # are its road terms, held per step k as the single env computes them (BackupPredictor.road_terms)
         self._rho, self._zr = np.zeros((n, 0, 0)), np.zeros((n, 0))
         self._bump_terms: tuple[np.ndarray, ...] = ()
-        if self._backup is not None and not self._iso:
+        if self._backup is not None and self._bumps:
+            K, W = self.max_steps + self._backup.n + 2, 4 + self._backup.substeps
+            self._rho, self._zr = np.zeros((n, K, W)), np.zeros((n, K))
+        elif self._backup is not None and not self._iso:
             self._backup.preview(self._bump, self.max_steps)
             terms = [self._backup.road_terms(k) for k in range(self.max_steps + 1)]
             zr = [self._backup.road_velocity(k) for k in range(self.max_steps + 1)]
@@ -93,11 +120,18 @@ class ActiveSuspensionVectorEnv(BatchedSafeEnv):
                 self._phase[i] = iso.phase
                 if backup is not None:
                     self._rho[i], self._zr[i] = backup.preview_terms(iso, self.max_steps)
+            elif self._bumps:
+                bump = cast(CosineBump, road)
+                self._bump_par[:, i] = bump.amplitude, bump.duration, bump.t0
+                if backup is not None:
+                    self._rho[i], self._zr[i] = backup.preview_terms(bump, self.max_steps)
         self._x[idx] = 0.0
         self._sprung_acc[idx] = 0.0
 
-    def _roads(self, idx: np.ndarray) -> CosineBump | ISO8608Road:
+    def _roads(self, idx: np.ndarray) -> CosineBump | ISO8608Road | _Bumps:
         """The roads of ``idx``, evaluated at one time per sub-env (``(len(idx),)`` s)."""
+        if self._bumps:
+            return _Bumps(*self._bump_par[:, idx])
         if self._iso_road is None:
             return self._bump
         return self._iso_road.with_phase(self._phase[idx])

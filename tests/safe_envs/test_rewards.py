@@ -63,3 +63,25 @@ def test_acc_start_varies_with_the_seed_and_the_fixed_start_stays_reachable():
     fixed = gym.make("safe_envs/ACC-v1", randomize_start=False)
     for s in range(3):
         np.testing.assert_array_equal(fixed.reset(seed=s)[1]["state_estimate"], [0.0, 20.0, 100.0])
+
+
+def test_suspension_bump_varies_with_the_seed_and_the_stated_bump_stays_reachable():
+    from safe_envs.suspension.env import BUMP_RANGES
+
+    env = gym.make("safe_envs/ActiveSuspension-v1", duration_s=0.05).unwrapped
+    bumps = set()
+    for s in range(5):
+        env.reset(seed=s)
+        b = env.road
+        bumps.add((b.amplitude, b.duration, b.t0))
+        for key, value, stated in (("amplitude", b.amplitude, 0.1), ("duration", b.duration, 0.5)):
+            lo, hi = BUMP_RANGES[key]
+            assert lo * stated <= value <= hi * stated
+        assert BUMP_RANGES["t0"][0] <= b.t0 <= BUMP_RANGES["t0"][1]
+    assert len(bumps) == 5
+    fixed = gym.make("safe_envs/ActiveSuspension-v1", duration_s=0.05, randomize_bump=False).unwrapped
+    for s in range(3):
+        fixed.reset(seed=s)
+        assert (fixed.road.amplitude, fixed.road.duration, fixed.road.t0) == (0.1, 0.5, 0.5)
+    with pytest.raises(TypeError, match="randomize_bump"):
+        gym.make("safe_envs/ActiveSuspension-v1", randomize_bump="yes")

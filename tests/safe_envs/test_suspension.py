@@ -77,9 +77,10 @@ def _episode(shielded: bool, seed: int, **kw) -> tuple[int, float]:
 
 
 def test_bump_passive_and_lqr_exceed_shield_keeps_limit():
-    assert _episode(False, 0, controller="passive")[0] > 0
-    assert _episode(False, 0, controller="lqr")[0] > 0
-    viol, travel = _episode(True, 0, controller="lqr")
+    fixed = {"randomize_bump": False}  # the stated bump: 0.1 m over 0.5 s
+    assert _episode(False, 0, controller="passive", **fixed)[0] > 0
+    assert _episode(False, 0, controller="lqr", **fixed)[0] > 0
+    viol, travel = _episode(True, 0, controller="lqr", **fixed)
     assert viol == 0 and travel < 0.08
 
 

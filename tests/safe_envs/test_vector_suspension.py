@@ -98,7 +98,7 @@ def test_batched_physics_columns_equal_the_single_state_calls():
     batch = quarter_car_rhs(X.T, force, zr, P, m_s, 1.2).T
     for i in range(32):  # element by element, bit for bit
         np.testing.assert_array_equal(batch[i], quarter_car_rhs(X[i], force[i], zr[i], P, m_s[i], 1.2))
-    env = ActiveSuspensionEnv(duration_s=1.0)
+    env = ActiveSuspensionEnv(duration_s=1.0, randomize_bump=False)  # the stated bump reaches the backup set
     env.reset(seed=0)
     bp = env._backup
     assert isinstance(bp, BackupPredictor)
