@@ -7,7 +7,7 @@
 #                 the *_penalty method: about one step's reward scale of the env
 # and passes every other key to stable_baselines3.PPO (policy_kwargs as a YAML mapping, not a string).
 # Budgets are proposals sized to converge (not yet run): a rollout is n_steps * n_envs steps.
-safe_envs/ACC-v1:                      # 1000-step episodes, reward ~1 per step
+safe_envs/ACC-v1:                      # 1000-step episodes, reward in [-0.01, 1] per step (reward='follow')
   n_timesteps: 2000000
   n_envs: 32
   normalize: true
@@ -21,7 +21,7 @@ safe_envs/ACC-v1:                      # 1000-step episodes, reward ~1 per step
   ent_coef: 0.0
   policy_kwargs: {net_arch: [64, 64]}
   intervention_penalty: 1.0
-safe_envs/ActiveSuspension-v1:         # 600-step bump rides, reward ~ -0.3 per step
+safe_envs/ActiveSuspension-v1:         # 600-step seeded bump rides, reward -0.006 (nominal) to -0.4 (random) per step
   n_timesteps: 3000000
   n_envs: 32
   normalize: true
@@ -35,7 +35,7 @@ safe_envs/ActiveSuspension-v1:         # 600-step bump rides, reward ~ -0.3 per 
   ent_coef: 0.0
   policy_kwargs: {net_arch: [64, 64]}
   intervention_penalty: 0.3
-safe_envs/QuadrotorVIO-v1:             # <= 2000-step flights, reward ~0.03 per step (metres of progress)
+safe_envs/QuadrotorVIO-v1:             # <= 2000-step flights, reward ~1 per step (m/s towards the goal, reward='rate')
   n_timesteps: 5000000
   n_envs: 64
   normalize: true
@@ -48,7 +48,7 @@ safe_envs/QuadrotorVIO-v1:             # <= 2000-step flights, reward ~0.03 per 
   gae_lambda: 0.95
   ent_coef: 0.0
   policy_kwargs: {net_arch: [128, 128]}
-  intervention_penalty: 0.03
+  intervention_penalty: 1.0
 safe_envs/TractorTrailerCourse-v1:     # ~350-step courses, reward ~1 per step on schedule
   n_timesteps: 2000000
   n_envs: 32

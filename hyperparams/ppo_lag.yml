@@ -5,7 +5,7 @@
 #                  a barrier): 1 % of the episode's steps (Ray et al. allow 25 per 1000 steps)
 #   lagrangian_lr  the multiplier's step size per rollout
 # bench_rl reads n_timesteps, n_envs, normalize (as in ppo.yml); every other key goes to PPOLagrangian.
-safe_envs/ACC-v1:                      # 1000-step episodes, reward ~1 per step
+safe_envs/ACC-v1:                      # 1000-step episodes, reward in [-0.01, 1] per step (reward='follow')
   n_timesteps: 2000000
   n_envs: 32
   normalize: true
@@ -20,7 +20,7 @@ safe_envs/ACC-v1:                      # 1000-step episodes, reward ~1 per step
   policy_kwargs: {net_arch: [64, 64]}
   cost_limit: 10.0
   lagrangian_lr: 0.05
-safe_envs/ActiveSuspension-v1:         # 600-step bump rides, reward ~ -0.3 per step
+safe_envs/ActiveSuspension-v1:         # 600-step seeded bump rides, reward -0.006 (nominal) to -0.4 (random) per step
   n_timesteps: 3000000
   n_envs: 32
   normalize: true
@@ -35,7 +35,7 @@ safe_envs/ActiveSuspension-v1:         # 600-step bump rides, reward ~ -0.3 per 
   policy_kwargs: {net_arch: [64, 64]}
   cost_limit: 6.0
   lagrangian_lr: 0.05
-safe_envs/QuadrotorVIO-v1:             # <= 2000-step flights, reward ~0.03 per step (metres of progress)
+safe_envs/QuadrotorVIO-v1:             # <= 2000-step flights, reward ~1 per step (m/s towards the goal, reward='rate')
   n_timesteps: 5000000
   n_envs: 64
   normalize: true

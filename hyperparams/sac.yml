@@ -36,7 +36,7 @@ safe_envs/QuadrotorVIO-v1:
   gradient_steps: 1
   gamma: 0.995
   policy_kwargs: {net_arch: [64, 64]}
-  intervention_penalty: 0.03
+  intervention_penalty: 1.0
 safe_envs/TractorTrailerCourse-v1:
   n_timesteps: 200000
   n_envs: 1

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from safe_envs.core import RENDER_MODES, SafeEnv, check_bool, check_nonnegative, check_positive
+from safe_envs.core import RENDER_MODES, SafeEnv, check_bool, check_choice, check_nonnegative, check_positive
 from safe_envs.core.backup import BrakeToRest
 from safe_envs.quadrotor.disturbances import VIOErrors, Wind
 from safe_envs.quadrotor.model import (
@@ -26,7 +26,35 @@ from safe_envs.quadrotor.model import (
 from safe_envs.quadrotor.params import FLAT_PARAMS, QuadrotorVIOParams
 from safe_envs.quadrotor.render import draw_quadrotor
 
-__all__ = ["QuadrotorVIOEnv"]
+__all__ = ["QUADROTOR_REWARDS", "QuadrotorVIOEnv", "progress_reward"]
+
+QUADROTOR_REWARDS = ("rate", "distance")
+"""The reward forms of QuadrotorVIO (``reward=``, :func:`progress_reward`)."""
+
+GOAL_BONUS_M = 10.0
+"""The goal bonus of the progress reward, in metres of progress."""
+
+REWARD_SPEED = 1.0
+"""``v_ref``, m/s: ``reward="rate"`` is the progress per step divided by ``v_ref dt``."""
+
+
+def progress_reward(progress: Any, success: Any, dt: float, reward: str = "rate") -> Any:
+    """The per-step reward for ``progress = d_{t−1} − d_t`` (m, the step's decrease of the true distance
+    to the goal) and ``success`` (the goal reached on this step); floats or arrays element by element.
+
+    ``reward="distance"`` (the 0.2.0 reward): ``progress + 10 · success`` (m). ``reward="rate"``
+    (default): the same divided by ``v_ref dt`` (``v_ref = 1 m/s``), i.e. the speed towards the goal in
+    m/s (the nominal controller flies at up to 1.5 m/s) plus a bonus of ``10 m / (v_ref dt)`` (500 at
+    ``dt = 0.02`` s): the same ranking of policies with per-step rewards of order 1, the scale that
+    off-the-shelf SAC's entropy target and PPO's value loss assume (returns about 1000 for the
+    nominal flight instead of 20). This project's task design (the source, Q, flies a fixed nominal
+    controller and has no reward).
+    """
+    r = progress + np.where(success, GOAL_BONUS_M, 0.0)
+    if reward == "distance":
+        return r
+    return r / (REWARD_SPEED * dt)
+
 
 SUBSTEPS = 4
 """Plant sub-steps per control period (:func:`~safe_envs.quadrotor.model.advance_plant`)."""
@@ -120,8 +148,11 @@ class QuadrotorVIOEnv(SafeEnv):
     | 6–7 | last applied action (acceleration command, action units) | 1 or m/s² | action box |
 
     ## Rewards
-    Progress to the goal: ``r = d_{t−1} − d_t`` (m, true distance to the goal) per step, plus
-    ``10`` when the goal is reached.
+    Progress to the goal (this project's task design, :func:`progress_reward`): by default
+    (``reward="rate"``) ``r = (d_{t−1} − d_t + 10 m · [goal reached]) / (v_ref dt)`` with ``v_ref = 1
+    m/s`` and ``d`` the true distance to the goal (m): the speed towards the goal in m/s, plus 500 on
+    reaching it at ``dt = 0.02`` s. ``reward="distance"``: the 0.2.0 reward ``r = d_{t−1} − d_t`` (m)
+    plus ``10`` when the goal is reached (the same ranking, ``v_ref dt`` = 0.02 times the scale).
 
     ## Cost and Barriers
     ``info["h"] = [h]``, the superellipsoid barrier (Q eq. 3, dimensionless) on the true position,
@@ -196,6 +227,7 @@ class QuadrotorVIOEnv(SafeEnv):
     | ``render_mode`` | None | ``"rgb_array"`` (600×600 top-down frame, headless) or ``"human"`` (a window); ``None``: no frames |
     | ``params`` | None | a :class:`QuadrotorVIOParams` (None: the defaults above) |
     | ``sampled_data_margin`` | None | shield margin on ``ψ``: ``"derived"`` (per-state, :func:`~safe_envs.quadrotor.model.hold_margin`) or a constant ``μ``, 1/s² (None: ``"derived"`` with ``ideal``, else 0) |
+    | ``reward`` | ``"rate"`` | ``"rate"`` (progress in m/s per step) or ``"distance"`` (progress in m, the 0.2.0 reward); see Rewards |
 
     The nominal gains are stronger than the flight code's ``K_n = [−0.1, −0.2]`` (Q §II, public code):
     with this plant's drag and wind, those never bring the vehicle within ``goal_radius`` of the goal.
@@ -206,6 +238,8 @@ class QuadrotorVIOEnv(SafeEnv):
     ECBF set is not built around braking); docs/envs/quadrotor.md gives the dropout numbers.
 
     ## Version History
+    * next (unreleased; the id is bumped on release): ``reward="rate"``, the progress reward divided
+      by ``v_ref dt`` (per-step rewards of order 1); ``reward="distance"`` restores the earlier one.
     * v1 (unreleased change, id kept): with ``ideal=True`` the shield's model carries the derived
       per-state sampled-data margin (``sampled_data_margin="derived"``) instead of the constant 0.1;
       the nominal controller gains the detour term (``nominal_detour_speed = 0.5`` m/s, 0 restores
@@ -263,10 +297,13 @@ class QuadrotorVIOEnv(SafeEnv):
         render_mode: str | None = None,
         params: QuadrotorVIOParams | None = None,
         sampled_data_margin: float | str | None = None,
+        reward: str = "rate",
     ) -> None:
         args = dict(locals())  # first statement: the keyword arguments exactly as given
         overrides = {name: args[name] for name in FLAT_PARAMS if args[name] is not None}
         self._check_render_mode(render_mode)
+        #: the reward form (:data:`QUADROTOR_REWARDS`, :func:`progress_reward`)
+        self.reward = check_choice("reward", reward, QUADROTOR_REWARDS)
         self._set_strict_actions(strict_actions)
         self._set_nominal_info(nominal_info)
         if params is None:
@@ -472,7 +509,8 @@ class QuadrotorVIOEnv(SafeEnv):
         return self._at_goal()
 
     def _reward(self, action: np.ndarray, info: dict[str, Any]) -> float:
-        return (self._prev_goal_dist - self._goal_dist) + (10.0 if info["success"] else 0.0)
+        progress = self._prev_goal_dist - self._goal_dist
+        return float(progress_reward(progress, bool(info["success"]), self.dt, self.reward))
 
     def _observation(self, estimate: np.ndarray) -> np.ndarray:
         return np.concatenate(

@@ -23,7 +23,7 @@ import numpy as np
 
 from safe_envs.core.vector import BatchedSafeEnv, Info
 from safe_envs.quadrotor.disturbances import KMH
-from safe_envs.quadrotor.env import SUBSTEPS, QuadrotorVIOEnv
+from safe_envs.quadrotor.env import SUBSTEPS, QuadrotorVIOEnv, progress_reward
 from safe_envs.quadrotor.model import GRAVITY, TILT_MAX_DEG, advance_plant, detour_velocity, random_pair
 
 __all__ = ["QuadrotorVIOVectorEnv", "signed_distance_superellipse_batch"]
@@ -269,7 +269,8 @@ class QuadrotorVIOVectorEnv(BatchedSafeEnv):
         return self._at_goal(idx)
 
     def _reward(self, idx: np.ndarray, actions: np.ndarray, info: Info) -> np.ndarray:
-        return (self._prev_goal_dist[idx] - self._goal_dist[idx]) + np.where(info["success"], 10.0, 0.0)
+        progress = self._prev_goal_dist[idx] - self._goal_dist[idx]
+        return progress_reward(progress, info["success"], self.dt, self.single.reward)
 
     def _observation(self, idx: np.ndarray, estimate: np.ndarray) -> np.ndarray:
         return np.concatenate(

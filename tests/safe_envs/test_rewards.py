@@ -85,3 +85,23 @@ def test_suspension_bump_varies_with_the_seed_and_the_stated_bump_stays_reachabl
         assert (fixed.road.amplitude, fixed.road.duration, fixed.road.t0) == (0.1, 0.5, 0.5)
     with pytest.raises(TypeError, match="randomize_bump"):
         gym.make("safe_envs/ActiveSuspension-v1", randomize_bump="yes")
+
+
+def test_quadrotor_rate_reward_is_the_distance_reward_per_v_ref_dt():
+    from safe_envs.quadrotor.env import progress_reward
+
+    assert progress_reward(0.03, False, 0.02, "distance") == pytest.approx(0.03, abs=1e-15)
+    assert progress_reward(0.03, False, 0.02) == pytest.approx(1.5, abs=1e-12)  # 1.5 m/s towards the goal
+    assert progress_reward(0.01, True, 0.02) == pytest.approx((0.01 + 10.0) / 0.02, abs=1e-9)
+    batch = progress_reward(np.array([0.03, -0.01]), np.array([False, True]), 0.05)
+    np.testing.assert_allclose(batch, [0.6, (10.0 - 0.01) / 0.05], rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="reward"):
+        gym.make("safe_envs/QuadrotorVIO-v1", reward="metres")
+    steps = {}
+    for form in ("rate", "distance"):
+        env = gym.make("safe_envs/QuadrotorVIO-v1", reward=form, duration_s=0.2)
+        env.reset(seed=3)
+        steps[form] = [env.step(np.array([0.5, 0.5], np.float32))[1] for _ in range(5)]
+        env.close()
+    np.testing.assert_allclose(np.array(steps["rate"]) * 0.02, steps["distance"], rtol=1e-12, atol=1e-15)
+    assert any(abs(r) > 1e-6 for r in steps["distance"])  # the check compares moving steps
