@@ -1,7 +1,8 @@
 """CBF-QP safety shields for any control-affine environment.
 
 Main entry points: :class:`ControlAffineModel`, :class:`Barrier`, :class:`SafetyModel` (the engine),
-:class:`QPFilter` (the QP), :class:`ShieldCore` (one shield, no Gymnasium), the Gymnasium wrappers
+:class:`QPFilter` (the QP), :class:`ShieldCore` (one shield, no Gymnasium) and its options
+:class:`ShieldOptions`, the Gymnasium wrappers
 :class:`CBFShield` / :class:`VectorCBFShield` / :class:`MitigatedCBFShield`, and
 :class:`RecordSafetyStatistics` / :class:`VectorRecordSafetyStatistics` (per-episode aggregates in
 ``info["safety"]``). Learning shields under model mismatch live in :mod:`shields.learning`
@@ -11,6 +12,7 @@ Main entry points: :class:`ControlAffineModel`, :class:`Barrier`, :class:`Safety
 
 from shields.core import ShieldCore
 from shields.model import Barrier, ControlAffineModel, ecbf_gains_from_cascade
+from shields.options import ShieldOptions
 from shields.qp import SOLVERS, FilterResult, QPFilter, Status, available_solvers, make_solver
 from shields.safety_model import Constraints, SafetyModel
 from shields.statistics import DEFAULT_STATS_KEY, SafetyStatistics
@@ -37,6 +39,7 @@ __all__ = [
     "SafetyModel",
     "SafetyStatistics",
     "ShieldCore",
+    "ShieldOptions",
     "Status",
     "VectorCBFShield",
     "VectorRecordSafetyStatistics",

@@ -52,6 +52,7 @@ from shields.inputs import (
     read_state,
     read_states,
 )
+from shields.options import LAST_CERTIFIED, ShieldOptions, nonnegative
 from shields.safety_model import SafetyModel
 
 __all__ = [
@@ -62,6 +63,7 @@ __all__ = [
     "InvalidStateError",
     "RowHook",
     "ShieldCore",
+    "ShieldOptions",
     "check_kwargs",
     "get_backup_policy",
     "get_safety_model",
@@ -89,9 +91,6 @@ RowHook = Callable[[np.ndarray, np.ndarray, np.ndarray, Any], tuple[np.ndarray, 
 
 #: ``backup(x, p, u_last, k) -> action (m,)``: an env's declared backup policy (see :func:`get_backup_policy`).
 BackupPolicy = Callable[[np.ndarray | None, Any, np.ndarray, int], Any]
-
-#: ``fallback_action=LAST_CERTIFIED``: re-apply the last action applied with status ``optimal``.
-LAST_CERTIFIED = "last_certified"
 
 
 def get_backup_policy(env: Any) -> BackupPolicy | None:
@@ -150,17 +149,6 @@ def check_kwargs(owner: str, kwargs: dict[str, Any]) -> None:
         raise TypeError(f"{owner} got unknown keyword arguments: {sorted(kwargs)}")
 
 
-def nonnegative(name: str, value: Any) -> float:
-    """``value`` as a float; ``ValueError`` naming ``name`` unless it is a finite number ``>= 0``."""
-    try:
-        v = float(value) if not isinstance(value, str | bytes | bool) else math.nan
-    except (TypeError, ValueError):
-        v = math.nan
-    if not math.isfinite(v) or v < 0:
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-    return v
-
-
 def _check_box(space: gym.Space, model: SafetyModel, what: str) -> spaces.Box:
     if not isinstance(space, spaces.Box):
         raise TypeError(f"{what} must be a gymnasium.spaces.Box, got {type(space).__name__}")
@@ -190,38 +178,13 @@ class ShieldCore:
         safety_model: the nominal model and barriers (``A u ≤ b`` of T eq. 3.44 / 4.38).
         action_space: the (single-env) action ``Box``; the QP box is its intersection with the
             model's ``u_low``/``u_high``, and filtered actions are cast to its dtype.
-        solver: QP backend name (``"auto"``, ``"native"``, ``"daqp"``, …; the registry of
-            :mod:`shields.backends`).
-        solver_options: options for that backend (validated by it; unknown keys raise), e.g.
-            ``{"max_iter": 1000}`` for proxsuite.
-        weights: ``W`` of ``‖u − u_req‖²_W`` (vector or matrix, action units); ``None``: the safety
-            model's ``input_weights`` if it suggests some, else identity.
-        slack_penalty: weight of the slack when the QP must be relaxed.
-        margin: robustness margin subtracted from every barrier row's ``b`` times ``‖A_i‖``, in action
-            units: a worst-case robust CBF for a matched residual of that norm.
-        intervention_tol: ``shield_intervened`` is ``‖applied − requested‖ > intervention_tol``.
-        intervention_penalty: reward penalty per unit of ``‖applied − requested‖`` (used by the
-            wrappers).
-        record_time: report the wall time in ``shield_solve_time_s``; ``False`` reports 0.0, which
-            makes the info deterministic.
-        on_invalid_state: what to do when the ``state_estimate`` or ``safety_params`` read from
-            ``info`` are missing, non-finite, not real or of the wrong shape (:mod:`shields.inputs`):
-            ``"raise"`` (default) an :class:`InvalidStateError` naming the key, the env and the
-            value; ``"fallback"`` apply ``fallback_action`` with status ``invalid_input`` (warned
-            once, counted in the episode statistics). Valid data is filtered the same in both modes.
-            Rows that cannot be solved (:func:`rows_finite`: NaN, inf or beyond ≈ 1e154 after the
-            margin and the ``adjust_rows`` hook) take the same path (per sub-env for a batch).
-        fallback_action: what ``on_invalid_state="fallback"`` applies: an action ``(m,)``; a callable
-            ``(last_info) -> action`` (for a batch: ``(infos) -> (N, m)`` or ``(m,)``);
-            ``"last_certified"`` (:data:`LAST_CERTIFIED`): the last action applied with status
-            ``optimal`` (per sub-env for a batch; the box point nearest zero before the first) — *not*
-            safe in general (an action certified at one state re-applied for many periods); or
-            ``None`` (default): the env's declared ``backup`` (below). Without a backup the default is
-            the box's point nearest zero, with a one-time ``RuntimeWarning`` naming how to declare one;
-            we apply it rather than refuse ``"fallback"`` because refusing would turn a recoverable
-            sensor dropout into an exception in envs that worked before, while the warning says that
-            nothing certifies it. Every fallback is clipped to the box and none is certified at the
-            invalid state (nothing can be).
+        options: the shield options (:class:`~shields.options.ShieldOptions`: solver, solver_options,
+            weights, slack_penalty, margin, intervention_tol, intervention_penalty, record_time,
+            on_invalid_state, fallback_action; their defaults, checks and meaning are documented there).
+            For a batch, ``fallback_action`` may also be ``(N, m)`` and a callable gets the stacked
+            infos; ``"last_certified"`` is kept per sub-env.
+        **flat: the same options as flat keywords (``margin=0.1``), replacing the fields of ``options``;
+            any other keyword raises ``TypeError``.
         backup: the env's backup policy ``(x, p, u_last, k) -> action`` (:func:`get_backup_policy`):
             given the last valid state the shield read, the action applied there and the periods since;
             the wrappers find it as ``env.unwrapped.backup_policy``.
@@ -237,22 +200,19 @@ class ShieldCore:
         self,
         safety_model: SafetyModel,
         action_space: gym.Space,
+        options: ShieldOptions | None = None,
         *,
-        solver: str = "auto",
-        solver_options: dict[str, Any] | None = None,
-        weights: Any = None,
-        slack_penalty: float = 1e6,
-        margin: float = 0.0,
-        intervention_tol: float = 1e-6,
-        intervention_penalty: float = 0.0,
-        record_time: bool = True,
-        on_invalid_state: str = "raise",
-        fallback_action: Any = None,
         adjust_rows: RowHook | None = None,
         space_name: str = "the env's action space",
         source: str = "the env",
         backup: BackupPolicy | None = None,
+        **flat: Any,
     ) -> None:
+        opts = ShieldOptions.resolve(type(self).__name__, options, flat)
+        #: the validated options this core was built with (:class:`~shields.options.ShieldOptions`)
+        self.options = opts
+        weights = opts.weights
+        fallback_action = opts.fallback_action
         if not isinstance(safety_model, SafetyModel):
             raise TypeError(f"safety_model must be a shields.SafetyModel, got {type(safety_model).__name__}")
         space = _check_box(action_space, safety_model, space_name)
@@ -266,32 +226,26 @@ class ShieldCore:
             lo,
             hi,
             weights=weights,
-            solver=solver,
-            slack_penalty=slack_penalty,
-            solver_options=solver_options,
+            solver=opts.solver,
+            slack_penalty=opts.slack_penalty,
+            solver_options=None if opts.solver_options is None else dict(opts.solver_options),
             priorities=safety_model.priorities,
         )
         #: the filter stage (:mod:`shields.filters`): the QP unless :meth:`use_filter` set another
         self.filter: Filter = self.qp
         self._extra: tuple[str, ...] = ()
-        self.margin = nonnegative("margin", margin)
-        self.intervention_tol = nonnegative("intervention_tol", intervention_tol)
-        self.intervention_penalty = nonnegative("intervention_penalty", intervention_penalty)
-        self.record_time = bool(record_time)
+        self.margin = opts.margin
+        self.intervention_tol = opts.intervention_tol
+        self.intervention_penalty = opts.intervention_penalty
+        self.record_time = opts.record_time
         self.adjust_rows = adjust_rows
         self.dtype = space.dtype
-        if on_invalid_state not in INVALID_STATE_MODES:
-            raise ValueError(
-                f"on_invalid_state must be one of {INVALID_STATE_MODES}, got {on_invalid_state!r}"
-            )
-        self.on_invalid_state = on_invalid_state
-        if isinstance(fallback_action, str):
-            if fallback_action != LAST_CERTIFIED:
-                raise ValueError(
-                    f"fallback_action must be an action, a callable, {LAST_CERTIFIED!r} or None, "
-                    f"got {fallback_action!r}"
-                )
-        elif fallback_action is not None and not callable(fallback_action):
+        self.on_invalid_state = opts.on_invalid_state
+        if (
+            fallback_action is not None
+            and not callable(fallback_action)
+            and not isinstance(fallback_action, str)
+        ):
             fallback_action = checked_fallback(
                 self.safety_model.input_dim, fallback_action, (safety_model.input_dim,)
             )
@@ -307,7 +261,7 @@ class ShieldCore:
         self._warned_rows: set[int] = set()
         # what a backup may use (fallback mode): the last valid (x, p) read, the last applied action,
         # the periods since; a batch keeps (N, ...) arrays, created at its first step
-        self._track = on_invalid_state == "fallback"
+        self._track = opts.on_invalid_state == "fallback"
         self._last_x: Any = None
         self._last_p: Any = None
         self._last_u: np.ndarray = self.last_certified

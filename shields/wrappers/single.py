@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 
 from shields.core import InvalidStateError, check_kwargs, get_backup_policy, get_safety_model
+from shields.options import ShieldOptions
 from shields.overlay import draw_shield_overlay
 from shields.safety_model import SafetyModel
 from shields.stale import StepCounter
@@ -36,32 +37,14 @@ class CBFShield(gym.ActionWrapper, ShieldAccess):
 
     Args:
         env: an environment providing ``env.unwrapped.safety_model`` and ``info["state_estimate"]``.
-        solver: QP backend name: ``"auto"`` (default: ``"native"`` with a C compiler, else ``"daqp"``),
-            or any name in the registry of :mod:`shields.backends` (``"daqp"``, ``"quadprog"``,
-            ``"proxsuite"``, ``"qpsolvers:<name>"``, …).
-        solver_options: options for that backend (validated by it; unknown keys raise).
-        weights: ``W`` of ``‖u − u_req‖²_W`` (vector or matrix, action units); default: the safety
-            model's ``input_weights`` if it suggests some, else identity.
-        slack_penalty: weight of the slack when the QP must be relaxed.
-        margin: robustness margin subtracted from every barrier row's ``b`` times ``‖A_i‖``, in action
-            units: a worst-case robust CBF for a bounded residual of that size.
-        intervention_tol: ``shield_intervened`` is ``‖applied − requested‖ > intervention_tol``.
-        intervention_penalty: subtracted from the reward times ``‖applied − requested‖``.
+        options: the shield options (:class:`~shields.options.ShieldOptions`: ``solver``,
+            ``solver_options``, ``weights``, ``slack_penalty``, ``margin``, ``intervention_tol``,
+            ``intervention_penalty``, ``record_time``, ``on_invalid_state``, ``fallback_action``; their
+            defaults, checks and meaning are documented there). ``fallback_action=None`` uses the env's
+            backup policy ``env.unwrapped.backup_policy`` (:func:`~shields.core.get_backup_policy`).
         safety_model: override the env's safety model (e.g. a deliberately wrong nominal model).
-        on_invalid_state: ``"raise"`` (default) or ``"fallback"``: what to do when ``info`` holds a
-            missing, non-finite, non-real or wrongly shaped ``state_estimate`` / ``safety_params``
-            (:meth:`~shields.core.ShieldCore.read_state`): raise :class:`~shields.core.InvalidStateError`
-            (a ``ValueError`` naming the key, the env and the value), or apply ``fallback_action``
-            with ``shield_status = "invalid_input"``.
-        fallback_action: the declared fallback: an action, a callable ``(last_info) -> action``,
-            ``"last_certified"`` (the last action applied with status ``optimal``; unsafe in general),
-            or ``None`` (default): the env's backup policy ``env.unwrapped.backup_policy``
-            (:func:`~shields.core.get_backup_policy`), else the box point nearest zero with a one-time
-            warning. Clipped to the box; not certified at the invalid state. Constraint rows that are
-            not finite or overflow (:func:`~shields.core.rows_finite`) take the same path as an
-            invalid state.
-        record_time: put the wall time in ``shield_solve_time_s``; ``False`` writes 0.0, which makes
-            ``info`` deterministic (Gymnasium's ``check_env`` compares infos of equal-seed steps).
+        **flat: the same options as flat keywords (``CBFShield(env, margin=0.1)``), replacing the fields
+            of ``options``; any other keyword raises ``TypeError`` naming it and the allowed names.
 
     Info keys added each step: ``shield_requested``, ``shield_applied``, ``shield_intervened``,
     ``shield_intervention``, ``shield_status``, ``shield_slack``, ``shield_solve_time_s`` (constraint
@@ -97,20 +80,11 @@ class CBFShield(gym.ActionWrapper, ShieldAccess):
         self,
         env: gym.Env,
         *,
-        solver: str = "auto",
-        solver_options: dict[str, Any] | None = None,
-        weights: Any = None,
-        slack_penalty: float = 1e6,
-        margin: float = 0.0,
-        intervention_tol: float = 1e-6,
-        intervention_penalty: float = 0.0,
+        options: ShieldOptions | None = None,
         safety_model: SafetyModel | None = None,
-        on_invalid_state: str = "raise",
-        fallback_action: Any = None,
-        record_time: bool = True,
-        **kwargs: Any,
+        **flat: Any,
     ) -> None:
-        check_kwargs(type(self).__name__, kwargs)
+        opts = ShieldOptions.resolve(type(self).__name__, options, flat)
         gym.ActionWrapper.__init__(self, env)
         check_action_path(env, type(self).__name__)
         # the core skips the hook (and the copies of the rows it would get) while it is the identity
@@ -124,16 +98,7 @@ class CBFShield(gym.ActionWrapper, ShieldAccess):
             "the env's action space",
             env_name(env),
             backup=get_backup_policy(env),
-            solver=solver,
-            solver_options=solver_options,
-            weights=weights,
-            slack_penalty=slack_penalty,
-            margin=margin,
-            intervention_tol=intervention_tol,
-            intervention_penalty=intervention_penalty,
-            on_invalid_state=on_invalid_state,
-            fallback_action=fallback_action,
-            record_time=record_time,
+            **opts.changed(),
         )
         self._info: dict | None = None
         #: the stale-state guard (:mod:`shields.stale`): off when the env has no ``step_index``

@@ -9,6 +9,7 @@ import numpy as np
 
 from shields._compat import GYMNASIUM_1, VectorActionWrapper, VectorWrapper, stack_infos
 from shields.core import BackupPolicy, check_kwargs, get_backup_policy, get_safety_model
+from shields.options import ShieldOptions
 from shields.safety_model import SafetyModel
 from shields.stale import VectorStepCounter
 from shields.statistics import DEFAULT_STATS_KEY, SafetyStatistics, check_stats_key, claim_stats_key
@@ -166,12 +167,13 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
         env: a vector env whose sub-envs provide ``state_estimate`` in their info.
         safety_model: the sub-envs' safety model; read from the first sub-env when omitted
             (``SyncVectorEnv`` directly, ``AsyncVectorEnv`` through ``get_attr``: safety models pickle).
-        solver, solver_options, weights, slack_penalty, margin, intervention_tol, intervention_penalty, record_time:
-            as in :class:`~shields.wrappers.CBFShield` (the penalty applies to each sub-env's reward).
-        on_invalid_state: as in :class:`~shields.wrappers.CBFShield`, per sub-env: ``"raise"`` names
+        options: the shield options (:class:`~shields.options.ShieldOptions`), as for
+            :class:`~shields.wrappers.CBFShield` (the penalty applies to each sub-env's reward); flat
+            keywords (``margin=0.1``) replace its fields, any other keyword raises ``TypeError``.
+        on_invalid_state (an option): as in :class:`~shields.wrappers.CBFShield`, per sub-env: ``"raise"`` names
             every invalid sub-env; ``"fallback"`` filters the valid sub-envs as usual and applies the
             fallback to the others (status ``invalid_input`` in their rows).
-        fallback_action: an action ``(m,)`` or ``(N, m)``, a callable ``(infos) -> (N, m) or (m,)``,
+        fallback_action (an option): an action ``(m,)`` or ``(N, m)``, a callable ``(infos) -> (N, m) or (m,)``,
             ``"last_certified"`` (each sub-env's last action applied with status ``optimal``), or
             ``None``: the sub-envs' backup policy per sub-env, from its own last valid state (found as
             for :class:`~shields.wrappers.CBFShield`), else the box point nearest zero (warned once).
@@ -199,20 +201,11 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
         self,
         env: gym.vector.VectorEnv,
         *,
+        options: ShieldOptions | None = None,
         safety_model: SafetyModel | None = None,
-        solver: str = "auto",
-        solver_options: dict[str, Any] | None = None,
-        weights: Any = None,
-        slack_penalty: float = 1e6,
-        margin: float = 0.0,
-        intervention_tol: float = 1e-6,
-        intervention_penalty: float = 0.0,
-        on_invalid_state: str = "raise",
-        fallback_action: Any = None,
-        record_time: bool = True,
-        **kwargs: Any,
+        **flat: Any,
     ) -> None:
-        check_kwargs(type(self).__name__, kwargs)
+        opts = ShieldOptions.resolve(type(self).__name__, options, flat)
         VectorActionWrapper.__init__(self, env)
         _check_vector_action_path(env, type(self).__name__)
         self._build_core(
@@ -222,16 +215,7 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
             "the single action space",
             _vector_name(env),
             backup=_vector_backup(env),
-            solver=solver,
-            solver_options=solver_options,
-            weights=weights,
-            slack_penalty=slack_penalty,
-            margin=margin,
-            intervention_tol=intervention_tol,
-            intervention_penalty=intervention_penalty,
-            on_invalid_state=on_invalid_state,
-            fallback_action=fallback_action,
-            record_time=record_time,
+            **opts.changed(),
         )
         self._infos: dict | None = None
         #: the stale-state guard, per sub-env (:mod:`shields.stale`): off for an ``AsyncVectorEnv`` or
