@@ -1,8 +1,13 @@
-"""Shield options against the field failure causes of Q §IV: estimate errors, disturbances, delay.
+"""Shield mitigations against the field failure causes of Q §IV: estimate errors, disturbances, delay.
 
-:class:`Mitigations` holds four independent options, each usable alone or combined, and the state they
+Each mitigation is a small frozen object, usable alone or combined in a list
+(``MitigatedCBFShield(env, mitigations=[DisturbanceObserver(tau_s=0.3), DelayCompensation(0.06)])``):
+:class:`UncertaintyMargin` (a), :class:`DisturbanceObserver` (b), :class:`DelayCompensation` (c) and
+:class:`InnovationGate` (d). :class:`Mitigations` runs the ones it is given and holds the state they
 carry between steps; :class:`~shields.wrappers.MitigatedCBFShield` plugs it into the shield core
-(:class:`~shields.core.ShieldCore`) through the row hook. Like the rest of :mod:`shields` it knows
+(:class:`~shields.core.ShieldCore`) through the row hook. The former flat keywords
+(``uncertainty_margin=True, beta=…``, ``disturbance_observer=True, dob_tau_s=…``, ``delay_s=…``,
+``innovation_gate=True, gate_meas_std=…``) still work and warn (:func:`from_flat_keywords`). Like the rest of :mod:`shields` it knows
 nothing of any particular environment: it uses only the safety model's ``f``, ``g`` and constraint
 rows, the state estimate and what the caller tells it (noise levels, delay, control period).
 
@@ -65,7 +70,10 @@ state the constraints were built at).
 from __future__ import annotations
 
 import math
+import warnings
 from collections import deque
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -73,7 +81,18 @@ import numpy as np
 from shields.core import RowHook, ShieldCore, nonnegative, rows_finite
 from shields.qp import QPFilter
 
-__all__ = ["Mitigations", "chi2_quantile"]
+__all__ = [
+    "FLAT_KEYWORDS",
+    "DelayCompensation",
+    "DisturbanceObserver",
+    "InnovationGate",
+    "Mitigation",
+    "Mitigations",
+    "UncertaintyMargin",
+    "checked_mitigations",
+    "chi2_quantile",
+    "from_flat_keywords",
+]
 
 
 def chi2_quantile(dof: int, tail: float = 1e-4) -> float:
@@ -92,6 +111,193 @@ def _vector(name: str, value: Any, n: int) -> np.ndarray:
     return arr
 
 
+def _positive_or_inf(name: str, value: Any) -> float:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float | np.integer | np.floating)
+        or not value > 0
+    ):
+        raise ValueError(f"{name} must be > 0 (inf allowed), got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True, eq=False)
+class UncertaintyMargin:
+    """(a) The estimate-uncertainty margin ``β √(∇ₓcᵀ Σ ∇ₓc) + Σ_j |∂c/∂x_j| ε_j`` (module docstring).
+
+    Attributes:
+        beta: multiplier of the standard deviation (3 ≈ 99.87 % one-sided per step), ``>= 0``.
+        cov: estimate covariance, ``(n, n)`` matrix or ``(n,)`` variances; ``None`` reads
+            ``info[cov_key]`` each step (no Gaussian term if absent).
+        cov_key: info key of the estimator's covariance.
+        error_bound: worst-case ``|e_j|`` per state (scalar or ``(n,)``, ``>= 0``), added to the margin.
+    """
+
+    beta: float = 3.0
+    cov: Any = None
+    cov_key: str = "state_estimate_cov"
+    error_bound: Any = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "beta", nonnegative("beta", self.beta))
+        if not isinstance(self.cov_key, str):
+            raise TypeError(f"cov_key must be a str, got {self.cov_key!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class DisturbanceObserver:
+    """(b) The matched-disturbance observer ``d̂`` (first-order low-pass of the input-channel residual).
+
+    Attributes:
+        tau_s: low-pass time constant, s (``>= 0``; 0: no filtering).
+        bound: clip ``‖d̂‖`` to this (input units, ``> 0``); ``None``: no clip.
+    """
+
+    tau_s: float = 0.5
+    bound: float | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "tau_s", nonnegative("tau_s", self.tau_s))
+        b = self.bound
+        if b is not None and (
+            isinstance(b, bool)
+            or not isinstance(b, int | float | np.integer | np.floating)
+            or not (math.isfinite(b) and b > 0)
+        ):
+            raise ValueError(f"bound must be None or a finite number > 0, got {b!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class DelayCompensation:
+    """(c) Build the rows at the state predicted over a known input delay (also aligns the inputs the
+    observer (b) and the gate (d) use with the delay).
+
+    Attributes:
+        delay_s: the known input delay, s (``>= 0``; rounded to whole control periods; 0: off).
+    """
+
+    delay_s: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "delay_s", nonnegative("delay_s", self.delay_s))
+
+
+@dataclass(frozen=True, eq=False)
+class InnovationGate:
+    """(d) Per-component innovation gating of estimate jumps against the one-step prediction.
+
+    Attributes:
+        meas_std: white-noise std of the estimate per state (scalar or ``(n,)``, ``>= 0``).
+        process_std: std of unmodelled state change per step (scalar or ``(n,)``, ``>= 0``).
+        threshold: threshold on each ``ν_j²/S_jj`` (``> 0``); ``None``: the 1e-4 upper χ²₁ quantile (≈ 15.1).
+        blend_tau_s: time constant at which a rejected innovation is folded in, s (``> 0``; ``inf``:
+            pure rejection).
+    """
+
+    meas_std: Any
+    process_std: Any
+    threshold: float | None = None
+    blend_tau_s: float = 3.0
+
+    def __post_init__(self) -> None:
+        if self.meas_std is None or self.process_std is None:
+            raise ValueError("InnovationGate needs meas_std and process_std (per state), got None")
+        object.__setattr__(self, "blend_tau_s", _positive_or_inf("blend_tau_s", self.blend_tau_s))
+        if self.threshold is not None:
+            t = self.threshold
+            if isinstance(t, bool) or not isinstance(t, int | float | np.integer | np.floating) or not t > 0:
+                raise ValueError(f"threshold must be None or a number > 0, got {t!r}")
+
+
+#: One mitigation object.
+Mitigation = UncertaintyMargin | DisturbanceObserver | DelayCompensation | InnovationGate
+_KINDS = (UncertaintyMargin, DisturbanceObserver, DelayCompensation, InnovationGate)
+
+#: The former flat keywords of :class:`Mitigations` / :class:`~shields.wrappers.MitigatedCBFShield`,
+#: each with the mitigation object and field that replaces it.
+FLAT_KEYWORDS: dict[str, str] = {
+    "uncertainty_margin": "UncertaintyMargin()",
+    "beta": "UncertaintyMargin(beta=...)",
+    "cov": "UncertaintyMargin(cov=...)",
+    "cov_key": "UncertaintyMargin(cov_key=...)",
+    "error_bound": "UncertaintyMargin(error_bound=...)",
+    "disturbance_observer": "DisturbanceObserver()",
+    "dob_tau_s": "DisturbanceObserver(tau_s=...)",
+    "dob_bound": "DisturbanceObserver(bound=...)",
+    "delay_s": "DelayCompensation(delay_s=...)",
+    "innovation_gate": "InnovationGate(...)",
+    "gate_meas_std": "InnovationGate(meas_std=...)",
+    "gate_process_std": "InnovationGate(process_std=...)",
+    "gate_threshold": "InnovationGate(threshold=...)",
+    "gate_blend_tau_s": "InnovationGate(blend_tau_s=...)",
+}
+
+
+def from_flat_keywords(flat: Mapping[str, Any], owner: str = "Mitigations", stacklevel: int = 3) -> list[Any]:
+    """The mitigation objects that the former flat keywords ``flat`` (:data:`FLAT_KEYWORDS`) describe,
+    with one ``DeprecationWarning`` naming the objects that replace them. As before, every given value
+    is checked even when its mitigation is off (``beta=-1`` raises), and a mitigation is on only with its
+    switch (``uncertainty_margin=True``, ``disturbance_observer=True``, ``delay_s > 0``,
+    ``innovation_gate=True``). ``TypeError`` naming ``owner`` for a key that is not one of them."""
+    unknown = sorted(set(flat) - set(FLAT_KEYWORDS))
+    if unknown:
+        raise TypeError(f"{owner} got unknown keyword arguments: {unknown}")
+    if not flat:
+        return []
+    warnings.warn(
+        f"{owner}: the flat mitigation keywords {sorted(flat)} are deprecated; pass "
+        f"mitigations=[...] with {sorted({FLAT_KEYWORDS[k].split('(')[0] for k in flat})} "
+        "(shields.mitigations) instead",
+        DeprecationWarning,
+        stacklevel=stacklevel,
+    )
+    g = flat.get
+    um = UncertaintyMargin(g("beta", 3.0), g("cov"), g("cov_key", "state_estimate_cov"), g("error_bound"))
+    dob = DisturbanceObserver(g("dob_tau_s", 0.5), g("dob_bound"))
+    delay = DelayCompensation(g("delay_s", 0.0))
+    out: list[Any] = []
+    if g("uncertainty_margin", False):
+        out.append(um)
+    if g("disturbance_observer", False):
+        out.append(dob)
+    if delay.delay_s > 0:
+        out.append(delay)
+    if g("innovation_gate", False):
+        if g("gate_meas_std") is None or g("gate_process_std") is None:
+            raise ValueError("innovation_gate needs gate_meas_std and gate_process_std (per state)")
+        out.append(
+            InnovationGate(
+                g("gate_meas_std"), g("gate_process_std"), g("gate_threshold"), g("gate_blend_tau_s", 3.0)
+            )
+        )
+    else:
+        _positive_or_inf("gate_blend_tau_s", g("gate_blend_tau_s", 3.0))
+    return out
+
+
+def checked_mitigations(mitigations: Iterable[Any] | Any) -> tuple[Any, ...]:
+    """``mitigations`` (``None``, one mitigation object or an iterable of them) as a tuple; ``TypeError``
+    for anything else in it, ``ValueError`` for two objects of one kind."""
+    if mitigations is None:
+        return ()
+    if isinstance(mitigations, _KINDS):
+        mitigations = [mitigations]
+    items = tuple(mitigations)
+    seen: set[type] = set()
+    for item in items:
+        if not isinstance(item, _KINDS):
+            raise TypeError(
+                "mitigations must hold UncertaintyMargin, DisturbanceObserver, DelayCompensation or "
+                f"InnovationGate objects (shields.mitigations), got {item!r}"
+            )
+        if type(item) in seen:
+            raise ValueError(
+                f"mitigations holds two {type(item).__name__} objects; give each kind at most once"
+            )
+        seen.add(type(item))
+    return items
+
+
 class Mitigations:
     """Options (a)–(d) of the module docstring and the state they carry between steps.
 
@@ -100,53 +306,47 @@ class Mitigations:
     then :meth:`observe` with the new estimate and the applied input.
 
     Args:
-        core: the shield core whose safety model, rows and QP the options use.
-        uncertainty_margin, beta, cov, cov_key, error_bound, disturbance_observer, dob_tau_s,
-            dob_bound, delay_s, innovation_gate, gate_meas_std, gate_process_std, gate_threshold,
-            gate_blend_tau_s: as in :class:`~shields.wrappers.MitigatedCBFShield`.
+        core: the shield core whose safety model, rows and QP the mitigations use.
+        mitigations: the mitigation objects to run (at most one of each kind; order does not matter:
+            the stages run in the order of the module docstring), or one object; ``None``/empty: none.
         dt: control period, s; needed by (b)–(d) (ignored otherwise).
         free_solver: backend of the box-free diagnostic QP.
+        **flat: the former flat keywords (:data:`FLAT_KEYWORDS`), deprecated: converted by
+            :func:`from_flat_keywords` (``DeprecationWarning``) and added to ``mitigations``.
     """
 
     def __init__(
         self,
         core: ShieldCore,
+        mitigations: Iterable[Any] | Any = None,
         *,
-        uncertainty_margin: bool = False,
-        beta: float = 3.0,
-        cov: Any = None,
-        cov_key: str = "state_estimate_cov",
-        error_bound: Any = None,
-        disturbance_observer: bool = False,
-        dob_tau_s: float = 0.5,
-        dob_bound: float | None = None,
-        delay_s: float = 0.0,
-        innovation_gate: bool = False,
-        gate_meas_std: Any = None,
-        gate_process_std: Any = None,
-        gate_threshold: float | None = None,
-        gate_blend_tau_s: float = 3.0,
         dt: float | None = None,
         free_solver: str = "daqp",
+        **flat: Any,
     ) -> None:
+        items = checked_mitigations(mitigations) + tuple(from_flat_keywords(flat, type(self).__name__))
+        items = checked_mitigations(items)
+        #: the mitigation objects this instance runs
+        self.items: tuple[Any, ...] = items
+        kinds = {type(it): it for it in items}
+        um: UncertaintyMargin = kinds.get(UncertaintyMargin, UncertaintyMargin())
+        dob: DisturbanceObserver = kinds.get(DisturbanceObserver, DisturbanceObserver())
+        delay: DelayCompensation = kinds.get(DelayCompensation, DelayCompensation(0.0))
+        gate: InnovationGate | None = kinds.get(InnovationGate)
         self.core = core
         sm = core.safety_model
         n, m = sm.state_dim, sm.input_dim
-        self.uncertainty_margin = bool(uncertainty_margin)
-        self.disturbance_observer = bool(disturbance_observer)
-        self.innovation_gate = bool(innovation_gate)
-        self.beta = nonnegative("beta", beta)
-        self.dob_tau_s = nonnegative("dob_tau_s", dob_tau_s)
-        self.delay_s = nonnegative("delay_s", delay_s)
-        if not (isinstance(gate_blend_tau_s, int | float) and gate_blend_tau_s > 0):
-            raise ValueError(f"gate_blend_tau_s must be > 0 (inf allowed), got {gate_blend_tau_s!r}")
-        self.gate_blend_tau_s = float(gate_blend_tau_s)
-        self.cov_key = cov_key
-        self.cov = None if cov is None else self._as_cov(cov)
-        self.error_bound = None if error_bound is None else _vector("error_bound", error_bound, n)
-        if dob_bound is not None and not (math.isfinite(dob_bound) and dob_bound > 0):
-            raise ValueError(f"dob_bound must be None or a number > 0, got {dob_bound!r}")
-        self.dob_bound = dob_bound
+        self.uncertainty_margin = UncertaintyMargin in kinds
+        self.disturbance_observer = DisturbanceObserver in kinds
+        self.innovation_gate = gate is not None
+        self.beta = um.beta
+        self.dob_tau_s = dob.tau_s
+        self.delay_s = delay.delay_s
+        self.gate_blend_tau_s = 3.0 if gate is None else gate.blend_tau_s
+        self.cov_key = um.cov_key
+        self.cov = None if um.cov is None else self._as_cov(um.cov)
+        self.error_bound = None if um.error_bound is None else _vector("error_bound", um.error_bound, n)
+        self.dob_bound = dob.bound
         if self.disturbance_observer or self.innovation_gate or self.delay_s > 0:
             if dt is None:
                 raise ValueError("dt (control period, s) is needed for the observer, gate or delay: pass dt=")
@@ -156,18 +356,14 @@ class Mitigations:
         else:
             self.dt = float(dt) if dt is not None else 0.0
         self.delay_steps = round(self.delay_s / self.dt) if self.delay_s > 0 else 0
-        if self.innovation_gate:
-            if gate_meas_std is None or gate_process_std is None:
-                raise ValueError("innovation_gate needs gate_meas_std and gate_process_std (per state)")
-            meas = _vector("gate_meas_std", gate_meas_std, n)
-            proc = _vector("gate_process_std", gate_process_std, n)
+        if gate is not None:
+            meas = _vector("gate_meas_std", gate.meas_std, n)
+            proc = _vector("gate_process_std", gate.process_std, n)
             s_diag = 2 * meas**2 + proc**2
             if np.any(s_diag <= 0):
                 raise ValueError("gate_meas_std and gate_process_std must not both be 0 for a state")
             self._gate_s_inv = 1.0 / s_diag
-            self.gate_threshold = chi2_quantile(1) if gate_threshold is None else float(gate_threshold)
-            if not self.gate_threshold > 0:
-                raise ValueError(f"gate_threshold must be > 0, got {gate_threshold!r}")
+            self.gate_threshold = chi2_quantile(1) if gate.threshold is None else float(gate.threshold)
         # the diagnostic QP: the same weights, no input box
         self._free = QPFilter(np.full(m, -np.inf), np.full(m, np.inf), weights=core.qp.W, solver=free_solver)
         self.margins = np.zeros(sm.n_barriers)

@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 from shields.core import InvalidStateError
-from shields.mitigations import Mitigations
+from shields.mitigations import (
+    FLAT_KEYWORDS,
+    Mitigation,
+    Mitigations,
+    checked_mitigations,
+    from_flat_keywords,
+)
 from shields.wrappers.single import CBFShield
 
 __all__ = ["MitigatedCBFShield"]
@@ -28,30 +35,23 @@ class MitigatedCBFShield(CBFShield):
 
     Args:
         env: as for :class:`CBFShield`.
-        uncertainty_margin: enable (a).
-        beta: (a) multiplier of the standard deviation (3 ≈ 99.87 % one-sided per step).
-        cov: (a) estimate covariance, ``(n, n)`` matrix or ``(n,)`` variances; ``None`` reads
-            ``info[cov_key]`` each step (0 if absent).
-        cov_key: (a) info key of the estimator's covariance.
-        error_bound: (a) worst-case ``|e_j|`` per state (scalar or ``(n,)``), added to the margin.
-        disturbance_observer: enable (b).
-        dob_tau_s: (b) low-pass time constant, s.
-        dob_bound: (b) clip ``‖d̂‖`` to this (input units); ``None``: no clip.
-        delay_s: (c) known input delay, s (0 disables the prediction). Also aligns the inputs used by
-            (b) and (d) with the delay.
-        innovation_gate: enable (d).
-        gate_meas_std: (d) white-noise std of the estimate per state (scalar or ``(n,)``).
-        gate_process_std: (d) std of unmodelled state change per step (scalar or ``(n,)``).
-        gate_threshold: (d) threshold on each ``ν_j²/S_jj``; default the 1e-4 upper χ²₁ quantile.
-        gate_blend_tau_s: (d) time constant at which a rejected innovation is folded in, s
-            (``inf``: pure rejection).
+        mitigations: the mitigation objects of :mod:`shields.mitigations`, at most one of each kind:
+            :class:`~shields.mitigations.UncertaintyMargin` (a), :class:`~shields.mitigations.DisturbanceObserver`
+            (b), :class:`~shields.mitigations.DelayCompensation` (c), :class:`~shields.mitigations.InnovationGate`
+            (d) (their fields and checks are documented there); ``None``/empty: none.
         dt: control period, s; ``None`` reads ``env.unwrapped.dt``. Needed by (b)–(d).
-        **kwargs: passed to :class:`CBFShield` (solver, weights, margin, …); unknown keys raise.
+        options: the shield options (:class:`~shields.options.ShieldOptions`), as for :class:`CBFShield`.
+        **kwargs: the shield options as flat keywords (``solver``, ``weights``, ``margin``, …) and
+            ``safety_model``, passed to :class:`CBFShield`; the former flat mitigation keywords
+            (``uncertainty_margin``, ``beta``, ``dob_tau_s``, ``delay_s``, ``gate_meas_std``, …:
+            :data:`~shields.mitigations.FLAT_KEYWORDS`) still work with a ``DeprecationWarning`` naming
+            the object that replaces them; unknown keys raise ``TypeError``.
 
     Example:
         >>> import gymnasium as gym, numpy as np, safe_envs
         >>> from shields import MitigatedCBFShield
-        >>> env = MitigatedCBFShield(gym.make("safe_envs/QuadrotorVIO-v1"), disturbance_observer=True)
+        >>> from shields.mitigations import DisturbanceObserver
+        >>> env = MitigatedCBFShield(gym.make("safe_envs/QuadrotorVIO-v1"), [DisturbanceObserver()])
         >>> _, info = env.reset(seed=0)
         >>> _, _, _, _, info = env.step(info["nominal_action"])
         >>> info["shield_status"], info["shield_dhat"].shape
@@ -61,48 +61,22 @@ class MitigatedCBFShield(CBFShield):
     def __init__(
         self,
         env: gym.Env,
+        mitigations: Iterable[Mitigation] | Mitigation | None = None,
         *,
-        uncertainty_margin: bool = False,
-        beta: float = 3.0,
-        cov: Any = None,
-        cov_key: str = "state_estimate_cov",
-        error_bound: Any = None,
-        disturbance_observer: bool = False,
-        dob_tau_s: float = 0.5,
-        dob_bound: float | None = None,
-        delay_s: float = 0.0,
-        innovation_gate: bool = False,
-        gate_meas_std: Any = None,
-        gate_process_std: Any = None,
-        gate_threshold: float | None = None,
-        gate_blend_tau_s: float = 3.0,
         dt: float | None = None,
         **kwargs: Any,
     ) -> None:
-        options = {
-            "uncertainty_margin": uncertainty_margin,
-            "beta": beta,
-            "cov": cov,
-            "cov_key": cov_key,
-            "error_bound": error_bound,
-            "disturbance_observer": disturbance_observer,
-            "dob_tau_s": dob_tau_s,
-            "dob_bound": dob_bound,
-            "delay_s": delay_s,
-            "innovation_gate": innovation_gate,
-            "gate_meas_std": gate_meas_std,
-            "gate_process_std": gate_process_std,
-            "gate_threshold": gate_threshold,
-            "gate_blend_tau_s": gate_blend_tau_s,
-        }
+        flat = {k: kwargs.pop(k) for k in list(kwargs) if k in FLAT_KEYWORDS}
+        items = [*checked_mitigations(mitigations), *from_flat_keywords(flat, type(self).__name__)]
         recorded = {k: v for k, v in kwargs.items() if k != "safety_model"}
-        gym.utils.RecordConstructorArgs.__init__(self, **options, dt=dt, **recorded)
+        gym.utils.RecordConstructorArgs.__init__(self, mitigations=list(items), dt=dt, **recorded)
         super().__init__(env, **kwargs)
+        solver = self.core.options.solver
         self.mitigations = Mitigations(
             self.core,
-            **options,
+            items,
             dt=dt if dt is not None else getattr(env.unwrapped, "dt", None),
-            free_solver=kwargs.get("solver", "daqp"),
+            free_solver=solver if isinstance(solver, str) and solver != "auto" else "daqp",
         )
         self.core.adjust_rows = self._mitigated_rows
         self._request = np.zeros(self.core.safety_model.input_dim)

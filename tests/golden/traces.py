@@ -27,6 +27,7 @@ import gymnasium as gym
 import numpy as np
 
 import safe_envs  # noqa: F401  (registers the ids)
+from shields.mitigations import DelayCompensation, DisturbanceObserver, InnovationGate, UncertaintyMargin
 
 DATA = Path(__file__).parent / "data"
 
@@ -139,16 +140,12 @@ CASES: tuple[Case, ...] = (
         {"duration_s": 3.0},
         shield="mitigated",
         shield_kwargs={
-            "uncertainty_margin": True,
-            "beta": 4.0,
-            "disturbance_observer": True,
-            "dob_tau_s": 0.5,
-            "dob_bound": 3.0,
-            "delay_s": 0.18,
-            "innovation_gate": True,
-            "gate_meas_std": (0.01, 0.01, 0.02, 0.02),
-            "gate_process_std": (0.002, 0.002, 0.06, 0.06),
-            "gate_blend_tau_s": 10.0,
+            "mitigations": [
+                UncertaintyMargin(beta=4.0),
+                DisturbanceObserver(tau_s=0.5, bound=3.0),
+                DelayCompensation(0.18),
+                InnovationGate((0.01, 0.01, 0.02, 0.02), (0.002, 0.002, 0.06, 0.06), blend_tau_s=10.0),
+            ]
         },
         steps=200,
     ),

@@ -23,6 +23,7 @@ import safe_envs
 from shields import CBFShield, MitigatedCBFShield, RecordSafetyStatistics, VectorCBFShield
 from shields.core import InvalidStateError
 from shields.inputs import all_finite
+from shields.mitigations import DisturbanceObserver
 from shields.statistics import SafetyStatistics
 from tests.safe_envs.fast_kwargs import FAST_KWARGS
 
@@ -195,7 +196,7 @@ def test_full_throttle_with_nan_estimate_never_passes_as_optimal():
 def test_mitigated_shield_validates_and_keeps_its_state_clean():
     env = MitigatedCBFShield(
         CorruptInfo(gym.make("safe_envs/QuadrotorVIO-v1", duration_s=1.0), "state_estimate", np.nan, start=3),
-        disturbance_observer=True,
+        [DisturbanceObserver()],
         on_invalid_state="fallback",
     )
     _, info = env.reset(seed=0)
