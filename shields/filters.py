@@ -14,7 +14,7 @@ those rows. That stage is a :class:`Filter`::
 * :class:`~shields.learning.cone.ConeFilter`: the chance-constrained SOCP of a learned residual
   (``aᵀū − β‖Lᵀū‖ ≥ 0`` per row, T ch. 5; Castañeda et al. 2021), used by
   :class:`~shields.learning.GPCBFShield` and :class:`~shields.learning.VectorGPCBFShield`.
-* :class:`~shields.learning.switching_shield.SwitchingConeFilter`: the same cones at the active
+* :class:`~shields.learning.shields.switching.SwitchingConeFilter`: the same cones at the active
   region's residual, with the region's input box and soft CLF cones (T ch. 6), used by
   :class:`~shields.learning.SwitchingGPShield` and its vector version.
 

@@ -3,6 +3,13 @@
 The nominal CBF condition of each barrier is corrected by a learned, input-affine residual with an
 uncertainty; the filter enforces the chance constraint as a second-order cone (:mod:`shields.learning.cone`).
 
+The package is cut by role: :mod:`shields.learning.models` (the GP models), :mod:`shields.learning.shields`
+(the shields), :mod:`shields.learning.dataset` (the data a model is fitted on and the predictor protocol),
+:mod:`shields.learning.recording` (residual data from logged episodes), :mod:`shields.learning.cone` and
+:mod:`shields.learning.interval` (the cone filter), :mod:`shields.learning.calibration` (held-out coverage
+and conformal ``β``). The former module paths (``shields.learning.gp``, ``.mvgp``, ``.switching``,
+``.shield``, ``.vector``, ``.switching_shield``, ``.baselines``, ``.data``) re-export the moved modules.
+
 * :class:`ConeConstraint`, :func:`solve_cone_filter`, :func:`feasibility`, :class:`ConicFilter`:
   the SOCP filter and its per-step feasibility test;
 * :class:`ResidualDataset`, :class:`ResidualPredictor`: the data a residual model is fitted on and the
@@ -23,7 +30,6 @@ uncertainty; the filter enforces the chance constraint as a second-order cone (:
   core's filter stage (:mod:`shields.filters`).
 """
 
-from shields.learning.baselines import RobustCBFShield, box_vertices, vertex_models
 from shields.learning.calibration import Calibration, Coverage, conformal_beta, coverage, split_holdout
 from shields.learning.cone import (
     ConeConstraint,
@@ -33,14 +39,21 @@ from shields.learning.cone import (
     feasibility,
     solve_cone_filter,
 )
-from shields.learning.data import ResidualRecorder, residual_targets
 from shields.learning.dataset import ResidualDataset, ResidualPredictor
-from shields.learning.gp import AffineGP
-from shields.learning.mvgp import MatrixVariateGP, MVGPPredictor
-from shields.learning.shield import BETA_PRESETS, GPCBFShield, beta_cantelli, beta_gaussian, pin_blas_threads
-from shields.learning.switching import BatchAffineGP, SwitchingResidualGP
-from shields.learning.switching_shield import SwitchingConeFilter, SwitchingGPShield, VectorSwitchingGPShield
-from shields.learning.vector import VectorGPCBFShield
+from shields.learning.models.gp import AffineGP
+from shields.learning.models.mvgp import MatrixVariateGP, MVGPPredictor
+from shields.learning.models.switching_gp import BatchAffineGP, SwitchingResidualGP
+from shields.learning.recording import ResidualRecorder, residual_targets
+from shields.learning.shields.gp import (
+    BETA_PRESETS,
+    GPCBFShield,
+    beta_cantelli,
+    beta_gaussian,
+    pin_blas_threads,
+)
+from shields.learning.shields.gp_vector import VectorGPCBFShield
+from shields.learning.shields.robust import RobustCBFShield, box_vertices, vertex_models
+from shields.learning.shields.switching import SwitchingConeFilter, SwitchingGPShield, VectorSwitchingGPShield
 
 __all__ = [
     "BETA_PRESETS",

@@ -20,7 +20,7 @@ import safe_envs  # noqa: F401
 from shields import CBFShield, MitigatedCBFShield, VectorCBFShield
 from shields.core import InvalidStateError, ShieldCore, get_backup_policy, rows_finite
 from shields.learning import GPCBFShield
-from shields.learning.vector import VectorGPCBFShield
+from shields.learning.shields.gp_vector import VectorGPCBFShield
 from tests.safe_envs.fast_kwargs import FAST_KWARGS
 from tests.shields.test_integrity import CorruptInfo
 

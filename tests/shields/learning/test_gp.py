@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from shields.learning import AffineGP, ResidualDataset
-from shields.learning.gp import _JITTER, farthest_point_subset
+from shields.learning.models.gp import _JITTER, farthest_point_subset
 
 
 def dataset(X, U, y, h=None):

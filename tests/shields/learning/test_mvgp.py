@@ -8,7 +8,7 @@ from scipy.stats import norm
 
 from shields import Barrier, ControlAffineModel, SafetyModel
 from shields.learning.dataset import ResidualDataset
-from shields.learning.mvgp import MatrixVariateGP, MVGPHyperparameters, MVGPPredictor, dynamics_targets
+from shields.learning.models.mvgp import MatrixVariateGP, MVGPHyperparameters, MVGPPredictor, dynamics_targets
 
 
 def _fixed_gp(seed: int = 0, N: int = 12, n: int = 2, m: int = 1):

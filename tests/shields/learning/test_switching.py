@@ -11,7 +11,7 @@ from safe_envs.acc import ROAD_MODES
 from scripts.switching_gp import learn, make_mogp_shield, run_episode
 from shields.backends import Status
 from shields.learning.cone import ConeConstraint, ConicFilter
-from shields.learning.switching import BatchAffineGP
+from shields.learning.models.switching_gp import BatchAffineGP
 
 
 def _synthetic(seed: int, N: int):
@@ -92,7 +92,7 @@ def test_short_switching_run_learns_the_ice_residual_and_has_no_violation():
 def test_one_input_solve_without_soft_rows_projects_on_the_hard_interval():
     """No soft row (or a one-point hard interval) leaves nothing to trade: the answer is the request
     projected on the hard rows' interval (this path used to raise ``NameError``)."""
-    from shields.learning.switching_shield import solve_soft_1d
+    from shields.learning.shields.switching import solve_soft_1d
 
     # hard row 0.5 − u ≥ 0 (no uncertainty): the interval is [−1, 0.5]
     hard = ConeConstraint(np.array([0.5, -1.0]), np.zeros((2, 1)), 2.326, "cbf")

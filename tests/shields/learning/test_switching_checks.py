@@ -20,7 +20,7 @@ import pytest
 import safe_envs  # noqa: F401
 from scripts.switching_gp import make_mogp_shield
 from shields.core import SHIELD_INFO_KEYS, InvalidStateError
-from shields.learning.switching_shield import SwitchingGPShield, VectorSwitchingGPShield
+from shields.learning.shields.switching import SwitchingGPShield, VectorSwitchingGPShield
 from tests.shields.test_fallback_rows import HugeState
 from tests.shields.test_integrity import corrupt
 
