@@ -27,13 +27,15 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 from shields.inputs import INVALID_STATE_MODES
 
-__all__ = ["LAST_CERTIFIED", "ShieldOptions", "nonnegative"]
+__all__ = ["LAST_CERTIFIED", "ShieldOptions", "nonnegative", "take_options"]
+
+_T = TypeVar("_T")
 
 #: ``fallback_action=LAST_CERTIFIED``: re-apply the last action applied with status ``optimal``.
 LAST_CERTIFIED = "last_certified"
@@ -178,3 +180,17 @@ class ShieldOptions:
     def as_dict(self) -> dict[str, Any]:
         """Every field by name (shallow: the values themselves)."""
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+
+def take_options(cls: type[_T], owner: str, given: _T | None, flat: dict[str, Any]) -> _T:
+    """The options object of dataclass ``cls`` a shield was given (``given``, default ``cls()``) with the
+    flat keywords among ``flat`` that name its fields popped from ``flat`` and merged in (so a shield
+    can take one options object per concern and still the flat keywords: what is left in ``flat`` goes
+    to the next concern). ``TypeError`` naming ``owner`` unless ``given`` is a ``cls`` or ``None``."""
+    if given is None:
+        given = cls()
+    elif not isinstance(given, cls):
+        raise TypeError(f"{owner}: expected a {cls.__name__} or None, got {type(given).__name__}")
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    mine = {k: flat.pop(k) for k in list(flat) if k in names}
+    return dataclasses.replace(given, **mine) if mine else given  # type: ignore[type-var]

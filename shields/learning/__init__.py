@@ -18,13 +18,15 @@ and conformal ``β``). The former module paths (``shields.learning.gp``, ``.mvgp
 * :class:`AffineGP`: the GP with the affine dot-product kernel (Castañeda et al. 2021);
 * :func:`coverage`, :func:`conformal_beta`, :class:`Calibration`: the held-out coverage of a residual
   model's bound ``Δ ≥ μ − βσ`` and the split-conformal ``β`` (every model's ``fit(..., holdout=)``);
-* :class:`GPCBFShield`: the GP-HOCBF shield (an SOCP per step; ``β`` presets, feasibility margin), and
+* :class:`GPCBFShield`: the GP-HOCBF shield (an SOCP per step; ``β`` presets, feasibility margin; its
+  options :class:`ConeOptions`), and
   :class:`VectorGPCBFShield` for a ``gymnasium.vector`` env;
 * :class:`RobustCBFShield`, :func:`vertex_models`: the worst-case robust CBF-QP over a parameter box;
 * :class:`MatrixVariateGP`, :class:`MVGPPredictor`: the matrix-variate GP on the dynamics
   (Dhiman et al. 2021) and the barrier cones it induces;
 * :class:`BatchAffineGP`, :class:`SwitchingResidualGP`, :class:`SwitchingGPShield`: the batch
-  multi-output GP of switching systems (T ch. 6) and its soft-CLF / hard-CBF cone shield, and
+  multi-output GP of switching systems (T ch. 6) and its soft-CLF / hard-CBF cone shield (options
+  :class:`SwitchingOptions`), and
   :class:`VectorSwitchingGPShield` for a ``gymnasium.vector`` env;
 * :class:`ConeFilter`, :class:`SwitchingConeFilter`: the cone filters these shields put in the shield
   core's filter stage (:mod:`shields.filters`).
@@ -46,6 +48,7 @@ from shields.learning.models.switching_gp import BatchAffineGP, SwitchingResidua
 from shields.learning.recording import ResidualRecorder, residual_targets
 from shields.learning.shields.gp import (
     BETA_PRESETS,
+    ConeOptions,
     GPCBFShield,
     beta_cantelli,
     beta_gaussian,
@@ -53,7 +56,12 @@ from shields.learning.shields.gp import (
 )
 from shields.learning.shields.gp_vector import VectorGPCBFShield
 from shields.learning.shields.robust import RobustCBFShield, box_vertices, vertex_models
-from shields.learning.shields.switching import SwitchingConeFilter, SwitchingGPShield, VectorSwitchingGPShield
+from shields.learning.shields.switching import (
+    SwitchingConeFilter,
+    SwitchingGPShield,
+    SwitchingOptions,
+    VectorSwitchingGPShield,
+)
 
 __all__ = [
     "BETA_PRESETS",
@@ -62,6 +70,7 @@ __all__ = [
     "Calibration",
     "ConeConstraint",
     "ConeFilter",
+    "ConeOptions",
     "ConeSolution",
     "ConicFilter",
     "Coverage",
@@ -74,6 +83,7 @@ __all__ = [
     "RobustCBFShield",
     "SwitchingConeFilter",
     "SwitchingGPShield",
+    "SwitchingOptions",
     "SwitchingResidualGP",
     "VectorGPCBFShield",
     "VectorSwitchingGPShield",

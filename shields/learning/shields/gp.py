@@ -20,16 +20,29 @@ barriers, and the estimate error. See docs/learning.md.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from shields.core import ShieldCore
 from shields.learning.cone import ConeConstraint, ConeFilter, ConicFilter
 from shields.learning.dataset import ResidualPredictor
+from shields.options import take_options
 from shields.wrappers.single import CBFShield
 
-__all__ = ["BETA_PRESETS", "GPCBFShield", "beta_cantelli", "beta_gaussian", "pin_blas_threads"]
+__all__ = [
+    "BETA_PRESETS",
+    "ConeOptions",
+    "ConeViews",
+    "GPCBFShield",
+    "beta_cantelli",
+    "beta_gaussian",
+    "check_beta_predictor",
+    "pin_blas_threads",
+    "use_cone_filter",
+]
 
 
 def beta_gaussian(delta: float) -> float:
@@ -90,65 +103,63 @@ def check_beta_predictor(beta: float | str, predictor: ResidualPredictor | None)
     return float(beta)
 
 
-class GPCBFShield(CBFShield):
-    """CBF shield with a learned residual and a chance constraint per barrier (an SOCP).
+@dataclass(frozen=True, eq=False)
+class ConeOptions:
+    """The options of the GP cone filter (:class:`GPCBFShield`, :class:`~shields.learning.VectorGPCBFShield`).
 
-    Args:
-        env: the environment (provides the nominal safety model and ``info["state_estimate"]``).
-        predictor: a :class:`~shields.learning.ResidualPredictor` (e.g. :class:`~shields.learning.AffineGP`);
-            ``None``: no residual (the cone filter then reduces to the nominal CBF-QP).
-        beta: the multiplier ``β`` (a number or a key of :data:`BETA_PRESETS`); default 2.326
-            (Gaussian, δ = 0.01).
-        feasibility_margin: compute the per-step feasibility margin
-            (``info["shield_feasibility_margin"]``) also when the step is feasible (for several inputs a
-            second SOCP).
-        soft_penalty: weight of the soft rows' slack (several inputs; see :class:`ConicFilter`).
-        pin_threads: pin BLAS to one thread (:func:`pin_blas_threads`) at construction.
-        **kwargs: the options of :class:`~shields.CBFShield` (``weights``, ``margin``, ``safety_model``,
-            ``on_invalid_state``, …). ``solver`` and ``solver_options`` concern its QP, which this
-            shield does not use.
-
-    Info keys, in addition to the ``shield_*`` keys of :class:`~shields.CBFShield`:
-    ``shield_feasibility_margin`` (``max_{u∈box} min_i g_i(u)``, condition units; negative: infeasible,
-    the step was relaxed), ``shield_residual_mean`` and ``shield_residual_std`` (per barrier, at the
-    applied input). ``shield_solve_time_s`` covers the rows, the prediction, the cone build and the solve;
-    :attr:`timings` keeps the last step's breakdown.
-
-    The shield is the :class:`~shields.core.ShieldCore` of :class:`~shields.CBFShield` with the cone
-    filter (:class:`~shields.learning.cone.ConeFilter`) as its filter stage: request and state checks,
-    the stale-state guard, the invalid-data path (``on_invalid_state``, the env's backup by default),
-    rows that overflow, records and info keys are the core's. Requests of any magnitude are saturated
-    to the request box before the cone solver (as the QP does).
+    Attributes:
+        beta: the multiplier ``β`` of the chance constraint ``ψ̂ + μ − β σ ≥ 0``: a finite number ``>= 0``
+            or a key of :data:`BETA_PRESETS` (stored as the number); default 2.326 (Gaussian, δ = 0.01).
+        feasibility_margin: compute the per-step feasibility margin (``info["shield_feasibility_margin"]``)
+            also when the step is feasible (for several inputs a second SOCP).
+        soft_penalty: weight of the soft rows' slack (several inputs; see :class:`ConicFilter`), finite ``> 0``.
+        pin_threads: pin BLAS to one thread (:func:`pin_blas_threads`) when the shield is built.
     """
 
-    def __init__(
-        self,
-        env: gym.Env,
-        predictor: ResidualPredictor | None = None,
-        *,
-        beta: float | str = 2.326,
-        feasibility_margin: bool = True,
-        soft_penalty: float = 1e4,
-        pin_threads: bool = True,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(env, **kwargs)
-        beta = check_beta_predictor(beta, predictor)
-        if pin_threads:
-            pin_blas_threads(1)
-        core = self.core
-        self.core.use_filter(
-            ConeFilter(
-                core.qp.u_low,
-                core.qp.u_high,
-                core.qp.W,
-                predictor,
-                beta,
-                self.safety_model.barrier_names,
-                soft_penalty=soft_penalty,
-                feasibility_margin=feasibility_margin,
-            )
-        )
+    beta: float | str = 2.326
+    feasibility_margin: bool = True
+    soft_penalty: float = 1e4
+    pin_threads: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "beta", check_beta_predictor(self.beta, None))
+        sp = self.soft_penalty
+        if (
+            isinstance(sp, bool)
+            or not isinstance(sp, int | float | np.integer | np.floating)
+            or not (math.isfinite(sp) and sp > 0)
+        ):
+            raise ValueError(f"soft_penalty must be a finite number > 0, got {sp!r}")
+        object.__setattr__(self, "soft_penalty", float(sp))
+        object.__setattr__(self, "feasibility_margin", bool(self.feasibility_margin))
+        object.__setattr__(self, "pin_threads", bool(self.pin_threads))
+
+
+def use_cone_filter(core: ShieldCore, predictor: ResidualPredictor | None, cone: ConeOptions) -> ConeFilter:
+    """Give the shield core ``core`` the GP cone filter of ``cone`` (built from the core's box and weights;
+    the single-env and the vector GP shield share it) and return it."""
+    check_beta_predictor(cone.beta, predictor)
+    if cone.pin_threads:
+        pin_blas_threads(1)
+    qp = core.qp
+    f = ConeFilter(
+        qp.u_low,
+        qp.u_high,
+        qp.W,
+        predictor,
+        float(cone.beta),
+        core.safety_model.barrier_names,
+        soft_penalty=cone.soft_penalty,
+        feasibility_margin=cone.feasibility_margin,
+    )
+    core.use_filter(f)
+    return f
+
+
+class ConeViews:
+    """Mixin of the GP shields: views of the cone filter in their core's filter stage."""
+
+    core: ShieldCore
 
     @property
     def cone_filter(self) -> ConeFilter:
@@ -181,6 +192,49 @@ class GPCBFShield(CBFShield):
     def conic(self) -> ConicFilter:
         """The persistent Clarabel solver of the cone filter."""
         return self.cone_filter.conic
+
+
+class GPCBFShield(ConeViews, CBFShield):
+    """CBF shield with a learned residual and a chance constraint per barrier (an SOCP).
+
+    Args:
+        env: the environment (provides the nominal safety model and ``info["state_estimate"]``).
+        predictor: a :class:`~shields.learning.ResidualPredictor` (e.g. :class:`~shields.learning.AffineGP`);
+            ``None``: no residual (the cone filter then reduces to the nominal CBF-QP).
+        cone: the cone filter's options (:class:`ConeOptions`: ``beta``, ``feasibility_margin``,
+            ``soft_penalty``, ``pin_threads``).
+        options: the shield options (:class:`~shields.options.ShieldOptions`: ``weights``, ``margin``,
+            ``on_invalid_state``, …). ``solver`` and ``solver_options`` concern its QP, which this shield
+            does not use.
+        safety_model: override the env's safety model.
+        **flat: the fields of either as flat keywords (``beta=3.09``, ``margin=0.1``), replacing theirs;
+            any other keyword raises ``TypeError``.
+
+    Info keys, in addition to the ``shield_*`` keys of :class:`~shields.CBFShield`:
+    ``shield_feasibility_margin`` (``max_{u∈box} min_i g_i(u)``, condition units; negative: infeasible,
+    the step was relaxed), ``shield_residual_mean`` and ``shield_residual_std`` (per barrier, at the
+    applied input). ``shield_solve_time_s`` covers the rows, the prediction, the cone build and the solve;
+    :attr:`timings` keeps the last step's breakdown.
+
+    The shield is the :class:`~shields.core.ShieldCore` of :class:`~shields.CBFShield` with the cone
+    filter (:class:`~shields.learning.cone.ConeFilter`) as its filter stage: request and state checks,
+    the stale-state guard, the invalid-data path (``on_invalid_state``, the env's backup by default),
+    rows that overflow, records and info keys are the core's. Requests of any magnitude are saturated
+    to the request box before the cone solver (as the QP does).
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        predictor: ResidualPredictor | None = None,
+        *,
+        cone: ConeOptions | None = None,
+        **flat: Any,
+    ) -> None:
+        cone_opts = take_options(ConeOptions, type(self).__name__, cone, flat)
+        check_beta_predictor(cone_opts.beta, predictor)
+        super().__init__(env, **flat)
+        use_cone_filter(self.core, predictor, cone_opts)
 
     @property
     def timings(self) -> dict[str, float]:

@@ -17,22 +17,24 @@ from typing import Any
 
 import gymnasium as gym
 
-from shields.learning.cone import ConeFilter, ConicFilter
 from shields.learning.dataset import ResidualPredictor
-from shields.learning.shields.gp import check_beta_predictor, pin_blas_threads
+from shields.learning.shields.gp import ConeOptions, ConeViews, check_beta_predictor, use_cone_filter
+from shields.options import take_options
 from shields.wrappers.vector import VectorCBFShield
 
 __all__ = ["VectorGPCBFShield"]
 
 
-class VectorGPCBFShield(VectorCBFShield):
+class VectorGPCBFShield(ConeViews, VectorCBFShield):
     """Chance-constrained cone filter for every sub-env of a vector env.
 
     Args:
         env: the vector env (sub-envs provide the safety model and ``state_estimate``).
         predictor: a :class:`~shields.learning.ResidualPredictor` shared by the sub-envs, or ``None``.
-        beta, feasibility_margin, soft_penalty, pin_threads: as in :class:`~shields.learning.GPCBFShield`.
-        **kwargs: the options of :class:`~shields.VectorCBFShield`.
+        cone: the cone filter's options (:class:`~shields.learning.shields.gp.ConeOptions`), as in
+            :class:`~shields.learning.GPCBFShield`.
+        **flat: the shield options (``options=``, :class:`~shields.options.ShieldOptions`) of
+            :class:`~shields.VectorCBFShield`, and the fields of either as flat keywords.
     """
 
     def __init__(
@@ -40,46 +42,10 @@ class VectorGPCBFShield(VectorCBFShield):
         env: gym.vector.VectorEnv,
         predictor: ResidualPredictor | None = None,
         *,
-        beta: float | str = 2.326,
-        feasibility_margin: bool = True,
-        soft_penalty: float = 1e4,
-        pin_threads: bool = True,
-        **kwargs: Any,
+        cone: ConeOptions | None = None,
+        **flat: Any,
     ) -> None:
-        super().__init__(env, **kwargs)
-        beta = check_beta_predictor(beta, predictor)
-        if pin_threads:
-            pin_blas_threads(1)
-        core = self.core
-        #: the core's filter stage (the cone filter, shared with the single-env shield)
-        self.cone_filter = ConeFilter(
-            core.qp.u_low,
-            core.qp.u_high,
-            core.qp.W,
-            predictor,
-            beta,
-            core.safety_model.barrier_names,
-            soft_penalty=soft_penalty,
-            feasibility_margin=feasibility_margin,
-        )
-        core.use_filter(self.cone_filter)
-
-    @property
-    def predictor(self) -> ResidualPredictor | None:
-        """The shared residual model (settable, as for the single-env shield)."""
-        return self.cone_filter.predictor
-
-    @predictor.setter
-    def predictor(self, value: ResidualPredictor | None) -> None:
-        check_beta_predictor(self.beta, value)
-        self.cone_filter.predictor = value
-
-    @property
-    def beta(self) -> float:
-        """The cone multiplier ``β``."""
-        return self.cone_filter.beta
-
-    @property
-    def conic(self) -> ConicFilter:
-        """The persistent Clarabel solver of the cone filter."""
-        return self.cone_filter.conic
+        cone_opts = take_options(ConeOptions, type(self).__name__, cone, flat)
+        check_beta_predictor(cone_opts.beta, predictor)
+        super().__init__(env, **flat)
+        use_cone_filter(self.core, predictor, cone_opts)

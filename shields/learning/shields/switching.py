@@ -31,8 +31,10 @@ difference along the logged trajectory, never the simulator's model), for the ne
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -40,7 +42,6 @@ import numpy as np
 
 from shields.backends import Status
 from shields.backends.base import request_box
-from shields.core import check_kwargs
 from shields.inputs import InvalidStateError
 from shields.learning.cone import (
     ConeConstraint,
@@ -51,11 +52,18 @@ from shields.learning.cone import (
     stack_steps,
 )
 from shields.learning.dataset import ResidualDataset, ResidualPredictor
+from shields.options import ShieldOptions, nonnegative, take_options
 from shields.safety_model import SafetyModel
 from shields.wrappers.single import CBFShield
 from shields.wrappers.vector import VectorCBFShield
 
-__all__ = ["SwitchingConeFilter", "SwitchingGPShield", "VectorSwitchingGPShield", "solve_soft_1d"]
+__all__ = [
+    "SwitchingConeFilter",
+    "SwitchingGPShield",
+    "SwitchingOptions",
+    "VectorSwitchingGPShield",
+    "solve_soft_1d",
+]
 
 BoolFn = Callable[[np.ndarray, np.ndarray], Any]
 _NO_PARAMS = np.zeros(0)
@@ -305,6 +313,66 @@ def _region_of(region: Any, predictor: Any) -> Callable[[np.ndarray, np.ndarray]
     return region
 
 
+@dataclass(frozen=True, eq=False)
+class SwitchingOptions:
+    """The options of the switching cone filter (:class:`SwitchingGPShield`, :class:`VectorSwitchingGPShield`).
+
+    Attributes:
+        region: ``(x, p) -> r``, the active region (the known layout); ``None``: ``predictor.region``.
+        step_regions: ``(x, p) -> regions`` the state may reach within the coming hold period (e.g.
+            from the speed and the layout); at such a switching step the hard cones of every one of
+            them are enforced, in the intersection of their boxes (needs ``predictor.predict_region``).
+            ``None``: the present region only.
+        soft: indices of the soft (CLF) rows.
+        active: ``(x, p) -> bool (rows,)``, which rows to enforce; ``None``: all.
+        boxes: per region ``(u_low, u_high)`` (intersected with the action space); ``None``: the
+            model's box in every region.
+        beta: cone multiplier ``β``, finite ``>= 0`` (``Φ⁻¹(0.99) = 2.326``: one-sided Gaussian, δ = 1 %).
+        soft_penalty: ``ρ``, weight of the squared CLF slack (per squared condition unit, in units of
+            the squared action), finite ``> 0``: small, the request dominates; large, the CLF does.
+        margin: subtracted from every hard row's condition, in its units (e.g. m/s), finite ``>= 0``: a
+            bound on what the posterior does not describe — the interpolation error of the mean between
+            data points and the finite-difference and sampled-data error of the targets. (The shield
+            option :attr:`ShieldOptions.margin <shields.options.ShieldOptions.margin>`, action units,
+            is given as ``options=ShieldOptions(margin=...)``.)
+    """
+
+    region: Callable[[np.ndarray, np.ndarray], int] | None = None
+    step_regions: Callable[[np.ndarray, np.ndarray], Sequence[int]] | None = None
+    soft: Sequence[int] = ()
+    active: BoolFn | None = None
+    boxes: Sequence[tuple[Any, Any]] | None = None
+    beta: float = 2.326
+    soft_penalty: float = 1e-2
+    margin: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("region", "step_regions", "active"):
+            fn = getattr(self, name)
+            if fn is not None and not callable(fn):
+                raise TypeError(f"{name} must be callable (x, p) -> ... or None, got {fn!r}")
+        object.__setattr__(self, "soft", tuple(int(i) for i in self.soft))
+        object.__setattr__(self, "beta", nonnegative("beta", self.beta))
+        object.__setattr__(self, "margin", nonnegative("margin", self.margin))
+        sp = self.soft_penalty
+        if (
+            isinstance(sp, bool)
+            or not isinstance(sp, int | float | np.integer | np.floating)
+            or not (math.isfinite(sp) and sp > 0)
+        ):
+            raise ValueError(f"soft_penalty must be a finite number > 0, got {sp!r}")
+
+
+def _switching_setup(
+    owner: str, safety_model: Any, predictor: Any, switching: SwitchingOptions | None, flat: dict[str, Any]
+) -> tuple[SafetyModel, SwitchingOptions]:
+    """The checked model and the switching options (the flat keywords among ``flat`` that name its
+    fields popped and merged in; ``margin`` is the filter's), with ``region`` resolved."""
+    sw = take_options(SwitchingOptions, owner, switching, flat)
+    model = _check_model(safety_model)
+    return model, dataclasses.replace(sw, region=_region_of(sw.region, predictor))
+
+
 class _SwitchingAccess:
     """Read-only views of the switching filter shared by the single-env and vector shields."""
 
@@ -362,27 +430,18 @@ class SwitchingGPShield(_SwitchingAccess, CBFShield):
             relative degree 1), in the predictor's output order.
         predictor: the residual model (``predict(x, p) -> (mean (rows, m+1), L (rows, m+1, r))``);
             ``None``: the nominal rows alone.
-        region: ``(x, p) -> r``, the active region (the known layout); default ``predictor.region``.
-        step_regions: ``(x, p) -> regions`` the state may reach within the coming hold period (e.g.
-            from the speed and the layout); at such a switching step the hard cones of every one of
-            them are enforced, in the intersection of their boxes (needs ``predictor.predict_region``).
-            Default: the present region only.
-        soft: indices of the soft (CLF) rows.
-        active: ``(x, p) -> bool (rows,)``, which rows to enforce; default all.
-        boxes: per region ``(u_low, u_high)`` (intersected with the action space); default the
-            model's box in every region.
-        beta: cone multiplier ``β`` (``Φ⁻¹(0.99) = 2.326``: one-sided Gaussian, δ = 1 %).
-        soft_penalty: ``ρ``, weight of the squared CLF slack (per squared condition unit, in units of
-            the squared action): small, the request dominates; large, the CLF does.
-        margin: subtracted from every hard row's condition, in its units (e.g. m/s): a bound on what the
-            posterior does not describe — the interpolation error of the mean between data points and
-            the finite-difference and sampled-data error of the targets.
-        weights: ``W`` of ``‖u − u_req‖²_W`` (``None``: the model's ``input_weights``, else identity).
-        intervention_tol, intervention_penalty, record_time: as in :class:`~shields.CBFShield`.
-        on_invalid_state, fallback_action: as in :class:`~shields.CBFShield`: ``"raise"`` (default) an
+        switching: the switching filter's options (:class:`SwitchingOptions`: ``region`` (default
+            ``predictor.region``), ``step_regions``, ``soft``, ``active``, ``boxes``, ``beta``,
+            ``soft_penalty``, ``margin``, the hard-row condition margin).
+        options: the shield options (:class:`~shields.options.ShieldOptions`: ``weights``,
+            ``intervention_tol``, ``intervention_penalty``, ``record_time``, ``on_invalid_state``,
+            ``fallback_action``, …) as for :class:`~shields.CBFShield`: ``"raise"`` (default) an
             :class:`~shields.core.InvalidStateError` for an invalid or stale state or rows that overflow,
             ``"fallback"`` the env's backup policy (``env.unwrapped.backup_policy``; ACC: full brake)
             unless another fallback is declared (``"last_certified"`` by name), status ``invalid_input``.
+            The QP's ``solver`` options are unused (the filter is the cone filter).
+        **flat: the fields of either as flat keywords (``region=…``, ``beta=…``, ``weights=…``); a name
+            of both (``margin``) is the switching filter's. Any other keyword raises ``TypeError``.
         record: log transitions for :meth:`dataset` (steps with status ``optimal`` or ``relaxed`` whose
             next state is valid).
 
@@ -398,50 +457,14 @@ class SwitchingGPShield(_SwitchingAccess, CBFShield):
         safety_model: SafetyModel,
         predictor: ResidualPredictor | None = None,
         *,
-        region: Callable[[np.ndarray, np.ndarray], int] | None = None,
-        step_regions: Callable[[np.ndarray, np.ndarray], Sequence[int]] | None = None,
-        soft: Sequence[int] = (),
-        active: BoolFn | None = None,
-        boxes: Sequence[tuple[Any, Any]] | None = None,
-        beta: float = 2.326,
-        soft_penalty: float = 1e-2,
-        margin: float = 0.0,
-        weights: Any = None,
-        intervention_tol: float = 1e-6,
-        intervention_penalty: float = 0.0,
-        on_invalid_state: str = "raise",
-        fallback_action: Any = None,
-        record_time: bool = True,
+        switching: SwitchingOptions | None = None,
+        options: ShieldOptions | None = None,
         record: bool = True,
-        **kwargs: Any,
+        **flat: Any,
     ) -> None:
-        check_kwargs(type(self).__name__, kwargs)
-        model = _check_model(safety_model)
-        region_fn = _region_of(region, predictor)
-        CBFShield.__init__(
-            self,
-            env,
-            safety_model=model,
-            weights=weights,
-            intervention_tol=intervention_tol,
-            intervention_penalty=intervention_penalty,
-            on_invalid_state=on_invalid_state,
-            fallback_action=fallback_action,
-            record_time=record_time,
-        )
-        _use_switching_filter(
-            self.core,
-            model,
-            predictor,
-            region_fn,
-            step_regions,
-            soft,
-            active,
-            boxes,
-            beta,
-            soft_penalty,
-            margin,
-        )
+        model, sw = _switching_setup(type(self).__name__, safety_model, predictor, switching, flat)
+        CBFShield.__init__(self, env, options=options, safety_model=model, **flat)
+        _use_switching_filter(self.core, model, predictor, sw)
         self._alpha = np.array([bar.ecbf_gains[0] for bar in model.barriers or ()])
         self.record = bool(record)
         self._rows: list[tuple] = []
@@ -539,67 +562,20 @@ class VectorSwitchingGPShield(_SwitchingAccess, VectorCBFShield):
         safety_model: SafetyModel,
         predictor: ResidualPredictor | None = None,
         *,
-        region: Callable[[np.ndarray, np.ndarray], int] | None = None,
-        step_regions: Callable[[np.ndarray, np.ndarray], Sequence[int]] | None = None,
-        soft: Sequence[int] = (),
-        active: BoolFn | None = None,
-        boxes: Sequence[tuple[Any, Any]] | None = None,
-        beta: float = 2.326,
-        soft_penalty: float = 1e-2,
-        margin: float = 0.0,
-        weights: Any = None,
-        intervention_tol: float = 1e-6,
-        intervention_penalty: float = 0.0,
-        on_invalid_state: str = "raise",
-        fallback_action: Any = None,
-        record_time: bool = True,
-        **kwargs: Any,
+        switching: SwitchingOptions | None = None,
+        options: ShieldOptions | None = None,
+        **flat: Any,
     ) -> None:
-        check_kwargs(type(self).__name__, kwargs)
-        model = _check_model(safety_model)
-        region_fn = _region_of(region, predictor)
-        VectorCBFShield.__init__(
-            self,
-            env,
-            safety_model=model,
-            weights=weights,
-            intervention_tol=intervention_tol,
-            intervention_penalty=intervention_penalty,
-            on_invalid_state=on_invalid_state,
-            fallback_action=fallback_action,
-            record_time=record_time,
-        )
-        _use_switching_filter(
-            self.core,
-            model,
-            predictor,
-            region_fn,
-            step_regions,
-            soft,
-            active,
-            boxes,
-            beta,
-            soft_penalty,
-            margin,
-        )
+        model, sw = _switching_setup(type(self).__name__, safety_model, predictor, switching, flat)
+        VectorCBFShield.__init__(self, env, options=options, safety_model=model, **flat)
+        _use_switching_filter(self.core, model, predictor, sw)
 
 
-def _use_switching_filter(
-    core: Any,
-    model: SafetyModel,
-    predictor: Any,
-    region_fn: Any,
-    step_regions: Any,
-    soft: Any,
-    active: Any,
-    boxes: Any,
-    beta: Any,
-    soft_penalty: Any,
-    margin: Any,
-) -> None:
+def _use_switching_filter(core: Any, model: SafetyModel, predictor: Any, sw: SwitchingOptions) -> None:
     """Give the shield core ``core`` its :class:`SwitchingConeFilter`, built from the core's box and
-    weights (the single and the vector switching shield share it)."""
+    weights and the options ``sw`` (the single and the vector switching shield share it)."""
     qp = core.qp
+    assert sw.region is not None
     core.use_filter(
         SwitchingConeFilter(
             qp.u_low,
@@ -607,13 +583,13 @@ def _use_switching_filter(
             qp.W,
             model,
             predictor,
-            region=region_fn,
-            step_regions=step_regions,
-            soft=soft,
-            active=active,
-            boxes=boxes,
-            beta=beta,
-            soft_penalty=soft_penalty,
-            margin=margin,
+            region=sw.region,
+            step_regions=sw.step_regions,
+            soft=sw.soft,
+            active=sw.active,
+            boxes=sw.boxes,
+            beta=sw.beta,
+            soft_penalty=sw.soft_penalty,
+            margin=sw.margin,
         )
     )
