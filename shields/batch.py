@@ -32,7 +32,7 @@ from shields.backends import STATUS_NAMES, Status
 from shields.backends.base import request_box
 from shields.qp import _ZERO_TOL, QPFilter, _real, drop_vanished
 
-__all__ = ["STATUS_NAMES", "BatchResult", "solve_batch"]
+__all__ = ["STATUS_NAMES", "BatchResult", "solve_batch", "solve_qp_batch"]
 
 _OPTIMAL = Status.OPTIMAL.code
 _STATUS_OBJECTS = STATUS_NAMES.astype(object)  # Python strings: what SyncVectorEnv collects from single envs
@@ -203,3 +203,8 @@ def solve_batch(
         status[i] = res.status.code
         slack[i] = res.slack
     return BatchResult(u, status, slack)
+
+
+#: The batched CBF-QP (:func:`solve_batch`) under a name of its own, distinct from the tractor-trailer's
+#: batched MPC (:func:`safe_envs.tractor_trailer.mpc_batch.solve_mpc_batch`).
+solve_qp_batch = solve_batch

@@ -357,6 +357,16 @@ class NativeFunction:
     their length. Pickling carries the CasADi function; the library is loaded again on unpickling.
     """
 
+    @property
+    def backend(self) -> str:
+        """Deprecated alias of :attr:`codegen` (``"native"`` or ``"casadi"``)."""
+        warnings.warn(
+            "NativeFunction.backend is deprecated; use NativeFunction.codegen",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return self.codegen
+
     def __init__(self, function: ca.Function, name: str) -> None:
         if function.n_in() != 2 or function.n_out() != 1:
             raise ValueError("NativeFunction needs a CasADi function (x, p) -> out")
@@ -368,7 +378,8 @@ class NativeFunction:
         self._sz_w = max(int(function.sz_w()), 1)
         self._local = threading.local()
         self._lib: ctypes.CDLL | None = None
-        self.backend = "casadi"
+        #: the code-generation mode: ``"native"`` (compiled C) or ``"casadi"`` (interpreter fallback)
+        self.codegen = "casadi"
         symbol = f"{function.name()}_batch"
         lib = load_library(self._source(), name, symbols=(symbol,))
         if lib is not None:
@@ -377,7 +388,7 @@ class NativeFunction:
             fn.argtypes = [ctypes.c_longlong] + [ctypes.c_void_p] * 4
             self._lib = lib
             self._fn = fn
-            self.backend = "native"
+            self.codegen = "native"
         else:
             _warn(
                 f"{_last_failure}: constraint functions run in CasADi's interpreter, tens of times slower "

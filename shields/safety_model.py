@@ -89,7 +89,7 @@ class _PreparedCall:
         )
         self._keep = (bx, bp, out, w)
         self._call = None
-        lib_fn = getattr(fn, "_fn", None) if fn.backend == "native" else None
+        lib_fn = getattr(fn, "_fn", None) if fn.codegen == "native" else None
         if lib_fn is not None:  # the same C function without argtypes, called with ready ctypes values
             address = ctypes.cast(lib_fn, ctypes.c_void_p).value
             self._call = type(lib_fn)(address)
@@ -281,9 +281,18 @@ class SafetyModel:
 
     # ------------------------------------------------------------------ evaluation
     @property
+    def codegen(self) -> str:
+        """The code-generation mode of the rows: ``"native"`` (compiled C) or ``"casadi"`` (interpreter
+        fallback; :mod:`shields.codegen`)."""
+        return self._fn.codegen
+
+    @property
     def backend(self) -> str:
-        """``"native"`` (compiled C) or ``"casadi"`` (interpreter fallback)."""
-        return self._fn.backend
+        """Deprecated alias of :attr:`codegen` (``backend`` names the QP solver elsewhere)."""
+        warnings.warn(
+            "SafetyModel.backend is deprecated; use SafetyModel.codegen", DeprecationWarning, stacklevel=2
+        )
+        return self.codegen
 
     def _check_x_p(self, x: object, p: object) -> tuple[np.ndarray, np.ndarray]:
         x = _finite(x, "x", (self.state_dim,), self.name)

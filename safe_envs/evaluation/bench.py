@@ -407,7 +407,7 @@ def run_shield(cfg: BenchConfig) -> dict[str, Any]:
         ],
         "vector": bench_vector("acc", acc_model, Xa, Pa, Ua, use_env=True)
         + bench_vector("ttr16", ttr16_model(), Xt, Pt, Ut, sizes=(1, 64) if cfg.quick else (1, 64, 1024)),
-        "backend": acc_model.backend,
+        "backend": acc_model.codegen,
     }
     print(f"constraint functions: {results['backend']} backend\n")
     print(format_table(results["single"], SINGLE_COLUMNS))

@@ -41,7 +41,7 @@ from safe_envs.tractor_trailer.mpc import (
 )
 from shields.codegen import NativeFunction
 
-__all__ = ["PIVOT_ITERATIONS", "box_qp_batch", "solve_batch"]
+__all__ = ["PIVOT_ITERATIONS", "box_qp_batch", "solve_batch", "solve_mpc_batch"]
 
 PIVOT_ITERATIONS = 30  # block principal pivoting sweeps before a row is handed to DAQP
 _KKT_TOL = 1e-10  # bound and multiplier-sign tolerance of the pivoting's KKT check
@@ -258,3 +258,8 @@ def solve_batch(
     if angle:
         u0 = to_model_input(u0, mpc.steering)
     return u0.copy(), status, act
+
+
+#: The batched nominal MPC (:func:`solve_batch`) under a name of its own, distinct from the shield's
+#: batched CBF-QP (:func:`shields.batch.solve_qp_batch`).
+solve_mpc_batch = solve_batch

@@ -37,7 +37,7 @@ with warnings.catch_warnings(record=True) as caught:
         return SafetyModel(m, [Barrier("wall", lambda x, p: 1 - x[0], [gain, 3.0])], name=name)
     probe, other = build("cache_probe", 2.0), build("cache_other", 5.0)
     out = probe.evaluate(np.array([0.25, 0.5])).tolist() + other.evaluate(np.array([0.0, 1.0])).tolist()
-print(json.dumps({{"backend": [probe.backend, other.backend], "out": out,
+print(json.dumps({{"backend": [probe.codegen, other.codegen], "out": out,
                   "warnings": [str(w.message) for w in caught]}}))
 """
 

@@ -156,7 +156,7 @@ def test_interpreter_fallback_matches_native(tmp_path):
         "c = sm.constraints([0.0, 22.0, 40.0], [14.0])\n"
         "env.reset(seed=0)\n"
         "u, info = env.filter_action(np.ones(1))\n"
-        "print(json.dumps([sm.backend, env.filter.solver_name, c.A.tolist(), c.b.tolist(), u.tolist()]))\n"
+        "print(json.dumps([sm.codegen, env.filter.solver_name, c.A.tolist(), c.b.tolist(), u.tolist()]))\n"
     )
     env = {**os.environ, "SAFE_ENVS_CODEGEN": "0", "PYTHONWARNINGS": "ignore"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
@@ -263,7 +263,7 @@ def test_safety_model_round_trips_give_identical_rows(how):
         copied = cloudpickle.loads(cloudpickle.dumps(sm))
     else:
         copied = copy.deepcopy(sm)
-    assert copied.backend == sm.backend
+    assert copied.codegen == sm.codegen
     rng = np.random.default_rng(3)
     X, P = rng.normal(size=(5, 4)), rng.normal(size=(5, 2))
     for x, p in zip(X, P, strict=True):
