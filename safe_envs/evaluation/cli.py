@@ -21,11 +21,12 @@ Example::
     safe-envs-evaluate --envs safe_envs/ACC-v1 --seeds 10 --out results/acc
     safe-envs-evaluate --policies random --shield on --certify 0.001 --env-kwargs '{"lead_profile": "random"}'
     safe-envs-evaluate --envs safe_envs/ActiveSuspension-v1 --policies any --shield on
-    safe-envs-evaluate --seeds 100 --backend ray          # Ray tasks (docs/howto/ray.md)
+    safe-envs-evaluate --seeds 100 --executor ray         # Ray tasks (docs/howto/ray.md)
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -48,7 +49,7 @@ from safe_envs.evaluation.policies import (
     make_policy,
 )
 from safe_envs.evaluation.runner import (
-    BACKENDS,
+    EXECUTORS,
     check_env_ids,
     check_env_kwargs,
     check_solver,
@@ -103,12 +104,20 @@ class EvalConfig:
         1000, "certify mode: sub-envs per batch where the env is natively batched (1: every episode serially)"
     )
     # distributed evaluation (docs/howto/ray.md): one block, read by evaluate()'s run_grid call
-    backend: str = option("serial", "where episodes run: this process, or Ray tasks", choices=BACKENDS)
+    executor: str = option("serial", "where episodes run: this process, or Ray tasks", choices=EXECUTORS)
     ray_address: str | None = option(
-        None, "Ray cluster to connect to (default: RAY_ADDRESS, else a local instance); needs --backend ray"
+        None, "Ray cluster to connect to (default: RAY_ADDRESS, else a local instance); needs --executor ray"
     )
+    backend: str | None = option(None, "deprecated alias of --executor", choices=EXECUTORS)
 
     def __post_init__(self) -> None:
+        if self.backend is not None:
+            warnings.warn(
+                "EvalConfig.backend (--backend) is deprecated; use executor (--executor)",
+                DeprecationWarning,
+                stacklevel=3,
+            )
+            object.__setattr__(self, "executor", self.backend)
         for name in ("envs", "policies", "shield"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         if self.envs == ("all",):
@@ -137,17 +146,17 @@ class EvalConfig:
                     f"certify must be a per-episode violation probability in (0, 1) (e.g. 0.01), "
                     f"got {self.certify!r}"
                 )
-            if self.backend != "serial":
+            if self.executor != "serial":
                 raise ValueError(
-                    f"certify runs in this process: backend must be 'serial', got {self.backend!r}"
+                    f"certify runs in this process: executor must be 'serial', got {self.executor!r}"
                 )
         for name in ("max_episodes", "batch_size"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
-        if self.ray_address is not None and self.backend != "ray":
-            raise ValueError(f"ray_address={self.ray_address!r} needs backend 'ray', got {self.backend!r}")
+        if self.executor not in EXECUTORS:
+            raise ValueError(f"executor must be one of {EXECUTORS}, got {self.executor!r}")
+        if self.ray_address is not None and self.executor != "ray":
+            raise ValueError(f"ray_address={self.ray_address!r} needs executor 'ray', got {self.executor!r}")
 
 
 def evaluate(cfg: EvalConfig) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
@@ -164,7 +173,7 @@ def evaluate(cfg: EvalConfig) -> tuple[list[dict[str, Any]], list[dict[str, Any]
         cfg.env_kwargs,
         record,
         cfg.progress,
-        backend=cfg.backend,
+        executor=cfg.executor,
         ray_address=cfg.ray_address,
     )
     summary = summary_rows(grid.rows, ("env", "policy", "shield"), cfg.confidence)

@@ -1,9 +1,9 @@
-"""The evaluation grid as Ray tasks: :func:`run_grid_ray` (``run_grid(..., backend="ray")``).
+"""The evaluation grid as Ray tasks: :func:`run_grid_ray` (``run_grid(..., executor="ray")``).
 
 The grid's runs (:func:`~safe_envs.evaluation.runner.grid_runs`) are cut into chunks of at most
 ``chunk_size`` consecutive episodes of one cell ``(env, policy, shield)``; each chunk is one Ray task that
 calls :func:`~safe_envs.evaluation.runner.run_episodes`, exactly the serial code. Every episode is reset
-with its own seed (env and policy), so the rows are those of the serial backend, in the same order
+with its own seed (env and policy), so the rows are those of the serial executor, in the same order
 (``tests/safe_envs/evaluation/test_distributed.py`` compares them); only the wall-clock entries ``t``
 and ``mean_solve_time_s`` differ.
 
@@ -36,7 +36,15 @@ from tqdm.auto import tqdm
 from safe_envs.core.validation import check_positive_int
 from safe_envs.evaluation.runner import EpisodeResult, Run, run_episodes
 
-__all__ = ["THREAD_VARS", "chunk_runs", "compare_backends", "import_ray", "run_grid_ray", "warm_up"]
+__all__ = [
+    "THREAD_VARS",
+    "chunk_runs",
+    "compare_backends",
+    "compare_executors",
+    "import_ray",
+    "run_grid_ray",
+    "warm_up",
+]
 
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 """Environment variables set to ``"1"`` in every worker (one BLAS/OpenMP thread per task)."""
@@ -51,7 +59,7 @@ def import_ray() -> Any:
         import ray
     except ImportError as exc:
         raise ImportError(
-            "backend='ray' needs Ray: pip install 'safe-envs[ray]' (or pip install ray)"
+            "executor='ray' needs Ray: pip install 'safe-envs[ray]' (or pip install ray)"
         ) from exc
     return ray
 
@@ -213,7 +221,7 @@ def compare_backends(
     t_init = time.perf_counter() - t0
     try:
         t0 = time.perf_counter()
-        dist = run_grid(**grid, env_kwargs=env_kwargs, backend="ray", chunk_size=chunk_size)
+        dist = run_grid(**grid, env_kwargs=env_kwargs, executor="ray", chunk_size=chunk_size)
         t_ray = time.perf_counter() - t0
     finally:
         ray.shutdown()
@@ -231,3 +239,7 @@ def compare_backends(
         "speedup_with_init": t_serial / (t_ray + t_init),
         "identical": strip(serial.rows) == strip(dist.rows),
     }
+
+
+#: :func:`compare_backends` under the word for serial/Ray (``executor``; "backend" names the QP solver).
+compare_executors = compare_backends

@@ -5,7 +5,7 @@
 * :func:`run_episode` — one seeded episode of a policy; returns an :class:`EpisodeResult` with the
   episode statistics and, on request, every step's info and requested action.
 * :func:`run_grid` — every combination of env ids, policies, shield off/on and seeds, with a tqdm
-  progress bar; one row per episode; in this process (:func:`run_episodes`) or, with ``backend="ray"``,
+  progress bar; one row per episode; in this process (:func:`run_episodes`) or, with ``executor="ray"``,
   as Ray tasks (:mod:`safe_envs.evaluation.distributed`, ``docs/howto/ray.md``).
 * :func:`check_env_ids`, :func:`check_env_kwargs`, :func:`check_solver` — the commands' checks of
   their ``--envs``, ``--env-kwargs`` and ``--solver``, whose errors list what is allowed (the commands
@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -32,6 +33,7 @@ from shields import DEFAULT_STATS_KEY, CBFShield, RecordSafetyStatistics
 
 __all__ = [
     "BACKENDS",
+    "EXECUTORS",
     "STATS_KEY",
     "EpisodeResult",
     "GridResult",
@@ -297,9 +299,12 @@ class GridResult:
 Run = tuple[str, str, str, int]
 """One episode of the grid: ``(env id, policy, shield "off"/"on", seed)``."""
 
-BACKENDS = ("serial", "ray")
-"""Where :func:`run_grid` runs its episodes: in this process, or as Ray tasks
+EXECUTORS = ("serial", "ray")
+"""Where :func:`run_grid` runs its episodes (its ``executor``): in this process, or as Ray tasks
 (:mod:`safe_envs.evaluation.distributed`)."""
+
+BACKENDS = EXECUTORS
+"""Former name of :data:`EXECUTORS` ("backend" names the QP solver elsewhere)."""
 
 
 def grid_runs(
@@ -325,7 +330,7 @@ def run_episodes(
     :func:`episode_stats` keys); ``result`` is the whole :class:`EpisodeResult` for the runs in ``record``
     (else ``None``). One env stack (:func:`make_run_env`) per ``(env, shield)`` is reused across policies and
     seeds: each episode is reset with its seed, so a chunk of runs gives the rows the whole grid gives
-    for them (the serial and the Ray backend of :func:`run_grid` both call this).
+    for them (the serial and the Ray executor of :func:`run_grid` both call this).
     """
     keep = set(record)
     out: list[tuple[dict[str, Any], EpisodeResult | None]] = []
@@ -355,9 +360,10 @@ def run_grid(
     env_kwargs: dict[str, Any] | None = None,
     record: Sequence[Run] = (),
     progress: bool = True,
-    backend: str = "serial",
+    executor: str = "serial",
     ray_address: str | None = None,
     chunk_size: int | None = None,
+    backend: str | None = None,
 ) -> GridResult:
     """Every combination env × policy × shield × seed, in that nesting order, one episode each.
 
@@ -366,23 +372,29 @@ def run_grid(
     episodes to keep whole (``record=True``).
 
     Args:
-        backend: ``"serial"`` (this process; one env stack per ``(env, shield)``, reused) or ``"ray"``
+        executor: ``"serial"`` (this process; one env stack per ``(env, shield)``, reused) or ``"ray"``
             (chunks of ``chunk_size`` episodes of one cell as Ray tasks, needs the ``ray`` extra;
             :func:`safe_envs.evaluation.distributed.run_grid_ray`). Both give the same rows in the same
             order (except the wall-clock entries ``t`` and ``mean_solve_time_s``).
-        ray_address: with ``backend="ray"``: the cluster to connect to (``ray.init(address=...)``); ``None``
-            uses ``RAY_ADDRESS`` or starts a local instance.
-        chunk_size: with ``backend="ray"``: episodes per task (``None``: about four tasks per CPU).
+        ray_address: with ``executor="ray"``: the cluster to connect to (``ray.init(address=...)``);
+            ``None`` uses ``RAY_ADDRESS`` or starts a local instance.
+        chunk_size: with ``executor="ray"``: episodes per task (``None``: about four tasks per CPU).
+        backend: deprecated alias of ``executor`` (``DeprecationWarning``).
     """
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    if backend == "serial" and (ray_address is not None or chunk_size is not None):
+    if backend is not None:
+        warnings.warn(
+            "run_grid(backend=...) is deprecated; use executor=...", DeprecationWarning, stacklevel=2
+        )
+        executor = backend
+    if executor not in EXECUTORS:
+        raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
+    if executor == "serial" and (ray_address is not None or chunk_size is not None):
         raise ValueError(
-            f"ray_address and chunk_size need backend='ray', got ray_address={ray_address!r}, "
-            f"chunk_size={chunk_size!r} with backend='serial'"
+            f"ray_address and chunk_size need executor='ray', got ray_address={ray_address!r}, "
+            f"chunk_size={chunk_size!r} with executor='serial'"
         )
     runs = grid_runs(envs, policies, shields, seeds)
-    if backend == "ray":
+    if executor == "ray":
         from safe_envs.evaluation.distributed import run_grid_ray
 
         pairs = run_grid_ray(runs, solver, env_kwargs, record, progress, ray_address, chunk_size)

@@ -115,7 +115,7 @@ def test_cli_certify_writes_json_and_markdown(tmp_path, capsys):
     ("argv", "match"),
     [
         (["--certify", "1.5"], r"certify must be a per-episode violation probability in \(0, 1\)"),
-        (["--certify", "0.1", "--backend", "ray"], "backend must be 'serial'"),
+        (["--certify", "0.1", "--executor", "ray"], "executor must be 'serial'"),
         (["--certify", "0.1", "--max-episodes", "0"], "max_episodes must be >= 1, got 0"),
         (["--confidence", "1"], r"confidence must be in \(0, 1\)"),
         (["--certify", "x"], "invalid float value"),

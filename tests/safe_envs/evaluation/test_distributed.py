@@ -32,7 +32,7 @@ def test_ray_rows_equal_serial_rows(ray_local):
     grid = dict(envs=[ACC], policies=["max", "random"], shields=("off", "on"), seeds=range(5))
     record = [(ACC, "max", "on", 3), (ACC, "random", "off", 0)]
     serial = run_grid(**grid, env_kwargs=SHORT, record=record, progress=False)
-    dist = run_grid(**grid, env_kwargs=SHORT, record=record, progress=False, backend="ray", chunk_size=2)
+    dist = run_grid(**grid, env_kwargs=SHORT, record=record, progress=False, executor="ray", chunk_size=2)
     assert len(dist.rows) == 20
     assert_records_close(_strip(dist.rows), _strip(serial.rows))  # two processes: floats within tolerance
     assert [(r["policy"], r["shield"], r["seed"]) for r in dist.rows] == [
@@ -61,30 +61,36 @@ def test_missing_ray_names_the_extra(monkeypatch):
         import_ray()
     with pytest.raises(ImportError, match=r"safe-envs\[ray\]"):
         run_grid(
-            [ACC], ["zero"], ("off",), [0], env_kwargs={"duration_s": 0.1}, backend="ray", progress=False
+            [ACC], ["zero"], ("off",), [0], env_kwargs={"duration_s": 0.1}, executor="ray", progress=False
         )
 
 
 def test_backend_arguments_are_checked():
-    with pytest.raises(ValueError, match="backend must be one of"):
-        run_grid([ACC], ["zero"], ("off",), [0], backend="dask")
-    with pytest.raises(ValueError, match="need backend='ray'"):
+    with pytest.raises(ValueError, match="executor must be one of"):
+        run_grid([ACC], ["zero"], ("off",), [0], executor="dask")
+    with pytest.raises(ValueError, match="need executor='ray'"):
         run_grid([ACC], ["zero"], ("off",), [0], ray_address="auto")
-    with pytest.raises(ValueError, match="needs backend 'ray'"):
+    with pytest.raises(ValueError, match="needs executor 'ray'"):
         EvalConfig(ray_address="auto")
-    assert EvalConfig(backend="ray", ray_address="auto").ray_address == "auto"
+    assert EvalConfig(executor="ray", ray_address="auto").ray_address == "auto"
+    with pytest.warns(DeprecationWarning, match="executor"):  # the former name still works
+        assert EvalConfig(backend="ray", ray_address="auto").executor == "ray"
+    with pytest.warns(DeprecationWarning, match="executor"), pytest.raises(ValueError, match="one of"):
+        run_grid([ACC], ["zero"], ("off",), [0], backend="dask")
 
 
 def test_command_line_options():
     from safe_envs.evaluation.config import parse_config
 
-    cfg = parse_config(EvalConfig, ["--backend", "ray", "--ray-address", "ray://head:10001"])
-    assert (cfg.backend, cfg.ray_address) == ("ray", "ray://head:10001")
-    assert parse_config(EvalConfig, []).backend == "serial"
+    cfg = parse_config(EvalConfig, ["--executor", "ray", "--ray-address", "ray://head:10001"])
+    assert (cfg.executor, cfg.ray_address) == ("ray", "ray://head:10001")
+    assert parse_config(EvalConfig, []).executor == "serial"
+    with pytest.warns(DeprecationWarning, match="--executor"):
+        assert parse_config(EvalConfig, ["--backend", "ray"]).executor == "ray"
     with pytest.raises(SystemExit):
-        parse_config(EvalConfig, ["--ray-address", "auto"])  # needs --backend ray: a usage error
+        parse_config(EvalConfig, ["--ray-address", "auto"])  # needs --executor ray: a usage error
     with pytest.raises(SystemExit):
-        parse_config(EvalConfig, ["--backend", "dask"])
+        parse_config(EvalConfig, ["--executor", "dask"])
 
 
 def test_tune_trial_reports_the_aggregates_of_its_margin():
