@@ -75,17 +75,24 @@ class ShieldOptions:
         intervention_penalty: subtracted from the reward times ``‖applied − requested‖`` (``>= 0``).
         record_time: put the wall time in ``shield_solve_time_s``; ``False`` writes 0.0, which makes the
             info deterministic (Gymnasium's ``check_env`` compares infos of equal-seed steps).
-        on_invalid_state: ``"raise"`` (default) or ``"fallback"``: what to do when ``info`` holds a
-            missing, non-finite, non-real or wrongly shaped ``state_estimate`` / ``safety_params``
-            (:mod:`shields.inputs`), or the rows cannot be solved (:func:`~shields.core.rows_finite`):
-            raise :class:`~shields.inputs.InvalidStateError` naming the key, the env and the value, or
-            apply ``fallback_action`` with status ``invalid_input`` (warned once).
-        fallback_action: what ``"fallback"`` applies: an action ``(m,)`` (``(N, m)`` for a batch); a
-            callable ``(last_info) -> action`` (batch: ``(infos) -> (N, m)`` or ``(m,)``);
-            ``"last_certified"`` (:data:`LAST_CERTIFIED`): the last action applied with status
-            ``optimal`` — *not* safe in general; or ``None`` (default): the env's declared backup policy
-            (:func:`~shields.core.get_backup_policy`), else the box point nearest zero with a one-time
-            warning. Clipped to the box; never certified at the invalid state.
+        on_invalid_state: what to do when the ``state_estimate`` or ``safety_params`` read from ``info``
+            are missing, non-finite, not real or of the wrong shape (:mod:`shields.inputs`): ``"raise"``
+            (default) an :class:`~shields.inputs.InvalidStateError` naming the key, the env and the
+            value; ``"fallback"`` apply ``fallback_action`` with status ``invalid_input`` (warned once,
+            counted in the episode statistics). Valid data is filtered the same in both modes. Rows that
+            cannot be solved (:func:`~shields.core.rows_finite`: NaN, inf or beyond ≈ 1e154 after the
+            margin and the ``adjust_rows`` hook) take the same path (per sub-env for a batch).
+        fallback_action: what ``on_invalid_state="fallback"`` applies: an action ``(m,)`` (``(N, m)``
+            for a batch); a callable ``(last_info) -> action`` (for a batch: ``(infos) -> (N, m)`` or
+            ``(m,)``); ``"last_certified"`` (:data:`LAST_CERTIFIED`): the last action applied with
+            status ``optimal`` (per sub-env for a batch; the box point nearest zero before the first) —
+            *not* safe in general (an action certified at one state re-applied for many periods); or
+            ``None`` (default): the env's declared backup policy (:func:`~shields.core.get_backup_policy`).
+            Without a backup the default is the box's point nearest zero, with a one-time
+            ``RuntimeWarning`` naming how to declare one; it is applied rather than ``"fallback"``
+            refused because refusing would turn a recoverable sensor dropout into an exception in envs
+            that worked before, while the warning says that nothing certifies it. Every fallback is
+            clipped to the box and none is certified at the invalid state (nothing can be).
     """
 
     solver: Any = "auto"
