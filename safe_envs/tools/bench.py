@@ -433,7 +433,7 @@ def run_shield(cfg: BenchConfig) -> dict[str, Any]:
         ],
         "vector": bench_vector("acc", acc_model, Xa, Pa, Ua, use_env=True)
         + bench_vector("ttr16", ttr16_model(), Xt, Pt, Ut, sizes=(1, 64) if cfg.quick else (1, 64, 1024)),
-        "backend": acc_model.backend,
+        "backend": acc_model.codegen,
     }
     print(f"constraint functions: {results['backend']} backend\n")
     print(format_table(results["single"], SINGLE_COLUMNS))
@@ -581,7 +581,7 @@ def compare_backends(
     t_init = time.perf_counter() - t0
     try:
         t0 = time.perf_counter()
-        dist = run_grid(**grid, env_kwargs=env_kwargs, backend="ray", chunk_size=chunk_size)
+        dist = run_grid(**grid, env_kwargs=env_kwargs, executor="ray", chunk_size=chunk_size)
         t_ray = time.perf_counter() - t0
     finally:
         ray.shutdown()
@@ -599,6 +599,10 @@ def compare_backends(
         "speedup_with_init": t_serial / (t_ray + t_init),
         "identical": strip(serial.rows) == strip(dist.rows),
     }
+
+
+#: :func:`compare_backends` under the word for serial/Ray (``executor``; "backend" names the QP solver).
+compare_executors = compare_backends
 
 
 def run_ray(cfg: BenchConfig) -> dict[str, Any] | None:
