@@ -60,8 +60,8 @@ def clf_action(
         u = (u if u > 0.0 else 0.0) if e < 0 else (u if e > 0 and u < 0.0 else 0.0)
         a = u / action_scale
         return np.array([-bound if a < -bound else bound if a > bound else a], dtype=np.float32)
-    u = clf_force(v, road, rate)
-    a = clip_value(u / action_scale, -bound, bound)
+    force = clf_force(v, road, rate)
+    a = clip_value(force / action_scale, -bound, bound)
     if isinstance(a, np.ndarray):
         return np.asarray(a, dtype=np.float32)[..., None]
     return np.array([a], dtype=np.float32)
