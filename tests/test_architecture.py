@@ -32,22 +32,7 @@ ALLOWED: dict[tuple[str, str], str] = {}
 
 #: The ACC family's accesses, removed on the acc_state branch (safe_envs/acc/*: ACCEnv's explicit state).
 #: The lead deletes this set (and its use below) once that branch is merged.
-PENDING_ACC: set[tuple[str, str]] = {
-    ("safe_envs/acc/control.py", "from safe_envs.acc.plant import _clip"),
-    ("safe_envs/acc/control.py", "from safe_envs.acc.plant import _select"),
-    ("safe_envs/acc/env.py", "ACCEnv._road_at"),
-    ("safe_envs/acc/env.py", "ACCEnv._lead_accel_max"),
-    ("safe_envs/acc/switching.py", "from safe_envs.acc.plant import _select"),
-    ("safe_envs/acc/switching_vector.py", "from safe_envs.acc.switching import _road_params"),
-    ("safe_envs/acc/vector.py", "one._x"),
-    ("safe_envs/acc/vector.py", "one._v_lead"),
-    ("safe_envs/acc/vector.py", "one._a_lead"),
-    ("safe_envs/acc/vector.py", "one._profile"),
-    ("safe_envs/acc/vector.py", "one._t"),
-    ("safe_envs/acc/vector.py", "one._reset_state"),
-    ("safe_envs/acc/vector.py", "one._lead_accel_lower_bound"),
-    ("safe_envs/acc/vector.py", "one._estimate"),
-}
+PENDING_ACC: set[tuple[str, str]] = set()
 
 _REFLECTION = {"getattr", "setattr", "hasattr", "delattr"}
 

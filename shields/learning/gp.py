@@ -3,7 +3,7 @@
 
 from shields.learning.models.gp import *  # noqa: F403
 from shields.learning.models.gp import (  # noqa: F401
-    _JITTER,
+    JITTER,
     KERNELS,
     __all__,
 )

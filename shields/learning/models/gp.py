@@ -48,7 +48,8 @@ from shields.typing import ArrayLike
 __all__ = ["AffineGP", "farthest_point_subset"]
 
 KERNELS = ("rbf", "constant")
-_JITTER = 1e-8
+JITTER = 1e-8
+"""Jitter added to the kernel matrix's diagonal before its Cholesky factorisation (numerical stability)."""
 
 
 def farthest_point_subset(Z: np.ndarray, k: int, start: int) -> np.ndarray:
@@ -154,7 +155,7 @@ class AffineGP:
             if kind == "rbf":
                 grads_ell.append((c, Kc, ell[c]))
         try:
-            Lc = np.linalg.cholesky(K + _JITTER * np.eye(n))
+            Lc = np.linalg.cholesky(K + JITTER * np.eye(n))
         except np.linalg.LinAlgError:
             return 1e25, np.zeros_like(theta)
         alpha = sla.cho_solve((Lc, True), y)
@@ -257,7 +258,7 @@ class AffineGP:
             for cc, kind in enumerate(self.kernels):
                 E = np.exp(-0.5 * np.einsum("ijd,d->ij", D2, 1.0 / ell[cc] ** 2)) if kind == "rbf" else 1.0
                 K += s2[cc] * np.outer(Ub[:, cc], Ub[:, cc]) * E
-            Lc = np.linalg.cholesky(K + _JITTER * np.eye(n))
+            Lc = np.linalg.cholesky(K + JITTER * np.eye(n))
             Linv = sla.solve_triangular(Lc, np.eye(n), lower=True)
             self._Linv[i, :n, :n] = Linv
             self._Linv[i, n:, n:] = np.eye(n_max - n)

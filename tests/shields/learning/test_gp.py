@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from shields.learning import AffineGP, ResidualDataset
-from shields.learning.models.gp import _JITTER, farthest_point_subset
+from shields.learning.models.gp import JITTER, farthest_point_subset
 
 
 def dataset(X, U, y, h=None):
@@ -52,7 +52,7 @@ def test_posterior_of_phi0_matches_sklearn_when_no_input_acts():
     s2, ell, noise = [0.8, 0.5], [[0.7, 1.3], [1.0, 1.0]], 1e-3
     gp, ys = fixed_gp(X, U, y, s2, ell, noise)
     ref = sklearn_gp(
-        kernels.ConstantKernel(s2[0], "fixed") * kernels.RBF(ell[0], "fixed"), X, y, noise + _JITTER * ys**2
+        kernels.ConstantKernel(s2[0], "fixed") * kernels.RBF(ell[0], "fixed"), X, y, noise + JITTER * ys**2
     )
     Xt = rng.uniform(-2, 2, (25, 2))
     mu_ref, sd_ref = ref.predict(Xt, return_std=True)
@@ -77,7 +77,7 @@ def test_posterior_with_a_held_input_matches_sklearn_sum_kernel():
     k = kernels.ConstantKernel(s2[0], "fixed") * kernels.RBF(ell[0], "fixed") + kernels.ConstantKernel(
         c * c * s2[1], "fixed"
     ) * kernels.RBF(ell[1], "fixed")
-    ref = sklearn_gp(k, X, y, noise + _JITTER * ys**2)
+    ref = sklearn_gp(k, X, y, noise + JITTER * ys**2)
     Xt = np.linspace(-2.5, 2.5, 21).reshape(-1, 1)
     mu_ref, sd_ref = ref.predict(Xt, return_std=True)
     for x, m_r, s_r in zip(Xt, mu_ref, sd_ref, strict=True):
