@@ -576,6 +576,7 @@ def bench_tractor(
         env = throughput.make_vector(TRACTOR_ID, n, True, False, nominal_info=nominal)
         rng = np.random.default_rng(seed)
         space = env.single_action_space
+        assert isinstance(space, gym.spaces.Box)  # the tractor-trailer's actions
         actions = rng.uniform(space.low, space.high, (warmup + steps, n, *space.shape)).astype(space.dtype)
         env.reset(seed=seed)
         for k in range(warmup):

@@ -12,7 +12,7 @@ if not hasattr(gym.vector, "AutoresetMode"):  # pragma: no cover - gymnasium 0.2
 import safe_envs  # noqa: F401
 from safe_envs.tractor_trailer import obstacle_clearances, rate_limit
 from safe_envs.tractor_trailer.kinematics import rate_limit_batch
-from safe_envs.tractor_trailer.mpc import LTVMPC, daqp_qp
+from safe_envs.tractor_trailer.mpc import daqp_qp
 from safe_envs.tractor_trailer.mpc_batch import box_qp_batch, solve_batch
 from safe_envs.tractor_trailer.vector import TractorTrailerVectorEnv
 from shields import VectorCBFShield, VectorRecordSafetyStatistics
