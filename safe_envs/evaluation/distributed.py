@@ -2,11 +2,11 @@
 
 The grid's runs (:func:`~safe_envs.evaluation.runner.grid_runs`) are cut into chunks of at most
 ``chunk_size`` consecutive episodes of one cell ``(env, policy, shield)``; each chunk is one Ray task that
-calls the serial code it is handed, :func:`~safe_envs.evaluation.runner.run_episodes` (this module is the
-executor below the runner: it imports nothing of it, the runner passes its function in). Every episode is reset
-with its own seed (env and policy), so the rows are those of the serial backend, in the same order
-(``tests/safe_envs/evaluation/test_distributed.py`` compares them); only the wall-clock entries ``t``
-and ``mean_solve_time_s`` differ.
+calls the serial code it is handed, :func:`~safe_envs.evaluation.runner.run_episodes` (this module is
+the executor below the runner: it imports nothing of it, the runner passes its function in). Every
+episode is reset with its own seed (env and policy), so the rows are those of the serial backend, in
+the same order (``tests/safe_envs/evaluation/test_distributed.py`` compares them); only the wall-clock
+entries ``t`` and ``mean_solve_time_s`` differ.
 
 In a worker:
 
