@@ -119,6 +119,8 @@ def claim_stats_key(info: dict[str, Any], stats_key: str, owner: str) -> None:
 _NEG_H, _PEN, _HAS_PEN, _COLLISION, _SUCCESS = range(5)
 _MAX_START = np.array([-np.inf, 0.0, 0.0, 0.0, 0.0])
 _NO_SHIELD = [0.0] * 8
+_F8 = np.dtype(np.float64)
+_INF, _NEG_INF = float("inf"), float("-inf")
 _SCALARS = frozenset((float, int, bool, np.float64, np.float32, np.bool_, np.int64))
 
 
@@ -181,12 +183,12 @@ class SafetyStatistics:
 
     def _one_h(self, h: Any) -> tuple[float, bool] | None:
         """``(min h, all finite)`` of a single env's ``float64`` barrier array, ``None`` for anything else."""
-        if type(h) is not np.ndarray or h.dtype != np.float64:
+        if type(h) is not np.ndarray or h.dtype is not _F8:
             return None
-        values = h.ravel().tolist()
+        values = h.tolist() if h.ndim == 1 else h.ravel().tolist()
         total = sum(values)  # finite when the sum is (inf − inf and NaN − NaN are NaN); else entry by entry
         if total - total == 0.0 or all(v - v == 0.0 for v in values):
-            return min(values, default=np.inf), True
+            return (min(values) if values else _INF), True
         return float(np.min(h, initial=np.inf)), False
 
     def observe_state(self, info: dict[str, Any], mask: np.ndarray | None = None) -> None:
@@ -203,21 +205,27 @@ class SafetyStatistics:
             hf = self._one_h(h)
             if hf is None:
                 return False
-        pen = info.get("penetration")
-        vals = (info.get("collision", False), info.get("success", False), pen)
-        if not all(v is None or type(v) in _SCALARS for v in vals):
+        get, scalars = info.get, _SCALARS
+        collision, success = get("collision", False), get("success", False)
+        if type(collision) not in scalars or type(success) not in scalars:
             return False
-        new = (
-            -np.inf if hf is None else -hf[0],
-            -np.inf if pen is None else float(pen),
-            -np.inf if "penetration" not in info else 1.0,
-            float(vals[0]),
-            float(vals[1]),
-        )
-        if pen is None and "penetration" in info:  # penetration=None: as the array path
-            return False
+        if "penetration" in info:
+            pen = info["penetration"]
+            if type(pen) not in scalars:
+                return False
+            pen, has_pen = float(pen), 1.0
+        else:
+            pen = has_pen = _NEG_INF
+        m = self._maxima1
         # np.maximum: NaN wins
-        self._maxima1 = [a if (a != a or a >= b) else b for a, b in zip(self._maxima1, new, strict=True)]
+        self._maxima1 = [
+            a if (a != a or a >= b) else b
+            for a, b in zip(
+                m,
+                (_NEG_INF if hf is None else -hf[0], pen, has_pen, float(collision), float(success)),
+                strict=True,
+            )
+        ]
         return True
 
     def _observe_state_arrays(self, info: dict[str, Any], mask: np.ndarray | None) -> None:
@@ -253,40 +261,50 @@ class SafetyStatistics:
     def _observe_step_one(self, reward: Any, info: dict[str, Any]) -> bool:
         """:meth:`observe_step` of a single env on Python floats (the same values as the array path);
         ``False`` (nothing done) where a value is not a scalar."""
-        cost = info.get("cost", 0.0)
-        violation = info.get("violation", False)
-        deadlock = info.get("deadlock", False)
-        h = info.get("h")
-        hf = None if h is None else self._one_h(h)
-        if (h is not None and hf is None) or not (
-            type(reward) in _SCALARS and type(cost) in _SCALARS and type(violation) in _SCALARS
+        get, scalars = info.get, _SCALARS
+        cost, violation, deadlock = get("cost", 0.0), get("violation", False), get("deadlock", False)
+        if (
+            type(reward) not in scalars
+            or type(cost) not in scalars
+            or type(violation) not in scalars
+            or type(deadlock) not in scalars
         ):
             return False
-        if type(deadlock) not in _SCALARS:
-            return False
-        viol = cost > 0 or bool(violation) or (hf is not None and not hf[1])
+        h = get("h")
+        hf = None
+        if h is not None:
+            hf = self._one_h(h)
+            if hf is None:
+                return False
+        viol = 1.0 if (cost > 0 or violation or (hf is not None and not hf[1])) else 0.0
         if "shield_status" in info:
             status = info["shield_status"]
-            shield_vals = (
+            on, size, solve = (
                 info["shield_intervened"],
                 info["shield_intervention"],
                 info["shield_solve_time_s"],
             )
-            if not isinstance(status, str) or not all(type(v) in _SCALARS for v in shield_vals):
+            if not isinstance(status, str) or not (
+                type(on) in scalars and type(size) in scalars and type(solve) in scalars
+            ):
                 return False
-            shield = (
-                float(shield_vals[0]),
-                float(shield_vals[1]),
+            new: tuple[float, ...] = (
+                float(reward),
+                1.0,
+                float(cost),
+                viol,
+                float(on),
+                float(size),
                 float(status == "relaxed"),
                 float(status == "infeasible"),
                 float(status == "invalid_input"),
                 float(status == "solver_error"),
-                float(shield_vals[2]),
+                float(solve),
                 1.0,
+                float(deadlock),
             )
         else:
-            shield = (0.0,) * 8
-        new = (float(reward), 1.0, float(cost), float(viol), *shield, float(deadlock))
+            new = (float(reward), 1.0, float(cost), viol, *_NO_SHIELD, float(deadlock))
         if not self._observe_state_one(info, hf):
             return False  # pragma: no cover - the state keys of a step info are scalars when the step's are
         self._sums1 = [a + b for a, b in zip(self._sums1, new, strict=True)]
