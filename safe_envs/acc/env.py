@@ -149,6 +149,10 @@ class ACCEnv(SafeEnv):
     negative braking-distance barrier, which no shield could make safe; with the random lead the
     stopping barrier rejects more of the fast, close starts).
 
+    The state is explicit: :attr:`state` is an :class:`~safe_envs.acc.state.ACCState` of one sub-env (a
+    copy; assigning one loads it), and the start and the lead's events are drawn by the functions of
+    :mod:`safe_envs.acc.state` that the batched :class:`~safe_envs.acc.vector.ACCVectorEnv` calls too.
+
     ## Episode End
     Terminated on collision (``z ≤ 0``, if ``terminate_on_collision``); truncated after ``duration_s``
     (default 20 s = 1000 steps of 0.02 s). ``success`` becomes ``True`` on the last step of an
