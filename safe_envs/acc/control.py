@@ -56,10 +56,10 @@ def clf_action(
     bound = min(road.u_max / action_scale, action_bound)
     if v.__class__ is float:  # the single env: clf_force's arithmetic on floats, without its select calls
         e = v - road.vd
-        u = road.f0 + road.f1 * v + road.f2 * v * v - 0.5 * rate * road.mass * e
-        u = (u if u > 0.0 else 0.0) if e < 0 else (u if e > 0 and u < 0.0 else 0.0)
-        a = u / action_scale
-        return np.array([-bound if a < -bound else bound if a > bound else a], dtype=np.float32)
+        f = road.f0 + road.f1 * v + road.f2 * v * v - 0.5 * rate * road.mass * e
+        f = (f if f > 0.0 else 0.0) if e < 0 else (f if e > 0 and f < 0.0 else 0.0)
+        s = f / action_scale
+        return np.array([-bound if s < -bound else bound if s > bound else s], dtype=np.float32)
     u = clf_force(v, road, rate)
     a = clip_value(u / action_scale, -bound, bound)
     if isinstance(a, np.ndarray):
