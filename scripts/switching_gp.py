@@ -37,6 +37,7 @@ import gymnasium as gym
 import numpy as np
 
 import safe_envs  # noqa: F401  (registers the envs)
+from safe_envs import evaluation
 from safe_envs.acc import ROAD_MODES
 from shields import Barrier, ControlAffineModel, SafetyModel
 from shields.learning.switching import SwitchingResidualGP
@@ -159,30 +160,30 @@ POLICIES = ("nominal", "max", "random")
 
 def run_episode(env: gym.Env, seed: int, policy: str = "nominal") -> EpisodeResult:
     """One episode through whatever shield wraps ``env``: ``nominal`` (the env's CLF controller,
-    ``info["nominal_action"]``), ``max`` (the largest action) or ``random`` (uniform, seeded)."""
+    ``info["nominal_action"]``), ``max`` (the largest action) or ``random`` (uniform, seeded) — the
+    policies of :mod:`safe_envs.evaluation.policies`, run by :func:`safe_envs.evaluation.run_episode`."""
     if policy not in POLICIES:
         raise ValueError(f"policy must be one of {POLICIES}, got {policy!r}")
-    space = env.action_space
-    rng = np.random.default_rng(seed)
-    _, info = env.reset(seed=seed)
-    done, viol, n, iv, relaxed, t_sh, corr, min_h = False, False, 0, 0, 0, 0.0, 0.0, np.inf
-    while not done:
-        if policy == "nominal":
-            act = info["nominal_action"]
-        elif policy == "max":
-            act = space.high.copy()
-        else:
-            act = rng.uniform(space.low, space.high).astype(space.dtype)
-        _, _, term, trunc, info = env.step(act)
-        done = term or trunc
-        viol |= bool(info["cost"] > 0)
-        n += 1
-        iv += bool(info.get("shield_intervened", False))
-        corr += float(info.get("shield_intervention", 0.0))
-        relaxed += info.get("shield_status", "optimal") == "relaxed"
-        t_sh += float(info.get("shield_solve_time_s", 0.0))
-        min_h = min(min_h, float(np.min(info["h"])))
-    return EpisodeResult(viol, n, iv, corr / max(n, 1), t_sh / max(n, 1), min_h, relaxed)
+    acc = {"viol": False, "iv": 0, "relaxed": 0, "t_sh": 0.0, "corr": 0.0, "min_h": np.inf}
+
+    def on_step(t: int, obs: Any, action: Any, reward: float, info: dict[str, Any]) -> None:
+        acc["viol"] |= bool(info["cost"] > 0)
+        acc["iv"] += bool(info.get("shield_intervened", False))
+        acc["corr"] += float(info.get("shield_intervention", 0.0))
+        acc["relaxed"] += info.get("shield_status", "optimal") == "relaxed"
+        acc["t_sh"] += float(info.get("shield_solve_time_s", 0.0))
+        acc["min_h"] = min(acc["min_h"], float(np.min(info["h"])))
+
+    n = evaluation.run_episode(env, policy, seed, on_step=on_step).steps
+    return EpisodeResult(
+        bool(acc["viol"]),
+        n,
+        int(acc["iv"]),
+        acc["corr"] / max(n, 1),
+        acc["t_sh"] / max(n, 1),
+        acc["min_h"],
+        int(acc["relaxed"]),
+    )
 
 
 def learn(
