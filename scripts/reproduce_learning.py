@@ -47,11 +47,13 @@ import gymnasium as gym
 import numpy as np
 
 import safe_envs  # noqa: F401
+from safe_envs import evaluation
 from safe_envs.acc.model import acc_safety_model
 from safe_envs.acc.params import ACCParams
 from safe_envs.evaluation.config import option, parse_config
 from safe_envs.evaluation.io import write_json
 from safe_envs.evaluation.plots import pyplot
+from safe_envs.evaluation.policies import Policy, make_policy
 from safe_envs.suspension.model import SuspensionParams, suspension_safety_model
 from shields import CBFShield, RecordSafetyStatistics, SafetyModel, ShieldCore
 from shields.learning import AffineGP, GPCBFShield, ResidualRecorder, RobustCBFShield, vertex_models
@@ -354,17 +356,31 @@ def make_gp(setting: Setting, env: gym.Env, args: Args) -> AffineGP:
 
 
 # ----------------------------------------------------------------------------- episodes
-def policy_fn(name: str, env: gym.Env, seed: int) -> Callable[[dict], np.ndarray]:
-    """``nominal`` (the env's controller), ``max`` (the largest action), ``random`` (uniform, seeded)."""
-    space = env.action_space
-    if name == "nominal":
-        return lambda info: env.unwrapped.nominal_policy(info["state_estimate"])
-    if name == "max":
-        return lambda info: space.high.copy()
-    if name == "random":
-        rng = np.random.default_rng(seed)
-        return lambda info: rng.uniform(space.low, space.high).astype(space.dtype)
-    raise ValueError(f"unknown policy {name!r}; use nominal, max or random")
+RUN_POLICIES = ("nominal", "max", "random")
+"""The policies of :func:`run_episode` (:mod:`safe_envs.evaluation.policies`)."""
+
+
+class _Referenced:
+    """A library policy that keeps the first info it acted on (the reset's) and, with a reference
+    shield core, that core's action for the same request at the same state (before the step)."""
+
+    def __init__(self, policy: Policy, reference: ShieldCore | None) -> None:
+        self.policy, self.reference, self.name = policy, reference, policy.name
+        self.first: dict[str, Any] | None = None
+        self.u_ref: np.ndarray | None = None
+
+    def reset(self, seed: int | None = None) -> None:
+        self.policy.reset(seed)
+        self.first = None
+
+    def __call__(self, observation: Any, info: dict[str, Any]) -> np.ndarray:
+        if self.first is None:
+            self.first = info
+        a = self.policy(observation, info)
+        if self.reference is not None:
+            x, p = info["state_estimate"], info.get("safety_params")
+            self.u_ref = self.reference.filter_action(self.reference.validate_action(a), x, p)[0]
+        return a
 
 
 def run_episode(
@@ -372,33 +388,45 @@ def run_episode(
 ) -> dict[str, Any]:
     """One episode of a (recorded) shielded env; returns its safety statistics (and traces).
 
-    ``reference``: a shield core (the oracle's) whose action for the same request at the same state is
-    compared with the applied one: ``excess_intervention`` is the mean ``‖u − u_oracle‖``, the part of
-    the intervention that knowing the plant would have spared.
+    ``policy``: ``nominal`` (the env's controller), ``max`` (the largest action) or ``random`` (uniform,
+    seeded), run by :func:`safe_envs.evaluation.run_episode`. ``reference``: a shield core (the
+    oracle's) whose action for the same request at the same state is compared with the applied one:
+    ``excess_intervention`` is the mean ``‖u − u_oracle‖``, the part of the intervention that knowing
+    the plant would have spared.
     """
-    obs, info = env.reset(seed=seed)
-    act = policy_fn(policy, env, seed)
-    hs, xs, us, ps = [np.min(info["h"])], [info["state_estimate"]], [], [info.get("safety_params")]
-    done = False
-    excess = []
-    while not done:
-        a = act(info)
+    if policy not in RUN_POLICIES:
+        raise ValueError(f"unknown policy {policy!r}; use nominal, max or random")
+    model = getattr(env.unwrapped, "safety_model", None)
+    watched = _Referenced(make_policy(policy, env.action_space, safety_model=model, env=env), reference)
+    hs: list[float] = []
+    xs: list[Any] = []
+    us: list[Any] = []
+    ps: list[Any] = []
+    excess: list[float] = []
+    last: dict[str, Any] = {}
+
+    def on_step(t: int, obs: Any, action: Any, reward: float, info: dict[str, Any]) -> None:
         if reference is not None:
-            x, p = info["state_estimate"], info.get("safety_params")
-            u_ref = reference.filter_action(reference.validate_action(a), x, p)[0]
-        obs, _, terminated, truncated, info = env.step(a)
-        done = terminated or truncated
-        if reference is not None:
-            excess.append(float(np.linalg.norm(info["shield_applied"] - u_ref)))
+            excess.append(float(np.linalg.norm(info["shield_applied"] - watched.u_ref)))
         if trace:
             hs.append(float(np.min(info["h"])))
             xs.append(info["state_estimate"])
             us.append(info["shield_applied"])
             ps.append(info.get("safety_params"))
-    out = dict(info["safety"])
+        last["info"] = info
+
+    evaluation.run_episode(env, watched, seed, on_step=on_step)
+    out = dict(last["info"]["safety"])
     out["excess_intervention"] = float(np.mean(excess)) if excess else 0.0
     if trace:
-        out["trace"] = {"h": np.array(hs), "x": np.array(xs), "u": np.array(us), "p": ps}
+        first = watched.first
+        assert first is not None
+        out["trace"] = {
+            "h": np.array([np.min(first["h"]), *hs]),
+            "x": np.array([first["state_estimate"], *xs]),
+            "u": np.array(us),
+            "p": [first.get("safety_params"), *ps],
+        }
     return out
 
 
