@@ -112,6 +112,7 @@ def _env(system: str) -> Any:
 
 def run_layout(task: tuple[int, str, bool]) -> dict[str, Any]:
     """One episode of ``system`` on layout ``seed``; ``record`` adds the trajectory (for the figure)."""
+    from safe_envs.evaluation.runner import run_episode
     from safe_envs.tractor_trailer.layouts import turn_layout, with_obstacles
 
     seed, system, record = task
@@ -119,33 +120,33 @@ def run_layout(task: tuple[int, str, bool]) -> dict[str, Any]:
     base = env.unwrapped
     obstacles = turn_layout(seed)
     base.course = with_obstacles(_TURNS[system], obstacles)
-    _, info = env.reset(seed=seed)
-    c1 = c2 = h1 = h2 = math.inf
-    pen = 0.0
-    relaxed = limited = intervened = steps = 0
+    acc: dict[str, Any] = {"c1": math.inf, "c2": math.inf, "h1": math.inf, "h2": math.inf, "pen": 0.0}
+    acc.update(relaxed=0, limited=0, intervened=0)
     first = {"tractor": -1, "trailer": -1}
     err = []
-    X = [info["state_estimate"].copy()]
-    t0 = time.perf_counter()
-    while True:
-        _, _, term, trunc, info = env.step(info["nominal_action"])
-        steps += 1
-        c1, c2 = min(c1, info["clearance_tractor"]), min(c2, info["clearance_trailer"])
-        h1, h2 = min(h1, float(info["h_tractor"].min())), min(h2, float(info["h_trailer"].min()))
-        pen = max(pen, info["penetration"])
+
+    def on_step(t: int, obs: Any, action: Any, reward: float, info: dict[str, Any]) -> None:
+        acc["c1"] = min(acc["c1"], info["clearance_tractor"])
+        acc["c2"] = min(acc["c2"], info["clearance_trailer"])
+        acc["h1"] = min(acc["h1"], float(info["h_tractor"].min()))
+        acc["h2"] = min(acc["h2"], float(info["h_trailer"].min()))
+        acc["pen"] = max(acc["pen"], info["penetration"])
         for body, c in (("tractor", info["clearance_tractor"]), ("trailer", info["clearance_trailer"])):
             if c < 0 and first[body] < 0:
-                first[body] = steps
-        relaxed += info["shield_status"] != "optimal"
-        intervened += bool(info["shield_intervened"])
+                first[body] = t + 1
+        acc["relaxed"] += info["shield_status"] != "optimal"
+        acc["intervened"] += bool(info["shield_intervened"])
         if system == "ssttr_ecbf":  # the shield's angle vs the one the rate-limited plant applied
             commanded = math.atan(float(info["shield_applied"][1]) * base.action_scale[1])
-            limited += abs(commanded - base.steering_angle) > 1e-9
+            acc["limited"] += abs(commanded - base.steering_angle) > 1e-9
         err.append(info["tracking_error"])
-        if record:
-            X.append(info["state_estimate"].copy())
-        if term or trunc:
-            break
+        acc["info"] = info
+
+    t0 = time.perf_counter()
+    result = run_episode(env, "nominal", seed, record=record, on_step=on_step)
+    steps, info = result.steps, acc["info"]
+    c1, c2, h1, h2, pen = acc["c1"], acc["c2"], acc["h1"], acc["h2"], acc["pen"]
+    relaxed, limited, intervened = acc["relaxed"], acc["limited"], acc["intervened"]
     row = {
         "seed": seed,
         "system": system,
@@ -171,7 +172,7 @@ def run_layout(task: tuple[int, str, bool]) -> dict[str, Any]:
         "obstacles": obstacles.round(4).tolist(),
     }
     if record:
-        row["trajectory"] = np.array(X)
+        row["trajectory"] = np.array([i["state_estimate"] for i in result.infos])  # reset, then each step
         row["reference"] = base.course.ref_states[:, :2].copy()
     return row
 
