@@ -7,6 +7,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from shields import info_keys as K
 from shields.core import InvalidStateError
 from shields.mitigations import Mitigations
 from shields.typing import ArrayLike
@@ -132,7 +133,7 @@ class MitigatedCBFShield(CBFShield):
         x = self.mitigations.shield_state(x_est, p)
         self._request = u_req
         u, info = self.core.filter_action(u_req, x, p, self._info)
-        if info["shield_status"] == "invalid_input":  # rows that cannot be solved: as for an invalid state
+        if info[K.SHIELD_STATUS] == "invalid_input":  # rows that cannot be solved: as for an invalid state
             return u, info
         info |= self.mitigations.diagnostics(u_req, x)
         return u, info
@@ -147,7 +148,7 @@ class MitigatedCBFShield(CBFShield):
         obs, reward, terminated, truncated, info = super().step(action)
         state = self._valid_state(info)
         if state is not None:  # an invalid estimate must not enter the gate, observer or delay buffer
-            self.mitigations.observe(state[0], state[1], np.asarray(info["shield_applied"], float))
+            self.mitigations.observe(state[0], state[1], np.asarray(info[K.SHIELD_APPLIED], float))
         return obs, reward, terminated, truncated, info
 
     def _valid_state(self, info: dict) -> tuple[np.ndarray, Any] | None:

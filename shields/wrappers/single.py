@@ -13,6 +13,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from shields import info_keys as K
 from shields.core import InvalidStateError, check_kwargs, get_backup_policy, get_safety_model
 from shields.overlay import draw_shield_overlay
 from shields.safety_model import SafetyModel
@@ -215,7 +216,7 @@ class CBFShield(gym.ActionWrapper, ShieldAccess):
         obs, reward, terminated, truncated, info = self.env.step(u)
         info = {**info, **sinfo}
         if self.core.intervention_penalty:
-            reward = self.core.penalised(reward, sinfo["shield_intervention"])
+            reward = self.core.penalised(reward, sinfo[K.SHIELD_INTERVENTION])
         self._info = info
         self.step_counter.seen()  # with the info it belongs to
         return obs, reward, terminated, truncated, info

@@ -7,6 +7,7 @@ from typing import Any, cast
 import gymnasium as gym
 import numpy as np
 
+from shields import info_keys as K
 from shields._compat import GYMNASIUM_1, VectorActionWrapper, VectorWrapper, stack_infos
 from shields.core import BackupPolicy, check_kwargs, get_backup_policy, get_safety_model
 from shields.safety_model import SafetyModel
@@ -301,12 +302,12 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
             for key, value in sinfo.items():
                 infos[key] = value
                 infos[f"_{key}"] = mask
-            rewards = self.core.penalised(rewards, sinfo["shield_intervention"])
+            rewards = self.core.penalised(rewards, sinfo[K.SHIELD_INTERVENTION])
             self._infos = infos
             self.step_counter.seen()
             return obs, rewards, terminations, truncations, infos
         stepped = ~self._restarting
-        rewards = self.core.penalised(rewards, np.where(stepped, sinfo["shield_intervention"], 0.0))
+        rewards = self.core.penalised(rewards, np.where(stepped, sinfo[K.SHIELD_INTERVENTION], 0.0))
         done = np.logical_or(terminations, truncations)
         if self._mode == gym.vector.AutoresetMode.SAME_STEP:
             infos = add_sub_env_keys(infos, sinfo, stepped & ~done)
