@@ -3,7 +3,8 @@
 * :func:`make_run_env` — the whole wrapper stack of an evaluation run, in one function:
   ``RecordSafetyStatistics(CBFShield(gym.make(env_id, **env_kwargs)))`` (shield optional).
 * :func:`run_episode` — one seeded episode of a policy; returns an :class:`EpisodeResult` with the
-  episode statistics and, on request, every step's info and requested action.
+  episode statistics and, on request, every step's info and requested action; ``on_step`` (a
+  :data:`StepCallback`) sees each step as it happens and may end the episode.
 * :func:`run_grid` — every combination of env ids, policies, shield off/on and seeds, with a tqdm
   progress bar; one row per episode; in this process (:func:`run_episodes`) or, with ``backend="ray"``,
   as Ray tasks (:mod:`safe_envs.evaluation.distributed`, ``docs/howto/ray.md``).
