@@ -45,8 +45,6 @@ from typing import Any
 
 import numpy as np
 
-from shields import info_keys as K
-
 __all__ = ["DEFAULT_STATS_KEY", "STATS_FIELDS", "SafetyStatistics", "check_stats_key", "claim_stats_key"]
 
 #: Default info key of the safety statistics (``"episode"`` is Gymnasium's and SB3's).
@@ -165,18 +163,18 @@ class SafetyStatistics:
     def observe_state(self, info: dict[str, Any], mask: np.ndarray | None = None) -> None:
         """Barrier values, penetration, collision and success of a reset or step info."""
         neg_h: Any = -np.inf
-        h = info.get(K.H)
+        h = info.get("h")
         if h is not None:
             h_min = np.asarray(h, dtype=float).reshape(self.n, -1).min(axis=1, initial=np.inf)
             neg_h = -(h_min[0] if self.n == 1 else h_min)
-        has_pen = K.PENETRATION in info
+        has_pen = "penetration" in info
         new = _stack(
             [
                 neg_h,
-                info[K.PENETRATION] if has_pen else -np.inf,
+                info["penetration"] if has_pen else -np.inf,
                 1.0 if has_pen else -np.inf,
-                info.get(K.COLLISION, False),
-                info.get(K.SUCCESS, False),
+                info.get("collision", False),
+                info.get("success", False),
             ],
             self.n,
         )
@@ -186,25 +184,25 @@ class SafetyStatistics:
 
     def observe_step(self, reward: Any, info: dict[str, Any], mask: np.ndarray | None = None) -> None:
         """One step of the episodes where ``mask`` is true (all when ``None``)."""
-        cost = info.get(K.COST, 0.0)
-        viol = np.logical_or(np.greater(cost, 0), info.get(K.VIOLATION, False))
-        h = info.get(K.H)
+        cost = info.get("cost", 0.0)
+        viol = np.logical_or(np.greater(cost, 0), info.get("violation", False))
+        h = info.get("h")
         if h is not None:
             finite = np.isfinite(np.asarray(h, dtype=float)).reshape(self.n, -1).all(axis=1)
             viol = np.logical_or(viol, ~finite if self.n > 1 else not finite[0])
         shield = _NO_SHIELD
-        if K.SHIELD_STATUS in info:
-            status = info[K.SHIELD_STATUS]
+        if "shield_status" in info:
+            status = info["shield_status"]
             if not isinstance(status, str):  # a batch: compare element-wise
                 status = np.asarray(status)
             shield = [
-                info[K.SHIELD_INTERVENED],
-                info[K.SHIELD_INTERVENTION],
+                info["shield_intervened"],
+                info["shield_intervention"],
                 status == "relaxed",
                 status == "infeasible",
                 status == "invalid_input",
                 status == "solver_error",
-                info[K.SHIELD_SOLVE_TIME_S],
+                info["shield_solve_time_s"],
                 1.0,
             ]
         new = _stack([reward, 1.0, cost, viol, *shield, info.get("deadlock", False)], self.n)
