@@ -24,13 +24,12 @@ each call allocates its own buffers; one :class:`~shields.qp.QPFilter` may serve
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from shields.backends import STATUS_NAMES, Status
 from shields.backends.base import request_box
 from shields.qp import _ZERO_TOL, QPFilter, _real, drop_vanished
+from shields.typing import ArrayLike
 
 __all__ = ["STATUS_NAMES", "BatchResult", "solve_batch"]
 
@@ -113,7 +112,9 @@ def _normalise(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return drop_vanished(norms, b, An, bn) if vanished.any() else (An, bn)
 
 
-def _check(flt: QPFilter, u_req: Any, A: Any, b: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _check(
+    flt: QPFilter, u_req: ArrayLike, A: ArrayLike, b: ArrayLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Real float arrays of shapes ``(N, m)``, ``(N, k, m)``, ``(N, k)``, all finite, or raise."""
     u_req, A, b = _real(u_req, "u_req"), _real(A, "A"), _real(b, "b")
     if A.ndim != 3 or A.shape[2] != flt.m or u_req.shape != (A.shape[0], flt.m) or b.shape != A.shape[:2]:
