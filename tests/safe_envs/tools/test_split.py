@@ -10,21 +10,8 @@ from pathlib import Path
 import pytest
 
 MOVED = ["bench", "step_bench", "throughput", "fuzz", "cli"]
-LIBRARY = [
-    "attackers",
-    "certification",
-    "config",
-    "distributed",
-    "io",
-    "plots",
-    "policies",
-    "rl_attacker",
-    "rl_stats",
-    "runner",
-    "stats",
-    "summary",
-]
 OLD_PATHS = {f"safe_envs.evaluation.{name}" for name in MOVED}
+ROOT = Path(importlib.import_module("safe_envs.evaluation").__file__).parent
 
 
 @pytest.mark.parametrize("name", MOVED)
@@ -36,12 +23,11 @@ def test_old_path_is_the_moved_module(name):
 
 
 def test_evaluation_imports_no_tool():
-    """No import statement in the library's modules (lazy ones inside functions included) names a tool."""
-    root = Path(importlib.import_module("safe_envs.evaluation").__file__).parent
+    """No import statement in the library's modules (every ``safe_envs/evaluation/*.py``, lazy imports
+    inside functions included) names a tool or a tool's old path."""
     found = {}
-    for name in ["__init__", *LIBRARY]:
-        tree = ast.parse((root / f"{name}.py").read_text(encoding="utf-8"))
-        for node in ast.walk(tree):
+    for path in sorted(ROOT.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.ImportFrom) and node.module:
                 targets = [node.module] + [f"{node.module}.{alias.name}" for alias in node.names]
             elif isinstance(node, ast.Import):
@@ -50,14 +36,14 @@ def test_evaluation_imports_no_tool():
                 continue
             bad = [t for t in targets if t.startswith("safe_envs.tools") or t in OLD_PATHS]
             if bad:
-                found.setdefault(name, []).extend(bad)
+                found.setdefault(path.name, []).extend(bad)
     assert found == {}
 
 
-def test_every_library_module_is_listed():
-    """A new module in safe_envs/evaluation/ is either library (listed here) or a tool's alias."""
-    root = Path(importlib.import_module("safe_envs.evaluation").__file__).parent
-    files = {p.stem for p in root.glob("*.py")} - {"__init__"}
-    packages = {p.parent.name for p in root.glob("*/__init__.py")}
-    assert files == set(LIBRARY)
-    assert packages == set(MOVED)
+def test_the_old_paths_are_only_aliases():
+    """The moved names exist in safe_envs/evaluation/ only as the alias packages; the library modules
+    there are plain files (the sub-packages are exactly the aliases)."""
+    files = {p.stem for p in ROOT.glob("*.py")}
+    packages = {p.parent.name for p in ROOT.glob("*/__init__.py")}
+    assert packages == set(MOVED) and not files & set(MOVED)
+    assert {"runner", "policies", "stats", "certification", "summary", "io", "attackers", "plots"} <= files
