@@ -2,6 +2,7 @@
 integrator (:func:`shields.integrate.rk4`, re-exported here)."""
 
 from safe_envs.core.env import RENDER_MODES, VIOLATION_TOL, SafeEnv, is_violation, true_barriers
+from safe_envs.core.params import ParamsMixin, replace_nested, resolve_params
 from safe_envs.core.validation import (
     check_action,
     check_bool,
@@ -17,6 +18,7 @@ from shields.integrate import rk4
 __all__ = [
     "RENDER_MODES",
     "VIOLATION_TOL",
+    "ParamsMixin",
     "SafeEnv",
     "check_action",
     "check_bool",
@@ -26,7 +28,9 @@ __all__ = [
     "check_positive",
     "clip_action",
     "is_violation",
+    "replace_nested",
     "replace_params",
+    "resolve_params",
     "rk4",
     "true_barriers",
 ]
