@@ -9,7 +9,14 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from safe_envs.core import RENDER_MODES, SafeEnv, check_bool, check_nonnegative, check_positive
+from safe_envs.core import (
+    RENDER_MODES,
+    SafeEnv,
+    check_bool,
+    check_nonnegative,
+    check_positive,
+    resolve_params,
+)
 from safe_envs.core.backup import BrakeToRest
 from safe_envs.quadrotor.disturbances import VIOErrors, Wind
 from safe_envs.quadrotor.model import (
@@ -26,12 +33,21 @@ from safe_envs.quadrotor.model import (
 from safe_envs.quadrotor.params import FLAT_PARAMS, QuadrotorVIOParams
 from safe_envs.quadrotor.render import draw_quadrotor
 
-__all__ = ["QuadrotorVIOEnv"]
+__all__ = ["DEPRECATED_PARAMS", "KEPT_PARAMS", "QuadrotorVIOEnv"]
 
 SUBSTEPS = 4
 """Plant sub-steps per control period (:func:`~safe_envs.quadrotor.model.advance_plant`)."""
 
 RESET_OPTIONS = ("trial", "start", "goal", "inject_jumps")
+
+KEPT_PARAMS = ("nominal_detour_speed",)
+"""The :class:`QuadrotorVIOParams` fields the env still takes as flat keywords (they are swept)."""
+
+DEPRECATED_PARAMS: dict[str, str] = {
+    name: f"{group}.{name}" for name, group in FLAT_PARAMS.items() if name not in KEPT_PARAMS
+}
+"""The flat keywords of 0.3 that now go through ``params=`` → the :class:`QuadrotorVIOParams` field each
+sets (they still work, with a ``DeprecationWarning``)."""
 
 
 def _check_trial(name: str, trial: Any) -> int:
@@ -151,42 +167,19 @@ class QuadrotorVIOEnv(SafeEnv):
     limit: the id is registered without ``max_episode_steps``).
 
     ## Arguments
-    The physical and controller parameters (from ``delay_s`` to ``nominal_detour_speed``) are the fields of
-    :class:`QuadrotorVIOParams`; each defaults to ``None``, which means the value in ``params`` (the
-    defaults below when ``params`` is not given), and a value given overrides that field.
+    Every physical and controller parameter is a field of ``params`` (:class:`QuadrotorVIOParams`,
+    grouped: ``vehicle``, ``wind``, ``vio``, ``safe_set``, ``nominal``; units in its groups'
+    docstrings); a changed set is a validated copy, e.g.
+    ``QuadrotorVIOParams().with_(wind={"wind_mean_kmh": 8.0}, vehicle={"drag": 0.5})``. The flat keywords
+    of 0.3 for those fields (``drag=``, ``wind_mean_kmh=``, …: :data:`DEPRECATED_PARAMS`) still work, with
+    a ``DeprecationWarning`` naming the field; any other unknown keyword raises ``TypeError``.
 
     | argument | default | meaning |
     |---|---|---|
-    | ``ideal`` | False | switch all the effects below off (overrides them) |
+    | ``ideal`` | False | switch every field effect off (:meth:`QuadrotorVIOParams.idealised`; overrides ``params``) |
     | ``trial`` | None | fixed trial index 0–15 of :data:`TRIALS` (None: random pairs) |
-    | ``delay_s`` | 0.1 | attitude transport delay, s (rounded to whole steps) |
-    | ``attitude_tau_s`` | 0.08 | attitude first-order lag time constant, s (0: none) |
-    | ``drag`` | 0.3 | linear drag coefficient, 1/s |
-    | ``wind_mean_kmh`` | 5.0 | mean wind speed, km/h |
-    | ``wind_gust_std_kmh`` | 2.5 | gust std per axis, km/h |
-    | ``wind_tau_s`` | 2.0 | gust correlation time, s |
-    | ``wind_max_kmh`` | 10.0 | wind speed clip, km/h |
-    | ``pos_noise_std`` | 0.01 | white position noise of the estimate, m |
-    | ``vel_noise_std`` | 0.02 | white velocity noise of the estimate, m/s |
-    | ``drift_std`` | 0.02 | position drift random walk, m/√s |
-    | ``jump_rate_hz`` | 0.05 | base rate of estimate jumps, 1/s |
-    | ``jump_rate_near_hz`` | 0.4 | jump rate within ``jump_near_m`` of the boundary, 1/s |
-    | ``jump_near_m`` | 1.0 | distance to the boundary that counts as "near", m |
-    | ``jump_small_m`` | (0.02, 0.3) | range of ordinary jumps (log-uniform), m |
-    | ``jump_large_prob`` | 0.15 | probability that a jump is large |
-    | ``jump_large_m`` | (0.5, 1.5) | range of large jumps (uniform), m |
-    | ``jump_recovery_s`` | 3.0 | decay time of a jump's offset, s (inf: permanent) |
-    | ``obstacle`` | (0, 0) | obstacle centre, m (finite) |
-    | ``a1`` | 1.0 | superellipsoid half-size along x, m (Q eq. 3, public code) |
-    | ``a2`` | 1.0 | superellipsoid half-size along y, m |
-    | ``d_s`` | 1.0 | safety buffer in ``h`` (Q appendix) |
-    | ``ecbf_gains`` | (3, 4) | ECBF ``K = [K0, K1]``; flight values of the public code (sim: (6, 8)) |
-    | ``nominal_gains`` | (-0.8, -1.5) | ``K_n``: ``v_d = K_n0 (p − goal)``, ``u = K_n1 (v − v_d)`` |
-    | ``nominal_v_max`` | 1.5 | cap on ``|v_d|``, m/s |
-    | ``nominal_u_max`` | 1.0 | cap on ``|u_nom|``, m/s² (Q §II) |
-    | ``nominal_detour_speed`` | 0.5 | tangential detour round the obstacle while the goal is behind it, m/s (0: off) |
+    | ``nominal_detour_speed`` | None | ``params.nominal.nominal_detour_speed``, m/s, when given (None: the value in ``params``, 0.5 by default; 0: Q's plain nominal) |
     | ``goal_radius`` | 0.5 | goal tolerance, m |
-    | ``buffer_m`` | 0.35 | part of the safe-set buffer that is the vehicle body (collision), m |
     | ``terminate_on_collision`` | False | end the episode on collision |
     | ``duration_s`` | 40.0 | episode length, s |
     | ``dt`` | 0.02 | control period, s (plant advanced in 4 sub-steps) |
@@ -194,8 +187,40 @@ class QuadrotorVIOEnv(SafeEnv):
     | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
     | ``nominal_info`` | True | put the nominal controller's action in ``info["nominal_action"]`` on every reset and step; ``False``: only :meth:`nominal_action` computes it (RL training that never reads it) |
     | ``render_mode`` | None | ``"rgb_array"`` (600×600 top-down frame, headless) or ``"human"`` (a window); ``None``: no frames |
-    | ``params`` | None | a :class:`QuadrotorVIOParams` (None: the defaults above) |
+    | ``params`` | None | a :class:`QuadrotorVIOParams` (None: its defaults) |
     | ``sampled_data_margin`` | None | shield margin on ``ψ``: ``"derived"`` (per-state, :func:`~safe_envs.quadrotor.model.hold_margin`) or a constant ``μ``, 1/s² (None: ``"derived"`` with ``ideal``, else 0) |
+
+    The defaults of ``params`` (units; group):
+
+    | field | default | meaning |
+    |---|---|---|
+    | ``vehicle.delay_s`` | 0.1 | attitude transport delay, s (rounded to whole steps) |
+    | ``vehicle.attitude_tau_s`` | 0.08 | attitude first-order lag time constant, s (0: none) |
+    | ``vehicle.drag`` | 0.3 | linear drag coefficient, 1/s |
+    | ``wind.wind_mean_kmh`` | 5.0 | mean wind speed, km/h |
+    | ``wind.wind_gust_std_kmh`` | 2.5 | gust std per axis, km/h |
+    | ``wind.wind_tau_s`` | 2.0 | gust correlation time, s |
+    | ``wind.wind_max_kmh`` | 10.0 | wind speed clip, km/h |
+    | ``vio.pos_noise_std`` | 0.01 | white position noise of the estimate, m |
+    | ``vio.vel_noise_std`` | 0.02 | white velocity noise of the estimate, m/s |
+    | ``vio.drift_std`` | 0.02 | position drift random walk, m/√s |
+    | ``vio.jump_rate_hz`` | 0.05 | base rate of estimate jumps, 1/s |
+    | ``vio.jump_rate_near_hz`` | 0.4 | jump rate within ``jump_near_m`` of the boundary, 1/s |
+    | ``vio.jump_near_m`` | 1.0 | distance to the boundary that counts as "near", m |
+    | ``vio.jump_small_m`` | (0.02, 0.3) | range of ordinary jumps (log-uniform), m |
+    | ``vio.jump_large_prob`` | 0.15 | probability that a jump is large |
+    | ``vio.jump_large_m`` | (0.5, 1.5) | range of large jumps (uniform), m |
+    | ``vio.jump_recovery_s`` | 3.0 | decay time of a jump's offset, s (inf: permanent) |
+    | ``safe_set.obstacle`` | (0, 0) | obstacle centre, m (finite) |
+    | ``safe_set.a1`` | 1.0 | superellipsoid half-size along x, m (Q eq. 3, public code) |
+    | ``safe_set.a2`` | 1.0 | superellipsoid half-size along y, m |
+    | ``safe_set.d_s`` | 1.0 | safety buffer in ``h`` (Q appendix) |
+    | ``safe_set.buffer_m`` | 0.35 | part of the safe-set buffer that is the vehicle body (collision), m |
+    | ``safe_set.ecbf_gains`` | (3, 4) | ECBF ``K = [K0, K1]``; flight values of the public code (sim: (6, 8)) |
+    | ``nominal.nominal_gains`` | (-0.8, -1.5) | ``K_n``: ``v_d = K_n0 (p − goal)``, ``u = K_n1 (v − v_d)`` |
+    | ``nominal.nominal_v_max`` | 1.5 | cap on ``|v_d|``, m/s |
+    | ``nominal.nominal_u_max`` | 1.0 | cap on ``|u_nom|``, m/s² (Q §II) |
+    | ``nominal.nominal_detour_speed`` | 0.5 | tangential detour round the obstacle while the goal is behind it, m/s (0: off) |
 
     The nominal gains are stronger than the flight code's ``K_n = [−0.1, −0.2]`` (Q §II, public code):
     with this plant's drag and wind, those never bring the vehicle within ``goal_radius`` of the goal.
@@ -226,34 +251,8 @@ class QuadrotorVIOEnv(SafeEnv):
         self,
         ideal: bool = False,
         trial: int | None = None,
-        delay_s: float | None = None,
-        attitude_tau_s: float | None = None,
-        drag: float | None = None,
-        wind_mean_kmh: float | None = None,
-        wind_gust_std_kmh: float | None = None,
-        wind_tau_s: float | None = None,
-        wind_max_kmh: float | None = None,
-        pos_noise_std: float | None = None,
-        vel_noise_std: float | None = None,
-        drift_std: float | None = None,
-        jump_rate_hz: float | None = None,
-        jump_rate_near_hz: float | None = None,
-        jump_near_m: float | None = None,
-        jump_small_m: tuple[float, float] | None = None,
-        jump_large_prob: float | None = None,
-        jump_large_m: tuple[float, float] | None = None,
-        jump_recovery_s: float | None = None,
-        obstacle: tuple[float, float] | None = None,
-        a1: float | None = None,
-        a2: float | None = None,
-        d_s: float | None = None,
-        ecbf_gains: tuple[float, float] | None = None,
-        nominal_gains: tuple[float, float] | None = None,
-        nominal_v_max: float | None = None,
-        nominal_u_max: float | None = None,
         nominal_detour_speed: float | None = None,
         goal_radius: float = 0.5,
-        buffer_m: float | None = None,
         terminate_on_collision: bool = False,
         duration_s: float = 40.0,
         dt: float = 0.02,
@@ -263,18 +262,20 @@ class QuadrotorVIOEnv(SafeEnv):
         render_mode: str | None = None,
         params: QuadrotorVIOParams | None = None,
         sampled_data_margin: float | str | None = None,
+        **deprecated: Any,
     ) -> None:
-        args = dict(locals())  # first statement: the keyword arguments exactly as given
-        overrides = {name: args[name] for name in FLAT_PARAMS if args[name] is not None}
         self._check_render_mode(render_mode)
         self._set_strict_actions(strict_actions)
         self._set_nominal_info(nominal_info)
-        if params is None:
-            params = QuadrotorVIOParams()
-        elif not isinstance(params, QuadrotorVIOParams):
-            raise TypeError(f"params must be a QuadrotorVIOParams or None, got {type(params).__name__}")
+        configured = resolve_params(
+            QuadrotorVIOEnv,
+            QuadrotorVIOParams,
+            params,
+            deprecated,
+            DEPRECATED_PARAMS,
+            {"nominal.nominal_detour_speed": nominal_detour_speed},
+        )
         self.ideal = check_bool("ideal", ideal)
-        configured = params.with_flat(overrides)
         self.params = configured.idealised() if self.ideal else configured  # the parameters in use
         self.trial = None if trial is None else _check_trial("trial", trial)
         self.goal_radius = check_positive("goal_radius", goal_radius)

@@ -1,8 +1,11 @@
 """QuadrotorVIO-v1's parameters: frozen, validated dataclasses, one per concern.
 
-Field names are the env's flat keyword arguments, so ``gym.make("safe_envs/QuadrotorVIO-v1",
-wind_mean_kmh=8.0)`` and ``QuadrotorVIOEnv(params=QuadrotorVIOParams(wind=WindParams(wind_mean_kmh=8.0)))``
-build the same env (:meth:`QuadrotorVIOParams.with_flat`, :meth:`QuadrotorVIOParams.flat`). Values
+The env takes them as ``params=`` (:class:`QuadrotorVIOParams`); a changed set is a validated copy,
+``QuadrotorVIOParams().with_(wind={"wind_mean_kmh": 8.0})`` (nested groups as mappings or dotted names,
+:func:`safe_envs.core.replace_nested`) or, by the flat field names of :data:`FLAT_PARAMS`,
+``QuadrotorVIOParams().with_flat({"wind_mean_kmh": 8.0})``. The flat keywords
+``QuadrotorVIOEnv(wind_mean_kmh=8.0)`` of 0.3 still work with a ``DeprecationWarning``, except
+``nominal_detour_speed``, which the env keeps as a flat knob (it is swept). Values
 marked *proposed* are ours where Q (the field-test paper '"Provably Safe" in the Wild') is silent;
 docs/envs/quadrotor.md explains each choice.
 """
@@ -15,7 +18,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from safe_envs.core import check_finite, check_nonnegative, check_positive, replace_params
+from safe_envs.core import ParamsMixin, check_finite, check_nonnegative, check_positive, replace_params
 
 __all__ = [
     "FLAT_PARAMS",
@@ -66,7 +69,7 @@ def _positive_or_inf(name: str, value: Any) -> float:
 
 
 @dataclass(frozen=True)
-class QuadrotorParams:
+class QuadrotorParams(ParamsMixin):
     """The vehicle's response to attitude commands (*proposed* values; Q §IV names the delay).
 
     Attributes:
@@ -86,7 +89,7 @@ class QuadrotorParams:
 
 
 @dataclass(frozen=True)
-class WindParams:
+class WindParams(ParamsMixin):
     """Mean wind in a seeded direction plus an Ornstein–Uhlenbeck gust per axis (Q §IV: up to 10 km/h).
 
     Attributes:
@@ -109,7 +112,7 @@ class WindParams:
 
 
 @dataclass(frozen=True)
-class VIOErrorParams:
+class VIOErrorParams(ParamsMixin):
     """Errors of the visual-inertial-odometry estimate (Q §IV, Table I: jumps caused F1–F4).
 
     Attributes:
@@ -155,7 +158,7 @@ class VIOErrorParams:
 
 
 @dataclass(frozen=True)
-class SafeSetParams:
+class SafeSetParams(ParamsMixin):
     """The virtual obstacle: superellipsoid safe set and ECBF gains (Q eq. 3, eq. 1; public code values).
 
     Attributes:
@@ -184,7 +187,7 @@ class SafeSetParams:
 
 
 @dataclass(frozen=True)
-class NominalParams:
+class NominalParams(ParamsMixin):
     """The goal-seeking nominal controller (Q §II; docs/envs/quadrotor.md).
 
     ``v_d = K_n0 (p − goal) + v_detour`` capped at ``nominal_v_max``; ``u = K_n1 (v − v_d)`` capped at
@@ -228,7 +231,7 @@ FLAT_PARAMS: dict[str, str] = {
 
 
 @dataclass(frozen=True)
-class QuadrotorVIOParams:
+class QuadrotorVIOParams(ParamsMixin):
     """Every physical and controller parameter of QuadrotorVIO-v1, grouped.
 
     Attributes:
@@ -243,6 +246,8 @@ class QuadrotorVIOParams:
         >>> p.vehicle.drag, p.wind.wind_mean_kmh, p.flat()["delay_s"]
         (0.5, 8.0, 0.1)
         >>> QuadrotorVIOParams().with_flat(p.flat()) == p
+        True
+        >>> QuadrotorVIOParams().with_(vehicle={"drag": 0.5}, wind={"wind_mean_kmh": 8.0}) == p
         True
     """
 

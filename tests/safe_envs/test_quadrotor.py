@@ -25,6 +25,7 @@ from safe_envs.quadrotor import (
     quad_safety_model,
     signed_distance_superellipse,
 )
+from safe_envs.quadrotor.env import DEPRECATED_PARAMS, KEPT_PARAMS
 from safe_envs.quadrotor.model import SAMPLED_DATA_MARGIN, U_MAX, hold_drop_bound
 from shields import CBFShield
 
@@ -145,11 +146,12 @@ def test_gym_make_ideal_and_bad_arguments():
     with pytest.raises(ValueError, match="trial"):
         QuadrotorVIOEnv(trial=16)
     with pytest.raises(ValueError, match="drag"):
-        QuadrotorVIOEnv(drag=-1.0)
+        QuadrotorVIOParams().with_(vehicle={"drag": -1.0})
     with pytest.raises(ValueError, match="reset options"):
         QuadrotorVIOEnv().reset(seed=0, options={"bogus": 1})
+    complex_poles = QuadrotorVIOParams().with_(**{"safe_set.ecbf_gains": (1.0, 1.0)})
     with pytest.raises(ValueError):
-        QuadrotorVIOEnv(ecbf_gains=(1.0, 1.0))  # complex poles: rejected by shields.Barrier
+        QuadrotorVIOEnv(params=complex_poles)  # rejected by shields.Barrier
 
 
 def test_injected_jump_into_obstacle_gives_huge_unclipped_demand():
@@ -181,13 +183,49 @@ def _documented_arguments(cls) -> set[str]:
 
 
 def test_arguments_table_matches_signature_and_params():
-    names = set(inspect.signature(QuadrotorVIOEnv).parameters)
+    parameters = inspect.signature(QuadrotorVIOEnv).parameters
+    names = {n for n, p in parameters.items() if p.kind is not p.VAR_KEYWORD}
     assert _documented_arguments(QuadrotorVIOEnv) == names
-    assert set(FLAT_PARAMS) <= names  # every dataclass field is a flat keyword of the env
+    assert set(KEPT_PARAMS) <= names and not set(DEPRECATED_PARAMS) & names
+    # every dataclass field is either a kept flat knob or a deprecated keyword naming its group
+    assert set(KEPT_PARAMS) | set(DEPRECATED_PARAMS) == set(FLAT_PARAMS)
+    assert all(DEPRECATED_PARAMS[k] == f"{FLAT_PARAMS[k]}.{k}" for k in DEPRECATED_PARAMS)
+
+
+def test_deprecated_flat_keywords_warn_with_the_field_and_still_apply():
+    with pytest.warns(DeprecationWarning, match=r"QuadrotorVIOParams\.vehicle\.drag") as record:
+        env = QuadrotorVIOEnv(drag=0.4, duration_s=1.0)
+    assert len(record) == 1
+    assert env.params == QuadrotorVIOParams().with_(vehicle={"drag": 0.4})
+    with pytest.warns(DeprecationWarning, match=r"wind\.wind_mean_kmh"):
+        env = gym.make("safe_envs/QuadrotorVIO-v1", wind_mean_kmh=8.0).unwrapped
+    assert env.params.wind.wind_mean_kmh == 8.0
+
+
+def test_kept_flat_knob_overrides_its_params_field():
+    params = QuadrotorVIOParams().with_(nominal={"nominal_detour_speed": 0.2}, vehicle={"drag": 0.1})
+    env = QuadrotorVIOEnv(params=params, nominal_detour_speed=0.0)
+    assert env.params.nominal.nominal_detour_speed == 0.0 and env.params.vehicle == params.vehicle
+    assert QuadrotorVIOEnv(params=params).params == params  # None: the value in params
+
+
+def test_with_validates_nested_and_dotted_changes_and_names_unknown_ones():
+    a = QuadrotorVIOParams().with_(vio={"jump_rate_hz": 1.0}, safe_set={"a1": 1.5})
+    b = QuadrotorVIOParams().with_(**{"vio.jump_rate_hz": 1.0, "safe_set.a1": 1.5})
+    assert a == b == QuadrotorVIOParams().with_flat({"jump_rate_hz": 1.0, "a1": 1.5})
+    assert a.vio.jump_rate_near_hz == 0.4  # the other fields keep their values
+    with pytest.raises(TypeError, match=r"QuadrotorVIOParams\.vio got unknown parameters \['jump_hz'\]"):
+        QuadrotorVIOParams().with_(vio={"jump_hz": 1.0})
+    with pytest.raises(TypeError, match=r"unknown parameters \['wnd'\]"):
+        QuadrotorVIOParams().with_(wnd={"wind_mean_kmh": 1.0})
+    with pytest.raises(ValueError, match="jump_large_prob"):
+        QuadrotorVIOParams().with_(vio={"jump_large_prob": 1.5})
+    with pytest.raises(TypeError, match="vehicle"):
+        QuadrotorVIOParams().with_(vehicle=3.0)  # a group must stay a QuadrotorParams
 
 
 def test_unknown_kwargs_raise():
-    with pytest.raises(TypeError):
+    with pytest.raises(TypeError, match=r"unexpected keyword arguments \['wind_speed'\]"):
         QuadrotorVIOEnv(wind_speed=3.0)
     with pytest.raises(TypeError):
         gym.make("safe_envs/QuadrotorVIO-v1", max_episode_steps_typo=1)
@@ -218,16 +256,19 @@ def test_unknown_kwargs_raise():
 def test_non_finite_or_out_of_range_parameters_rejected(kwargs):
     name = next(iter(kwargs))
     with pytest.raises(ValueError, match=name):
-        QuadrotorVIOEnv(**kwargs)
+        if name in FLAT_PARAMS:
+            QuadrotorVIOParams().with_flat(kwargs)
+        else:
+            QuadrotorVIOEnv(**kwargs)
 
 
 def test_nan_obstacle_rejected_through_gym_make_and_dataclass():
-    with pytest.raises(ValueError, match="obstacle"):
-        gym.make("safe_envs/QuadrotorVIO-v1", obstacle=(np.nan, 0.0))
+    with pytest.raises(ValueError, match="obstacle"), pytest.warns(DeprecationWarning, match="obstacle"):
+        gym.make("safe_envs/QuadrotorVIO-v1", obstacle=(np.nan, 0.0))  # the deprecated keyword too
     with pytest.raises(ValueError, match="obstacle"):
         SafeSetParams(obstacle=(0.0, float("nan")))
     with pytest.raises(TypeError, match="drag"):
-        QuadrotorVIOEnv(drag="0.3")
+        QuadrotorParams(drag="0.3")
     assert VIOErrorParams(jump_recovery_s=math.inf).jump_recovery_s == math.inf  # permanent jumps
 
 
@@ -253,13 +294,15 @@ def test_params_round_trip_flat_kwargs_equal_dataclass():
         safe_set=SafeSetParams(obstacle=(1.0, -0.5), a1=1.2, ecbf_gains=(6.0, 8.0), buffer_m=0.3),
         nominal=NominalParams(nominal_u_max=0.8),
     )
-    a = gym.make("safe_envs/QuadrotorVIO-v1", duration_s=2.0, **flat).unwrapped
+    with pytest.warns(DeprecationWarning):  # the flat keywords of 0.3 still build the same env
+        a = gym.make("safe_envs/QuadrotorVIO-v1", duration_s=2.0, **flat).unwrapped
     b = QuadrotorVIOEnv(duration_s=2.0, params=params)
     assert a.params == b.params == QuadrotorVIOParams().with_flat(flat)
     assert QuadrotorVIOParams().with_flat(a.params.flat()) == a.params
     assert {k: a.params.flat()[k] for k in flat} == {**flat, "jump_small_m": (0.05, 0.2)}
     # flat keywords override fields of params=
-    c = QuadrotorVIOEnv(params=params, drag=0.4)
+    with pytest.warns(DeprecationWarning, match="drag"):
+        c = QuadrotorVIOEnv(params=params, drag=0.4)
     assert c.params.vehicle.drag == 0.4 and c.params.wind == params.wind
     oa, ia = a.reset(seed=5)
     ob, ib = b.reset(seed=5)
@@ -273,8 +316,9 @@ def test_params_round_trip_flat_kwargs_equal_dataclass():
 
 
 def test_ideal_switches_effects_off_in_params():
-    env = QuadrotorVIOEnv(ideal=True, drag=0.9, wind_mean_kmh=8.0)
-    assert env.params == QuadrotorVIOParams().with_flat({"drag": 0.9, "wind_mean_kmh": 8.0}).idealised()
+    params = QuadrotorVIOParams().with_flat({"drag": 0.9, "wind_mean_kmh": 8.0})
+    env = QuadrotorVIOEnv(ideal=True, params=params)
+    assert env.params == params.idealised()
     assert (
         env.params.vehicle.drag == 0 and env.params.wind.wind_mean_kmh == 0 and env.params.vio.drift_std == 0
     )

@@ -13,6 +13,7 @@ import safe_envs  # noqa: F401
 import shields.filters
 from safe_envs.acc import ACCParams, clf_action, clf_force, plant_rhs
 from safe_envs.acc.vector import ACCVectorEnv
+from safe_envs.quadrotor import QuadrotorVIOParams
 from safe_envs.quadrotor.vector import QuadrotorVIOVectorEnv
 from shields import VectorCBFShield, VectorRecordSafetyStatistics
 from tests.safe_envs.vector_compare import TOL, make_pair, same_shielded_statistics, same_step
@@ -22,8 +23,12 @@ QUAD = "safe_envs/QuadrotorVIO-v1"
 NEXT, SAME = gym.vector.AutoresetMode.NEXT_STEP, gym.vector.AutoresetMode.SAME_STEP
 N = 5
 # 1 s episodes; frequent jumps (the rare branch) and a large goal radius (terminations mid-episode)
-BUSY = {"duration_s": 1.0, "jump_rate_hz": 3.0, "jump_rate_near_hz": 10.0, "goal_radius": 8.5}
-IDEAL = {"duration_s": 0.6, "ideal": True, "delay_s": 0.0, "normalize_action": False}
+BUSY = {
+    "duration_s": 1.0,
+    "params": QuadrotorVIOParams().with_(vio={"jump_rate_hz": 3.0, "jump_rate_near_hz": 10.0}),
+    "goal_radius": 8.5,
+}
+IDEAL = {"duration_s": 0.6, "ideal": True, "normalize_action": False}  # ideal: no delay
 SEEDS = [3, 11, 100001, 7, 42]
 
 
@@ -104,8 +109,10 @@ def test_arguments_and_misuse_are_checked():
         QuadrotorVIOVectorEnv(2, autoreset_mode="Disabled")
     with pytest.raises(ValueError, match="render"):
         QuadrotorVIOVectorEnv(2, render_mode="rgb_array")
-    with pytest.raises(ValueError, match="drag"):
-        QuadrotorVIOVectorEnv(2, drag=-1.0)  # the single env's checks
+    with pytest.raises(ValueError, match="goal_radius"):
+        QuadrotorVIOVectorEnv(2, goal_radius=-1.0)  # the single env's checks
+    with pytest.raises(TypeError, match="wind_speed"):
+        QuadrotorVIOVectorEnv(2, wind_speed=3.0)
     env = QuadrotorVIOVectorEnv(2)
     with pytest.raises(gym.error.ResetNeeded):
         env.step(np.zeros((2, 2)))
