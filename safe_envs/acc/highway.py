@@ -8,7 +8,7 @@ does the bookkeeping. The safety model and the sampled-data margin argument are 
 
 from __future__ import annotations
 
-from dataclasses import asdict
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -16,10 +16,28 @@ from gymnasium import spaces
 
 from safe_envs.acc.model import IDM_ACC_MAX, highway_safety_model, sampled_data_margin
 from safe_envs.acc.params import ACCHighwayParams
-from safe_envs.core import RENDER_MODES, SafeEnv, is_violation
+from safe_envs.core import RENDER_MODES, SafeEnv, is_violation, resolve_params
 from safe_envs.core.backup import ConstantBackup
 
-__all__ = ["ACCHighwayEnv"]
+__all__ = ["DEPRECATED_PARAMS", "KEPT_PARAMS", "ACCHighwayEnv"]
+
+KEPT_PARAMS = (
+    "lanes_count",
+    "vehicles_count",
+    "traffic_collisions",
+    "policy_frequency",
+    "simulation_frequency",
+    "duration_s",
+    "terminate_on_collision",
+    "sampled_data",
+)
+"""The :class:`~safe_envs.acc.ACCHighwayParams` fields the env still takes as flat keywords (swept)."""
+
+DEPRECATED_PARAMS: dict[str, str] = {
+    f.name: f.name for f in dataclasses.fields(ACCHighwayParams) if f.name not in KEPT_PARAMS
+}
+"""The flat keywords of 0.3 that now go through ``params=`` → the :class:`~safe_envs.acc.ACCHighwayParams`
+field each sets (they still work, with a ``DeprecationWarning``)."""
 
 
 class ACCHighwayEnv(SafeEnv):
@@ -111,37 +129,47 @@ class ACCHighwayEnv(SafeEnv):
     on the last step of a full episode without a gap violation.
 
     ## Arguments
-    Every argument but ``params`` and ``render_mode`` is a field of
-    :class:`~safe_envs.acc.ACCHighwayParams`; pass either those keywords or ``params``.
+    The scenario, barrier and simulation values are the fields of ``params``
+    (:class:`~safe_envs.acc.ACCHighwayParams`, validated; a changed set is
+    ``ACCHighwayParams().with_(cbf_rate=1.0)`` or ``dataclasses.replace``). The env keeps as flat keywords
+    only the knobs that are swept, each ``None`` by default (the value in ``params``) and, when given,
+    replacing that field. The other flat keywords of 0.3 (:data:`DEPRECATED_PARAMS`: ``cbf_rate=``,
+    ``crash_penalty=``, …) still work, with a ``DeprecationWarning`` naming the field; any other unknown
+    keyword raises ``TypeError``.
 
     | argument | default | meaning |
     |---|---|---|
-    | ``lanes_count`` | 4 | lanes (highway-v0: 4) |
-    | ``vehicles_count`` | 50 | other vehicles (highway-v0: 50) |
+    | ``lanes_count`` | None (4) | lanes (highway-v0: 4) |
+    | ``vehicles_count`` | None (50) | other vehicles (highway-v0: 50) |
+    | ``traffic_collisions`` | None (True) | collision checks among the other vehicles (``False``: as ``highway-fast-v0``, cheaper) |
+    | ``policy_frequency`` | None (10) | control rate, Hz |
+    | ``simulation_frequency`` | None (10) | traffic integration rate, Hz (a multiple of ``policy_frequency``; highway-v0 uses 15) |
+    | ``duration_s`` | None (40.0) | episode length, s (highway-v0: 40) |
+    | ``terminate_on_collision`` | None (True) | end the episode on a crash |
+    | ``sampled_data`` | None (True) | include the sampled-data margin ``μ`` in the model (``False``: ``μ = 0``, continuous-time condition only; the ablation) |
+    | ``params`` | None | an :class:`~safe_envs.acc.ACCHighwayParams` (None: its defaults) |
+    | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
+    | ``nominal_info`` | True | put the nominal controller's action in ``info["nominal_action"]`` on every reset and step; ``False``: only :meth:`nominal_action` computes it (RL training that never reads it) |
+    | ``render_mode`` | None | ``"rgb_array"`` (highway-env's ``screen_width × screen_height`` frame, headless) or ``"human"`` (a window); ``None``: no frames |
+
+    The other fields of ``params`` (defaults):
+
+    | field | default | meaning |
+    |---|---|---|
     | ``vehicles_density`` | 1.0 | spawn density (highway-v0: 1) |
     | ``initial_lane`` | None | ego lane index, random if ``None`` |
     | ``traffic_lane_changes`` | True | whether the IDM vehicles change lanes (MOBIL); ``False`` removes cut-ins |
-    | ``traffic_collisions`` | True | collision checks among the other vehicles (``False``: as ``highway-fast-v0``, cheaper) |
     | ``desired_speed`` | 30.0 | nominal's desired speed, m/s |
     | ``accel_bound`` | 5.0 | ``|a|`` bound, m/s² |
     | ``time_headway`` | 1.5 | barrier time headway ``T_h``, s |
     | ``standstill_gap`` | 5.0 | barrier standstill gap ``z0``, m |
     | ``braking_decel`` | 5.0 | ``b`` of the barrier's braking term, m/s² (``None``: headway only) |
     | ``cbf_rate`` | 2.0 | class-K rate, 1/s (``α dt = 0.2``; the sampled-data guarantee needs ``α dt ≤ 1``) |
-    | ``sampled_data`` | True | include the sampled-data margin ``μ`` in the model (``False``: ``μ = 0``, continuous-time condition only) |
     | ``lead_jerk_bound`` | None | assumed bound ``J`` on the lead's jerk, m/s³ (model uses ``â_L = max(a_L − J dt, −6)``; ``None``: ``â_L = a_L``) |
     | ``crash_penalty`` | 10.0 | subtracted from the reward on the crash step |
     | ``perception_range`` | 200.0 | distance beyond which no lead is seen, m |
-    | ``policy_frequency`` | 10 | control rate, Hz |
-    | ``simulation_frequency`` | 10 | traffic integration rate, Hz (a multiple of ``policy_frequency``; highway-v0 uses 15) |
-    | ``duration_s`` | 40.0 | episode length, s (highway-v0: 40) |
-    | ``terminate_on_collision`` | True | end the episode on a crash |
     | ``screen_width`` | 600 | rendered frame width, px |
     | ``screen_height`` | 150 | rendered frame height, px |
-    | ``params`` | None | an :class:`~safe_envs.acc.ACCHighwayParams` instead of the keywords above |
-    | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
-    | ``nominal_info`` | True | put the nominal controller's action in ``info["nominal_action"]`` on every reset and step; ``False``: only :meth:`nominal_action` computes it (RL training that never reads it) |
-    | ``render_mode`` | None | ``"rgb_array"`` (highway-env's ``screen_width × screen_height`` frame, headless) or ``"human"`` (a window); ``None``: no frames |
 
     ## Invalid-state backup
     ``backup_policy``: full brake (``a = −1``, :mod:`safe_envs.core.backup`). *Proven* for the gap
@@ -159,67 +187,31 @@ class ACCHighwayEnv(SafeEnv):
 
     def __init__(
         self,
-        lanes_count: int = 4,
-        vehicles_count: int = 50,
-        vehicles_density: float = 1.0,
-        initial_lane: int | None = None,
-        traffic_lane_changes: bool = True,
-        traffic_collisions: bool = True,
-        desired_speed: float = 30.0,
-        accel_bound: float = 5.0,
-        time_headway: float = 1.5,
-        standstill_gap: float = 5.0,
-        braking_decel: float | None = 5.0,
-        cbf_rate: float = 2.0,
-        sampled_data: bool = True,
-        lead_jerk_bound: float | None = None,
-        crash_penalty: float = 10.0,
-        perception_range: float = 200.0,
-        policy_frequency: int = 10,
-        simulation_frequency: int = 10,
-        duration_s: float = 40.0,
-        terminate_on_collision: bool = True,
-        screen_width: int = 600,
-        screen_height: int = 150,
+        lanes_count: int | None = None,
+        vehicles_count: int | None = None,
+        traffic_collisions: bool | None = None,
+        policy_frequency: int | None = None,
+        simulation_frequency: int | None = None,
+        duration_s: float | None = None,
+        terminate_on_collision: bool | None = None,
+        sampled_data: bool | None = None,
         params: ACCHighwayParams | None = None,
         strict_actions: bool = False,
         nominal_info: bool = True,
         render_mode: str | None = None,
+        **deprecated: Any,
     ) -> None:
-        flat = ACCHighwayParams(
-            lanes_count=lanes_count,
-            vehicles_count=vehicles_count,
-            vehicles_density=vehicles_density,
-            initial_lane=initial_lane,
-            traffic_lane_changes=traffic_lane_changes,
-            traffic_collisions=traffic_collisions,
-            desired_speed=desired_speed,
-            accel_bound=accel_bound,
-            time_headway=time_headway,
-            standstill_gap=standstill_gap,
-            braking_decel=braking_decel,
-            cbf_rate=cbf_rate,
-            sampled_data=sampled_data,
-            lead_jerk_bound=lead_jerk_bound,
-            crash_penalty=crash_penalty,
-            perception_range=perception_range,
-            policy_frequency=policy_frequency,
-            simulation_frequency=simulation_frequency,
-            duration_s=duration_s,
-            terminate_on_collision=terminate_on_collision,
-            screen_width=screen_width,
-            screen_height=screen_height,
-        )
-        if params is not None:
-            if not isinstance(params, ACCHighwayParams):
-                raise TypeError(f"params must be an ACCHighwayParams, got {type(params).__name__}")
-            default = ACCHighwayParams()
-            given = sorted(k for k, v in asdict(flat).items() if v != getattr(default, k))
-            if given:
-                raise TypeError(
-                    f"ACCHighwayEnv: pass either params= or keyword arguments, got both ({given})"
-                )
-            flat = params
+        kept = {
+            "lanes_count": lanes_count,
+            "vehicles_count": vehicles_count,
+            "traffic_collisions": traffic_collisions,
+            "policy_frequency": policy_frequency,
+            "simulation_frequency": simulation_frequency,
+            "duration_s": duration_s,
+            "terminate_on_collision": terminate_on_collision,
+            "sampled_data": sampled_data,
+        }
+        flat = resolve_params(ACCHighwayEnv, ACCHighwayParams, params, deprecated, DEPRECATED_PARAMS, kept)
         self._check_render_mode(render_mode)
         self._set_strict_actions(strict_actions)
         self._set_nominal_info(nominal_info)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from safe_envs.core import check_bool, check_nonnegative, check_positive
+from safe_envs.core import ParamsMixin, check_bool, check_nonnegative, check_positive
 
 __all__ = ["ACC_BARRIERS", "LEAD_BARRIERS", "ROAD_MODES", "ACCHighwayParams", "ACCParams"]
 
@@ -88,7 +88,7 @@ def _check_int(name: str, value: object, minimum: int) -> int:
 
 
 @dataclass(frozen=True)
-class ACCHighwayParams:
+class ACCHighwayParams(ParamsMixin):
     """Scenario, barrier and simulation parameters of ``ACCHighway-v0`` (validated on construction).
 
     Traffic values marked *highway-v0* are highway-env's defaults (Leurent 2018, ``highway-v0``).

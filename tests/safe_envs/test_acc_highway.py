@@ -18,6 +18,7 @@ from safe_envs.acc import (
     highway_safety_model,
     sampled_data_margin,
 )
+from safe_envs.acc.highway import DEPRECATED_PARAMS, KEPT_PARAMS
 from safe_envs.core import VIOLATION_TOL
 from shields import CBFShield
 
@@ -84,7 +85,7 @@ def test_gap_is_bumper_to_bumper_to_lead_in_lane_and_speed_along_lane():
 def test_model_predicts_the_measured_state_without_lead_changes():
     """x = [s, v, z, v_L], v̇_L = a_L: one Euler step of highway-env equals the model's, with the a_L
     measured *after* the step (the lead's command over that period); before it, it is a measurement."""
-    env = gym.make("safe_envs/ACCHighway-v0", traffic_lane_changes=False, **SMALL)
+    env = gym.make("safe_envs/ACCHighway-v0", params=ACCHighwayParams(traffic_lane_changes=False), **SMALL)
     _, info = env.reset(seed=3)
     dt, checked = 0.1, 0
     for k in range(60):
@@ -185,9 +186,14 @@ def test_bad_arguments_raise():
     with pytest.raises(ValueError, match="render_mode"):
         ACCHighwayEnv(render_mode="ansi")
     with pytest.raises(ValueError, match="lead_jerk_bound"):
-        ACCHighwayEnv(lead_jerk_bound=-1.0)
+        ACCHighwayParams().with_(lead_jerk_bound=-1.0)
     with pytest.raises(ValueError, match="crash_penalty"):
-        ACCHighwayEnv(crash_penalty=float("nan"))
+        ACCHighwayParams(crash_penalty=float("nan"))
+    with (
+        pytest.raises(ValueError, match="crash_penalty"),
+        pytest.warns(DeprecationWarning, match="crash_penalty"),
+    ):
+        ACCHighwayEnv(crash_penalty=float("nan"))  # the deprecated keyword is validated the same way
 
 
 def test_violation_uses_the_shared_tolerance():
@@ -219,19 +225,39 @@ def test_params_dataclass_and_flat_keywords_agree():
     made = gym.make("safe_envs/ACCHighway-v0", params=params).unwrapped
     assert flat.params == made.params == params and made.max_steps == 80
     signature = inspect.signature(ACCHighwayEnv.__init__).parameters
-    # the flat keywords are the dataclass's fields, in order, followed by params and the template's knobs
-    assert [f.name for f in dataclasses.fields(ACCHighwayParams)] == list(signature)[1:-4]
-    assert list(signature)[-4:] == ["params", "strict_actions", "nominal_info", "render_mode"]
-    for name, value in dataclasses.asdict(ACCHighwayParams()).items():
-        assert signature[name].default == value
+    # the kept flat knobs (None: the value in params), then params and the template's knobs
+    assert list(signature)[1:] == [
+        *KEPT_PARAMS,
+        "params",
+        "strict_actions",
+        "nominal_info",
+        "render_mode",
+        "deprecated",
+    ]
+    assert all(signature[name].default is None for name in KEPT_PARAMS)
+    fields = [f.name for f in dataclasses.fields(ACCHighwayParams)]
+    assert sorted([*KEPT_PARAMS, *DEPRECATED_PARAMS]) == sorted(fields)
     a, b = flat, made
     _, ia = a.reset(seed=4)
     _, ib = b.reset(seed=4)
     np.testing.assert_array_equal(ia["state_estimate"], ib["state_estimate"])
-    with pytest.raises(TypeError, match="either params"):
-        ACCHighwayEnv(params=params, lanes_count=2)
+    # a kept knob given replaces its field of params=
+    both = ACCHighwayEnv(params=params, lanes_count=2)
+    assert both.params == dataclasses.replace(params, lanes_count=2)
     with pytest.raises(TypeError, match="params must be"):
         ACCHighwayEnv(params={"lanes_count": 2})
+
+
+def test_deprecated_flat_keywords_warn_and_still_apply():
+    with pytest.warns(DeprecationWarning) as record:
+        env = ACCHighwayEnv(cbf_rate=1.0, braking_decel=None, **SMALL)
+    messages = sorted(str(w.message) for w in record)
+    assert len(messages) == 2
+    assert "set ACCHighwayParams.braking_decel instead" in messages[0]
+    assert "set ACCHighwayParams.cbf_rate instead" in messages[1]
+    assert env.params == ACCHighwayParams(**SMALL).with_(cbf_rate=1.0, braking_decel=None)
+    with pytest.raises(TypeError, match=r"unexpected keyword arguments \['cbf_rat'\]"):
+        ACCHighwayEnv(cbf_rat=1.0)
 
 
 def test_params_are_validated():
