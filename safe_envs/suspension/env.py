@@ -14,6 +14,7 @@ from safe_envs.core import (
     check_choice,
     check_nonnegative,
     check_positive,
+    resolve_params,
     rk4,
 )
 from safe_envs.core.backup import ConstantBackup
@@ -31,7 +32,12 @@ from safe_envs.suspension.render import draw_quarter_car
 from safe_envs.suspension.road import ISO_CLASSES, CosineBump, ISO8608Road, Road
 from safe_envs.suspension.travel import GRIDS, BackupPredictor, backup_safety_params, travel_safety_model
 
-__all__ = ["ActiveSuspensionEnv"]
+__all__ = ["DEPRECATED_PARAMS", "ActiveSuspensionEnv"]
+
+DEPRECATED_PARAMS = {"z_max": "z_max", "u_max": "u_max"}
+"""The flat keywords of 0.3 that now go through ``params=`` → the
+:class:`~safe_envs.suspension.SuspensionParams` field each sets (they still work, with a
+``DeprecationWarning``)."""
 
 ROADS = ("bump", "iso")
 CONTROLLERS = ("lqr", "skyhook", "passive")
@@ -139,6 +145,12 @@ class ActiveSuspensionEnv(SafeEnv):
     ``success`` becomes ``True`` on the last step of a ride without any travel violation.
 
     ## Arguments
+    The quarter-car constants, the force bound ``u_max`` and the travel limit ``z_max`` among them, are
+    the fields of ``params`` (:class:`~safe_envs.suspension.SuspensionParams`; a changed set is
+    ``SuspensionParams().with_(z_max=0.1)`` or ``dataclasses.replace``). The flat ``z_max=`` and
+    ``u_max=`` of 0.3 still work, with a ``DeprecationWarning`` naming the field; any other unknown keyword
+    raises ``TypeError``.
+
     | argument | default | meaning |
     |---|---|---|
     | ``road`` | ``"bump"`` | ``"bump"`` (cosine bump at ``t = 0.5 s``) or ``"iso"`` (seeded ISO 8608 road) |
@@ -153,8 +165,6 @@ class ActiveSuspensionEnv(SafeEnv):
     | ``backup_horizon`` | 0.2 | backup prediction horizon, s (a whole number of periods; also the preview length) |
     | ``backup_grid`` | ``"substeps"`` | where the backup rows check the travel: ``"substeps"`` (every plant sub-step) or ``"samples"`` (the control samples only, as in 0.2.0) |
     | ``cbf_rate`` | 50.0 | ``α`` of the backup rows, 1/s (``γ = α dt ∈ (0, 1]``: the defended barrier may shrink by ``γ`` per period) |
-    | ``z_max`` | 0.08 | travel limit, m |
-    | ``u_max`` | 2500.0 | actuator force bound, N |
     | ``sprung_mass_scale`` | 1.0 | plant sprung mass (load) relative to the nominal model's 300 kg |
     | ``load_variation`` | 0.0 | in [0, 1); if > 0, plant sprung mass × ``U(1 − v, 1 + v)`` per episode (seeded), on top of ``sprung_mass_scale`` |
     | ``damper_scale`` | 1.0 | plant damper ``b_s`` relative to the model's |
@@ -163,6 +173,7 @@ class ActiveSuspensionEnv(SafeEnv):
     | ``duration_s`` | None | episode length, s (``None``: 3 s bump, 10 s ISO) |
     | ``dt`` | 0.005 | control period, s |
     | ``substeps`` | 5 | RK4 sub-steps per control period, in ``[1, 1000]`` |
+    | ``params`` | None | the quarter-car constants, a :class:`~safe_envs.suspension.SuspensionParams` (None: its defaults: ``m_s`` 300 kg, ``m_u`` 60 kg, ``b_s`` 1000 N s/m, ``k_s`` 16 kN/m, ``k_t`` 190 kN/m, ``u_max`` 2500 N, ``z_max`` 0.08 m, ``g`` 9.81 m/s²) |
     | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
     | ``nominal_info`` | True | put the nominal controller's action in ``info["nominal_action"]`` on every reset and step; ``False``: only :meth:`nominal_action` computes it (RL training that never reads it) |
     | ``render_mode`` | None | ``"rgb_array"`` (600×400 quarter car over the road, headless) or ``"human"`` (a window); ``None``: no frames |
@@ -201,8 +212,6 @@ class ActiveSuspensionEnv(SafeEnv):
         backup_horizon: float = 0.2,
         backup_grid: str = "substeps",
         cbf_rate: float = 50.0,
-        z_max: float = 0.08,
-        u_max: float = 2500.0,
         sprung_mass_scale: float = 1.0,
         load_variation: float = 0.0,
         damper_scale: float = 1.0,
@@ -211,13 +220,19 @@ class ActiveSuspensionEnv(SafeEnv):
         duration_s: float | None = None,
         dt: float = 0.005,
         substeps: int = 5,
+        params: SuspensionParams | None = None,
         strict_actions: bool = False,
         nominal_info: bool = True,
         render_mode: str | None = None,
+        **deprecated: Any,
     ) -> None:
         self._check_render_mode(render_mode)
         self._set_strict_actions(strict_actions)
         self._set_nominal_info(nominal_info)
+        #: the quarter-car constants in use (:class:`~safe_envs.suspension.SuspensionParams`)
+        self.params = resolve_params(
+            ActiveSuspensionEnv, SuspensionParams, params, deprecated, DEPRECATED_PARAMS
+        )
         self.road_kind = check_choice("road", road, ROADS)
         self.road_class = check_choice("road_class", road_class, sorted(ISO_CLASSES))
         self.controller = check_choice("controller", controller, CONTROLLERS)
@@ -254,7 +269,6 @@ class ActiveSuspensionEnv(SafeEnv):
         )
         self._set_time_limit((3.0 if road == "bump" else 10.0) if duration_s is None else duration_s, dt)
 
-        self.params = SuspensionParams(z_max=z_max, u_max=u_max)
         self.action_scale = self.params.u_max if self.normalize_action else 1.0
         if self.cbf_rate * self.dt > 1.0:
             raise ValueError(f"cbf_rate must satisfy cbf_rate * dt <= 1, got {cbf_rate!r} with dt={dt!r}")

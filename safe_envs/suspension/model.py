@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
-from safe_envs.core import check_positive
+from safe_envs.core import ParamsMixin, check_positive
 from shields import Barrier, ControlAffineModel, SafetyModel
 
 __all__ = [
@@ -35,7 +35,7 @@ __all__ = [
 
 
 @dataclass(frozen=True)
-class SuspensionParams:
+class SuspensionParams(ParamsMixin):
     """Quarter-car constants (SI units); every field must be a finite positive number.
 
     Attributes:

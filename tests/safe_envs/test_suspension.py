@@ -105,23 +105,41 @@ def _documented_arguments(cls) -> set[str]:
 
 
 def test_arguments_table_matches_signature():
-    assert _documented_arguments(ActiveSuspensionEnv) == set(
-        inspect.signature(ActiveSuspensionEnv).parameters
-    )
+    parameters = inspect.signature(ActiveSuspensionEnv).parameters
+    assert _documented_arguments(ActiveSuspensionEnv) == {
+        n for n, p in parameters.items() if p.kind is not p.VAR_KEYWORD
+    }
 
 
 def test_unknown_kwargs_raise():
-    with pytest.raises(TypeError):
+    with pytest.raises(TypeError, match="road_type"):
         ActiveSuspensionEnv(road_type="bump")
-    with pytest.raises(TypeError):
+    with pytest.raises(TypeError, match="zmax"):
         gym.make("safe_envs/ActiveSuspension-v1", zmax=0.1)
+    with pytest.raises(TypeError, match="params must be SuspensionParams"):
+        ActiveSuspensionEnv(params={"z_max": 0.1})
+
+
+def test_params_and_the_deprecated_flat_keywords_agree():
+    params = SuspensionParams().with_(z_max=0.1, u_max=3000.0)
+    env = ActiveSuspensionEnv(params=params, duration_s=0.1)
+    assert env.params == params and env.action_space.high[0] == 1.0
+    with pytest.warns(
+        DeprecationWarning, match=r"is deprecated: set SuspensionParams\.(z_max|u_max)"
+    ) as record:
+        old = gym.make("safe_envs/ActiveSuspension-v1", z_max=0.1, u_max=3000.0, duration_s=0.1).unwrapped
+    assert len(record) == 2 and old.params == params
+    (o1, i1), (o2, i2) = env.reset(seed=3), old.reset(seed=3)
+    for _ in range(10):
+        o1, r1, *_, i1 = env.step(i1["nominal_action"])
+        o2, r2, *_, i2 = old.step(i2["nominal_action"])
+    np.testing.assert_array_equal(o1, o2)
+    assert r1 == r2
 
 
 @pytest.mark.parametrize(
     "kwargs",
     [
-        {"z_max": math.nan},
-        {"u_max": 0.0},
         {"speed": math.inf},
         {"bump_amplitude": -0.1},
         {"load_variation": 1.0},
@@ -141,6 +159,10 @@ def test_bad_values_raise_naming_the_argument(kwargs):
 
 
 def test_params_validated():
+    with pytest.raises(ValueError, match="z_max"):
+        SuspensionParams(z_max=math.nan)
+    with pytest.raises(ValueError, match="u_max"):
+        SuspensionParams().with_(u_max=0.0)
     with pytest.raises(ValueError, match="m_s"):
         SuspensionParams(m_s=-300.0)
     with pytest.raises(TypeError, match="k_t"):
