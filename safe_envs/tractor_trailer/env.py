@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from safe_envs.core import RENDER_MODES, SafeEnv, check_choice, true_barriers
+from safe_envs.core import RENDER_MODES, SafeEnv, check_choice, resolve_params, true_barriers
 from safe_envs.core.backup import BrakeToRest, JerkBrakeToRest
 from safe_envs.tractor_trailer.courses import SCENARIOS, Course, clutter_course, random_course, turn_course
 from safe_envs.tractor_trailer.geometry import body_barriers, obstacle_clearances
@@ -27,14 +27,31 @@ from safe_envs.tractor_trailer.params import TractorTrailerParams
 from safe_envs.tractor_trailer.render import draw_tractor_trailer
 from safe_envs.tractor_trailer.safety_model import ANY_POLICY, ttr_safety_model
 
-__all__ = ["TractorTrailerEnv", "tracking_reward"]
+__all__ = ["DEPRECATED_PARAMS", "KEPT_PARAMS", "TractorTrailerEnv", "tracking_reward"]
 
 OBS_NEAREST = 4  # obstacles in the observation
 PREVIEW = (5, 10, 15, 20, 25)  # reference preview, steps ahead
 GOAL_RADIUS = 3.0  # m
 DEADLOCK_WINDOW_S = 10.0  # s without progress that count as a deadlock
 DEADLOCK_PROGRESS_M = 1.0  # m of progress along the reference path within that window
-_DEFAULTS = TractorTrailerParams()
+KEPT_PARAMS = (
+    "steering",
+    "barrier_form",
+    "n_obstacles",
+    "obstacle_radius",
+    "terminate_on_collision",
+    "duration_s",
+    "steering_stops",
+    "normalize_action",
+)
+"""The :class:`TractorTrailerParams` fields the env still takes as flat keywords (swept)."""
+
+DEPRECATED_PARAMS: dict[str, str] = {
+    f.name: f.name for f in dataclasses.fields(TractorTrailerParams) if f.name not in KEPT_PARAMS
+}
+"""The flat keywords of 0.3 that now go through ``params=`` → the :class:`TractorTrailerParams` field each
+sets (``shielded_bodies``, ``tractor_gains``, ``trailer_gains``, ``collision_penalty``,
+``extra_time_s``; they still work, with a ``DeprecationWarning``)."""
 
 
 def tracking_reward(progress: Any, tracking_error: Any, collision: Any, penalty: float) -> Any:
@@ -153,26 +170,38 @@ class TractorTrailerEnv(SafeEnv):
     time + ``extra_time_s``, or ``duration_s`` when given.
 
     ## Arguments
+    The model, shield and episode values are the fields of ``params`` (:class:`TractorTrailerParams`,
+    validated; a changed set is ``TractorTrailerParams().with_(tractor_gains=(1.0, 3.0))`` or
+    ``dataclasses.replace``). The env keeps as flat keywords the knobs that are swept, each ``None`` by
+    default (the value in ``params``) and, when given, replacing that field. The other flat keywords of
+    0.3 (:data:`DEPRECATED_PARAMS`) still work, with a ``DeprecationWarning`` naming the field; any other
+    unknown keyword raises ``TypeError``.
+
     | argument | default | meaning |
     |---|---|---|
     | ``scenario`` | set by the id | ``"turn"``, ``"clutter"`` or ``"course"`` |
-    | ``steering`` | ``"multi"`` | ``"multi"``, ``"single"`` (u = [a, tan δ1]), ``"single_rate"`` ([a, ω1]) |
-    | ``shielded_bodies`` | ``None`` | ``"both"``/``"tractor"``; ``None``: both (multi), tractor (single) |
-    | ``barrier_form`` | ``None`` | ``"hocbf"`` (cascade) or ``"ecbf"``; None: hocbf (multi), ecbf (single) |
-    | ``tractor_gains`` | ``None`` | ``None``: cascade ``[0.5, 1, 1]`` (multi, distance barrier) or ``K1' = [1, 2]`` (single) |
-    | ``trailer_gains`` | ``None`` | ``None``: ``[1, 2]`` (multi) or ``[4, 4]`` (single) |
-    | ``n_obstacles`` | 8 | obstacles of ``"course"``, 1 … 16 (padded with far-away ones); turn 2, clutter 8 |
-    | ``obstacle_radius`` | 1.0 | obstacle disc radius for collisions, m |
-    | ``terminate_on_collision`` | True | end the episode on collision |
-    | ``collision_penalty`` | 10.0 | reward penalty on collision |
-    | ``extra_time_s`` | 15.0 | time limit after the goal time, s |
-    | ``duration_s`` | ``None`` | episode length, s; ``None``: goal time + ``extra_time_s`` |
-    | ``steering_stops`` | True | clip δ1, δ2 at ±0.784 rad in the plant |
-    | ``normalize_action`` | True | actions in ``[-1, 1]`` (fractions of the bounds), else physical units |
-    | ``params`` | ``None`` | a :class:`TractorTrailerParams` instead of the keywords above (except ``scenario``) |
+    | ``steering`` | None (``"multi"``) | ``"multi"``, ``"single"`` (u = [a, tan δ1]), ``"single_rate"`` ([a, ω1]) |
+    | ``barrier_form`` | None (auto) | ``"hocbf"`` (cascade) or ``"ecbf"``; auto: hocbf (multi), ecbf (single) |
+    | ``n_obstacles`` | None (8) | obstacles of ``"course"``, 1 … 16 (padded with far-away ones); turn 2, clutter 8 |
+    | ``obstacle_radius`` | None (1.0) | obstacle disc radius for collisions, m |
+    | ``terminate_on_collision`` | None (True) | end the episode on collision |
+    | ``duration_s`` | None (auto) | episode length, s; auto: goal time + ``params.extra_time_s`` |
+    | ``steering_stops`` | None (True) | clip δ1, δ2 at ±0.784 rad in the plant |
+    | ``normalize_action`` | None (True) | actions in ``[-1, 1]`` (fractions of the bounds), else physical units |
+    | ``params`` | ``None`` | a :class:`TractorTrailerParams` (None: its defaults) |
     | ``strict_actions`` | ``False`` | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
     | ``nominal_info`` | ``True`` | put the nominal controller's action in ``info["nominal_action"]`` on every reset and step; ``False``: only :meth:`nominal_action` computes it (RL training that never reads it) |
     | ``render_mode`` | ``None`` | ``"rgb_array"`` (600×400 top-down frame, headless) or ``"human"`` (a window); ``None``: no frames |
+
+    The other fields of ``params`` (defaults):
+
+    | field | default | meaning |
+    |---|---|---|
+    | ``shielded_bodies`` | ``None`` | ``"both"``/``"tractor"``; ``None``: both (multi), tractor (single) |
+    | ``tractor_gains`` | ``None`` | class-K gains, 1/s; ``None``: cascade ``[0.5, 1, 1]`` (multi, distance barrier) or ``K1' = [1, 2]`` (single) |
+    | ``trailer_gains`` | ``None`` | 1/s; ``None``: ``[1, 2]`` (multi) or ``[4, 4]`` (single) |
+    | ``collision_penalty`` | 10.0 | reward penalty on collision |
+    | ``extra_time_s`` | 15.0 | time limit after the goal time, s |
 
     ## Invalid-state backup
     ``backup_policy`` (:mod:`safe_envs.core.backup`): brake to rest with the steering angle held —
@@ -201,60 +230,44 @@ class TractorTrailerEnv(SafeEnv):
     """
 
     metadata = {"render_modes": RENDER_MODES, "render_fps": round(1 / TS)}
+    #: the deprecated flat keywords its ``**deprecated`` still accepts (:data:`DEPRECATED_PARAMS`)
+    deprecated_kwargs: tuple[str, ...] = tuple(DEPRECATED_PARAMS)
     has_bodies = True
 
     def __init__(
         self,
         scenario: str = "turn",
-        steering: str = _DEFAULTS.steering,
-        shielded_bodies: str | None = _DEFAULTS.shielded_bodies,
-        barrier_form: str | None = _DEFAULTS.barrier_form,
-        tractor_gains: tuple[float, ...] | list[float] | None = _DEFAULTS.tractor_gains,
-        trailer_gains: tuple[float, ...] | list[float] | None = _DEFAULTS.trailer_gains,
-        n_obstacles: int = _DEFAULTS.n_obstacles,
-        obstacle_radius: float = _DEFAULTS.obstacle_radius,
-        terminate_on_collision: bool = _DEFAULTS.terminate_on_collision,
-        collision_penalty: float = _DEFAULTS.collision_penalty,
-        extra_time_s: float = _DEFAULTS.extra_time_s,
-        duration_s: float | None = _DEFAULTS.duration_s,
-        steering_stops: bool = _DEFAULTS.steering_stops,
-        normalize_action: bool = _DEFAULTS.normalize_action,
+        steering: str | None = None,
+        barrier_form: str | None = None,
+        n_obstacles: int | None = None,
+        obstacle_radius: float | None = None,
+        terminate_on_collision: bool | None = None,
+        duration_s: float | None = None,
+        steering_stops: bool | None = None,
+        normalize_action: bool | None = None,
         params: TractorTrailerParams | None = None,
         strict_actions: bool = False,
         nominal_info: bool = True,
         render_mode: str | None = None,
+        **deprecated: Any,
     ) -> None:
         self.scenario = check_choice("scenario", scenario, SCENARIOS)
         self._check_render_mode(render_mode)
         self._set_strict_actions(strict_actions)
         self._set_nominal_info(nominal_info)
-        given = TractorTrailerParams(
-            steering=steering,
-            shielded_bodies=shielded_bodies,
-            barrier_form=barrier_form,
-            tractor_gains=tractor_gains,  # type: ignore[arg-type]  # a list is normalised to a tuple
-            trailer_gains=trailer_gains,  # type: ignore[arg-type]
-            n_obstacles=n_obstacles,
-            obstacle_radius=obstacle_radius,
-            terminate_on_collision=terminate_on_collision,
-            collision_penalty=collision_penalty,
-            extra_time_s=extra_time_s,
-            duration_s=duration_s,
-            steering_stops=steering_stops,
-            normalize_action=normalize_action,
+        kept = {
+            "steering": steering,
+            "barrier_form": barrier_form,
+            "n_obstacles": n_obstacles,
+            "obstacle_radius": obstacle_radius,
+            "terminate_on_collision": terminate_on_collision,
+            "duration_s": duration_s,
+            "steering_stops": steering_stops,
+            "normalize_action": normalize_action,
+        }
+        params = resolve_params(
+            TractorTrailerEnv, TractorTrailerParams, params, deprecated, DEPRECATED_PARAMS, kept
         )
-        if params is None:
-            params = given
-        elif not isinstance(params, TractorTrailerParams):
-            raise TypeError(f"params must be a TractorTrailerParams or None, got {type(params).__name__}")
-        else:
-            changed = [
-                f.name
-                for f in dataclasses.fields(given)
-                if getattr(given, f.name) != getattr(_DEFAULTS, f.name)
-            ]
-            if changed:
-                raise TypeError(f"TractorTrailerEnv: pass params= or the keywords {changed}, not both")
         self.params = P = params
         self.steering = P.steering
         self.state_spec = spec = ttr_spec(P.steering)
@@ -263,6 +276,8 @@ class TractorTrailerEnv(SafeEnv):
         self.n_obstacles = {"turn": 2, "clutter": 8, "course": P.n_obstacles}[scenario]
         # gains None: the safety model's default for its barrier shape (the MSTTR distance barrier
         # has its own, docs/envs/tractor_trailer.md); SSTTR keeps the thesis's (``P.gains``)
+        tractor_gains: tuple[float, ...] | None
+        trailer_gains: tuple[float, ...] | None
         tractor_gains, trailer_gains = P.gains
         if P.steering == "multi":
             tractor_gains, trailer_gains = P.tractor_gains, P.trailer_gains

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from safe_envs.core import check_bool, check_choice, check_nonnegative, check_positive
+from safe_envs.core import ParamsMixin, check_bool, check_choice, check_nonnegative, check_positive
 from safe_envs.tractor_trailer.geometry import OBSTACLE_RADIUS
 from safe_envs.tractor_trailer.kinematics import STEERING_MODES
 from safe_envs.tractor_trailer.safety_model import K1_CASCADE, K1_SSTTR_ECBF, K2_CASCADE
@@ -26,7 +26,7 @@ def _gains(name: str, value: Any) -> tuple[float, ...] | None:
 
 
 @dataclass(frozen=True)
-class TractorTrailerParams:
+class TractorTrailerParams(ParamsMixin):
     """Model, shield and episode parameters of :class:`TractorTrailerEnv` (validated on construction).
 
     Attributes:

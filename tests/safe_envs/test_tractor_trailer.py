@@ -30,6 +30,7 @@ from safe_envs.tractor_trailer import (
     ttr_spec,
     turn_course,
 )
+from safe_envs.tractor_trailer.env import DEPRECATED_PARAMS, KEPT_PARAMS
 from safe_envs.tractor_trailer.safety_model import ANY_POLICY, sampled_barriers, state_set_barriers
 from shields import CBFShield, RecordSafetyStatistics
 
@@ -242,9 +243,9 @@ def test_bad_arguments_raise():
     with pytest.raises(ValueError, match="n_obstacles"):
         TractorTrailerEnv(scenario="course", n_obstacles=17)
     with pytest.raises(ValueError, match=r"tractor_gains\[1\]"):
-        TractorTrailerEnv(tractor_gains=[1.0, -2.0, 2.0])
+        TractorTrailerParams(tractor_gains=[1.0, -2.0, 2.0])
     with pytest.raises(TypeError, match="trailer_gains"):
-        TractorTrailerEnv(trailer_gains=4.0)
+        TractorTrailerParams().with_(trailer_gains=4.0)
     with pytest.raises(TypeError, match="normalize_action"):
         TractorTrailerEnv(normalize_action="no")
     with pytest.raises(ValueError, match="duration_s"):
@@ -261,9 +262,10 @@ def test_unknown_kwargs_raise():
 
 
 def test_params_dataclass_and_flat_keywords_build_the_same_env():
-    flat = TractorTrailerEnv(
-        "clutter", steering="single_rate", shielded_bodies="both", tractor_gains=[1.0, 3.0]
-    )
+    with pytest.warns(DeprecationWarning, match=r"set TractorTrailerParams\.(shielded_bodies|tractor_gains)"):
+        flat = TractorTrailerEnv(
+            "clutter", steering="single_rate", shielded_bodies="both", tractor_gains=[1.0, 3.0]
+        )
     params = TractorTrailerParams(steering="single_rate", shielded_bodies="both", tractor_gains=(1.0, 3.0))
     env = TractorTrailerEnv("clutter", params=params)
     assert flat.params == env.params == params
@@ -273,25 +275,29 @@ def test_params_dataclass_and_flat_keywords_build_the_same_env():
     o2, i2 = env.reset(seed=1)
     np.testing.assert_array_equal(o1, o2)
     np.testing.assert_array_equal(i1["nominal_action"], i2["nominal_action"])
-    with pytest.raises(TypeError, match="n_obstacles"):
-        TractorTrailerEnv(params=params, n_obstacles=4)
+    # a kept flat knob given replaces its field of params=; None keeps the value there
+    assert TractorTrailerEnv("course", params=params, n_obstacles=4).params == params.with_(n_obstacles=4)
     with pytest.raises(TypeError, match="params"):
         TractorTrailerEnv(params={"steering": "single"})
+    with pytest.raises(TypeError, match=r"unexpected keyword arguments \['max_sped'\]"):
+        TractorTrailerEnv(max_sped=3.0)
     with pytest.raises(AttributeError):
         params.steering = "multi"  # frozen
-    # keyword defaults are the dataclass defaults
+    # the kept knobs default to None (the value in params); the others are deprecated
     sig = inspect.signature(TractorTrailerEnv.__init__).parameters
-    defaults = TractorTrailerParams()
-    for name in TractorTrailerParams.__dataclass_fields__:
-        assert sig[name].default == getattr(defaults, name), name
+    assert all(sig[name].default is None for name in KEPT_PARAMS)
+    assert set(KEPT_PARAMS) | set(DEPRECATED_PARAMS) == set(TractorTrailerParams.__dataclass_fields__)
+    assert not set(DEPRECATED_PARAMS) & set(sig)
 
 
 def test_arguments_table_lists_exactly_the_keywords():
     doc = TractorTrailerEnv.__doc__ or ""
-    table = doc[doc.index("## Arguments") : doc.index("## Version History")]
+    table = doc[doc.index("## Arguments") : doc.index("The other fields of ``params``")]
     names = re.findall(r"^\s*\| ``(\w+)`` \|", table, flags=re.M)
-    sig = [n for n in inspect.signature(TractorTrailerEnv.__init__).parameters if n != "self"]
-    assert names == sig
+    sig = inspect.signature(TractorTrailerEnv.__init__).parameters
+    assert names == [n for n, p in sig.items() if n != "self" and p.kind is not p.VAR_KEYWORD]
+    rest = doc[doc.index("The other fields of ``params``") : doc.index("## Version History")]
+    assert re.findall(r"^\s*\| ``(\w+)`` \|", rest, flags=re.M) == list(DEPRECATED_PARAMS)
 
 
 def test_env_deep_copies_and_the_copy_continues_identically():
