@@ -183,6 +183,8 @@ class ACCHighwayEnv(SafeEnv):
     """
 
     metadata = {"render_modes": RENDER_MODES, "render_fps": 10}
+    #: the deprecated flat keywords its ``**deprecated`` still accepts (:data:`DEPRECATED_PARAMS`)
+    deprecated_kwargs: tuple[str, ...] = tuple(DEPRECATED_PARAMS)
     has_bodies = True
 
     def __init__(

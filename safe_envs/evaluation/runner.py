@@ -103,7 +103,8 @@ def check_env_ids(env_ids: Sequence[str], name: str = "envs") -> tuple[str, ...]
 
 def env_arguments(env_id: str) -> tuple[str, ...] | None:
     """The constructor arguments of ``env_id``'s entry point, sorted (``None`` when it takes ``**kwargs``
-    or is not inspectable, so the names cannot be listed). ``"module:Id"`` imports ``module`` first (which
+    other than the deprecated flat keywords it lists in ``deprecated_kwargs``, or is not inspectable, so the
+    names cannot be listed). ``"module:Id"`` imports ``module`` first (which
     registers ``Id``), as ``gym.make`` does."""
     entry = gym.spec(registered_id(env_id)).entry_point
     creator = load_env_creator(entry) if isinstance(entry, str) else entry
@@ -113,9 +114,13 @@ def env_arguments(env_id: str) -> tuple[str, ...] | None:
         params = inspect.signature(creator).parameters
     except (TypeError, ValueError):  # pragma: no cover - a builtin
         return None
+    names = [n for n, p in params.items() if p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)]
     if any(p.kind is p.VAR_KEYWORD for p in params.values()):
-        return None
-    return tuple(sorted(n for n, p in params.items() if p.kind is not p.VAR_POSITIONAL))
+        deprecated = getattr(creator, "deprecated_kwargs", None)  # an env's deprecated flat keywords
+        if deprecated is None:
+            return None
+        names += list(deprecated)
+    return tuple(sorted(names))
 
 
 def check_env_kwargs(env_ids: Sequence[str], env_kwargs: dict[str, Any], name: str = "env_kwargs") -> None:

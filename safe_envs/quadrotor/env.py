@@ -245,6 +245,8 @@ class QuadrotorVIOEnv(SafeEnv):
     """
 
     metadata = {"render_modes": RENDER_MODES, "render_fps": 50}
+    #: the deprecated flat keywords its ``**deprecated`` still accepts (:data:`DEPRECATED_PARAMS`)
+    deprecated_kwargs: tuple[str, ...] = tuple(DEPRECATED_PARAMS)
     has_bodies = True
 
     def __init__(

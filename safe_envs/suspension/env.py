@@ -197,6 +197,8 @@ class ActiveSuspensionEnv(SafeEnv):
     """
 
     metadata = {"render_modes": RENDER_MODES, "render_fps": 200}
+    #: the deprecated flat keywords its ``**deprecated`` still accepts (:data:`DEPRECATED_PARAMS`)
+    deprecated_kwargs: tuple[str, ...] = tuple(DEPRECATED_PARAMS)
 
     def __init__(
         self,
