@@ -137,11 +137,14 @@ def _env_class(env_id: str) -> type:
 
 
 def _table_arguments(doc: str) -> set[str]:
+    """The names in the first column of the first table of the ``## Arguments`` section."""
     section = doc.split("## Arguments", 1)[1].split("\n## ", 1)[0]
     names: set[str] = set()
     for line in section.splitlines():
         if line.startswith("|") and not line.startswith("|---"):
             names |= set(re.findall(r"``(\w+)``", line.split("|")[1]))
+        elif names and not line.startswith("|"):
+            break  # the table ended (a later table lists params fields)
     return names
 
 
@@ -152,8 +155,13 @@ def test_arguments_table_matches_signature(env_id):
     doc = inspect.getdoc(cls) or ""
     assert "## Arguments" in doc, f"{cls.__name__} docstring has no Arguments section"
     params = inspect.signature(cls.__init__).parameters
-    assert not any(p.kind is p.VAR_KEYWORD for p in params.values()), "no **kwargs catch-all"
-    signature = {name for name in params if name != "self"}
+    catch_all = [name for name, p in params.items() if p.kind is p.VAR_KEYWORD]
+    # no **kwargs catch-all: only the deprecated flat keywords, listed (safe_envs.core.resolve_params)
+    assert catch_all in ([], ["deprecated"]), catch_all
+    if catch_all:
+        deprecated = cls.deprecated_kwargs
+        assert deprecated and all(re.search(rf"``(\w+\.)?{name}``", doc) for name in deprecated)
+    signature = {name for name in params if name != "self"} - set(catch_all)
     table = _table_arguments(doc)
     assert signature == table, (
         f"undocumented: {sorted(signature - table)}, stale: {sorted(table - signature)}"
@@ -164,7 +172,8 @@ def test_arguments_table_matches_signature(env_id):
 def test_non_finite_float_arguments_raise(env_id):
     """A NaN for any float-valued argument is refused at construction, naming the argument."""
     params = inspect.signature(_env_class(env_id).__init__).parameters
-    floats = [n for n, p in params.items() if type(p.default) is float]
+    # a float default, or a float annotation (a kept flat knob whose None means the value in params=)
+    floats = [n for n, p in params.items() if type(p.default) is float or "float" in str(p.annotation)]
     assert floats
     for name in floats:
         with pytest.raises((ValueError, TypeError), match=name):
