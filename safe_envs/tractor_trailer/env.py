@@ -44,7 +44,6 @@ DEADLOCK_WINDOW_S = 10.0  # s without progress that count as a deadlock
 DEADLOCK_PROGRESS_M = 1.0  # m of progress along the reference path within that window
 DEADLOCK_SAMPLES = round(DEADLOCK_WINDOW_S / TS) + 1
 """Arc-length samples in the deadlock window: one per control period over ``DEADLOCK_WINDOW_S``, both ends."""
-_DEFAULTS = TractorTrailerParams()
 KEPT_PARAMS = (
     "steering",
     "barrier_form",
