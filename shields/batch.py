@@ -2,6 +2,9 @@
 
 :func:`solve_batch` honours the :class:`~shields.qp.QPFilter`'s backend, in this order:
 
+0. **one input** (``m = 1``), whatever the backend: the exact closed form below, one compiled call
+   over the batch when numba is installed (the ``fast`` extra; numpy otherwise); the problems it
+   finds infeasible (and requests beyond ``2^26`` after saturation) go on to the paths below;
 1. **the backend's batch path**, if it has one (``"native"``: one C loop over the batch);
 2. otherwise **two exact closed forms** in numpy, valid whatever the backend:
 
@@ -24,12 +27,18 @@ each call allocates its own buffers; one :class:`~shields.qp.QPFilter` may serve
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
+try:  # the optional compiler (extra "fast"): the scalar-input closed form in one call
+    import numba
+except ImportError:  # pragma: no cover - exercised only without the extra
+    numba = None  # type: ignore[assignment]
+
 from shields.backends import STATUS_NAMES, Status
-from shields.backends.base import request_box
+from shields.backends.base import REQUEST_MARGIN, request_box
 from shields.qp import _ZERO_TOL, QPFilter, _real, drop_vanished
 
 __all__ = ["STATUS_NAMES", "BatchResult", "solve_batch"]
@@ -63,6 +72,56 @@ def _one_input(u_req, A, b, lo_box, hi_box, tol):
     ok = (lo <= hi + tol) & np.all((a != 0) | (b >= 0), axis=1)
     u = np.clip(u_req[:, 0], lo, np.maximum(hi, lo))[:, None]
     return u, ok
+
+
+def _interval_kernel(u_req, A, b, lo_box, hi_box, tol, u_out, ok_out):  # pragma: no cover - compiled
+    """The scalar-input QP row by row: unit rows (a vanished row, norm < 1e-12, holds if ``b ≥ −1e-9``
+    (:func:`shields.qp.drop_vanished`) and is infeasible otherwise), the request saturated to the
+    request box (:func:`~shields.backends.base.request_box`), ``u = clip(r, lo, max(hi, lo))`` on the
+    interval ``[lo, hi]`` = box ∩ half-lines; ``ok_out`` is ``False`` where ``lo > hi + tol``, a vanished
+    row fails, or the saturated request exceeds ``2^26`` (those rows take the general path)."""
+    lo_fin, hi_fin = math.isfinite(lo_box), math.isfinite(hi_box)
+    alo = abs(lo_box) if lo_fin else 0.0
+    ahi = abs(hi_box) if hi_fin else 0.0
+    for i in range(A.shape[0]):
+        lo, hi, big, ok = lo_box, hi_box, 1.0, True
+        for j in range(A.shape[1]):
+            a, c = A[i, j, 0], b[i, j]
+            nr = math.sqrt(a * a)
+            if nr < 1e-12:
+                if c < -_ZERO_TOL:
+                    ok = False
+                continue
+            an, bn = a / nr, c / nr
+            big = max(big, abs(bn))
+            r = bn / an
+            if an > 0:
+                hi = min(hi, r)
+            else:
+                lo = max(lo, r)
+        s = REQUEST_MARGIN * max(1.0 if (lo_fin and hi_fin) else big, max(alo, ahi))
+        r_lo = (lo_box if lo_fin else 0.0) - s
+        r_hi = (hi_box if hi_fin else 0.0) + s
+        r = min(max(u_req[i, 0], r_lo), r_hi)
+        ok_out[i] = ok and lo <= hi + tol and abs(r) <= 67108864.0
+        u_out[i, 0] = min(max(r, lo), max(hi, lo))
+
+
+_interval = None if numba is None else numba.njit(cache=True, nogil=True)(_interval_kernel)
+
+
+def _scalar_input(u_req, A, b, lo_box, hi_box, tol):
+    """``(u (N, 1), ok (N,))`` of the scalar-input QP in closed form (:func:`_interval_kernel`; numpy
+    without numba: the same steps, :func:`_one_input`)."""
+    if _interval is not None:
+        u = np.empty(u_req.shape)
+        ok = np.empty(u_req.shape[0], dtype=np.bool_)
+        _interval(u_req, A, b, float(lo_box[0]), float(hi_box[0]), tol, u, ok)
+        return u, ok
+    An, bn = _normalise(A, b)
+    r = np.clip(u_req, *request_box(lo_box, hi_box, bn))
+    u, ok = _one_input(r, An, bn, lo_box, hi_box, tol)
+    return u, ok & (np.abs(r[:, 0]) <= 2.0**26)
 
 
 def _one_barrier(u_req, a, b, lo_box, hi_box, w, tol):
@@ -163,6 +222,21 @@ def solve_batch(
             shield core, which validates its own inputs first) decides per environment.
     """
     u_req, A, b = _check(flt, u_req, A, b)
+    N = A.shape[0]
+    if A.shape[2] != 1 or not N:
+        return _solve_rows(flt, u_req, A, b, tol)
+    u, ok = _scalar_input(u_req, A, b, flt.u_low, flt.u_high, tol)  # step 0 of the module docstring
+    status = np.zeros(N, dtype=np.int8)
+    slack = np.zeros(N)
+    if not ok.all():
+        rest = np.flatnonzero(~ok)
+        sub = _solve_rows(flt, u_req[rest], A[rest], b[rest], tol)
+        u[rest], status[rest], slack[rest] = sub.u, sub.status, sub.slack
+    return BatchResult(u, status, slack)
+
+
+def _solve_rows(flt: QPFilter, u_req: np.ndarray, A: np.ndarray, b: np.ndarray, tol: float) -> BatchResult:
+    """Steps 1–3 of the module docstring on checked data."""
     N, k, m = A.shape
     lo, hi = flt.u_low, flt.u_high
     status = np.zeros(N, dtype=np.int8)

@@ -27,9 +27,10 @@ import numpy as np
 
 from safe_envs.acc.control import CLF_RATE, clf_action
 from safe_envs.acc.env import ACCEnv, tracking_reward
+from safe_envs.acc.fused import ACCPlantKernel
 from safe_envs.acc.plant import lead_acceleration, plant_rhs
 from safe_envs.core import rk4
-from safe_envs.core.vector import BatchedSafeEnv, Info, batched_barriers
+from safe_envs.core.vector import BatchedSafeEnv, FusedStep, Info, batched_barriers
 
 __all__ = ["ACCVectorEnv"]
 
@@ -69,6 +70,12 @@ class ACCVectorEnv(BatchedSafeEnv):
                 f"duration_s={self.duration_s!r}, dt={self.dt!r} ({self.max_steps + 1:,} periods each)"
             )
         self._profile = np.zeros((n, self.max_steps + 1))
+        # the compiled plant step of fused_step: ACCEnv's own plant and reward only (a subclass with its
+        # own road or plant runs the hooks), and only with numba
+        plain = self.single_env_cls is ACCEnv and all(
+            getattr(type(self), hook) is getattr(ACCVectorEnv, hook) for hook in ("_apply_action", "_reward")
+        )
+        self._kernel = ACCPlantKernel.for_env(one) if plain else None
 
     def _load(self, i: int) -> ACCEnv:
         """The single env holding sub-env ``i``'s state and generator (to call its hooks on it)."""
@@ -108,6 +115,20 @@ class ACCVectorEnv(BatchedSafeEnv):
         self._x[idx], self._v_lead[idx] = s[:3].T, s[3]
         self._a_lead[idx] = lead_acceleration(s[3], a_lead)  # over the period just simulated
         self._update_lower(idx)
+
+    def fused_step(self, actions: np.ndarray) -> FusedStep | None:
+        """:meth:`_apply_action`, the barriers and :meth:`_reward` of every sub-env: the plant and the
+        reward in one compiled call (:class:`~safe_envs.acc.fused.ACCPlantKernel`), the barriers in one
+        native call; ``None`` (the hooks) without numba or for a subclass with its own plant."""
+        if self._kernel is None:
+            return None
+        idx = np.arange(self.num_envs)
+        a_cmd = self._profile[idx, self._t]
+        reward = self._kernel.step(
+            self._x, self._v_lead, a_cmd, actions[:, 0] * self.action_scale, self._a_lead
+        )
+        self._update_lower(idx)
+        return FusedStep(self._barriers(idx), reward)
 
     def _update_lower(self, idx: np.ndarray) -> None:
         """``â_L`` of ``idx`` after their lead's acceleration changed: ``ACCEnv._lead_accel_lower_bound``."""

@@ -38,13 +38,23 @@ Hooks (``idx``: int array of sub-env indices; arrays returned are stacked over `
 truncated)``, ``_reward(idx, a, info)``, ``_observation(idx, estimate)``, ``nominal_policy(idx,
 estimate)``. ``info`` given to the hooks holds the arrays of ``idx`` only.
 
+Fast path: when every sub-env steps (no sub-env restarts in this step), the template skips the
+scatter of the info arrays (each is the hook's ``(N, …)`` array itself, each mask a fresh all-``True``
+array, the layout and dtypes the scatter gives), and an env may implement the optional public hook
+:meth:`~BatchedSafeEnv.fused_step`: one call that advances every sub-env and returns the barriers and
+the rewards (:class:`FusedStep`; e.g. a compiled kernel, :mod:`safe_envs.acc.fused`). It replaces
+``_apply_action``, ``_barriers`` and ``_reward`` of that step and must equal them (its ``_reward`` may
+then not depend on ``info``); random draws stay in the NumPy hooks (``_estimate`` etc.), made before or
+after it as in the hooks' path. Hooks hand out new arrays (as fancy indexing with ``idx`` makes them):
+the fast path puts them in ``info`` without copying.
+
 Register with Gymnasium's ``vector_entry_point`` (``gym.make_vec(id, num_envs=N,
 vectorization_mode="vector_entry_point")``; docs/howto/add_env.md). Needs gymnasium >= 1.0.
 """
 
 from __future__ import annotations
 
-from typing import Any, TypeVar, cast
+from typing import Any, NamedTuple, TypeVar, cast
 
 import gymnasium as gym
 import numpy as np
@@ -56,12 +66,22 @@ from safe_envs.core.env import VIOLATION_TOL, SafeEnv, render_fps, time_limit, t
 from safe_envs.core.validation import action_tolerance, check_bool, check_options, check_positive_int
 from shields import SafetyModel
 
-__all__ = ["BatchedSafeEnv", "batched_barriers"]
+__all__ = ["BatchedSafeEnv", "FusedStep", "batched_barriers"]
 
 T = TypeVar("T")
 E = TypeVar("E", bound=SafeEnv)
 
 Info = dict[str, np.ndarray]
+
+
+class FusedStep(NamedTuple):
+    """What :meth:`BatchedSafeEnv.fused_step` returns after advancing every sub-env by one period."""
+
+    h: np.ndarray
+    """The reported barriers on the true state after the step, ``(N, n_barriers)`` float64 (what
+    :meth:`BatchedSafeEnv._barriers` gives for all sub-envs)."""
+    reward: np.ndarray
+    """The rewards ``(N,)`` float64 (what :meth:`BatchedSafeEnv._reward` gives for all sub-envs)."""
 
 
 def batched_barriers(model: SafetyModel, X: np.ndarray, P: np.ndarray | None) -> np.ndarray:
@@ -210,6 +230,13 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         """Advance sub-envs ``idx`` by one control period (``actions``: validated, ``(len(idx), m)``)."""
         raise NotImplementedError
 
+    def fused_step(self, actions: np.ndarray) -> FusedStep | None:
+        """Optional: advance *every* sub-env by one period under the validated actions ``(N, m)`` and
+        return the barriers and rewards after it (:class:`FusedStep`), equal to ``_apply_action``,
+        ``_barriers`` and ``_reward`` on all sub-envs; or ``None`` (the default) to run those hooks.
+        Called only when no sub-env restarts in the step (module docstring)."""
+        return None
+
     def _true_state(self, idx: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
@@ -293,12 +320,13 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         return np.clip(a, space.low, space.high), bad
 
     def _observe(
-        self, idx: np.ndarray, clipped: np.ndarray | None = None
+        self, idx: np.ndarray, clipped: np.ndarray | None = None, h: np.ndarray | None = None
     ) -> tuple[np.ndarray, Info, np.ndarray]:
         """Estimate, barriers, info and observation of ``idx`` after their state changed (``clipped``:
-        ``info["action_clipped"]`` of ``idx``, all ``False`` when ``None``: a reset)."""
+        ``info["action_clipped"]`` of ``idx``, all ``False`` when ``None``: a reset; ``h``: the barriers
+        when :meth:`fused_step` computed them)."""
         estimate = self._estimate(idx)
-        h = self._barriers(idx)
+        h = self._barriers(idx) if h is None else h
         violation = ~np.all(h >= -VIOLATION_TOL, axis=1)
         self._violated[idx] |= violation
         info: Info = {
@@ -396,6 +424,9 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             raise gym.error.ResetNeeded(f"{type(self).__name__}: call reset() before step()")
         a, clipped = self._check_actions(actions)
         n = self.num_envs
+        if not self._autoreset.any():  # every sub-env steps: the fast path (module docstring)
+            rewards, terminated, truncated, infos = self._step_all(a, clipped)
+            return self._finish(rewards, terminated, truncated, infos)
         rewards = np.zeros(n, dtype=np.float64)
         terminated = np.zeros(n, dtype=bool)
         truncated = np.zeros(n, dtype=bool)
@@ -418,7 +449,40 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             terminated[live], truncated[live] = term, trunc
             self._obs[live] = obs_l
             parts.append((live, info_l))
-        infos = self._scatter(parts)
+        return self._finish(rewards, terminated, truncated, self._scatter(parts))
+
+    def _step_all(
+        self, a: np.ndarray, clipped: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Info]:
+        """One step of every sub-env (none restarts): :meth:`fused_step` or the hooks, the info arrays
+        as they come (no scatter), each mask a fresh all-``True`` array."""
+        n = self.num_envs
+        idx = np.arange(n)
+        self._step_index += 1
+        fused = self.fused_step(a)
+        if fused is None:
+            self._apply_action(idx, a)
+        self._t += 1
+        obs, info, _ = self._observe(idx, clipped, None if fused is None else fused.h)
+        term = np.array(self._is_terminated(idx, info), dtype=bool)  # a copy: never an info array
+        trunc = (self._t >= self._step_limits(idx)) & ~term
+        info["success"] = np.asarray(self._is_success(idx, info, term, trunc), dtype=bool)
+        if fused is None:
+            rewards = np.asarray(self._reward(idx, a, info), dtype=np.float64)
+        else:
+            rewards = np.asarray(fused.reward, dtype=np.float64)
+        self._obs[:] = obs
+        infos: dict[str, Any] = {}
+        for key, value in info.items():
+            infos[key] = value
+            infos[f"_{key}"] = np.ones(n, dtype=bool)
+        return rewards, term, trunc, infos
+
+    def _finish(
+        self, rewards: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, infos: dict[str, Any]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Autoreset bookkeeping after a step (``SAME_STEP``: reset the finished sub-envs now)."""
+        n = self.num_envs
         done = np.flatnonzero(terminated | truncated)
         if self.autoreset_mode == gym.vector.AutoresetMode.SAME_STEP and len(done):
             ended = np.zeros(n, dtype=bool)

@@ -31,6 +31,15 @@ and the natively batched env, bare and shielded — and the Ray speed-up of an e
 ``4 × ray_seeds`` ACC-v1 episodes (policies nominal and max, shield off/on) on a local instance, with the
 check that its rows equal the serial ones (:func:`~safe_envs.evaluation.distributed.compare_backends`).
 
+Section ``fused``: the batched shielded ACC step at ``N = 4096`` (``VectorCBFShield`` on
+:class:`~safe_envs.acc.vector.ACCVectorEnv`, ``randomize_start=True``, ``nominal_info=False``: what the
+reference computes) next to (i) the fused compiled reference of the same arithmetic
+(:func:`safe_envs.acc.fused.reference_step`: one numba kernel for the rows, the QP, the plant, the
+barriers and the reward) and (ii) Gymnasium's ``CartPoleVectorEnv``, the three timed in blocks of
+``fused_steps`` steps, interleaved round by round, CPU time (``time.process_time``), medians and the
+ratios of the medians (:func:`bench_fused`). Needs the ``fast`` extra (numba; skipped with a note
+without it).
+
 Run: ``safe-envs-bench`` (``--sections``, ``--steps``, ``--quick``, ``--json PATH``; docs/howto/benchmarks.md).
 The shield section needs the ``bench`` extra (cvxpy), the Ray section the ``ray`` extra (skipped, with a
 note, without it).
@@ -60,6 +69,7 @@ from shields.batch import solve_batch
 
 __all__ = [
     "BenchConfig",
+    "bench_fused",
     "bench_problem",
     "bench_vector",
     "env_states",
@@ -314,7 +324,7 @@ def bench_vector(
     return out
 
 
-SECTIONS = ("shield", "throughput", "ray")
+SECTIONS = ("shield", "throughput", "fused", "ray")
 
 
 @dataclass(frozen=True)
@@ -331,11 +341,15 @@ class BenchConfig:
     step_repeats: int = option(5, "alternating repeats of the single-step timing (medians)")
     ray_seeds: int = option(50, "episodes per cell of the Ray grid (4 cells: nominal/max × shield off/on)")
     ray_cpus: int = option(2, "CPUs of the local Ray instance")
+    fused_envs: int = option(4096, "batch size N of the fused-step comparison")
+    fused_steps: int = option(50, "vector steps per timed block of the fused-step comparison")
+    fused_rounds: int = option(7, "interleaved rounds of the fused-step comparison (medians)")
     quick: bool = option(False, "few steps, N = 16, a 4-episode Ray grid (smoke test)")
     json: str | None = option(None, "write results to this JSON file")
 
     def __post_init__(self) -> None:
-        for name in ("steps", "sync_max_envs", "step_repeats", "ray_seeds", "ray_cpus"):
+        names = ("steps", "sync_max_envs", "step_repeats", "ray_seeds", "ray_cpus")
+        for name in (*names, "fused_envs", "fused_steps", "fused_rounds"):
             check_positive_int(name, getattr(self, name))
         bad = [s for s in self.sections if s not in SECTIONS]
         if bad or not self.sections:
@@ -382,6 +396,8 @@ def run(cfg: BenchConfig | None = None) -> dict[str, Any]:
         results.update(run_shield(cfg))
     if "throughput" in cfg.sections:
         results["throughput"] = run_throughput(cfg)
+    if "fused" in cfg.sections:
+        results["fused"] = run_fused(cfg)
     if "ray" in cfg.sections:
         results["ray"] = run_ray(cfg)
     if cfg.json:
@@ -443,6 +459,95 @@ def run_throughput(cfg: BenchConfig) -> dict[str, Any]:
     )
     throughput.print_tables(single, vector)
     return {"single": single, "vector": vector}
+
+
+def bench_fused(n: int = 4096, steps: int = 50, rounds: int = 7, seed: int = 100000) -> dict[str, Any]:
+    """Env-steps/s (CPU time) of the batched shielded ACC step, the fused compiled reference and
+    Gymnasium's ``CartPoleVectorEnv`` at ``N = n``, timed in blocks of ``steps`` steps, interleaved over
+    ``rounds`` rounds after a warm-up block each; medians and the ratios of the medians (module
+    docstring). ``ImportError`` without numba."""
+    from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
+
+    from safe_envs.acc.fused import ReferenceConstants, reference_step
+    from safe_envs.acc.vector import ACCVectorEnv
+
+    for name, value in (("n", n), ("steps", steps), ("rounds", rounds)):
+        check_positive_int(name, value)
+    rng = np.random.default_rng(seed)
+    base = ACCVectorEnv(num_envs=n, randomize_start=True, nominal_info=False)
+    ours = VectorCBFShield(base)
+    _, infos = ours.reset(seed=seed)
+    consts = ReferenceConstants.from_env(base.single).vector
+    x = np.array(infos["state_estimate"], dtype=np.float64)
+    v_lead = np.array(infos["safety_params"][:, 0], dtype=np.float64)
+    a_lead = np.zeros(n)  # the constant lead
+    out = (np.empty(n), np.empty((n, 2)), np.empty(n))
+    cart = CartPoleVectorEnv(num_envs=n)
+    cart.reset(seed=seed)
+    low, high = base.single_action_space.low[0], base.single_action_space.high[0]
+
+    def run_ours() -> None:
+        acts = rng.uniform(low, high, (steps, n, 1)).astype(np.float32)
+        t0 = time.process_time()
+        for k in range(steps):
+            ours.step(acts[k])
+        times["ours"].append(time.process_time() - t0)
+
+    def run_reference() -> None:
+        acts = rng.uniform(low, high, (steps, n)).astype(np.float32).astype(np.float64)
+        t0 = time.process_time()
+        for k in range(steps):
+            reference_step(consts, x, v_lead, a_lead, acts[k], out)
+        times["reference"].append(time.process_time() - t0)
+
+    def run_cartpole() -> None:
+        acts = rng.integers(0, 2, (steps, n))
+        t0 = time.process_time()
+        for k in range(steps):
+            cart.step(acts[k])
+        times["cartpole"].append(time.process_time() - t0)
+
+    times: dict[str, list[float]] = {"ours": [], "reference": [], "cartpole": []}
+    for fn in (run_ours, run_reference, run_cartpole):  # warm-up: compile, caches
+        fn()
+    times = {key: [] for key in times}
+    for _ in range(rounds):
+        for fn in (run_ours, run_reference, run_cartpole):
+            fn()
+    ours.close()
+    cart.close()
+    rate = {key: n * steps / float(np.median(t)) for key, t in times.items()}
+    return {
+        "N": n,
+        "steps": steps,
+        "rounds": rounds,
+        "ours": rate["ours"],
+        "reference": rate["reference"],
+        "cartpole": rate["cartpole"],
+        "ours_over_reference": rate["ours"] / rate["reference"],
+        "ours_over_cartpole": rate["ours"] / rate["cartpole"],
+    }
+
+
+def run_fused(cfg: BenchConfig) -> dict[str, Any] | None:
+    """The fused-step comparison (:func:`bench_fused`), printed; ``None`` (with a note) without numba."""
+    from safe_envs.acc.fused import HAVE_NUMBA
+
+    if not HAVE_NUMBA:
+        print("\nfused step: numba not installed, section skipped (pip install 'safe-envs[fast]')")
+        return None
+    n = 16 if cfg.quick else cfg.fused_envs
+    r = bench_fused(n, 2 if cfg.quick else cfg.fused_steps, 2 if cfg.quick else cfg.fused_rounds)
+    print(
+        f"\nbatched shielded ACC step, N = {r['N']} (CPU time, medians of {r['rounds']} interleaved blocks of "
+        f"{r['steps']} steps):\n"
+        f"  ours (VectorCBFShield on ACCVectorEnv)       {r['ours']:>14,.0f} env-steps/s\n"
+        f"  fused compiled reference (numba, same math) {r['reference']:>14,.0f} env-steps/s\n"
+        f"  Gymnasium CartPoleVectorEnv                 {r['cartpole']:>14,.0f} env-steps/s\n"
+        f"  ours / reference {r['ours_over_reference']:.1%}, ours / CartPoleVectorEnv "
+        f"{r['ours_over_cartpole']:.2f}x"
+    )
+    return r
 
 
 def run_ray(cfg: BenchConfig) -> dict[str, Any] | None:
