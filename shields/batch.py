@@ -39,12 +39,14 @@ except ImportError:  # pragma: no cover - exercised only without the extra
 
 from shields.backends import STATUS_NAMES, Status
 from shields.backends.base import REQUEST_MARGIN, request_box
+from shields.inputs import all_finite
 from shields.qp import _ZERO_TOL, QPFilter, _real, drop_vanished
 
 __all__ = ["STATUS_NAMES", "BatchResult", "solve_batch"]
 
 _OPTIMAL = Status.OPTIMAL.code
 _STATUS_OBJECTS = STATUS_NAMES.astype(object)  # Python strings: what SyncVectorEnv collects from single envs
+_ALL_OPTIMAL = [np.empty(0, dtype=object)]  # the last all-optimal status array built (copied out)
 
 
 class BatchResult:
@@ -59,6 +61,11 @@ class BatchResult:
     def status_names(self) -> np.ndarray:
         """The status strings, an ``(N,)`` object array (``STATUS_NAMES[status]``, as Python strings: the
         dtype a ``SyncVectorEnv`` gives the single shields' ``shield_status``)."""
+        if not self.status.any():  # all optimal (code 0): a copy of one cached array, no gather
+            n = len(self.status)
+            if len(_ALL_OPTIMAL[0]) != n:
+                _ALL_OPTIMAL[0] = np.full(n, _STATUS_OBJECTS[_OPTIMAL], dtype=object)
+            return _ALL_OPTIMAL[0].copy()
         return _STATUS_OBJECTS[self.status]
 
 
@@ -179,6 +186,8 @@ def _check(flt: QPFilter, u_req: Any, A: Any, b: Any) -> tuple[np.ndarray, np.nd
         raise ValueError(
             f"expected u_req (N, {flt.m}), A (N, k, {flt.m}), b (N, k); got {u_req.shape}, {A.shape}, {b.shape}"
         )
+    if all_finite(u_req) and all_finite(A) and all_finite(b):  # one sum each: the common case
+        return u_req, A, b
     bad = ~(np.isfinite(u_req).all(axis=1) & np.isfinite(A).all(axis=(1, 2)) & np.isfinite(b).all(axis=1))
     if bad.any():
         raise ValueError(

@@ -547,7 +547,10 @@ class ShieldCore:
         the current state, or at any state of a batch: no input can change its constraint there."""
         if A.ndim == 2 and A.size <= 64 and no_vanished_row(A):  # one state: the cheap test first
             return
-        small = np.abs(A).max(axis=-1) < 1e-12
+        mag = np.abs(A)
+        if A.ndim == 3 and A.size and mag.min() >= 1e-12:  # a batch: no entry small, so no row (one pass)
+            return
+        small = mag.max(axis=-1) < 1e-12
         if not small.any():
             return
         if small.ndim == 2:
@@ -740,6 +743,9 @@ class ShieldCore:
             corr: Any = math.sqrt(d * d)
         elif u.ndim == 1:
             corr = float(np.linalg.norm(u - u_req))
+        elif u.shape[1] == 1:  # np.linalg.norm's arithmetic for one entry (sqrt(d·d)), without its reduction
+            d = u[:, 0] - u_req[:, 0]
+            corr = np.sqrt(d * d)
         else:
             corr = np.linalg.norm(u - u_req, axis=1)
         if not self.record_time:

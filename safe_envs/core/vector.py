@@ -54,6 +54,7 @@ vectorization_mode="vector_entry_point")``; docs/howto/add_env.md). Needs gymnas
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple, TypeVar, cast
 
 import gymnasium as gym
@@ -84,10 +85,32 @@ class FusedStep(NamedTuple):
     """The rewards ``(N,)`` float64 (what :meth:`BatchedSafeEnv._reward` gives for all sub-envs)."""
 
 
+def _all_finite(a: np.ndarray) -> bool:
+    """Whether every entry of the float array ``a`` is finite: one sum (NaN and ±inf propagate), the
+    element-wise test only when the sum is not finite (an overflow)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        if math.isfinite(float(np.sum(a))):
+            return True
+    return bool(np.isfinite(a).all())
+
+
+def _rows_at_least(h: np.ndarray, bound: float) -> np.ndarray:
+    """``(N,)`` mask of the rows of ``h (N, k)`` whose every entry is ``≥ bound`` (NaN fails): a loop
+    over the few columns, cheaper than NumPy's reduction along a short last axis."""
+    if h.shape[1] > 16:
+        return np.all(h >= bound, axis=1)
+    ok = h[:, 0] >= bound if h.shape[1] else np.ones(h.shape[0], dtype=bool)
+    for j in range(1, h.shape[1]):
+        ok &= h[:, j] >= bound
+    return ok
+
+
 def batched_barriers(model: SafetyModel, X: np.ndarray, P: np.ndarray | None) -> np.ndarray:
     """``h_i(x, p)`` at ``N`` states, shape ``(N, n_barriers)``: one native call
     (:meth:`shields.SafetyModel.constraints_batch`); rows with a non-finite state or parameter give NaN
     through :func:`~safe_envs.core.env.true_barriers`, as the single env (a violation, never hidden)."""
+    if _all_finite(X) and (P is None or _all_finite(P)):  # the common case: one call, no row gathers
+        return model.constraints_batch(X, P).h
     finite = np.all(np.isfinite(X), axis=1)
     if P is not None:
         finite &= np.all(np.isfinite(P), axis=1)
@@ -327,7 +350,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         when :meth:`fused_step` computed them)."""
         estimate = self._estimate(idx)
         h = self._barriers(idx) if h is None else h
-        violation = ~np.all(h >= -VIOLATION_TOL, axis=1)
+        violation = ~_rows_at_least(h, -VIOLATION_TOL)
         self._violated[idx] |= violation
         info: Info = {
             "h": np.array(h, dtype=np.float64),
