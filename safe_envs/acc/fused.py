@@ -87,16 +87,24 @@ def _row_step_py(p, v, z, w, F, al, m, f0, f1, f2, fs, h):  # pragma: no cover -
 _row_step = _jit(_row_step_py)
 
 
-def _plant_kernel(x, v_lead, a_cmd, force, c, a_lead_out, reward_out):  # pragma: no cover - compiled
-    """One RK4 period for every row, in place; ``c``: :attr:`ACCPlantKernel.constants`."""
-    m, f0, f1, f2, fs, h, vd, umax = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[8]
+def _plant_kernel(x, v_lead, profile, t, action, c, a_lead_out, reward_out, h_out):  # pragma: no cover
+    """One RK4 period for every row, in place; ``c``: :attr:`ACCPlantKernel.constants`; the commanded
+    lead acceleration of row ``i`` is ``profile[i, t[i]]``; ``h_out`` written when ``c[11]`` (barriers)."""
+    m, f0, f1, f2, fs, h, vd, scale, umax = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8]
+    th, den, bars = c[9], c[10], c[11] != 0.0
     for i in range(x.shape[0]):
-        F = force[i]
-        p, v, z, w, a = _row_step(x[i, 0], x[i, 1], x[i, 2], v_lead[i], F, a_cmd[i], m, f0, f1, f2, fs, h)
+        F = action[i] * scale
+        al = profile[i, t[i]]
+        p, v, z, w, a = _row_step(x[i, 0], x[i, 1], x[i, 2], v_lead[i], F, al, m, f0, f1, f2, fs, h)
         x[i, 0], x[i, 1], x[i, 2], v_lead[i], a_lead_out[i] = p, v, z, w, a
         frac = F / umax
         e = (v - vd) / vd
         reward_out[i] = 1.0 - e**2 - 0.01 * frac**2
+        if bars:  # the constant lead's barriers on the true state: headway, braking (acc_safety_model)
+            g = z - th * v
+            d = w - v
+            h_out[i, 0] = g
+            h_out[i, 1] = g - d * d / den
 
 
 _plant = _jit(_plant_kernel)
@@ -108,7 +116,11 @@ class ACCPlantKernel:
 
     Attributes: the plant's constants (SI units): ``mass`` (kg, times ``mass_scale``), ``f0`` (N), ``f1``
     (N s/m), ``f2`` (N s²/m², each times ``friction_scale``: passed as ``friction_scale``), ``dt`` (s),
-    ``vd`` (m/s, the reward's desired speed), ``action_scale`` (N per action unit) and ``u_max`` (N).
+    ``vd`` (m/s, the reward's desired speed), ``action_scale`` (N per action unit), ``u_max`` (N),
+    ``time_headway`` ``T_h`` (s), ``brake_denominator`` ``2 c_d g`` (m/s²) and ``barriers`` (1.0: the
+    kernel also evaluates the reported barriers ``headway`` ``z − T_h v`` and ``braking`` ``z − T_h v −
+    (v_L − v)²/(2 c_d g)`` of the constant lead, :func:`~safe_envs.acc.acc_safety_model`; 0.0: the env's
+    native call does).
     """
 
     mass: float
@@ -120,15 +132,20 @@ class ACCPlantKernel:
     vd: float
     action_scale: float
     u_max: float
+    time_headway: float = 0.0
+    brake_denominator: float = 1.0
+    barriers: float = 0.0
     _consts: np.ndarray = field(init=False, repr=False, compare=False)
 
     @classmethod
     def for_env(cls, env: Any) -> ACCPlantKernel | None:
         """The kernel of a single :class:`~safe_envs.acc.env.ACCEnv`'s plant (its public ``params``,
-        ``dt``, ``mass_scale``, ``friction_scale``, ``action_scale``), or ``None`` without numba."""
+        ``dt``, ``mass_scale``, ``friction_scale``, ``action_scale``), or ``None`` without numba; it
+        evaluates the barriers when the env reports the constant lead's ``("headway", "braking")``."""
         if not HAVE_NUMBA:
             return None
         P = env.params
+        bars = not env.lead_model and tuple(env.true_model.barrier_names) == ("headway", "braking")
         return cls(
             float(P.mass * env.mass_scale),
             float(P.f0),
@@ -139,6 +156,9 @@ class ACCPlantKernel:
             float(P.vd),
             float(env.action_scale),
             float(P.u_max),
+            float(P.T_h),
+            float(2 * P.c_d * P.g),  # the expression of acc_safety_model's braking barrier
+            1.0 if bars else 0.0,
         )
 
     @property
@@ -147,15 +167,24 @@ class ACCPlantKernel:
         return np.array([getattr(self, f.name) for f in fields(self) if f.init], dtype=np.float64)
 
     def step(
-        self, x: np.ndarray, v_lead: np.ndarray, a_cmd: np.ndarray, force: np.ndarray, a_lead_out: np.ndarray
-    ) -> np.ndarray:
+        self,
+        x: np.ndarray,
+        v_lead: np.ndarray,
+        profile: np.ndarray,
+        t: np.ndarray,
+        action: np.ndarray,
+        a_lead_out: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray | None]:
         """Advance every row by one period in place: ``x (N, 3)`` ``[p, v, z]``, ``v_lead (N,)`` (C-ordered
-        float64), under the forces ``force (N,)`` (N) and the commanded lead accelerations ``a_cmd
-        (N,)`` (m/s²); writes the applied lead accelerations to ``a_lead_out`` and returns the rewards
-        ``(N,)`` (:func:`~safe_envs.acc.env.tracking_reward` of the new speed and ``force/u_max``)."""
-        reward = np.empty(x.shape[0])
-        _plant(x, v_lead, a_cmd, force, self._consts, a_lead_out, reward)
-        return reward
+        float64), under the actions ``action (N,)`` (force ``action · action_scale``, N) and the commanded
+        lead accelerations ``profile[i, t[i]]`` (m/s²); writes the applied lead accelerations to
+        ``a_lead_out``. Returns the rewards ``(N,)`` (:func:`~safe_envs.acc.env.tracking_reward` of the new
+        speed) and the barriers ``(N, 2)`` after the step (``None`` unless :attr:`barriers`)."""
+        n = x.shape[0]
+        reward = np.empty(n)
+        h = np.empty((n, 2) if self.barriers else (0, 2))
+        _plant(x, v_lead, profile, t, action, self._consts, a_lead_out, reward, h)
+        return reward, (h if self.barriers else None)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_consts", self.constants)
@@ -205,7 +234,7 @@ class ReferenceConstants:
     def vector(self) -> np.ndarray:
         """The constants in the kernel's order, float64."""
         rest = (self.model_mass, self.time_headway, self.brake_decel, self.margin, *self.rates)
-        return np.concatenate([self.plant.constants, [*rest, self.u_low, self.u_high]])
+        return np.concatenate([self.plant.constants[:9], [*rest, self.u_low, self.u_high]])
 
 
 def _reference_kernel(x, v_lead, a_cmd, u_req, c, u_out, h_out, reward_out):  # pragma: no cover - compiled

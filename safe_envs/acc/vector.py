@@ -123,12 +123,11 @@ class ACCVectorEnv(BatchedSafeEnv):
         if self._kernel is None:
             return None
         idx = np.arange(self.num_envs)
-        a_cmd = self._profile[idx, self._t]
-        reward = self._kernel.step(
-            self._x, self._v_lead, a_cmd, actions[:, 0] * self.action_scale, self._a_lead
+        reward, h = self._kernel.step(
+            self._x, self._v_lead, self._profile, self._t, actions[:, 0], self._a_lead
         )
         self._update_lower(idx)
-        return FusedStep(self._barriers(idx), reward)
+        return FusedStep(self._barriers(idx) if h is None else h, reward)
 
     def _update_lower(self, idx: np.ndarray) -> None:
         """``â_L`` of ``idx`` after their lead's acceleration changed: ``ACCEnv._lead_accel_lower_bound``."""

@@ -351,7 +351,11 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         estimate = self._estimate(idx)
         h = self._barriers(idx) if h is None else h
         violation = ~_rows_at_least(h, -VIOLATION_TOL)
-        self._violated[idx] |= violation
+        every = len(idx) == self.num_envs  # idx is sorted and unique: all sub-envs, no gathers needed
+        if every:
+            self._violated |= violation
+        else:
+            self._violated[idx] |= violation
         info: Info = {
             "h": np.array(h, dtype=np.float64),
             "cost": violation.astype(np.float64),
@@ -363,7 +367,10 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             info.update(self._nominal_info(idx, estimate))
         if self._estimate_all is None or self._estimate_all.shape[1:] != estimate.shape[1:]:
             self._estimate_all = np.full((self.num_envs, *estimate.shape[1:]), np.nan)
-        self._estimate_all[idx] = estimate  # for nominal_actions(), the controller on demand
+        if every:  # for nominal_actions(), the controller on demand
+            self._estimate_all[...] = estimate
+        else:
+            self._estimate_all[idx] = estimate
         info["action_clipped"] = np.zeros(len(idx), dtype=bool) if clipped is None else clipped
         if self.safety_model.param_dim:
             params = self._shield_params(idx, estimate)
@@ -376,7 +383,8 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             info["collision"] = np.asarray(self._collision(idx), dtype=bool)
         info.update(self._extra_info(idx, estimate, h))
         space = self.single_observation_space
-        obs = np.clip(np.asarray(self._observation(idx, estimate), np.float32), space.low, space.high)
+        obs = np.maximum(np.asarray(self._observation(idx, estimate), np.float32), space.low)  # a new array
+        np.minimum(obs, space.high, out=obs)  # np.clip's values (NaN stays NaN), without its overhead
         return obs, info, violation
 
     def _begin(self, idx: np.ndarray, options: dict[str, Any]) -> tuple[np.ndarray, Info]:
