@@ -99,13 +99,12 @@ def _interval_kernel(u_req, A, b, lo_box, hi_box, tol, u_out, ok_out):  # pragma
                 if c < -_ZERO_TOL:
                     ok = False
                 continue
-            an, bn = a / nr, c / nr
+            bn = c / nr  # the unit row is a / nr = ±1 exactly, so the bound bn / (a / nr) is ±bn
             big = max(big, abs(bn))
-            r = bn / an
-            if an > 0:
-                hi = min(hi, r)
+            if a > 0:
+                hi = min(hi, bn)
             else:
-                lo = max(lo, r)
+                lo = max(lo, -bn)
         s = REQUEST_MARGIN * max(1.0 if (lo_fin and hi_fin) else big, max(alo, ahi))
         r_lo = (lo_box if lo_fin else 0.0) - s
         r_hi = (hi_box if hi_fin else 0.0) + s

@@ -43,6 +43,7 @@ import casadi as ca
 import numpy as np
 
 from shields.codegen import NativeFunction
+from shields.fastpath import split_rows
 from shields.model import Barrier, ControlAffineModel
 
 __all__ = ["MAX_RELATIVE_DEGREE", "Constraints", "SafetyModel"]
@@ -348,9 +349,8 @@ class SafetyModel:
             P = _finite(P, "P", (X.shape[0], self.param_dim), self.name)
         out = self._fn.batch(X, P if P is not None and self.param_dim else np.zeros((X.shape[0], 0)))
         nb, m = self._nb, self.input_dim
-        return Constraints(
-            h=out[:, :nb], A=out[:, nb : nb + nb * m].reshape(-1, nb, m), b=out[:, nb + nb * m :]
-        )
+        h, A, b = split_rows(out, nb, nb * m)  # contiguous blocks with numba (shields.fastpath)
+        return Constraints(h=h, A=A.reshape(-1, nb, m), b=b)
 
     def dynamics(self, x, p=None) -> tuple[np.ndarray, np.ndarray]:
         """The nominal ``f(x, p)`` (shape ``(n,)``) and ``g(x, p)`` (shape ``(n, m)``), new arrays."""
@@ -442,7 +442,12 @@ def _finite(value: object, what: str, shape: tuple[int, ...], model: str) -> np.
     if arr.shape != shape:
         raise ValueError(f"safety model {model!r}: {what} must have shape {shape}, got {arr.shape}")
     # a state vector: math.isfinite per entry is ~5x cheaper than the ufunc and its reduction
-    if not (all(map(math.isfinite, arr.tolist())) if arr.ndim == 1 else np.isfinite(arr).all()):
+    # a batch: one sum first (NaN and ±inf propagate), the element-wise test only if it is not finite
+    if not (
+        all(map(math.isfinite, arr.tolist()))
+        if arr.ndim == 1
+        else (math.isfinite(arr.sum()) or np.isfinite(arr).all())
+    ):
         raise ValueError(f"safety model {model!r}: {what} must be finite, got {value!r}")
     return arr
 
