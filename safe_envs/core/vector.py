@@ -133,6 +133,9 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
     metadata: dict[str, Any] = {"render_modes": [], "autoreset_mode": None}
     has_bodies: bool = False
     """Whether ``info`` carries ``collision`` (from :meth:`_collision`)."""
+    fast_path: bool = True
+    """Whether a step in which every sub-env steps takes the fast path (module docstring; the same
+    results); ``False`` runs the hooks and the scatter for every step (the reference of the tests)."""
 
     single_action_space: spaces.Box
     single_observation_space: spaces.Box
@@ -455,7 +458,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             raise gym.error.ResetNeeded(f"{type(self).__name__}: call reset() before step()")
         a, clipped = self._check_actions(actions)
         n = self.num_envs
-        if not self._autoreset.any():  # every sub-env steps: the fast path (module docstring)
+        if self.fast_path and not self._autoreset.any():  # every sub-env steps: the fast path (module doc)
             rewards, terminated, truncated, infos = self._step_all(a, clipped)
             return self._finish(rewards, terminated, truncated, infos)
         rewards = np.zeros(n, dtype=np.float64)
