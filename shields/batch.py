@@ -2,9 +2,11 @@
 
 :func:`solve_batch` honours the :class:`~shields.qp.QPFilter`'s backend, in this order:
 
-0. **one input** (``m = 1``), whatever the backend: the exact closed form below, one compiled call
-   over the batch when numba is installed (the ``fast`` extra; numpy otherwise); the problems it
-   finds infeasible (and requests beyond ``2^26`` after saturation) go on to the paths below;
+0. **one input** (``m = 1``) with the ``"native"`` backend and numba installed (the ``fast`` extra):
+   one compiled call over the batch that repeats the C solver's arithmetic where it ends after at
+   most one active constraint (the common case: the same answers bit for bit, the single-env
+   filter's included); every other problem (infeasible, degenerate, a vanished row) goes on to the
+   paths below;
 1. **the backend's batch path**, if it has one (``"native"``: one C loop over the batch);
 2. otherwise **two exact closed forms** in numpy, valid whatever the backend:
 
@@ -81,53 +83,123 @@ def _one_input(u_req, A, b, lo_box, hi_box, tol):
     return u, ok
 
 
-def _interval_kernel(u_req, A, b, lo_box, hi_box, tol, u_out, ok_out):  # pragma: no cover - compiled
-    """The scalar-input QP row by row: unit rows (a vanished row, norm < 1e-12, holds if ``b ≥ −1e-9``
-    (:func:`shields.qp.drop_vanished`) and is infeasible otherwise), the request saturated to the
-    request box (:func:`~shields.backends.base.request_box`), ``u = clip(r, lo, max(hi, lo))`` on the
-    interval ``[lo, hi]`` = box ∩ half-lines; ``ok_out`` is ``False`` where ``lo > hi + tol``, a vanished
-    row fails, or the saturated request exceeds ``2^26`` (those rows take the general path)."""
-    lo_fin, hi_fin = math.isfinite(lo_box), math.isfinite(hi_box)
-    alo = abs(lo_box) if lo_fin else 0.0
-    ahi = abs(hi_box) if hi_fin else 0.0
+def _native_scalar_kernel(u_req, A, b, w, lo_box, hi_box, u_out, ok_out):  # pragma: no cover - compiled
+    """The native backend's batch solve (``shields/c/se_qp.c``: ``se_qp_batch`` and the dual active-set
+    ``se_qp_solve``) for one input, operation for operation, where it ends after at most one active
+    constraint: rows scaled to unit norm, the request saturated to the request box, the unconstrained
+    minimiser, the most violated constraint (if any) made active by one primal step, every constraint
+    verified. ``ok_out`` is ``False`` for every other case (a vanished row with ``b < 0``, a request
+    beyond ``2^26``, a second violated constraint, a failed verification): those rows take the
+    backend's own call. So each answer is bit for bit the one the C solver gives."""
+    big, tol = 1e29, 1e-10
+    lo_on, hi_on = lo_box > -big, hi_box < big
+    k = A.shape[1]
+    cn = np.empty(k)
+    dn = np.empty(k)
+    if abs(w) < 1e-300:  # a singular G: the C solver's status 3
+        for i in range(A.shape[0]):
+            ok_out[i] = False
+            u_out[i, 0] = 0.0
+        return
+    ginv = 1.0 / w
     for i in range(A.shape[0]):
-        lo, hi, big, ok = lo_box, hi_box, 1.0, True
-        for j in range(A.shape[1]):
-            a, c = A[i, j, 0], b[i, j]
-            nr = math.sqrt(a * a)
+        ok_out[i] = False
+        u_out[i, 0] = 0.0
+        kk, S, bad = 0, 1.0, False
+        for j in range(k):
+            a = A[i, j, 0]
+            nr = math.sqrt(0.0 + a * a)
             if nr < 1e-12:
-                if c < -_ZERO_TOL:
-                    ok = False
+                if b[i, j] < 0:
+                    bad = True
                 continue
-            bn = c / nr  # the unit row is a / nr = ±1 exactly, so the bound bn / (a / nr) is ±bn
-            big = max(big, abs(bn))
-            if a > 0:
-                hi = min(hi, bn)
+            cn[kk] = a / nr
+            dn[kk] = b[i, j] / nr
+            if abs(dn[kk]) > S:
+                S = abs(dn[kk])
+            kk += 1
+        if bad:
+            continue
+        s = 1.0 if (lo_on and hi_on) else S
+        if lo_on and abs(lo_box) > s:
+            s = abs(lo_box)
+        if hi_on and abs(hi_box) > s:
+            s = abs(hi_box)
+        rl = (lo_box if lo_on else 0.0) - REQUEST_MARGIN * s
+        rh = (hi_box if hi_on else 0.0) + REQUEST_MARGIN * s
+        v = u_req[i, 0]
+        v = rl if v < rl else (rh if v > rh else v)
+        if abs(v) > 67108864.0:
+            continue
+        qv = 0.0 - w * v
+        z = 0.0 - ginv * qv
+        act = -1
+        for step in range(2):  # the most violated constraint; a second one: not this kernel's case
+            p, worst = -1, -tol
+            for j in range(kk):
+                if step == 1 and j == act:
+                    continue
+                sl = (0.0 - cn[j] * z) - (-dn[j])
+                if sl < worst:
+                    worst, p = sl, j
+            if lo_on and not (step == 1 and act == kk):
+                sl = z - lo_box
+                if sl < worst:
+                    worst, p = sl, kk
+            if hi_on and not (step == 1 and act == kk + 1):
+                sl = (-z) - (-hi_box)
+                if sl < worst:
+                    worst, p = sl, kk + 1
+            if p < 0 or step == 1:
+                break
+            if p < kk:
+                cp, npv, cd = -dn[p], -cn[p], 0.0 - cn[p] * z
+            elif p == kk:
+                cp, npv, cd = lo_box, 1.0, z
             else:
-                lo = max(lo, -bn)
-        s = REQUEST_MARGIN * max(1.0 if (lo_fin and hi_fin) else big, max(alo, ahi))
-        r_lo = (lo_box if lo_fin else 0.0) - s
-        r_hi = (hi_box if hi_fin else 0.0) + s
-        r = min(max(u_req[i, 0], r_lo), r_hi)
-        ok_out[i] = ok and lo <= hi + tol and abs(r) <= 67108864.0
-        u_out[i, 0] = min(max(r, lo), max(hi, lo))
+                cp, npv, cd = -hi_box, -1.0, -z
+            y = 0.0 + ginv * npv
+            zn = 0.0 + y * npv
+            yn = 0.0 + y * npv
+            if zn <= 1e-12 * yn:
+                zn = 0.0
+            if not zn > 0.0:
+                break
+            t2 = -(cd - cp) / zn
+            if not math.isfinite(t2):
+                break
+            z = z + t2 * y
+            act = p
+        if p >= 0:  # a constraint still violated (or a failed step): the backend's call
+            continue
+        good = True  # the C solver's final verification, active constraints included
+        for j in range(kk):
+            if (0.0 - cn[j] * z) - (-dn[j]) < -1e-9:
+                good = False
+        if lo_on and z - lo_box < -1e-9:
+            good = False
+        if hi_on and (-z) - (-hi_box) < -1e-9:
+            good = False
+        if good:
+            ok_out[i] = True
+            u_out[i, 0] = z
 
 
-_interval = None if numba is None else numba.njit(cache=True, nogil=True)(_interval_kernel)
+_native_scalar = None if numba is None else numba.njit(cache=True, nogil=True)(_native_scalar_kernel)
 
 
-def _scalar_input(u_req, A, b, lo_box, hi_box, tol):
-    """``(u (N, 1), ok (N,))`` of the scalar-input QP in closed form (:func:`_interval_kernel`; numpy
-    without numba: the same steps, :func:`_one_input`)."""
-    if _interval is not None:
-        u = np.empty(u_req.shape)
-        ok = np.empty(u_req.shape[0], dtype=np.bool_)
-        _interval(u_req, A, b, float(lo_box[0]), float(hi_box[0]), tol, u, ok)
-        return u, ok
-    An, bn = _normalise(A, b)
-    r = np.clip(u_req, *request_box(lo_box, hi_box, bn))
-    u, ok = _one_input(r, An, bn, lo_box, hi_box, tol)
-    return u, ok & (np.abs(r[:, 0]) <= 2.0**26)
+def _scalar_input(flt, u_req, A, b):
+    """``(u (N, 1), ok (N,))``: the native backend's answers for one input where
+    :func:`_native_scalar_kernel` reproduces them, ``ok`` ``False`` elsewhere (and everywhere for another
+    backend or without numba: those rows take the paths below)."""
+    n = u_req.shape[0]
+    if _native_scalar is None or flt.backend.name != "native":
+        return np.empty((n, 1)), np.zeros(n, dtype=bool)
+    u = np.empty((n, 1))
+    ok = np.empty(n, dtype=np.bool_)
+    W = np.asarray(flt.W, dtype=float).reshape(-1)
+    _native_scalar(u_req, A, b, float(W[0]), float(flt.u_low[0]), float(flt.u_high[0]), u, ok)
+    return u, ok
 
 
 def _one_barrier(u_req, a, b, lo_box, hi_box, w, tol):
@@ -233,7 +305,7 @@ def solve_batch(
     N = A.shape[0]
     if A.shape[2] != 1 or not N:
         return _solve_rows(flt, u_req, A, b, tol)
-    u, ok = _scalar_input(u_req, A, b, flt.u_low, flt.u_high, tol)  # step 0 of the module docstring
+    u, ok = _scalar_input(flt, u_req, A, b)  # step 0 of the module docstring
     status = np.zeros(N, dtype=np.int8)
     slack = np.zeros(N)
     if not ok.all():

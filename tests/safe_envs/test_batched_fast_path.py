@@ -27,7 +27,7 @@ def _generic(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(
         shields.batch,
         "_scalar_input",
-        lambda u, A, b, lo, hi, tol: (np.empty(u.shape), np.zeros(len(u), bool)),
+        lambda flt, u, A, b: (np.empty(u.shape), np.zeros(len(u), bool)),
     )
 
 
@@ -80,11 +80,13 @@ def test_fast_path_equals_the_generic_path(kwargs, monkeypatch):
     assert ends >= N and interventions > 0  # autoresets and active constraints were exercised
 
 
-def test_scalar_input_closed_form_equals_the_backend_batch(monkeypatch):
-    """solve_batch for one input: the closed form (feasible rows) and the general path (infeasible,
-    vanished rows) give the backend's answers and statuses, relaxation included."""
+@pytest.mark.parametrize("box", [(-1.0, 1.0, 1.0), (-2.5, 0.7, 3.3), (-np.inf, 4.0, 0.2)])
+def test_scalar_input_kernel_equals_the_backend_batch(monkeypatch, box):
+    """solve_batch for one input: the compiled repeat of the C solver (single-projection rows) and the
+    general path (infeasible, vanished rows) give the backend's answers bit for bit, statuses and
+    relaxation included (box bounds and weight ``box``)."""
     rng = np.random.default_rng(100003)
-    flt = QPFilter(np.array([-1.0]), np.array([1.0]), solver="native")
+    flt = QPFilter(np.array([box[0]]), np.array([box[1]]), solver="native", weights=[box[2]])
     n = 3000
     A = rng.normal(size=(n, 3, 1)) * rng.choice([1e-3, 1.0, 1e3], (n, 3, 1))
     b = rng.normal(size=(n, 3)) * 2.0
@@ -95,6 +97,6 @@ def test_scalar_input_closed_form_equals_the_backend_batch(monkeypatch):
     _generic(monkeypatch)
     slow = shields.batch.solve_batch(flt, U, A, b)
     np.testing.assert_array_equal(fast.status, slow.status)
-    np.testing.assert_allclose(fast.u, slow.u, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(fast.slack, slow.slack, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(fast.u, slow.u)
+    np.testing.assert_array_equal(fast.slack, slow.slack)
     assert 0 < np.count_nonzero(fast.status) < n  # optimal and relaxed problems both occur
