@@ -91,10 +91,10 @@ def _plant_kernel(x, v_lead, profile, t, action, c, a_lead_out, reward_out, h_ou
     """One RK4 period for every row, in place; ``c``: :attr:`ACCPlantKernel.constants`; the commanded
     lead acceleration of row ``i`` is ``profile[i, t[i]]``; ``h_out`` written when ``c[11]`` (barriers)."""
     m, f0, f1, f2, fs, h, vd, scale, umax = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8]
-    th, den, bars = c[9], c[10], c[11] != 0.0
+    th, den, bars, still = c[9], c[10], c[11] != 0.0, c[12] != 0.0
     for i in range(x.shape[0]):
         F = action[i] * scale
-        al = profile[i, t[i]]
+        al = 0.0 if still else profile[i, t[i]]  # the constant lead's profile is zeros: not read
         p, v, z, w, a = _row_step(x[i, 0], x[i, 1], x[i, 2], v_lead[i], F, al, m, f0, f1, f2, fs, h)
         x[i, 0], x[i, 1], x[i, 2], v_lead[i], a_lead_out[i] = p, v, z, w, a
         frac = F / umax
@@ -117,10 +117,12 @@ class ACCPlantKernel:
     Attributes: the plant's constants (SI units): ``mass`` (kg, times ``mass_scale``), ``f0`` (N), ``f1``
     (N s/m), ``f2`` (N s²/m², each times ``friction_scale``: passed as ``friction_scale``), ``dt`` (s),
     ``vd`` (m/s, the reward's desired speed), ``action_scale`` (N per action unit), ``u_max`` (N),
-    ``time_headway`` ``T_h`` (s), ``brake_denominator`` ``2 c_d g`` (m/s²) and ``barriers`` (1.0: the
+    ``time_headway`` ``T_h`` (s), ``brake_denominator`` ``2 c_d g`` (m/s²), ``barriers`` (1.0: the
     kernel also evaluates the reported barriers ``headway`` ``z − T_h v`` and ``braking`` ``z − T_h v −
     (v_L − v)²/(2 c_d g)`` of the constant lead, :func:`~safe_envs.acc.acc_safety_model`; 0.0: the env's
-    native call does).
+    native call does) and ``constant_lead`` (1.0: the lead profile is zeros,
+    :func:`~safe_envs.acc.plant.lead_acceleration_profile`, and is not read — a row of it per sub-env is
+    a cache miss).
     """
 
     mass: float
@@ -135,6 +137,7 @@ class ACCPlantKernel:
     time_headway: float = 0.0
     brake_denominator: float = 1.0
     barriers: float = 0.0
+    constant_lead: float = 0.0
     _consts: np.ndarray = field(init=False, repr=False, compare=False)
 
     @classmethod
@@ -159,6 +162,7 @@ class ACCPlantKernel:
             float(P.T_h),
             float(2 * P.c_d * P.g),  # the expression of acc_safety_model's braking barrier
             1.0 if bars else 0.0,
+            1.0 if env.lead_profile == "constant" else 0.0,
         )
 
     @property

@@ -73,7 +73,8 @@ class ACCVectorEnv(BatchedSafeEnv):
         # the compiled plant step of fused_step: ACCEnv's own plant and reward only (a subclass with its
         # own road or plant runs the hooks), and only with numba
         plain = self.single_env_cls is ACCEnv and all(
-            getattr(type(self), hook) is getattr(ACCVectorEnv, hook) for hook in ("_apply_action", "_reward")
+            getattr(type(self), hook) is getattr(ACCVectorEnv, hook)
+            for hook in ("_reset_state", "_apply_action", "_reward")
         )
         self._kernel = ACCPlantKernel.for_env(one) if plain else None
 

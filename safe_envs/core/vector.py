@@ -295,7 +295,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
     def _is_success(
         self, idx: np.ndarray, info: Info, terminated: np.ndarray, truncated: np.ndarray
     ) -> np.ndarray:
-        return truncated & ~self._violated[idx]
+        return truncated & ~(self._violated if len(idx) == self.num_envs else self._violated[idx])
 
     def _reward(self, idx: np.ndarray, actions: np.ndarray, info: Info) -> np.ndarray:
         raise NotImplementedError
@@ -336,7 +336,13 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         if not np.all(np.isfinite(a)):
             raise ValueError(f"actions must be finite, got {a!r}")
         tol = action_tolerance(space)
-        bad = np.any((a < space.low - tol) | (a > space.high + tol), axis=tuple(range(1, a.ndim)))
+        out = (a < space.low - tol) | (a > space.high + tol)
+        if out.ndim == 2 and out.shape[1] <= 16:  # a loop over the few columns: no short-axis reduction
+            bad = out[:, 0].copy()
+            for j in range(1, out.shape[1]):
+                bad |= out[:, j]
+        else:
+            bad = np.any(out, axis=tuple(range(1, a.ndim)))
         if self.strict_actions and bad.any():
             raise ValueError(
                 f"actions of sub-envs {np.flatnonzero(bad).tolist()} are outside the action space "
@@ -386,9 +392,22 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             info["collision"] = np.asarray(self._collision(idx), dtype=bool)
         info.update(self._extra_info(idx, estimate, h))
         space = self.single_observation_space
-        obs = np.maximum(np.asarray(self._observation(idx, estimate), np.float32), space.low)  # a new array
-        np.minimum(obs, space.high, out=obs)  # np.clip's values (NaN stays NaN), without its overhead
+        low, high = self._observation_box() if every else (space.low, space.high)
+        obs = np.maximum(np.asarray(self._observation(idx, estimate), np.float32), low)  # a new array
+        np.minimum(obs, high, out=obs)  # np.clip's values (NaN stays NaN), without its overhead
         return obs, info, violation
+
+    def _observation_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """The observation box's bounds repeated for every sub-env, ``(N, *shape)`` C-ordered (built once):
+        NumPy broadcasts a ``(d,)`` bound over ``(N, d)`` one short row at a time, ~5x slower."""
+        box = getattr(self, "_obs_box", None)
+        if box is None:
+            space = self.single_observation_space
+            shape = (self.num_envs, *space.shape)
+            box = (np.ascontiguousarray(np.broadcast_to(space.low, shape)),
+                   np.ascontiguousarray(np.broadcast_to(space.high, shape)))  # fmt: skip
+            self._obs_box = box
+        return box
 
     def _begin(self, idx: np.ndarray, options: dict[str, Any]) -> tuple[np.ndarray, Info]:
         self._step_index[idx] += 1
@@ -507,9 +526,10 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             rewards = np.asarray(fused.reward, dtype=np.float64)
         self._obs[:] = obs
         infos: dict[str, Any] = {}
-        for key, value in info.items():
+        masks = np.ones((len(info), n), dtype=bool)  # one block; each mask a row of it (own memory)
+        for j, (key, value) in enumerate(info.items()):
             infos[key] = value
-            infos[f"_{key}"] = np.ones(n, dtype=bool)
+            infos[f"_{key}"] = masks[j]
         return rewards, term, trunc, infos
 
     def _finish(

@@ -344,6 +344,7 @@ class BenchConfig:
     fused_envs: int = option(4096, "batch size N of the fused-step comparison")
     fused_steps: int = option(50, "vector steps per timed block of the fused-step comparison")
     fused_rounds: int = option(7, "interleaved rounds of the fused-step comparison (medians)")
+    fused_seed: int = option(0, "seed of the fused-step comparison (starts, actions)")
     quick: bool = option(False, "few steps, N = 16, a 4-episode Ray grid (smoke test)")
     json: str | None = option(None, "write results to this JSON file")
 
@@ -461,7 +462,7 @@ def run_throughput(cfg: BenchConfig) -> dict[str, Any]:
     return {"single": single, "vector": vector}
 
 
-def bench_fused(n: int = 4096, steps: int = 50, rounds: int = 7, seed: int = 100000) -> dict[str, Any]:
+def bench_fused(n: int = 4096, steps: int = 50, rounds: int = 7, seed: int = 0) -> dict[str, Any]:
     """Env-steps/s (CPU time) of the batched shielded ACC step, the fused compiled reference and
     Gymnasium's ``CartPoleVectorEnv`` at ``N = n``, timed in blocks of ``steps`` steps, interleaved over
     ``rounds`` rounds after a warm-up block each; medians and the ratios of the medians (module
@@ -521,6 +522,7 @@ def bench_fused(n: int = 4096, steps: int = 50, rounds: int = 7, seed: int = 100
         "N": n,
         "steps": steps,
         "rounds": rounds,
+        "seed": seed,
         "ours": rate["ours"],
         "reference": rate["reference"],
         "cartpole": rate["cartpole"],
@@ -537,7 +539,9 @@ def run_fused(cfg: BenchConfig) -> dict[str, Any] | None:
         print("\nfused step: numba not installed, section skipped (pip install 'safe-envs[fast]')")
         return None
     n = 16 if cfg.quick else cfg.fused_envs
-    r = bench_fused(n, 2 if cfg.quick else cfg.fused_steps, 2 if cfg.quick else cfg.fused_rounds)
+    r = bench_fused(
+        n, 2 if cfg.quick else cfg.fused_steps, 2 if cfg.quick else cfg.fused_rounds, cfg.fused_seed
+    )
     print(
         f"\nbatched shielded ACC step, N = {r['N']} (CPU time, medians of {r['rounds']} interleaved blocks of "
         f"{r['steps']} steps):\n"
