@@ -2,6 +2,11 @@
 
 :func:`solve_batch` honours the :class:`~shields.qp.QPFilter`'s backend, in this order:
 
+0. **one input** (``m = 1``) with the ``"native"`` backend and numba installed (the ``fast`` extra):
+   one compiled call over the batch that repeats the C solver's arithmetic where it ends after at
+   most one active constraint (the common case: the same answers bit for bit, the single-env
+   filter's included); every other problem (infeasible, degenerate, a vanished row) goes on to the
+   paths below;
 1. **the backend's batch path**, if it has one (``"native"``: one C loop over the batch);
 2. otherwise **two exact closed forms** in numpy, valid whatever the backend:
 
@@ -24,10 +29,18 @@ each call allocates its own buffers; one :class:`~shields.qp.QPFilter` may serve
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+try:  # the optional compiler (extra "fast"): the scalar-input closed form in one call
+    import numba
+except ImportError:  # pragma: no cover - exercised only without the extra
+    numba = None  # type: ignore[assignment]
+
 from shields.backends import STATUS_NAMES, Status
-from shields.backends.base import request_box
+from shields.backends.base import REQUEST_MARGIN, request_box
+from shields.inputs import all_finite
 from shields.qp import ZERO_TOL, QPFilter, drop_vanished, real_array
 from shields.typing import ArrayLike
 
@@ -35,6 +48,7 @@ __all__ = ["STATUS_NAMES", "BatchResult", "solve_batch", "solve_qp_batch"]
 
 _OPTIMAL = Status.OPTIMAL.code
 _STATUS_OBJECTS = STATUS_NAMES.astype(object)  # Python strings: what SyncVectorEnv collects from single envs
+_ALL_OPTIMAL = [np.empty(0, dtype=object)]  # the last all-optimal status array built (copied out)
 
 
 class BatchResult:
@@ -49,6 +63,11 @@ class BatchResult:
     def status_names(self) -> np.ndarray:
         """The status strings, an ``(N,)`` object array (``STATUS_NAMES[status]``, as Python strings: the
         dtype a ``SyncVectorEnv`` gives the single shields' ``shield_status``)."""
+        if not self.status.any():  # all optimal (code 0): a copy of one cached array, no gather
+            n = len(self.status)
+            if len(_ALL_OPTIMAL[0]) != n:
+                _ALL_OPTIMAL[0] = np.full(n, _STATUS_OBJECTS[_OPTIMAL], dtype=object)
+            return _ALL_OPTIMAL[0].copy()
         return _STATUS_OBJECTS[self.status]
 
 
@@ -61,6 +80,125 @@ def _one_input(u_req, A, b, lo_box, hi_box, tol):
     lo = np.maximum(np.max(np.where(neg, ratio, -np.inf), axis=1), lo_box[0])
     ok = (lo <= hi + tol) & np.all((a != 0) | (b >= 0), axis=1)
     u = np.clip(u_req[:, 0], lo, np.maximum(hi, lo))[:, None]
+    return u, ok
+
+
+def _native_scalar_kernel(u_req, A, b, w, lo_box, hi_box, u_out, ok_out):  # pragma: no cover - compiled
+    """The native backend's batch solve (``shields/c/se_qp.c``: ``se_qp_batch`` and the dual active-set
+    ``se_qp_solve``) for one input, operation for operation, where it ends after at most one active
+    constraint: rows scaled to unit norm, the request saturated to the request box, the unconstrained
+    minimiser, the most violated constraint (if any) made active by one primal step, every constraint
+    verified. ``ok_out`` is ``False`` for every other case (a vanished row with ``b < 0``, a request
+    beyond ``2^26``, a second violated constraint, a failed verification): those rows take the
+    backend's own call. So each answer is bit for bit the one the C solver gives."""
+    big, tol = 1e29, 1e-10
+    lo_on, hi_on = lo_box > -big, hi_box < big
+    k = A.shape[1]
+    cn = np.empty(k)
+    dn = np.empty(k)
+    if abs(w) < 1e-300:  # a singular G: the C solver's status 3
+        for i in range(A.shape[0]):
+            ok_out[i] = False
+            u_out[i, 0] = 0.0
+        return
+    ginv = 1.0 / w
+    for i in range(A.shape[0]):
+        ok_out[i] = False
+        u_out[i, 0] = 0.0
+        kk, S, bad = 0, 1.0, False
+        for j in range(k):
+            a = A[i, j, 0]
+            nr = math.sqrt(0.0 + a * a)
+            if nr < 1e-12:
+                if b[i, j] < 0:
+                    bad = True
+                continue
+            cn[kk] = a / nr
+            dn[kk] = b[i, j] / nr
+            if abs(dn[kk]) > S:
+                S = abs(dn[kk])
+            kk += 1
+        if bad:
+            continue
+        s = 1.0 if (lo_on and hi_on) else S
+        if lo_on and abs(lo_box) > s:
+            s = abs(lo_box)
+        if hi_on and abs(hi_box) > s:
+            s = abs(hi_box)
+        rl = (lo_box if lo_on else 0.0) - REQUEST_MARGIN * s
+        rh = (hi_box if hi_on else 0.0) + REQUEST_MARGIN * s
+        v = u_req[i, 0]
+        v = rl if v < rl else (rh if v > rh else v)
+        if abs(v) > 67108864.0:
+            continue
+        qv = 0.0 - w * v
+        z = 0.0 - ginv * qv
+        act = -1
+        for step in range(2):  # the most violated constraint; a second one: not this kernel's case
+            p, worst = -1, -tol
+            for j in range(kk):
+                if step == 1 and j == act:
+                    continue
+                sl = (0.0 - cn[j] * z) - (-dn[j])
+                if sl < worst:
+                    worst, p = sl, j
+            if lo_on and not (step == 1 and act == kk):
+                sl = z - lo_box
+                if sl < worst:
+                    worst, p = sl, kk
+            if hi_on and not (step == 1 and act == kk + 1):
+                sl = (-z) - (-hi_box)
+                if sl < worst:
+                    worst, p = sl, kk + 1
+            if p < 0 or step == 1:
+                break
+            if p < kk:
+                cp, npv, cd = -dn[p], -cn[p], 0.0 - cn[p] * z
+            elif p == kk:
+                cp, npv, cd = lo_box, 1.0, z
+            else:
+                cp, npv, cd = -hi_box, -1.0, -z
+            y = 0.0 + ginv * npv
+            zn = 0.0 + y * npv
+            yn = 0.0 + y * npv
+            if zn <= 1e-12 * yn:
+                zn = 0.0
+            if not zn > 0.0:
+                break
+            t2 = -(cd - cp) / zn
+            if not math.isfinite(t2):
+                break
+            z = z + t2 * y
+            act = p
+        if p >= 0:  # a constraint still violated (or a failed step): the backend's call
+            continue
+        good = True  # the C solver's final verification, active constraints included
+        for j in range(kk):
+            if (0.0 - cn[j] * z) - (-dn[j]) < -1e-9:
+                good = False
+        if lo_on and z - lo_box < -1e-9:
+            good = False
+        if hi_on and (-z) - (-hi_box) < -1e-9:
+            good = False
+        if good:
+            ok_out[i] = True
+            u_out[i, 0] = z
+
+
+_native_scalar = None if numba is None else numba.njit(cache=True, nogil=True)(_native_scalar_kernel)
+
+
+def _scalar_input(flt, u_req, A, b):
+    """``(u (N, 1), ok (N,))``: the native backend's answers for one input where
+    :func:`_native_scalar_kernel` reproduces them, ``ok`` ``False`` elsewhere (and everywhere for another
+    backend or without numba: those rows take the paths below)."""
+    n = u_req.shape[0]
+    if _native_scalar is None or flt.backend.name != "native":
+        return np.empty((n, 1)), np.zeros(n, dtype=bool)
+    u = np.empty((n, 1))
+    ok = np.empty(n, dtype=np.bool_)
+    W = np.asarray(flt.W, dtype=float).reshape(-1)
+    _native_scalar(u_req, A, b, float(W[0]), float(flt.u_low[0]), float(flt.u_high[0]), u, ok)
     return u, ok
 
 
@@ -121,6 +259,8 @@ def _check(
         raise ValueError(
             f"expected u_req (N, {flt.m}), A (N, k, {flt.m}), b (N, k); got {u_req.shape}, {A.shape}, {b.shape}"
         )
+    if all_finite(u_req) and all_finite(A) and all_finite(b):  # one sum each: the common case
+        return u_req, A, b
     bad = ~(np.isfinite(u_req).all(axis=1) & np.isfinite(A).all(axis=(1, 2)) & np.isfinite(b).all(axis=1))
     if bad.any():
         raise ValueError(
@@ -164,6 +304,21 @@ def solve_batch(
             shield core, which validates its own inputs first) decides per environment.
     """
     u_req, A, b = _check(flt, u_req, A, b)
+    N = A.shape[0]
+    if A.shape[2] != 1 or not N:
+        return _solve_rows(flt, u_req, A, b, tol)
+    u, ok = _scalar_input(flt, u_req, A, b)  # step 0 of the module docstring
+    status = np.zeros(N, dtype=np.int8)
+    slack = np.zeros(N)
+    if not ok.all():
+        rest = np.flatnonzero(~ok)
+        sub = _solve_rows(flt, u_req[rest], A[rest], b[rest], tol)
+        u[rest], status[rest], slack[rest] = sub.u, sub.status, sub.slack
+    return BatchResult(u, status, slack)
+
+
+def _solve_rows(flt: QPFilter, u_req: np.ndarray, A: np.ndarray, b: np.ndarray, tol: float) -> BatchResult:
+    """Steps 1–3 of the module docstring on checked data."""
     N, k, m = A.shape
     lo, hi = flt.u_low, flt.u_high
     status = np.zeros(N, dtype=np.int8)

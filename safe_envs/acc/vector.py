@@ -31,6 +31,7 @@ import numpy as np
 
 from safe_envs.acc.control import CLF_RATE, clf_action
 from safe_envs.acc.env import ACCEnv, tracking_reward
+from safe_envs.acc.fused import ACCPlantKernel
 from safe_envs.acc.plant import lead_acceleration, plant_rhs
 from safe_envs.acc.state import (
     NO_EVENT,
@@ -43,7 +44,7 @@ from safe_envs.acc.state import (
     sample_start,
 )
 from safe_envs.core import rk4
-from safe_envs.core.vector import BatchedSafeEnv, Info, batched_barriers
+from safe_envs.core.vector import BatchedSafeEnv, FusedStep, Info, batched_barriers
 
 __all__ = ["MAX_LEAD_EVENT_SLOTS", "ACCVectorEnv"]
 
@@ -82,6 +83,14 @@ class ACCVectorEnv(BatchedSafeEnv):
                 f"duration_s={self.duration_s!r}, dt={self.dt!r} ({slots:,} slots each)"
             )
         self.state = ACCState.zeros(self.num_envs, slots)
+        # the compiled plant step of fused_step: ACCEnv's own plant and reward only (a subclass with its
+        # own road or plant runs the hooks), and only with numba
+        plain = self.single_env_cls is ACCEnv and all(
+            getattr(type(self), hook) is getattr(ACCVectorEnv, hook)
+            for hook in ("_reset_state", "_apply_action", "_reward")
+        )
+        self._kernel = ACCPlantKernel.for_env(one) if plain else None
+        self._no_lead_command = np.zeros(self.num_envs)  # the constant lead's commanded accelerations
 
     @property
     def state_nbytes_per_env(self) -> float:
@@ -136,6 +145,20 @@ class ACCVectorEnv(BatchedSafeEnv):
         st.x[idx], st.v_lead[idx] = s[:3].T, s[3]
         st.a_lead[idx] = lead_acceleration(s[3], a_lead)  # over the period just simulated
         self._update_lower(idx)
+
+    def fused_step(self, actions: np.ndarray) -> FusedStep | None:
+        """:meth:`_apply_action`, the barriers and :meth:`_reward` of every sub-env: the plant and the
+        reward in one compiled call (:class:`~safe_envs.acc.fused.ACCPlantKernel`), the barriers in one
+        native call; ``None`` (the hooks) without numba or for a subclass with its own plant."""
+        if self._kernel is None:
+            return None
+        st, idx = self.state, np.arange(self.num_envs)
+        a_cmd = self._lead_command(idx)  # the random lead's events move on here, as in _apply_action
+        if not isinstance(a_cmd, np.ndarray):  # the constant lead: the kernel does not read it
+            a_cmd = self._no_lead_command
+        reward, h = self._kernel.step(st.x, st.v_lead, a_cmd, actions[:, 0], st.a_lead)
+        self._update_lower(idx)
+        return FusedStep(self._barriers(idx) if h is None else h, reward)
 
     def _update_lower(self, idx: np.ndarray) -> None:
         """``â_L`` of ``idx`` after their lead's acceleration changed (:func:`~safe_envs.acc.state.lead_accel_lower_bound`)."""

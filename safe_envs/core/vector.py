@@ -38,13 +38,24 @@ Hooks (``idx``: int array of sub-env indices; arrays returned are stacked over `
 truncated)``, ``_reward(idx, a, info)``, ``_observation(idx, estimate)``, ``nominal_policy(idx,
 estimate)``. ``info`` given to the hooks holds the arrays of ``idx`` only.
 
+Fast path: when every sub-env steps (no sub-env restarts in this step), the template skips the
+scatter of the info arrays (each is the hook's ``(N, …)`` array itself, each mask a fresh all-``True``
+array, the layout and dtypes the scatter gives), and an env may implement the optional public hook
+:meth:`~BatchedSafeEnv.fused_step`: one call that advances every sub-env and returns the barriers and
+the rewards (:class:`FusedStep`; e.g. a compiled kernel, :mod:`safe_envs.acc.fused`). It replaces
+``_apply_action``, ``_barriers`` and ``_reward`` of that step and must equal them (its ``_reward`` may
+then not depend on ``info``); random draws stay in the NumPy hooks (``_estimate`` etc.), made before or
+after it as in the hooks' path. Hooks hand out new arrays (as fancy indexing with ``idx`` makes them):
+the fast path puts them in ``info`` without copying.
+
 Register with Gymnasium's ``vector_entry_point`` (``gym.make_vec(id, num_envs=N,
 vectorization_mode="vector_entry_point")``; docs/howto/add_env.md). Needs gymnasium >= 1.0.
 """
 
 from __future__ import annotations
 
-from typing import Any, TypeVar, cast
+import math
+from typing import Any, NamedTuple, TypeVar, cast
 
 import gymnasium as gym
 import numpy as np
@@ -58,7 +69,7 @@ from safe_envs.typing import ArrayLike
 from shields import SafetyModel
 from shields import info_keys as K
 
-__all__ = ["BatchedSafeEnv", "batched_barriers"]
+__all__ = ["BatchedSafeEnv", "FusedStep", "batched_barriers"]
 
 T = TypeVar("T")
 E = TypeVar("E", bound=SafeEnv)
@@ -66,10 +77,42 @@ E = TypeVar("E", bound=SafeEnv)
 Info = dict[str, np.ndarray]
 
 
+class FusedStep(NamedTuple):
+    """What :meth:`BatchedSafeEnv.fused_step` returns after advancing every sub-env by one period."""
+
+    h: np.ndarray
+    """The reported barriers on the true state after the step, ``(N, n_barriers)`` float64 (what
+    :meth:`BatchedSafeEnv._barriers` gives for all sub-envs)."""
+    reward: np.ndarray
+    """The rewards ``(N,)`` float64 (what :meth:`BatchedSafeEnv._reward` gives for all sub-envs)."""
+
+
+def _all_finite(a: np.ndarray) -> bool:
+    """Whether every entry of the float array ``a`` is finite: one sum (NaN and ±inf propagate), the
+    element-wise test only when the sum is not finite (an overflow)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        if math.isfinite(float(np.sum(a))):
+            return True
+    return bool(np.isfinite(a).all())
+
+
+def _rows_at_least(h: np.ndarray, bound: float) -> np.ndarray:
+    """``(N,)`` mask of the rows of ``h (N, k)`` whose every entry is ``≥ bound`` (NaN fails): a loop
+    over the few columns, cheaper than NumPy's reduction along a short last axis."""
+    if h.shape[1] > 16:
+        return np.all(h >= bound, axis=1)
+    ok = h[:, 0] >= bound if h.shape[1] else np.ones(h.shape[0], dtype=bool)
+    for j in range(1, h.shape[1]):
+        ok &= h[:, j] >= bound
+    return ok
+
+
 def batched_barriers(model: SafetyModel, X: np.ndarray, P: np.ndarray | None) -> np.ndarray:
     """``h_i(x, p)`` at ``N`` states, shape ``(N, n_barriers)``: one native call
     (:meth:`shields.SafetyModel.barrier_values_batch`, the barriers without their rows); rows with a non-finite state or parameter give NaN
     through :func:`~safe_envs.core.env.true_barriers`, as the single env (a violation, never hidden)."""
+    if _all_finite(X) and (P is None or _all_finite(P)):  # the common case: one call, no row gathers
+        return model.barrier_values_batch(X, P)
     finite = np.all(np.isfinite(X), axis=1)
     if P is not None:
         finite &= np.all(np.isfinite(P), axis=1)
@@ -92,6 +135,9 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
     metadata: dict[str, Any] = {"render_modes": [], "autoreset_mode": None}
     has_bodies: bool = False
     """Whether ``info`` carries ``collision`` (from :meth:`_collision`)."""
+    fast_path: bool = True
+    """Whether a step in which every sub-env steps takes the fast path (module docstring; the same
+    results); ``False`` runs the hooks and the scatter for every step (the reference of the tests)."""
 
     single_action_space: spaces.Box
     single_observation_space: spaces.Box
@@ -212,6 +258,13 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         """Advance sub-envs ``idx`` by one control period (``actions``: validated, ``(len(idx), m)``)."""
         raise NotImplementedError
 
+    def fused_step(self, actions: np.ndarray) -> FusedStep | None:
+        """Optional: advance *every* sub-env by one period under the validated actions ``(N, m)`` and
+        return the barriers and rewards after it (:class:`FusedStep`), equal to ``_apply_action``,
+        ``_barriers`` and ``_reward`` on all sub-envs; or ``None`` (the default) to run those hooks.
+        Called only when no sub-env restarts in the step (module docstring)."""
+        return None
+
     def _true_state(self, idx: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
@@ -244,7 +297,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
     def _is_success(
         self, idx: np.ndarray, info: Info, terminated: np.ndarray, truncated: np.ndarray
     ) -> np.ndarray:
-        return truncated & ~self._violated[idx]
+        return truncated & ~(self._violated if len(idx) == self.num_envs else self._violated[idx])
 
     def _reward(self, idx: np.ndarray, actions: np.ndarray, info: Info) -> np.ndarray:
         raise NotImplementedError
@@ -285,7 +338,13 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         if not np.all(np.isfinite(a)):
             raise ValueError(f"actions must be finite, got {a!r}")
         tol = action_tolerance(space)
-        bad = np.any((a < space.low - tol) | (a > space.high + tol), axis=tuple(range(1, a.ndim)))
+        out = (a < space.low - tol) | (a > space.high + tol)
+        if out.ndim == 2 and out.shape[1] <= 16:  # a loop over the few columns: no short-axis reduction
+            bad = out[:, 0].copy()
+            for j in range(1, out.shape[1]):
+                bad |= out[:, j]
+        else:
+            bad = np.any(out, axis=tuple(range(1, a.ndim)))
         if self.strict_actions and bad.any():
             raise ValueError(
                 f"actions of sub-envs {np.flatnonzero(bad).tolist()} are outside the action space "
@@ -295,14 +354,19 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         return np.clip(a, space.low, space.high), bad
 
     def _observe(
-        self, idx: np.ndarray, clipped: np.ndarray | None = None
+        self, idx: np.ndarray, clipped: np.ndarray | None = None, h: np.ndarray | None = None
     ) -> tuple[np.ndarray, Info, np.ndarray]:
         """Estimate, barriers, info and observation of ``idx`` after their state changed (``clipped``:
-        ``info["action_clipped"]`` of ``idx``, all ``False`` when ``None``: a reset)."""
+        ``info["action_clipped"]`` of ``idx``, all ``False`` when ``None``: a reset; ``h``: the barriers
+        when :meth:`fused_step` computed them)."""
         estimate = self._estimate(idx)
-        h = self._barriers(idx)
-        violation = ~np.all(h >= -VIOLATION_TOL, axis=1)
-        self._violated[idx] |= violation
+        h = self._barriers(idx) if h is None else h
+        violation = ~_rows_at_least(h, -VIOLATION_TOL)
+        every = len(idx) == self.num_envs  # idx is sorted and unique: all sub-envs, no gathers needed
+        if every:
+            self._violated |= violation
+        else:
+            self._violated[idx] |= violation
         info: Info = {
             K.H: np.array(h, dtype=np.float64),
             K.COST: violation.astype(np.float64),
@@ -314,7 +378,10 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             info.update(self._nominal_info(idx, estimate))
         if self._estimate_all is None or self._estimate_all.shape[1:] != estimate.shape[1:]:
             self._estimate_all = np.full((self.num_envs, *estimate.shape[1:]), np.nan)
-        self._estimate_all[idx] = estimate  # for nominal_actions(), the controller on demand
+        if every:  # for nominal_actions(), the controller on demand
+            self._estimate_all[...] = estimate
+        else:
+            self._estimate_all[idx] = estimate
         info[K.ACTION_CLIPPED] = np.zeros(len(idx), dtype=bool) if clipped is None else clipped
         if self.safety_model.param_dim:
             params = self._shield_params(idx, estimate)
@@ -327,8 +394,22 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             info[K.COLLISION] = np.asarray(self._collision(idx), dtype=bool)
         info.update(self._extra_info(idx, estimate, h))
         space = self.single_observation_space
-        obs = np.clip(np.asarray(self._observation(idx, estimate), np.float32), space.low, space.high)
+        low, high = self._observation_box() if every else (space.low, space.high)
+        obs = np.maximum(np.asarray(self._observation(idx, estimate), np.float32), low)  # a new array
+        np.minimum(obs, high, out=obs)  # np.clip's values (NaN stays NaN), without its overhead
         return obs, info, violation
+
+    def _observation_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """The observation box's bounds repeated for every sub-env, ``(N, *shape)`` C-ordered (built once):
+        NumPy broadcasts a ``(d,)`` bound over ``(N, d)`` one short row at a time, ~5x slower."""
+        box = getattr(self, "_obs_box", None)
+        if box is None:
+            space = self.single_observation_space
+            shape = (self.num_envs, *space.shape)
+            box = (np.ascontiguousarray(np.broadcast_to(space.low, shape)),
+                   np.ascontiguousarray(np.broadcast_to(space.high, shape)))  # fmt: skip
+            self._obs_box = box
+        return box
 
     def _begin(self, idx: np.ndarray, options: dict[str, Any]) -> tuple[np.ndarray, Info]:
         self._step_index[idx] += 1
@@ -400,6 +481,9 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             raise gym.error.ResetNeeded(f"{type(self).__name__}: call reset() before step()")
         a, clipped = self._check_actions(actions)
         n = self.num_envs
+        if self.fast_path and not self._autoreset.any():  # every sub-env steps: the fast path (module doc)
+            rewards, terminated, truncated, infos = self._step_all(a, clipped)
+            return self._finish(rewards, terminated, truncated, infos)
         rewards = np.zeros(n, dtype=np.float64)
         terminated = np.zeros(n, dtype=bool)
         truncated = np.zeros(n, dtype=bool)
@@ -422,7 +506,41 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             terminated[live], truncated[live] = term, trunc
             self._obs[live] = obs_l
             parts.append((live, info_l))
-        infos = self._scatter(parts)
+        return self._finish(rewards, terminated, truncated, self._scatter(parts))
+
+    def _step_all(
+        self, a: np.ndarray, clipped: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Info]:
+        """One step of every sub-env (none restarts): :meth:`fused_step` or the hooks, the info arrays
+        as they come (no scatter), each mask a fresh all-``True`` array."""
+        n = self.num_envs
+        idx = np.arange(n)
+        self._step_index += 1
+        fused = self.fused_step(a)
+        if fused is None:
+            self._apply_action(idx, a)
+        self._t += 1
+        obs, info, _ = self._observe(idx, clipped, None if fused is None else fused.h)
+        term = np.array(self._is_terminated(idx, info), dtype=bool)  # a copy: never an info array
+        trunc = (self._t >= self._step_limits(idx)) & ~term
+        info["success"] = np.asarray(self._is_success(idx, info, term, trunc), dtype=bool)
+        if fused is None:
+            rewards = np.asarray(self._reward(idx, a, info), dtype=np.float64)
+        else:
+            rewards = np.asarray(fused.reward, dtype=np.float64)
+        self._obs[:] = obs
+        infos: dict[str, Any] = {}
+        masks = np.ones((len(info), n), dtype=bool)  # one block; each mask a row of it (own memory)
+        for j, (key, value) in enumerate(info.items()):
+            infos[key] = value
+            infos[f"_{key}"] = masks[j]
+        return rewards, term, trunc, infos
+
+    def _finish(
+        self, rewards: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, infos: dict[str, Any]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Autoreset bookkeeping after a step (``SAME_STEP``: reset the finished sub-envs now)."""
+        n = self.num_envs
         done = np.flatnonzero(terminated | truncated)
         if self.autoreset_mode == gym.vector.AutoresetMode.SAME_STEP and len(done):
             ended = np.zeros(n, dtype=bool)
