@@ -205,13 +205,21 @@ def test_unknown_kwargs_raise(env_id):
 
 def _table_arguments(cls):
     section = cls.__doc__.split("## Arguments", 1)[1].split("## ", 1)[0]
-    rows = [line.strip() for line in section.splitlines() if line.strip().startswith("| ``")]
+    rows, started = [], False
+    for line in (raw.strip() for raw in section.splitlines()):  # the first table: the constructor's
+        if line.startswith("|"):
+            started = True
+            if line.startswith("| ``"):
+                rows.append(line)
+        elif started:
+            break
     return [name for row in rows for name in re.findall(r"``(\w+)``", row.split("|")[1])]
 
 
 @pytest.mark.parametrize("cls", [ACCEnv, ACCSwitchingEnv, ACCHighwayEnv])
 def test_arguments_table_lists_the_constructor_keywords(cls):
-    signature = [name for name in inspect.signature(cls.__init__).parameters if name != "self"]
+    parameters = inspect.signature(cls.__init__).parameters.values()
+    signature = [p.name for p in parameters if p.name != "self" and p.kind is not p.VAR_KEYWORD]
     assert _table_arguments(cls) == signature
     assert "render_mode" in signature
 
