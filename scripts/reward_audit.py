@@ -32,6 +32,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # b
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import json  # noqa: E402
 import math  # noqa: E402
 import platform  # noqa: E402
 import shlex  # noqa: E402
@@ -214,8 +215,16 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--episodes", type=int, default=20, help="episodes per (env, policy, shield) cell")
     parser.add_argument("--first-seed", type=int, default=0, help="seed of the first episode")
     parser.add_argument("--out", required=True, help="output directory (reward_audit.json, reward_audit.md)")
+    parser.add_argument(
+        "--env-kwargs",
+        type=json.loads,
+        default={},
+        help='JSON constructor arguments of every env, e.g. \'{"reward": "source"}\'',
+    )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     args = parser.parse_args(argv)
+    if not isinstance(args.env_kwargs, dict):
+        parser.error(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}")
     if args.episodes < 1:
         parser.error(f"--episodes must be at least 1, got {args.episodes}")
     if args.first_seed < 0:
@@ -223,7 +232,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     argv_list = list(sys.argv[1:] if argv is None else argv)
     command = "python -m scripts.reward_audit " + shlex.join(argv_list)
     t0 = time.perf_counter()
-    result = audit(args.envs, args.episodes, args.first_seed, args.policies, progress=not args.no_progress)
+    result = audit(
+        args.envs, args.episodes, args.first_seed, args.policies, args.env_kwargs, not args.no_progress
+    )
     wall = time.perf_counter() - t0
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     machine = f"{platform.machine()}, {os.cpu_count()} cores, load {load:.1f}, {wall:.0f} s"
