@@ -219,6 +219,9 @@ class ACCEnv(SafeEnv):
     during the dropout lowers the barrier itself, which no input can prevent (docs/envs/acc.md).
 
     ## Version History
+    * next (unreleased; the id is bumped on release): the RL-ready defaults ``reward="follow"``
+      (``"source"``: the earlier speed-tracking reward) and ``randomize_start=True`` (``False``: the
+      benchmark's fixed start, as before).
     * v1 (0.2.0): shield model with the sampled-data margin ``μ``; with the random lead the lead's
       speed is a model state, the lead's braking bound is in the model (``safety_params = [â_L, μ]``),
       the shield defends ``("headway", "stopping")``, ``braking`` is reported one-sided, and random

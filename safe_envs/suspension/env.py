@@ -190,6 +190,8 @@ class ActiveSuspensionEnv(SafeEnv):
     not proven*: with no estimate no input is certified; docs/envs/suspension.md gives the numbers.
 
     ## Version History
+    * next (unreleased; the id is bumped on release): the bump varies with the seed by default
+      (``randomize_bump=True``; ``False``: the stated bump on every ride, as before).
     * v1 (unreleased): the backup rows check the travel at every plant sub-step (``backup_grid``; the
       backup set is slightly smaller, ``info["backup_h"]`` is its minimum over the sub-steps).
     * v1 (0.3.0): registered with a ``vector_entry_point``: ``gym.make_vec(id, N)`` returns the natively
