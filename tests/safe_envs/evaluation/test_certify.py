@@ -55,12 +55,13 @@ def test_certify_stops_at_the_first_violation_of_a_batch(monkeypatch):
 
 
 def test_certify_refutes_the_unshielded_env_and_certifies_the_shielded_one():
-    kw = {"duration_s": 8.0}  # full throttle hits the constant-speed lead within 8 s without the shield
+    # the fixed start: full throttle hits the constant-speed lead within 8 s without the shield
+    kw = {"duration_s": 8.0, "randomize_start": False}
     for batch in (1, 3):  # serial, and batched where gymnasium has the vector API
         off = certify(ACC, "max", 0.3, shield=False, env_kwargs=kw, batch_size=batch, progress=False)
         assert (off.verdict, off.violating_seed, off.episodes) == ("refuted", 0, 1)
         assert off.batched == (batch > 1 and certify_mod.has_batched_env(ACC))
-    on = certify(ACC, "max", 0.3, env_kwargs={"duration_s": 1.0}, progress=False)
+    on = certify(ACC, "max", 0.3, env_kwargs={"duration_s": 1.0, "randomize_start": False}, progress=False)
     assert (on.verdict, on.episodes, on.distinct_episodes) == ("certified", 9, 1)
     assert on.bound == upper_bound(0, 9) < 0.3 <= upper_bound(0, 8)
     assert "**certified** p < 0.3" in on.markdown() and "1 distinct" in on.markdown()
