@@ -95,6 +95,12 @@ METHODS: dict[str, Method] = {
 }
 """The trained methods, by the name ``--methods`` takes."""
 
+TABLE_METHODS = ("ppo", "ppo_lag", "ppo_shield", "ppo_shield_penalty")
+"""The full table's methods (``--methods`` left out; ``--quick``: every method). SAC is opt-in: at the
+measured 130-250 SAC steps per CPU second (``docs/data/rl_throughput.json``), 1/25 of PPO's, ``sac`` and
+``sac_shield`` alone × five seeds × four envs at the budgets of ``hyperparams/sac.yml`` would take 16 h of
+one core (``--plan --methods sac sac_shield``)."""
+
 REFERENCES = ("nominal", "random")
 """Evaluation-only yardsticks: score 1 and 0 of the normalised score."""
 
@@ -110,14 +116,19 @@ QUICK_KWARGS: dict[str, dict[str, Any]] = {
     "acc": {"duration_s": 2.0},
     "suspension": {"duration_s": 0.5},
     "quadrotor": {"duration_s": 2.0},
-    "tractor": {"duration_s": 10.0},
+    "tractor": {"duration_s": 10.0, "scenario": "turn"},
 }
-"""``--quick``'s constructor arguments: short episodes, so a tiny budget still finishes several."""
+"""``--quick``'s constructor arguments: short episodes, so a tiny budget still finishes several (the
+tractor-trailer on its fixed turn: a procedural course's reset integrates its reference, ~1 s)."""
+
+QUICK_BOTH_SEEDS = ("ppo_shield", "ppo_lag")
+"""``--quick`` without ``--seeds``: these methods (the probability of improvement's pair) train on seeds
+0 and 1, every other method on seed 0 only."""
 
 QUICK: dict[str, dict[str, Any]] = {
     "ppo": {"n_timesteps": 512, "n_envs": 4, "n_steps": 64, "batch_size": 128, "n_epochs": 2},
     "ppo_lag": {"n_timesteps": 512, "n_envs": 4, "n_steps": 64, "batch_size": 128, "n_epochs": 2},
-    "sac": {"n_timesteps": 300, "learning_starts": 50},
+    "sac": {"n_timesteps": 200, "learning_starts": 50},
 }
 """``--quick``'s overrides of the hyperparameter files (tiny budgets)."""
 
@@ -157,15 +168,22 @@ class BenchRLConfig:
 
     out: str = option("results/bench_rl", "output directory (runs/ holds one JSON per run)")
     envs: tuple[str, ...] = option(tuple(CASES), "env cases", choices=tuple(CASES))
-    methods: tuple[str, ...] = option(tuple(METHODS), "trained methods", choices=tuple(METHODS))
-    seeds: tuple[int, ...] = option((), "training seeds (default 0 1 2 3 4; --quick: 0 1)")
+    methods: tuple[str, ...] = option(
+        (), f"trained methods (default {' '.join(TABLE_METHODS)}; --quick: all)", choices=tuple(METHODS)
+    )
+    seeds: tuple[int, ...] = option(
+        (), "training seeds (default 0 1 2 3 4; --quick: 0, and 1 for ppo_shield and ppo_lag)"
+    )
     eval_episodes: int = option(20, "held-out evaluation episodes per run, shield on and off")
     eval_seed: int = option(10_000, "first evaluation seed (never a training env's seed)")
     references: bool = option(True, "evaluate the nominal controller and a random policy too")
     force: bool = option(False, "rerun runs whose JSON exists")
     merge: bool = option(False, "only merge DIR/runs/ (also: the first argument 'merge')")
     docs_root: str | None = option(None, "merge: regenerate the marked sections of this checkout's docs")
-    quick: bool = option(False, "pipeline check: 2 seeds, tiny budgets, 3 eval episodes, short episodes")
+    quick: bool = option(False, "pipeline check: 2 seeds, tiny budgets, 2 eval episodes, short episodes")
+    plan: bool = option(False, "print the shards of the full table, their estimated times and commands")
+    throughput: bool = option(False, "measure training and evaluation speed per env and method")
+    shard_hours: float = option(1.0, "--plan: the longest shard, hours of one core")
     plot: bool = option(True, "write the learning-curve figures (needs matplotlib)")
     progress: bool = option(True, "show a progress bar", off="hide the progress bar")
     reps: int = option(2000, "bootstrap replicates of every interval")
@@ -176,6 +194,8 @@ class BenchRLConfig:
     )
 
     def __post_init__(self) -> None:
+        if not self.methods:
+            object.__setattr__(self, "methods", tuple(METHODS) if self.quick else TABLE_METHODS)
         for name, allowed in (("envs", CASES), ("methods", METHODS)):
             values = tuple(dict.fromkeys(getattr(self, name)))
             object.__setattr__(self, name, values)
@@ -184,10 +204,13 @@ class BenchRLConfig:
                 raise ValueError(f"{name} must be among {list(allowed)}, got {bad}")
         if not self.envs:
             raise ValueError("envs must name at least one env case")
+        object.__setattr__(self, "_quick_thin", self.quick and not self.seeds)
         seeds = tuple(dict.fromkeys(self.seeds)) or ((0, 1) if self.quick else (0, 1, 2, 3, 4))
         object.__setattr__(self, "seeds", seeds)
         if any(s < 0 for s in seeds):
             raise ValueError(f"seeds must be >= 0, got {list(seeds)}")
+        if not self.shard_hours > 0:
+            raise ValueError(f"shard_hours must be > 0, got {self.shard_hours}")
         for name in ("eval_episodes", "reps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -201,7 +224,7 @@ class BenchRLConfig:
 
     def eval_seeds(self) -> list[int]:
         """The held-out evaluation seeds, the same for every run and reference."""
-        return [self.eval_seed + k for k in range(3 if self.quick else self.eval_episodes)]
+        return [self.eval_seed + k for k in range(2 if self.quick else self.eval_episodes)]
 
     def kwargs(self, case: str) -> dict[str, Any]:
         """Constructor arguments of the env case (``--quick``'s short episodes, then ``--env-kwargs``)."""
@@ -217,7 +240,14 @@ class BenchRLConfig:
 
     def runs(self) -> list[tuple[str, str, int]]:
         """Every ``(env case, method, seed)`` in run order."""
-        return [(c, m, s) for c in self.envs for m in self.methods for s in self.seeds]
+        thin = getattr(self, "_quick_thin", False)
+        return [
+            (c, m, s)
+            for c in self.envs
+            for m in self.methods
+            for s in self.seeds
+            if not (thin and s != self.seeds[0] and m not in QUICK_BOTH_SEEDS)
+        ]
 
 
 def run_path(out: Path, case: str, method: str, seed: int | None = None) -> Path:
@@ -416,13 +446,18 @@ def reference_run(cfg: BenchRLConfig, case: str, policy: str) -> dict[str, Any]:
 
 def pending(cfg: BenchRLConfig) -> list[tuple[str, str, int | None]]:
     """The runs (and references, seed ``None``) whose JSON is missing (all of them with ``--force``)."""
-    out = Path(cfg.out)
+    return [r for r in expected(cfg) if cfg.force or not run_path(Path(cfg.out), *r).exists()]
+
+
+def expected(cfg: BenchRLConfig) -> list[tuple[str, str, int | None]]:
+    """Every run (and reference, seed ``None``) of ``cfg``, in run order."""
     todo: list[tuple[str, str, int | None]] = []
+    runs = cfg.runs()
     for case in cfg.envs:
         if cfg.references:
             todo += [(case, p, None) for p in REFERENCES]
-        todo += [(case, m, s) for m in cfg.methods for s in cfg.seeds]
-    return [r for r in todo if cfg.force or not run_path(out, *r).exists()]
+        todo += [r for r in runs if r[0] == case]
+    return todo
 
 
 def run_all(cfg: BenchRLConfig) -> list[Path]:
@@ -438,19 +473,38 @@ def run_all(cfg: BenchRLConfig) -> list[Path]:
     out = Path(cfg.out)
     (out / "runs").mkdir(parents=True, exist_ok=True)
     todo = pending(cfg)
-    skipped = len(cfg.runs()) + (2 * len(cfg.envs) if cfg.references else 0) - len(todo)
+    skipped = len(expected(cfg)) - len(todo)
     print(f"{len(todo)} runs to do ({skipped} done already) in {out}/runs", file=sys.stderr, flush=True)
-    written = []
+    written, failed = [], []
     bar = tqdm(todo, disable=not cfg.progress, unit="run", file=sys.stderr)
     for case, method, seed in bar:
         bar.set_description(f"{case} {method}" + ("" if seed is None else f" s{seed}"))
-        doc = reference_run(cfg, case, method) if seed is None else train_run(cfg, case, method, seed)
         path = run_path(out, case, method, seed)
+        error = path.with_suffix(".failed")
+        try:
+            doc = reference_run(cfg, case, method) if seed is None else train_run(cfg, case, method, seed)
+        except Exception:  # one broken run must not cost the shard's others; reported, then raised
+            import traceback
+
+            error.write_text(traceback.format_exc())
+            failed.append(path.stem)
+            print(f"run {path.stem} failed: {error}", file=sys.stderr, flush=True)
+            continue
         tmp = path.with_suffix(".tmp")
         write_json(tmp, doc)
-        tmp.replace(path)  # a run killed mid-write leaves no half file
+        tmp.replace(path)  # a run killed mid-write leaves no half file (a killed shard resumes there)
+        error.unlink(missing_ok=True)
         written.append(path)
+    if failed:
+        raise RuntimeError(f"{len(failed)} runs failed (tracebacks in {out}/runs/*.failed): {failed}")
     return written
+
+
+def missing(cfg: BenchRLConfig) -> list[str]:
+    """The runs of ``cfg`` whose JSON is missing under ``cfg.out`` (names as in :func:`run_path`)."""
+    return [
+        run_path(Path(cfg.out), *r).stem for r in expected(cfg) if not run_path(Path(cfg.out), *r).exists()
+    ]
 
 
 # ------------------------------------------------------------------------------------------------- merge
@@ -706,6 +760,13 @@ def write_merged(cfg: BenchRLConfig) -> dict[str, Any]:
     if not runs:
         raise ValueError(f"no runs under {out / 'runs'}: run the benchmark first")
     doc = merge(runs, cfg.reps)
+    absent = missing(cfg)
+    if absent:
+        print(
+            f"merge: {len(absent)} of {len(expected(cfg))} runs of the table are missing under {out}/runs "
+            f"(the cells are merged from the runs present): {absent}",
+            file=sys.stderr,
+        )
     trained = [r for r in runs if r["method"] not in REFERENCES]
     wall = sum(float(r["wall_s"]) for r in runs)
     loads = [r["load_avg_1min"] for r in trained if np.isfinite(r.get("load_avg_1min", float("nan")))]
@@ -715,6 +776,7 @@ def write_merged(cfg: BenchRLConfig) -> dict[str, Any]:
         "wall_s_sum": wall,
         "load_avg_1min": [min(loads), max(loads)] if loads else None,
         "quick": any(r.get("quick") for r in runs),
+        "missing": absent,
         "reps": cfg.reps,
         "platform": f"{os.cpu_count()} CPUs, {sys.platform}",
     }
@@ -760,6 +822,8 @@ def write_docs(root: Path, doc: dict[str, Any], table: str, figures: Sequence[Pa
         if load
         else f"Generated at commit `{meta['commit']}` from {meta['runs']} runs."
     )
+    if meta.get("missing"):
+        stamp += f" **{len(meta['missing'])} runs of the table are missing:** {', '.join(meta['missing'])}."
     (root / "docs" / "figures").mkdir(parents=True, exist_ok=True)
     (root / "docs" / "data").mkdir(parents=True, exist_ok=True)
     links = []
@@ -786,8 +850,224 @@ def write_docs(root: Path, doc: dict[str, Any], table: str, figures: Sequence[Pa
     readme.write_text(replace_marked(readme.read_text(), summary + "\n".join(lines), str(readme)))
 
 
+# ------------------------------------------------------------------------------------ throughput and plan
+THROUGHPUT = ROOT / "docs" / "data" / "rl_throughput.json"
+"""The committed throughput measurements :func:`plan` reads (``--throughput --docs-root .`` writes it)."""
+
+
+def measure(cfg: BenchRLConfig, case: str, method: str, seed: int) -> dict[str, Any]:
+    """Training and evaluation speed of one ``(env, method)``: two PPO rollouts (SAC: its
+    ``learning_starts`` and 2000 steps more), timed in wall and CPU seconds of this process, then one
+    evaluation episode with the shield on and one with it removed; and the references' episode times."""
+    from agents.rl import evaluate_agent, learn_recording, training_env_kwargs
+
+    hp = cfg.hyperparams_of(case, method)
+    if METHODS[method].algo == "sac":
+        steps = int(hp.get("learning_starts", 100)) + 2000
+    else:
+        steps = 2 * int(hp.get("n_steps", 2048)) * int(hp["n_envs"])
+    c0, t0 = time.process_time(), time.perf_counter()
+    model, env, settings = build_training(cfg, case, method, seed)
+    build_cpu = time.process_time() - c0
+    c1, t1 = time.process_time(), time.perf_counter()
+    log = learn_recording(model, steps)
+    train_cpu, train_wall = time.process_time() - c1, time.perf_counter() - t1
+    if settings["normalize"]:
+        env.training = False
+    predictor = _NormalizedModel(model, env) if settings["normalize"] else model
+    env.close()
+    kwargs = training_env_kwargs(CASES[case], cfg.kwargs(case))
+    c2 = time.process_time()
+    episodes = [
+        e
+        for on in (True, False)
+        for e in evaluate_agent(
+            predictor, CASES[case], [cfg.eval_seed], shield=on, solver=cfg.solver, env_kwargs=kwargs
+        )
+    ]
+    eval_cpu = (time.process_time() - c2) / len(episodes)
+    return {
+        "env": case,
+        "method": method,
+        "n_envs": settings["n_envs"],
+        "steps": int(log.steps),
+        "episodes": len(log.episodes),
+        "build_cpu_s": build_cpu,
+        "train_cpu_s": train_cpu,
+        "train_wall_s": train_wall,
+        "steps_per_cpu_s": log.steps / train_cpu,
+        "steps_per_wall_s": log.steps / train_wall,
+        "eval_cpu_s_per_episode": eval_cpu,
+        "eval_steps_per_episode": float(np.mean([e["l"] for e in episodes])),
+        "wall_s": time.perf_counter() - t0,
+        "load_avg_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan"),
+    }
+
+
+def measure_references(cfg: BenchRLConfig, case: str) -> dict[str, Any]:
+    """CPU seconds per evaluation episode of the nominal controller and the random policy (one each,
+    shield on and removed)."""
+    from safe_envs.evaluation.runner import make_run_env, run_episode
+
+    out: dict[str, Any] = {"env": case, "method": "references"}
+    for policy in REFERENCES:
+        c0 = time.process_time()
+        for on in (True, False):
+            env = make_run_env(CASES[case], on, cfg.solver, cfg.kwargs(case))
+            try:
+                run_episode(env, policy, cfg.eval_seed)
+            finally:
+                env.close()
+        out[f"{policy}_cpu_s_per_episode"] = (time.process_time() - c0) / 2
+    return out
+
+
+def run_throughput(cfg: BenchRLConfig) -> dict[str, Any]:
+    """:func:`measure` every ``(env, method)`` of ``cfg`` (seed ``cfg.seeds[0]``, one after the other),
+    written to ``DIR/throughput.json`` (and ``ROOT/docs/data/rl_throughput.json`` with ``--docs-root``)."""
+    try:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+    except ImportError:  # pragma: no cover
+        pass
+    rows = []
+    for case in cfg.envs:
+        rows.append(measure_references(cfg, case))
+        for method in cfg.methods:
+            row = measure(cfg, case, method, cfg.seeds[0])
+            print(
+                f"{case:11s} {method:19s} {row['n_envs']:3d} sub-envs  {row['steps_per_cpu_s']:8.0f} steps/CPU-s "
+                f"({row['steps_per_wall_s']:8.0f} /wall-s, load {row['load_avg_1min']:.1f})  "
+                f"eval {row['eval_cpu_s_per_episode']:.2f} CPU-s/episode",
+                flush=True,
+            )
+            rows.append(row)
+    doc = {
+        "command": " ".join(["python -m scripts.bench_rl", *sys.argv[1:]]),
+        "commit": _commit(),
+        "platform": f"{os.cpu_count()} CPUs, {sys.platform}",
+        "quick": cfg.quick,
+        "rows": rows,
+    }
+    Path(cfg.out).mkdir(parents=True, exist_ok=True)
+    write_json(Path(cfg.out) / "throughput.json", doc)
+    if cfg.docs_root is not None:
+        (Path(cfg.docs_root) / "docs" / "data").mkdir(parents=True, exist_ok=True)
+        write_json(Path(cfg.docs_root) / "docs" / "data" / "rl_throughput.json", doc)
+    return doc
+
+
+@dataclass(frozen=True)
+class Shard:
+    """One command of the plan: an env, some methods, some seeds, and its estimated CPU seconds."""
+
+    env: str
+    methods: tuple[str, ...]
+    seeds: tuple[int, ...]
+    seconds: float
+
+    def command(self, out: str) -> str:
+        return (
+            f"python -m scripts.bench_rl --envs {self.env} --methods {' '.join(self.methods)} "
+            f"--seeds {' '.join(map(str, self.seeds))} --no-progress --out {out}"
+        )
+
+
+def estimate(cfg: BenchRLConfig, rows: Sequence[dict[str, Any]]) -> dict[tuple[str, str], float]:
+    """Estimated CPU seconds of one run per ``(env, method)`` (and ``(env, "references")``): build, the
+    budget at the measured steps per CPU second, ``2 · eval_episodes`` evaluation episodes;
+    ``ValueError`` naming the cells that have no measurement."""
+    by = {(r["env"], r["method"]): r for r in rows}
+    need = [(c, m) for c in cfg.envs for m in (*cfg.methods, "references") if (c, m) not in by]
+    if need:
+        raise ValueError(f"no throughput measurement of {need}: run --throughput for them first")
+    est: dict[tuple[str, str], float] = {}
+    n_eval = 2 * len(cfg.eval_seeds())
+    for case in cfg.envs:
+        ref = by[(case, "references")]
+        est[(case, "references")] = n_eval * sum(ref[f"{p}_cpu_s_per_episode"] for p in REFERENCES)
+        for method in cfg.methods:
+            r = by[(case, method)]
+            steps = cfg.hyperparams_of(case, method)["n_timesteps"]
+            est[(case, method)] = (
+                r["build_cpu_s"] + steps / r["steps_per_cpu_s"] + n_eval * r["eval_cpu_s_per_episode"]
+            )
+    return est
+
+
+def plan(cfg: BenchRLConfig, rows: Sequence[dict[str, Any]]) -> list[Shard]:
+    """The full table of ``cfg`` cut into shards of at most ``cfg.shard_hours`` (one core each): per env,
+    the methods' seed lists, packed first-fit by decreasing time into commands of one env, one seed
+    list; a method whose seeds alone exceed the limit is split by seeds. The references go with the
+    env's first shard."""
+    est = estimate(cfg, rows)
+    limit = cfg.shard_hours * 3600.0
+    shards: list[Shard] = []
+    for case in cfg.envs:
+        units: list[tuple[tuple[int, ...], str, float]] = []
+        for method in cfg.methods:
+            per = est[(case, method)]
+            chunk = max(1, int(limit // per)) if per > 0 else len(cfg.seeds)
+            for k in range(0, len(cfg.seeds), chunk):
+                seeds = cfg.seeds[k : k + chunk]
+                units.append((seeds, method, per * len(seeds)))
+        bins: list[list[Any]] = []  # [seeds, methods, seconds]
+        for seeds, method, sec in sorted(units, key=lambda u: -u[2]):
+            for b in bins:
+                if b[0] == seeds and b[2] + sec <= limit:
+                    b[1].append(method)
+                    b[2] += sec
+                    break
+            else:
+                bins.append([seeds, [method], sec])
+        order = list(METHODS)
+        for k, (seeds, methods, sec) in enumerate(bins):
+            ref = est[(case, "references")] if k == 0 and cfg.references else 0.0
+            shards.append(Shard(case, tuple(sorted(methods, key=order.index)), seeds, sec + ref))
+    return shards
+
+
+def print_plan(cfg: BenchRLConfig, path: Path = THROUGHPUT) -> list[Shard]:
+    """Print the shards of :func:`plan` from the throughput file ``path``, their times and commands."""
+    if not path.exists():
+        raise ValueError(
+            f"no throughput file {path}: run python -m scripts.bench_rl --throughput --docs-root ."
+        )
+    doc = json.loads(path.read_text())
+    shards = plan(cfg, doc["rows"])
+    total = sum(s.seconds for s in shards)
+    two = _two_cores(shards)
+    print(
+        f"# {len(shards)} shards of <= {cfg.shard_hours:g} h; throughput from {path.name} (commit "
+        f"{doc['commit']}, {doc['platform']}); times are CPU seconds of one core"
+    )
+    for k, s in enumerate(shards):
+        n = len(s.methods) * len(s.seeds)
+        print(f"# shard {k + 1:2d}: {s.env:11s} {n:2d} runs  est. {s.seconds / 3600:5.2f} h")
+        print(s.command(cfg.out))
+    print(f"python -m scripts.bench_rl merge --out {cfg.out} --docs-root .")
+    print(
+        f"# total {total / 3600:.2f} h of one core; two shards at a time on 2 cores: {two / 3600:.2f} h wall",
+        flush=True,
+    )
+    return shards
+
+
+def _two_cores(shards: Sequence[Shard]) -> float:
+    """The wall time of ``shards`` run two at a time (longest first, each to the less loaded core)."""
+    cores = [0.0, 0.0]
+    for s in sorted(shards, key=lambda s: -s.seconds):
+        cores[cores.index(min(cores))] += s.seconds
+    return max(cores)
+
+
 def run(cfg: BenchRLConfig) -> dict[str, Any]:
     """The pending runs of ``cfg`` (unless ``merge``), then the merge; returns the merged document."""
+    if cfg.plan:
+        return {"shards": print_plan(cfg)}
+    if cfg.throughput:
+        return run_throughput(cfg)
     t0 = time.perf_counter()
     if not cfg.merge:
         run_all(cfg)
@@ -798,8 +1078,8 @@ def run(cfg: BenchRLConfig) -> dict[str, Any]:
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     args = list(sys.argv[1:] if argv is None else argv)
-    if args[:1] == ["merge"]:
-        args = [*args[1:], "--merge"]
+    if args[:1] in (["merge"], ["plan"], ["throughput"]):
+        args = [*args[1:], f"--{args[0]}"]
     cfg = parse_config(BenchRLConfig, args, description=__doc__)
     return run(cfg)
 
