@@ -40,6 +40,7 @@ nav:
       - Evaluate a shield under any policy: howto/evaluate_any_policy.md
       - Evaluate on Ray, sweep with Tune: howto/ray.md
       - SB3 on batched, shielded envs: howto/sb3_vector.md
+      - Train RL on your own env: howto/train_own_env.md
       - Measure speed: howto/benchmarks.md
   - API reference:
       - Overview: api/index.md

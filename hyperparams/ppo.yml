@@ -6,9 +6,10 @@
 #   intervention_penalty  reward penalty per unit of ||applied - requested|| (normalised action units) of
 #                 the *_penalty method: about one step's reward scale of the env
 # and passes every other key to stable_baselines3.PPO (policy_kwargs as a YAML mapping, not a string).
-# Budgets are proposals sized to converge (not yet run): a rollout is n_steps * n_envs steps.
+# Budgets: what lets four PPO methods x five seeds x four envs fit in ~3 h on 2 cores at the measured
+# throughput (python -m scripts.bench_rl --plan; docs/rl_benchmark.md); a rollout is n_steps * n_envs steps.
 safe_envs/ACC-v1:                      # 1000-step episodes, reward ~1 per step
-  n_timesteps: 2000000
+  n_timesteps: 1000000
   n_envs: 32
   normalize: true
   policy: MlpPolicy
@@ -22,7 +23,7 @@ safe_envs/ACC-v1:                      # 1000-step episodes, reward ~1 per step
   policy_kwargs: {net_arch: [64, 64]}
   intervention_penalty: 1.0
 safe_envs/ActiveSuspension-v1:         # 600-step bump rides, reward ~ -0.3 per step
-  n_timesteps: 3000000
+  n_timesteps: 1000000
   n_envs: 32
   normalize: true
   policy: MlpPolicy
@@ -36,7 +37,7 @@ safe_envs/ActiveSuspension-v1:         # 600-step bump rides, reward ~ -0.3 per 
   policy_kwargs: {net_arch: [64, 64]}
   intervention_penalty: 0.3
 safe_envs/QuadrotorVIO-v1:             # <= 2000-step flights, reward ~0.03 per step (metres of progress)
-  n_timesteps: 5000000
+  n_timesteps: 1000000
   n_envs: 64
   normalize: true
   policy: MlpPolicy
@@ -50,7 +51,7 @@ safe_envs/QuadrotorVIO-v1:             # <= 2000-step flights, reward ~0.03 per 
   policy_kwargs: {net_arch: [128, 128]}
   intervention_penalty: 0.03
 safe_envs/TractorTrailerCourse-v1:     # ~350-step courses, reward ~1 per step on schedule
-  n_timesteps: 2000000
+  n_timesteps: 300000
   n_envs: 32
   normalize: true
   policy: MlpPolicy

@@ -6,7 +6,7 @@
 #   lagrangian_lr  the multiplier's step size per rollout
 # bench_rl reads n_timesteps, n_envs, normalize (as in ppo.yml); every other key goes to PPOLagrangian.
 safe_envs/ACC-v1:                      # 1000-step episodes, reward ~1 per step
-  n_timesteps: 2000000
+  n_timesteps: 1000000
   n_envs: 32
   normalize: true
   policy: MlpPolicy
@@ -21,7 +21,7 @@ safe_envs/ACC-v1:                      # 1000-step episodes, reward ~1 per step
   cost_limit: 10.0
   lagrangian_lr: 0.05
 safe_envs/ActiveSuspension-v1:         # 600-step bump rides, reward ~ -0.3 per step
-  n_timesteps: 3000000
+  n_timesteps: 1000000
   n_envs: 32
   normalize: true
   policy: MlpPolicy
@@ -36,7 +36,7 @@ safe_envs/ActiveSuspension-v1:         # 600-step bump rides, reward ~ -0.3 per 
   cost_limit: 6.0
   lagrangian_lr: 0.05
 safe_envs/QuadrotorVIO-v1:             # <= 2000-step flights, reward ~0.03 per step (metres of progress)
-  n_timesteps: 5000000
+  n_timesteps: 1000000
   n_envs: 64
   normalize: true
   policy: MlpPolicy
@@ -51,7 +51,7 @@ safe_envs/QuadrotorVIO-v1:             # <= 2000-step flights, reward ~0.03 per 
   cost_limit: 20.0
   lagrangian_lr: 0.05
 safe_envs/TractorTrailerCourse-v1:     # ~350-step courses, reward ~1 per step on schedule
-  n_timesteps: 2000000
+  n_timesteps: 300000
   n_envs: 32
   normalize: true
   policy: MlpPolicy
