@@ -6,7 +6,7 @@
 #   lagrangian_lr  the multiplier's step size per rollout
 # bench_rl reads n_timesteps, n_envs, normalize (as in ppo.yml); every other key goes to PPOLagrangian.
 safe_envs/ACC-v1:                      # 1000-step episodes, reward in [-0.01, 1] per step (reward='follow')
-  n_timesteps: 2000000
+  n_timesteps: 1000000
   n_envs: 32
   normalize: true
   policy: MlpPolicy
@@ -21,7 +21,7 @@ safe_envs/ACC-v1:                      # 1000-step episodes, reward in [-0.01, 1
   cost_limit: 10.0
   lagrangian_lr: 0.05
 safe_envs/ActiveSuspension-v1:         # 600-step seeded bump rides, reward -0.006 (nominal) to -0.4 (random) per step
-  n_timesteps: 3000000
+  n_timesteps: 1000000
   n_envs: 32
   normalize: true
   policy: MlpPolicy
@@ -36,7 +36,7 @@ safe_envs/ActiveSuspension-v1:         # 600-step seeded bump rides, reward -0.0
   cost_limit: 6.0
   lagrangian_lr: 0.05
 safe_envs/QuadrotorVIO-v1:             # <= 2000-step flights, reward ~1 per step (m/s towards the goal, reward='rate')
-  n_timesteps: 5000000
+  n_timesteps: 1000000
   n_envs: 64
   normalize: true
   policy: MlpPolicy
@@ -51,7 +51,7 @@ safe_envs/QuadrotorVIO-v1:             # <= 2000-step flights, reward ~1 per ste
   cost_limit: 20.0
   lagrangian_lr: 0.05
 safe_envs/TractorTrailerCourse-v1:     # ~350-step courses, reward ~1 per step on schedule
-  n_timesteps: 2000000
+  n_timesteps: 300000
   n_envs: 32
   normalize: true
   policy: MlpPolicy
