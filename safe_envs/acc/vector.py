@@ -124,9 +124,10 @@ class ACCVectorEnv(BatchedSafeEnv):
         lead = self.state.lead
         if lead is None:  # the constant lead
             return 0.0
-        k = lead.current[idx]
-        a_lead, over = lead_command(lead.start[idx, k], lead.end[idx, k], lead.accel[idx, k], self._t[idx])
-        lead.current[idx] = k + over
+        r = self._rows(idx)
+        k = lead.current[r]
+        a_lead, over = lead_command(lead.start[idx, k], lead.end[idx, k], lead.accel[idx, k], self._t[r])
+        lead.current[r] = k + over
         return a_lead
 
     def _apply_action(self, idx: np.ndarray, actions: np.ndarray) -> None:
@@ -152,7 +153,7 @@ class ACCVectorEnv(BatchedSafeEnv):
         native call; ``None`` (the hooks) without numba or for a subclass with its own plant."""
         if self._kernel is None:
             return None
-        st, idx = self.state, np.arange(self.num_envs)
+        st, idx = self.state, np.arange(self.num_envs)  # every sub-env (_rows(idx): slices)
         a_cmd = self._lead_command(idx)  # the random lead's events move on here, as in _apply_action
         if not isinstance(a_cmd, np.ndarray):  # the constant lead: the kernel does not read it
             a_cmd = self._no_lead_command
@@ -164,22 +165,20 @@ class ACCVectorEnv(BatchedSafeEnv):
         """``â_L`` of ``idx`` after their lead's acceleration changed (:func:`~safe_envs.acc.state.lead_accel_lower_bound`)."""
         one = self.single
         if one.lead_model:
-            st = self.state
-            st.a_lower[idx] = lead_accel_lower_bound(
-                st.a_lead[idx], one.lead_brake, one.lead_jerk_bound, self.dt
-            )
+            st, r = self.state, self._rows(idx)
+            st.a_lower[r] = lead_accel_lower_bound(st.a_lead[r], one.lead_brake, one.lead_jerk_bound, self.dt)
 
     def _true_state(self, idx: np.ndarray) -> np.ndarray:
-        st = self.state
+        st, r = self.state, self._rows(idx)  # every sub-env: views, one copy
         if self.single.lead_model:  # ACCEnv._true_state: [p, v, z, v_lead]
-            return np.column_stack([st.x[idx], st.v_lead[idx]])
-        return st.x[idx].copy()
+            return np.column_stack([st.x[r], st.v_lead[r]])
+        return st.x.copy() if isinstance(r, slice) else st.x[r]  # fancy indexing copies
 
     def _true_params(self, idx: np.ndarray) -> np.ndarray:
-        one, st = self.single, self.state
+        one, st, r = self.single, self.state, self._rows(idx)
         if not one.lead_model:  # ACCEnv._true_params: [v_lead]
-            return st.v_lead[idx][:, None].copy()
-        return np.column_stack([st.a_lower[idx], np.full(len(idx), one.sampled_data_mu)])
+            return st.v_lead.reshape(-1, 1).copy() if isinstance(r, slice) else st.v_lead[r][:, None]
+        return np.column_stack([st.a_lower[r], np.full(len(idx), one.sampled_data_mu)])
 
     def _barriers(self, idx: np.ndarray) -> np.ndarray:
         """The reported barriers (``ACCEnv.true_model``) on the true state, one native call."""
@@ -195,11 +194,13 @@ class ACCVectorEnv(BatchedSafeEnv):
         return x
 
     def _collision(self, idx: np.ndarray) -> np.ndarray:
-        return self.state.x[idx, 2] <= 0.0
+        return self.state.x[self._rows(idx), 2] <= 0.0  # a new array
 
     def _extra_info(self, idx: np.ndarray, estimate: np.ndarray, h: np.ndarray) -> Info:
-        st = self.state
-        return {"lead_speed": st.v_lead[idx], "lead_accel": st.a_lead[idx]}  # fancy indexing: copies
+        st, r = self.state, self._rows(idx)
+        if isinstance(r, slice):  # every sub-env: copies of the state's arrays
+            return {"lead_speed": st.v_lead.copy(), "lead_accel": st.a_lead.copy()}
+        return {"lead_speed": st.v_lead[r], "lead_accel": st.a_lead[r]}  # fancy indexing: copies
 
     def _is_terminated(self, idx: np.ndarray, info: Info) -> np.ndarray:
         return info["collision"] & self.single.terminate_on_collision
@@ -211,7 +212,13 @@ class ACCVectorEnv(BatchedSafeEnv):
         )
 
     def _observation(self, idx: np.ndarray, estimate: np.ndarray) -> np.ndarray:
-        return np.stack([estimate[:, 1], estimate[:, 2], self.state.v_lead[idx]], axis=1)
+        """``[v, z, v_lead]`` (ACCEnv's observation), written straight into the float32 array the
+        template casts it to (the same rounding as a float64 stack cast afterwards)."""
+        obs = np.empty((len(idx), 3), dtype=np.float32)
+        obs[:, 0] = estimate[:, 1]
+        obs[:, 1] = estimate[:, 2]
+        obs[:, 2] = self.state.v_lead[self._rows(idx)]
+        return obs
 
     def nominal_policy(self, idx: np.ndarray, estimate: np.ndarray) -> np.ndarray:
         """:meth:`ACCEnv.nominal_policy` over the batch (:func:`~safe_envs.acc.control.clf_action` at the

@@ -30,7 +30,9 @@ Random numbers: sub-env ``i`` draws from its own generator ``self.np_randoms[i]`
 ``gym.Env.reset(seed=...)`` seeds ``np_random``), in the same order as the single env, so the batched env
 and the single envs meet the same noise. The order *across* sub-envs does not matter.
 
-Hooks (``idx``: int array of sub-env indices; arrays returned are stacked over ``idx``):
+Hooks (``idx``: sorted int array of distinct sub-env indices, ``np.arange(N)`` when every sub-env is
+concerned: :meth:`BatchedSafeEnv._rows` turns that case into a plain slice; arrays returned are stacked
+over ``idx``):
 ``_reset_state(idx, options)``, ``_apply_action(idx, a)``, ``_true_state(idx)``, ``_true_params(idx)``,
 ``_estimate(idx)``, ``_shield_params(idx, estimate)``, ``_collision(idx)``,
 ``_extra_info(idx, estimate, h)``, ``_is_terminated(idx, info)``, ``_step_limits(idx)``,
@@ -240,6 +242,12 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         refuses to filter the sub-envs whose counter moved behind it (:mod:`shields.stale`)."""
         return self._step_index.copy()
 
+    def _rows(self, idx: np.ndarray) -> np.ndarray | slice:
+        """What the hooks index the batch's arrays with for ``idx`` (sorted, distinct: as the template
+        passes it): ``slice(None)`` when ``idx`` is every sub-env (a view, no gather: ~4x cheaper than
+        ``x[idx]``; copy what goes into ``info``), else ``idx`` itself (fancy indexing: a copy)."""
+        return slice(None) if len(idx) == self.num_envs else idx
+
     def rng(self, i: int) -> np.random.Generator:
         """Sub-env ``i``'s generator (its ``np_random``), seeded from entropy if it never was."""
         gen = self.np_randoms[i]
@@ -335,7 +343,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         space = self.single_action_space
         if a.shape != (self.num_envs, *space.shape):
             raise ValueError(f"actions must have shape {(self.num_envs, *space.shape)}, got {a.shape}")
-        if not np.all(np.isfinite(a)):
+        if not _all_finite(a):
             raise ValueError(f"actions must be finite, got {a!r}")
         tol = action_tolerance(space)
         out = (a < space.low - tol) | (a > space.high + tol)
@@ -351,7 +359,9 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
                 f"[{space.low.tolist()}, {space.high.tolist()}] and strict_actions=True; clip them, shield "
                 f"them, or leave strict_actions=False to have the env clip them"
             )
-        return np.clip(a, space.low, space.high), bad
+        clipped = np.maximum(a, space.low)  # np.clip's values on finite actions, without its overhead
+        np.minimum(clipped, space.high, out=clipped)
+        return clipped, bad
 
     def _observe(
         self, idx: np.ndarray, clipped: np.ndarray | None = None, h: np.ndarray | None = None

@@ -123,7 +123,9 @@ def add_sub_env_keys(infos: dict[str, Any], items: dict[str, Any], rows: np.ndar
         return infos
     every = bool(rows.all())
     block: dict[str, Any] = {}
-    for key, value in items.items():
+    masks = np.empty((len(items), len(rows)), dtype=bool)  # one block; each mask a row of it (own memory)
+    masks[...] = rows
+    for j, (key, value) in enumerate(items.items()):
         arr = np.asarray(value)
         if arr.dtype.kind in "US":
             arr = arr.astype(object)
@@ -133,7 +135,7 @@ def add_sub_env_keys(infos: dict[str, Any], items: dict[str, Any], rows: np.ndar
             out = np.full(arr.shape, None, dtype=object) if arr.dtype == object else np.zeros_like(arr)
             out[rows] = arr[rows]
         block[key] = out
-        block[f"_{key}"] = rows.copy()
+        block[f"_{key}"] = masks[j]
     final = infos.get("_final_obs")
     if final is not None and not bool(final[0]):  # sub-env 0 went on: its keys precede final_*
         keys = list(infos)
@@ -291,7 +293,8 @@ class VectorCBFShield(VectorActionWrapper, ShieldAccess):
             self.step_counter.seen()
             return obs, rewards, terminations, truncations, infos
         stepped = ~self._restarting
-        rewards = self.core.penalised(rewards, np.where(stepped, sinfo[K.SHIELD_INTERVENTION], 0.0))
+        if self.core.intervention_penalty:  # no penalty for the sub-envs the step reset
+            rewards = self.core.penalised(rewards, np.where(stepped, sinfo[K.SHIELD_INTERVENTION], 0.0))
         done = np.logical_or(terminations, truncations)
         if self._mode == gym.vector.AutoresetMode.SAME_STEP:
             infos = add_sub_env_keys(infos, sinfo, stepped & ~done)
