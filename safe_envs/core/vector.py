@@ -492,8 +492,8 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         a, clipped = self._check_actions(actions)
         n = self.num_envs
         if self.fast_path and not self._autoreset.any():  # every sub-env steps: the fast path (module doc)
-            rewards, terminated, truncated, infos = self._step_all(a, clipped)
-            return self._finish(rewards, terminated, truncated, infos)
+            rewards, terminated, truncated, infos, obs = self._step_all(a, clipped)
+            return self._finish(rewards, terminated, truncated, infos, obs)
         rewards = np.zeros(n, dtype=np.float64)
         terminated = np.zeros(n, dtype=bool)
         truncated = np.zeros(n, dtype=bool)
@@ -520,9 +520,10 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
 
     def _step_all(
         self, a: np.ndarray, clipped: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Info]:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Info, np.ndarray]:
         """One step of every sub-env (none restarts): :meth:`fused_step` or the hooks, the info arrays
-        as they come (no scatter), each mask a fresh all-``True`` array."""
+        as they come (no scatter), each mask a fresh all-``True`` array; last, the observations (a new
+        array, equal to the batch's own ``_obs``)."""
         n = self.num_envs
         idx = np.arange(n)
         self._step_index += 1
@@ -544,14 +545,22 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         for j, (key, value) in enumerate(info.items()):
             infos[key] = value
             infos[f"_{key}"] = masks[j]
-        return rewards, term, trunc, infos
+        return rewards, term, trunc, infos, obs
 
     def _finish(
-        self, rewards: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, infos: dict[str, Any]
+        self,
+        rewards: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+        infos: dict[str, Any],
+        obs: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """Autoreset bookkeeping after a step (``SAME_STEP``: reset the finished sub-envs now)."""
+        """Autoreset bookkeeping after a step (``SAME_STEP``: reset the finished sub-envs now); ``obs``: a
+        new array equal to ``_obs`` (the fast path's observations), returned instead of a copy of
+        ``_obs`` when no sub-env is reset here."""
         n = self.num_envs
-        done = np.flatnonzero(terminated | truncated)
+        ended_now = terminated | truncated
+        done = np.flatnonzero(ended_now)
         if self.autoreset_mode == gym.vector.AutoresetMode.SAME_STEP and len(done):
             ended = np.zeros(n, dtype=bool)
             ended[done] = True
@@ -576,9 +585,9 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             }
             merged = self._scatter([(done, info_d)], {k: v.copy() for k, v in infos.items()})
             infos = {**final, **merged} if ended[0] else {**merged, **final}  # SyncVectorEnv's key order
-        else:
-            self._autoreset = terminated | truncated
-        return self._obs.copy(), rewards, terminated, truncated, infos
+            return self._obs.copy(), rewards, terminated, truncated, infos
+        self._autoreset = ended_now
+        return (self._obs.copy() if obs is None else obs), rewards, terminated, truncated, infos
 
     def get_attr(self, name: str) -> tuple[Any, ...]:
         """The batched env's attribute ``name`` once per sub-env (``SyncVectorEnv.get_attr``'s shape: the
