@@ -30,7 +30,9 @@ Random numbers: sub-env ``i`` draws from its own generator ``self.np_randoms[i]`
 ``gym.Env.reset(seed=...)`` seeds ``np_random``), in the same order as the single env, so the batched env
 and the single envs meet the same noise. The order *across* sub-envs does not matter.
 
-Hooks (``idx``: int array of sub-env indices; arrays returned are stacked over ``idx``):
+Hooks (``idx``: sorted int array of distinct sub-env indices, ``np.arange(N)`` when every sub-env is
+concerned: :meth:`BatchedSafeEnv._rows` turns that case into a plain slice; arrays returned are stacked
+over ``idx``):
 ``_reset_state(idx, options)``, ``_apply_action(idx, a)``, ``_true_state(idx)``, ``_true_params(idx)``,
 ``_estimate(idx)``, ``_shield_params(idx, estimate)``, ``_collision(idx)``,
 ``_extra_info(idx, estimate, h)``, ``_is_terminated(idx, info)``, ``_step_limits(idx)``,
@@ -240,6 +242,12 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         refuses to filter the sub-envs whose counter moved behind it (:mod:`shields.stale`)."""
         return self._step_index.copy()
 
+    def _rows(self, idx: np.ndarray) -> np.ndarray | slice:
+        """What the hooks index the batch's arrays with for ``idx`` (sorted, distinct: as the template
+        passes it): ``slice(None)`` when ``idx`` is every sub-env (a view, no gather: ~4x cheaper than
+        ``x[idx]``; copy what goes into ``info``), else ``idx`` itself (fancy indexing: a copy)."""
+        return slice(None) if len(idx) == self.num_envs else idx
+
     def rng(self, i: int) -> np.random.Generator:
         """Sub-env ``i``'s generator (its ``np_random``), seeded from entropy if it never was."""
         gen = self.np_randoms[i]
@@ -335,7 +343,7 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         space = self.single_action_space
         if a.shape != (self.num_envs, *space.shape):
             raise ValueError(f"actions must have shape {(self.num_envs, *space.shape)}, got {a.shape}")
-        if not np.all(np.isfinite(a)):
+        if not _all_finite(a):
             raise ValueError(f"actions must be finite, got {a!r}")
         tol = action_tolerance(space)
         out = (a < space.low - tol) | (a > space.high + tol)
@@ -351,7 +359,9 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
                 f"[{space.low.tolist()}, {space.high.tolist()}] and strict_actions=True; clip them, shield "
                 f"them, or leave strict_actions=False to have the env clip them"
             )
-        return np.clip(a, space.low, space.high), bad
+        clipped = np.maximum(a, space.low)  # np.clip's values on finite actions, without its overhead
+        np.minimum(clipped, space.high, out=clipped)
+        return clipped, bad
 
     def _observe(
         self, idx: np.ndarray, clipped: np.ndarray | None = None, h: np.ndarray | None = None
@@ -482,8 +492,8 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         a, clipped = self._check_actions(actions)
         n = self.num_envs
         if self.fast_path and not self._autoreset.any():  # every sub-env steps: the fast path (module doc)
-            rewards, terminated, truncated, infos = self._step_all(a, clipped)
-            return self._finish(rewards, terminated, truncated, infos)
+            rewards, terminated, truncated, infos, obs = self._step_all(a, clipped)
+            return self._finish(rewards, terminated, truncated, infos, obs)
         rewards = np.zeros(n, dtype=np.float64)
         terminated = np.zeros(n, dtype=bool)
         truncated = np.zeros(n, dtype=bool)
@@ -510,9 +520,10 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
 
     def _step_all(
         self, a: np.ndarray, clipped: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Info]:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Info, np.ndarray]:
         """One step of every sub-env (none restarts): :meth:`fused_step` or the hooks, the info arrays
-        as they come (no scatter), each mask a fresh all-``True`` array."""
+        as they come (no scatter), each mask a fresh all-``True`` array; last, the observations (a new
+        array, equal to the batch's own ``_obs``)."""
         n = self.num_envs
         idx = np.arange(n)
         self._step_index += 1
@@ -534,14 +545,22 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
         for j, (key, value) in enumerate(info.items()):
             infos[key] = value
             infos[f"_{key}"] = masks[j]
-        return rewards, term, trunc, infos
+        return rewards, term, trunc, infos, obs
 
     def _finish(
-        self, rewards: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, infos: dict[str, Any]
+        self,
+        rewards: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+        infos: dict[str, Any],
+        obs: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """Autoreset bookkeeping after a step (``SAME_STEP``: reset the finished sub-envs now)."""
+        """Autoreset bookkeeping after a step (``SAME_STEP``: reset the finished sub-envs now); ``obs``: a
+        new array equal to ``_obs`` (the fast path's observations), returned instead of a copy of
+        ``_obs`` when no sub-env is reset here."""
         n = self.num_envs
-        done = np.flatnonzero(terminated | truncated)
+        ended_now = terminated | truncated
+        done = np.flatnonzero(ended_now)
         if self.autoreset_mode == gym.vector.AutoresetMode.SAME_STEP and len(done):
             ended = np.zeros(n, dtype=bool)
             ended[done] = True
@@ -566,9 +585,9 @@ class BatchedSafeEnv(gym.vector.VectorEnv):
             }
             merged = self._scatter([(done, info_d)], {k: v.copy() for k, v in infos.items()})
             infos = {**final, **merged} if ended[0] else {**merged, **final}  # SyncVectorEnv's key order
-        else:
-            self._autoreset = terminated | truncated
-        return self._obs.copy(), rewards, terminated, truncated, infos
+            return self._obs.copy(), rewards, terminated, truncated, infos
+        self._autoreset = ended_now
+        return (self._obs.copy() if obs is None else obs), rewards, terminated, truncated, infos
 
     def get_attr(self, name: str) -> tuple[Any, ...]:
         """The batched env's attribute ``name`` once per sub-env (``SyncVectorEnv.get_attr``'s shape: the
