@@ -75,6 +75,14 @@ def tracking_reward(
         return 1.0 - ((v - params.vd) / params.vd) ** 2 - 0.01 * a_frac**2
     if z is None:
         raise ValueError("tracking_reward(reward='follow') needs the gap z (m), got z=None")
+    if v.__class__ is float and z.__class__ is float:  # the single env: np.minimum/np.maximum's values
+        # on floats (NaN propagates as through the ufuncs), without a ufunc call per term
+        q = ((v - params.vd) / params.vd) ** 2
+        s = 1.0 if q > 1.0 else q
+        w = z / (1.0 if v < 1.0 else v) - params.T_h
+        r = (0.0 if w < 0.0 else w) / params.T_h
+        g = 1.0 if r > 1.0 else r
+        return (1.0 - s) * (1.0 - g) - 0.01 * a_frac**2
     s = np.minimum(1.0, ((v - params.vd) / params.vd) ** 2)
     g = np.minimum(1.0, np.maximum(0.0, z / np.maximum(v, 1.0) - params.T_h) / params.T_h)
     return (1.0 - s) * (1.0 - g) - 0.01 * a_frac**2

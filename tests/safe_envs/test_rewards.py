@@ -30,6 +30,21 @@ def test_follow_reward_formula(v, z, action, expected):
     assert float(r) == pytest.approx(expected, abs=1e-12)
 
 
+def test_follow_reward_float_path_equals_the_array_path():
+    # the single env's float arithmetic against the ufunc path (np.float64 inputs take it), bit for bit,
+    # at the clamps' corners (v = 1 m/s, time gap T_h and 2 T_h, s = 1), below them and NaN / inf
+    vs = [0.0, 0.5, 1.0, VD / 2, VD, 2 * VD, 3 * VD, np.nan, np.inf]
+    zs = [-1.0, 0.0, T_H, 2 * T_H, T_H * VD, 2 * T_H * VD, 1e3, np.nan, np.inf]
+    for v in vs:
+        for z in zs:
+            for a in (-1.0, 0.0, 0.3):
+                fast = tracking_reward(float(v), a, P.u_max, P, float(z))
+                with np.errstate(invalid="ignore"):  # inf / inf in the ufunc path
+                    ref = tracking_reward(np.float64(v), a, P.u_max, P, np.float64(z))
+                assert type(fast) is float
+                assert np.array_equal(fast, ref, equal_nan=True), (v, z, a, fast, ref)
+
+
 def test_source_reward_is_the_benchmark_speed_tracking():
     assert tracking_reward(VD / 2, 0.5, P.u_max, P, None, "source") == pytest.approx(
         1.0 - 0.25 - 0.01 * 0.25, abs=1e-12
