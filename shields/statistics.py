@@ -216,16 +216,13 @@ class SafetyStatistics:
             pen, has_pen = float(pen), 1.0
         else:
             pen = has_pen = _NEG_INF
-        m = self._maxima1
-        # np.maximum: NaN wins
-        self._maxima1 = [
-            a if (a != a or a >= b) else b
-            for a, b in zip(
-                m,
-                (_NEG_INF if hf is None else -hf[0], pen, has_pen, float(collision), float(success)),
-                strict=True,
-            )
-        ]
+        m = self._maxima1  # updated in place, entry by entry as np.maximum (NaN wins)
+        for i, b in enumerate(
+            (_NEG_INF if hf is None else -hf[0], pen, has_pen, float(collision), float(success))
+        ):
+            a = m[i]
+            if not (a != a or a >= b):
+                m[i] = b
         return True
 
     def _observe_state_arrays(self, info: dict[str, Any], mask: np.ndarray | None) -> None:
@@ -260,7 +257,10 @@ class SafetyStatistics:
 
     def _observe_step_one(self, reward: Any, info: dict[str, Any]) -> bool:
         """:meth:`observe_step` of a single env on Python floats (the same values as the array path);
-        ``False`` (nothing done) where a value is not a scalar."""
+        ``False`` (nothing done) where a value is not a scalar. Every value is checked before the first
+        sum is updated; the sums are updated in place (the same additions, in the same order, as the
+        array path; the all-zero shield entries of an unshielded step add nothing: a sum starts at
+        ``0.0`` and is never ``-0.0``)."""
         get, scalars = info.get, _SCALARS
         cost, violation, deadlock = get("cost", 0.0), get("violation", False), get("deadlock", False)
         if (
@@ -276,8 +276,8 @@ class SafetyStatistics:
             hf = self._one_h(h)
             if hf is None:
                 return False
-        viol = 1.0 if (cost > 0 or violation or (hf is not None and not hf[1])) else 0.0
-        if "shield_status" in info:
+        shielded = "shield_status" in info
+        if shielded:
             status = info["shield_status"]
             on, size, solve = (
                 info["shield_intervened"],
@@ -288,26 +288,24 @@ class SafetyStatistics:
                 type(on) in scalars and type(size) in scalars and type(solve) in scalars
             ):
                 return False
-            new: tuple[float, ...] = (
-                float(reward),
-                1.0,
-                float(cost),
-                viol,
-                float(on),
-                float(size),
-                float(status == "relaxed"),
-                float(status == "infeasible"),
-                float(status == "invalid_input"),
-                float(status == "solver_error"),
-                float(solve),
-                1.0,
-                float(deadlock),
-            )
-        else:
-            new = (float(reward), 1.0, float(cost), viol, *_NO_SHIELD, float(deadlock))
         if not self._observe_state_one(info, hf):
             return False  # pragma: no cover - the state keys of a step info are scalars when the step's are
-        self._sums1 = [a + b for a, b in zip(self._sums1, new, strict=True)]
+        viol = 1.0 if (cost > 0 or violation or (hf is not None and not hf[1])) else 0.0
+        s = self._sums1
+        s[0] += float(reward)
+        s[1] += 1.0
+        s[2] += float(cost)
+        s[3] += viol
+        if shielded:
+            s[4] += float(on)
+            s[5] += float(size)
+            s[6] += float(status == "relaxed")
+            s[7] += float(status == "infeasible")
+            s[8] += float(status == "invalid_input")
+            s[9] += float(status == "solver_error")
+            s[10] += float(solve)
+            s[11] += 1.0
+        s[12] += float(deadlock)
         return True
 
     def _observe_step_arrays(self, reward: Any, info: dict[str, Any], mask: np.ndarray | None) -> None:
