@@ -74,6 +74,7 @@ __all__ = [
 ]
 
 _OPTIMAL = Status.OPTIMAL
+_FLOAT_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 
 #: The keys :meth:`ShieldCore.shield_info` adds to ``info`` (scalars for one env, ``(N,)`` arrays for N).
 SHIELD_INFO_KEYS = tuple(key.name for key in K.SHIELD_KEYS)
@@ -233,6 +234,7 @@ class ShieldCore:
         self.record_time = opts.record_time
         self.adjust_rows = adjust_rows
         self.dtype = space.dtype
+        self._u_shape = (safety_model.input_dim,)  # a request's shape (validate_action's fast path)
         self.on_invalid_state = opts.on_invalid_state
         if (
             fallback_action is not None
@@ -292,6 +294,11 @@ class ShieldCore:
     def validate_action(self, action: ArrayLike) -> np.ndarray:
         """The request as a float array of shape ``(m,)``; ``TypeError`` for a non-numeric or
         non-real dtype (:func:`shields.inputs.check_action_dtype`), ``ValueError`` for NaN/inf or a wrong shape."""
+        if type(action) is np.ndarray and action.dtype in _FLOAT_DTYPES and action.shape == self._u_shape:
+            u = action.astype(float, copy=False)  # the common request: what the general path gives it
+            if all_finite(u):
+                return u
+            raise ValueError(f"action must be finite, got {action!r}")
         u = check_action_dtype(action).astype(float, copy=False)
         m = self.safety_model.input_dim
         if u.shape != (m,):

@@ -453,7 +453,7 @@ class ACCEnv(SafeEnv):
         self._load_events(*draw_lead_events(rng, self.max_steps, self.lead_profile))
 
     def _apply_action(self, action: np.ndarray) -> None:
-        force = self._applied_force(float(action[0]) * self.action_scale)
+        force = self._applied_force(action.item(0) * self.action_scale)
         k = self._event
         a_lead, over = lead_command(self._lead_start[k], self._lead_end[k], self._lead_accel[k], self._t)
         self._event = k + over
@@ -503,7 +503,7 @@ class ACCEnv(SafeEnv):
         return x.copy() if x is self._x else x
 
     def _collision(self) -> bool:
-        return bool(self._x[2] <= 0.0)
+        return self._x.item(2) <= 0.0  # Python floats (NaN: False, as the array comparison)
 
     def _extra_info(self, estimate: np.ndarray, h: np.ndarray) -> dict[str, Any]:
         return {"lead_speed": self._v_lead, "lead_accel": self._a_lead}
@@ -512,8 +512,8 @@ class ACCEnv(SafeEnv):
         return bool(info["collision"] and self.terminate_on_collision)
 
     def _reward(self, action: np.ndarray, info: dict[str, Any]) -> float:
-        v, z = float(self._x[1]), float(self._x[2])
-        return float(tracking_reward(v, float(action[0]), self.action_scale, self.params, z, self.reward))
+        _, v, z = self._x.tolist()
+        return float(tracking_reward(v, action.item(0), self.action_scale, self.params, z, self.reward))
 
     def _observation(self, estimate: np.ndarray) -> np.ndarray:
         e = estimate.tolist()
