@@ -1,0 +1,81 @@
+"""Where the single shielded ACC step's time goes: CPU µs per step of each layer of the registered twin
+``gym.make("safe_envs/ACCShielded-v1")``, next to ``gym.make("Pendulum-v1")`` in the same process.
+
+Example::
+
+    OMP_NUM_THREADS=1 python -m scripts.bench_twin_layers --steps 2000 --repeats 5
+
+Stacks, each reset with ``--seed`` and stepped with one fixed action sampled from its action space
+(reset inside a block when an episode ends): ``pendulum`` (``gym.make("Pendulum-v1")``), ``bare``
+(``gym.make("safe_envs/ACC-v1")``), ``shield`` (``CBFShield(ACC)``), ``stats``
+(``RecordSafetyStatistics(CBFShield(ACC))``) and ``twin`` (the registered twin: the ``stats`` stack under
+Gymnasium's ``OrderEnforcing`` and ``PassiveEnvChecker``). Blocks of ``--steps`` steps alternate stack
+by stack for ``--repeats`` rounds after a warm-up round; the medians of :func:`time.process_time` per
+block and their ratios to Pendulum are printed. The difference of two neighbouring rows is the cost of
+the layer between them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import statistics
+import time
+from typing import Any
+
+import gymnasium as gym
+
+import safe_envs  # noqa: F401  (registers the envs)
+from shields import CBFShield
+from shields.wrappers.single import RecordSafetyStatistics
+
+__all__ = ["layer_times", "main"]
+
+
+def layer_times(steps: int = 2000, repeats: int = 5, seed: int = 0) -> dict[str, float]:
+    """Median CPU µs per step of each stack (module docstring)."""
+    envs: dict[str, Any] = {
+        "pendulum": gym.make("Pendulum-v1"),
+        "bare": gym.make("safe_envs/ACC-v1"),
+        "shield": CBFShield(gym.make("safe_envs/ACC-v1").unwrapped),
+        "stats": RecordSafetyStatistics(CBFShield(gym.make("safe_envs/ACC-v1").unwrapped)),
+        "twin": gym.make("safe_envs/ACCShielded-v1"),
+    }
+    actions = {}
+    for name, env in envs.items():
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+        actions[name] = env.action_space.sample()
+    times: dict[str, list[float]] = {name: [] for name in envs}
+    try:
+        for r in range(repeats + 1):
+            for name, env in envs.items():
+                gc.collect()
+                step, reset, action = env.step, env.reset, actions[name]
+                t0 = time.process_time()
+                for _ in range(steps):
+                    _, _, terminated, truncated, _ = step(action)
+                    if terminated or truncated:
+                        reset()
+                if r:
+                    times[name].append((time.process_time() - t0) / steps * 1e6)
+    finally:
+        for env in envs.values():
+            env.close()
+    return {name: statistics.median(t) for name, t in times.items()}
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=2000, help="steps per timed block")
+    parser.add_argument("--repeats", type=int, default=5, help="timed rounds after the warm-up round")
+    parser.add_argument("--seed", type=int, default=0, help="reset and action-space seed")
+    args = parser.parse_args(argv)
+    us = layer_times(args.steps, args.repeats, args.seed)
+    ref = us["pendulum"]
+    for name, value in us.items():
+        print(f"{name:9s} {value:7.1f} µs  {value / ref:5.2f}x Pendulum-v1")
+
+
+if __name__ == "__main__":
+    main()
