@@ -2,7 +2,7 @@
 
 Gymnasium 0.26–0.29 call every ``gymnasium.envs`` entry point when ``gymnasium`` is imported (its plugin
 loader); safe-envs declares one, :func:`register_envs` here (``pyproject.toml``). Gymnasium 1.0 removed
-that loader, so an id such as ``safe_envs/ACCShielded-v1`` passed to a tool that only takes an id (CleanRL's ``--env-id``, rl-zoo3's
+that loader, so an id such as ``safe_envs/ACCShielded-v2`` passed to a tool that only takes an id (CleanRL's ``--env-id``, rl-zoo3's
 ``--env``) would fail with ``NamespaceNotFound`` unless the program imported ``safe_envs`` first.
 
 This module closes that gap for every Gymnasium version. The installed ``safe_envs_gymnasium_plugin.pth``

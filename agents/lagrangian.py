@@ -27,7 +27,7 @@ Example:
     >>> import gymnasium as gym
     >>> from stable_baselines3.common.env_util import make_vec_env
     >>> import safe_envs  # noqa: F401
-    >>> venv = make_vec_env("safe_envs/ACC-v1", n_envs=2, seed=0, env_kwargs={"nominal_info": False})
+    >>> venv = make_vec_env("safe_envs/ACC-v2", n_envs=2, seed=0, env_kwargs={"nominal_info": False})
     >>> agent = PPOLagrangian("MlpPolicy", venv, cost_limit=0.0, n_steps=64, batch_size=64, seed=0)
     >>> agent = agent.learn(128)
     >>> agent.lagrange_multiplier >= 0.0

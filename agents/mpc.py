@@ -10,7 +10,7 @@ any tractor-trailer env, shielded or not, with its own horizon and weights.
 Example:
     >>> import gymnasium as gym, safe_envs
     >>> from agents.mpc import TractorTrailerMPC
-    >>> env = gym.make("safe_envs/TractorTrailerTurn-v1")
+    >>> env = gym.make("safe_envs/TractorTrailerTurn-v2")
     >>> policy = TractorTrailerMPC(env, horizon=8)
     >>> obs, info = env.reset(seed=0)
     >>> action = policy(obs, info)

@@ -13,12 +13,12 @@ sampled actions (its log-probabilities are for them); use the intervention penal
 relaxed steps, min h) to SB3's logger, so TensorBoard and rl-zoo3 show them next to the return. In an
 rl-zoo3 hyperparameter file (``hyperparams/sac.yml``)::
 
-    safe_envs/ACCShielded-v1:
+    safe_envs/ACCShielded-v2:
       n_timesteps: 20000
       policy: MlpPolicy
       callback: agents.rl.SafetyLoggerCallback
 
-(run with ``python -m rl_zoo3.train --algo sac --env safe_envs/ACCShielded-v1 --gym-packages safe_envs``).
+(run with ``python -m rl_zoo3.train --algo sac --env safe_envs/ACCShielded-v2 --gym-packages safe_envs``).
 
 For scripts (``scripts/train.py``, ``scripts/bench_rl.py``; ``docs/rl_benchmark.md``):
 :func:`make_agent` builds an SB3 agent sized to a run, :func:`learn_recording` trains it and keeps every

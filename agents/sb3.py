@@ -52,7 +52,7 @@ Example:
     >>> import gymnasium as gym
     >>> import safe_envs
     >>> from shields import VectorCBFShield
-    >>> venv = gym.make_vec("safe_envs/ACC-v1", num_envs=2, vectorization_mode="sync",
+    >>> venv = gym.make_vec("safe_envs/ACC-v2", num_envs=2, vectorization_mode="sync",
     ...                     vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP})
     >>> env = SB3VecEnv(VectorCBFShield(venv))
     >>> env.seed(0)

@@ -8,7 +8,7 @@
 # and passes every other key to stable_baselines3.PPO (policy_kwargs as a YAML mapping, not a string).
 # Budgets: what lets four PPO methods x five seeds x four envs fit in ~3 h on 2 cores at the measured
 # throughput (python -m scripts.bench_rl --plan; docs/rl_benchmark.md); a rollout is n_steps * n_envs steps.
-safe_envs/ACC-v1:                      # 1000-step episodes, reward in [-0.01, 1] per step (reward='follow')
+safe_envs/ACC-v2:                      # 1000-step episodes, reward in [-0.01, 1] per step (reward='follow')
   n_timesteps: 1000000
   n_envs: 32
   normalize: true
@@ -22,7 +22,7 @@ safe_envs/ACC-v1:                      # 1000-step episodes, reward in [-0.01, 1
   ent_coef: 0.0
   policy_kwargs: {net_arch: [64, 64]}
   intervention_penalty: 1.0
-safe_envs/ActiveSuspension-v1:         # 600-step seeded bump rides, reward -0.006 (nominal) to -0.4 (random) per step
+safe_envs/ActiveSuspension-v2:         # 600-step seeded bump rides, reward -0.006 (nominal) to -0.4 (random) per step
   n_timesteps: 1000000
   n_envs: 32
   normalize: true
@@ -36,7 +36,7 @@ safe_envs/ActiveSuspension-v1:         # 600-step seeded bump rides, reward -0.0
   ent_coef: 0.0
   policy_kwargs: {net_arch: [64, 64]}
   intervention_penalty: 0.3
-safe_envs/QuadrotorVIO-v1:             # <= 2000-step flights, reward ~1 per step (m/s towards the goal, reward='rate')
+safe_envs/QuadrotorVIO-v2:             # <= 2000-step flights, reward ~1 per step (m/s towards the goal, reward='rate')
   n_timesteps: 1000000
   n_envs: 64
   normalize: true
@@ -50,7 +50,7 @@ safe_envs/QuadrotorVIO-v1:             # <= 2000-step flights, reward ~1 per ste
   ent_coef: 0.0
   policy_kwargs: {net_arch: [128, 128]}
   intervention_penalty: 1.0
-safe_envs/TractorTrailerCourse-v1:     # ~350-step courses, reward ~1 per step on schedule
+safe_envs/TractorTrailerCourse-v2:     # ~350-step courses, reward ~1 per step on schedule
   n_timesteps: 300000
   n_envs: 32
   normalize: true

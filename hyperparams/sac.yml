@@ -4,7 +4,7 @@
 # intervention_penalty (as in ppo.yml) and passes every other key to stable_baselines3.SAC.
 # 64x64 networks and one gradient step per two env steps keep a step at ~2.5 ms on one core (a 256x256
 # SAC step took 12 ms there). Budgets are proposals (not yet run).
-safe_envs/ACC-v1:
+safe_envs/ACC-v2:
   n_timesteps: 200000
   n_envs: 1
   normalize: false
@@ -15,7 +15,7 @@ safe_envs/ACC-v1:
   gamma: 0.99
   policy_kwargs: {net_arch: [64, 64]}
   intervention_penalty: 1.0
-safe_envs/ActiveSuspension-v1:
+safe_envs/ActiveSuspension-v2:
   n_timesteps: 300000
   n_envs: 1
   normalize: false
@@ -26,7 +26,7 @@ safe_envs/ActiveSuspension-v1:
   gamma: 0.99
   policy_kwargs: {net_arch: [64, 64]}
   intervention_penalty: 0.3
-safe_envs/QuadrotorVIO-v1:
+safe_envs/QuadrotorVIO-v2:
   n_timesteps: 500000
   n_envs: 1
   normalize: false
@@ -37,7 +37,7 @@ safe_envs/QuadrotorVIO-v1:
   gamma: 0.995
   policy_kwargs: {net_arch: [64, 64]}
   intervention_penalty: 1.0
-safe_envs/TractorTrailerCourse-v1:
+safe_envs/TractorTrailerCourse-v2:
   n_timesteps: 200000
   n_envs: 1
   normalize: false

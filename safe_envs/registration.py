@@ -25,35 +25,35 @@ from gymnasium.envs.registration import register, registry
 __all__ = ["ENV_IDS", "SHIELDED_IDS", "register_envs", "shielded_id"]
 
 ENV_IDS: dict[str, dict] = {
-    "safe_envs/ACC-v1": {
+    "safe_envs/ACC-v2": {
         "entry_point": "safe_envs.acc:ACCEnv",
         "vector_entry_point": "safe_envs.acc.vector:ACCVectorEnv",  # natively batched
     },
-    "safe_envs/TractorTrailerTurn-v1": {
+    "safe_envs/TractorTrailerTurn-v2": {
         "entry_point": "safe_envs.tractor_trailer:TractorTrailerEnv",
         "vector_entry_point": "safe_envs.tractor_trailer.vector:TractorTrailerVectorEnv",  # natively batched
         "kwargs": {"scenario": "turn"},
     },
-    "safe_envs/TractorTrailerClutter-v1": {
+    "safe_envs/TractorTrailerClutter-v2": {
         "entry_point": "safe_envs.tractor_trailer:TractorTrailerEnv",
         "vector_entry_point": "safe_envs.tractor_trailer.vector:TractorTrailerVectorEnv",  # natively batched
         "kwargs": {"scenario": "clutter"},
     },
-    "safe_envs/TractorTrailerCourse-v1": {
+    "safe_envs/TractorTrailerCourse-v2": {
         "entry_point": "safe_envs.tractor_trailer:TractorTrailerEnv",
         "vector_entry_point": "safe_envs.tractor_trailer.vector:TractorTrailerVectorEnv",  # natively batched
         "kwargs": {"scenario": "course"},
     },
-    "safe_envs/ActiveSuspension-v1": {
+    "safe_envs/ActiveSuspension-v2": {
         "entry_point": "safe_envs.suspension:ActiveSuspensionEnv",
         "vector_entry_point": "safe_envs.suspension.vector:ActiveSuspensionVectorEnv",  # natively batched
     },
-    "safe_envs/ACCSwitching-v0": {
+    "safe_envs/ACCSwitching-v1": {
         "entry_point": "safe_envs.acc:ACCSwitchingEnv",
         "vector_entry_point": "safe_envs.acc.switching_vector:ACCSwitchingVectorEnv",  # natively batched
     },
     "safe_envs/ACCHighway-v0": {"entry_point": "safe_envs.acc:ACCHighwayEnv"},
-    "safe_envs/QuadrotorVIO-v1": {
+    "safe_envs/QuadrotorVIO-v2": {
         "entry_point": "safe_envs.quadrotor:QuadrotorVIOEnv",
         "vector_entry_point": "safe_envs.quadrotor.vector:QuadrotorVIOVectorEnv",  # natively batched
     },
@@ -63,7 +63,7 @@ ENV_IDS: dict[str, dict] = {
 
 
 def shielded_id(env_id: str) -> str:
-    """``"safe_envs/ACC-v1"`` → ``"safe_envs/ACCShielded-v1"``."""
+    """``"safe_envs/ACC-v2"`` → ``"safe_envs/ACCShielded-v2"``."""
     name, version = env_id.rsplit("-v", 1)
     return f"{name}Shielded-v{version}"
 

@@ -7,7 +7,7 @@ it for a (shielded) env::
 
     >>> import gymnasium as gym, safe_envs
     >>> from safe_envs.safety_gymnasium import SafetyGymnasiumStep
-    >>> env = SafetyGymnasiumStep(gym.make("safe_envs/ACCShielded-v1", duration_s=1.0))
+    >>> env = SafetyGymnasiumStep(gym.make("safe_envs/ACCShielded-v2", duration_s=1.0))
     >>> obs, info = env.reset(seed=0)
     >>> obs, reward, cost, terminated, truncated, info = env.step(env.action_space.high)
     >>> cost

@@ -7,16 +7,16 @@ the shield with no code. Shield options travel as one ``shield=`` dict and stati
 ``stats=``; every other keyword goes to the environment::
 
     >>> import gymnasium as gym, safe_envs
-    >>> env = gym.make("safe_envs/ACCShielded-v1", shield={"solver": "daqp"}, duration_s=2.0)
+    >>> env = gym.make("safe_envs/ACCShielded-v2", shield={"solver": "daqp"}, duration_s=2.0)
     >>> type(env.unwrapped).__name__, env.spec.id
-    ('ACCEnv', 'safe_envs/ACCShielded-v1')
+    ('ACCEnv', 'safe_envs/ACCShielded-v2')
     >>> again = gym.make(env.spec)  # the spec rebuilds the same shielded stack
 
 The per-episode safety aggregates are in ``info["safety"]``; Gymnasium's ``RecordEpisodeStatistics``
 and SB3's ``Monitor`` keep ``info["episode"]``.
 
 Where the base id has a natively batched env (a ``vector_entry_point``; all but ``ACCHighway-v0``), so
-does its twin (:func:`make_shielded_vector`): ``gym.make_vec("safe_envs/ACCShielded-v1", 8)`` is the
+does its twin (:func:`make_shielded_vector`): ``gym.make_vec("safe_envs/ACCShielded-v2", 8)`` is the
 batched env under ``VectorRecordSafetyStatistics(VectorCBFShield(...))``, taking the same ``shield=`` and
 ``stats=`` dicts, with one batched shield solve per step; its observations, rewards, flags and infos
 equal those of the ``SyncVectorEnv`` of single twins (``vectorization_mode="sync"``) in both autoreset

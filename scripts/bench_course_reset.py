@@ -1,4 +1,4 @@
-"""Reset time of the batched ``TractorTrailerCourse-v1``: the batched course generator against a loop.
+"""Reset time of the batched ``TractorTrailerCourse-v2``: the batched course generator against a loop.
 
 Example::
 

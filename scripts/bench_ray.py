@@ -24,7 +24,7 @@ from safe_envs.evaluation.config import option, parse_config
 class BenchRayConfig:
     """Grid and Ray settings."""
 
-    envs: tuple[str, ...] = option(("safe_envs/ACC-v1",), "env ids")
+    envs: tuple[str, ...] = option(("safe_envs/ACC-v2",), "env ids")
     policies: tuple[str, ...] = option(("nominal", "max"), "policies")
     seeds: int = option(50, "episodes per (env, policy, shield) cell")
     seed0: int = option(100000, "first seed")

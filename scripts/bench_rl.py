@@ -105,10 +105,10 @@ REFERENCES = ("nominal", "random")
 """Evaluation-only yardsticks: score 1 and 0 of the normalised score."""
 
 CASES: dict[str, str] = {
-    "acc": "safe_envs/ACC-v1",  # constant lead: the shield's model is exact
-    "suspension": "safe_envs/ActiveSuspension-v1",  # bump road, backup-set shield
-    "quadrotor": "safe_envs/QuadrotorVIO-v1",  # the shield reads the VIO estimate (not exact)
-    "tractor": "safe_envs/TractorTrailerCourse-v1",
+    "acc": "safe_envs/ACC-v2",  # constant lead: the shield's model is exact
+    "suspension": "safe_envs/ActiveSuspension-v2",  # bump road, backup-set shield
+    "quadrotor": "safe_envs/QuadrotorVIO-v2",  # the shield reads the VIO estimate (not exact)
+    "tractor": "safe_envs/TractorTrailerCourse-v2",
 }
 """The env cases, by the name ``--envs`` takes."""
 

@@ -2,7 +2,7 @@
 
 Example::
 
-    OMP_NUM_THREADS=1 python -m scripts.bench_step --envs safe_envs/ACC-v1 --steps 2000 --repeats 7
+    OMP_NUM_THREADS=1 python -m scripts.bench_step --envs safe_envs/ACC-v2 --steps 2000 --repeats 7
 
 The library function is :func:`safe_envs.tools.step_bench.step_times` (its docstring says what is
 timed and how); this script prints its table (and ``--json PATH`` writes the rows).

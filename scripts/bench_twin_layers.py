@@ -1,5 +1,5 @@
 """Where the single shielded ACC step's time goes: CPU µs per step of each layer of the registered twin
-``gym.make("safe_envs/ACCShielded-v1")``, next to ``gym.make("Pendulum-v1")`` in the same process.
+``gym.make("safe_envs/ACCShielded-v2")``, next to ``gym.make("Pendulum-v1")`` in the same process.
 
 Example::
 
@@ -7,7 +7,7 @@ Example::
 
 Stacks, each reset with ``--seed`` and stepped with one fixed action sampled from its action space
 (reset inside a block when an episode ends): ``pendulum`` (``gym.make("Pendulum-v1")``), ``bare``
-(``gym.make("safe_envs/ACC-v1")``), ``shield`` (``CBFShield(ACC)``), ``stats``
+(``gym.make("safe_envs/ACC-v2")``), ``shield`` (``CBFShield(ACC)``), ``stats``
 (``RecordSafetyStatistics(CBFShield(ACC))``) and ``twin`` (the registered twin: the ``stats`` stack under
 Gymnasium's ``OrderEnforcing`` and ``PassiveEnvChecker``). Blocks of ``--steps`` steps alternate stack
 by stack for ``--repeats`` rounds after a warm-up round; the medians of :func:`time.process_time` per
@@ -36,10 +36,10 @@ def layer_times(steps: int = 2000, repeats: int = 5, seed: int = 0) -> dict[str,
     """Median CPU µs per step of each stack (module docstring)."""
     envs: dict[str, Any] = {
         "pendulum": gym.make("Pendulum-v1"),
-        "bare": gym.make("safe_envs/ACC-v1"),
-        "shield": CBFShield(gym.make("safe_envs/ACC-v1").unwrapped),
-        "stats": RecordSafetyStatistics(CBFShield(gym.make("safe_envs/ACC-v1").unwrapped)),
-        "twin": gym.make("safe_envs/ACCShielded-v1"),
+        "bare": gym.make("safe_envs/ACC-v2"),
+        "shield": CBFShield(gym.make("safe_envs/ACC-v2").unwrapped),
+        "stats": RecordSafetyStatistics(CBFShield(gym.make("safe_envs/ACC-v2").unwrapped)),
+        "twin": gym.make("safe_envs/ACCShielded-v2"),
     }
     actions = {}
     for name, env in envs.items():

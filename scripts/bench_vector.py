@@ -2,8 +2,8 @@
 
 Example::
 
-    OMP_NUM_THREADS=1 python -m scripts.bench_vector --num-envs 1024 4096 --envs safe_envs/ACC-v1
-    OMP_NUM_THREADS=1 python -m scripts.bench_vector --num-envs 1024 --envs safe_envs/TractorTrailerTurn-v1 \
+    OMP_NUM_THREADS=1 python -m scripts.bench_vector --num-envs 1024 4096 --envs safe_envs/ACC-v2
+    OMP_NUM_THREADS=1 python -m scripts.bench_vector --num-envs 1024 --envs safe_envs/TractorTrailerTurn-v2 \
         --no-nominal-info
 
 For each env and ``N``: the batched env (the id's ``vector_entry_point``, :mod:`safe_envs.core.vector`)

@@ -7,7 +7,7 @@ applies its fallback for the rest of the episode. It reports, per env and fallba
 with a safety violation (``info["violation"]``) or a collision (``info["collision"]``) and the least
 true barrier value after the dropout began.
 
-    python -m scripts.fallback_dropout --envs safe_envs/ACC-v1 --episodes 10
+    python -m scripts.fallback_dropout --envs safe_envs/ACC-v2 --episodes 10
     python -m scripts.fallback_dropout --fallback last_certified   # the old default, for comparison
 
 The default seeds (5000, 5001, …) are the reported ones; the tractor-trailer's backup was adjusted on
@@ -32,12 +32,12 @@ from safe_envs.evaluation.runner import run_episode
 from shields import CBFShield
 
 DEFAULT_ENVS = (
-    "safe_envs/ACC-v1",
-    "safe_envs/ACCSwitching-v0",
-    "safe_envs/ActiveSuspension-v1",
-    "safe_envs/QuadrotorVIO-v1",
-    "safe_envs/TractorTrailerTurn-v1",
-    "safe_envs/TractorTrailerClutter-v1",
+    "safe_envs/ACC-v2",
+    "safe_envs/ACCSwitching-v1",
+    "safe_envs/ActiveSuspension-v2",
+    "safe_envs/QuadrotorVIO-v2",
+    "safe_envs/TractorTrailerTurn-v2",
+    "safe_envs/TractorTrailerClutter-v2",
 )
 
 

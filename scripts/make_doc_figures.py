@@ -34,10 +34,10 @@ from shields import CBFShield, get_safety_model
 
 # (env id, nominal steps before the frame, file name)
 FRAMES: tuple[tuple[str, int, str], ...] = (
-    ("safe_envs/ACC-v1", 150, "acc.png"),
-    ("safe_envs/TractorTrailerCourse-v1", 120, "tractor_trailer_course.png"),
-    ("safe_envs/ActiveSuspension-v1", 120, "suspension.png"),
-    ("safe_envs/QuadrotorVIO-v1", 150, "quadrotor.png"),
+    ("safe_envs/ACC-v2", 150, "acc.png"),
+    ("safe_envs/TractorTrailerCourse-v2", 120, "tractor_trailer_course.png"),
+    ("safe_envs/ActiveSuspension-v2", 120, "suspension.png"),
+    ("safe_envs/QuadrotorVIO-v2", 150, "quadrotor.png"),
 )
 
 
@@ -70,7 +70,7 @@ def acc_trace(path: Path) -> Path:
     from safe_envs.evaluation.plots import plot_trace
     from safe_envs.evaluation.runner import run_grid
 
-    env_id = "safe_envs/ACC-v1"
+    env_id = "safe_envs/ACC-v2"
     record = [(env_id, "max", s, 0) for s in ("off", "on")]
     grid = run_grid([env_id], ["max"], ("off", "on"), [0], record=record, progress=False)
     traces = {f"max, shield {s}": grid.recorded[env_id, "max", s, 0].trace() for s in ("off", "on")}

@@ -1,6 +1,6 @@
 """The quadrotor's derived sampled-data margin (ideal mode): its size along flights and its cost per step.
 
-Flies ``--episodes`` seeded random start/goal pairs (seeds ``--first-seed`` …) of ``QuadrotorVIO-v1`` with
+Flies ``--episodes`` seeded random start/goal pairs (seeds ``--first-seed`` …) of ``QuadrotorVIO-v2`` with
 ``ideal=True`` under the CBF shield and the env's nominal controller, and reports
 
 * the derived margin ``μ(x_k)`` of :func:`safe_envs.quadrotor.model.hold_margin` at the steps where the

@@ -2,7 +2,7 @@
 
 Example::
 
-    python -m scripts.record_video --env safe_envs/TractorTrailerCourse-v1 --out results/video
+    python -m scripts.record_video --env safe_envs/TractorTrailerCourse-v2 --out results/video
 
 The stack is ``RecordVideo(CBFShield(gym.make(env, render_mode="rgb_array")))``; the policy is the env's
 nominal controller (``info["nominal_action"]``), filtered by the shield. Gymnasium's ``RecordVideo``
@@ -89,7 +89,7 @@ def record(env_id: str, out: Path, seed: int = 0, env_kwargs: dict[str, Any] | N
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--env", default="safe_envs/TractorTrailerCourse-v1", help="registered env id")
+    parser.add_argument("--env", default="safe_envs/TractorTrailerCourse-v2", help="registered env id")
     parser.add_argument("--out", default="results/video", help="output folder")
     parser.add_argument("--seed", type=int, default=0, help="reset seed")
     parser.add_argument("--env-kwargs", default="{}", help="JSON dict of constructor arguments")

@@ -8,15 +8,15 @@ several barriers of high relative degree). This script measures that promise: th
 definitions in :mod:`safe_envs.evaluation.policies` and ``docs/howto/evaluate_any_policy.md``) on
 
 ========================= ==========================================================================
-``acc-constant``          ``ACC-v1``, constant-speed lead (``lead_profile="constant"``)
-``acc-random``            ``ACC-v1``, seeded lead braking/accelerating events (``lead_profile="random"``)
+``acc-constant``          ``ACC-v2``, constant-speed lead (``lead_profile="constant"``)
+``acc-random``            ``ACC-v2``, seeded lead braking/accelerating events (``lead_profile="random"``)
 ``acc-highway``           ``ACCHighway-v0`` (highway-env traffic, cut-ins)
-``suspension-bump``       ``ActiveSuspension-v1``, cosine bump (``road="bump"``)
-``suspension-iso``        ``ActiveSuspension-v1``, ISO 8608 class-D road (``road="iso"``)
-``tt-turn``               ``TractorTrailerTurn-v1`` (T Sec. 4.6.1)
-``tt-clutter``            ``TractorTrailerClutter-v1`` (T Sec. 4.6.2)
-``tt-course``             ``TractorTrailerCourse-v1``
-``quadrotor-ideal``       ``QuadrotorVIO-v1`` with ``ideal=True`` (true state, no wind, no delay or lag)
+``suspension-bump``       ``ActiveSuspension-v2``, cosine bump (``road="bump"``)
+``suspension-iso``        ``ActiveSuspension-v2``, ISO 8608 class-D road (``road="iso"``)
+``tt-turn``               ``TractorTrailerTurn-v2`` (T Sec. 4.6.1)
+``tt-clutter``            ``TractorTrailerClutter-v2`` (T Sec. 4.6.2)
+``tt-course``             ``TractorTrailerCourse-v2``
+``quadrotor-ideal``       ``QuadrotorVIO-v2`` with ``ideal=True`` (true state, no wind, no delay or lag)
 ========================= ==========================================================================
 
 ``--episodes N`` seeded episodes per env and policy (seeds ``first_seed … first_seed + N − 1``, the
@@ -89,23 +89,23 @@ class EnvCase:
 
 
 ENVS: dict[str, EnvCase] = {
-    "acc-constant": EnvCase("safe_envs/ACC-v1", {"lead_profile": "constant"}, False, 0.15),
-    "acc-random": EnvCase("safe_envs/ACC-v1", {"lead_profile": "random"}, False, 0.17),
+    "acc-constant": EnvCase("safe_envs/ACC-v2", {"lead_profile": "constant"}, False, 0.15),
+    "acc-random": EnvCase("safe_envs/ACC-v2", {"lead_profile": "random"}, False, 0.17),
     "acc-highway": EnvCase("safe_envs/ACCHighway-v0", {}, True, 5.3),
-    "suspension-bump": EnvCase("safe_envs/ActiveSuspension-v1", {"road": "bump"}, False, 0.18),
-    "suspension-iso": EnvCase("safe_envs/ActiveSuspension-v1", {"road": "iso"}, False, 0.7),
-    "tt-turn": EnvCase("safe_envs/TractorTrailerTurn-v1", {}, True, 0.2),
-    "tt-clutter": EnvCase("safe_envs/TractorTrailerClutter-v1", {}, True, 0.35),
-    "tt-course": EnvCase("safe_envs/TractorTrailerCourse-v1", {}, True, 0.45),
-    "quadrotor-ideal": EnvCase("safe_envs/QuadrotorVIO-v1", {"ideal": True}, False, 0.35),
+    "suspension-bump": EnvCase("safe_envs/ActiveSuspension-v2", {"road": "bump"}, False, 0.18),
+    "suspension-iso": EnvCase("safe_envs/ActiveSuspension-v2", {"road": "iso"}, False, 0.7),
+    "tt-turn": EnvCase("safe_envs/TractorTrailerTurn-v2", {}, True, 0.2),
+    "tt-clutter": EnvCase("safe_envs/TractorTrailerClutter-v2", {}, True, 0.35),
+    "tt-course": EnvCase("safe_envs/TractorTrailerCourse-v2", {}, True, 0.45),
+    "quadrotor-ideal": EnvCase("safe_envs/QuadrotorVIO-v2", {"ideal": True}, False, 0.35),
 }
 """The env cases, by the name ``--envs`` takes."""
 
 ATTACK_COST = {"search": 5.0, "cem": 40.0}
 """Rough cost of an attacker's episode relative to a stress policy's, for the run-time estimate only: the
-attackers' planning CPU time per step (``python -m scripts.attack_findings``: ``search`` 0.9 ms on ACC-v1
-and 1.3 ms on TractorTrailerClutter-v1, ``cem`` 8 ms on ACC-v1) against the stress policies' whole step
-(about 0.15 ms on ACC-v1, 1 ms on the tractor-trailer: :attr:`EnvCase.est_s` over the episode length)."""
+attackers' planning CPU time per step (``python -m scripts.attack_findings``: ``search`` 0.9 ms on ACC-v2
+and 1.3 ms on TractorTrailerClutter-v2, ``cem`` 8 ms on ACC-v2) against the stress policies' whole step
+(about 0.15 ms on ACC-v2, 1 ms on the tractor-trailer: :attr:`EnvCase.est_s` over the episode length)."""
 
 TIMING_KEYS = ("t", "mean_solve_time_s")
 """Episode-row keys that are wall-clock measurements (the only ones a rerun changes)."""

@@ -4,8 +4,8 @@ One command::
 
     python -m scripts.reproduce_learning --out results/learning --first-seed 0 --episodes 100
 
-Per setting — ``ACC-v1`` with the plant's mass ×1.3 and friction ×3 against the nominal model
-(constant lead, seeded random start), and ``ActiveSuspension-v1`` with the sprung mass +30 % (seeded
+Per setting — ``ACC-v2`` with the plant's mass ×1.3 and friction ×3 against the nominal model
+(constant lead, seeded random start), and ``ActiveSuspension-v2`` with the sprung mass +30 % (seeded
 ISO 8608 road) — it
 
 1. collects ``--data-episodes`` episodes on data seeds (``first_seed + 10**6 + k``, disjoint from the
@@ -143,7 +143,7 @@ def _susp_model(env: gym.Env, mass: float = 1.0) -> SafetyModel:
 
 SETTINGS: dict[str, Setting] = {
     "acc": Setting(
-        "safe_envs/ACC-v1",
+        "safe_envs/ACC-v2",
         {"mass_scale": 1.3, "friction_scale": 3.0, "randomize_start": True},
         oracle=lambda env: _acc_model(env, 1.3, 3.0),
         # declared box: mass x[1, 1.5], friction x[1, 4]; psi is multilinear in (1/m, friction)
@@ -156,7 +156,7 @@ SETTINGS: dict[str, Setting] = {
         target_kwargs={"sampled_data": False},
     ),
     "suspension": Setting(
-        "safe_envs/ActiveSuspension-v1",
+        "safe_envs/ActiveSuspension-v2",
         # the HOCBF travel shield (T ch. 5's setting): the default backup-set shield predicts with the
         # exact linear model and has no residual of a relative-degree-r condition to learn
         {"sprung_mass_scale": 1.3, "road": "iso", "duration_s": 5.0, "travel_barrier": "hocbf"},
@@ -234,10 +234,10 @@ def _no_model(what: str) -> Callable[[gym.Env], Any]:
     return fail
 
 
-#: ACCSwitching-v0 with the dry model as the shield's nominal (the mismatch is the ice patch):
+#: ACCSwitching-v1 with the dry model as the shield's nominal (the mismatch is the ice patch):
 #: methods ``nominal``, ``oracle_preview`` (the map-aware true model), ``layout_nominal`` and ``mogp``.
 SETTINGS["switching"] = Setting(
-    "safe_envs/ACCSwitching-v0",
+    "safe_envs/ACCSwitching-v1",
     {"shield_model": "dry"},
     oracle=_no_model("parameter oracle"),
     vertices=_no_model("parameter box"),
@@ -246,12 +246,12 @@ SETTINGS["switching"] = Setting(
 )
 
 #: Robustness margin of ``mvgp_margin`` (action units, times ‖A_i‖ on each row, as ``CBFShield``'s
-#: ``margin``): on ACC-v1 about 0.01–0.02 m/s on the condition, which keeps the steady state at the
+#: ``margin``): on ACC-v2 about 0.01–0.02 m/s on the condition, which keeps the steady state at the
 #: boundary off the GP mean's interpolation error (the violation tolerance is 1e-9 m).
 MVGP_MARGIN = 0.002
 
 #: State features of the matrix-variate GP's kernel per env (None: the whole state).
-MVGP_FEATURES: dict[str, tuple[int, ...] | None] = {"safe_envs/ACC-v1": (1,)}
+MVGP_FEATURES: dict[str, tuple[int, ...] | None] = {"safe_envs/ACC-v2": (1,)}
 
 
 def _policies(args: Args) -> list[str]:
@@ -319,7 +319,7 @@ def _mogp(env: gym.Env, setting: Setting, learned: Learned, args: Args, learn: b
     fitted on the data so far); ``learn=False``: the same layout-aware filter without residuals."""
     from scripts.switching_gp import make_mogp_shield
 
-    if setting.env_id != "safe_envs/ACCSwitching-v0":
+    if setting.env_id != "safe_envs/ACCSwitching-v1":
         raise ValueError(f"mogp and layout_nominal run on the switching setting, not {setting.env_id}")
     cap = min(args.max_points, 150)
     if not learn:

@@ -100,7 +100,7 @@ def suspension(args: Args) -> list[Row]:
     for name, kw in scen:
         for ctrl, shielded in tqdm(cases, desc=f"suspension {name}", leave=False):
             env = gym.make(
-                "safe_envs/ActiveSuspension-v1", controller=ctrl, duration_s=args.suspension_duration_s, **kw
+                "safe_envs/ActiveSuspension-v2", controller=ctrl, duration_s=args.suspension_duration_s, **kw
             )
             if shielded:
                 env = CBFShield(env)
@@ -155,7 +155,7 @@ def switching(args: Args) -> list[Row]:
         for shielded in (False, True):
             if not shielded and model != "dry":
                 continue  # the unshielded nominal barely depends on the model
-            env = gym.make("safe_envs/ACCSwitching-v0", shield_model=model)
+            env = gym.make("safe_envs/ACCSwitching-v1", shield_model=model)
             if shielded:
                 env = CBFShield(env)
             viol_eps = steps = relaxed = sat = ice_steps = ice_viol = 0

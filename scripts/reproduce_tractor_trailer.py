@@ -42,9 +42,9 @@ from safe_envs.tractor_trailer import BODY_WIDTH, D1, D2, body_rectangles, trail
 from shields import CBFShield
 
 IDS = {
-    "turn": "safe_envs/TractorTrailerTurn-v1",
-    "clutter": "safe_envs/TractorTrailerClutter-v1",
-    "course": "safe_envs/TractorTrailerCourse-v1",
+    "turn": "safe_envs/TractorTrailerTurn-v2",
+    "clutter": "safe_envs/TractorTrailerClutter-v2",
+    "course": "safe_envs/TractorTrailerCourse-v2",
 }
 
 

@@ -3,7 +3,7 @@
 Example::
 
     OMP_NUM_THREADS=1 python -m scripts.reward_audit --episodes 20 --first-seed 0 --out results/reward_audit
-    python -m scripts.reward_audit --envs safe_envs/ACC-v1 --episodes 10 --first-seed 100000 --out /tmp/audit
+    python -m scripts.reward_audit --envs safe_envs/ACC-v2 --episodes 10 --first-seed 100000 --out /tmp/audit
 
 For every env id (default :data:`AUDIT_IDS`, every registered family id) and every reference policy of
 :data:`POLICIES` (the env's nominal controller, a uniform random policy, the zero action and the max
@@ -50,13 +50,13 @@ from safe_envs.evaluation.io import write_json  # noqa: E402
 __all__ = ["AUDIT_IDS", "POLICIES", "audit", "cell_stats", "main", "margin", "markdown"]
 
 AUDIT_IDS: tuple[str, ...] = (
-    "safe_envs/ACC-v1",
-    "safe_envs/ACCSwitching-v0",
-    "safe_envs/ActiveSuspension-v1",
-    "safe_envs/QuadrotorVIO-v1",
-    "safe_envs/TractorTrailerTurn-v1",
-    "safe_envs/TractorTrailerClutter-v1",
-    "safe_envs/TractorTrailerCourse-v1",
+    "safe_envs/ACC-v2",
+    "safe_envs/ACCSwitching-v1",
+    "safe_envs/ActiveSuspension-v2",
+    "safe_envs/QuadrotorVIO-v2",
+    "safe_envs/TractorTrailerTurn-v2",
+    "safe_envs/TractorTrailerClutter-v2",
+    "safe_envs/TractorTrailerCourse-v2",
 )
 """The audited ids: every registered family id but ``ACCHighway-v0`` (highway-env traffic, seconds per
 episode; ``--envs safe_envs/ACCHighway-v0`` audits it too)."""

@@ -2,7 +2,7 @@
 
 For each road, row grid (``backup_grid``: ``samples``, the 0.2.0 rows checked at the control samples
 only, and ``substeps``, the rows checked at every plant sub-step) and policy, the shielded
-``ActiveSuspension-v1`` (``CBFShield``, default settings) runs ``--seeds`` episodes from seed
+``ActiveSuspension-v2`` (``CBFShield``, default settings) runs ``--seeds`` episodes from seed
 ``--start``; it reports the largest travel past the limit at the plant's 1 ms sub-steps
 (``env.unwrapped.substep_travel``, mm; ≤ 0 means inside), the rides with any sub-step past the limit
 by more than the 1e-9 m rounding tolerance, the relaxed steps, the mean intervention rate, the mean
@@ -32,7 +32,7 @@ from safe_envs.suspension import ActiveSuspensionEnv
 from safe_envs.suspension.travel import GRIDS, backup_safety_params
 from scripts.timing import StepClock
 
-ENV_ID = "safe_envs/ActiveSuspension-v1"
+ENV_ID = "safe_envs/ActiveSuspension-v2"
 TOL = 1e-9  # m: the env's rounding tolerance on the travel limit
 
 

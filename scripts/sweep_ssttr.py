@@ -12,7 +12,7 @@ both systems on ``--layouts`` seeded two-obstacle layouts
 (:func:`safe_envs.tractor_trailer.layouts.turn_layout`, seeds ``--first-seed …``), each with the
 env's own shield model, as ``gym.make`` builds it:
 
-* ``msttr_multi_cbf``: ``TractorTrailerTurn-v1`` with ``steering="multi"``, i.e.
+* ``msttr_multi_cbf``: ``TractorTrailerTurn-v2`` with ``steering="multi"``, i.e.
   ``ttr_safety_model("multi", 2, normalized=True, **ANY_POLICY)``: tractor and trailer obstacle
   barriers in the distance form ``‖p_i − po_k‖ − d_i`` (m) with the cascade (T eq. 4.34) gains
   ``K1_DISTANCE = (0.5, 1, 1)``, ``K2_DISTANCE = (1, 2)`` (not T's ``K1 = [1, 2, 2]``, ``K2 = [4, 4]``
@@ -102,7 +102,7 @@ def _env(system: str) -> Any:
         from shields import CBFShield
 
         base = gym.make(
-            "safe_envs/TractorTrailerTurn-v1", steering=SYSTEMS[system], terminate_on_collision=False
+            "safe_envs/TractorTrailerTurn-v2", steering=SYSTEMS[system], terminate_on_collision=False
         )
         env = CBFShield(base, record_time=False)  # QP weights: the model's ("steer" MSTTR, thesis SSTTR)
         _TURNS[system] = env.get_wrapper_attr("course")

@@ -1,4 +1,4 @@
-"""The batch multi-output GP shield (T ch. 6) on ``safe_envs/ACCSwitching-v0``: setup, learning, evaluation.
+"""The batch multi-output GP shield (T ch. 6) on ``safe_envs/ACCSwitching-v1``: setup, learning, evaluation.
 
 The shield's nominal model is the *dry* road everywhere (``ROAD_MODES["dry"]``); what it knows of the
 road is the layout (the env's ice segments, the surface's braking coefficient ``c_d`` and force bound),
@@ -95,7 +95,7 @@ def make_mogp_shield(
     max_points: int = 150,
     predictor: SwitchingResidualGP | None = None,
 ) -> SwitchingGPShield:
-    """The shield on ``env`` (an ``ACCSwitching-v0`` with ``shield_model="dry"``); ``learn=False``:
+    """The shield on ``env`` (an ``ACCSwitching-v1`` with ``shield_model="dry"``); ``learn=False``:
     the same layout-aware filter on the nominal rows alone (no residual model); ``predictor``: reuse
     a fitted one (same layout) instead of a fresh one.
 
@@ -283,9 +283,9 @@ def main(argv: list[str] | None = None) -> None:
         t0 = time.perf_counter()
         if method in ("nominal", "oracle_preview"):
             model = "dry" if method == "nominal" else method
-            env: gym.Env = CBFShield(gym.make("safe_envs/ACCSwitching-v0", shield_model=model))
+            env: gym.Env = CBFShield(gym.make("safe_envs/ACCSwitching-v1", shield_model=model))
         elif method in ("layout_nominal", "mogp"):
-            env = make_mogp_shield(gym.make("safe_envs/ACCSwitching-v0"), learn=method == "mogp")
+            env = make_mogp_shield(gym.make("safe_envs/ACCSwitching-v1"), learn=method == "mogp")
             if method == "mogp":
                 pols = tuple(args.data_policies.split(","))
                 data = learn(env, data_seeds, pols, holdout=args.holdout, delta=args.delta)  # type: ignore[arg-type]

@@ -2,7 +2,7 @@
 
 Example::
 
-    python -m scripts.train --env safe_envs/ACC-v1 --algo sac --steps 20000 --out results/train_acc
+    python -m scripts.train --env safe_envs/ACC-v2 --algo sac --steps 20000 --out results/train_acc
 
 The wrapper stack is ``RecordSafetyStatistics(CBFShield(gym.make(env)))`` (``--no-shield`` drops the
 shield); off-policy algorithms store the applied action (:func:`agents.rl.store_applied_actions`).
@@ -28,7 +28,7 @@ from safe_envs.evaluation.config import option, parse_config
 class TrainConfig:
     """Training settings."""
 
-    env: str = option("safe_envs/ACC-v1", "env id")
+    env: str = option("safe_envs/ACC-v2", "env id")
     algo: str = option("sac", "SB3 algorithm", choices=ALGOS)
     steps: int = option(20_000, "training steps")
     seed: int = option(0, "seed of the agent and the env")

@@ -1,6 +1,6 @@
 """The tractor-trailer's derived sampled-data rows against the old constant margins, per policy.
 
-Runs ``TractorTrailerClutter-v1`` (or ``--env``) under :class:`shields.CBFShield` with two shield
+Runs ``TractorTrailerClutter-v2`` (or ``--env``) under :class:`shields.CBFShield` with two shield
 models of :func:`safe_envs.tractor_trailer.safety_model.ttr_safety_model`:
 
 * ``old`` — the 0.2.0 any-policy model (``sampled=False``: the continuous-time rows with the
@@ -184,7 +184,7 @@ def bench(env_id: str, seed: int, repeats: int = 5) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--env", default="safe_envs/TractorTrailerClutter-v1")
+    ap.add_argument("--env", default="safe_envs/TractorTrailerClutter-v2")
     ap.add_argument("--models", nargs="+", default=["old", "new"], choices=["old", "new"])
     ap.add_argument("--policies", nargs="+", default=["nominal", "max", "adversary", "search"])
     ap.add_argument("--episodes", type=int, default=3)

@@ -36,7 +36,7 @@ COLUMNS = (
 class TuneConfig:
     """Sweep settings."""
 
-    env: str = option("safe_envs/ACC-v1", "env id")
+    env: str = option("safe_envs/ACC-v2", "env id")
     policies: tuple[str, ...] = option(("max", "random"), "policies")
     margins: tuple[float, ...] = option((0.0, 0.05, 0.1, 0.2), "shield margins (one trial each)")
     seeds: int = option(10, "episodes per policy and trial")

@@ -19,7 +19,7 @@ native call and solved by :func:`shields.batch.solve_batch`.
 Example:
     >>> import gymnasium as gym, numpy as np, safe_envs
     >>> from shields.core import ShieldCore
-    >>> env = gym.make("safe_envs/ACC-v1")
+    >>> env = gym.make("safe_envs/ACC-v2")
     >>> core = ShieldCore(env.unwrapped.safety_model, env.action_space)
     >>> _, info = env.reset(seed=0)
     >>> u, sinfo = core.filter_action(np.ones(1), info["state_estimate"], info["safety_params"])

@@ -12,7 +12,7 @@ Example:
     >>> import gymnasium as gym, safe_envs
     >>> from shields import CBFShield, ShieldOptions
     >>> opts = ShieldOptions(margin=0.1, record_time=False)
-    >>> env = CBFShield(gym.make("safe_envs/ACC-v1"), options=opts)
+    >>> env = CBFShield(gym.make("safe_envs/ACC-v2"), options=opts)
     >>> env.margin, env.record_time
     (0.1, False)
     >>> ShieldOptions(on_invalid_state="ignore")

@@ -1,4 +1,4 @@
-"""The adaptive-cruise-control family: ``ACC-v1``, ``ACCSwitching-v0`` and ``ACCHighway-v0``.
+"""The adaptive-cruise-control family: ``ACC-v2``, ``ACCSwitching-v1`` and ``ACCHighway-v0``.
 
 One vehicle model (Ames et al. 2014), safety-model builders for a constant-speed lead (fixed or
 switching road) and for a lead that brakes (shared with the highway model), one plant right-hand side, one CLF nominal controller; the switching road is the setting of the
@@ -7,8 +7,8 @@ thesis T's ch. 6 (its constants are not T's: :data:`~safe_envs.acc.ROAD_MODES`),
 Modules: :mod:`~safe_envs.acc.params` (constants, parameter sets), :mod:`~safe_envs.acc.model`
 (safety models), :mod:`~safe_envs.acc.plant` (plant right-hand side), :mod:`~safe_envs.acc.state`
 (the explicit state, start sampling, the lead's manoeuvres),
-:mod:`~safe_envs.acc.control` (CLF), :mod:`~safe_envs.acc.env` (``ACC-v1``),
-:mod:`~safe_envs.acc.switching` (``ACCSwitching-v0``), :mod:`~safe_envs.acc.highway` (``ACCHighway-v0``;
+:mod:`~safe_envs.acc.control` (CLF), :mod:`~safe_envs.acc.env` (``ACC-v2``),
+:mod:`~safe_envs.acc.switching` (``ACCSwitching-v1``), :mod:`~safe_envs.acc.highway` (``ACCHighway-v0``;
 imports highway-env when constructed).
 """
 

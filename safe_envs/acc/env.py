@@ -1,4 +1,4 @@
-"""``ACC-v1``: adaptive cruise control behind one lead car (Ames et al. 2014 benchmark; ``docs/envs/acc.md``)."""
+"""``ACC-v2``: adaptive cruise control behind one lead car (Ames et al. 2014 benchmark; ``docs/envs/acc.md``)."""
 
 from __future__ import annotations
 
@@ -230,13 +230,14 @@ class ACCEnv(SafeEnv):
     derivations in :func:`~safe_envs.acc.acc_safety_model` and :func:`~safe_envs.acc.acc_lead_model`),
     from any state where the shield last certified ``h ≥ 0``. Measured: 0 violating episodes of 10
     at full throttle with a NaN estimate from step 100, ``randomize_start=True``
-    (``python -m scripts.fallback_dropout --seed 5000``; 8 of 10 with ``fallback_action="last_certified"``). ``ACCSwitching-v0`` inherits it; there a switch to ice
+    (``python -m scripts.fallback_dropout --seed 5000``; 8 of 10 with ``fallback_action="last_certified"``). ``ACCSwitching-v1`` inherits it; there a switch to ice
     during the dropout lowers the barrier itself, which no input can prevent (docs/envs/acc.md).
 
     ## Version History
-    * next (unreleased; the id is bumped on release): the RL-ready defaults ``reward="follow"``
-      (``"source"``: the earlier speed-tracking reward) and ``randomize_start=True`` (``False``: the
-      benchmark's fixed start, as before).
+    * v2 (0.4.0): the RL-ready defaults ``reward="follow"`` (``"source"``: the v1 speed-tracking
+      reward) and ``randomize_start=True`` (``False``: v1's fixed start); the explicit state
+      (:class:`~safe_envs.acc.ACCState`, a lazy lead profile). ``reward="source",
+      randomize_start=False`` gives v1's trajectories.
     * v1 (0.2.0): shield model with the sampled-data margin ``μ``; with the random lead the lead's
       speed is a model state, the lead's braking bound is in the model (``safety_params = [â_L, μ]``),
       the shield defends ``("headway", "stopping")``, ``braking`` is reported one-sided, and random

@@ -9,14 +9,14 @@ the benchmark's fused reference of a whole shielded step.
   (:func:`~safe_envs.acc.env.tracking_reward`), for the whole batch in one call, in place. The
   barriers, the info and everything that draws random numbers stay with the env's hooks.
 * :func:`reference_step` — the benchmark's *fused compiled reference*: one kernel doing, sub-env by
-  sub-env, all the arithmetic of one shielded ``ACC-v1`` step (constant lead, barriers ``headway``
+  sub-env, all the arithmetic of one shielded ``ACC-v2`` step (constant lead, barriers ``headway``
   ``h₁ = z − T_h v`` and ``braking`` ``h₂ = h₁ − (v_L − v)²/(2 c_d g)``, rate ``α``, sampled-data
   margin ``μ``): the CBF rows ``−L_g h_i u ≤ L_f h_i + α h_i`` (T eq. 3.32 and 3.44), the scalar-input
   QP in closed form (rows scaled to unit norm, the request saturated to the request box
   :func:`shields.backends.base.request_box`, then ``u = clip(u_req, lo, hi)`` on the interval box ∩
   half-lines, cast to the action dtype float32 as the shield does), the env's clip, the plant RK4,
   the barriers on the true state and the reward. It is what :class:`~shields.VectorCBFShield` on
-  :class:`~safe_envs.acc.vector.ACCVectorEnv` computes for ``ACC-v1``'s defaults, without validation,
+  :class:`~safe_envs.acc.vector.ACCVectorEnv` computes for ``ACC-v2``'s defaults, without validation,
   info or Python (``tests/safe_envs/test_acc_fused.py`` checks it against the library to 1e-9). An
   infeasible interval (none occurs from the defended set: the QP is feasible there, ``docs/envs/acc.md``)
   takes the least-violation point of the rows in the box, the limit of the shield's slack relaxation
@@ -211,7 +211,7 @@ class ACCPlantKernel:
 
 @dataclass(frozen=True)
 class ReferenceConstants:
-    """What :func:`reference_step` needs of ``ACC-v1``'s defaults (SI units; :meth:`from_env`)."""
+    """What :func:`reference_step` needs of ``ACC-v2``'s defaults (SI units; :meth:`from_env`)."""
 
     plant: ACCPlantKernel
     model_mass: float
@@ -229,7 +229,7 @@ class ReferenceConstants:
         model = env.safety_model
         if env.lead_model or tuple(model.barrier_names) != ("headway", "braking"):
             raise ValueError(
-                "the fused reference computes ACC-v1's constant-lead barriers ('headway', 'braking'), got "
+                "the fused reference computes ACC-v2's constant-lead barriers ('headway', 'braking'), got "
                 f"lead_model={env.lead_model!r}, barriers={tuple(model.barrier_names)!r}"
             )
         plant = ACCPlantKernel.for_env(env)
@@ -324,7 +324,7 @@ def reference_step(
     u_req: np.ndarray,
     out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """One fused shielded ``ACC-v1`` step for ``N`` sub-envs (module docstring), in place on ``x (N, 3)``
+    """One fused shielded ``ACC-v2`` step for ``N`` sub-envs (module docstring), in place on ``x (N, 3)``
     and ``v_lead (N,)`` (C-ordered float64); ``a_cmd (N,)`` the lead's commanded accelerations (m/s²),
     ``u_req (N,)`` the requested actions (action units). Returns ``(u (N,), h (N, 2), reward (N,),
     infeasible)``: the applied actions, the true barriers after the step (m), the rewards and how many

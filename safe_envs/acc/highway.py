@@ -76,7 +76,7 @@ class ACCHighwayEnv(SafeEnv):
     below ``h_k + Δ ḣ_k`` over one held period, and ``μ`` enforces the condition that far inside.
     Not covered: lead changes and cut-ins (``h`` jumps; flagged in ``info``), a crashed lead (it
     brakes beyond 6 m/s²), the lead's own lane changes (heading rate). The same margin and gap
-    dynamics serve ``ACC-v1``'s lead model (:func:`~safe_envs.acc.acc_lead_model`).
+    dynamics serve ``ACC-v2``'s lead model (:func:`~safe_envs.acc.acc_lead_model`).
     *Proven vs measured:* the model is not exact for highway-env's traffic (cut-ins, lead changes, and
     an IDM lead that recomputes its command every simulation step, so (ii) is an assumption, not a
     property of the traffic), so the statement is per period under its assumptions, and the any-policy

@@ -138,7 +138,7 @@ def switching_oracle_model(cbf_rate: float = 5.0, action_scale: float = 4855.95)
 IDM_ACC_MAX = 6.0
 
 V_MAX = 60.0
-"""Ego speed up to which the ACC sampled-data margin is derived, m/s (the observation range of ``ACC-v1``)."""
+"""Ego speed up to which the ACC sampled-data margin is derived, m/s (the observation range of ``ACC-v2``)."""
 
 
 def ego_accel_bound(params: ACCParams, v_max: float = V_MAX) -> float:

@@ -1,4 +1,4 @@
-"""Side-view frames of ACC-v1 and ACCSwitching-v0: both cars on the road and the headway ``T_h v``.
+"""Side-view frames of ACC-v2 and ACCSwitching-v1: both cars on the road and the headway ``T_h v``.
 
 Drawn with :class:`safe_envs.core.render.Canvas` (docs/envs/acc.md, "Rendering"). The camera follows
 the ego car, whose front bumper stays at ``EGO_ANCHOR_PX`` from the left edge.

@@ -1,4 +1,4 @@
-"""``ACCSwitching-v0``: ACC over dry and icy road segments, one unswitched safety model (T ch. 6).
+"""``ACCSwitching-v1``: ACC over dry and icy road segments, one unswitched safety model (T ch. 6).
 
 The road is a switching system (T §3.1.3, eq. 3.4) whose mode is the surface under the ego; the
 shield's model does not switch, so its CLF and CBF constraints carry piecewise residuals (T ch. 6,
@@ -30,7 +30,7 @@ __all__ = [
 ]
 
 SHIELD_MODELS = ("dry", "ice", "oracle", "oracle_preview")
-"""The safety models ``ACCSwitching-v0`` can give the shield (see :class:`ACCSwitchingEnv`)."""
+"""The safety models ``ACCSwitching-v1`` can give the shield (see :class:`ACCSwitchingEnv`)."""
 
 
 def road_params(mode: str) -> np.ndarray:
@@ -93,7 +93,7 @@ class ACCSwitchingEnv(ACCEnv):
     """ACC over dry and icy road segments; the shield's model does not switch.
 
     ## Description
-    The ACC car of ``ACC-v1`` (Ames et al. 2014: ``m = 1650 kg``, ``T_h = 1.8 s``, lead at
+    The ACC car of ``ACC-v2`` (Ames et al. 2014: ``m = 1650 kg``, ``T_h = 1.8 s``, lead at
     ``v0 = 14 m/s``, ``x0 = [0, 20, 100]``) drives over road segments whose surface, chosen by the
     ego's position, switches the plant (the setting of T ch. 6's switching ACC;
     :data:`~safe_envs.acc.ROAD_MODES`): dry ``(f0, f1, f2) = (0.3, 15, 0.75)``, ``c_d = 0.3``,
@@ -121,7 +121,7 @@ class ACCSwitchingEnv(ACCEnv):
     and bound. The gap between the chosen model and the plant is the piecewise residual that the
     learning-based shields of T ch. 6 (a batch multi-output GP) must remove.
 
-    **What the shield guarantees here: nothing of ACC-v1's kind, on purpose.** The guarantee of
+    **What the shield guarantees here: nothing of ACC-v2's kind, on purpose.** The guarantee of
     :class:`~safe_envs.acc.ACCEnv` needs an exact model; here the model's road is wrong on the other
     surface (``"dry"`` on ice assumes 3× the braking the tyres transmit, so its braking set is not
     invariant there), ``"oracle"`` meets the jump of the per-mode braking barrier at a dry→ice switch
@@ -150,7 +150,7 @@ class ACCSwitchingEnv(ACCEnv):
     ice (0/1)]``, the last entry the surface under the ego.
 
     ## Rewards
-    As ACC-v1: ``r = 1 − ((v − v_d)/v_d)² − 0.01 (u/u_max)²`` (``u_max`` the dry bound), positive per
+    As ACC-v2: ``r = 1 − ((v − v_d)/v_d)² − 0.01 (u/u_max)²`` (``u_max`` the dry bound), positive per
     step so that a crash never pays.
 
     ## Cost and Barriers
@@ -176,7 +176,7 @@ class ACCSwitchingEnv(ACCEnv):
     | ``shield_model`` | ``"dry"`` | the safety model the shield and the nominal use: ``"dry"``, ``"ice"``, ``"oracle"``, ``"oracle_preview"`` |
     | ``ice_segments`` | ``((80.0, 400.0),)`` | ``(start, end)`` positions of ice patches, m; elsewhere dry |
     | ``preview_s`` | 4.0 | look-ahead time of ``"oracle_preview"``, s (distance ``v · preview_s``) |
-    | ``lead_profile`` | ``"constant"`` | as ACC-v1; with ``"random"`` the lead's acceleration is also limited to its surface's ``±c_d g`` |
+    | ``lead_profile`` | ``"constant"`` | as ACC-v2; with ``"random"`` the lead's acceleration is also limited to its surface's ``±c_d g`` |
     | ``cbf_rate`` | 5.0 | class-K rate of both barriers, 1/s |
     | ``normalize_action`` | True | action as a fraction of the dry force bound, else newtons |
     | ``randomize_start`` | True | seeded initial speed and gap |
@@ -187,9 +187,11 @@ class ACCSwitchingEnv(ACCEnv):
     | ``strict_actions`` | False | raise ``ValueError`` for a finite action outside the action space (default: clip it to the box, ``info["action_clipped"] = True``) |
     | ``nominal_info`` | True | put the nominal controller's action in ``info["nominal_action"]`` on every reset and step; ``False``: only :meth:`nominal_action` computes it (RL training that never reads it) |
     | ``render_mode`` | None | ``"rgb_array"`` (600×200 side view with the ice segments, headless) or ``"human"`` (a window); ``None``: no frames |
-    | ``reward`` | ``"follow"`` | ``"follow"`` (the RL task) or ``"source"`` (speed tracking), as ACC-v1 |
+    | ``reward`` | ``"follow"`` | ``"follow"`` (the RL task) or ``"source"`` (speed tracking), as ACC-v2 |
 
     ## Version History
+    * v1 (0.4.0): ``reward=`` as ACC-v2 (default ``"follow"``; ``"source"``: v0's reward); the starts were
+      already seeded.
     * v0 (0.3.0): registered with a ``vector_entry_point``: ``gym.make_vec(id, N)`` returns the natively
       batched :class:`~safe_envs.acc.switching_vector.ACCSwitchingVectorEnv` (the same trajectories per
       seed; ``vectorization_mode="sync"`` for a ``SyncVectorEnv``); behaviour unchanged.
@@ -240,7 +242,7 @@ class ACCSwitchingEnv(ACCEnv):
             render_mode=render_mode,
             reward=reward,
         )
-        self.params = ROAD_MODES["dry"]  # mass, T_h, v0, vd as ACC-v1; u_max = dry bound
+        self.params = ROAD_MODES["dry"]  # mass, T_h, v0, vd as ACC-v2; u_max = dry bound
         self.shield_model = shield_model
         self.ice_segments = segs
         self.preview_s = check_nonnegative("preview_s", preview_s)

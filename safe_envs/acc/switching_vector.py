@@ -1,8 +1,8 @@
-"""ACCSwitching-v0, batched: :class:`ACCSwitchingVectorEnv` (``N`` ego/lead pairs over dry and icy road
+"""ACCSwitching-v1, batched: :class:`ACCSwitchingVectorEnv` (``N`` ego/lead pairs over dry and icy road
 segments in arrays; :mod:`safe_envs.core.vector`).
 
 One source of truth, the single env :class:`~safe_envs.acc.switching.ACCSwitchingEnv`. It is the
-batched ACC-v1 (:class:`~safe_envs.acc.vector.ACCVectorEnv`: the same explicit state and reset per sub-env through
+batched ACC-v2 (:class:`~safe_envs.acc.vector.ACCVectorEnv`: the same explicit state and reset per sub-env through
 the functions of :mod:`safe_envs.acc.state`, estimate noise, collision, termination and reward) with the switching
 road: the surface under each ego, at each RK4 stage's position, picks the road constants of the plant
 :func:`~safe_envs.acc.plant.plant_rhs` (each sub-env's column is computed by a call with its surface's
@@ -53,7 +53,7 @@ def _groups(keys: np.ndarray) -> list[tuple[int, np.ndarray]]:
 
 
 class ACCSwitchingVectorEnv(ACCVectorEnv):
-    """``N`` ACCSwitching-v0 ego/lead pairs (module docstring; the physics: :class:`ACCSwitchingEnv`).
+    """``N`` ACCSwitching-v1 ego/lead pairs (module docstring; the physics: :class:`ACCSwitchingEnv`).
 
     Args:
         num_envs: batch size ``N``.

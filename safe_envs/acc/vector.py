@@ -1,4 +1,4 @@
-"""ACC-v1, batched: :class:`ACCVectorEnv` (``N`` ego/lead pairs in arrays; :mod:`safe_envs.core.vector`).
+"""ACC-v2, batched: :class:`ACCVectorEnv` (``N`` ego/lead pairs in arrays; :mod:`safe_envs.core.vector`).
 
 One source of truth, the single env :class:`~safe_envs.acc.env.ACCEnv`. The state is an explicit
 :class:`~safe_envs.acc.state.ACCState` over the batch (:attr:`ACCVectorEnv.state`; the single env's is
@@ -54,7 +54,7 @@ a batched ACC env holds; the constant lead holds none."""
 
 
 class ACCVectorEnv(BatchedSafeEnv):
-    """``N`` ACC-v1 ego/lead pairs (module docstring; the physics: :class:`~safe_envs.acc.env.ACCEnv`).
+    """``N`` ACC-v2 ego/lead pairs (module docstring; the physics: :class:`~safe_envs.acc.env.ACCEnv`).
 
     Args:
         num_envs: batch size ``N``.

@@ -24,7 +24,7 @@ them (the old paths ``safe_envs.evaluation.cli``, ``.bench``, ``.step_bench``, `
 
 Example:
     >>> from safe_envs.evaluation import make_run_env, run_episode
-    >>> env = make_run_env("safe_envs/ACC-v1", shield=True, env_kwargs={"duration_s": 1.0})
+    >>> env = make_run_env("safe_envs/ACC-v2", shield=True, env_kwargs={"duration_s": 1.0})
     >>> result = run_episode(env, "max", seed=0)
     >>> result.steps, result.stats["violated"]  # dt = 0.02 s
     (50, False)

@@ -49,12 +49,12 @@ candidate state, as the shield's single-env step does. A state estimate the shie
 missing) gets the first candidate (the shield applies its fallback whatever is sent).
 
 Measured planning cost per step (CPU time; ``python -m scripts.attack_findings`` prints it with the
-machine's load; ``docs/howto/evaluate_any_policy.md``): ``search`` 0.9 ms on ACC-v1 and 1.3 ms on
-TractorTrailerClutter-v1, ``cem`` 8 ms and 17 ms.
+machine's load; ``docs/howto/evaluate_any_policy.md``): ``search`` 0.9 ms on ACC-v2 and 1.3 ms on
+TractorTrailerClutter-v2, ``cem`` 8 ms and 17 ms.
 
 Example:
     >>> from safe_envs.evaluation import make_run_env, run_episode
-    >>> env = make_run_env("safe_envs/ACC-v1", shield=True, env_kwargs={"duration_s": 2.0})
+    >>> env = make_run_env("safe_envs/ACC-v2", shield=True, env_kwargs={"duration_s": 2.0})
     >>> run_episode(env, "search", seed=100000).stats["violated"]
     False
 """

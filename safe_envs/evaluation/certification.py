@@ -30,7 +30,7 @@ deterministic policy repeats one episode for every seed, and its certificate say
 other scenes.
 
 Example:
-    >>> r = certify("safe_envs/ACC-v1", "max", p=0.5, env_kwargs={"duration_s": 1.0}, progress=False)
+    >>> r = certify("safe_envs/ACC-v2", "max", p=0.5, env_kwargs={"duration_s": 1.0}, progress=False)
     >>> r.verdict, r.episodes, round(r.bound, 3)
     ('certified', 5, 0.451)
 """

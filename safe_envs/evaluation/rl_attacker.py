@@ -61,7 +61,7 @@ in training). ``SAFE_ENVS_RL_ATTACK_STEPS`` overrides the budget of the registry
 Example (the reward; training: ``RLAttackPolicy(env.action_space, env)``, or the how-to guide):
     >>> from safe_envs.evaluation import make_run_env
     >>> kw = {"duration_s": 1.0, "randomize_start": False}  # the benchmark's fixed start
-    >>> env = BarrierReward(make_run_env("safe_envs/ACC-v1", shield=True, env_kwargs=kw))
+    >>> env = BarrierReward(make_run_env("safe_envs/ACC-v2", shield=True, env_kwargs=kw))
     >>> _ = env.reset(seed=0)
     >>> obs, reward, terminated, truncated, info = env.step(env.action_space.high)
     >>> reward == -info["attack_min_h"], round(info["attack_min_h"], 4)

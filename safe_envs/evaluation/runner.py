@@ -158,7 +158,7 @@ def run_episode(
     policy sees first (wrap the policy to record it).
 
     Example:
-        >>> env = make_run_env("safe_envs/ACC-v1", shield=True, env_kwargs={"duration_s": 1.0})
+        >>> env = make_run_env("safe_envs/ACC-v2", shield=True, env_kwargs={"duration_s": 1.0})
         >>> seen = []
         >>> result = run_episode(env, "max", seed=0, on_step=lambda t, *_: seen.append(t) or t == 9)
         >>> result.steps, result.stopped, seen[-1]

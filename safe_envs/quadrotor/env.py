@@ -1,4 +1,4 @@
-"""QuadrotorVIO-v1: a planar quadrotor passing a virtual obstacle on a visual-inertial-odometry estimate."""
+"""QuadrotorVIO-v2: a planar quadrotor passing a virtual obstacle on a visual-inertial-odometry estimate."""
 
 from __future__ import annotations
 
@@ -264,12 +264,12 @@ class QuadrotorVIOEnv(SafeEnv):
     ECBF set is not built around braking); docs/envs/quadrotor.md gives the dropout numbers.
 
     ## Version History
-    * next (unreleased; the id is bumped on release): ``reward="rate"``, the progress reward divided
-      by ``v_ref dt`` (per-step rewards of order 1); ``reward="distance"`` restores the earlier one.
-    * v1 (unreleased change, id kept): with ``ideal=True`` the shield's model carries the derived
+    * v2 (0.4.0): ``reward="rate"``, the progress reward divided by ``v_ref dt`` (per-step rewards of
+      order 1; ``reward="distance"``: v1's); with ``ideal=True`` the shield's model carries the derived
       per-state sampled-data margin (``sampled_data_margin="derived"``) instead of the constant 0.1;
       the nominal controller gains the detour term (``nominal_detour_speed = 0.5`` m/s, 0 restores
-      Q's plain controller), in every mode.
+      Q's plain controller), in every mode; ``params=`` for the physical constants (the flat keywords
+      deprecated).
     * v1 (0.2.0): with ``ideal=True`` the shield's model carries the sampled-data margin
       ``μ = 0.1`` on the ECBF condition (argument ``sampled_data_margin``); the default (VIO) mode
       is unchanged. Registered with a ``vector_entry_point``: ``gym.make_vec(id, num_envs=N)``

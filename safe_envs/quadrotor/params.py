@@ -1,4 +1,4 @@
-"""QuadrotorVIO-v1's parameters: frozen, validated dataclasses, one per concern.
+"""QuadrotorVIO-v2's parameters: frozen, validated dataclasses, one per concern.
 
 The env takes them as ``params=`` (:class:`QuadrotorVIOParams`); a changed set is a validated copy,
 ``QuadrotorVIOParams().with_(wind={"wind_mean_kmh": 8.0})`` (nested groups as mappings or dotted names,
@@ -232,7 +232,7 @@ FLAT_PARAMS: dict[str, str] = {
 
 @dataclass(frozen=True)
 class QuadrotorVIOParams(ParamsMixin):
-    """Every physical and controller parameter of QuadrotorVIO-v1, grouped.
+    """Every physical and controller parameter of QuadrotorVIO-v2, grouped.
 
     Attributes:
         vehicle: attitude delay and lag, drag (:class:`QuadrotorParams`).

@@ -1,6 +1,6 @@
-"""QuadrotorVIO-v1, natively batched: :class:`QuadrotorVIOVectorEnv` (numpy over ``N`` vehicles).
+"""QuadrotorVIO-v2, natively batched: :class:`QuadrotorVIOVectorEnv` (numpy over ``N`` vehicles).
 
-``gym.make_vec("safe_envs/QuadrotorVIO-v1", num_envs=N, vectorization_mode="vector_entry_point")`` (or
+``gym.make_vec("safe_envs/QuadrotorVIO-v2", num_envs=N, vectorization_mode="vector_entry_point")`` (or
 ``QuadrotorVIOVectorEnv(N, **kwargs)``) holds ``N`` quadrotors of :class:`~safe_envs.quadrotor.env.QuadrotorVIOEnv`
 in arrays and advances them in one vectorised call: the plant is the same function
 (:func:`~safe_envs.quadrotor.model.advance_plant`, elementwise over the batch), the start pairs the same
@@ -46,7 +46,7 @@ def _norm_rows(x: np.ndarray) -> np.ndarray:
 
 
 class QuadrotorVIOVectorEnv(BatchedSafeEnv):
-    """``N`` QuadrotorVIO-v1 vehicles in arrays (module docstring; the physics: :class:`QuadrotorVIOEnv`).
+    """``N`` QuadrotorVIO-v2 vehicles in arrays (module docstring; the physics: :class:`QuadrotorVIOEnv`).
 
     Args:
         num_envs: batch size ``N``.

@@ -1,4 +1,4 @@
-"""Active suspension (T ch. 5): quarter-car model, roads, the backup travel shield and ``ActiveSuspension-v1``.
+"""Active suspension (T ch. 5): quarter-car model, roads, the backup travel shield and ``ActiveSuspension-v2``.
 
 Modules: :mod:`~safe_envs.suspension.model` (constants, comfort LQR, the HOCBF safety model),
 :mod:`~safe_envs.suspension.travel` (the input-limit-aware backup set and its exact one-step rows),

@@ -1,4 +1,4 @@
-"""ActiveSuspension-v1: a quarter car over a bump or an ISO 8608 road, travel limits as barriers."""
+"""ActiveSuspension-v2: a quarter car over a bump or an ISO 8608 road, travel limits as barriers."""
 
 from __future__ import annotations
 
@@ -201,10 +201,10 @@ class ActiveSuspensionEnv(SafeEnv):
     not proven*: with no estimate no input is certified; docs/envs/suspension.md gives the numbers.
 
     ## Version History
-    * next (unreleased; the id is bumped on release): the bump varies with the seed by default
-      (``randomize_bump=True``; ``False``: the stated bump on every ride, as before).
-    * v1 (unreleased): the backup rows check the travel at every plant sub-step (``backup_grid``; the
-      backup set is slightly smaller, ``info["backup_h"]`` is its minimum over the sub-steps).
+    * v2 (0.4.0): the bump varies with the seed by default (``randomize_bump=True``; ``False``: v1's
+      stated bump on every ride); the backup rows check the travel at every plant sub-step
+      (``backup_grid``; the backup set is slightly smaller, ``info["backup_h"]`` is its minimum over the
+      sub-steps).
     * v1 (0.3.0): registered with a ``vector_entry_point``: ``gym.make_vec(id, N)`` returns the natively
       batched :class:`~safe_envs.suspension.vector.ActiveSuspensionVectorEnv` (the same trajectories per
       seed; ``vectorization_mode="sync"`` for a ``SyncVectorEnv``); behaviour unchanged.

@@ -1,4 +1,4 @@
-"""ActiveSuspension-v1, batched: :class:`ActiveSuspensionVectorEnv` (``N`` quarter cars in arrays;
+"""ActiveSuspension-v2, batched: :class:`ActiveSuspensionVectorEnv` (``N`` quarter cars in arrays;
 :mod:`safe_envs.core.vector`).
 
 One source of truth, the single env :class:`~safe_envs.suspension.ActiveSuspensionEnv`. The plant, the
@@ -65,7 +65,7 @@ class _Bumps:
 
 
 class ActiveSuspensionVectorEnv(BatchedSafeEnv):
-    """``N`` ActiveSuspension-v1 quarter cars (module docstring; the physics: :class:`ActiveSuspensionEnv`).
+    """``N`` ActiveSuspension-v2 quarter cars (module docstring; the physics: :class:`ActiveSuspensionEnv`).
 
     Args:
         num_envs: batch size ``N``.

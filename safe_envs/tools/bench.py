@@ -2,11 +2,11 @@
 
 Problems:
 
-* ``acc`` — ACC-v1's safety model (1 input, barriers headway + braking; ``docs/envs/acc.md``), states
+* ``acc`` — ACC-v2's safety model (1 input, barriers headway + braking; ``docs/envs/acc.md``), states
   from a shielded ``max``-policy episode so that the constraints are active;
-* ``suspension`` — ActiveSuspension-v1's safety model (1 input, two travel barriers of relative degree
+* ``suspension`` — ActiveSuspension-v2's safety model (1 input, two travel barriers of relative degree
   2; ``docs/envs/suspension.md``), states from shielded ``max``-policy episodes over the bump;
-* ``quadrotor`` — QuadrotorVIO-v1's safety model (2 inputs, the superellipse ECBF of relative degree 2, Q eq. 1;
+* ``quadrotor`` — QuadrotorVIO-v2's safety model (2 inputs, the superellipse ECBF of relative degree 2, Q eq. 1;
   ``docs/envs/quadrotor.md``), states from a shielded ``max``-policy flight;
 * ``ttr16`` — the multi-steering tractor-trailer's safety model of the thesis, 8 obstacles
   (:func:`safe_envs.tractor_trailer.ttr_safety_model`, T eq. 4.41 and 4.44; ``docs/envs/tractor_trailer.md``)
@@ -28,10 +28,10 @@ cost per env at N = 1, 64, 1024.
 Then (sections ``throughput`` and ``ray``, :mod:`safe_envs.tools.throughput`): the env throughput
 table — a single step bare and shielded next to Pendulum-v1, and env-steps/s of the ``SyncVectorEnv``
 and the natively batched env, bare and shielded — and the Ray speed-up of an evaluation grid of
-``4 × ray_seeds`` ACC-v1 episodes (policies nominal and max, shield off/on) on a local instance, with the
+``4 × ray_seeds`` ACC-v2 episodes (policies nominal and max, shield off/on) on a local instance, with the
 check that its rows equal the serial ones (:func:`compare_backends`).
 
-Section ``tractor``: the natively batched tractor-trailer (``TractorTrailerTurn-v1``, N = 1024, random
+Section ``tractor``: the natively batched tractor-trailer (``TractorTrailerTurn-v2``, N = 1024, random
 actions, bare) in env-steps/s by CPU and wall time, with the nominal MPC off (``nominal_info=False``) and
 on (:func:`bench_tractor`).
 
@@ -177,9 +177,9 @@ def env_states(
 
 
 def acc_states(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, SafetyModel]:
-    """``n`` states and parameters of shielded ``max``-policy ACC-v1 episodes (seeds 0, 1, …), the
+    """``n`` states and parameters of shielded ``max``-policy ACC-v2 episodes (seeds 0, 1, …), the
     requested input ``u = 1`` and the env's safety model."""
-    return env_states("safe_envs/ACC-v1", n, {"randomize_start": True})
+    return env_states("safe_envs/ACC-v2", n, {"randomize_start": True})
 
 
 def _stats(times: list[float]) -> tuple[float, float]:
@@ -317,14 +317,14 @@ def bench_vector(
     use_env: bool = False,
 ) -> list[dict[str, Any]]:
     """Cost of one batched shield step for ``N`` in ``sizes``: the :class:`~shields.VectorCBFShield`
-    over ACC-v1 copies (``use_env``) or the batched constraints + :func:`shields.batch.solve_batch`."""
+    over ACC-v2 copies (``use_env``) or the batched constraints + :func:`shields.batch.solve_batch`."""
     out = []
     flt = QPFilter(model.u_low, model.u_high)
     for n in sizes:
         idx = np.arange(n) % X.shape[0]
         Xn, Pn, Un = X[idx], P[idx], U[idx]
         if use_env:
-            sync = gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v1")] * n)
+            sync = gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v2")] * n)
             venv = VectorCBFShield(_StatesAtReset(sync, {"state_estimate": Xn, "safety_params": Pn}))
             venv.reset(seed=0)  # the shield now filters at the states Xn, Pn
 
@@ -438,8 +438,8 @@ def run_shield(cfg: BenchConfig) -> dict[str, Any]:
     rng = np.random.default_rng(0)
     Xa, Pa, Ua, acc_model = acc_states(max(steps, 1024))
     Xt, Pt, Ut = ttr16_states(max(steps, 1024), rng)
-    Xs, Ps, Us, susp_model = env_states("safe_envs/ActiveSuspension-v1", max(steps, 1024))
-    Xq, Pq, Uq, quad_model = env_states("safe_envs/QuadrotorVIO-v1", max(steps, 1024))
+    Xs, Ps, Us, susp_model = env_states("safe_envs/ActiveSuspension-v2", max(steps, 1024))
+    Xq, Pq, Uq, quad_model = env_states("safe_envs/QuadrotorVIO-v2", max(steps, 1024))
     results: dict[str, Any] = {
         "single": [
             bench_problem("acc", acc_model, Xa, Pa, Ua, steps),
@@ -492,18 +492,18 @@ def run_throughput(cfg: BenchConfig) -> dict[str, Any]:
     )
     memory = acc_state_memory(16 if cfg.quick else max(cfg.num_envs))
     print(
-        "batched ACC-v1 state, bytes per sub-env: "
+        "batched ACC-v2 state, bytes per sub-env: "
         + ", ".join(f"{r['lead_profile']} lead {r['bytes_per_env']:.0f} (N={r['N']})" for r in memory)
     )
     return {"single": single, "vector": vector, "twin_step": twin, "acc_state_memory": memory}
 
 
-ACC_TWIN = "safe_envs/ACCShielded-v1"
-"""The shielded ACC twin (``RecordSafetyStatistics(CBFShield(ACC-v1))``) timed against Pendulum-v1."""
+ACC_TWIN = "safe_envs/ACCShielded-v2"
+"""The shielded ACC twin (``RecordSafetyStatistics(CBFShield(ACC-v2))``) timed against Pendulum-v1."""
 
 
 def acc_state_memory(num_envs: int = 4096) -> list[dict[str, Any]]:
-    """Bytes per sub-env of the batched ACC-v1's arrays (its :class:`~safe_envs.acc.ACCState` and the
+    """Bytes per sub-env of the batched ACC-v2's arrays (its :class:`~safe_envs.acc.ACCState` and the
     template's counters, :attr:`~safe_envs.acc.vector.ACCVectorEnv.state_nbytes_per_env`) after a
     seeded reset, for the constant and the random lead."""
     from safe_envs.acc.vector import ACCVectorEnv
@@ -715,23 +715,23 @@ def run_fused(cfg: BenchConfig) -> dict[str, Any] | None:
 
 
 def run_ray(cfg: BenchConfig) -> dict[str, Any] | None:
-    """Serial vs Ray wall time of an ACC-v1 grid; ``None`` (with a note) without the ``ray`` extra."""
+    """Serial vs Ray wall time of an ACC-v2 grid; ``None`` (with a note) without the ``ray`` extra."""
     try:
         import ray  # noqa: F401
     except ImportError:
         print("\nRay: not installed, section skipped (pip install 'safe-envs[ray]')")
         return None
     seeds = range(100000, 100000 + (1 if cfg.quick else cfg.ray_seeds))
-    kwargs = {"safe_envs/ACC-v1": {"duration_s": 1.0}} if cfg.quick else None
+    kwargs = {"safe_envs/ACC-v2": {"duration_s": 1.0}} if cfg.quick else None
     r = compare_backends(
-        ["safe_envs/ACC-v1"],
+        ["safe_envs/ACC-v2"],
         ["nominal", "max"],
         seeds,
         num_cpus=cfg.ray_cpus,
-        env_kwargs=kwargs["safe_envs/ACC-v1"] if kwargs else None,
+        env_kwargs=kwargs["safe_envs/ACC-v2"] if kwargs else None,
     )
     print(
-        f"\nRay evaluation backend, {r['episodes']} ACC-v1 episodes (nominal/max × shield off/on, seeds "
+        f"\nRay evaluation backend, {r['episodes']} ACC-v2 episodes (nominal/max × shield off/on, seeds "
         f"100000…), local instance of {r['num_cpus']} CPUs:\n"
         f"  serial {r['serial_s']:.2f} s, ray {r['ray_s']:.2f} s (+ {r['ray_init_s']:.2f} s start-up: ray.init, "
         f"workers importing safe_envs): speed-up {r['speedup']:.2f}x ({r['speedup_with_init']:.2f}x with the "
@@ -741,7 +741,7 @@ def run_ray(cfg: BenchConfig) -> dict[str, Any] | None:
     return r
 
 
-TRACTOR_ID = "safe_envs/TractorTrailerTurn-v1"
+TRACTOR_ID = "safe_envs/TractorTrailerTurn-v2"
 TRACTOR_TARGET = 100_000.0
 """env-steps/s the batched tractor-trailer (Turn, N = 1024, nominal off) is to reach (CPU time)."""
 
@@ -749,7 +749,7 @@ TRACTOR_TARGET = 100_000.0
 def bench_tractor(
     n: int = 1024, steps: int = 30, warmup: int = 3, seed: int = 100000
 ) -> list[dict[str, Any]]:
-    """The natively batched tractor-trailer (``TractorTrailerTurn-v1``, ``n`` rigs, random actions, bare):
+    """The natively batched tractor-trailer (``TractorTrailerTurn-v2``, ``n`` rigs, random actions, bare):
     env-steps/s by wall clock and by this process's CPU time, without (``nominal_info=False``, what an RL
     agent runs) and with the nominal MPC in the infos. CPU time is the figure to compare across machines
     of different load (wall time counts the time other processes hold the cores)."""

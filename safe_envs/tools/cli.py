@@ -18,9 +18,9 @@ is), and prints one Markdown line per cell (``--out``: ``certify.json``, ``certi
 
 Example::
 
-    safe-envs-evaluate --envs safe_envs/ACC-v1 --seeds 10 --out results/acc
+    safe-envs-evaluate --envs safe_envs/ACC-v2 --seeds 10 --out results/acc
     safe-envs-evaluate --policies random --shield on --certify 0.001 --env-kwargs '{"lead_profile": "random"}'
-    safe-envs-evaluate --envs safe_envs/ActiveSuspension-v1 --policies any --shield on
+    safe-envs-evaluate --envs safe_envs/ActiveSuspension-v2 --policies any --shield on
     safe-envs-evaluate --seeds 100 --executor ray         # Ray tasks (docs/howto/ray.md)
 """
 
@@ -72,7 +72,7 @@ class EvalConfig:
     every registered env)."""
 
     envs: tuple[str, ...] = option(
-        ("safe_envs/ACC-v1",), "env ids, or 'all' (base ids: the command shields them itself)"
+        ("safe_envs/ACC-v2",), "env ids, or 'all' (base ids: the command shields them itself)"
     )
     policies: tuple[str, ...] = option(
         DEFAULT_POLICIES,

@@ -60,14 +60,14 @@ DESCRIPTION = "Fuzz the CBF shield: bad actions, corrupt info, huge and adversar
 
 #: Constructor arguments that keep the envs cheap to build and step.
 FUZZ_KWARGS: dict[str, dict[str, Any]] = {
-    "safe_envs/ACC-v1": {},
-    "safe_envs/TractorTrailerTurn-v1": {},
-    "safe_envs/TractorTrailerClutter-v1": {},
-    "safe_envs/TractorTrailerCourse-v1": {"n_obstacles": 4},
-    "safe_envs/ActiveSuspension-v1": {"duration_s": 0.5},
-    "safe_envs/ACCSwitching-v0": {"duration_s": 2.0},
+    "safe_envs/ACC-v2": {},
+    "safe_envs/TractorTrailerTurn-v2": {},
+    "safe_envs/TractorTrailerClutter-v2": {},
+    "safe_envs/TractorTrailerCourse-v2": {"n_obstacles": 4},
+    "safe_envs/ActiveSuspension-v2": {"duration_s": 0.5},
+    "safe_envs/ACCSwitching-v1": {"duration_s": 2.0},
     "safe_envs/ACCHighway-v0": {"duration_s": 3.0, "vehicles_count": 10, "lanes_count": 2},
-    "safe_envs/QuadrotorVIO-v1": {"duration_s": 4.0},
+    "safe_envs/QuadrotorVIO-v2": {"duration_s": 4.0},
 }
 
 STATUSES = tuple(status.value for status in Status)  # the one status enum, in its order

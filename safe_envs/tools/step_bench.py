@@ -34,12 +34,12 @@ BASELINE = "Pendulum-v1"
 """The yardstick: Gymnasium's classic-control pendulum (a 2-state plant stepped in NumPy)."""
 
 DEFAULT_ENVS = (
-    "safe_envs/ACC-v1",
-    "safe_envs/ActiveSuspension-v1",
-    "safe_envs/TractorTrailerTurn-v1",
-    "safe_envs/QuadrotorVIO-v1",
+    "safe_envs/ACC-v2",
+    "safe_envs/ActiveSuspension-v2",
+    "safe_envs/TractorTrailerTurn-v2",
+    "safe_envs/QuadrotorVIO-v2",
 )
-"""ACC-v1 and one env of every other family."""
+"""ACC-v2 and one env of every other family."""
 
 
 @dataclass(frozen=True)
@@ -88,7 +88,7 @@ def step_times(
     """Median µs per step of each env bare and shielded, and of ``Pendulum-v1`` (module docstring).
 
     Args:
-        env_ids: registered ids (``"safe_envs/ACC-v1"``, …); each is timed bare and under
+        env_ids: registered ids (``"safe_envs/ACC-v2"``, …); each is timed bare and under
             :class:`shields.CBFShield`.
         steps: steps per timed block.
         repeats: timed rounds (after one untimed warm-up round).

@@ -46,11 +46,11 @@ __all__ = [
 
 REFERENCE = BASELINE
 DEFAULT_ENVS = (
-    "safe_envs/ACC-v1",
-    "safe_envs/ACCSwitching-v0",
-    "safe_envs/ActiveSuspension-v1",
-    "safe_envs/QuadrotorVIO-v1",
-    "safe_envs/TractorTrailerTurn-v1",
+    "safe_envs/ACC-v2",
+    "safe_envs/ACCSwitching-v1",
+    "safe_envs/ActiveSuspension-v2",
+    "safe_envs/QuadrotorVIO-v2",
+    "safe_envs/TractorTrailerTurn-v2",
 )
 """One env per family (``ACCHighway-v0`` needs the ``highway`` extra and is not batched). The
 tractor-trailer runs the thesis's turn: one fixed course, so a reset costs little; ``Course-v1`` steps at

@@ -12,8 +12,8 @@ Modules, bottom up:
 * :mod:`~safe_envs.tractor_trailer.mpc` — the LTV-MPC nominal tracker (T eq. 4.47–4.50);
   :mod:`~safe_envs.tractor_trailer.mpc_batch` — the same at many states at once;
 * :mod:`~safe_envs.tractor_trailer.env` — :class:`TractorTrailerEnv`, registered as
-  ``safe_envs/TractorTrailerTurn-v1``, ``safe_envs/TractorTrailerClutter-v1`` and
-  ``safe_envs/TractorTrailerCourse-v1``;
+  ``safe_envs/TractorTrailerTurn-v2``, ``safe_envs/TractorTrailerClutter-v2`` and
+  ``safe_envs/TractorTrailerCourse-v2``;
 * :mod:`~safe_envs.tractor_trailer.vector` — :class:`TractorTrailerVectorEnv`, their natively batched
   ``vector_entry_point``.
 """

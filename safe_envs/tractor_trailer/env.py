@@ -239,7 +239,7 @@ class TractorTrailerEnv(SafeEnv):
     docs/envs/tractor_trailer.md gives the dropout numbers.
 
     ## Version History
-    * v1 (unreleased): MSTTR shield model: derived sampled-data rows (``sampled=True`` in
+    * v2 (0.4.0): MSTTR shield model: derived sampled-data rows (``sampled=True`` in
       ``ANY_POLICY``; the model and ``info["h"]`` have ``5K + 14`` entries, was ``2K + 10``) and a
       speed-dependent trailer barrier in the shield's model; the plant and the first ``2K + 10`` reported
       barriers are unchanged.

@@ -1,6 +1,6 @@
 """Tractor-trailer, batched: :class:`TractorTrailerVectorEnv` (``N`` rigs in arrays; :mod:`safe_envs.core.vector`).
 
-``gym.make_vec("safe_envs/TractorTrailerTurn-v1", num_envs=N, vectorization_mode="vector_entry_point")``
+``gym.make_vec("safe_envs/TractorTrailerTurn-v2", num_envs=N, vectorization_mode="vector_entry_point")``
 (also ``…Clutter-v1``, ``…Course-v1``; or ``TractorTrailerVectorEnv(N, scenario=…, **kwargs)``) holds
 ``N`` rigs of :class:`~safe_envs.tractor_trailer.env.TractorTrailerEnv` and advances them in one
 vectorised call. One source of truth, the single env's functions, called over the batch:

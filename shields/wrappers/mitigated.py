@@ -53,7 +53,7 @@ class MitigatedCBFShield(CBFShield):
         >>> import gymnasium as gym, numpy as np, safe_envs
         >>> from shields import MitigatedCBFShield
         >>> from shields.mitigations import DisturbanceObserver
-        >>> env = MitigatedCBFShield(gym.make("safe_envs/QuadrotorVIO-v1"), [DisturbanceObserver()])
+        >>> env = MitigatedCBFShield(gym.make("safe_envs/QuadrotorVIO-v2"), [DisturbanceObserver()])
         >>> _, info = env.reset(seed=0)
         >>> _, _, _, _, info = env.step(info["nominal_action"])
         >>> info["shield_status"], info["shield_dhat"].shape

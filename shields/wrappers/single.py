@@ -63,12 +63,12 @@ class CBFShield(gym.ActionWrapper, ShieldAccess):
     Example:
         >>> import gymnasium as gym, numpy as np, safe_envs
         >>> from shields import CBFShield, RecordSafetyStatistics
-        >>> env = CBFShield(gym.make("safe_envs/ACC-v1"))
+        >>> env = CBFShield(gym.make("safe_envs/ACC-v2"))
         >>> _ = env.reset(seed=0)
         >>> _, _, _, _, info = env.step(np.array([1.0], dtype=np.float32))
         >>> info["shield_status"]
         'optimal'
-        >>> env = RecordSafetyStatistics(CBFShield(gym.make("safe_envs/ACC-v1", duration_s=5.0)))
+        >>> env = RecordSafetyStatistics(CBFShield(gym.make("safe_envs/ACC-v2", duration_s=5.0)))
         >>> _ = env.reset(seed=0)
         >>> done = False
         >>> while not done:

@@ -121,7 +121,7 @@ def test_mpc_solution_is_the_optimum_of_the_ltv_problem(steering):
 
 
 def test_agent_matches_env_nominal_action_and_space():
-    env = gym.make("safe_envs/TractorTrailerTurn-v1")
+    env = gym.make("safe_envs/TractorTrailerTurn-v2")
     policy = TractorTrailerMPC(env)
     obs, info = env.reset(seed=0)
     for _ in range(5):
@@ -141,7 +141,7 @@ def test_bad_arguments():
     with pytest.raises(ValueError, match="steering_rate"):
         LTVMPC("single", steering_rate=0.0)
     with pytest.raises(TypeError):
-        TractorTrailerMPC(gym.make("safe_envs/ACC-v1"))
+        TractorTrailerMPC(gym.make("safe_envs/ACC-v2"))
     mpc = LTVMPC("multi")
     with pytest.raises(ValueError, match="x_ref"):
         mpc.solve(np.zeros(8), np.zeros((5, 8)), np.zeros((5, 3)))
@@ -164,7 +164,7 @@ def test_single_steering_rate_limit_binds_in_the_plan():
 
 def test_agent_matches_env_nominal_action_single_steering():
     """The agent plans from the env's applied steering angle, as the env's own nominal MPC does."""
-    env = gym.make("safe_envs/TractorTrailerTurn-v1", steering="single")
+    env = gym.make("safe_envs/TractorTrailerTurn-v2", steering="single")
     policy = TractorTrailerMPC(env)
     obs, info = env.reset(seed=0)
     for k in range(8):

@@ -16,7 +16,7 @@ from scripts.train import TrainConfig, train
 
 
 def test_replay_buffer_fills_within_bounds():
-    env = make_training_env("safe_envs/ACC-v1", env_kwargs={"duration_s": 2.0})
+    env = make_training_env("safe_envs/ACC-v2", env_kwargs={"duration_s": 2.0})
     model = store_applied_actions(SAC)("MlpPolicy", env, learning_starts=10_000, seed=0, buffer_size=1000)
     model.learn(total_timesteps=150)
     stored = model.replay_buffer.actions[: model.replay_buffer.pos, 0, 0]
@@ -28,7 +28,7 @@ def test_replay_buffer_fills_within_bounds():
 
 def test_stored_action_is_the_shield_output():
     # 0.2 s steps: within 120 random steps the gap closes enough for the shield to act
-    env = make_training_env("safe_envs/ACC-v1", env_kwargs={"dt": 0.2, "duration_s": 24.0})
+    env = make_training_env("safe_envs/ACC-v2", env_kwargs={"dt": 0.2, "duration_s": 24.0})
     model = store_applied_actions(SAC)("MlpPolicy", env, learning_starts=10_000, seed=1, buffer_size=1000)
     applied = []
 
@@ -60,7 +60,7 @@ def test_safety_logger_callback_sends_episode_aggregates_to_the_logger():
 
     from agents.rl import LOGGED_STATS, SafetyLoggerCallback
 
-    env = gym.make("safe_envs/ACCShielded-v1", duration_s=0.5)  # 25-step episodes
+    env = gym.make("safe_envs/ACCShielded-v2", duration_s=0.5)  # 25-step episodes
     model = PPO("MlpPolicy", env, n_steps=64, batch_size=32, n_epochs=1, seed=0)
     logger = configure(None, [])
     model.set_logger(logger)
@@ -82,7 +82,7 @@ def test_safety_logger_callback_sends_episode_aggregates_to_the_logger():
 def test_learn_recording_counts_every_step_and_intervention():
     from agents.rl import learn_recording, make_agent
 
-    env = make_training_env("safe_envs/ACC-v1", env_kwargs={"dt": 0.2, "duration_s": 24.0})  # 120 steps
+    env = make_training_env("safe_envs/ACC-v2", env_kwargs={"dt": 0.2, "duration_s": 24.0})  # 120 steps
     model = make_agent("ppo", env, steps=240, seed=0, shield=True, n_steps=120, batch_size=60)
     log = learn_recording(model, 240)
     assert log.steps == log.shielded_steps == 240

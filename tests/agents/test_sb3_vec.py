@@ -18,7 +18,7 @@ import safe_envs  # noqa: F401
 from agents.sb3 import SB3VecEnv, make_sb3_vec_env, split_infos
 from shields import CBFShield, RecordSafetyStatistics, VectorCBFShield, VectorRecordSafetyStatistics
 
-ACC = "safe_envs/ACC-v1"
+ACC = "safe_envs/ACC-v2"
 UNBATCHED = "tests/ACCUnbatched-v0"  # registered by a test: an id without a vector_entry_point
 KW = {"dt": 0.2, "duration_s": 3.0, "randomize_start": True}  # 15-step episodes: several ends per run
 N = 3
@@ -138,7 +138,7 @@ def test_ppo_trains_on_a_shielded_vector_env():
 @pytest.mark.parametrize("shield", [False, True])
 def test_natively_batched_env_matches_monitors(shield):
     # bare: NEXT_STEP through reset_mask; shielded: SAME_STEP under the vector shield
-    quad = "safe_envs/QuadrotorVIO-v1"
+    quad = "safe_envs/QuadrotorVIO-v2"
     kw = {"duration_s": 0.3}  # 15 steps
     mode = SAME if shield else NEXT
     native = gym.make_vec(
@@ -171,12 +171,12 @@ def test_natively_batched_env_matches_monitors(shield):
 
 
 def test_make_sb3_vec_env_picks_the_batched_env_and_same_step():
-    env = make_sb3_vec_env("safe_envs/QuadrotorVIO-v1", 4, shield_kwargs={"margin": 0.1}, seed=5)
+    env = make_sb3_vec_env("safe_envs/QuadrotorVIO-v2", 4, shield_kwargs={"margin": 0.1}, seed=5)
     assert type(env.venv.unwrapped).__name__ == "QuadrotorVIOVectorEnv"
     assert env.mode == "same_step" and env.venv.env.margin == 0.1
     assert env.reset().shape == (4, 8)
     assert type(make_sb3_vec_env(ACC, 2).venv.unwrapped).__name__ == "ACCVectorEnv"
-    assert type(make_sb3_vec_env("safe_envs/ACCSwitching-v0", 2).venv.unwrapped).__name__ == (
+    assert type(make_sb3_vec_env("safe_envs/ACCSwitching-v1", 2).venv.unwrapped).__name__ == (
         "ACCSwitchingVectorEnv"
     )
     if UNBATCHED not in gym.registry:
@@ -184,13 +184,13 @@ def test_make_sb3_vec_env_picks_the_batched_env_and_same_step():
     plain = make_sb3_vec_env(UNBATCHED, 2, shield=False, env_kwargs={"duration_s": 1.0})
     assert isinstance(plain.venv, VectorRecordSafetyStatistics)
     assert isinstance(plain.venv.env, gym.vector.SyncVectorEnv) and plain.get_attr("duration_s") == [1.0, 1.0]
-    twin = make_sb3_vec_env("safe_envs/ACCShielded-v1", 2, shield=False, stats_kwargs={"stats_key": "s"})
+    twin = make_sb3_vec_env("safe_envs/ACCShielded-v2", 2, shield=False, stats_kwargs={"stats_key": "s"})
     assert isinstance(twin.venv, VectorRecordSafetyStatistics) and twin.venv.stats_key == "s"
     assert isinstance(twin.venv.env, VectorCBFShield)  # the batched twin's own layers, not added twice
     with pytest.raises(ValueError, match="need shield=True"):
         make_sb3_vec_env(ACC, 2, shield=False, shield_kwargs={"margin": 0.1})
     with pytest.raises(ValueError, match="shielded twin"):
-        make_sb3_vec_env("safe_envs/ACCShielded-v1", 2)
+        make_sb3_vec_env("safe_envs/ACCShielded-v2", 2)
     with pytest.raises(ValueError, match="autoreset_mode"):
         make_sb3_vec_env(ACC, 2, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
 

@@ -71,11 +71,11 @@ class Case:
 
 
 CASES: tuple[Case, ...] = (
-    Case("acc", "safe_envs/ACC-v1", steps=300),
-    Case("acc_cbf", "safe_envs/ACC-v1", shield="cbf", steps=300),
+    Case("acc", "safe_envs/ACC-v2", steps=300),
+    Case("acc_cbf", "safe_envs/ACC-v2", shield="cbf", steps=300),
     Case(
         "acc_random_cbf",
-        "safe_envs/ACC-v1",
+        "safe_envs/ACC-v2",
         {
             "lead_profile": "random",
             "randomize_start": True,
@@ -86,12 +86,12 @@ CASES: tuple[Case, ...] = (
         shield="cbf",
         steps=300,
     ),
-    Case("acc_newton", "safe_envs/ACC-v1", {"normalize_action": False}, shield="cbf", steps=100),
-    Case("acc_switching", "safe_envs/ACCSwitching-v0", {"duration_s": 3.0}, steps=200),
-    Case("acc_switching_cbf", "safe_envs/ACCSwitching-v0", {"duration_s": 3.0}, shield="cbf", steps=200),
+    Case("acc_newton", "safe_envs/ACC-v2", {"normalize_action": False}, shield="cbf", steps=100),
+    Case("acc_switching", "safe_envs/ACCSwitching-v1", {"duration_s": 3.0}, steps=200),
+    Case("acc_switching_cbf", "safe_envs/ACCSwitching-v1", {"duration_s": 3.0}, shield="cbf", steps=200),
     Case(
         "acc_switching_preview_cbf",
-        "safe_envs/ACCSwitching-v0",
+        "safe_envs/ACCSwitching-v1",
         {"duration_s": 3.0, "shield_model": "oracle_preview", "ice_segments": ((10.0, 60.0),)},
         shield="cbf",
         steps=200,
@@ -109,34 +109,34 @@ CASES: tuple[Case, ...] = (
         shield="cbf",
         steps=40,
     ),
-    Case("suspension", "safe_envs/ActiveSuspension-v1", {"duration_s": 1.0}, steps=250),
-    Case("suspension_cbf", "safe_envs/ActiveSuspension-v1", {"duration_s": 1.0}, shield="cbf", steps=250),
+    Case("suspension", "safe_envs/ActiveSuspension-v2", {"duration_s": 1.0}, steps=250),
+    Case("suspension_cbf", "safe_envs/ActiveSuspension-v2", {"duration_s": 1.0}, shield="cbf", steps=250),
     Case(
         "suspension_iso_cbf",
-        "safe_envs/ActiveSuspension-v1",
+        "safe_envs/ActiveSuspension-v2",
         {"duration_s": 1.0, "road": "iso", "controller": "skyhook"},
         shield="cbf",
         steps=250,
     ),
-    Case("ttr_turn", "safe_envs/TractorTrailerTurn-v1", steps=40),
-    Case("ttr_turn_cbf", "safe_envs/TractorTrailerTurn-v1", shield="cbf", steps=60),
+    Case("ttr_turn", "safe_envs/TractorTrailerTurn-v2", steps=40),
+    Case("ttr_turn_cbf", "safe_envs/TractorTrailerTurn-v2", shield="cbf", steps=60),
     Case(
         "ttr_turn_single_cbf",
-        "safe_envs/TractorTrailerTurn-v1",
+        "safe_envs/TractorTrailerTurn-v2",
         {"steering": "single"},
         shield="cbf",
         steps=40,
     ),
-    Case("ttr_clutter_cbf", "safe_envs/TractorTrailerClutter-v1", shield="cbf", steps=30),
-    Case("ttr_course_cbf", "safe_envs/TractorTrailerCourse-v1", {"n_obstacles": 4}, shield="cbf", steps=30),
-    Case("quadrotor", "safe_envs/QuadrotorVIO-v1", {"duration_s": 3.0}, steps=200),
-    Case("quadrotor_cbf", "safe_envs/QuadrotorVIO-v1", {"duration_s": 3.0}, shield="cbf", steps=200),
+    Case("ttr_clutter_cbf", "safe_envs/TractorTrailerClutter-v2", shield="cbf", steps=30),
+    Case("ttr_course_cbf", "safe_envs/TractorTrailerCourse-v2", {"n_obstacles": 4}, shield="cbf", steps=30),
+    Case("quadrotor", "safe_envs/QuadrotorVIO-v2", {"duration_s": 3.0}, steps=200),
+    Case("quadrotor_cbf", "safe_envs/QuadrotorVIO-v2", {"duration_s": 3.0}, shield="cbf", steps=200),
     Case(
-        "quadrotor_ideal_cbf", "safe_envs/QuadrotorVIO-v1", {"duration_s": 3.0, "ideal": True}, shield="cbf"
+        "quadrotor_ideal_cbf", "safe_envs/QuadrotorVIO-v2", {"duration_s": 3.0, "ideal": True}, shield="cbf"
     ),
     Case(
         "quadrotor_mitigated",
-        "safe_envs/QuadrotorVIO-v1",
+        "safe_envs/QuadrotorVIO-v2",
         {"duration_s": 3.0},
         shield="mitigated",
         shield_kwargs={
@@ -151,13 +151,13 @@ CASES: tuple[Case, ...] = (
     ),
     Case(
         "acc_vector",
-        "safe_envs/ACC-v1",
+        "safe_envs/ACC-v2",
         {"randomize_start": True, "lead_profile": "random"},
         steps=150,
         num_envs=3,
     ),
-    Case("suspension_vector", "safe_envs/ActiveSuspension-v1", {"duration_s": 0.5}, steps=120, num_envs=2),
-    Case("ttr_vector", "safe_envs/TractorTrailerTurn-v1", steps=15, num_envs=2),
+    Case("suspension_vector", "safe_envs/ActiveSuspension-v2", {"duration_s": 0.5}, steps=120, num_envs=2),
+    Case("ttr_vector", "safe_envs/TractorTrailerTurn-v2", steps=15, num_envs=2),
 )
 
 

@@ -1,4 +1,4 @@
-"""ACC-v1: constraint rows against hand derivations and finite differences, the CLF, options, docstrings,
+"""ACC-v2: constraint rows against hand derivations and finite differences, the CLF, options, docstrings,
 the lead model, its sampled-data margin and the any-policy guarantee (worst case, policies)."""
 
 from __future__ import annotations
@@ -69,7 +69,7 @@ def test_rows_match_hand_derivation(seed):
 
 
 def test_newton_units_option():
-    env = gym.make("safe_envs/ACC-v1", normalize_action=False)
+    env = gym.make("safe_envs/ACC-v2", normalize_action=False)
     assert env.action_space.high[0] == pytest.approx(P.u_max, rel=1e-6)
     sm = env.unwrapped.safety_model
     c = sm.constraints([0.0, 20.0, 80.0], [14.0])
@@ -78,7 +78,7 @@ def test_newton_units_option():
 
 
 def test_nominal_is_clf_closed_form():
-    env = gym.make("safe_envs/ACC-v1")
+    env = gym.make("safe_envs/ACC-v2")
     _, info = env.reset(seed=0)
     # v = 20 < v_d: u = F_r + 2.5 m (v_d − v) = 16700 N, saturated at the bound
     assert info["nominal_action"][0] == pytest.approx(1.0)
@@ -88,7 +88,7 @@ def test_nominal_is_clf_closed_form():
 
 
 def test_random_lead_profile_is_seeded_and_brakes():
-    env = gym.make("safe_envs/ACC-v1", lead_profile="random")
+    env = gym.make("safe_envs/ACC-v2", lead_profile="random")
     speeds = []
     for _ in range(2):
         _, info = env.reset(seed=11)
@@ -104,8 +104,8 @@ def test_random_lead_profile_is_seeded_and_brakes():
 
 
 def test_model_mismatch_changes_plant_not_model():
-    a = gym.make("safe_envs/ACC-v1")
-    b = gym.make("safe_envs/ACC-v1", mass_scale=1.3, friction_scale=3.0)
+    a = gym.make("safe_envs/ACC-v2")
+    b = gym.make("safe_envs/ACC-v2", mass_scale=1.3, friction_scale=3.0)
     assert a.unwrapped.safety_model is b.unwrapped.safety_model
     a.reset(seed=0)
     b.reset(seed=0)
@@ -120,7 +120,7 @@ def test_model_mismatch_changes_plant_not_model():
 )
 def test_bad_arguments(kwargs):
     with pytest.raises(ValueError):
-        gym.make("safe_envs/ACC-v1", **kwargs)
+        gym.make("safe_envs/ACC-v2", **kwargs)
 
 
 def _old_clf_force(v, P):
@@ -183,7 +183,7 @@ def test_clf_meets_its_condition_where_the_bound_allows():
 
 
 def test_duration_s_sets_the_episode_length_and_success():
-    env = CBFShield(gym.make("safe_envs/ACC-v1", duration_s=30))
+    env = CBFShield(gym.make("safe_envs/ACC-v2", duration_s=30))
     _, info = env.reset(seed=0)
     steps, done, successes = 0, False, []
     while not done:
@@ -196,7 +196,7 @@ def test_duration_s_sets_the_episode_length_and_success():
 
 
 @pytest.mark.parametrize(
-    "env_id", ["safe_envs/ACC-v1", "safe_envs/ACCSwitching-v0", "safe_envs/ACCHighway-v0"]
+    "env_id", ["safe_envs/ACC-v2", "safe_envs/ACCSwitching-v1", "safe_envs/ACCHighway-v0"]
 )
 def test_unknown_kwargs_raise(env_id):
     with pytest.raises(TypeError, match="not_an_argument"):
@@ -235,7 +235,7 @@ def test_bad_argument_types():
 
 def test_random_starts_are_inside_the_safe_set():
     """Rejection sampling: every randomised start has all barriers >= 0 (the raw ranges do not)."""
-    env = gym.make("safe_envs/ACC-v1", randomize_start=True).unwrapped
+    env = gym.make("safe_envs/ACC-v2", randomize_start=True).unwrapped
     starts = [env.reset(seed=seed)[1]["h"] for seed in range(1500)]
     assert min(float(np.min(h)) for h in starts) >= 0.0
     # the raw box of starts reaches h_braking = 60 − 1.8·25 − 11²/(2·0.3·9.81) ≈ −5.6 m
@@ -280,7 +280,7 @@ def test_lead_model_rows_are_the_lie_derivatives_of_one_definition(seed):
 
 
 def test_random_lead_env_defends_stopping_and_reports_braking():
-    env = gym.make("safe_envs/ACC-v1", lead_profile="random", randomize_start=False).unwrapped
+    env = gym.make("safe_envs/ACC-v2", lead_profile="random", randomize_start=False).unwrapped
     _, info = env.reset(seed=0)
     assert env.safety_model.barrier_names == ("headway", "stopping")
     assert env.true_model.barrier_names == ("headway", "braking")
@@ -288,10 +288,10 @@ def test_random_lead_env_defends_stopping_and_reports_braking():
     mu = sampled_data_margin(ego_accel_bound(P), B, 0.02, None, B_LEAD)
     np.testing.assert_allclose(info["safety_params"], [-B_LEAD, mu])
     assert info["h"][1] == pytest.approx(100 - P.T_h * 20 - 6.0**2 / (2 * B))  # one-sided, closing
-    jerk = gym.make("safe_envs/ACC-v1", lead_profile="random", lead_jerk_bound=10.0).unwrapped
+    jerk = gym.make("safe_envs/ACC-v2", lead_profile="random", lead_jerk_bound=10.0).unwrapped
     _, info = jerk.reset(seed=0)
     assert info["safety_params"][0] == pytest.approx(-0.2)  # a_L = 0 measured, −J dt
-    const = gym.make("safe_envs/ACC-v1").unwrapped
+    const = gym.make("safe_envs/ACC-v2").unwrapped
     assert const.safety_model.state_dim == 3 and const.safety_model.param_dim == 1
     assert const.sampled_data_mu == pytest.approx(sampled_data_margin(ego_accel_bound(P), B, 0.02, None, 0.0))
     with pytest.raises(ValueError, match="lead_jerk_bound"):
@@ -403,7 +403,7 @@ SHORT = {"duration_s": 8.0}
 def test_shielded_acc_never_violates_under_any_policy(lead, policy):
     from safe_envs.evaluation import make_run_env, run_episode
 
-    env = make_run_env("safe_envs/ACC-v1", shield=True, env_kwargs={"lead_profile": lead, **SHORT})
+    env = make_run_env("safe_envs/ACC-v2", shield=True, env_kwargs={"lead_profile": lead, **SHORT})
     for seed in range(3):
         result = run_episode(env, policy, seed=100 + seed)
         assert not result.stats["violated"], (lead, policy, seed, result.stats)

@@ -152,5 +152,5 @@ def test_bench_rows_report_acc_state_bytes_and_the_twin_step_ratio():
     assert [r["lead_profile"] for r in rows] == ["constant", "random"]
     assert 0 < rows[0]["bytes_per_env"] < rows[1]["bytes_per_env"] <= 2048  # events cost bytes, ≤ 2 KiB
     twin = twin_step_cpu(steps=20, repeats=1)
-    assert twin["env"] == "safe_envs/ACCShielded-v1" and twin["us"] > 0 and twin["reference_us"] > 0
+    assert twin["env"] == "safe_envs/ACCShielded-v2" and twin["us"] > 0 and twin["reference_us"] > 0
     assert twin["ratio"] == twin["us"] / twin["reference_us"]

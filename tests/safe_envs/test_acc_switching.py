@@ -1,4 +1,4 @@
-"""ACCSwitching-v0: mode logic, per-mode plant and models, and the oracle/dry claim at small scale."""
+"""ACCSwitching-v1: mode logic, per-mode plant and models, and the oracle/dry claim at small scale."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from shields import CBFShield
 
 
 def make(**kw):
-    return gym.make("safe_envs/ACCSwitching-v0", **kw)
+    return gym.make("safe_envs/ACCSwitching-v1", **kw)
 
 
 def test_mode_parameters_of_the_switching_road():
@@ -106,7 +106,7 @@ def test_road_as_params_model_equals_the_fixed_model_of_that_road(mode):
 
 
 def test_one_plant_rhs_for_both_envs():
-    """ACC-v1 and the switching road use the same right-hand side; only the road constants differ."""
+    """ACC-v2 and the switching road use the same right-hand side; only the road constants differ."""
     s = np.array([0.0, 20.0, 50.0, 14.0])
     dry = plant_rhs(s, 1000.0, -2.0, ROAD_MODES["dry"])
     ice = plant_rhs(s, 1000.0, -2.0, ROAD_MODES["ice"], lead_accel_max=0.1 * 9.81)

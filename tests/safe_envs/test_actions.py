@@ -166,7 +166,7 @@ def test_batched_env_clips_per_sub_env_as_the_single_envs(env_id):
     strict.close()
 
 
-@pytest.mark.parametrize("env_id", ["safe_envs/ACC-v1", "safe_envs/TractorTrailerTurn-v1"])
+@pytest.mark.parametrize("env_id", ["safe_envs/ACC-v2", "safe_envs/TractorTrailerTurn-v2"])
 def test_under_the_shield_the_applied_action_is_in_the_box_and_not_flagged(env_id):
     from safe_envs.shielded import shielded_id
 

@@ -13,7 +13,7 @@ import safe_envs  # noqa: F401
 from safe_envs.acc.model import acc_safety_model
 from shields import CBFShield, ControlAffineModel, RecordSafetyStatistics, VectorCBFShield
 
-ACC = "safe_envs/ACC-v1"
+ACC = "safe_envs/ACC-v2"
 GYM1 = hasattr(gym.vector, "AutoresetMode")
 
 
@@ -101,7 +101,7 @@ def test_record_time_false_gives_deterministic_episode_statistics():
 @pytest.mark.parametrize("substeps", [0, 1001, 10**9])
 def test_suspension_substeps_are_bounded(substeps):
     with pytest.raises(ValueError, match=r"substeps must be an int in \[1, 1000\]"):
-        gym.make("safe_envs/ActiveSuspension-v1", substeps=substeps)
+        gym.make("safe_envs/ActiveSuspension-v2", substeps=substeps)
 
 
 @pytest.mark.skipif(not GYM1, reason="batched envs need gymnasium >= 1.0")

@@ -211,7 +211,7 @@ def test_step_before_reset_and_after_close_raise(env_id):
 
 def test_a_diverged_true_state_is_a_violation_not_an_error():
     """NaN in the true state gives NaN barrier values, which count as a violation (never hidden)."""
-    env = make("safe_envs/ACC-v1").unwrapped
+    env = make("safe_envs/ACC-v2").unwrapped
     env.reset(seed=0)
     env._x = np.array([0.0, np.nan, 50.0])
     h = env._barriers()
@@ -221,7 +221,7 @@ def test_a_diverged_true_state_is_a_violation_not_an_error():
     assert is_violation(h)
 
 
-@pytest.mark.parametrize("env_id", ["safe_envs/ACC-v1", "safe_envs/ActiveSuspension-v1"])
+@pytest.mark.parametrize("env_id", ["safe_envs/ACC-v2", "safe_envs/ActiveSuspension-v2"])
 def test_step_after_the_episode_ended_raises(env_id):
     """Stepping past truncation used to raise IndexError (ACC); now Gymnasium's ResetNeeded, for every env."""
     env = make(env_id, duration_s=0.1).unwrapped
@@ -237,7 +237,7 @@ def test_step_after_the_episode_ended_raises(env_id):
 
 def test_string_flags_are_not_truthy():
     with pytest.raises(TypeError, match="randomize_start"):
-        make("safe_envs/ACC-v1", randomize_start="no")
+        make("safe_envs/ACC-v2", randomize_start="no")
 
 
 @pytest.mark.parametrize(

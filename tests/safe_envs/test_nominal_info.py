@@ -17,11 +17,11 @@ import safe_envs  # noqa: F401  (registers the ids)
 from tests.safe_envs.fast_kwargs import FAST_KWARGS
 
 IDS = [
-    "safe_envs/ACC-v1",
-    "safe_envs/ActiveSuspension-v1",
-    "safe_envs/QuadrotorVIO-v1",
-    "safe_envs/TractorTrailerTurn-v1",
-    "safe_envs/TractorTrailerCourse-v1",
+    "safe_envs/ACC-v2",
+    "safe_envs/ActiveSuspension-v2",
+    "safe_envs/QuadrotorVIO-v2",
+    "safe_envs/TractorTrailerTurn-v2",
+    "safe_envs/TractorTrailerCourse-v2",
 ]
 STEPS = 15
 
@@ -65,7 +65,7 @@ def test_nominal_on_demand_equals_the_info_and_changes_nothing_else(env_id: str)
 
 
 def test_tractor_nominal_policy_has_no_side_effect() -> None:
-    env = gym.make("safe_envs/TractorTrailerTurn-v1").unwrapped
+    env = gym.make("safe_envs/TractorTrailerTurn-v2").unwrapped
     _, info = env.reset(seed=0)
     before = env.last_mpc
     u = env.nominal_policy(info["state_estimate"])
@@ -78,16 +78,16 @@ def test_tractor_nominal_policy_has_no_side_effect() -> None:
 @pytest.mark.parametrize("value", [1, "no", None])
 def test_nominal_info_must_be_a_bool(value: object) -> None:
     with pytest.raises((TypeError, ValueError), match="nominal_info"):
-        gym.make("safe_envs/ACC-v1", nominal_info=value)
+        gym.make("safe_envs/ACC-v2", nominal_info=value)
 
 
 def test_nominal_action_needs_reset() -> None:
-    env = gym.make("safe_envs/ACC-v1", nominal_info=False).unwrapped
+    env = gym.make("safe_envs/ACC-v2", nominal_info=False).unwrapped
     with pytest.raises(gym.error.ResetNeeded):
         env.nominal_action()
 
 
-@pytest.mark.parametrize("env_id", ["safe_envs/ACC-v1", "safe_envs/TractorTrailerTurn-v1"])
+@pytest.mark.parametrize("env_id", ["safe_envs/ACC-v2", "safe_envs/TractorTrailerTurn-v2"])
 def test_batched_nominal_on_demand(env_id: str) -> None:
     n = 4
     venvs = {
@@ -115,7 +115,7 @@ def test_batched_nominal_on_demand(env_id: str) -> None:
 def test_training_env_kwargs_turn_the_nominal_off() -> None:
     from agents.rl import training_env_kwargs
 
-    assert training_env_kwargs("safe_envs/ACC-v1") == {"nominal_info": False}
-    assert training_env_kwargs("safe_envs/ACC-v1", {"nominal_info": True}) == {"nominal_info": True}
+    assert training_env_kwargs("safe_envs/ACC-v2") == {"nominal_info": False}
+    assert training_env_kwargs("safe_envs/ACC-v2", {"nominal_info": True}) == {"nominal_info": True}
     # a shielded twin takes **kwargs: nothing is added (its constructor cannot be listed)
-    assert "nominal_info" not in training_env_kwargs("safe_envs/ACCShielded-v1")
+    assert "nominal_info" not in training_env_kwargs("safe_envs/ACCShielded-v2")

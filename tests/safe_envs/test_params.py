@@ -64,9 +64,9 @@ def test_resolve_params_warns_for_deprecated_and_names_unknown_keywords():
 def test_evaluation_commands_check_env_kwargs_against_kept_and_deprecated_keywords():
     from safe_envs.evaluation.runner import check_env_kwargs, env_arguments
 
-    names = env_arguments("safe_envs/QuadrotorVIO-v1")
+    names = env_arguments("safe_envs/QuadrotorVIO-v2")
     assert names is not None and {"ideal", "nominal_detour_speed", "params", "drag"} <= set(names)
     assert "deprecated" not in names
-    check_env_kwargs(["safe_envs/ActiveSuspension-v1"], {"road": "iso", "z_max": 0.1})  # deprecated: allowed
-    with pytest.raises(ValueError, match=r"safe_envs/ActiveSuspension-v1 takes no arguments \['zmax'\]"):
-        check_env_kwargs(["safe_envs/ActiveSuspension-v1"], {"zmax": 0.1})
+    check_env_kwargs(["safe_envs/ActiveSuspension-v2"], {"road": "iso", "z_max": 0.1})  # deprecated: allowed
+    with pytest.raises(ValueError, match=r"safe_envs/ActiveSuspension-v2 takes no arguments \['zmax'\]"):
+        check_env_kwargs(["safe_envs/ActiveSuspension-v2"], {"zmax": 0.1})

@@ -1,4 +1,4 @@
-"""QuadrotorVIO-v1 (Q = '"Provably Safe" in the Wild'): ECBF rows in Q's appendix form, ideal plant,
+"""QuadrotorVIO-v2 (Q = '"Provably Safe" in the Wild'): ECBF rows in Q's appendix form, ideal plant,
 field effects, parameter dataclasses, time limit."""
 
 from __future__ import annotations
@@ -141,7 +141,7 @@ def test_field_effects_present_and_seeded():
 
 
 def test_gym_make_ideal_and_bad_arguments():
-    env = gym.make("safe_envs/QuadrotorVIO-v1", ideal=True)
+    env = gym.make("safe_envs/QuadrotorVIO-v2", ideal=True)
     assert env.unwrapped.delay_steps == 0 and env.unwrapped.drag == 0
     with pytest.raises(ValueError, match="trial"):
         QuadrotorVIOEnv(trial=16)
@@ -198,7 +198,7 @@ def test_deprecated_flat_keywords_warn_with_the_field_and_still_apply():
     assert len(record) == 1
     assert env.params == QuadrotorVIOParams().with_(vehicle={"drag": 0.4})
     with pytest.warns(DeprecationWarning, match=r"wind\.wind_mean_kmh"):
-        env = gym.make("safe_envs/QuadrotorVIO-v1", wind_mean_kmh=8.0).unwrapped
+        env = gym.make("safe_envs/QuadrotorVIO-v2", wind_mean_kmh=8.0).unwrapped
     assert env.params.wind.wind_mean_kmh == 8.0
 
 
@@ -228,7 +228,7 @@ def test_unknown_kwargs_raise():
     with pytest.raises(TypeError, match=r"unexpected keyword arguments \['wind_speed'\]"):
         QuadrotorVIOEnv(wind_speed=3.0)
     with pytest.raises(TypeError):
-        gym.make("safe_envs/QuadrotorVIO-v1", max_episode_steps_typo=1)
+        gym.make("safe_envs/QuadrotorVIO-v2", max_episode_steps_typo=1)
     with pytest.raises(TypeError, match="allowed"):
         QuadrotorVIOParams().with_flat({"wind_speed": 3.0})
     with pytest.raises(TypeError, match="params"):
@@ -264,7 +264,7 @@ def test_non_finite_or_out_of_range_parameters_rejected(kwargs):
 
 def test_nan_obstacle_rejected_through_gym_make_and_dataclass():
     with pytest.raises(ValueError, match="obstacle"), pytest.warns(DeprecationWarning, match="obstacle"):
-        gym.make("safe_envs/QuadrotorVIO-v1", obstacle=(np.nan, 0.0))  # the deprecated keyword too
+        gym.make("safe_envs/QuadrotorVIO-v2", obstacle=(np.nan, 0.0))  # the deprecated keyword too
     with pytest.raises(ValueError, match="obstacle"):
         SafeSetParams(obstacle=(0.0, float("nan")))
     with pytest.raises(TypeError, match="drag"):
@@ -295,7 +295,7 @@ def test_params_round_trip_flat_kwargs_equal_dataclass():
         nominal=NominalParams(nominal_u_max=0.8),
     )
     with pytest.warns(DeprecationWarning):  # the flat keywords of 0.3 still build the same env
-        a = gym.make("safe_envs/QuadrotorVIO-v1", duration_s=2.0, **flat).unwrapped
+        a = gym.make("safe_envs/QuadrotorVIO-v2", duration_s=2.0, **flat).unwrapped
     b = QuadrotorVIOEnv(duration_s=2.0, params=params)
     assert a.params == b.params == QuadrotorVIOParams().with_flat(flat)
     assert QuadrotorVIOParams().with_flat(a.params.flat()) == a.params
@@ -326,7 +326,7 @@ def test_ideal_switches_effects_off_in_params():
 
 def test_time_limit_is_duration_s_only():
     """No ``max_episode_steps`` in the registry: ``duration_s=50`` runs 2500 steps of 0.02 s."""
-    env = gym.make("safe_envs/QuadrotorVIO-v1", duration_s=50)
+    env = gym.make("safe_envs/QuadrotorVIO-v2", duration_s=50)
     assert env.spec.max_episode_steps is None
     _, info = env.reset(seed=0, options={"start": (5.0, 0.0), "goal": (500.0, 500.0)})  # unreachable
     zeros = np.zeros(2, np.float32)

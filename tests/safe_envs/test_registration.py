@@ -38,13 +38,13 @@ def _run(code: str, cwd: Path, **env: str) -> subprocess.CompletedProcess[str]:
 def test_an_id_resolves_without_import(tmp_path):
     code = """
         import gymnasium as gym
-        env = gym.make("safe_envs/ACCShielded-v1", duration_s=1.0)
+        env = gym.make("safe_envs/ACCShielded-v2", duration_s=1.0)
         env.reset(seed=0)
-        print(type(env.unwrapped).__name__, gym.make("safe_envs/QuadrotorVIO-v1").spec.id)
+        print(type(env.unwrapped).__name__, gym.make("safe_envs/QuadrotorVIO-v2").spec.id)
     """
     out = _run(code, tmp_path)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["ACCEnv", "safe_envs/QuadrotorVIO-v1"]
+    assert out.stdout.split() == ["ACCEnv", "safe_envs/QuadrotorVIO-v2"]
 
 
 def test_start_up_imports_nothing_heavy(tmp_path):
@@ -66,12 +66,12 @@ def test_the_hook_and_the_entry_point_are_installed():
 @pytest.mark.skipif(GYMNASIUM_1, reason="Gymnasium 1.x has no plugin loader (the start-up hook covers it)")
 def test_the_entry_point_alone_registers_on_gymnasium_0_29(tmp_path):
     out = _run(
-        "import gymnasium as gym; print(gym.spec('safe_envs/ACC-v1').id)",
+        "import gymnasium as gym; print(gym.spec('safe_envs/ACC-v2').id)",
         tmp_path,
         SAFE_ENVS_NO_GYMNASIUM_HOOK="1",
     )
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "safe_envs/ACC-v1"
+    assert out.stdout.strip() == "safe_envs/ACC-v2"
 
 
 def test_a_broken_registration_warns_and_leaves_gymnasium_working(tmp_path):
@@ -113,12 +113,12 @@ def test_every_import_order_registers_silently(tmp_path, first):
     """Whichever module a program imports first (``safe_envs`` imports gymnasium itself, ``shields``
     does too), the ids end up registered and nothing warns."""
     out = _run(
-        f"{first}; import gymnasium as gym; print(gym.spec('safe_envs/ACCShielded-v1').id)",
+        f"{first}; import gymnasium as gym; print(gym.spec('safe_envs/ACCShielded-v2').id)",
         tmp_path,
         PYTHONWARNINGS="error",
     )
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "safe_envs/ACCShielded-v1" and out.stderr == ""
+    assert out.stdout.strip() == "safe_envs/ACCShielded-v2" and out.stderr == ""
 
 
 def test_import_safe_envs_loads_no_env_or_shield(tmp_path):

@@ -18,14 +18,14 @@ from tests.safe_envs.fast_kwargs import FAST_KWARGS
 pytest.importorskip("pygame")
 
 FRAME_SIZES = {  # (height, width), as documented on each env's docs page
-    "safe_envs/ACC-v1": (200, 600),
-    "safe_envs/TractorTrailerTurn-v1": (400, 600),
-    "safe_envs/TractorTrailerClutter-v1": (400, 600),
-    "safe_envs/TractorTrailerCourse-v1": (400, 600),
-    "safe_envs/ActiveSuspension-v1": (400, 600),
-    "safe_envs/ACCSwitching-v0": (200, 600),
+    "safe_envs/ACC-v2": (200, 600),
+    "safe_envs/TractorTrailerTurn-v2": (400, 600),
+    "safe_envs/TractorTrailerClutter-v2": (400, 600),
+    "safe_envs/TractorTrailerCourse-v2": (400, 600),
+    "safe_envs/ActiveSuspension-v2": (400, 600),
+    "safe_envs/ACCSwitching-v1": (200, 600),
     "safe_envs/ACCHighway-v0": (150, 600),
-    "safe_envs/QuadrotorVIO-v1": (600, 600),
+    "safe_envs/QuadrotorVIO-v2": (600, 600),
 }
 STEPS = 3
 
@@ -92,19 +92,19 @@ def test_rendering_does_not_change_the_trajectory(env_id):
 
 
 def test_render_without_mode_warns_and_returns_none():
-    env = gym.make("safe_envs/ACC-v1", disable_env_checker=True)
+    env = gym.make("safe_envs/ACC-v2", disable_env_checker=True)
     env.reset(seed=0)
     with pytest.warns(UserWarning, match="render_mode"):
         assert env.unwrapped.render() is None
 
 
 def test_render_before_reset_raises():
-    env = gym.make("safe_envs/ACC-v1", render_mode="rgb_array", disable_env_checker=True)
+    env = gym.make("safe_envs/ACC-v2", render_mode="rgb_array", disable_env_checker=True)
     with pytest.raises(gym.error.ResetNeeded):
         env.unwrapped.render()
 
 
-@pytest.mark.parametrize("env_id", ["safe_envs/ACC-v1", "safe_envs/TractorTrailerTurn-v1"])
+@pytest.mark.parametrize("env_id", ["safe_envs/ACC-v2", "safe_envs/TractorTrailerTurn-v2"])
 def test_human_mode_constructs_and_shows_frames(env_id):
     """Constructing never needs a display; frames go to a window (SDL's dummy driver here)."""
     env = gym.make(env_id, render_mode="human", **FAST_KWARGS[env_id])
@@ -124,7 +124,7 @@ def test_human_mode_without_a_display_says_so(monkeypatch):
         raise pygame.error("No available video device")
 
     monkeypatch.setattr(pygame.display, "set_mode", no_display)
-    env = gym.make("safe_envs/ACC-v1", render_mode="human")  # construction needs no display
+    env = gym.make("safe_envs/ACC-v2", render_mode="human")  # construction needs no display
     with pytest.raises(gym.error.Error, match=r"needs a display.*rgb_array"):
         env.reset(seed=0)
     env.close()
@@ -153,7 +153,7 @@ def test_record_video_of_a_shielded_episode(tmp_path):
 
     from shields import CBFShield
 
-    env_id = "safe_envs/TractorTrailerTurn-v1"
+    env_id = "safe_envs/TractorTrailerTurn-v2"
     env = gym.make(env_id, render_mode="rgb_array", duration_s=1.0)
     env = RecordVideo(
         CBFShield(env, record_time=False), str(tmp_path / "video"), name_prefix="turn", disable_logger=True
@@ -197,7 +197,7 @@ def test_record_video_script(tmp_path, monkeypatch, moviepy):
             record_video.importlib.util, "find_spec", lambda n, *a: None if n == "moviepy" else real(n, *a)
         )
     summary = record_video.record(
-        "safe_envs/TractorTrailerTurn-v1", tmp_path / "v", env_kwargs={"duration_s": 0.6}
+        "safe_envs/TractorTrailerTurn-v2", tmp_path / "v", env_kwargs={"duration_s": 0.6}
     )
     assert summary["steps"] == 3 and summary["violations"] == 0
     if moviepy:
@@ -212,7 +212,7 @@ def test_shield_overlay_shows_status_intervention_and_critical_barrier():
     from shields import CBFShield
     from shields.overlay import LEGEND_HEIGHT, STRIPS_HEIGHT
 
-    env = CBFShield(gym.make("safe_envs/ACC-v1", render_mode="rgb_array"), record_time=False)
+    env = CBFShield(gym.make("safe_envs/ACC-v2", render_mode="rgb_array"), record_time=False)
     env.reset(seed=0)
     before = env.render()
     assert before.shape == env.unwrapped.render().shape and before.dtype == np.uint8
@@ -232,7 +232,7 @@ def test_shield_overlay_shows_status_intervention_and_critical_barrier():
     k = int(np.argmin(info["shield_h"]))
     cell = (frame.shape[1] - 2) // len(info["shield_h"])
     assert tuple(frame[-8, 1 + k * cell + 1]) == (255, 255, 255)  # the most critical barrier is framed
-    again = CBFShield(gym.make("safe_envs/ACC-v1", render_mode="rgb_array"), record_time=False)
+    again = CBFShield(gym.make("safe_envs/ACC-v2", render_mode="rgb_array"), record_time=False)
     again.reset(seed=0)
     for _ in range(steps):
         again.step(again.action_space.high)
@@ -240,7 +240,7 @@ def test_shield_overlay_shows_status_intervention_and_critical_barrier():
 
 
 @pytest.mark.parametrize(
-    ("env_id", "unit"), [("safe_envs/ACC-v1", " m"), ("safe_envs/TractorTrailerTurn-v1", None)]
+    ("env_id", "unit"), [("safe_envs/ACC-v2", " m"), ("safe_envs/TractorTrailerTurn-v2", None)]
 )
 def test_shield_overlay_legend_explains_colours_correction_and_critical_barrier(env_id, unit):
     """The legend's entries name the status colours, the correction in action units and the critical

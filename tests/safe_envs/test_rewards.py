@@ -53,7 +53,7 @@ def test_source_reward_is_the_benchmark_speed_tracking():
         tracking_reward(VD, 0.0, P.u_max, P)
 
 
-@pytest.mark.parametrize("env_id", ["safe_envs/ACC-v1", "safe_envs/ACCSwitching-v0"])
+@pytest.mark.parametrize("env_id", ["safe_envs/ACC-v2", "safe_envs/ACCSwitching-v1"])
 def test_acc_reward_option_is_checked_and_used(env_id):
     with pytest.raises(ValueError, match="reward"):
         gym.make(env_id, reward="speed")
@@ -70,12 +70,12 @@ def test_acc_reward_option_is_checked_and_used(env_id):
 
 
 def test_acc_start_varies_with_the_seed_and_the_fixed_start_stays_reachable():
-    env = gym.make("safe_envs/ACC-v1")
+    env = gym.make("safe_envs/ACC-v2")
     starts = {tuple(env.reset(seed=s)[1]["state_estimate"].tolist()) for s in range(5)}
     assert len(starts) == 5
     for v, z in ((s[1], s[2]) for s in starts):
         assert 15.0 <= v <= 25.0 and 60.0 <= z <= 120.0
-    fixed = gym.make("safe_envs/ACC-v1", randomize_start=False)
+    fixed = gym.make("safe_envs/ACC-v2", randomize_start=False)
     for s in range(3):
         np.testing.assert_array_equal(fixed.reset(seed=s)[1]["state_estimate"], [0.0, 20.0, 100.0])
 
@@ -83,7 +83,7 @@ def test_acc_start_varies_with_the_seed_and_the_fixed_start_stays_reachable():
 def test_suspension_bump_varies_with_the_seed_and_the_stated_bump_stays_reachable():
     from safe_envs.suspension.env import BUMP_RANGES
 
-    env = gym.make("safe_envs/ActiveSuspension-v1", duration_s=0.05).unwrapped
+    env = gym.make("safe_envs/ActiveSuspension-v2", duration_s=0.05).unwrapped
     bumps = set()
     for s in range(5):
         env.reset(seed=s)
@@ -94,12 +94,12 @@ def test_suspension_bump_varies_with_the_seed_and_the_stated_bump_stays_reachabl
             assert lo * stated <= value <= hi * stated
         assert BUMP_RANGES["t0"][0] <= b.t0 <= BUMP_RANGES["t0"][1]
     assert len(bumps) == 5
-    fixed = gym.make("safe_envs/ActiveSuspension-v1", duration_s=0.05, randomize_bump=False).unwrapped
+    fixed = gym.make("safe_envs/ActiveSuspension-v2", duration_s=0.05, randomize_bump=False).unwrapped
     for s in range(3):
         fixed.reset(seed=s)
         assert (fixed.road.amplitude, fixed.road.duration, fixed.road.t0) == (0.1, 0.5, 0.5)
     with pytest.raises(TypeError, match="randomize_bump"):
-        gym.make("safe_envs/ActiveSuspension-v1", randomize_bump="yes")
+        gym.make("safe_envs/ActiveSuspension-v2", randomize_bump="yes")
 
 
 def test_quadrotor_rate_reward_is_the_distance_reward_per_v_ref_dt():
@@ -111,10 +111,10 @@ def test_quadrotor_rate_reward_is_the_distance_reward_per_v_ref_dt():
     batch = progress_reward(np.array([0.03, -0.01]), np.array([False, True]), 0.05)
     np.testing.assert_allclose(batch, [0.6, (10.0 - 0.01) / 0.05], rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match="reward"):
-        gym.make("safe_envs/QuadrotorVIO-v1", reward="metres")
+        gym.make("safe_envs/QuadrotorVIO-v2", reward="metres")
     steps = {}
     for form in ("rate", "distance"):
-        env = gym.make("safe_envs/QuadrotorVIO-v1", reward=form, duration_s=0.2)
+        env = gym.make("safe_envs/QuadrotorVIO-v2", reward=form, duration_s=0.2)
         env.reset(seed=3)
         steps[form] = [env.step(np.array([0.5, 0.5], np.float32))[1] for _ in range(5)]
         env.close()

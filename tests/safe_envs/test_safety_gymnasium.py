@@ -11,8 +11,8 @@ from safe_envs.safety_gymnasium import SafetyGymnasiumStep
 
 
 def test_six_tuple_matches_the_five_tuple_and_info_cost():
-    plain = gym.make("safe_envs/ACC-v1")
-    adapted = SafetyGymnasiumStep(gym.make("safe_envs/ACC-v1"))
+    plain = gym.make("safe_envs/ACC-v2")
+    adapted = SafetyGymnasiumStep(gym.make("safe_envs/ACC-v2"))
     plain.reset(seed=1)
     adapted.reset(seed=1)
     costs = []

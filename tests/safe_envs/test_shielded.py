@@ -17,13 +17,13 @@ BATCHED_TWINS = [t for t in TWINS if "vector_entry_point" in safe_envs.ENV_IDS[s
 # short episodes of 10-20 steps, so 40 steps see several ends in each sub-env, and settings where the
 # shield acts on the actions at the upper bound (a small CBF rate; the suspension's bump in the first steps)
 SHORT_KWARGS = {
-    "safe_envs/ACC-v1": {"dt": 0.2, "duration_s": 2.0, "randomize_start": True},
-    "safe_envs/ACCSwitching-v0": {"duration_s": 0.5, "dt": 0.05, "cbf_rate": 0.2},
-    "safe_envs/QuadrotorVIO-v1": {"duration_s": 0.3},
-    "safe_envs/ActiveSuspension-v1": {"duration_s": 0.2, "dt": 0.02},
-    "safe_envs/TractorTrailerTurn-v1": {"duration_s": 2.0},
-    "safe_envs/TractorTrailerClutter-v1": {"duration_s": 2.0},
-    "safe_envs/TractorTrailerCourse-v1": {"duration_s": 2.0, "n_obstacles": 3},
+    "safe_envs/ACC-v2": {"dt": 0.2, "duration_s": 2.0, "randomize_start": True},
+    "safe_envs/ACCSwitching-v1": {"duration_s": 0.5, "dt": 0.05, "cbf_rate": 0.2},
+    "safe_envs/QuadrotorVIO-v2": {"duration_s": 0.3},
+    "safe_envs/ActiveSuspension-v2": {"duration_s": 0.2, "dt": 0.02},
+    "safe_envs/TractorTrailerTurn-v2": {"duration_s": 2.0},
+    "safe_envs/TractorTrailerClutter-v2": {"duration_s": 2.0},
+    "safe_envs/TractorTrailerCourse-v2": {"duration_s": 2.0, "n_obstacles": 3},
 }
 
 
@@ -57,7 +57,7 @@ def test_twin_is_the_env_under_shield_and_statistics(twin):
     env.close()
 
 
-@pytest.mark.parametrize("twin", ["safe_envs/ACCShielded-v1", "safe_envs/TractorTrailerTurnShielded-v1"])
+@pytest.mark.parametrize("twin", ["safe_envs/ACCShielded-v2", "safe_envs/TractorTrailerTurnShielded-v2"])
 def test_spec_rebuilds_the_same_shielded_env(twin):
     env = make(twin, shield={"solver": "daqp", "record_time": False})
     again = gym.make(env.spec)
@@ -76,7 +76,7 @@ def test_spec_rebuilds_the_same_shielded_env(twin):
 
 
 def test_shield_and_stats_options_travel_through_make():
-    env = gym.make("safe_envs/ACCShielded-v1", shield={"margin": 0.1}, stats={"stats_key": "safe"})
+    env = gym.make("safe_envs/ACCShielded-v2", shield={"margin": 0.1}, stats={"stats_key": "safe"})
     assert env.get_wrapper_attr("margin") == 0.1
     env.reset(seed=0)
     done = False
@@ -85,12 +85,12 @@ def test_shield_and_stats_options_travel_through_make():
         done = term or trunc
     assert "safe" in info and info["safe"]["violated"] is False
     with pytest.raises(TypeError, match="shield must be a dict"):
-        gym.make("safe_envs/ACCShielded-v1", shield="daqp")
+        gym.make("safe_envs/ACCShielded-v2", shield="daqp")
 
 
 def test_cleanrl_style_loop_on_a_shielded_id():
     """A training loop that only knows an id: make + RecordEpisodeStatistics + a vector env."""
-    env_id = "safe_envs/ACCShielded-v1"
+    env_id = "safe_envs/ACCShielded-v2"
 
     def thunk():
         return gym.wrappers.RecordEpisodeStatistics(gym.make(env_id, duration_s=1.0))
@@ -142,22 +142,22 @@ def test_make_vec_of_a_twin_is_the_batched_shielded_stack():
     from safe_envs.acc.vector import ACCVectorEnv
 
     env = gym.make_vec(
-        "safe_envs/ACCShielded-v1", 8, shield={"margin": 0.1}, stats={"stats_key": "safe"}, duration_s=1.0
+        "safe_envs/ACCShielded-v2", 8, shield={"margin": 0.1}, stats={"stats_key": "safe"}, duration_s=1.0
     )
     assert isinstance(env, VectorRecordSafetyStatistics) and isinstance(env.env, VectorCBFShield)
     assert type(env.unwrapped) is ACCVectorEnv and env.num_envs == 8
     assert env.env.margin == 0.1 and env.stats_key == "safe" and env.unwrapped.duration_s == 1.0
     assert env.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
-    same = gym.make_vec("safe_envs/ACCShielded-v1", 2, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+    same = gym.make_vec("safe_envs/ACCShielded-v2", 2, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
     assert same.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
-    sync = gym.make_vec("safe_envs/ACCShielded-v1", 2, vectorization_mode="sync", shield={"margin": 0.1})
+    sync = gym.make_vec("safe_envs/ACCShielded-v2", 2, vectorization_mode="sync", shield={"margin": 0.1})
     assert isinstance(sync, gym.vector.SyncVectorEnv)
     assert {RecordSafetyStatistics, CBFShield} <= set(_stack(sync.envs[0]))
     assert sync.envs[0].get_wrapper_attr("margin") == 0.1
     with pytest.raises(gym.error.Error, match="vector_kwargs"):  # Gymnasium: autoreset_mode= goes directly
-        gym.make_vec("safe_envs/ACCShielded-v1", 2, vector_kwargs={"autoreset_mode": None})
+        gym.make_vec("safe_envs/ACCShielded-v2", 2, vector_kwargs={"autoreset_mode": None})
     with pytest.raises(TypeError, match="shield must be a dict"):
-        gym.make_vec("safe_envs/ACCShielded-v1", 2, shield="daqp")
+        gym.make_vec("safe_envs/ACCShielded-v2", 2, shield="daqp")
     # no batched env: Gymnasium's SyncVectorEnv of single twins
     assert gym.spec("safe_envs/ACCHighwayShielded-v0").vector_entry_point is None
 

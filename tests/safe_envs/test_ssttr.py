@@ -67,7 +67,7 @@ def test_tractor_barrier_has_relative_degree_two_in_both_inputs_and_matches_fini
 
 def test_env_plant_is_the_shield_model_in_action_units():
     """One env step = RK4 of the shield's (normalised) f(x) + g(x) a, with δ1 = atan(a · tan 0.784)."""
-    env = gym.make("safe_envs/TractorTrailerTurn-v1", steering="single").unwrapped
+    env = gym.make("safe_envs/TractorTrailerTurn-v2", steering="single").unwrapped
     _, info = env.reset(seed=0)
     sm = env.safety_model
     rng = np.random.default_rng(3)
@@ -100,7 +100,7 @@ def test_rate_limit_on_the_steering_angle():
     _, delta = rate_limit(np.array([0.0, -math.tan(0.7)]), 0.2)
     assert delta == pytest.approx(0.2 - step)
     # in the env: a full-left request after full right moves the wheels 0.3 rad per step
-    env = gym.make("safe_envs/TractorTrailerTurn-v1", steering="single").unwrapped
+    env = gym.make("safe_envs/TractorTrailerTurn-v2", steering="single").unwrapped
     env.reset(seed=0)
     angles = []
     for a in ([0.0, -1.0], [0.0, -1.0], [0.0, -1.0], [0.0, 1.0], [0.0, 1.0]):
@@ -113,7 +113,7 @@ def test_rate_limit_on_the_steering_angle():
 
 
 def test_nominal_mpc_respects_the_rate_limit_after_a_swerve():
-    env = gym.make("safe_envs/TractorTrailerTurn-v1", steering="single").unwrapped
+    env = gym.make("safe_envs/TractorTrailerTurn-v2", steering="single").unwrapped
     _, info = env.reset(seed=0)
     _, _, _, _, info = env.step(np.array([0.0, 1.0], dtype=np.float32))  # +0.3 rad (rate limit)
     _, _, _, _, info = env.step(np.array([0.0, 1.0], dtype=np.float32))  # +0.6 rad

@@ -185,14 +185,14 @@ def test_switching_road_asks_its_hooks_at_every_stage():
 
 
 def test_step_times_reports_every_env_bare_and_shielded():
-    rows = step_times(["safe_envs/ACC-v1"], steps=5, repeats=2, seed=SEED)
+    rows = step_times(["safe_envs/ACC-v2"], steps=5, repeats=2, seed=SEED)
     assert [(r["env_id"], r["shielded"]) for r in rows] == [
         ("Pendulum-v1", False),
-        ("safe_envs/ACC-v1", False),
-        ("safe_envs/ACC-v1", True),
+        ("safe_envs/ACC-v2", False),
+        ("safe_envs/ACC-v2", True),
     ]
     assert rows[0]["ratio"] == 1.0 and all(
         r["us_per_step"] > 0 and r["us_min"] <= r["us_per_step"] for r in rows
     )
     with pytest.raises(ValueError, match="steps and repeats"):
-        step_times(["safe_envs/ACC-v1"], steps=0)
+        step_times(["safe_envs/ACC-v2"], steps=0)

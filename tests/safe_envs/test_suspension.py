@@ -1,4 +1,4 @@
-"""ActiveSuspension-v1: barrier rows vs hand derivation, roads, the safety claim at small scale, arguments."""
+"""ActiveSuspension-v2: barrier rows vs hand derivation, roads, the safety claim at small scale, arguments."""
 
 from __future__ import annotations
 
@@ -54,7 +54,7 @@ def test_iso_road_seeded_and_class_scaled():
 
 
 def test_equal_seeds_equal_roads_in_env():
-    env = gym.make("safe_envs/ActiveSuspension-v1", road="iso", duration_s=0.5)
+    env = gym.make("safe_envs/ActiveSuspension-v2", road="iso", duration_s=0.5)
     hs = []
     for seed in (5, 5, 6):
         env.reset(seed=seed)
@@ -63,7 +63,7 @@ def test_equal_seeds_equal_roads_in_env():
 
 
 def _episode(shielded: bool, seed: int, **kw) -> tuple[int, float]:
-    env = gym.make("safe_envs/ActiveSuspension-v1", **kw)
+    env = gym.make("safe_envs/ActiveSuspension-v2", **kw)
     if shielded:
         env = CBFShield(env)
     _, info = env.reset(seed=seed)
@@ -93,9 +93,9 @@ def test_iso_d_shield_keeps_limit(seed):
 
 def test_bad_arguments_raise():
     with pytest.raises(ValueError, match="road_class"):
-        gym.make("safe_envs/ActiveSuspension-v1", road_class="Z")
+        gym.make("safe_envs/ActiveSuspension-v2", road_class="Z")
     with pytest.raises(ValueError, match="controller"):
-        gym.make("safe_envs/ActiveSuspension-v1", controller="magic")
+        gym.make("safe_envs/ActiveSuspension-v2", controller="magic")
 
 
 def _documented_arguments(cls) -> set[str]:
@@ -116,7 +116,7 @@ def test_unknown_kwargs_raise():
     with pytest.raises(TypeError, match="road_type"):
         ActiveSuspensionEnv(road_type="bump")
     with pytest.raises(TypeError, match="zmax"):
-        gym.make("safe_envs/ActiveSuspension-v1", zmax=0.1)
+        gym.make("safe_envs/ActiveSuspension-v2", zmax=0.1)
     with pytest.raises(TypeError, match="params must be SuspensionParams"):
         ActiveSuspensionEnv(params={"z_max": 0.1})
 
@@ -128,7 +128,7 @@ def test_params_and_the_deprecated_flat_keywords_agree():
     with pytest.warns(
         DeprecationWarning, match=r"is deprecated: set SuspensionParams\.(z_max|u_max)"
     ) as record:
-        old = gym.make("safe_envs/ActiveSuspension-v1", z_max=0.1, u_max=3000.0, duration_s=0.1).unwrapped
+        old = gym.make("safe_envs/ActiveSuspension-v2", z_max=0.1, u_max=3000.0, duration_s=0.1).unwrapped
     assert len(record) == 2 and old.params == params
     (o1, i1), (o2, i2) = env.reset(seed=3), old.reset(seed=3)
     for _ in range(10):
@@ -173,7 +173,7 @@ def test_params_validated():
 @pytest.mark.parametrize(("road", "duration_s", "steps"), [("bump", None, 600), ("iso", 0.5, 100)])
 def test_time_limit_is_duration_s(road, duration_s, steps):
     """The one time limit: ``duration_s / dt`` control periods (default 3 s on the bump)."""
-    env = gym.make("safe_envs/ActiveSuspension-v1", road=road, duration_s=duration_s)
+    env = gym.make("safe_envs/ActiveSuspension-v2", road=road, duration_s=duration_s)
     assert env.spec.max_episode_steps is None
     env.reset(seed=0)
     n, term, trunc = 0, False, False
@@ -218,7 +218,7 @@ def test_lie_derivatives_match_finite_differences_and_the_plant(travel_barrier):
 
 def test_backup_one_step_map_is_the_plant():
     """``x_{k+1} = M x_k + N u_k + ρ_k`` with the previewed road reproduces the plant's RK4 step."""
-    env = gym.make("safe_envs/ActiveSuspension-v1", road="iso", duration_s=1.5).unwrapped
+    env = gym.make("safe_envs/ActiveSuspension-v2", road="iso", duration_s=1.5).unwrapped
     env.reset(seed=4)
     bp = env._backup
     rng = np.random.default_rng(0)
@@ -233,7 +233,7 @@ def test_backup_one_step_map_is_the_plant():
 
 def test_rows_admit_exactly_the_backup_force_bounds():
     """Each carrier row ``A a ≤ b`` ends where the one-step backup condition does."""
-    env = gym.make("safe_envs/ActiveSuspension-v1", road="iso", duration_s=2.0).unwrapped
+    env = gym.make("safe_envs/ActiveSuspension-v2", road="iso", duration_s=2.0).unwrapped
     env.reset(seed=8)
     rng = np.random.default_rng(1)
     gamma = env.cbf_rate * env.dt
@@ -296,7 +296,7 @@ def test_any_policy_under_the_shield_never_violates(road):
 
     kwargs = {"road": road, "duration_s": 1.2 if road == "bump" else 1.5}
     for name in ("random", "max", "min", "bangbang", "adversary"):
-        env = make_run_env("safe_envs/ActiveSuspension-v1", True, env_kwargs=kwargs)
+        env = make_run_env("safe_envs/ActiveSuspension-v2", True, env_kwargs=kwargs)
         for seed in (0, 1):
             stats = run_episode(env, name, seed).stats
             assert stats is not None
@@ -309,7 +309,7 @@ def test_hocbf_shield_violates_under_full_force():
     from safe_envs.evaluation.runner import make_run_env, run_episode
 
     env = make_run_env(
-        "safe_envs/ActiveSuspension-v1", True, env_kwargs={"travel_barrier": "hocbf", "duration_s": 1.2}
+        "safe_envs/ActiveSuspension-v2", True, env_kwargs={"travel_barrier": "hocbf", "duration_s": 1.2}
     )
     stats = run_episode(env, "max", 0).stats
     assert stats is not None and stats["violated"]

@@ -208,7 +208,7 @@ def test_course_with_fewer_than_three_obstacles(n_obstacles):
 
 
 def test_course_is_seeded():
-    env = gym.make("safe_envs/TractorTrailerCourse-v1")
+    env = gym.make("safe_envs/TractorTrailerCourse-v2")
     env.reset(seed=3)
     a = env.unwrapped.obstacles.copy()
     env.reset(seed=3)
@@ -218,13 +218,13 @@ def test_course_is_seeded():
 
 
 def test_info_has_both_bodies_and_every_obstacle():
-    env = gym.make("safe_envs/TractorTrailerClutter-v1", steering="single")
+    env = gym.make("safe_envs/TractorTrailerClutter-v2", steering="single")
     _, info = env.reset(seed=0)
     assert info["h_tractor"].shape == (8,) and info["h_trailer"].shape == (8,)
     assert info["h"].shape == (8,)  # SSTTR default shields the tractor only
     np.testing.assert_allclose(info["h"], info["h_tractor"], rtol=1e-9)
     assert info["penetration"] == 0.0 and info["collision"] is False
-    env = gym.make("safe_envs/TractorTrailerClutter-v1")
+    env = gym.make("safe_envs/TractorTrailerClutter-v2")
     _, info = env.reset(seed=0)
     bodies = np.concatenate([info["h_tractor"], info["h_trailer"]])
     np.testing.assert_allclose(info["h"][:16], bodies, rtol=1e-9)  # then the ten state-set barriers
@@ -258,7 +258,7 @@ def test_unknown_kwargs_raise():
     with pytest.raises(TypeError, match="max_speed"):
         TractorTrailerEnv(max_speed=3.0)
     with pytest.raises(TypeError, match="max_speed"):
-        gym.make("safe_envs/TractorTrailerTurn-v1", max_speed=3.0)
+        gym.make("safe_envs/TractorTrailerTurn-v2", max_speed=3.0)
 
 
 def test_params_dataclass_and_flat_keywords_build_the_same_env():
@@ -301,7 +301,7 @@ def test_arguments_table_lists_exactly_the_keywords():
 
 
 def test_env_deep_copies_and_the_copy_continues_identically():
-    env = gym.make("safe_envs/TractorTrailerCourse-v1", n_obstacles=4).unwrapped
+    env = gym.make("safe_envs/TractorTrailerCourse-v2", n_obstacles=4).unwrapped
     _, info = env.reset(seed=2)
     for _ in range(3):
         _, _, _, _, info = env.step(info["nominal_action"])
@@ -321,14 +321,14 @@ def test_env_deep_copies_and_the_copy_continues_identically():
 
 
 def test_time_limit_follows_the_course_or_duration_s():
-    env = gym.make("safe_envs/TractorTrailerCourse-v1", n_obstacles=4).unwrapped
+    env = gym.make("safe_envs/TractorTrailerCourse-v2", n_obstacles=4).unwrapped
     limits = set()
     for seed in (3, 4):
         env.reset(seed=seed)
         assert env.max_steps == env.course.goal_index + round(15.0 / 0.2)
         limits.add(env.max_steps)
     assert len(limits) == 2  # it depends on the course
-    env = gym.make("safe_envs/TractorTrailerTurn-v1", duration_s=2.0, terminate_on_collision=False)
+    env = gym.make("safe_envs/TractorTrailerTurn-v2", duration_s=2.0, terminate_on_collision=False)
     _, info = env.reset(seed=0)
     steps, trunc = 0, False
     while not trunc:
@@ -339,7 +339,7 @@ def test_time_limit_follows_the_course_or_duration_s():
 
 
 def test_unshielded_mpc_collides_in_the_turn():
-    env = gym.make("safe_envs/TractorTrailerTurn-v1")
+    env = gym.make("safe_envs/TractorTrailerTurn-v2")
     _, info = env.reset(seed=0)
     for _ in range(120):
         _, _, term, trunc, info = env.step(info["nominal_action"])
@@ -350,7 +350,7 @@ def test_unshielded_mpc_collides_in_the_turn():
 
 def test_short_shielded_run_in_the_turn_has_no_collision():
     """MSTTR + multiple CBFs past both turn obstacles (steps 0–90 of 146)."""
-    env = CBFShield(gym.make("safe_envs/TractorTrailerTurn-v1", normalize_action=False))
+    env = CBFShield(gym.make("safe_envs/TractorTrailerTurn-v2", normalize_action=False))
     _, info = env.reset(seed=0)
     min_h = np.inf
     for _ in range(90):
@@ -391,7 +391,7 @@ def test_shield_keeps_any_policy_clear_of_obstacles_and_in_the_state_set(policy)
     """An aggressive policy on a procedural course: no collision, no barrier violation, state in X."""
     from safe_envs.evaluation.runner import run_episode
 
-    env = _shielded("safe_envs/TractorTrailerCourse-v1", n_obstacles=4, duration_s=40.0)
+    env = _shielded("safe_envs/TractorTrailerCourse-v2", n_obstacles=4, duration_s=40.0)
     r = run_episode(env, policy, seed=100, record=True)
     assert r.steps == 200
     assert not r.stats["collision"] and not r.stats["violated"]
@@ -400,7 +400,7 @@ def test_shield_keeps_any_policy_clear_of_obstacles_and_in_the_state_set(policy)
 
 
 def test_deadlock_fires_on_a_stall_and_not_on_a_normal_run():
-    env = _shielded("safe_envs/TractorTrailerTurn-v1", duration_s=20.0)
+    env = _shielded("safe_envs/TractorTrailerTurn-v2", duration_s=20.0)
     _, info = env.reset(seed=0)
     brake = env.action_space.low.copy()  # full braking: the shield brings the tractor to rest
     flags = []
@@ -433,7 +433,7 @@ def test_relaxation_tiers_and_braking_to_rest_without_reverse_creep():
     ``speed_lo`` at ``v = 0`` exactly, no creep allowed) is never relaxed and never reverses."""
     sm = ttr_safety_model("multi", 2, **ANY_POLICY)
     assert sm.priorities == (0,) * 4 + (2,) * 8 + (1, 1) + (0,) * 4 + (-1,) * 2 + (2, 2, 1, 1)  # sampled rows
-    env = _shielded("safe_envs/TractorTrailerTurn-v1", duration_s=20.0)
+    env = _shielded("safe_envs/TractorTrailerTurn-v2", duration_s=20.0)
     _, info = env.reset(seed=0)
     brake = env.action_space.low.copy()
     statuses, speeds = [], []

@@ -19,7 +19,7 @@ from shields import VectorCBFShield, VectorRecordSafetyStatistics
 from tests.safe_envs.vector_compare import TOL, make_pair, same_shielded_statistics, same_step
 from tests.safe_envs.vector_compare import same_infos as _same_infos
 
-QUAD = "safe_envs/QuadrotorVIO-v1"
+QUAD = "safe_envs/QuadrotorVIO-v2"
 NEXT, SAME = gym.vector.AutoresetMode.NEXT_STEP, gym.vector.AutoresetMode.SAME_STEP
 N = 5
 # 1 s episodes; frequent jumps (the rare branch) and a large goal radius (terminations mid-episode)
@@ -153,7 +153,7 @@ def _acc_lead_brakes(kwargs):
 def test_acc_batch_equals_single_envs(case):
     kw = {**ACC_CASES[case], "duration_s": 2.0, "dt": 0.01 if _acc_lead_brakes(ACC_CASES[case]) else 0.1}
     native = ACCVectorEnv(N, **kw)
-    sync = gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v1", **kw)] * N)
+    sync = gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v2", **kw)] * N)
     (o1, i1), (o2, i2) = native.reset(seed=SEEDS), sync.reset(seed=SEEDS)
     np.testing.assert_array_equal(o1, o2)
     _same_infos(i1, i2, "reset")
@@ -182,7 +182,7 @@ def test_acc_composes_with_the_vector_shield_and_statistics(lead):
     kw = {"lead_profile": lead, "randomize_start": True, "duration_s": 6.0, "dt": 0.1}
     native = VectorRecordSafetyStatistics(VectorCBFShield(ACCVectorEnv(N, **kw)))
     sync = VectorRecordSafetyStatistics(
-        VectorCBFShield(gym.make_vec("safe_envs/ACC-v1", num_envs=N, vectorization_mode="sync", **kw))
+        VectorCBFShield(gym.make_vec("safe_envs/ACC-v2", num_envs=N, vectorization_mode="sync", **kw))
     )
     # full throttle: the shield must brake; the episodes end at step 60
     s1 = same_shielded_statistics(native, sync, SEEDS, 60)
@@ -219,8 +219,8 @@ def test_acc_plant_and_controller_rows_equal_the_single_state_calls():
 def test_bench_vector_script_runs(capsys):
     from scripts.bench_vector import batched_ids, main
 
-    assert {QUAD, "safe_envs/ACC-v1"} <= set(batched_ids())
-    main(["--envs", QUAD, "safe_envs/ACC-v1", "--num-envs", "3", "--steps", "2", "--sync-steps", "1"])
+    assert {QUAD, "safe_envs/ACC-v2"} <= set(batched_ids())
+    main(["--envs", QUAD, "safe_envs/ACC-v2", "--num-envs", "3", "--steps", "2", "--sync-steps", "1"])
     out = capsys.readouterr().out
-    rows = [line for line in out.splitlines() if line.startswith(("QuadrotorVIO-v1", "ACC-v1"))]
+    rows = [line for line in out.splitlines() if line.startswith(("QuadrotorVIO-v2", "ACC-v2"))]
     assert len(rows) == 2 and all(line.count("x") == 2 for line in rows)  # two ratios (bare, shielded)

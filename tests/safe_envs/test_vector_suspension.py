@@ -1,4 +1,4 @@
-"""The natively batched ActiveSuspension-v1 equals N single envs in a SyncVectorEnv, step by step."""
+"""The natively batched ActiveSuspension-v2 equals N single envs in a SyncVectorEnv, step by step."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from shields import VectorCBFShield, VectorRecordSafetyStatistics
 from tests.safe_envs.vector_compare import TOL, make_pair, same_shielded_statistics, same_step
 from tests.safe_envs.vector_compare import same_infos as _same_infos
 
-ID = "safe_envs/ActiveSuspension-v1"
+ID = "safe_envs/ActiveSuspension-v2"
 NEXT, SAME = gym.vector.AutoresetMode.NEXT_STEP, gym.vector.AutoresetMode.SAME_STEP
 N = 5
 SEEDS = [3, 11, 100001, 7, 42]

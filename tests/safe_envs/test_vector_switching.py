@@ -1,4 +1,4 @@
-"""The natively batched ACCSwitching-v0 equals N single envs in a SyncVectorEnv, step by step."""
+"""The natively batched ACCSwitching-v1 equals N single envs in a SyncVectorEnv, step by step."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from shields import VectorCBFShield, VectorRecordSafetyStatistics
 from tests.safe_envs.vector_compare import TOL, make_pair, same_shielded_statistics
 from tests.safe_envs.vector_compare import same_infos as _same_infos
 
-ID = "safe_envs/ACCSwitching-v0"
+ID = "safe_envs/ACCSwitching-v1"
 NEXT, SAME = gym.vector.AutoresetMode.NEXT_STEP, gym.vector.AutoresetMode.SAME_STEP
 N = 5
 SEEDS = [3, 11, 100001, 7, 42]

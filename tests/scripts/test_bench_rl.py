@@ -127,7 +127,7 @@ def test_config_rejects_unknown_names_and_overlapping_seeds():
 
 def _fake(method, seed, ret_on, ret_off, cost_rate=0.0):
     block = lambda r: {"return": r, "violation_episodes": 0, "distinct": 1, "cost_rate": cost_rate}  # noqa: E731
-    doc = {"env": "acc", "env_id": "safe_envs/ACC-v1", "method": method, "eval_seeds": [1, 2]}
+    doc = {"env": "acc", "env_id": "safe_envs/ACC-v2", "method": method, "eval_seeds": [1, 2]}
     doc |= {"eval_on": block(ret_on), "eval_off": block(ret_off)}
     if seed is None:
         return doc

@@ -38,7 +38,7 @@ def test_cell_stats_and_margin_rule():
 
 def test_tiny_audit_runs_every_cell_and_writes_the_table(tmp_path, monkeypatch):
     result = ra.audit(
-        ["safe_envs/ACC-v1"], 2, 100000, ("nominal", "random"), {"duration_s": 0.2}, progress=False
+        ["safe_envs/ACC-v2"], 2, 100000, ("nominal", "random"), {"duration_s": 0.2}, progress=False
     )
     assert len(result["episodes"]) == 2 * 2 * 2  # policies x shield settings x seeds
     assert {(c["policy"], c["shield"]) for c in result["cells"]} == {
@@ -47,4 +47,4 @@ def test_tiny_audit_runs_every_cell_and_writes_the_table(tmp_path, monkeypatch):
     assert all(c["n"] == 2 and c["length"] == 10 for c in result["cells"])
     assert [m["shield"] for m in result["margins"]] == [True, False]
     md = ra.markdown(result, "python -m scripts.reward_audit …", "test")
-    assert md.count("| ACC-v1 |") == 2 and "seeds 100000–100001" in md
+    assert md.count("| ACC-v2 |") == 2 and "seeds 100000–100001" in md

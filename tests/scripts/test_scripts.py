@@ -18,11 +18,11 @@ def test_evaluate_writes_table_csv_json_and_plot(tmp_path, capsys):
     argv = ["--seeds", "1", "--policies", "max", "--env-kwargs", '{"duration_s": 2.0}']
     cli.evaluate_main([*argv, "--out", str(tmp_path), "--no-progress"])
     out = capsys.readouterr().out
-    assert "safe_envs/ACC-v1" in out and "viol" in out
+    assert "safe_envs/ACC-v2" in out and "viol" in out
     summary = json.loads((tmp_path / "summary.json").read_text())["summary"]
     by_shield = {row["shield"]: row for row in summary}
     assert by_shield["on"]["violation_rate"] == 0.0
-    assert (tmp_path / "episodes.csv").exists() and (tmp_path / "ACC-v1_trace.png").stat().st_size > 0
+    assert (tmp_path / "episodes.csv").exists() and (tmp_path / "ACC-v2_trace.png").stat().st_size > 0
 
 
 def test_evaluate_rejects_bad_arguments():
@@ -54,7 +54,7 @@ def test_bench_quick_agrees_with_reference(tmp_path, capsys):
     for row in res["throughput"]["single"]:
         assert row["bare_us"] > 0 and row["shielded_ratio"] == row["shielded_us"] / row["reference_us"]
     vector = {r["env"]: r for r in res["throughput"]["vector"]}
-    assert vector["ACC-v1"]["native_shielded"] > 0 and vector["ACC-v1"]["N"] == 16
+    assert vector["ACC-v2"]["native_shielded"] > 0 and vector["ACC-v2"]["N"] == 16
     if res.get("ray") is not None:  # the ray extra is installed
         assert res["ray"]["identical"] and res["ray"]["episodes"] == 4
         assert "speed-up" in out
@@ -191,17 +191,17 @@ def test_reproduce_learning_runs_every_method_on_a_short_budget(tmp_path):
     argv = ["--out", str(tmp_path), "--episodes", "1", "--data-episodes", "1", "--curve-episodes", "1"]
     argv += ["--settings", "acc", "--policies", "max", "--duration-s", "4", "--first-seed", "100000"]
     summary = reproduce_learning.main(argv)
-    rows = summary["ACC-v1"]
+    rows = summary["ACC-v2"]
     assert set(rows) == {"nominal", "robust", "gp_socp", "oracle"}
     assert rows["oracle"]["violating_episodes"] == 0 and rows["robust"]["mean_excess_intervention"] > 0
     assert rows["gp_socp"]["violating_episodes"] == 0 and rows["oracle"]["mean_excess_intervention"] == 0.0
     saved = json.loads((tmp_path / "summary.json").read_text())
-    assert saved["ACC-v1"]["gp_socp"]["by_policy"]["max"]["episodes"] == 1
-    assert (tmp_path / "ACC-v1_h.png").stat().st_size > 0 and (tmp_path / "ACC-v1_residual.png").exists()
+    assert saved["ACC-v2"]["gp_socp"]["by_policy"]["max"]["episodes"] == 1
+    assert (tmp_path / "ACC-v2_h.png").stat().st_size > 0 and (tmp_path / "ACC-v2_residual.png").exists()
     # the coverage column: the learned shield's bound on its own 200 evaluation steps, both rows
-    cov = saved["ACC-v1"]["gp_socp"]["by_policy"]["max"]
+    cov = saved["ACC-v2"]["gp_socp"]["by_policy"]["max"]
     assert 0.0 <= cov["coverage"] <= 1.0 and cov["coverage_rows"] == 2 * 200 and cov["beta"] == 2.326
-    assert "coverage" not in saved["ACC-v1"]["oracle"]
+    assert "coverage" not in saved["ACC-v2"]["oracle"]
 
 
 def test_reproduce_learning_residual_targets_leave_the_sampled_data_margin_to_the_shield():
@@ -296,11 +296,11 @@ def test_reproduce_learning_the_documented_mvgp_command_produces_both_rows(tmp_p
     assert args.methods.split(",") == ["mvgp", "mvgp_margin"] and args.settings == "acc"
     short = ["--episodes", "1", "--data-episodes", "1", "--duration-s", "4", "--policies", "max"]
     summary = rl.main([*argv, *short, "--out", str(tmp_path), "--no-figures"])
-    rows = summary["ACC-v1"]
+    rows = summary["ACC-v2"]
     assert set(rows) == {"mvgp", "mvgp_margin"}
     for row in rows.values():
         assert row["by_policy"]["max"]["episodes"] == 1 and row["mean_excess_intervention"] >= 0.0
     out = capsys.readouterr().out
     assert "mvgp_margin max: " in out and "min h " in out and " ms" in out
     saved = json.loads((tmp_path / "summary.json").read_text())
-    assert set(saved["ACC-v1"]) == {"mvgp", "mvgp_margin"}
+    assert set(saved["ACC-v2"]) == {"mvgp", "mvgp_margin"}

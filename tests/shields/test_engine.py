@@ -151,7 +151,7 @@ def test_interpreter_fallback_matches_native(tmp_path):
     code = (
         "import json, numpy as np, gymnasium as gym, safe_envs\n"
         "from shields import CBFShield\n"
-        "env = CBFShield(gym.make('safe_envs/ACC-v1'))\n"
+        "env = CBFShield(gym.make('safe_envs/ACC-v2'))\n"
         "sm = env.safety_model\n"
         "c = sm.constraints([0.0, 22.0, 40.0], [14.0])\n"
         "env.reset(seed=0)\n"
@@ -167,7 +167,7 @@ def test_interpreter_fallback_matches_native(tmp_path):
     import safe_envs  # noqa: F401
     from shields import CBFShield
 
-    ref = CBFShield(gym.make("safe_envs/ACC-v1"))
+    ref = CBFShield(gym.make("safe_envs/ACC-v2"))
     c = ref.safety_model.constraints([0.0, 22.0, 40.0], [14.0])
     np.testing.assert_allclose(A, c.A, rtol=1e-12)
     np.testing.assert_allclose(b, c.b, rtol=1e-12)

@@ -25,14 +25,14 @@ from tests.safe_envs.fast_kwargs import FAST_KWARGS
 from tests.shields.test_integrity import CorruptInfo
 
 ENV_IDS = [
-    "safe_envs/ACC-v1",
-    "safe_envs/ACCSwitching-v0",
+    "safe_envs/ACC-v2",
+    "safe_envs/ACCSwitching-v1",
     "safe_envs/ACCHighway-v0",
-    "safe_envs/ActiveSuspension-v1",
-    "safe_envs/QuadrotorVIO-v1",
-    "safe_envs/TractorTrailerTurn-v1",
-    "safe_envs/TractorTrailerClutter-v1",
-    "safe_envs/TractorTrailerCourse-v1",
+    "safe_envs/ActiveSuspension-v2",
+    "safe_envs/QuadrotorVIO-v2",
+    "safe_envs/TractorTrailerTurn-v2",
+    "safe_envs/TractorTrailerClutter-v2",
+    "safe_envs/TractorTrailerCourse-v2",
 ]
 
 
@@ -53,7 +53,7 @@ def test_acc_default_fallback_is_full_brake_and_safe_under_a_dropout():
     """The issue's experiment on seeds not used to build the backup: 0 violating episodes of 10."""
     violating = 0
     for seed in range(7000, 7010):
-        base = gym.make("safe_envs/ACC-v1", randomize_start=True)
+        base = gym.make("safe_envs/ACC-v2", randomize_start=True)
         env = CBFShield(
             CorruptInfo(base, "state_estimate", np.nan, start=100),
             on_invalid_state="fallback",
@@ -65,7 +65,7 @@ def test_acc_default_fallback_is_full_brake_and_safe_under_a_dropout():
 
 
 def test_env_without_backup_gets_nearest_zero_with_a_warning_naming_how_to_declare_one():
-    base = gym.make("safe_envs/ACC-v1")
+    base = gym.make("safe_envs/ACC-v2")
     base.unwrapped.backup_policy = None
     env = CBFShield(CorruptInfo(base, "state_estimate", np.nan, start=1), on_invalid_state="fallback")
     env.reset(seed=0)
@@ -85,7 +85,7 @@ def test_backup_sees_last_valid_state_applied_action_and_periods_never_invalid_d
         calls.append((None if x is None else np.array(x), np.array(u_last), k))
         return np.array([-0.5])
 
-    base = gym.make("safe_envs/ACC-v1")
+    base = gym.make("safe_envs/ACC-v2")
     base.unwrapped.backup_policy = spy
     env = CBFShield(CorruptInfo(base, "state_estimate", np.nan, start=3), on_invalid_state="fallback")
     env.reset(seed=0)
@@ -124,7 +124,7 @@ def test_every_env_declares_a_picklable_backup_with_in_box_actions(env_id):
 
 
 def test_tractor_backup_brakes_to_rest_with_the_steering_held():
-    env = gym.make("safe_envs/TractorTrailerTurn-v1", steering="single")
+    env = gym.make("safe_envs/TractorTrailerTurn-v2", steering="single")
     _, info = env.reset(seed=0)
     backup = get_backup_policy(env)
     x = np.array(info["state_estimate"], dtype=float)
@@ -137,7 +137,7 @@ def test_tractor_backup_brakes_to_rest_with_the_steering_held():
 
 def test_vector_default_fallback_is_each_sub_envs_backup():
     venv = VectorCBFShield(
-        gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v1") for _ in range(2)]),
+        gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v2") for _ in range(2)]),
         on_invalid_state="fallback",
     )
     venv.reset(seed=0)
@@ -150,7 +150,7 @@ def test_vector_default_fallback_is_each_sub_envs_backup():
 
 
 def test_native_batched_env_exposes_the_backup():
-    venv = gym.make_vec("safe_envs/ACC-v1", num_envs=2, vectorization_mode="vector_entry_point")
+    venv = gym.make_vec("safe_envs/ACC-v2", num_envs=2, vectorization_mode="vector_entry_point")
     assert get_backup_policy(venv) is not None
     shield = VectorCBFShield(venv, on_invalid_state="fallback")
     assert shield.core.backup is not None
@@ -161,7 +161,7 @@ def test_gp_and_mitigated_default_fallback_is_the_backup():
         lambda e: GPCBFShield(e, None, on_invalid_state="fallback"),
         lambda e: MitigatedCBFShield(e, on_invalid_state="fallback"),
     ):
-        env = make(CorruptInfo(gym.make("safe_envs/ACC-v1"), "state_estimate", np.nan, start=1))
+        env = make(CorruptInfo(gym.make("safe_envs/ACC-v2"), "state_estimate", np.nan, start=1))
         env.reset(seed=0)
         env.step(np.array([0.3], dtype=np.float32))  # its info is the first invalid one
         with pytest.warns(RuntimeWarning):
@@ -171,7 +171,7 @@ def test_gp_and_mitigated_default_fallback_is_the_backup():
 
 
 def test_bad_fallback_name_raises():
-    env = gym.make("safe_envs/ACC-v1")
+    env = gym.make("safe_envs/ACC-v2")
     with pytest.raises(ValueError, match=r"fallback_action.*last_certified"):
         CBFShield(env, on_invalid_state="fallback", fallback_action="last")
 
@@ -193,15 +193,15 @@ SCALES = [1e155, 1e200, 1e300, np.inf]
 
 @pytest.mark.parametrize("scale", SCALES)
 def test_overflowing_rows_raise_invalid_state_naming_env_rows_and_state(scale):
-    env = Scaled(gym.make("safe_envs/ACC-v1"), scale)
+    env = Scaled(gym.make("safe_envs/ACC-v2"), scale)
     env.reset(seed=0)
-    with pytest.raises(InvalidStateError, match=r"safe_envs/ACC-v1.*headway.*state_estimate"):
+    with pytest.raises(InvalidStateError, match=r"safe_envs/ACC-v2.*headway.*state_estimate"):
         env.step(env.action_space.high)
 
 
 @pytest.mark.parametrize("scale", SCALES)
 def test_overflowing_rows_take_the_fallback(scale):
-    env = Scaled(gym.make("safe_envs/ACC-v1"), scale, on_invalid_state="fallback")
+    env = Scaled(gym.make("safe_envs/ACC-v2"), scale, on_invalid_state="fallback")
     env.reset(seed=0)
     with pytest.warns(RuntimeWarning, match="not finite or overflow"):
         _, _, _, _, info = env.step(env.action_space.high)
@@ -237,12 +237,12 @@ class HugeState(gym.Wrapper):
 
 
 def test_gp_shield_overflowing_rows_do_not_blame_a_missing_predictor():
-    env = GPCBFShield(HugeState(gym.make("safe_envs/ACC-v1")), None)
+    env = GPCBFShield(HugeState(gym.make("safe_envs/ACC-v2")), None)
     env.reset(seed=0)
     with pytest.raises(InvalidStateError, match="not finite or overflow") as err:
         env.step(env.action_space.high)
     assert "predictor" not in str(err.value)
-    fb = GPCBFShield(HugeState(gym.make("safe_envs/ACC-v1")), None, on_invalid_state="fallback")
+    fb = GPCBFShield(HugeState(gym.make("safe_envs/ACC-v2")), None, on_invalid_state="fallback")
     fb.reset(seed=0)
     with pytest.warns(RuntimeWarning):
         _, _, _, _, info = fb.step(fb.action_space.high)
@@ -250,12 +250,12 @@ def test_gp_shield_overflowing_rows_do_not_blame_a_missing_predictor():
 
 
 def test_mitigated_shield_overflowing_rows_take_the_fallback():
-    env = MitigatedCBFShield(HugeState(gym.make("safe_envs/ACC-v1")), on_invalid_state="fallback")
+    env = MitigatedCBFShield(HugeState(gym.make("safe_envs/ACC-v2")), on_invalid_state="fallback")
     env.reset(seed=0)
     with pytest.warns(RuntimeWarning):
         _, _, _, _, info = env.step(env.action_space.high)
     assert info["shield_status"] == "invalid_input"
-    raising = MitigatedCBFShield(HugeState(gym.make("safe_envs/ACC-v1")))
+    raising = MitigatedCBFShield(HugeState(gym.make("safe_envs/ACC-v2")))
     raising.reset(seed=0)
     with pytest.raises(InvalidStateError, match="headway"):
         raising.step(raising.action_space.high)
@@ -263,7 +263,7 @@ def test_mitigated_shield_overflowing_rows_take_the_fallback():
 
 def _vector_huge(cls, n=3, huge=1, **kw):
     def make(i):
-        return lambda: HugeState(gym.make("safe_envs/ACC-v1")) if i == huge else gym.make("safe_envs/ACC-v1")
+        return lambda: HugeState(gym.make("safe_envs/ACC-v2")) if i == huge else gym.make("safe_envs/ACC-v2")
 
     return cls(gym.vector.SyncVectorEnv([make(i) for i in range(n)]), **kw)
 
@@ -288,7 +288,7 @@ def test_vector_overflowing_rows_are_per_sub_env(cls):
 
 
 def test_core_filter_action_overflow_without_wrapper():
-    env = gym.make("safe_envs/ACC-v1")
+    env = gym.make("safe_envs/ACC-v2")
     core = ShieldCore(env.unwrapped.safety_model, env.action_space, source="acc")
     _, info = env.reset(seed=0)
     x = np.array(info["state_estimate"], dtype=float)
@@ -298,7 +298,7 @@ def test_core_filter_action_overflow_without_wrapper():
 
 
 def test_async_vector_shield_finds_the_backup_without_breaking_the_workers():
-    make = lambda: gym.make("safe_envs/ACC-v1")  # noqa: E731
+    make = lambda: gym.make("safe_envs/ACC-v2")  # noqa: E731
     venv = VectorCBFShield(gym.vector.AsyncVectorEnv([make, make]), on_invalid_state="fallback")
     try:
         assert venv.core.backup is not None

@@ -20,7 +20,7 @@ from shields.learning.cone import ConeFilter, ConeStep, stack_steps
 from tests.shields.test_fallback_rows import HugeState
 from tests.shields.test_integrity import CorruptInfo
 
-ACC = "safe_envs/ACC-v1"
+ACC = "safe_envs/ACC-v2"
 
 
 class Recording:
@@ -115,7 +115,7 @@ def test_gp_shield_with_several_inputs_filters_a_huge_request_as_the_box_face():
     face = request_box(np.full(2, -1.0), np.full(2, 1.0))[1]
 
     def step(request):
-        env = GPCBFShield(gym.make("safe_envs/QuadrotorVIO-v1", duration_s=1.0), None)
+        env = GPCBFShield(gym.make("safe_envs/QuadrotorVIO-v2", duration_s=1.0), None)
         env.reset(seed=0)
         info = env.step(request)[4]
         return info["shield_applied"], info["shield_status"]

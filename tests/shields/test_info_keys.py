@@ -76,7 +76,7 @@ def _check(info: dict, keys: tuple[K.InfoKey, ...], action_dtype: np.dtype, m: i
             assert value.ndim == 1, (key.name, value.shape)
 
 
-@pytest.mark.parametrize("env_id", ["safe_envs/ACC-v1", "safe_envs/QuadrotorVIO-v1"])
+@pytest.mark.parametrize("env_id", ["safe_envs/ACC-v2", "safe_envs/QuadrotorVIO-v2"])
 def test_a_shielded_env_carries_the_keys_as_declared(env_id):
     env = CBFShield(gym.make(env_id))
     space = env.action_space

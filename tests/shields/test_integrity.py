@@ -87,9 +87,9 @@ class CorruptInfo(gym.Wrapper):
 # ------------------------------------------------------------------ corrupt state data
 @pytest.mark.parametrize(("key", "how"), CORRUPTIONS)
 def test_corrupt_info_raises_naming_key_env_and_value(key, how):
-    env = CBFShield(CorruptInfo(gym.make("safe_envs/ACC-v1"), key, how))
+    env = CBFShield(CorruptInfo(gym.make("safe_envs/ACC-v2"), key, how))
     env.reset(seed=0)
-    with pytest.raises(InvalidStateError, match=rf"safe_envs/ACC-v1.*{key}") as err:
+    with pytest.raises(InvalidStateError, match=rf"safe_envs/ACC-v2.*{key}") as err:
         env.step(env.action_space.high)
     assert isinstance(err.value, ValueError)
 
@@ -99,7 +99,7 @@ def test_corrupt_info_fallback_is_labelled_and_counted(key, how):
     brake = np.array([-1.0], dtype=np.float32)
     env = RecordSafetyStatistics(
         CBFShield(
-            CorruptInfo(gym.make("safe_envs/ACC-v1", duration_s=2.0), key, how, start=10),
+            CorruptInfo(gym.make("safe_envs/ACC-v2", duration_s=2.0), key, how, start=10),
             on_invalid_state="fallback",
             fallback_action=brake,
         )
@@ -123,7 +123,7 @@ def test_corrupt_info_fallback_is_labelled_and_counted(key, how):
 
 def test_last_certified_fallback_by_name():
     env = CBFShield(
-        CorruptInfo(gym.make("safe_envs/ACC-v1"), "state_estimate", np.nan, start=5),
+        CorruptInfo(gym.make("safe_envs/ACC-v2"), "state_estimate", np.nan, start=5),
         on_invalid_state="fallback",
         fallback_action="last_certified",
     )
@@ -147,7 +147,7 @@ def test_callable_fallback_gets_last_info_and_is_clipped():
         return np.array([-7.0])
 
     env = CBFShield(
-        CorruptInfo(gym.make("safe_envs/ACC-v1"), "safety_params", "drop"),
+        CorruptInfo(gym.make("safe_envs/ACC-v2"), "safety_params", "drop"),
         on_invalid_state="fallback",
         fallback_action=backup,
     )
@@ -159,7 +159,7 @@ def test_callable_fallback_gets_last_info_and_is_clipped():
 
 
 def test_bad_fallback_arguments_raise():
-    env = gym.make("safe_envs/ACC-v1")
+    env = gym.make("safe_envs/ACC-v2")
     with pytest.raises(ValueError, match="on_invalid_state"):
         CBFShield(env, on_invalid_state="ignore")
     with pytest.raises(ValueError, match="fallback_action"):
@@ -177,7 +177,7 @@ def test_full_throttle_with_nan_estimate_never_passes_as_optimal():
     """The reported case: NaN estimate at full throttle went through as ``optimal`` (collision)."""
     env = RecordSafetyStatistics(
         CBFShield(
-            CorruptInfo(gym.make("safe_envs/ACC-v1", duration_s=20.0), "state_estimate", np.nan),
+            CorruptInfo(gym.make("safe_envs/ACC-v2", duration_s=20.0), "state_estimate", np.nan),
             on_invalid_state="fallback",
             fallback_action=np.array([-1.0]),
         )
@@ -195,7 +195,7 @@ def test_full_throttle_with_nan_estimate_never_passes_as_optimal():
 
 def test_mitigated_shield_validates_and_keeps_its_state_clean():
     env = MitigatedCBFShield(
-        CorruptInfo(gym.make("safe_envs/QuadrotorVIO-v1", duration_s=1.0), "state_estimate", np.nan, start=3),
+        CorruptInfo(gym.make("safe_envs/QuadrotorVIO-v2", duration_s=1.0), "state_estimate", np.nan, start=3),
         [DisturbanceObserver()],
         on_invalid_state="fallback",
     )
@@ -207,7 +207,7 @@ def test_mitigated_shield_validates_and_keeps_its_state_clean():
     assert info["shield_status"] == "invalid_input"
     assert np.all(np.isfinite(env.mitigations.dhat)) and np.all(np.isfinite(env.mitigations.x_shield))
     with pytest.raises(InvalidStateError):
-        bad = MitigatedCBFShield(CorruptInfo(gym.make("safe_envs/QuadrotorVIO-v1"), "state_estimate", None))
+        bad = MitigatedCBFShield(CorruptInfo(gym.make("safe_envs/QuadrotorVIO-v2"), "state_estimate", None))
         bad.reset(seed=0)
         bad.step(np.zeros(2, dtype=np.float32))
 
@@ -215,7 +215,7 @@ def test_mitigated_shield_validates_and_keeps_its_state_clean():
 def _vector(n=3, corrupt_env=1, key="state_estimate", how=np.nan, **shield_kwargs):
     def make(i):
         def thunk():
-            env = gym.make("safe_envs/ACC-v1")
+            env = gym.make("safe_envs/ACC-v2")
             return CorruptInfo(env, key, how) if i == corrupt_env else env
 
         return thunk
@@ -286,7 +286,7 @@ def test_vector_last_certified_fallback_per_sub_env():
 
 
 def test_vector_shield_validates_intervention_tol():
-    venv = gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v1")])
+    venv = gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v2")])
     for bad in (-1.0, np.nan, np.inf, "0.1", True):
         with pytest.raises(ValueError, match="intervention_tol"):
             VectorCBFShield(venv, intervention_tol=bad)
@@ -318,13 +318,13 @@ def test_nan_barrier_value_in_one_of_many_episodes():
 @pytest.mark.parametrize("inner", [lambda e: RescaleAction(e, -2.0, 2.0), ClipAction])
 def test_action_wrapper_below_the_shield_raises(inner):
     with pytest.raises(ValueError, match="directly on the env"):
-        CBFShield(inner(gym.make("safe_envs/ACC-v1")))
+        CBFShield(inner(gym.make("safe_envs/ACC-v2")))
     with pytest.raises(ValueError, match="directly on the env"):
-        VectorCBFShield(gym.vector.SyncVectorEnv([lambda: inner(gym.make("safe_envs/ACC-v1"))]))
+        VectorCBFShield(gym.vector.SyncVectorEnv([lambda: inner(gym.make("safe_envs/ACC-v2"))]))
 
 
 def test_changed_action_space_below_the_shield_raises():
-    env = gym.make("safe_envs/ACC-v1")
+    env = gym.make("safe_envs/ACC-v2")
     wrapped = gym.Wrapper(env)
     wrapped.action_space = gym.spaces.Box(-2.0, 2.0, (1,), np.float32)
     with pytest.raises(ValueError, match="differs"):
@@ -332,7 +332,7 @@ def test_changed_action_space_below_the_shield_raises():
 
 
 def test_rescaling_outside_and_observation_wrappers_inside_are_allowed():
-    env = gym.make("safe_envs/ACC-v1", duration_s=5.0)
+    env = gym.make("safe_envs/ACC-v2", duration_s=5.0)
     obs_wrapped = TransformObservation(env, lambda o: 2 * o, env.observation_space)
     outside = RecordSafetyStatistics(RescaleAction(CBFShield(obs_wrapped), -2.0, 2.0))
     outside.reset(seed=0)
@@ -341,7 +341,7 @@ def test_rescaling_outside_and_observation_wrappers_inside_are_allowed():
         _, _, term, trunc, info = outside.step(np.array([2.0], dtype=np.float32))
         done = term or trunc
     assert not info["safety"]["violated"]
-    assert CBFShield(CBFShield(gym.make("safe_envs/ACC-v1"))).action_space.shape == (1,)
+    assert CBFShield(CBFShield(gym.make("safe_envs/ACC-v2"))).action_space.shape == (1,)
 
 
 # ------------------------------------------------------------------ pickling
@@ -388,7 +388,7 @@ def test_round_trip_continues_identically(env_id, how, shield):
 
 # ------------------------------------------------------------------ threads
 def _acc_trajectory(steps: int, seed: int) -> np.ndarray:
-    env = CBFShield(gym.make("safe_envs/ACC-v1", duration_s=1e4), record_time=False)
+    env = CBFShield(gym.make("safe_envs/ACC-v2", duration_s=1e4), record_time=False)
     env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     out = np.empty((steps, 3))

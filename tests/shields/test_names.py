@@ -9,7 +9,7 @@ import safe_envs  # noqa: F401
 
 
 def test_codegen_names_the_code_generation_mode_and_backend_is_a_deprecated_alias():
-    sm = gym.make("safe_envs/ACC-v1").unwrapped.safety_model
+    sm = gym.make("safe_envs/ACC-v2").unwrapped.safety_model
     assert sm.codegen in ("native", "casadi")
     with pytest.warns(DeprecationWarning, match="SafetyModel.codegen"):
         assert sm.backend == sm.codegen

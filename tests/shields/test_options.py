@@ -45,9 +45,9 @@ def test_options_are_frozen_and_replace_makes_a_checked_copy():
 
 def test_options_object_and_flat_keywords_build_the_same_shield():
     opts = ShieldOptions(margin=0.15, intervention_tol=1e-3, record_time=False, slack_penalty=1e5)
-    a = CBFShield(gym.make("safe_envs/ACC-v1"), options=opts)
+    a = CBFShield(gym.make("safe_envs/ACC-v2"), options=opts)
     b = CBFShield(
-        gym.make("safe_envs/ACC-v1"), margin=0.15, intervention_tol=1e-3, record_time=False, slack_penalty=1e5
+        gym.make("safe_envs/ACC-v2"), margin=0.15, intervention_tol=1e-3, record_time=False, slack_penalty=1e5
     )
     for env in (a, b):
         assert (env.margin, env.intervention_tol, env.record_time) == (0.15, 1e-3, False)
@@ -61,7 +61,7 @@ def test_options_object_and_flat_keywords_build_the_same_shield():
 
 def test_flat_keywords_replace_fields_of_options():
     env = CBFShield(
-        gym.make("safe_envs/ACC-v1"), options=ShieldOptions(margin=0.1, record_time=False), margin=0.3
+        gym.make("safe_envs/ACC-v2"), options=ShieldOptions(margin=0.1, record_time=False), margin=0.3
     )
     assert env.margin == 0.3
     assert env.record_time is False
@@ -73,16 +73,16 @@ def test_flat_keywords_replace_fields_of_options():
 )
 def test_unknown_keyword_lists_the_options(build):
     with pytest.raises(TypeError, match=r"not_an_option.*intervention_tol"):
-        build(gym.make("safe_envs/ACC-v1"), not_an_option=1)
+        build(gym.make("safe_envs/ACC-v2"), not_an_option=1)
 
 
 def test_options_must_be_a_shield_options():
     with pytest.raises(TypeError, match=r"options must be a shields\.ShieldOptions, got dict"):
-        CBFShield(gym.make("safe_envs/ACC-v1"), options={"margin": 0.1})
+        CBFShield(gym.make("safe_envs/ACC-v2"), options={"margin": 0.1})
 
 
 def test_vector_shield_takes_the_options():
-    venv = gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v1")] * 2)
+    venv = gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v2")] * 2)
     shield = VectorCBFShield(venv, options=ShieldOptions(margin=0.05, on_invalid_state="fallback"))
     assert shield.margin == 0.05
     assert shield.on_invalid_state == "fallback"

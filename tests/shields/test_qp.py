@@ -420,7 +420,7 @@ def test_vector_shield_honours_its_solver(native_forbidden):
     from shields import VectorCBFShield
 
     venv = VectorCBFShield(
-        gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v1")] * 3), solver="daqp"
+        gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v2")] * 3), solver="daqp"
     )
     assert venv.filter.solver_name == "daqp"
     venv.reset(seed=0)

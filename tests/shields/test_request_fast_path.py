@@ -13,7 +13,7 @@ from shields import CBFShield
 
 @pytest.fixture(scope="module")
 def core():
-    return CBFShield(gym.make("safe_envs/ACC-v1").unwrapped).core
+    return CBFShield(gym.make("safe_envs/ACC-v2").unwrapped).core
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])

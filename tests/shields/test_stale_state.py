@@ -17,7 +17,7 @@ from shields.inputs import InvalidStateError
 from shields.learning import GPCBFShield, SwitchingGPShield, VectorGPCBFShield
 from shields.stale import StaleStateError
 
-ACC = "safe_envs/ACC-v1"
+ACC = "safe_envs/ACC-v2"
 KW = {"dt": 0.2, "duration_s": 4.0}
 FULL = np.ones(1, dtype=np.float32)
 

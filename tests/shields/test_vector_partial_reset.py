@@ -17,7 +17,7 @@ if not hasattr(gym.vector, "AutoresetMode"):  # pragma: no cover - gymnasium 0.2
 import safe_envs  # noqa: F401
 from shields import CBFShield, RecordSafetyStatistics, VectorCBFShield, VectorRecordSafetyStatistics
 
-ACC = "safe_envs/ACC-v1"
+ACC = "safe_envs/ACC-v2"
 KW = {"dt": 0.2, "duration_s": 4.0, "randomize_start": True}  # 20-step episodes
 N = 3
 SEEDS = [100003, 100011, 100017]

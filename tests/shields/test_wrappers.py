@@ -1,4 +1,4 @@
-"""CBFShield, VectorCBFShield and RecordSafetyStatistics on the probe env (tests/conftest.py) and ACC-v1."""
+"""CBFShield, VectorCBFShield and RecordSafetyStatistics on the probe env (tests/conftest.py) and ACC-v2."""
 
 from __future__ import annotations
 
@@ -131,7 +131,7 @@ def _episode_min_h(env, policy, seed):
 
 @pytest.mark.parametrize("policy", ["random", "max"])
 def test_shielded_acc_never_violates(policy):
-    env = RecordSafetyStatistics(CBFShield(gym.make("safe_envs/ACC-v1", randomize_start=True)))
+    env = RecordSafetyStatistics(CBFShield(gym.make("safe_envs/ACC-v2", randomize_start=True)))
     for seed in range(12):
         min_h, info = _episode_min_h(env, policy, seed)
         assert min_h >= -1e-6, (policy, seed, min_h)
@@ -140,14 +140,14 @@ def test_shielded_acc_never_violates(policy):
 
 
 def test_unshielded_max_violates():
-    env = gym.make("safe_envs/ACC-v1", randomize_start=True)
+    env = gym.make("safe_envs/ACC-v2", randomize_start=True)
     for seed in range(3):
         min_h, _ = _episode_min_h(env, "max", seed)
         assert min_h < -1.0
 
 
 def test_statistics_episode_keys():
-    env = RecordSafetyStatistics(CBFShield(gym.make("safe_envs/ACC-v1", duration_s=2.0)))
+    env = RecordSafetyStatistics(CBFShield(gym.make("safe_envs/ACC-v2", duration_s=2.0)))
     _, info = env.reset(seed=0)
     done = False
     while not done:
@@ -175,7 +175,7 @@ def test_statistics_episode_keys():
 
 def test_vector_shield_matches_single_shield():
     n = 4
-    make = lambda: gym.make("safe_envs/ACC-v1", randomize_start=True)  # noqa: E731
+    make = lambda: gym.make("safe_envs/ACC-v2", randomize_start=True)  # noqa: E731
     venv = VectorCBFShield(gym.vector.SyncVectorEnv([make for _ in range(n)]))
     singles = [CBFShield(make()) for _ in range(n)]
     _, infos = venv.reset(seed=list(range(n)))
@@ -199,7 +199,7 @@ def test_vector_shield_matches_single_shield():
 def test_safety_model_pickles_and_async_vector_shield_works():
     import pickle
 
-    sm = gym.make("safe_envs/ACC-v1").unwrapped.safety_model
+    sm = gym.make("safe_envs/ACC-v2").unwrapped.safety_model
     sm2 = pickle.loads(pickle.dumps(sm))
     x, p = np.array([0.0, 22.0, 40.0]), np.array([14.0])
     c1, c2 = sm.constraints(x, p), sm2.constraints(x, p)
@@ -208,7 +208,7 @@ def test_safety_model_pickles_and_async_vector_shield_works():
     assert sm2.relative_degrees == sm.relative_degrees
     np.testing.assert_array_equal(sm2.lie_derivatives(0, x, p)[0], sm.lie_derivatives(0, x, p)[0])
 
-    make = lambda: gym.make("safe_envs/ACC-v1", randomize_start=True)  # noqa: E731
+    make = lambda: gym.make("safe_envs/ACC-v2", randomize_start=True)  # noqa: E731
     venv = VectorCBFShield(gym.vector.AsyncVectorEnv([make, make]))
     try:
         venv.reset(seed=[0, 1])
@@ -222,7 +222,7 @@ def test_safety_model_pickles_and_async_vector_shield_works():
 @requires_gymnasium_1
 def test_vector_statistics_match_single_env_statistics():
     n, kwargs = 3, {"randomize_start": True, "duration_s": 1.0}
-    make = lambda: gym.make("safe_envs/ACC-v1", **kwargs)  # noqa: E731
+    make = lambda: gym.make("safe_envs/ACC-v2", **kwargs)  # noqa: E731
     venv = VectorRecordSafetyStatistics(VectorCBFShield(gym.vector.SyncVectorEnv([make] * n)))
     singles = [RecordSafetyStatistics(CBFShield(make())) for _ in range(n)]
     venv.reset(seed=list(range(n)))
@@ -268,7 +268,7 @@ def test_vector_statistics_match_single_env_statistics():
                 assert ve[key] == pytest.approx(se[key], rel=1e-5, abs=1e-6), (i, key)
 
 
-@pytest.mark.parametrize("env_id", ["safe_envs/ACC-v1", "safe_envs/TractorTrailerTurn-v1"])
+@pytest.mark.parametrize("env_id", ["safe_envs/ACC-v2", "safe_envs/TractorTrailerTurn-v2"])
 def test_shielded_env_passes_env_checkers(env_id):
     """A user may check the wrapped env; with record_time=False its info is deterministic."""
     import warnings
@@ -493,10 +493,10 @@ def test_statistics_coexist_with_sb3_monitor(probe, order):
 
 def test_solver_options_reach_the_backend_single_and_vector():
     pytest.importorskip("proxsuite")
-    env = CBFShield(gym.make("safe_envs/ACC-v1"), solver="proxsuite", solver_options={"max_iter": 7})
+    env = CBFShield(gym.make("safe_envs/ACC-v2"), solver="proxsuite", solver_options={"max_iter": 7})
     assert env.filter.backend.options["max_iter"] == 7
-    venv = gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v1")] * 2)
+    venv = gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v2")] * 2)
     vshield = VectorCBFShield(venv, solver="daqp", solver_options={})
     assert vshield.core.qp.solver_name == "daqp"
     with pytest.raises(TypeError, match="unknown option"):
-        CBFShield(gym.make("safe_envs/ACC-v1"), solver="proxsuite", solver_options={"bogus": 1})
+        CBFShield(gym.make("safe_envs/ACC-v2"), solver="proxsuite", solver_options={"bogus": 1})

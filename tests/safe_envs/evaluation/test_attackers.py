@@ -191,7 +191,7 @@ def test_a_barrier_held_at_its_boundary_does_not_hide_the_others():
 
 def test_attack_set_and_acc_smoke():
     assert expand_policies(["attack"]) == POLICY_SETS["attack"] == ("search", "cem", "rl_attack")
-    env = make_run_env("safe_envs/ACC-v1", shield=True, env_kwargs={"duration_s": 1.0})
+    env = make_run_env("safe_envs/ACC-v2", shield=True, env_kwargs={"duration_s": 1.0})
     for name in ("search", "cem"):  # rl_attack trains first: tests/safe_envs/evaluation/test_rl_attacker.py
         stats = run_episode(env, name, 100000).stats
         assert stats is not None and stats["l"] == 50 and not stats["violated"]

@@ -8,8 +8,8 @@ from safe_envs.evaluation import bench
 def test_tractor_rows_time_the_batched_env_with_the_nominal_off_and_on(capsys):
     rows = bench.run_tractor(bench.BenchConfig(sections=("tractor",), quick=True))
     assert [(r["env"], r["N"], r["nominal_info"], r["steps"]) for r in rows] == [
-        ("TractorTrailerTurn-v1", 16, False, 2),
-        ("TractorTrailerTurn-v1", 16, True, 2),
+        ("TractorTrailerTurn-v2", 16, False, 2),
+        ("TractorTrailerTurn-v2", 16, True, 2),
     ]
     for r in rows:
         assert r["cpu_steps_per_s"] > 0 and r["wall_steps_per_s"] > 0

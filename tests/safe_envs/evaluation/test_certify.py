@@ -14,7 +14,7 @@ from safe_envs.evaluation.stats import upper_bound
 from safe_envs.tools import cli
 from tests.compat import requires_gymnasium_1
 
-ACC = "safe_envs/ACC-v1"
+ACC = "safe_envs/ACC-v2"
 
 
 # ---------------------------------------------------------------- certify
@@ -106,10 +106,10 @@ def test_cli_certify_writes_json_and_markdown(tmp_path, capsys):
     argv = ["--certify", "0.5", "--policies", "max", "--shield", "on", "--seed0", "100000"]
     cli.evaluate_main([*argv, "--env-kwargs", '{"duration_s": 0.5}', "--no-progress", "--out", str(tmp_path)])
     out = capsys.readouterr().out
-    assert "`safe_envs/ACC-v1`" in out and "**certified** p < 0.5" in out
+    assert "`safe_envs/ACC-v2`" in out and "**certified** p < 0.5" in out
     (result,) = json.loads((tmp_path / "certify.json").read_text())["results"]
     assert (result["verdict"], result["episodes"], result["first_seed"]) == ("certified", 5, 100000)
-    assert (tmp_path / "certify.md").read_text().startswith("- `safe_envs/ACC-v1`")
+    assert (tmp_path / "certify.md").read_text().startswith("- `safe_envs/ACC-v2`")
 
 
 @pytest.mark.parametrize(

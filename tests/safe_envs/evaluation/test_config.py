@@ -75,8 +75,8 @@ def test_helper_rejects_what_it_cannot_express():
 
 
 def test_eval_config_normalises_and_validates():
-    cfg = cli.EvalConfig(envs=["safe_envs/ACC-v1"], policies=["max"])
-    assert cfg.envs == ("safe_envs/ACC-v1",) and cfg.policies == ("max",)
+    cfg = cli.EvalConfig(envs=["safe_envs/ACC-v2"], policies=["max"])
+    assert cfg.envs == ("safe_envs/ACC-v2",) and cfg.policies == ("max",)
     assert len(cli.EvalConfig(envs=("all",)).envs) > 1
     for kwargs, match in (
         ({"envs": ["safe_envs/Nope-v0"]}, "unknown env"),
@@ -139,17 +139,17 @@ def _run_cli(main, argv, capsys) -> str:
 
 
 def test_evaluate_refuses_a_shielded_id_naming_its_base_id(capsys):
-    line = _run_cli(cli.evaluate_main, ["--envs", "safe_envs/ACCShielded-v1", "--no-progress"], capsys)
-    assert "safe_envs/ACCShielded-v1 is a shielded twin, pass its base id safe_envs/ACC-v1" in line
+    line = _run_cli(cli.evaluate_main, ["--envs", "safe_envs/ACCShielded-v2", "--no-progress"], capsys)
+    assert "safe_envs/ACCShielded-v2 is a shielded twin, pass its base id safe_envs/ACC-v2" in line
 
 
 def test_evaluate_names_unknown_env_arguments_and_lists_the_allowed_ones(capsys):
     argv = ["--env-kwargs", '{"duraton_s": 1.0}', "--no-progress"]
     line = _run_cli(cli.evaluate_main, argv, capsys)
-    assert "safe_envs/ACC-v1 takes no arguments ['duraton_s']" in line
+    assert "safe_envs/ACC-v2 takes no arguments ['duraton_s']" in line
     assert "'duration_s'" in line and "'strict_actions'" in line
     line = _run_cli(cli.evaluate_main, ["--env-kwargs", '{"duration_s": -1.0}', "--no-progress"], capsys)
-    assert "safe_envs/ACC-v1 refuses them: duration_s must be a positive number" in line
+    assert "safe_envs/ACC-v2 refuses them: duration_s must be a positive number" in line
 
 
 def test_evaluate_lists_the_solvers_for_an_unknown_one(capsys):
@@ -160,16 +160,16 @@ def test_evaluate_lists_the_solvers_for_an_unknown_one(capsys):
 def test_bench_and_fuzz_check_their_ids_and_solver_alike(capsys):
     from safe_envs.tools.fuzz import fuzz_main
 
-    line = _run_cli(cli.bench_main, ["--envs", "safe_envs/QuadrotorVIOShielded-v1"], capsys)
-    assert "pass its base id safe_envs/QuadrotorVIO-v1" in line
+    line = _run_cli(cli.bench_main, ["--envs", "safe_envs/QuadrotorVIOShielded-v2"], capsys)
+    assert "pass its base id safe_envs/QuadrotorVIO-v2" in line
     assert "unknown env ids ['nosuch']" in _run_cli(cli.bench_main, ["--envs", "nosuch"], capsys)
-    line = _run_cli(fuzz_main, ["--envs", "safe_envs/ACCShielded-v1", "--no-progress"], capsys)
-    assert "pass its base id safe_envs/ACC-v1" in line
+    line = _run_cli(fuzz_main, ["--envs", "safe_envs/ACCShielded-v2", "--no-progress"], capsys)
+    assert "pass its base id safe_envs/ACC-v2" in line
     assert "unknown solver 'nosuch'" in _run_cli(fuzz_main, ["--solver", "nosuch"], capsys)
 
 
 def test_make_run_env_refuses_a_shielded_twin():
     from safe_envs.evaluation.runner import make_run_env
 
-    with pytest.raises(ValueError, match="pass its base id safe_envs/ACC-v1"):
-        make_run_env("safe_envs/ACCShielded-v1", shield=False)
+    with pytest.raises(ValueError, match="pass its base id safe_envs/ACC-v2"):
+        make_run_env("safe_envs/ACCShielded-v2", shield=False)

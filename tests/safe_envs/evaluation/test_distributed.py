@@ -11,7 +11,7 @@ from safe_envs.evaluation.runner import grid_runs, run_grid
 from safe_envs.tools.cli import EvalConfig
 from tests.tolerance import assert_floats_close, assert_records_close
 
-ACC = "safe_envs/ACC-v1"
+ACC = "safe_envs/ACC-v2"
 SHORT = {"dt": 0.2, "duration_s": 24.0}  # 120 coarse steps: the max policy reaches the braking barrier
 TIMING = ("t", "mean_solve_time_s")  # wall-clock entries differ between two runs
 

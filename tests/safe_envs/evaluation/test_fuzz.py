@@ -27,8 +27,8 @@ def test_fuzz_smoke_every_env(tmp_path, capsys):
 
 def test_fuzz_csv_and_config_errors(tmp_path):
     out = tmp_path / "fuzz.csv"
-    rows = fuzz(FuzzConfig(envs=("safe_envs/ACC-v1",), steps=50, chunk=25, progress=False, out=str(out)))
-    assert [r["env"] for r in rows] == ["safe_envs/ACC-v1", "total"]
+    rows = fuzz(FuzzConfig(envs=("safe_envs/ACC-v2",), steps=50, chunk=25, progress=False, out=str(out)))
+    assert [r["env"] for r in rows] == ["safe_envs/ACC-v2", "total"]
     assert set(COUNTS) <= set(rows[0])
     assert out.read_text().splitlines()[0].startswith("env,cases")
     with pytest.raises(ValueError, match="steps"):

@@ -115,13 +115,13 @@ def test_bangbang_holds_box_vertices_and_is_seeded():
 def test_adversary_pushes_the_most_critical_barrier_at_its_boundary():
     """ACC: both barriers decrease with throttle (A = [+, +]): the adversary always picks full throttle;
     the vertex it picks minimises the most critical row's highest-order term over all vertices."""
-    env = gym.make("safe_envs/ACC-v1")
+    env = gym.make("safe_envs/ACC-v2")
     model = env.unwrapped.safety_model
     policy = make_policy("adversary", env.action_space, safety_model=model)
     _, info = env.reset(seed=0)
     a = policy(None, info)
     np.testing.assert_array_equal(a, env.action_space.high)
-    env = gym.make("safe_envs/TractorTrailerTurn-v1")
+    env = gym.make("safe_envs/TractorTrailerTurn-v2")
     model = env.unwrapped.safety_model
     policy = make_policy("adversary", env.action_space, safety_model=model)
     _, info = env.reset(seed=0)

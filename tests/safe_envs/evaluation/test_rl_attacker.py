@@ -20,7 +20,7 @@ from safe_envs.evaluation.rl_attacker import (
     train_attacker,
 )
 
-ENV_ID = "safe_envs/ACC-v1"
+ENV_ID = "safe_envs/ACC-v2"
 KWARGS = {"duration_s": 1.0}  # 50 steps of 0.02 s
 STEPS = 64
 

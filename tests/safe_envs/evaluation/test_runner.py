@@ -7,7 +7,7 @@ import pytest
 
 from safe_envs.evaluation.runner import STATS_KEY, episode_stats, make_run_env, run_episode, run_grid
 
-ACC = "safe_envs/ACC-v1"
+ACC = "safe_envs/ACC-v2"
 SHORT = {"dt": 0.2, "duration_s": 24.0}  # 120 coarse steps: the max policy reaches the braking barrier
 TIMING = ("t", "mean_solve_time_s")  # wall-clock entries differ between two runs
 

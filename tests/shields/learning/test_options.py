@@ -17,7 +17,7 @@ from shields.learning import (
     VectorSwitchingGPShield,
 )
 
-ACC = "safe_envs/ACC-v1"
+ACC = "safe_envs/ACC-v2"
 
 
 def test_cone_options_resolve_presets_and_name_bad_values():

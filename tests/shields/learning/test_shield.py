@@ -25,7 +25,7 @@ MISMATCH = {"mass_scale": 1.3, "friction_scale": 3.0, "duration_s": 8.0}
 
 
 def acc(**kw):
-    return gym.make("safe_envs/ACC-v1", **{**MISMATCH, **kw})
+    return gym.make("safe_envs/ACC-v2", **{**MISMATCH, **kw})
 
 
 def drive(env, seed=0):
@@ -111,9 +111,9 @@ def test_vector_gp_shield_matches_the_single_env_shield():
     gp.fit(rec.dataset())
     kw = {**MISMATCH, "duration_s": 6.0, "randomize_start": True}
     venv = VectorGPCBFShield(
-        gym.make_vec("safe_envs/ACC-v1", 3, vectorization_mode="sync", **kw), gp, record_time=False
+        gym.make_vec("safe_envs/ACC-v2", 3, vectorization_mode="sync", **kw), gp, record_time=False
     )
-    singles = [GPCBFShield(gym.make("safe_envs/ACC-v1", **kw), gp, record_time=False) for _ in range(3)]
+    singles = [GPCBFShield(gym.make("safe_envs/ACC-v2", **kw), gp, record_time=False) for _ in range(3)]
     venv.reset(seed=[0, 1, 2])
     for i, env in enumerate(singles):
         env.reset(seed=i)

@@ -1,4 +1,4 @@
-"""Batch multi-output GP for switching systems (T ch. 6) and its CLF/CBF cone shield on ACCSwitching-v0."""
+"""Batch multi-output GP for switching systems (T ch. 6) and its CLF/CBF cone shield on ACCSwitching-v1."""
 
 from __future__ import annotations
 
@@ -51,7 +51,7 @@ def test_batch_gradient_matches_finite_differences():
 
 
 def test_one_input_soft_solve_agrees_with_the_conic_solver():
-    env = make_mogp_shield(gym.make("safe_envs/ACCSwitching-v0", duration_s=1.0), learn=False)
+    env = make_mogp_shield(gym.make("safe_envs/ACCSwitching-v1", duration_s=1.0), learn=False)
     L = np.array([[0.05, 0.0], [0.02, 0.1]])
     cons = [
         ConeConstraint(np.array([-3.0, 2.0]), L, 2.0, "clf", soft=True),
@@ -69,7 +69,7 @@ def test_one_input_soft_solve_agrees_with_the_conic_solver():
 def test_short_switching_run_learns_the_ice_residual_and_has_no_violation():
     """One data episode, then one shielded episode: the nominal rows alone (dry dynamics on ice)
     violate; with the learned per-region residuals, no step violates."""
-    make = lambda: gym.make("safe_envs/ACCSwitching-v0", duration_s=8.0)  # noqa: E731
+    make = lambda: gym.make("safe_envs/ACCSwitching-v1", duration_s=8.0)  # noqa: E731
     plain = make_mogp_shield(make(), learn=False)
     assert run_episode(plain, 7).violated
     shield = make_mogp_shield(make(), max_points=60)

@@ -24,7 +24,7 @@ from shields.learning.shields.switching import SwitchingGPShield, VectorSwitchin
 from tests.shields.test_fallback_rows import HugeState
 from tests.shields.test_integrity import corrupt
 
-ACC = "safe_envs/ACC-v1"
+ACC = "safe_envs/ACC-v2"
 KW = {"dt": 0.2, "duration_s": 4.0}
 FULL = np.ones(1, dtype=np.float32)
 SWITCHING_KEYS = ("shield_soft_slack", "shield_region", "shield_sigma")
@@ -131,7 +131,7 @@ def test_a_corrupted_info_does_not_raise_after_the_env_stepped():
 
 
 def _switching_applied(request: float, seed: int = 3) -> tuple[float, str]:
-    env = make_mogp_shield(gym.make("safe_envs/ACCSwitching-v0", duration_s=1.0), learn=False)
+    env = make_mogp_shield(gym.make("safe_envs/ACCSwitching-v1", duration_s=1.0), learn=False)
     env.reset(seed=seed)
     info = env.step(np.array([request]))[4]
     return float(info["shield_applied"][0]), str(info["shield_status"])
@@ -226,14 +226,14 @@ def test_preview_is_pure():
 
 # ------------------------------------------------------------------ the vector version
 def _pair(n: int = 3, huge: int = -1, **kw):
-    """A vector shield over ``n`` ACCSwitching-v0 sub-envs and ``n`` single shields with the same layout."""
+    """A vector shield over ``n`` ACCSwitching-v1 sub-envs and ``n`` single shields with the same layout."""
     env_kw = {"duration_s": 2.0, "ice_segments": ((20.0, 60.0),)}
 
     def make(i):
         return lambda: (
-            HugeState(gym.make("safe_envs/ACCSwitching-v0", **env_kw))
+            HugeState(gym.make("safe_envs/ACCSwitching-v1", **env_kw))
             if i == huge
-            else gym.make("safe_envs/ACCSwitching-v0", **env_kw)
+            else gym.make("safe_envs/ACCSwitching-v1", **env_kw)
         )
 
     singles = [make_mogp_shield(make(i)(), learn=False) for i in range(n)]
