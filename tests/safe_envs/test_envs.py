@@ -241,19 +241,26 @@ def test_string_flags_are_not_truthy():
 
 
 @pytest.mark.parametrize(
-    "old",
+    "old, version, new",
     [
-        "ACC",
-        "ActiveSuspension",
-        "TractorTrailerTurn",
-        "TractorTrailerClutter",
-        "TractorTrailerCourse",
-        "QuadrotorVIO",
+        ("ACC", 0, 2),
+        ("ACC", 1, 2),
+        ("ACCSwitching", None, 1),
+        ("ActiveSuspension", 0, 2),
+        ("ActiveSuspension", 1, 2),
+        ("TractorTrailerTurn", 0, 2),
+        ("TractorTrailerTurn", 1, 2),
+        ("TractorTrailerClutter", 1, 2),
+        ("TractorTrailerCourse", 1, 2),
+        ("QuadrotorVIO", 0, 2),
+        ("QuadrotorVIO", 1, 2),
     ],
 )
-def test_a_changed_env_bumped_its_version_and_the_old_id_says_which_to_use(old):
-    """v0's shield models changed in 0.2.0 (the env docstrings' Version History): v0 is gone, and asking
+def test_a_changed_env_bumped_its_version_and_the_old_id_says_which_to_use(old, version, new):
+    """Each bump (the env docstrings' Version History: v0 → v1 in 0.2.0 for the shield models, → v2 in
+    0.4.0 for the RL-ready defaults and the derived sampled-data models): the old id is gone, and asking
     for it names the new id instead of silently giving other behaviour."""
-    with warnings.catch_warnings(), pytest.raises(gym.error.DeprecatedEnv, match=f"{old}-v1"):
-        warnings.simplefilter("ignore")  # Gymnasium also warns that v0 is out of date
-        gym.make(f"safe_envs/{old}-v0")
+    version = new - 1 if version is None else version
+    with warnings.catch_warnings(), pytest.raises(gym.error.DeprecatedEnv, match=f"{old}-v{new}"):
+        warnings.simplefilter("ignore")  # Gymnasium also warns that the old version is out of date
+        gym.make(f"safe_envs/{old}-v{version}")

@@ -20,7 +20,7 @@ from tests.safe_envs.vector_compare import TOL, make_pair
 from tests.safe_envs.vector_compare import same_infos as _same_infos
 
 NEXT, SAME = gym.vector.AutoresetMode.NEXT_STEP, gym.vector.AutoresetMode.SAME_STEP
-TURN, CLUTTER, COURSE = (f"safe_envs/TractorTrailer{s}-v1" for s in ("Turn", "Clutter", "Course"))
+TURN, CLUTTER, COURSE = (f"safe_envs/TractorTrailer{s}-v2" for s in ("Turn", "Clutter", "Course"))
 N = 4
 SEEDS = [100001, 7, 100003, 42]
 NEAR = 27.5  # m, an obstacle radius that puts the turn's first obstacle ~2 m from the tractor at the start
