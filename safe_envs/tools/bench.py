@@ -115,18 +115,18 @@ class _StateEnv(gym.Env):
         raise NotImplementedError
 
 
-class _StatesAtReset(gym.vector.VectorWrapper):
-    """A vector env whose reset infos are the given states and parameters (the vector shield reads the
-    batch's states from the infos of the last reset or step), so a timed ``filter_actions`` filters at
-    those states."""
+def _states_at_reset(env: Any, infos: dict[str, Any]) -> Any:
+    """``env`` (a vector env) whose reset infos are the given states and parameters (the vector shield
+    reads the batch's states from the infos of the last reset or step), so a timed ``filter_actions``
+    filters at those states. Built on call: ``gymnasium.vector.VectorWrapper`` exists from Gymnasium 1.0
+    on, and this module is imported under 0.29 too (the console scripts)."""
 
-    def __init__(self, env: gym.vector.VectorEnv, infos: dict[str, Any]) -> None:
-        super().__init__(env)
-        self._states = infos
+    class StatesAtReset(gym.vector.VectorWrapper):
+        def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+            obs, _ = self.env.reset(**kwargs)
+            return obs, dict(infos)
 
-    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
-        obs, _ = self.env.reset(**kwargs)
-        return obs, dict(self._states)
+    return StatesAtReset(env)
 
 
 def ttr16_states(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -325,7 +325,7 @@ def bench_vector(
         Xn, Pn, Un = X[idx], P[idx], U[idx]
         if use_env:
             sync = gym.vector.SyncVectorEnv([lambda: gym.make("safe_envs/ACC-v2")] * n)
-            venv = VectorCBFShield(_StatesAtReset(sync, {"state_estimate": Xn, "safety_params": Pn}))
+            venv = VectorCBFShield(_states_at_reset(sync, {"state_estimate": Xn, "safety_params": Pn}))
             venv.reset(seed=0)  # the shield now filters at the states Xn, Pn
 
             def shield_step(_i: int, venv: VectorCBFShield = venv, Un: np.ndarray = Un) -> object:
