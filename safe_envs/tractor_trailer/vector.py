@@ -25,7 +25,24 @@ that sub-env's generator (:func:`~safe_envs.tractor_trailer.courses.random_cours
 of all sub-envs being reset are integrated together, each course equal to the single env's), so obstacles, references and — without ``duration_s`` — episode lengths differ per
 sub-env (``_step_limits`` then gives each its own limit). Reset with ``seed=[s_0, …]`` it equals ``N`` single
 envs with those seeds in a ``SyncVectorEnv`` up to rounding in the last bits
-(``tests/safe_envs/test_vector_tractor.py``). Arguments: those of ``TractorTrailerEnv`` (checked by it)
+(``tests/safe_envs/test_vector_tractor.py``).
+
+Course look-ahead (``"course"``): during training the sub-envs autoreset one or a few at a time, and one
+course costs about as much as a batch of 32 (:func:`~safe_envs.tractor_trailer.courses._references`
+integrates the reference plants step by step; its per-step cost hardly grows with the batch). So when a
+sub-env resets without a course ready, the same :func:`~safe_envs.tractor_trailer.courses.random_courses`
+call also draws the *next* course of every other started sub-env that has none ready, each from a copy of
+that sub-env's generator. The copy's state before and after the draw are kept with the course; at that
+sub-env's next reset the course is used only if its generator's state still equals the recorded "before"
+state (nothing drew from it and it was not reseeded in between), and the generator is then set to the
+recorded "after" state — exactly the course and the generator state the draw at reset would give, so no
+trajectory changes. Any mismatch discards the entry and the course is drawn at reset as before; the whole
+cache is dropped on ``reset(seed=...)`` and on ``close()``. Nothing else draws from a tractor-trailer
+sub-env's generator (no state noise; the template :mod:`safe_envs.core.vector` draws nothing itself), so
+entries are used. Memory: at most one course per sub-env and :data:`LOOKAHEAD_MAX_COURSES` in all
+(~40 kB each with the default settings).
+
+Arguments: those of ``TractorTrailerEnv`` (checked by it)
 plus ``num_envs`` and ``autoreset_mode``; no rendering, no ``course`` replacement (``with_obstacles``).
 ``info["mpc_status"]`` is an object array of strings (``None`` where a sub-env reports none, as
 ``SyncVectorEnv``'s).
@@ -33,6 +50,7 @@ plus ``num_envs`` and ``autoreset_mode``; no rendering, no ``course`` replacemen
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import Any
 
@@ -60,7 +78,10 @@ from safe_envs.tractor_trailer.kinematics import (
 )
 from safe_envs.tractor_trailer.mpc_batch import solve_batch
 
-__all__ = ["TractorTrailerVectorEnv"]
+__all__ = ["LOOKAHEAD_MAX_COURSES", "TractorTrailerVectorEnv"]
+
+LOOKAHEAD_MAX_COURSES = 256
+"""At most this many pre-drawn courses are held (the course look-ahead, module docstring)."""
 
 _WINDOW = np.arange(71)  # TractorTrailerEnv._project searches indices proj - 10 … proj + 60
 
@@ -107,6 +128,8 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
         n, N = self.num_envs, self.num_envs
         slots = 1 if self._shared else N
         self.courses: list[Course | None] = [one.course] if self._shared else [None] * N
+        # the course look-ahead (module docstring): sub-env -> (generator state before, course, state after)
+        self._next: dict[int, tuple[Any, Course, Any]] = {}
         self._slot = np.zeros(N, dtype=np.int64) if self._shared else np.arange(N)
         self._cap = 0
         self._ref_x = np.zeros((slots, 0, spec.n))
@@ -221,11 +244,8 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
     # ------------------------------------------------------------------ template hooks
     def _reset_state(self, idx: np.ndarray, options: dict[str, Any]) -> None:
         super()._reset_state(idx, options)
-        one = self.single
         if not self._shared:  # TractorTrailerEnv._reset_state: a course from sub-env i's generator
-            rows = idx.tolist()  # generated together: the reference plants integrated side by side
-            courses = random_courses([self.rng(i) for i in rows], self.steering, one.n_obstacles)
-            for i, c in zip(rows, courses, strict=True):
+            for i, c in zip(idx.tolist(), self._draw_courses(idx.tolist()), strict=True):
                 self._load_course(i, c)
                 self._limit[i] = episode_steps(self.params, c)
         if self._shared:
@@ -240,6 +260,44 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
         self._push_history(idx, self._s[idx])
         if self.steering == "single":
             self._delta[idx] = [steering_angle(self._course(i).ref_inputs[0]) for i in idx.tolist()]
+
+    def _draw_courses(self, rows: list[int]) -> list[Course]:
+        """The courses of sub-envs ``rows`` at their reset, each from its own generator: the pre-drawn one
+        where its generator is still in the recorded state, the others drawn now, in one
+        :func:`~safe_envs.tractor_trailer.courses.random_courses` call with the next course of every other
+        started sub-env that has none pre-drawn (the course look-ahead, module docstring)."""
+        got: dict[int, Course] = {}
+        for i in rows:
+            entry = self._next.pop(i, None)
+            gen = self.rng(i)
+            if entry is not None and _same_state(gen.bit_generator.state, entry[0]):
+                got[i] = entry[1]
+                gen.bit_generator.state = entry[2]
+        missing = [i for i in rows if i not in got]
+        if missing:
+            room = LOOKAHEAD_MAX_COURSES - len(self._next)
+            ahead = [
+                j
+                for j in range(self.num_envs)
+                if j not in self._next and j not in missing and self.np_randoms[j] is not None
+            ][: max(room, 0)]
+            copies = [copy.deepcopy(self.rng(j)) for j in ahead]
+            before = [g.bit_generator.state for g in copies]
+            gens = [self.rng(i) for i in missing] + copies
+            drawn = random_courses(gens, self.steering, self.single.n_obstacles)
+            got.update(zip(missing, drawn, strict=False))
+            for j, state, g, c in zip(ahead, before, copies, drawn[len(missing) :], strict=True):
+                self._next[j] = (state, c, g.bit_generator.state)
+        return [got[i] for i in rows]
+
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """:meth:`BatchedSafeEnv.reset <safe_envs.core.vector.BatchedSafeEnv.reset>`; a ``seed`` drops the
+        pre-drawn courses (the course look-ahead, module docstring)."""
+        if seed is not None:
+            self._next.clear()
+        return super().reset(seed=seed, options=options)
 
     def _course(self, i: int) -> Course:
         c = self.courses[int(self._slot[i])]
@@ -403,6 +461,7 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
         return self._limit[idx] if self._per_env_limit else self.max_steps
 
     def close_extras(self, **kwargs: Any) -> None:
+        self._next.clear()
         self.single.close()
         super().close_extras(**kwargs)
 
@@ -414,3 +473,17 @@ def _grow(table: np.ndarray, cap: int) -> np.ndarray:
     if table.shape[1]:
         out[:, table.shape[1] :] = table[:, -1:]
     return out
+
+
+def _same_state(a: Any, b: Any) -> bool:
+    """Whether two ``bit_generator.state`` values are equal (nested dicts; arrays for e.g. ``MT19937``)."""
+    if isinstance(a, dict) or isinstance(b, dict):
+        return (
+            isinstance(a, dict)
+            and isinstance(b, dict)
+            and a.keys() == b.keys()
+            and all(_same_state(a[k], b[k]) for k in a)
+        )
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return bool(np.array_equal(a, b))
+    return bool(a == b)
