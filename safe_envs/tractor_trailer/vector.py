@@ -283,8 +283,17 @@ class TractorTrailerVectorEnv(BatchedSafeEnv):
             ][: max(room, 0)]
             copies = [copy.deepcopy(self.rng(j)) for j in ahead]
             before = [g.bit_generator.state for g in copies]
-            gens = [self.rng(i) for i in missing] + copies
-            drawn = random_courses(gens, self.steering, self.single.n_obstacles)
+            gens = [self.rng(i) for i in missing]
+            start = [g.bit_generator.state for g in gens]
+            try:
+                drawn = random_courses(gens + copies, self.steering, self.single.n_obstacles)
+            except RuntimeError:  # a course in 200 tries failed: the look-ahead must not raise it early
+                if not ahead:
+                    raise
+                for g, state in zip(gens, start, strict=True):
+                    g.bit_generator.state = state
+                ahead, copies, before = [], [], []
+                drawn = random_courses(gens, self.steering, self.single.n_obstacles)
             got.update(zip(missing, drawn, strict=False))
             for j, state, g, c in zip(ahead, before, copies, drawn[len(missing) :], strict=True):
                 self._next[j] = (state, c, g.bit_generator.state)

@@ -150,3 +150,29 @@ def test_lookahead_with_real_courses_equals_single_envs():
         mp.undo()
     # reset (both), masked reset (0 now, 1 ahead), 1's autoreset pre-drawn; 0's autoreset: 0 now, 1 ahead
     assert calls == [2, 2, 2]
+
+
+def test_a_failing_lookahead_draw_does_not_fail_the_reset(monkeypatch, base):
+    """``random_courses`` raising (200 rejected tries) on a call with pre-draws: the reset draws its own
+    courses alone, from the generators' states before the failed call."""
+    calls: list[int] = []
+
+    def flaky(rngs, steering, n_obstacles):
+        calls.append(len(rngs))
+        out = [_fake_course(r, base, n_obstacles) for r in rngs]
+        if len(calls) == 2:
+            raise RuntimeError("could not generate a course with a collision-free corridor in 200 tries")
+        return out
+
+    monkeypatch.setattr(tt_vector, "random_courses", flaky)
+    monkeypatch.setattr(tt_env, "random_course", lambda rng, steering, n: _fake_course(rng, base, n))
+    native, sync = make_pair(COURSE, 2, {"duration_s": 1.0, "n_obstacles": 2, "nominal_info": False}, NEXT)
+    native.reset(seed=SEEDS[:2])
+    sync.reset(seed=SEEDS[:2])
+    mask = np.array([True, False])
+    (o1, i1), (o2, i2) = (e.reset(options={"reset_mask": mask}) for e in (native, sync))
+    assert calls == [2, 2, 1]  # both; sub-env 0 with 1's next (raises); sub-env 0 alone
+    np.testing.assert_allclose(o1, o2, atol=1e-6, rtol=0)
+    same_infos(i1, i2, "masked reset")
+    for g, e in zip(native.np_randoms, sync.envs, strict=True):
+        assert g.bit_generator.state == e.unwrapped.np_random.bit_generator.state
