@@ -28,8 +28,9 @@ envs with those seeds in a ``SyncVectorEnv`` up to rounding in the last bits
 (``tests/safe_envs/test_vector_tractor.py``).
 
 Course look-ahead (``"course"``): during training the sub-envs autoreset one or a few at a time, and one
-course costs about as much as a batch of 32 (:func:`~safe_envs.tractor_trailer.courses._references`
-integrates the reference plants step by step; its per-step cost hardly grows with the batch). So when a
+course costs about as much as a batch of 32 (:func:`~safe_envs.tractor_trailer.courses.random_courses`
+integrates the reference plants side by side, step by step: the per-step cost hardly grows with the
+batch). So when a
 sub-env resets without a course ready, the same :func:`~safe_envs.tractor_trailer.courses.random_courses`
 call also draws the *next* course of every other started sub-env that has none ready, each from a copy of
 that sub-env's generator. The copy's state before and after the draw are kept with the course; at that
@@ -40,7 +41,7 @@ trajectory changes. Any mismatch discards the entry and the course is drawn at r
 cache is dropped on ``reset(seed=...)`` and on ``close()``. Nothing else draws from a tractor-trailer
 sub-env's generator (no state noise; the template :mod:`safe_envs.core.vector` draws nothing itself), so
 entries are used. Memory: at most one course per sub-env and :data:`LOOKAHEAD_MAX_COURSES` in all
-(~40 kB each with the default settings).
+(about 45 kB each with the default settings, ``steering="multi"``, 8 obstacles: 256 courses ≈ 12 MB).
 
 Arguments: those of ``TractorTrailerEnv`` (checked by it)
 plus ``num_envs`` and ``autoreset_mode``; no rendering, no ``course`` replacement (``with_obstacles``).
