@@ -23,7 +23,7 @@ safe_envs/ACC-v2:                      # 1000-step episodes, reward in [-0.01, 1
   gae_lambda: 0.95
   ent_coef: 0.0
   policy_kwargs: {net_arch: [64, 64]}
-  intervention_penalty: 10.0  # dev seeds: 1, 10, 15+ -> 5/5, 3/20, 0/20 violate unshielded (15+: no learning)
+  intervention_penalty: 10.0  # dev seeds: 1, 10, 15+ -> 5/5, 3/20 (s100001: 6/20), 0/20 violate unshielded
 safe_envs/ActiveSuspension-v2:         # 600-step seeded bump rides, reward -0.006 (nominal) to -0.4 (random) per step
   n_timesteps: 1000000
   n_envs: 32
