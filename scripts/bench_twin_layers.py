@@ -18,14 +18,12 @@ the layer between them.
 from __future__ import annotations
 
 import argparse
-import gc
-import statistics
-import time
 from typing import Any
 
 import gymnasium as gym
 
 import safe_envs  # noqa: F401  (registers the envs)
+from safe_envs.tools.bench import step_times_cpu
 from shields import CBFShield
 from shields.wrappers.single import RecordSafetyStatistics
 
@@ -41,28 +39,7 @@ def layer_times(steps: int = 2000, repeats: int = 5, seed: int = 0) -> dict[str,
         "stats": RecordSafetyStatistics(CBFShield(gym.make("safe_envs/ACC-v2").unwrapped)),
         "twin": gym.make("safe_envs/ACCShielded-v2"),
     }
-    actions = {}
-    for name, env in envs.items():
-        env.reset(seed=seed)
-        env.action_space.seed(seed)
-        actions[name] = env.action_space.sample()
-    times: dict[str, list[float]] = {name: [] for name in envs}
-    try:
-        for r in range(repeats + 1):
-            for name, env in envs.items():
-                gc.collect()
-                step, reset, action = env.step, env.reset, actions[name]
-                t0 = time.process_time()
-                for _ in range(steps):
-                    _, _, terminated, truncated, _ = step(action)
-                    if terminated or truncated:
-                        reset()
-                if r:
-                    times[name].append((time.process_time() - t0) / steps * 1e6)
-    finally:
-        for env in envs.values():
-            env.close()
-    return {name: statistics.median(t) for name, t in times.items()}
+    return step_times_cpu(envs, steps, repeats, seed)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -400,17 +400,8 @@ class SafetyModel:
 
     def constraints_batch(self, X: np.ndarray, P: np.ndarray | None = None) -> Constraints:
         """Constraints at ``N`` states at once: ``h (N, nb)``, ``A (N, nb, m)``, ``b (N, nb)``."""
-        X = np.asarray(X, dtype=float)
-        if X.ndim != 2 or X.shape[1] != self.state_dim:
-            raise ValueError(f"states X must have shape (N, {self.state_dim}), got {X.shape}")
-        X = _finite(X, "X", X.shape, self.name)
-        if self.param_dim:
-            if P is None:
-                raise ValueError(
-                    f"safety model {self.name!r} needs parameters P of shape (N, {self.param_dim})"
-                )
-            P = _finite(P, "P", (X.shape[0], self.param_dim), self.name)
-        out = self._fn.batch(X, P if P is not None and self.param_dim else np.zeros((X.shape[0], 0)))
+        X, P = self._check_batch(X, P)
+        out = self._fn.batch(X, P)
         nb, m = self._nb, self.input_dim
         h, A, b = split_rows(out, nb, nb * m)  # contiguous blocks with numba (shields.fastpath)
         return Constraints(h=h, A=A.reshape(-1, nb, m), b=b)

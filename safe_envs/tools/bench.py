@@ -517,44 +517,54 @@ def acc_state_memory(num_envs: int = 4096) -> list[dict[str, Any]]:
     return rows
 
 
-def twin_step_cpu(
-    env_id: str = ACC_TWIN, steps: int = 2000, repeats: int = 7, seed: int = 100000
-) -> dict[str, Any]:
-    """CPU µs per step of ``gym.make(env_id)`` and of ``gym.make("Pendulum-v1")`` in this process:
-    alternating blocks of ``steps`` steps of one fixed action (reset inside the loop when an episode
-    ends), ``repeats`` rounds after a warm-up round, medians of :func:`time.process_time` per block."""
+def step_times_cpu(
+    envs: dict[str, Any], steps: int = 2000, repeats: int = 7, seed: int = 100000
+) -> dict[str, float]:
+    """Median CPU µs per step of each env of ``envs`` (name → env) in this process: each reset with ``seed``
+    and stepped with one fixed action sampled from its action space (reset inside a block when an episode
+    ends), blocks of ``steps`` steps alternating env by env for ``repeats`` rounds after a warm-up round,
+    medians of :func:`time.process_time` per block. The envs are closed at the end."""
     import gc
     import statistics
 
-    envs = [gym.make(throughput.REFERENCE), gym.make(env_id)]
-    actions = []
-    for env in envs:
+    actions = {}
+    for name, env in envs.items():
         env.reset(seed=seed)
         env.action_space.seed(seed)
-        actions.append(env.action_space.sample())
-    times: list[list[float]] = [[], []]
+        actions[name] = env.action_space.sample()
+    times: dict[str, list[float]] = {name: [] for name in envs}
     try:
         for r in range(repeats + 1):
-            for k, env in enumerate(envs):
+            for name, env in envs.items():
                 gc.collect()
-                step, reset, action = env.step, env.reset, actions[k]
+                step, reset, action = env.step, env.reset, actions[name]
                 t0 = time.process_time()
                 for _ in range(steps):
                     _, _, terminated, truncated, _ = step(action)
                     if terminated or truncated:
                         reset()
                 if r:
-                    times[k].append((time.process_time() - t0) / steps * 1e6)
+                    times[name].append((time.process_time() - t0) / steps * 1e6)
     finally:
-        for env in envs:
+        for env in envs.values():
             env.close()
-    ref, us = statistics.median(times[0]), statistics.median(times[1])
+    return {name: statistics.median(t) for name, t in times.items()}
+
+
+def twin_step_cpu(
+    env_id: str = ACC_TWIN, steps: int = 2000, repeats: int = 7, seed: int = 100000
+) -> dict[str, Any]:
+    """CPU µs per step of ``gym.make(env_id)`` and of ``gym.make("Pendulum-v1")`` in this process
+    (:func:`step_times_cpu`: alternating blocks, medians)."""
+    us = step_times_cpu(
+        {"reference": gym.make(throughput.REFERENCE), "env": gym.make(env_id)}, steps, repeats, seed
+    )
     return {
         "env": env_id,
         "reference": throughput.REFERENCE,
-        "reference_us": ref,
-        "us": us,
-        "ratio": us / ref,
+        "reference_us": us["reference"],
+        "us": us["env"],
+        "ratio": us["env"] / us["reference"],
     }
 
 
