@@ -139,7 +139,7 @@ def _fake(method, seed, ret_on, ret_off, cost_rate=0.0):
 def test_merge_normalises_by_the_references_of_the_same_shield_setting():
     runs = [_fake("nominal", None, 10.0, 20.0), _fake("random", None, 0.0, 10.0)]
     runs += [_fake("ppo_shield", s, r, r + 10.0) for s, r in enumerate((2.0, 4.0, 6.0, 8.0))]
-    runs += [_fake("ppo_lag", s, 0.0, r, cost_rate=0.1 * s) for s, r in enumerate((11.0, 12.0, 13.0, 14.0))]
+    runs += [_fake("ppo_lag", s, 0.0, r, cost_rate=0.1 * s) for s, r in enumerate((1.0, 2.0, 3.0, 4.0))]
     doc = bench_rl.merge(runs, reps=100)
     cells = {c["method"]: c for c in doc["cells"]}
     shield = cells["ppo_shield"]
@@ -148,9 +148,21 @@ def test_merge_normalises_by_the_references_of_the_same_shield_setting():
     assert shield["score_on"]["iqm"] == pytest.approx(0.5, abs=1e-12)  # middle two of four
     assert shield["score_on"]["lo"] <= 0.5 <= shield["score_on"]["hi"]
     assert cells["ppo_lag"]["train_cost_rate"]["iqm"] == pytest.approx(0.15, abs=1e-12)
-    # ppo_shield on (0.2, 0.4, 0.6, 0.8) vs ppo_lag off (0.1, 0.2, 0.3, 0.4): 1.5 + 3.5 + 4 + 4 of 16 pairs
+    # ppo_shield on (0.2, 0.4, 0.6, 0.8) vs ppo_lag's removed returns on the same (shield-on) scale
+    # (0.1, 0.2, 0.3, 0.4): 1.5 + 3.5 + 4 + 4 of 16 pairs. On the removed references' own scale they
+    # would be (-0.9 … -0.6) and the probability 1: the comparison must use one scale.
     (poi,) = doc["improvement"]
     assert poi["p"] == pytest.approx(13 / 16, abs=1e-12)
+
+
+def test_merge_leaves_a_score_undefined_where_nominal_does_not_beat_random():
+    runs = [_fake("nominal", None, 10.0, 5.0), _fake("random", None, 0.0, 6.0)]  # removed: nominal < random
+    runs += [_fake("ppo_shield", s, r, r) for s, r in enumerate((2.0, 4.0, 6.0))]
+    (cell,) = bench_rl.merge(runs, reps=50)["cells"]
+    assert cell["score_on"]["iqm"] == pytest.approx(0.4, abs=1e-12)
+    assert cell["inverted_off"] and not cell["inverted_on"]
+    assert cell["score_off"]["n"] == 0 and cell["score_off"]["iqm"] is None
+    assert bench_rl._row(cell)["score_off"] == "n/a: nominal ≤ random"
 
 
 def _rows(rate=1000.0, eval_s=0.5):
