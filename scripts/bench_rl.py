@@ -10,7 +10,9 @@ Example::
 
 **Methods** (:data:`METHODS`): ``ppo`` (no shield), ``ppo_lag`` (:class:`agents.lagrangian.PPOLagrangian`,
 no shield, a cost limit per env), ``ppo_shield``, ``ppo_shield_penalty`` (the shield's intervention
-penalty), ``sac``, ``sac_shield``, ``sac_shield_penalty`` (SAC stores the applied action,
+penalty), ``ppo_shield_lag`` (PPO-Lagrangian under the shield whose cost is the shield's intervention,
+``info["shield_intervened"]``: the multiplier is an intervention penalty learned against the cost limit of
+``ppo_lag.yml``; opt-in), ``sac``, ``sac_shield``, ``sac_shield_penalty`` (SAC stores the applied action,
 :func:`agents.rl.store_applied_actions`), and the references ``nominal`` (the env's nominal controller)
 and ``random`` (uniform random actions), evaluated only. PPO and PPO-Lagrangian train on the natively
 batched env (:func:`agents.sb3.make_sb3_vec_env`, ``n_envs`` sub-envs); SAC on one env
@@ -81,6 +83,8 @@ class Method:
     shield: bool
     penalty: bool
     label: str
+    cost_key: str = "cost"
+    """``ppo_lag`` only: the info key of the per-step cost the Lagrangian constrains."""
 
 
 METHODS: dict[str, Method] = {
@@ -90,6 +94,14 @@ METHODS: dict[str, Method] = {
         Method("ppo_lag", "ppo_lag", False, False, "PPO-Lagrangian"),
         Method("ppo_shield", "ppo", True, False, "PPO + shield"),
         Method("ppo_shield_penalty", "ppo", True, True, "PPO + shield + penalty"),
+        Method(
+            "ppo_shield_lag",
+            "ppo_lag",
+            True,
+            False,
+            "PPO-Lagrangian + shield (intervention cost)",
+            "shield_intervened",
+        ),
         Method("sac", "sac", False, False, "SAC"),
         Method("sac_shield", "sac", True, False, "SAC + shield"),
         Method("sac_shield_penalty", "sac", True, True, "SAC + shield + penalty"),
@@ -316,7 +328,7 @@ def build_training(cfg: BenchRLConfig, case: str, method: str, seed: int) -> tup
     elif spec.algo == "ppo_lag":
         from agents.lagrangian import PPOLagrangian
 
-        model = PPOLagrangian(policy, env, seed=seed, verbose=0, **hp)
+        model = PPOLagrangian(policy, env, seed=seed, verbose=0, cost_key=spec.cost_key, **hp)
     else:
         from stable_baselines3 import PPO
 

@@ -94,7 +94,10 @@ def test_merge_writes_iqm_intervals_improvement_curves_and_the_docs_sections(qui
     assert "score IQM [95 % CI], shield on" in header and "train cost rate IQM [CI]" in header
     assert (out / "bench_rl.md").read_text().strip() == doc["table"]
     saved = json.loads((out / "bench_rl.json").read_text())
-    assert len(saved["runs"]) == 44 and saved["meta"]["quick"] is True and saved["meta"]["missing"] == []
+    n_runs = len(bench_rl.CASES) * (
+        len(bench_rl.METHODS) + len(bench_rl.QUICK_BOTH_SEEDS) + len(bench_rl.REFERENCES)
+    )
+    assert len(saved["runs"]) == n_runs and saved["meta"]["quick"] is True and saved["meta"]["missing"] == []
     for name in ("docs/rl_benchmark.md", "README.md"):
         text = (root / name).read_text()
         assert (
