@@ -535,20 +535,20 @@ def _interval(values: Sequence[float], reps: int, seed: int = 0) -> dict[str, An
     return {"iqm": iqm(x), "lo": lo, "hi": hi, "n": int(x.size)}
 
 
+def _scale_defined(ref: dict[str, dict[str, Any]], prefix: str) -> bool:
+    """Whether the nominal controller returns more than the random policy under ``prefix`` (``"eval_on"``
+    or ``"eval_off"``): otherwise the normalised scale is undefined or inverted, and a score on it would
+    read backwards."""
+    return bool(ref["nominal"][prefix]["return"] > ref["random"][prefix]["return"])
+
+
 def _score(ret: float, ref: dict[str, dict[str, Any]], prefix: str) -> float:
-    """``(ret − R_random) / (R_nominal − R_random)`` with the references of ``prefix`` (``"eval_on"`` or
-    ``"eval_off"``); NaN where the nominal controller does not score above the random policy there (the
-    scale is undefined or inverted, and a score on it would read backwards)."""
-    nominal, rand = ref["nominal"][prefix]["return"], ref["random"][prefix]["return"]
-    if not nominal > rand:
+    """``(ret − R_random) / (R_nominal − R_random)`` with the references of ``prefix``; NaN where
+    :func:`_scale_defined` is false."""
+    if not _scale_defined(ref, prefix):
         return float("nan")
+    nominal, rand = ref["nominal"][prefix]["return"], ref["random"][prefix]["return"]
     return (ret - rand) / (nominal - rand)
-
-
-def _inverted(ref: dict[str, dict[str, Any]], prefix: str) -> bool:
-    return (
-        set(ref) == set(REFERENCES) and not ref["nominal"][prefix]["return"] > ref["random"][prefix]["return"]
-    )
 
 
 def merge(runs: Sequence[dict[str, Any]], reps: int = 2000) -> dict[str, Any]:
@@ -597,11 +597,13 @@ def merge(runs: Sequence[dict[str, Any]], reps: int = 2000) -> dict[str, Any]:
             )
             cell[f"score_{prefix}"] = _interval(scores, reps)
             cell[f"scores_{prefix}"] = scores
-            cell[f"inverted_{prefix}"] = _inverted(ref, f"eval_{prefix}")
-        # The deployed returns on one scale per env (the shield-on references' affine map), which the
-        # probability of improvement compares: a policy run with its shield against one run without.
-        cell["deployed_on"] = [_score(r["eval_on"]["return"], ref, "eval_on") for r in rs] if normal else []
-        cell["deployed_off"] = [_score(r["eval_off"]["return"], ref, "eval_on") for r in rs] if normal else []
+            cell[f"inverted_{prefix}"] = normal and not _scale_defined(ref, f"eval_{prefix}")
+        # The shield-removed returns on the shield-on references' scale (one affine map per env): with
+        # ``scores_on`` what the probability of improvement compares, a policy run with its shield
+        # against one run without.
+        cell["scores_off_on_scale"] = (
+            [_score(r["eval_off"]["return"], ref, "eval_on") for r in rs] if normal else []
+        )
         cell["train_cost_rate"] = _interval([r["train"]["cost_rate"] for r in rs], reps)
         cell["eval_off_cost_rate"] = _interval([r["eval_off"]["cost_rate"] for r in rs], reps)
         cells.append(cell)
@@ -609,9 +611,9 @@ def merge(runs: Sequence[dict[str, Any]], reps: int = 2000) -> dict[str, Any]:
     improvement = []
     for case in order_env:
         a, b = by.get((case, "ppo_shield")), by.get((case, "ppo_lag"))
-        if a is None or b is None or not a["deployed_on"] or not b["deployed_off"]:
+        if a is None or b is None or not a["scores_on"] or not b["scores_off_on_scale"]:
             continue
-        x, y = np.asarray(a["deployed_on"]), np.asarray(b["deployed_off"])
+        x, y = np.asarray(a["scores_on"]), np.asarray(b["scores_off_on_scale"])
         if not (np.isfinite(x).all() and np.isfinite(y).all()):
             continue
         lo, hi = interval_estimate(probability_of_improvement, x, y, reps=reps, seed=0)
@@ -656,8 +658,8 @@ def _row(cell: dict[str, Any]) -> dict[str, Any]:
     return {
         **{k: cell[k] for k in ("env", "method", "n_seeds", "steps", "n_envs", "eval_episodes")},
         "distinct": f"{cell['distinct_on']}/{cell['distinct_off']}",
-        "score_on": "n/a: nominal ≤ random" if cell.get("inverted_on") else _ci(cell["score_on"]),
-        "score_off": "n/a: nominal ≤ random" if cell.get("inverted_off") else _ci(cell["score_off"]),
+        "score_on": "n/a: nominal ≤ random" if cell["inverted_on"] else _ci(cell["score_on"]),
+        "score_off": "n/a: nominal ≤ random" if cell["inverted_off"] else _ci(cell["score_off"]),
         "score_on_iqm": cell["score_on"]["iqm"],
         "score_on_lo": cell["score_on"]["lo"],
         "score_on_hi": cell["score_on"]["hi"],
